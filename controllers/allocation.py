@@ -1,0 +1,132 @@
+"""Thrust allocation: pseudo-inverse, null-space redistribution (eq. 7, NOTES P15) and
+uniform scaling (eq. 8, NOTES P16).
+
+Thrust limits are per vessel: tau_i in [-reverse_limit_n[i], +forward_limit_n[i]]
+(NOTES P2: tau > 0 pushes along the thrust angle, tau < 0 pulls).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class AllocationResult:
+    """What an allocator chose for one demand.
+
+    ``thrust_n`` is what is applied (within limits); ``raw_thrust_n`` the unconstrained
+    J+ A; ``scale`` the factor s with J thrust = s A (1 when the demand is met).
+    """
+
+    thrust_n: np.ndarray
+    scale: float
+    raw_thrust_n: np.ndarray
+    iterations: int = 0
+    method: str = ""
+    extra: dict = field(default_factory=dict)
+
+
+def pseudo_inverse(J: np.ndarray) -> np.ndarray:
+    """J+ = J^T (J J^T)^-1 (eq. 7).
+
+    >>> (pseudo_inverse(np.array([[1.0, 1.0]])) * 2).tolist()
+    [[1.0], [1.0]]
+    """
+    return J.T @ np.linalg.inv(J @ J.T)
+
+
+def null_space_projector(J: np.ndarray) -> np.ndarray:
+    """I - J+ J: thrust changes that leave the body acceleration unchanged (eq. 7)."""
+    return np.eye(J.shape[1]) - pseudo_inverse(J) @ J
+
+
+def clip_thrust(
+    thrust_n: np.ndarray, forward_limit_n: np.ndarray, reverse_limit_n: np.ndarray
+) -> np.ndarray:
+    """Each thrust clipped into its own [-reverse, +forward] interval."""
+    return np.clip(thrust_n, -np.asarray(reverse_limit_n), np.asarray(forward_limit_n))
+
+
+def uniform_thrust_scale(
+    thrust_n: np.ndarray,
+    forward_limit_n: np.ndarray,
+    reverse_limit_n: np.ndarray,
+    *,
+    literal_max: bool = False,
+) -> float:
+    """Eq. (8): the common factor S that brings violating thrusts within their limits.
+
+    Over the units whose thrust exceeds its limit, the ratios limit/|tau| are taken;
+    NOTES P16: S = min of them (every thrust then fits). ``literal_max=True`` gives the
+    paper's printed max, which can leave a thrust over its limit. S = 1 if none violate.
+
+    >>> uniform_thrust_scale(np.array([1000.0, -600.0, 100.0]),
+    ...                      np.array([500.0, 500.0, 500.0]), np.array([300.0, 300.0, 300.0]))
+    0.5
+    >>> uniform_thrust_scale(np.array([1000.0, -600.0]), np.array([500.0, 500.0]),
+    ...                      np.array([300.0, 400.0]), literal_max=True)
+    0.6666666666666666
+    """
+    tau = np.asarray(thrust_n, dtype=float)
+    limit = np.where(tau >= 0, np.asarray(forward_limit_n), np.asarray(reverse_limit_n))
+    violating = np.abs(tau) > limit
+    if not np.any(violating):
+        return 1.0
+    ratios = limit[violating] / np.abs(tau[violating])
+    return float(np.max(ratios) if literal_max else np.min(ratios))
+
+
+def allocate_pinv_scaled(
+    J: np.ndarray,
+    demand_body: np.ndarray,
+    forward_limit_n: np.ndarray,
+    reverse_limit_n: np.ndarray,
+) -> AllocationResult:
+    """Plain pseudo-inverse J+ A, then the uniform scale of eq. (8).
+
+    >>> J = np.array([[1.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, -1.0, 0.0]]) / 100.0
+    >>> r = allocate_pinv_scaled(J, np.array([10.0, 0.0, 0.0]), np.full(3, 400.0),
+    ...                          np.full(3, 400.0))
+    >>> r.thrust_n.round(6).tolist(), r.scale
+    ([400.0, 400.0, 0.0], 0.8)
+    """
+    raw = pseudo_inverse(J) @ np.asarray(demand_body, dtype=float)
+    s = uniform_thrust_scale(raw, forward_limit_n, reverse_limit_n)
+    return AllocationResult(raw * s, s, raw, 0, "pinv")
+
+
+def allocate_null_space_redistribution(
+    J: np.ndarray,
+    demand_body: np.ndarray,
+    forward_limit_n: np.ndarray,
+    reverse_limit_n: np.ndarray,
+    *,
+    null_space_gain_K_N: float = 1.0,
+    max_iterations: int = 50,
+    literal_max_scale: bool = False,
+) -> AllocationResult:
+    """Eq. (7) with the paper's redistribution (ref. [19], NOTES P15), then eq. (8).
+
+    Iterates q_k = J+ A + K_N (I - J+ J) v_k, v_{k+1} = v_k + (clip(q_k) - q_k), starting
+    from v_0 = 0, until every thrust is within limits or ``max_iterations`` is reached;
+    then applies the uniform scale S. With K_N = 1, J q_k = A at every iteration.
+    """
+    A = np.asarray(demand_body, dtype=float)
+    Jp = pseudo_inverse(J)
+    N = np.eye(J.shape[1]) - Jp @ J
+    raw = Jp @ A
+    fwd = np.asarray(forward_limit_n, dtype=float)
+    rev = np.asarray(reverse_limit_n, dtype=float)
+    v = np.zeros(J.shape[1])
+    q = raw
+    iterations = 0
+    for iterations in range(1, max_iterations + 1):  # noqa: B007
+        q = raw + null_space_gain_K_N * (N @ v)
+        clipped = clip_thrust(q, fwd, rev)
+        if np.all(np.abs(clipped - q) <= 1e-9 * (1.0 + np.abs(q))):
+            break
+        v = v + (clipped - q)
+    s = uniform_thrust_scale(q, fwd, rev, literal_max=literal_max_scale)
+    return AllocationResult(q * s, s, raw, iterations, "paper")

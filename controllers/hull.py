@@ -1,0 +1,195 @@
+"""Convex polygon hulls in the object's body frame: boundary walk, tangents, normals.
+
+The attachment pose generator, eq. (5), moves phantom points along the hull boundary,
+parametrised here by arc length ``s`` (metres, counter-clockwise from vertex 0).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+_EPS = 1e-9
+
+
+@dataclass(frozen=True)
+class ConvexHull:
+    """A convex polygon, vertices counter-clockwise in the body frame (metres).
+
+    >>> h = ConvexHull.rectangle(3.0, 2.0)
+    >>> h.perimeter_m
+    10.0
+    >>> h.point_at(1.0).tolist(), h.point_at(3.5).tolist()
+    ([1.5, 0.0], [0.0, 1.0])
+    """
+
+    vertices_m: np.ndarray
+
+    @staticmethod
+    def from_vertices(vertices_m: np.ndarray | list[list[float]]) -> ConvexHull:
+        """Validate and orient (CCW) a convex polygon; raise ValueError if it is not one."""
+        pts = np.asarray(vertices_m, dtype=float)
+        if pts.ndim != 2 or pts.shape[1] != 2 or pts.shape[0] < 3:
+            raise ValueError("hull needs at least 3 vertices given as [x, y] pairs")
+        if not np.all(np.isfinite(pts)):
+            raise ValueError("hull vertices must be finite numbers")
+        area2 = _signed_area2(pts)
+        if abs(area2) < 1e-9:
+            raise ValueError("hull vertices are degenerate (zero area)")
+        if area2 < 0:
+            pts = pts[::-1].copy()
+        k = len(pts)
+        for i in range(k):
+            a, b, c = pts[i], pts[(i + 1) % k], pts[(i + 2) % k]
+            cross = (b[0] - a[0]) * (c[1] - b[1]) - (b[1] - a[1]) * (c[0] - b[0])
+            if cross <= 1e-12:
+                raise ValueError(
+                    f"hull is not strictly convex at vertex {(i + 1) % k} "
+                    "(vertices must form a convex polygon with no repeated or collinear points)"
+                )
+        return ConvexHull(pts)
+
+    @staticmethod
+    def rectangle(length_x_m: float, width_y_m: float) -> ConvexHull:
+        """A length x width rectangle centred on the body origin (the paper's 3 m x 2 m)."""
+        hx, hy = length_x_m / 2.0, width_y_m / 2.0
+        return ConvexHull(np.array([[hx, -hy], [hx, hy], [-hx, hy], [-hx, -hy]]))
+
+    # --- geometry -----------------------------------------------------------------
+    @property
+    def edge_vectors_m(self) -> np.ndarray:
+        return np.roll(self.vertices_m, -1, axis=0) - self.vertices_m
+
+    @property
+    def edge_lengths_m(self) -> np.ndarray:
+        return np.linalg.norm(self.edge_vectors_m, axis=1)
+
+    @property
+    def cumulative_s_m(self) -> np.ndarray:
+        """Arc length at each vertex, starting with 0."""
+        return np.concatenate([[0.0], np.cumsum(self.edge_lengths_m)[:-1]])
+
+    @property
+    def perimeter_m(self) -> float:
+        return float(np.sum(self.edge_lengths_m))
+
+    @property
+    def edge_inward_normals(self) -> np.ndarray:
+        """Unit inward normal of each edge (left of a CCW edge)."""
+        e = self.edge_vectors_m / self.edge_lengths_m[:, None]
+        return np.stack([-e[:, 1], e[:, 0]], axis=1)
+
+    def wrap_s(self, s_m: float) -> float:
+        return float(np.mod(s_m, self.perimeter_m))
+
+    def edge_index(self, s_m: float) -> int:
+        """The edge that ``s`` lies on (at a vertex, the edge that starts there)."""
+        s = self.wrap_s(s_m)
+        idx = int(np.searchsorted(self.cumulative_s_m, s + _EPS, side="right") - 1)
+        return max(0, min(idx, len(self.vertices_m) - 1))
+
+    def vertex_at(self, s_m: float, tol_m: float = 1e-7) -> int | None:
+        """Index of the vertex at ``s`` if ``s`` is (within tol) on a corner, else None."""
+        s = self.wrap_s(s_m)
+        cum = np.concatenate([self.cumulative_s_m, [self.perimeter_m]])
+        d = np.abs(cum - s)
+        i = int(np.argmin(d))
+        if d[i] <= tol_m:
+            return i % len(self.vertices_m)
+        return None
+
+    def point_at(self, s_m: float) -> np.ndarray:
+        """The boundary point at arc length ``s``."""
+        s = self.wrap_s(s_m)
+        i = self.edge_index(s)
+        t = (s - self.cumulative_s_m[i]) / self.edge_lengths_m[i]
+        return self.vertices_m[i] + t * self.edge_vectors_m[i]
+
+    def tangents_at(self, s_m: float) -> tuple[np.ndarray, np.ndarray]:
+        """Unit tangents (s+, s-) of eq. (5): CCW and CW directions of motion at ``s``.
+
+        On a corner they belong to the two different edges meeting there (NOTES P8).
+        """
+        i = self.edge_index(s_m)
+        e = self.edge_vectors_m / self.edge_lengths_m[:, None]
+        s_plus = e[i]
+        v = self.vertex_at(s_m)
+        s_minus = -e[(i - 1) % len(e)] if v is not None else -e[i]
+        return s_plus, s_minus
+
+    def inward_normals_at(self, s_m: float) -> list[np.ndarray]:
+        """Inward normal(s) of the face(s) at ``s``: one on an edge, two on a corner (P9)."""
+        i = self.edge_index(s_m)
+        n = self.edge_inward_normals
+        if self.vertex_at(s_m) is not None:
+            return [n[i], n[(i - 1) % len(n)]]
+        return [n[i]]
+
+    def distance_to_corner_m(self, s_m: float, direction: int) -> float:
+        """Arc length from ``s`` to the next corner CCW (direction +1) or CW (-1)."""
+        s = self.wrap_s(s_m)
+        cum = np.concatenate([self.cumulative_s_m, [self.perimeter_m]])
+        if direction > 0:
+            ahead = cum[cum > s + 1e-7]
+            return float(ahead[0] - s) if len(ahead) else float(self.perimeter_m - s)
+        behind = cum[cum < s - 1e-7]
+        return float(s - behind[-1]) if len(behind) else float(s)
+
+    def ray_from_centre_param(self, point_m: np.ndarray) -> float:
+        """Arc length where the ray from the body origin toward ``point`` meets the hull (P7)."""
+        d = np.asarray(point_m, dtype=float)
+        norm = float(np.linalg.norm(d))
+        if norm < _EPS:
+            d, norm = np.array([1.0, 0.0]), 1.0
+        d = d / norm
+        best_t, best_s = math.inf, 0.0
+        for i, (a, e) in enumerate(zip(self.vertices_m, self.edge_vectors_m, strict=True)):
+            # solve t d = a + u e, t > 0, u in [0, 1]
+            m = np.array([[d[0], -e[0]], [d[1], -e[1]]])
+            det = float(np.linalg.det(m))
+            if abs(det) < 1e-12:
+                continue
+            t, u = np.linalg.solve(m, a)
+            if t > 0 and -1e-9 <= u <= 1 + 1e-9 and t < best_t:
+                best_t = float(t)
+                best_s = float(self.cumulative_s_m[i] + np.clip(u, 0, 1) * self.edge_lengths_m[i])
+        return self.wrap_s(best_s)
+
+    def closest_param(self, point_m: np.ndarray) -> float:
+        """Arc length of the boundary point closest to ``point``."""
+        p = np.asarray(point_m, dtype=float)
+        a = self.vertices_m
+        e = self.edge_vectors_m
+        u = np.clip(np.einsum("ij,ij->i", p - a, e) / self.edge_lengths_m**2, 0.0, 1.0)
+        proj = a + u[:, None] * e
+        i = int(np.argmin(np.linalg.norm(proj - p, axis=1)))
+        return self.wrap_s(self.cumulative_s_m[i] + u[i] * self.edge_lengths_m[i])
+
+    def signed_distance_m(self, points_m: np.ndarray) -> np.ndarray | float:
+        """Signed distance to the boundary: negative inside the hull, positive outside.
+
+        >>> h = ConvexHull.rectangle(2.0, 2.0)
+        >>> h.signed_distance_m(np.array([[0.0, 0.0], [3.0, 0.0]])).round(6).tolist()
+        [-1.0, 2.0]
+        """
+        pts = np.atleast_2d(np.asarray(points_m, dtype=float))
+        a = self.vertices_m
+        e = self.edge_vectors_m
+        rel = pts[:, None, :] - a[None, :, :]
+        u = np.clip(np.einsum("pij,ij->pi", rel, e) / self.edge_lengths_m**2, 0.0, 1.0)
+        proj = a[None] + u[..., None] * e[None]
+        dist = np.min(np.linalg.norm(pts[:, None, :] - proj, axis=2), axis=1)
+        # inside iff on the inner side of every edge
+        depth = np.einsum("pij,ij->pi", rel, self.edge_inward_normals)
+        inside = np.all(depth > 0, axis=1)
+        out = np.where(inside, -dist, dist)
+        if np.ndim(points_m) == 1:
+            return float(out[0])
+        return out
+
+
+def _signed_area2(pts: np.ndarray) -> float:
+    x, y = pts[:, 0], pts[:, 1]
+    return float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))

@@ -1,0 +1,1 @@
+"""The ground station: mission logic, vessel transports (in-process, MAVLink), recording."""

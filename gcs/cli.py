@@ -1,0 +1,255 @@
+"""``python -m gcs``: simulate | demo | run | replay.
+
+- ``simulate --config FILE --out DIR``: the mission in-process against the simulated world
+  (deterministic, fast); writes summary.json, mission.mcap and the Fig. 4-9 analogues.
+- ``demo``: starts the bundled MAVLink simulator as a child process and runs the same
+  mission over UDP with a live status table.
+- ``run --config FILE``: the mission against whatever the config's connections point at.
+- ``replay FILE``: what a recorded mission did.
+
+Exit codes: 0 success, 1 mission failed, 2 bad input (config, arguments), 130 Ctrl-C,
+143 SIGTERM (vessels are left at zero thrust in HOLD in every case).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+from gcs.config import ConfigError, MissionConfig, load_config
+
+EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_SIGINT, EXIT_SIGTERM = 0, 1, 2, 130, 143
+DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "configs" / "paper.toml"
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "command", None):
+        parser.print_help()
+        return EXIT_USAGE
+    try:
+        return int(args.func(args))
+    except ConfigError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m gcs", description=__doc__.split("\n\n")[0])
+    sub = p.add_subparsers(dest="command")
+
+    s = sub.add_parser("simulate", help="run the mission in-process (deterministic)")
+    s.add_argument("--config", type=Path, default=DEFAULT_CONFIG)
+    s.add_argument("--out", type=Path, default=Path("out/simulate"))
+    s.add_argument("--allocator", choices=("pinv", "paper", "optimal"),
+                   help="override manipulation.allocator")
+    s.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    s.add_argument("--quiet", action="store_true", help="no progress lines")
+    s.set_defaults(func=cmd_simulate)
+
+    d = sub.add_parser("demo", help="the mission over MAVLink against the bundled simulator")
+    d.add_argument("--config", type=Path, default=DEFAULT_CONFIG)
+    d.add_argument("--out", type=Path, default=Path("out/demo"))
+    d.add_argument("--speedup", type=float, default=2.0,
+                   help="simulation speed relative to real time (default 2)")
+    d.add_argument("--startup-delay", type=float, default=None,
+                   help="simulated autopilot start-up time (default: the config's)")
+    d.add_argument("--no-figures", action="store_true")
+    d.add_argument("--no-zenoh", action="store_true", help="do not publish telemetry on Zenoh")
+    d.set_defaults(func=cmd_demo)
+
+    r = sub.add_parser("run", help="the mission against the config's MAVLink connections")
+    r.add_argument("--config", type=Path, required=True)
+    r.add_argument("--out", type=Path, default=Path("out/run"))
+    r.add_argument("--speedup", type=float, default=1.0,
+                   help="only for a simulator started with --speedup K")
+    r.add_argument("--no-figures", action="store_true")
+    r.add_argument("--no-zenoh", action="store_true")
+    r.set_defaults(func=cmd_run)
+
+    try:
+        from gcs.replay import add_replay_arguments, run_replay
+
+        rp = sub.add_parser("replay", help="summarise / republish a recorded mission")
+        add_replay_arguments(rp)
+        rp.set_defaults(func=run_replay)
+    except ImportError:  # pragma: no cover
+        pass
+    return p
+
+
+# --- simulate -------------------------------------------------------------------------------
+def cmd_simulate(args: argparse.Namespace) -> int:
+    from gcs.mission import Mission
+    from gcs.runner import run_mission
+    from gcs.transport_inproc import InProcessTransport
+
+    cfg = _load(args.config, allocator=args.allocator)
+    out = _prepare_out(args.out)
+    mission = Mission(cfg)
+    transport = InProcessTransport(cfg)
+    progress = _Progress(quiet=args.quiet)
+    t0 = time.monotonic()
+    with _open_recorder(out, cfg, transport="in-process") as recorder:
+        summary = run_mission(mission, transport, recorder=recorder, on_tick=progress.tick)
+    return _finish(args, cfg, mission, summary, out, time.monotonic() - t0)
+
+
+# --- demo / run --------------------------------------------------------------------------------
+def cmd_demo(args: argparse.Namespace) -> int:
+    from gcs.sim_process import SimulatorProcess
+
+    cfg = _load(args.config)
+    if args.speedup <= 0:
+        print("error: --speedup: must be > 0", file=sys.stderr)
+        return EXIT_USAGE
+    out = _prepare_out(args.out)
+    print(f"starting the bundled simulator ({cfg.source_path}, speedup {args.speedup:g}) ...",
+          file=sys.stderr)
+    with SimulatorProcess(args.config, speedup=args.speedup,
+                          startup_delay_s=args.startup_delay) as sim:
+        print(f"simulator ready: {sim.ports}", file=sys.stderr)
+        return _run_mavlink(args, cfg, out, connections=sim.connections(),
+                            tracker_connection=sim.tracker_connection())
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    cfg = _load(args.config)
+    out = _prepare_out(args.out)
+    return _run_mavlink(args, cfg, out, connections=None, tracker_connection=None)
+
+
+def _run_mavlink(args: argparse.Namespace, cfg: MissionConfig, out: Path,
+                 connections: dict[str, str] | None, tracker_connection: str | None) -> int:
+    from gcs.mission import Mission
+    from gcs.runner import run_mission
+    from gcs.status_view import LiveView, render_status_table
+    from gcs.transport_mavlink import MavlinkFleetTransport
+
+    mission = Mission(cfg)
+    transport = MavlinkFleetTransport(cfg, speedup=args.speedup, connections=connections,
+                                      tracker_connection=tracker_connection)
+    stop = threading.Event()
+    received: list[int] = []
+
+    def on_signal(signum: int, _frame: Any) -> None:
+        received.append(signum)
+        stop.set()
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    view = LiveView()
+    stats_fn = getattr(transport, "link_stats", None)
+
+    def on_tick(m: Mission, state: Any, commands: Any) -> None:
+        view.update(render_status_table(m, state, commands, stats_fn() if stats_fn else None),
+                    force=m.finished)
+
+    bus = _open_bus(cfg, disabled=args.no_zenoh)
+    t0 = time.monotonic()
+    try:
+        with _open_recorder(out, cfg, transport="mavlink") as recorder:
+            summary = run_mission(mission, transport, recorder=recorder, bus=bus,
+                                  on_tick=on_tick, stop_event=stop)
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+        if bus is not None:
+            bus.close()
+    code = _finish(args, cfg, mission, summary, out, time.monotonic() - t0)
+    if received:
+        return EXIT_SIGTERM if received[0] == signal.SIGTERM else EXIT_SIGINT
+    return code
+
+
+# --- shared pieces --------------------------------------------------------------------------
+def _load(path: Path, allocator: str | None = None) -> MissionConfig:
+    cfg = load_config(path)
+    if allocator is not None:
+        from dataclasses import replace
+
+        cfg = replace(cfg, manipulation=replace(cfg.manipulation, allocator=allocator))
+    return cfg
+
+
+def _prepare_out(out: Path) -> Path:
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError(f"--out {out}: cannot create ({exc.strerror or exc})") from None
+    return out
+
+
+def _open_recorder(out: Path, cfg: MissionConfig, transport: str):
+    from gcs.recorder import McapRecorder
+
+    meta = {"config_path": cfg.source_path, "config": cfg.raw, "transport": transport}
+    return McapRecorder(out / "mission.mcap", metadata=meta)
+
+
+def _open_bus(cfg: MissionConfig, disabled: bool) -> Any | None:
+    if disabled or not cfg.bus.enabled:
+        return None
+    try:
+        from gcs.bus import TelemetryBus
+
+        return TelemetryBus(cfg.bus.prefix, listen=list(cfg.bus.listen) or None,
+                            connect=list(cfg.bus.connect) or None)
+    except Exception as exc:  # noqa: BLE001 - telemetry is optional; say why and go on
+        print(f"warning: Zenoh telemetry disabled ({exc})", file=sys.stderr)
+        return None
+
+
+def _finish(args: argparse.Namespace, cfg: MissionConfig, mission: Any, summary: dict,
+            out: Path, wall_s: float) -> int:
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    figures = []
+    if not getattr(args, "no_figures", False):
+        from gcs.plots import write_figures
+
+        figures = write_figures(mission, out)
+    m = summary["manipulation"]
+    e = summary["engagement"]
+    print(f"\nmission {cfg.name}: {'SUCCESS' if summary['success'] else 'FAILED'}"
+          f"{'' if summary['success'] else ' (' + str(summary.get('failure')) + ')'}",
+          file=sys.stderr)
+    print(f"  latched: {sum(e['latched'])}/{len(e['latched'])}, hull intrusion "
+          f"{e['max_hull_intrusion_m']:.3f} m; settle time {m['settle_time_s']} s, final error "
+          f"{[round(x, 4) for x in (m['final_error'] or [])]}, max thrust ratio "
+          f"{m['max_thrust_ratio']:.3f}  ({wall_s:.1f} s wall)", file=sys.stderr)
+    print(f"  files: {out / 'summary.json'}, {out / 'mission.mcap'}"
+          + (f", {len(figures)} figures in {out}/" if figures else ""), file=sys.stderr)
+    print(json.dumps(summary))
+    return EXIT_OK if summary["success"] else EXIT_FAILED
+
+
+class _Progress:
+    """Progress lines for long runs: every phase change and every 10 s of mission time."""
+
+    def __init__(self, quiet: bool = False, every_s: float = 10.0) -> None:
+        self.quiet = quiet
+        self.every_s = every_s
+        self._phase = ""
+        self._next = 0.0
+
+    def tick(self, mission: Any, state: Any, commands: Any) -> None:
+        if self.quiet:
+            return
+        t = state.time_s
+        if mission.phase != self._phase or t >= self._next:
+            obj = state.object
+            err = ""
+            if obj is not None:
+                e = mission.target_pose - obj.pose_world
+                err = f", object {((e[0] ** 2 + e[1] ** 2) ** 0.5):.2f} m from target"
+            latched = sum(v.latched for v in state.vessels)
+            print(f"[t={t:6.1f} s] {mission.phase:<10} latched {latched}/{len(state.vessels)}"
+                  f"{err}", file=sys.stderr, flush=True)
+            self._phase = mission.phase
+            self._next = t + self.every_s

@@ -1,0 +1,533 @@
+"""Mission configuration: TOML files in ``configs/``, validated on load.
+
+Every error names the field it is about (``vessels[2].forward_thrust_limit_n: ...``) and is
+raised as :class:`ConfigError`; the CLI prints it on one line and exits with code 2.
+Angles are degrees at this edge (``*_deg``) or radians (``*_rad``): exactly one of the two;
+inside the program everything is radians and SI.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from controllers.hull import ConvexHull
+
+
+class ConfigError(ValueError):
+    """A config file is unreadable or a field is missing or invalid."""
+
+
+# --- sections -----------------------------------------------------------------------------
+@dataclass(frozen=True)
+class ThrottleMap:
+    """Thrust (N) -> normalised throttle (-1..1) for MAVLink MANUAL_CONTROL z / RC3.
+
+    ``kind = "linear"``: throttle = thrust / limit (forward or reverse). ``kind = "curve"``:
+    piecewise-linear through ``thrust_points_n`` / ``throttle_points``. ``deadzone_us`` is
+    the autopilot's RC3_DZ: the map adds it so small thrusts are not swallowed.
+    """
+
+    kind: str = "linear"
+    thrust_points_n: tuple[float, ...] = ()
+    throttle_points: tuple[float, ...] = ()
+    deadzone_us: float = 30.0
+
+
+@dataclass(frozen=True)
+class VesselConfig:
+    name: str
+    sysid: int
+    start_pose_world: np.ndarray  # [x_m, y_m, theta_rad] (simulator start)
+    forward_thrust_limit_n: float
+    reverse_thrust_limit_n: float
+    length_L_m: float = 0.5
+    max_rudder_rad: float = math.pi / 4
+    max_speed_mps: float = 2.0
+    heading_gain_K_u: float = 1.0
+    has_gripper: bool = True
+    connection: str = ""  # GCS-side pymavlink connection string; "" = from [sim]
+    throttle_map: ThrottleMap = field(default_factory=ThrottleMap)
+
+
+@dataclass(frozen=True)
+class ObjectConfig:
+    hull: ConvexHull
+    mass_kg: float
+    inertia_kg_m2: float
+    damping_linear_per_s: float
+    damping_angular_per_s: float
+    start_pose_world: np.ndarray
+    literal_damping: bool = False  # NOTES P4
+    tracker_sysid: int = 100
+    tracker_connection: str = ""
+
+
+@dataclass(frozen=True)
+class AttachmentConfig:
+    method: str = "paper"  # "paper" (single climb, eq. 5) | "global" (many starts)
+    measure: str = "volume"  # "volume" | "task_compatibility"
+    task_direction_body: tuple[float, float, float] = (1.0, 0.0, 0.0)
+    literal_task_compatibility: bool = False  # NOTES P5
+    normalised_jacobian: bool = False  # NOTES P5 option
+    achievable_cone_rad: float = math.radians(60.0)  # NOTES P9
+    min_separation_m: float = 0.5  # NOTES P10
+    max_iterations: int = 2000
+    global_starts: int = 64
+
+
+@dataclass(frozen=True)
+class EngagementSettings:
+    method: str = "docking"  # "docking" (default) | "paper" (eq. 6)
+    gain_K_e: float = 1.0
+    capture_distance_m: float = 0.2  # NOTES P13
+    heading_tolerance_rad: float = math.radians(10.0)
+    contact_distance_m: float = 0.3
+    timeout_s: float = 120.0
+
+
+@dataclass(frozen=True)
+class ManipulationConfig:
+    allocator: str = "paper"  # "pinv" | "paper" | "optimal"
+    K_p: float = 10.0
+    K_v: float = 10.0
+    K_ptheta: float = 10.0
+    K_vtheta: float = 10.0
+    null_space_gain_K_N: float = 1.0
+    redistribution_max_iterations: int = 50
+    damping_feedforward: bool = False  # NOTES P14 option
+    literal_max_scale: bool = False  # NOTES P16 option
+
+
+@dataclass(frozen=True)
+class MissionSettings:
+    waypoints_world: tuple[np.ndarray, ...]  # object target poses [x_m, y_m, theta_rad]
+    dt_s: float = 0.01
+    control_period_s: float = 0.05
+    max_duration_s: float = 300.0
+    settle_position_m: float = 0.1
+    settle_angle_rad: float = 0.05
+    settle_hold_s: float = 5.0  # object must stay inside the tolerance this long
+    waypoint_switch_m: float = 0.5  # intermediate waypoints: switch when this close
+
+
+@dataclass(frozen=True)
+class SimSettings:
+    geodetic_origin: tuple[float, float, float] = (38.9786, -76.4800, 0.0)  # lat, lon, alt
+    host: str = "127.0.0.1"
+    base_port: int = 14550  # vessel i listens on base_port + i; the tracker on base + n
+    startup_delay_s: float = 3.0  # arming refused and GUIDED inert this long after start
+    fs_gcs_enable: int = 1
+
+
+@dataclass(frozen=True)
+class GcsSettings:
+    sysid: int = 255
+    compid: int = 190
+    heartbeat_hz: float = 1.0
+    telemetry_hz: float = 20.0
+    command_timeout_s: float = 1.5
+    command_retries: int = 3
+    arm_timeout_s: float = 90.0
+
+
+@dataclass(frozen=True)
+class BusSettings:
+    enabled: bool = True
+    prefix: str = "swarm"
+    listen: tuple[str, ...] = ()
+    connect: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class MissionConfig:
+    name: str
+    vessels: tuple[VesselConfig, ...]
+    object: ObjectConfig
+    mission: MissionSettings
+    attachment: AttachmentConfig
+    engagement: EngagementSettings
+    manipulation: ManipulationConfig
+    sim: SimSettings
+    gcs: GcsSettings
+    bus: BusSettings
+    source_path: str = ""
+    raw: dict = field(default_factory=dict)
+
+
+# --- loading ----------------------------------------------------------------------------
+def load_config(path: str | Path) -> MissionConfig:
+    """Read and validate a mission TOML file; raise ConfigError naming the bad field."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(f"{p}: cannot read config ({exc.strerror or exc})") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{p}: not valid TOML ({exc})") from None
+    return parse_config(data, source=str(p))
+
+
+def parse_config(data: dict[str, Any], source: str = "<dict>") -> MissionConfig:
+    r = _Reader(data, "")
+    known_top = {"name", "mission", "object", "attachment", "engagement", "manipulation",
+                 "vessels", "sim", "gcs", "bus"}
+    for key in data:
+        if key not in known_top:
+            raise ConfigError(f"{key}: unknown section (expected one of {sorted(known_top)})")
+    vessels_raw = data.get("vessels")
+    if not isinstance(vessels_raw, list) or not vessels_raw:
+        raise ConfigError("vessels: missing (need at least 3 [[vessels]] tables)")
+    if len(vessels_raw) < 3:
+        raise ConfigError(
+            f"vessels: {len(vessels_raw)} given, need at least 3 (the task has 3 degrees of freedom)"
+        )
+    vessels = tuple(_vessel(_Reader(v, f"vessels[{i}]"), i) for i, v in enumerate(vessels_raw))
+    names = [v.name for v in vessels]
+    sysids = [v.sysid for v in vessels]
+    for i, v in enumerate(vessels):
+        if names.count(v.name) > 1:
+            raise ConfigError(f"vessels[{i}].name: duplicate name {v.name!r}")
+        if sysids.count(v.sysid) > 1:
+            raise ConfigError(f"vessels[{i}].sysid: duplicate sysid {v.sysid}")
+    obj = _object(r.section("object"))
+    if obj.tracker_sysid in sysids:
+        raise ConfigError(f"object.tracker_sysid: {obj.tracker_sysid} is also a vessel's sysid")
+    for i, v in enumerate(vessels):
+        depth = -float(obj.hull.signed_distance_m(_world_to_body(obj.start_pose_world,
+                                                                 v.start_pose_world[:2])))
+        if depth > 0:
+            raise ConfigError(f"vessels[{i}].start_position_m: inside the object's hull")
+    cfg = MissionConfig(
+        name=r.str("name", "mission"),
+        vessels=vessels,
+        object=obj,
+        mission=_mission(r.section("mission")),
+        attachment=_attachment(r.section("attachment", required=False)),
+        engagement=_engagement(r.section("engagement", required=False)),
+        manipulation=_manipulation(r.section("manipulation", required=False)),
+        sim=_sim(r.section("sim", required=False)),
+        gcs=_gcs(r.section("gcs", required=False)),
+        bus=_bus(r.section("bus", required=False)),
+        source_path=source,
+        raw=data,
+    )
+    if cfg.gcs.sysid in sysids:
+        raise ConfigError(f"gcs.sysid: {cfg.gcs.sysid} is also a vessel's sysid")
+    return cfg
+
+
+def _world_to_body(pose: np.ndarray, p: np.ndarray) -> np.ndarray:
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    d = p - pose[:2]
+    return np.array([c * d[0] + s * d[1], -s * d[0] + c * d[1]])
+
+
+class _Reader:
+    """Typed access to one TOML table, with errors that name the field's path."""
+
+    def __init__(self, table: Any, path: str) -> None:
+        if not isinstance(table, dict):
+            raise ConfigError(f"{path or 'config'}: must be a table")
+        self.t = table
+        self.path = path
+        self.used: set[str] = set()
+
+    def name(self, key: str) -> str:
+        return f"{self.path}.{key}" if self.path else key
+
+    def _get(self, key: str, default: Any, required: bool) -> Any:
+        self.used.add(key)
+        if key in self.t:
+            return self.t[key]
+        if required:
+            raise ConfigError(f"{self.name(key)}: missing")
+        return default
+
+    def section(self, key: str, required: bool = True) -> _Reader:
+        v = self._get(key, {}, required)
+        return _Reader(v, self.name(key))
+
+    def str(self, key: str, default: str | None = None, choices: tuple[str, ...] = ()) -> str:
+        v = self._get(key, default, default is None)
+        if not isinstance(v, str):
+            raise ConfigError(f"{self.name(key)}: must be a string (got {v!r})")
+        if choices and v not in choices:
+            raise ConfigError(f"{self.name(key)}: must be one of {list(choices)} (got {v!r})")
+        return v
+
+    def bool(self, key: str, default: bool) -> bool:
+        v = self._get(key, default, False)
+        if not isinstance(v, bool):
+            raise ConfigError(f"{self.name(key)}: must be true or false (got {v!r})")
+        return v
+
+    def num(
+        self,
+        key: str,
+        default: float | None = None,
+        *,
+        positive: bool = False,
+        nonneg: bool = False,
+        lo: float | None = None,
+        hi: float | None = None,
+    ) -> float:
+        v = self._get(key, default, default is None)
+        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+            raise ConfigError(f"{self.name(key)}: must be a finite number (got {v!r})")
+        v = float(v)
+        if positive and v <= 0:
+            raise ConfigError(f"{self.name(key)}: must be > 0 (got {v:g})")
+        if nonneg and v < 0:
+            raise ConfigError(f"{self.name(key)}: must be >= 0 (got {v:g})")
+        if lo is not None and v < lo:
+            raise ConfigError(f"{self.name(key)}: must be >= {lo:g} (got {v:g})")
+        if hi is not None and v > hi:
+            raise ConfigError(f"{self.name(key)}: must be <= {hi:g} (got {v:g})")
+        return v
+
+    def int(self, key: str, default: int | None = None, lo: int | None = None,
+            hi: int | None = None) -> int:
+        v = self._get(key, default, default is None)
+        if isinstance(v, bool) or not isinstance(v, int):
+            raise ConfigError(f"{self.name(key)}: must be an integer (got {v!r})")
+        if lo is not None and v < lo:
+            raise ConfigError(f"{self.name(key)}: must be >= {lo} (got {v})")
+        if hi is not None and v > hi:
+            raise ConfigError(f"{self.name(key)}: must be <= {hi} (got {v})")
+        return v
+
+    def vec(self, key: str, length: int, default: Any = None) -> np.ndarray:
+        v = self._get(key, default, default is None)
+        if (not isinstance(v, list | tuple) or len(v) != length
+                or not all(isinstance(x, int | float) and not isinstance(x, bool)
+                           and math.isfinite(x) for x in v)):
+            raise ConfigError(f"{self.name(key)}: must be a list of {length} numbers (got {v!r})")
+        return np.array(v, dtype=float)
+
+    def angle(self, base: str, default_rad: float | None = None, *, positive: bool = False) -> float:
+        """``base_deg`` or ``base_rad`` (exactly one), returned in radians."""
+        has_deg, has_rad = f"{base}_deg" in self.t, f"{base}_rad" in self.t
+        if has_deg and has_rad:
+            raise ConfigError(f"{self.name(base + '_deg')}: give {base}_deg or {base}_rad, not both")
+        if has_deg:
+            v = math.radians(self.num(f"{base}_deg"))
+            key = base + "_deg"
+        elif has_rad:
+            v = self.num(f"{base}_rad")
+            key = base + "_rad"
+        elif default_rad is not None:
+            return default_rad
+        else:
+            raise ConfigError(f"{self.name(base + '_deg')}: missing (or {base}_rad)")
+        if positive and v <= 0:
+            raise ConfigError(f"{self.name(key)}: must be > 0")
+        return v
+
+    def pose(self, base: str, default: np.ndarray | None = None) -> np.ndarray:
+        """``<base>_position_m = [x, y]`` plus ``<base>_heading_deg|rad``."""
+        if default is not None and f"{base}_position_m" not in self.t:
+            return default
+        xy = self.vec(f"{base}_position_m", 2)
+        return np.array([xy[0], xy[1], self.angle(f"{base}_heading",
+                                                  0.0 if default is not None else None)])
+
+    def check_unknown(self, extra_ok: tuple[str, ...] = ()) -> None:
+        for key in self.t:
+            if key in self.used or key in extra_ok:
+                continue
+            if key.endswith(("_deg", "_rad")):
+                continue
+            raise ConfigError(f"{self.name(key)}: unknown field")
+
+
+def _vessel(r: _Reader, i: int) -> VesselConfig:
+    name = r.str("name", f"asv{i + 1}")
+    tm = r.section("throttle_map", required=False)
+    kind = tm.str("kind", "linear", ("linear", "curve"))
+    thrust_pts: tuple[float, ...] = ()
+    throttle_pts: tuple[float, ...] = ()
+    if kind == "curve":
+        raw_t = tm._get("thrust_points_n", None, True)
+        raw_u = tm._get("throttle_points", None, True)
+        if not isinstance(raw_t, list) or not isinstance(raw_u, list) or len(raw_t) != len(raw_u) \
+                or len(raw_t) < 2:
+            raise ConfigError(f"{tm.name('thrust_points_n')}: needs >= 2 points, "
+                              "as many as throttle_points")
+        thrust_pts = tuple(float(x) for x in raw_t)
+        throttle_pts = tuple(float(x) for x in raw_u)
+        if any(b <= a for a, b in zip(thrust_pts, thrust_pts[1:], strict=False)):
+            raise ConfigError(f"{tm.name('thrust_points_n')}: must be strictly increasing")
+        if any(abs(u) > 1 for u in throttle_pts):
+            raise ConfigError(f"{tm.name('throttle_points')}: must lie in [-1, 1]")
+    throttle_map = ThrottleMap(kind, thrust_pts, throttle_pts,
+                               tm.num("deadzone_us", 30.0, nonneg=True, hi=200))
+    tm.check_unknown()
+    v = VesselConfig(
+        name=name,
+        sysid=r.int("sysid", i + 1, lo=1, hi=254),
+        start_pose_world=r.pose("start"),
+        forward_thrust_limit_n=r.num("forward_thrust_limit_n", positive=True),
+        reverse_thrust_limit_n=r.num("reverse_thrust_limit_n", positive=True),
+        length_L_m=r.num("length_L_m", 0.5, positive=True),
+        max_rudder_rad=r.angle("max_rudder", math.pi / 4, positive=True),
+        max_speed_mps=r.num("max_speed_mps", 2.0, positive=True),
+        heading_gain_K_u=r.num("heading_gain_K_u", 1.0, positive=True),
+        has_gripper=r.bool("has_gripper", True),
+        connection=r.str("connection", ""),
+        throttle_map=throttle_map,
+    )
+    if v.max_rudder_rad >= math.pi / 2:
+        raise ConfigError(f"{r.name('max_rudder_deg')}: must be below 90 deg")
+    r.check_unknown()
+    return v
+
+
+def _object(r: _Reader) -> ObjectConfig:
+    verts = r._get("hull_vertices_m", None, True)
+    try:
+        hull = ConvexHull.from_vertices(np.asarray(verts, dtype=float))
+    except (ValueError, TypeError) as exc:
+        raise ConfigError(f"{r.name('hull_vertices_m')}: {exc}") from None
+    o = ObjectConfig(
+        hull=hull,
+        mass_kg=r.num("mass_kg", positive=True),
+        inertia_kg_m2=r.num("inertia_kg_m2", positive=True),
+        damping_linear_per_s=r.num("damping_linear_per_s", nonneg=True),
+        damping_angular_per_s=r.num("damping_angular_per_s", nonneg=True),
+        start_pose_world=r.pose("start", np.zeros(3)),
+        literal_damping=r.bool("literal_damping", False),
+        tracker_sysid=r.int("tracker_sysid", 100, lo=1, hi=254),
+        tracker_connection=r.str("tracker_connection", ""),
+    )
+    r.check_unknown()
+    return o
+
+
+def _mission(r: _Reader) -> MissionSettings:
+    wps = r._get("waypoints", None, True)
+    if not isinstance(wps, list) or not wps:
+        raise ConfigError(f"{r.name('waypoints')}: need at least one "
+                          "{ position_m = [x, y], heading_deg = h }")
+    poses = []
+    for k, w in enumerate(wps):
+        wr = _Reader(w, f"{r.name('waypoints')}[{k}]")
+        xy = wr.vec("position_m", 2)
+        poses.append(np.array([xy[0], xy[1], wr.angle("heading")]))
+        wr.check_unknown()
+    m = MissionSettings(
+        waypoints_world=tuple(poses),
+        dt_s=r.num("dt_s", 0.01, positive=True, hi=0.1),
+        control_period_s=r.num("control_period_s", 0.05, positive=True, hi=1.0),
+        max_duration_s=r.num("max_duration_s", 300.0, positive=True),
+        settle_position_m=r.num("settle_position_m", 0.1, positive=True),
+        settle_angle_rad=r.angle("settle_angle", 0.05, positive=True),
+        settle_hold_s=r.num("settle_hold_s", 5.0, nonneg=True),
+        waypoint_switch_m=r.num("waypoint_switch_m", 0.5, positive=True),
+    )
+    if m.control_period_s < m.dt_s - 1e-12:
+        raise ConfigError(f"{r.name('control_period_s')}: must be >= dt_s")
+    r.check_unknown()
+    return m
+
+
+def _attachment(r: _Reader) -> AttachmentConfig:
+    a = AttachmentConfig(
+        method=r.str("method", "paper", ("paper", "global")),
+        measure=r.str("measure", "volume", ("volume", "task_compatibility")),
+        task_direction_body=tuple(r.vec("task_direction_body", 3, [1.0, 0.0, 0.0])),
+        literal_task_compatibility=r.bool("literal_task_compatibility", False),
+        normalised_jacobian=r.bool("normalised_jacobian", False),
+        achievable_cone_rad=r.angle("achievable_cone", math.radians(60.0), positive=True),
+        min_separation_m=r.num("min_separation_m", 0.5, nonneg=True),
+        max_iterations=r.int("max_iterations", 2000, lo=1),
+        global_starts=r.int("global_starts", 64, lo=1),
+    )
+    if np.linalg.norm(a.task_direction_body) == 0:
+        raise ConfigError(f"{r.name('task_direction_body')}: must not be zero")
+    if a.achievable_cone_rad > math.pi / 2:
+        raise ConfigError(f"{r.name('achievable_cone_deg')}: must be <= 90 deg")
+    r.check_unknown()
+    return a
+
+
+def _engagement(r: _Reader) -> EngagementSettings:
+    e = EngagementSettings(
+        method=r.str("method", "docking", ("docking", "paper")),
+        gain_K_e=r.num("gain_K_e", 1.0, positive=True),
+        capture_distance_m=r.num("capture_distance_m", 0.2, positive=True),
+        heading_tolerance_rad=r.angle("heading_tolerance", math.radians(10.0), positive=True),
+        contact_distance_m=r.num("contact_distance_m", 0.3, nonneg=True),
+        timeout_s=r.num("timeout_s", 120.0, positive=True),
+    )
+    r.check_unknown()
+    return e
+
+
+def _manipulation(r: _Reader) -> ManipulationConfig:
+    m = ManipulationConfig(
+        allocator=r.str("allocator", "paper", ("pinv", "paper", "optimal")),
+        K_p=r.num("K_p", 10.0, nonneg=True),
+        K_v=r.num("K_v", 10.0, nonneg=True),
+        K_ptheta=r.num("K_ptheta", 10.0, nonneg=True),
+        K_vtheta=r.num("K_vtheta", 10.0, nonneg=True),
+        null_space_gain_K_N=r.num("null_space_gain_K_N", 1.0, nonneg=True),
+        redistribution_max_iterations=r.int("redistribution_max_iterations", 50, lo=1),
+        damping_feedforward=r.bool("damping_feedforward", False),
+        literal_max_scale=r.bool("literal_max_scale", False),
+    )
+    r.check_unknown()
+    return m
+
+
+def _sim(r: _Reader) -> SimSettings:
+    origin = r.vec("geodetic_origin", 3, [38.9786, -76.4800, 0.0])
+    if not -90 <= origin[0] <= 90 or not -180 <= origin[1] <= 180:
+        raise ConfigError(f"{r.name('geodetic_origin')}: latitude/longitude out of range")
+    s = SimSettings(
+        geodetic_origin=(float(origin[0]), float(origin[1]), float(origin[2])),
+        host=r.str("host", "127.0.0.1"),
+        base_port=r.int("base_port", 14550, lo=0, hi=65000),
+        startup_delay_s=r.num("startup_delay_s", 3.0, nonneg=True),
+        fs_gcs_enable=r.int("fs_gcs_enable", 1, lo=0, hi=1),
+    )
+    r.check_unknown()
+    return s
+
+
+def _gcs(r: _Reader) -> GcsSettings:
+    g = GcsSettings(
+        sysid=r.int("sysid", 255, lo=1, hi=255),
+        compid=r.int("compid", 190, lo=0, hi=255),
+        heartbeat_hz=r.num("heartbeat_hz", 1.0, positive=True),
+        telemetry_hz=r.num("telemetry_hz", 20.0, positive=True),
+        command_timeout_s=r.num("command_timeout_s", 1.5, positive=True),
+        command_retries=r.int("command_retries", 3, lo=0),
+        arm_timeout_s=r.num("arm_timeout_s", 90.0, positive=True),
+    )
+    r.check_unknown()
+    return g
+
+
+def _bus(r: _Reader) -> BusSettings:
+    def strlist(key: str) -> tuple[str, ...]:
+        v = r._get(key, [], False)
+        if not isinstance(v, list) or not all(isinstance(x, str) for x in v):
+            raise ConfigError(f"{r.name(key)}: must be a list of strings")
+        return tuple(v)
+
+    b = BusSettings(
+        enabled=r.bool("enabled", True),
+        prefix=r.str("prefix", "swarm"),
+        listen=strlist("listen"),
+        connect=strlist("connect"),
+    )
+    r.check_unknown()
+    return b

@@ -1,0 +1,186 @@
+"""Frame conversions: the ONLY module that converts between frames (NOTES P1).
+
+- paper / world frame: local ENU around a geodetic origin; x east, y north (m),
+  theta counter-clockwise from east (rad);
+- MAVLink local frames: NED (x north, y east, z down), yaw clockwise from north;
+- GPS: WGS84 latitude, longitude (deg), altitude (m), via ECEF (exact both ways).
+
+Each ArduPilot boat has its own EKF origin, so a vessel's LOCAL_POSITION_NED is converted
+through :class:`LocalNedFrame` built on *that vessel's* GPS_GLOBAL_ORIGIN.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from controllers.angles import wrap_angle_rad
+
+WGS84_A_M = 6378137.0
+WGS84_F = 1.0 / 298.257223563
+WGS84_E2 = WGS84_F * (2.0 - WGS84_F)
+
+
+# --- headings and vectors: ENU <-> NED ----------------------------------------------------
+def yaw_ned_from_theta_enu(theta_enu_rad: float) -> float:
+    """yaw_ned = pi/2 - theta, wrapped to (-pi, pi]. A boat heading east: theta 0, yaw pi/2.
+
+    >>> round(yaw_ned_from_theta_enu(0.0), 6), round(yaw_ned_from_theta_enu(math.pi / 2), 6)
+    (1.570796, 0.0)
+    """
+    return _wrap(math.pi / 2.0 - theta_enu_rad)
+
+
+def theta_enu_from_yaw_ned(yaw_ned_rad: float) -> float:
+    """theta = pi/2 - yaw_ned, wrapped to (-pi, pi].
+
+    >>> round(theta_enu_from_yaw_ned(math.pi), 6)  # heading south
+    -1.570796
+    """
+    return _wrap(math.pi / 2.0 - yaw_ned_rad)
+
+
+def ned_from_enu(vec_enu: np.ndarray) -> np.ndarray:
+    """[east, north(, up)] -> [north, east(, down)].
+
+    >>> ned_from_enu(np.array([1.0, 2.0, 3.0])).tolist()
+    [2.0, 1.0, -3.0]
+    """
+    v = np.asarray(vec_enu, dtype=float)
+    out = np.array([v[1], v[0]] + ([-v[2]] if len(v) > 2 else []))
+    return out
+
+
+def enu_from_ned(vec_ned: np.ndarray) -> np.ndarray:
+    """[north, east(, down)] -> [east, north(, up)].
+
+    >>> enu_from_ned(np.array([2.0, 1.0, -3.0])).tolist()
+    [1.0, 2.0, 3.0]
+    """
+    v = np.asarray(vec_ned, dtype=float)
+    return np.array([v[1], v[0]] + ([-v[2]] if len(v) > 2 else []))
+
+
+# --- WGS84 ----------------------------------------------------------------------------------
+def ecef_from_geodetic(lat_deg: float, lon_deg: float, alt_m: float) -> np.ndarray:
+    lat, lon = math.radians(lat_deg), math.radians(lon_deg)
+    n = WGS84_A_M / math.sqrt(1.0 - WGS84_E2 * math.sin(lat) ** 2)
+    return np.array(
+        [
+            (n + alt_m) * math.cos(lat) * math.cos(lon),
+            (n + alt_m) * math.cos(lat) * math.sin(lon),
+            (n * (1.0 - WGS84_E2) + alt_m) * math.sin(lat),
+        ]
+    )
+
+
+def geodetic_from_ecef(ecef_m: np.ndarray) -> tuple[float, float, float]:
+    x, y, z = (float(v) for v in ecef_m)
+    lon = math.atan2(y, x)
+    p = math.hypot(x, y)
+    lat = math.atan2(z, p * (1.0 - WGS84_E2))
+    alt = 0.0
+    for _ in range(8):  # converges to < 1e-12 rad in a few iterations near the surface
+        n = WGS84_A_M / math.sqrt(1.0 - WGS84_E2 * math.sin(lat) ** 2)
+        alt = p / math.cos(lat) - n
+        lat = math.atan2(z, p * (1.0 - WGS84_E2 * n / (n + alt)))
+    return math.degrees(lat), math.degrees(lon), alt
+
+
+@dataclass(frozen=True)
+class GeodeticOrigin:
+    """A local ENU tangent plane at (lat, lon, alt) WGS84.
+
+    >>> o = GeodeticOrigin(38.9786, -76.48, 0.0)
+    >>> lat, lon, alt = o.geodetic_from_enu(np.array([0.0, 111.0, 0.0]))
+    >>> round(lat - 38.9786, 4), round(lon + 76.48, 6)   # 111 m north ~ 0.001 deg
+    (0.001, 0.0)
+    >>> np.round(o.enu_from_geodetic(lat, lon, alt), 6).tolist()[:2]
+    [0.0, 111.0]
+    """
+
+    lat_deg: float
+    lon_deg: float
+    alt_m: float = 0.0
+
+    def _rotation(self) -> np.ndarray:
+        lat, lon = math.radians(self.lat_deg), math.radians(self.lon_deg)
+        sl, cl, so, co = math.sin(lat), math.cos(lat), math.sin(lon), math.cos(lon)
+        return np.array([[-so, co, 0.0], [-sl * co, -sl * so, cl], [cl * co, cl * so, sl]])
+
+    def enu_from_geodetic(self, lat_deg: float, lon_deg: float, alt_m: float) -> np.ndarray:
+        d = ecef_from_geodetic(lat_deg, lon_deg, alt_m) - ecef_from_geodetic(
+            self.lat_deg, self.lon_deg, self.alt_m
+        )
+        return self._rotation() @ d
+
+    def geodetic_from_enu(self, enu_m: np.ndarray) -> tuple[float, float, float]:
+        e = np.zeros(3)
+        e[: len(enu_m)] = enu_m
+        ecef = ecef_from_geodetic(self.lat_deg, self.lon_deg, self.alt_m) + self._rotation().T @ e
+        return geodetic_from_ecef(ecef)
+
+
+@dataclass(frozen=True)
+class LocalNedFrame:
+    """One vessel's own MAVLink local NED frame (its EKF origin), seen from the world frame.
+
+    >>> world = GeodeticOrigin(38.9786, -76.48, 0.0)
+    >>> ekf = LocalNedFrame(world, *world.geodetic_from_enu(np.array([10.0, 0.0, 0.0])))
+    >>> np.round(ekf.ned_from_world(np.array([10.0, 5.0])), 4).tolist()  # 5 m north of it
+    [5.0, 0.0]
+    >>> np.round(ekf.world_from_ned(np.array([5.0, 0.0])), 4).tolist()
+    [10.0, 5.0]
+    """
+
+    world: GeodeticOrigin
+    lat_deg: float
+    lon_deg: float
+    alt_m: float = 0.0
+
+    def _origin_enu(self) -> np.ndarray:
+        return self.world.enu_from_geodetic(self.lat_deg, self.lon_deg, self.alt_m)
+
+    def ned_from_world(self, position_world_m: np.ndarray) -> np.ndarray:
+        """World ENU [x, y] -> this frame's [north, east] (m)."""
+        local = GeodeticOrigin(self.lat_deg, self.lon_deg, self.alt_m)
+        lat, lon, alt = self.world.geodetic_from_enu(np.asarray(position_world_m, dtype=float))
+        enu = local.enu_from_geodetic(lat, lon, alt)
+        return np.array([enu[1], enu[0]])
+
+    def world_from_ned(self, position_ned_m: np.ndarray) -> np.ndarray:
+        """This frame's [north, east] (m) -> world ENU [x, y]."""
+        local = GeodeticOrigin(self.lat_deg, self.lon_deg, self.alt_m)
+        n, e = float(position_ned_m[0]), float(position_ned_m[1])
+        lat, lon, alt = local.geodetic_from_enu(np.array([e, n, 0.0]))
+        return self.world.enu_from_geodetic(lat, lon, alt)[:2]
+
+
+# --- MAVLink integer units -----------------------------------------------------------------
+def degrees_to_e7(deg: float) -> int:
+    """WGS84 degrees -> MAVLink degE7 integer.
+
+    >>> degrees_to_e7(38.9786)
+    389786000
+    """
+    return int(round(deg * 1e7))
+
+
+def e7_to_degrees(value_e7: int) -> float:
+    return value_e7 * 1e-7
+
+
+def heading_cdeg_from_theta_enu(theta_enu_rad: float) -> int:
+    """GLOBAL_POSITION_INT.hdg: centidegrees 0..35999, clockwise from north.
+
+    >>> heading_cdeg_from_theta_enu(0.0)  # east
+    9000
+    """
+    yaw = math.degrees(yaw_ned_from_theta_enu(theta_enu_rad)) % 360.0
+    return int(round(yaw * 100.0)) % 36000
+
+
+def _wrap(a: float) -> float:
+    return float(wrap_angle_rad(a))

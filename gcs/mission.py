@@ -1,0 +1,571 @@
+"""The mission: one phase machine, one code path for every transport.
+
+``Mission.step(state) -> commands`` is called once per control period with the latest
+:class:`~gcs.vessel.FleetState`; it knows nothing of sockets or simulated worlds.
+
+Phases::
+
+    connect -> prepare -> plan -> engage -> manipulate -> hold -> done
+                                    (any) -> failed      (operator) -> aborted
+
+- connect: every vessel's pose known and link healthy, the object's pose known;
+- prepare: GUIDED and armed (requests re-sent until the state shows them; refusals are
+  reported with the autopilot's own STATUSTEXT);
+- plan: attachment poses from the pose generator, eq. (5);
+- engage: the engagement controller's velocity setpoints; a latch request when a vessel is
+  in capture tolerance (NOTES P13); a latched vessel goes to MANUAL with zero thrust;
+- manipulate: PD demand (eq. 7) -> allocator (eqs. 7-8 or the exact one) -> thrust;
+  waypoints in turn; a new goal may be set at any time and keeps vessels latched;
+- hold: the object inside tolerance at the last waypoint; keep controlling until it has
+  stayed there ``settle_hold_s``; then done: zero thrust, HOLD.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from controllers.allocation import (
+    AllocationResult,
+    allocate_null_space_redistribution,
+    allocate_pinv_scaled,
+)
+from controllers.angles import body_to_world_point, world_to_body_point
+from controllers.attachment import (
+    AttachmentResult,
+    CapabilityMeasure,
+    generate_attachment_poses,
+    initial_phantoms,
+    min_pairwise_distance_m,
+)
+from controllers.capability import ellipsoid_volume, normalised_jacobian, thrust_jacobian
+from controllers.engagement import EngagementConfig, engagement_step, start_engagement
+from controllers.kinematics import min_turn_radius_m
+from controllers.manipulation import (
+    PdGains,
+    body_acceleration_demand,
+    pd_world_acceleration_demand,
+    pose_error_world,
+)
+from controllers.object_estimate import (
+    attachment_pose_from_world,
+    object_pose_from_latched_vessels,
+)
+from gcs.config import MissionConfig
+from gcs.vessel import (
+    MODE_GUIDED,
+    MODE_HOLD,
+    MODE_MANUAL,
+    AddressedCommand,
+    ArmCommand,
+    FleetState,
+    GripperCommand,
+    ModeCommand,
+    ObjectState,
+    ThrustCommand,
+    VelocityCommand,
+)
+
+PHASES = ("connect", "prepare", "plan", "engage", "manipulate", "hold", "done", "failed",
+          "aborted")
+REQUEST_RETRY_S = 1.0
+OBJECT_STALE_S = 1.0
+
+
+@dataclass
+class MissionEvent:
+    time_s: float
+    kind: str
+    text: str
+    vessel: str | None = None
+
+
+@dataclass
+class MissionLog:
+    """Compact per-tick history kept for the summary and the figures."""
+
+    times_s: list[float] = field(default_factory=list)
+    object_poses: list[np.ndarray] = field(default_factory=list)
+    vessel_poses: list[np.ndarray] = field(default_factory=list)  # (n, 3), nan if unknown
+    phases: list[str] = field(default_factory=list)
+    manip_times_s: list[float] = field(default_factory=list)
+    raw_thrust_n: list[np.ndarray] = field(default_factory=list)
+    applied_thrust_n: list[np.ndarray] = field(default_factory=list)
+    scale: list[float] = field(default_factory=list)
+    target_poses: list[np.ndarray] = field(default_factory=list)
+
+
+class Mission:
+    """The ground station's mission logic (pure: no I/O, no clock of its own)."""
+
+    def __init__(self, cfg: MissionConfig) -> None:
+        self.cfg = cfg
+        self.n = len(cfg.vessels)
+        self.phase = "connect"
+        self.phase_started_s: float | None = None
+        self.events: list[MissionEvent] = []
+        self.log = MissionLog()
+        self.waypoints: list[np.ndarray] = [np.array(w, float) for w in cfg.mission.waypoints_world]
+        self.waypoint_index = 0
+        self.attachment: AttachmentResult | None = None
+        self.attachment_body: np.ndarray | None = None  # planned (n, 3)
+        self.latched_body: list[np.ndarray | None] = [None] * self.n  # measured at latch
+        self.latch_time_s: list[float | None] = [None] * self.n
+        self.engage_started_s: float | None = None
+        self.manip_started_s: float | None = None
+        self.settled_since_s: float | None = None
+        self.settle_time_s: float | None = None
+        self.failure: str | None = None
+        self._engagement = None
+        self._last_request: dict[tuple[int, str], float] = {}
+        self._last_status: list[str] = [""] * self.n
+        self._object_estimate: ObjectState | None = None
+        self._prev_fused: tuple[float, np.ndarray] | None = None
+        self._manip_start_pose: np.ndarray | None = None
+        self.max_hull_intrusion_m = 0.0
+        self.min_vessel_distance_m = math.inf
+        self.max_thrust_ratio = 0.0
+        limits = [(v.forward_thrust_limit_n, v.reverse_thrust_limit_n) for v in cfg.vessels]
+        self.forward_limit_n = np.array([f for f, _ in limits])
+        self.reverse_limit_n = np.array([r for _, r in limits])
+        m = cfg.manipulation
+        self.gains = PdGains(m.K_p, m.K_v, m.K_ptheta, m.K_vtheta)
+        self.start_time_s: float | None = None
+
+    # --- public ---------------------------------------------------------------------------
+    @property
+    def finished(self) -> bool:
+        return self.phase in ("done", "failed", "aborted")
+
+    @property
+    def target_pose(self) -> np.ndarray:
+        return self.waypoints[self.waypoint_index]
+
+    def set_goal(self, waypoints_world: list[np.ndarray], time_s: float | None = None) -> None:
+        """A new goal (one or more object poses) while the mission runs; vessels stay latched."""
+        if not waypoints_world:
+            raise ValueError("a goal needs at least one pose")
+        self.waypoints = [np.array(w, dtype=float) for w in waypoints_world]
+        self.waypoint_index = 0
+        self.settled_since_s = None
+        self.settle_time_s = None
+        t = time_s if time_s is not None else (self.log.times_s[-1] if self.log.times_s else 0.0)
+        self._event(t, "goal", f"new goal: {len(self.waypoints)} waypoint(s), last "
+                    f"{np.round(self.waypoints[-1], 3).tolist()}")
+        if self.phase in ("hold", "done") and all(b is not None for b in self.latched_body):
+            self._set_phase("manipulate", t)
+            self.manip_started_s = t
+            self._manip_start_pose = None
+
+    def abort(self, time_s: float, reason: str) -> list[AddressedCommand]:
+        """Operator stop: zero thrust and HOLD for every vessel (grippers stay as they are)."""
+        self.failure = reason
+        self._set_phase("aborted", time_s)
+        return self._safe_commands()
+
+    def step(self, state: FleetState) -> list[AddressedCommand]:
+        t = state.time_s
+        if self.start_time_s is None:
+            self.start_time_s = t
+        if self.phase_started_s is None:
+            self.phase_started_s = t
+        self._note_status_texts(state)
+        obj = self._object(state)
+        self._observe_geometry(state, obj)
+        commands: list[AddressedCommand] = []
+        if self.finished:
+            return commands
+        if t - self.start_time_s > self.cfg.mission.max_duration_s:
+            return self._fail(t, f"mission exceeded max_duration_s = "
+                                 f"{self.cfg.mission.max_duration_s:g} s in phase {self.phase}")
+        handler = getattr(self, f"_phase_{self.phase}")
+        commands = handler(state, obj)
+        self._log(state, obj)
+        return commands
+
+    # --- phases ---------------------------------------------------------------------------
+    def _phase_connect(self, state: FleetState, obj: ObjectState | None) -> list[AddressedCommand]:
+        missing = [v.name for v in state.vessels if v.pose_world is None or not v.link_healthy]
+        if obj is None:
+            missing.append("object tracker")
+        if not missing:
+            self._set_phase("prepare", state.time_s)
+        elif state.time_s - self.phase_started_s > self.cfg.gcs.arm_timeout_s:
+            return self._fail(state.time_s, "no telemetry from: " + ", ".join(missing))
+        return []
+
+    def _phase_prepare(self, state: FleetState, obj: ObjectState | None) -> list[AddressedCommand]:
+        cmds: list[AddressedCommand] = []
+        waiting = []
+        for v in state.vessels:
+            if v.mode != MODE_GUIDED:
+                cmds += self._request(state.time_s, v.index, ModeCommand(MODE_GUIDED))
+                waiting.append(f"{v.name}: mode {v.mode}")
+            elif not v.armed:
+                cmds += self._request(state.time_s, v.index, ArmCommand(True), retry_s=2.0)
+                waiting.append(f"{v.name}: not armed ({v.status_text or 'waiting'})")
+        if not waiting:
+            self._set_phase("plan", state.time_s)
+        elif state.time_s - self.phase_started_s > self.cfg.gcs.arm_timeout_s:
+            return self._fail(state.time_s, "vessels not ready: " + "; ".join(waiting))
+        return cmds
+
+    def _phase_plan(self, state: FleetState, obj: ObjectState | None) -> list[AddressedCommand]:
+        assert obj is not None
+        self.attachment = plan_attachment(self.cfg, state, obj)
+        self.attachment_body = self.attachment.poses_body
+        self._event(state.time_s, "plan",
+                    f"attachment poses planned: V {self.attachment.measure_initial:.3e} -> "
+                    f"{self.attachment.measure_final:.3e} in {self.attachment.iterations} "
+                    "iterations")
+        self._start_engagement(state, obj)
+        self._set_phase("engage", state.time_s)
+        self.engage_started_s = state.time_s
+        return self._phase_engage(state, obj)
+
+    def _start_engagement(self, state: FleetState, obj: ObjectState) -> None:
+        e = self.cfg.engagement
+        cfg = EngagementConfig(
+            method=e.method,
+            gain_K_e=e.gain_K_e,
+            capture_distance_m=e.capture_distance_m,
+            heading_tolerance_rad=e.heading_tolerance_rad,
+            contact_distance_m=e.contact_distance_m,
+        )
+        vs = self.cfg.vessels
+        self._engagement = start_engagement(
+            cfg,
+            self._vessel_poses(state),
+            self._targets_world(obj),
+            body_to_world_point(obj.pose_world, self.cfg.object.hull.vertices_m),
+            np.array([v.max_speed_mps for v in vs]),
+            np.array([min_turn_radius_m(v.length_L_m, v.max_rudder_rad) for v in vs]),
+            np.array([v.heading_gain_K_u for v in vs]),
+        )
+
+    def _phase_engage(self, state: FleetState, obj: ObjectState | None) -> list[AddressedCommand]:
+        assert obj is not None and self._engagement is not None
+        t = state.time_s
+        latched = np.array([v.latched for v in state.vessels])
+        for v in state.vessels:
+            if v.latched and self.latched_body[v.index] is None and v.pose_world is not None:
+                self.latched_body[v.index] = attachment_pose_from_world(obj.pose_world,
+                                                                        v.pose_world)
+                self.latch_time_s[v.index] = t - (self.engage_started_s or t)
+                self._event(t, "latched", f"{v.name} latched", v.name)
+        velocities, ready, self._engagement = engagement_step(
+            self._engagement, t, self._vessel_poses(state), latched,
+            body_to_world_point(obj.pose_world, self.cfg.object.hull.vertices_m),
+            self._targets_world(obj),
+        )
+        cmds: list[AddressedCommand] = []
+        for v in state.vessels:
+            i = v.index
+            if v.latched:
+                if v.mode != MODE_MANUAL:
+                    cmds += self._request(t, i, ModeCommand(MODE_MANUAL))
+                cmds.append((i, ThrustCommand(0.0)))
+                continue
+            cmds.append((i, VelocityCommand(np.asarray(velocities[i], dtype=float))))
+            if ready[i]:
+                cmds += self._request(t, i, GripperCommand(True), retry_s=0.5)
+        if all(b is not None for b in self.latched_body) and all(
+                v.mode == MODE_MANUAL for v in state.vessels):
+            self._set_phase("manipulate", t)
+            self.manip_started_s = t
+        elif t - (self.engage_started_s or t) > self.cfg.engagement.timeout_s:
+            free = [v.name for v in state.vessels if not v.latched]
+            return self._fail(t, "engagement timed out; not latched: " + ", ".join(free))
+        return cmds
+
+    def _phase_manipulate(self, state: FleetState, obj: ObjectState | None,
+                          ) -> list[AddressedCommand]:
+        t = state.time_s
+        if obj is None:
+            return self._fail(t, "object pose lost (tracker silent and no latched vessels)")
+        lost = [v.name for v in state.vessels if not v.latched]
+        if lost:
+            return self._fail(t, "vessel(s) came off the object: " + ", ".join(lost))
+        if self._manip_start_pose is None:
+            self._manip_start_pose = obj.pose_world.copy()
+        # intermediate waypoints: switch when close
+        err = pose_error_world(self.target_pose, obj.pose_world)
+        if (self.waypoint_index < len(self.waypoints) - 1
+                and float(np.hypot(err[0], err[1])) < self.cfg.mission.waypoint_switch_m):
+            self.waypoint_index += 1
+            self._event(t, "waypoint", f"waypoint {self.waypoint_index} of "
+                        f"{len(self.waypoints) - 1} (0-based)")
+            err = pose_error_world(self.target_pose, obj.pose_world)
+        thrust, result = self._allocate(obj)
+        self.log.manip_times_s.append(t)
+        self.log.raw_thrust_n.append(result.raw_thrust_n.copy())
+        self.log.applied_thrust_n.append(thrust.copy())
+        self.log.scale.append(result.scale)
+        ratio = np.where(thrust >= 0, thrust / self.forward_limit_n,
+                         -thrust / self.reverse_limit_n)
+        self.max_thrust_ratio = max(self.max_thrust_ratio, float(np.max(ratio)))
+        last = self.waypoint_index == len(self.waypoints) - 1
+        inside = (float(np.hypot(err[0], err[1])) <= self.cfg.mission.settle_position_m
+                  and abs(float(err[2])) <= self.cfg.mission.settle_angle_rad)
+        if last and inside:
+            if self.settled_since_s is None:
+                self.settled_since_s = t
+                self.settle_time_s = t - (self.manip_started_s or t)
+                if self.phase == "manipulate":
+                    self._set_phase("hold", t)
+            if t - self.settled_since_s >= self.cfg.mission.settle_hold_s:
+                self._event(t, "done", "object settled at the target")
+                self._set_phase("done", t)
+                return self._safe_commands()
+        else:
+            if self.settled_since_s is not None:
+                self._event(t, "unsettled", "object left the target tolerance")
+            self.settled_since_s = None
+            self.settle_time_s = None
+            if self.phase == "hold":
+                self._set_phase("manipulate", t)
+        return [(i, ThrustCommand(float(thrust[i]))) for i in range(self.n)]
+
+    _phase_hold = _phase_manipulate
+
+    # --- pieces ---------------------------------------------------------------------------
+    def _allocate(self, obj: ObjectState) -> tuple[np.ndarray, AllocationResult]:
+        c = self.cfg
+        poses = np.array(self.latched_body)
+        J = thrust_jacobian(poses, c.object.mass_kg, c.object.inertia_kg_m2)
+        world_demand = pd_world_acceleration_demand(
+            self.target_pose, obj.pose_world, obj.velocity_world, self.gains)
+        if c.manipulation.damping_feedforward:
+            body = body_acceleration_demand(
+                world_demand, obj.pose_world, obj.velocity_world,
+                damping_linear_per_s=c.object.damping_linear_per_s,
+                damping_angular_per_s=c.object.damping_angular_per_s)
+        else:
+            body = body_acceleration_demand(world_demand, obj.pose_world)
+        result = allocate(c.manipulation.allocator, J, body, self.forward_limit_n,
+                          self.reverse_limit_n, null_space_gain_K_N=c.manipulation.null_space_gain_K_N,
+                          max_iterations=c.manipulation.redistribution_max_iterations,
+                          literal_max_scale=c.manipulation.literal_max_scale)
+        return result.thrust_n, result
+
+    def _object(self, state: FleetState) -> ObjectState | None:
+        """Tracker pose if fresh, else fused from the latched vessels (measured offsets)."""
+        obj = state.object
+        if obj is not None and state.time_s - obj.time_s <= OBJECT_STALE_S:
+            return obj
+        known = [(v.pose_world, self.latched_body[v.index]) for v in state.vessels
+                 if v.latched and v.pose_world is not None
+                 and self.latched_body[v.index] is not None]
+        if not known:
+            return obj if obj is not None and self.phase in ("connect",) else None
+        pose = object_pose_from_latched_vessels(np.array([k[0] for k in known]),
+                                                np.array([k[1] for k in known]))
+        vel = np.zeros(3)
+        if self._prev_fused is not None and state.time_s > self._prev_fused[0]:
+            dt = state.time_s - self._prev_fused[0]
+            d = pose - self._prev_fused[1]
+            d[2] = math.atan2(math.sin(d[2]), math.cos(d[2]))
+            vel = d / dt
+        self._prev_fused = (state.time_s, pose)
+        return ObjectState(state.time_s, pose, vel, source="fused")
+
+    def _observe_geometry(self, state: FleetState, obj: ObjectState | None) -> None:
+        """Hull intrusion and vessel spacing as the ground station sees them."""
+        if obj is None:
+            return
+        hull = self.cfg.object.hull
+        pts = []
+        for v in state.vessels:
+            if v.pose_world is None:
+                continue
+            pts.append(v.pose_world[:2])
+            if not v.latched:
+                sd = float(hull.signed_distance_m(world_to_body_point(obj.pose_world,
+                                                                      v.pose_world[:2])))
+                self.max_hull_intrusion_m = max(self.max_hull_intrusion_m, -sd)
+        free = [v for v in state.vessels if v.pose_world is not None]
+        for a in range(len(free)):
+            for b in range(a + 1, len(free)):
+                if free[a].latched and free[b].latched:
+                    continue
+                d = float(np.linalg.norm(free[a].pose_world[:2] - free[b].pose_world[:2]))
+                self.min_vessel_distance_m = min(self.min_vessel_distance_m, d)
+
+    def _targets_world(self, obj: ObjectState) -> np.ndarray:
+        assert self.attachment_body is not None
+        pts = body_to_world_point(obj.pose_world, self.attachment_body[:, :2])
+        return np.column_stack([pts, self.attachment_body[:, 2] + obj.pose_world[2]])
+
+    def _vessel_poses(self, state: FleetState) -> np.ndarray:
+        return np.array([v.pose_world if v.pose_world is not None else np.full(3, np.nan)
+                         for v in state.vessels])
+
+    def _request(self, t: float, i: int, cmd: Any, retry_s: float = REQUEST_RETRY_S,
+                 ) -> list[AddressedCommand]:
+        key = (i, type(cmd).__name__)
+        last = self._last_request.get(key)
+        if last is not None and t - last < retry_s:
+            return []
+        self._last_request[key] = t
+        return [(i, cmd)]
+
+    def _safe_commands(self) -> list[AddressedCommand]:
+        cmds: list[AddressedCommand] = []
+        for i in range(self.n):
+            cmds.append((i, ThrustCommand(0.0)))
+            cmds.append((i, ModeCommand(MODE_HOLD)))
+        return cmds
+
+    def _fail(self, t: float, reason: str) -> list[AddressedCommand]:
+        self.failure = reason
+        self._event(t, "failed", reason)
+        self._set_phase("failed", t)
+        return self._safe_commands()
+
+    def _set_phase(self, phase: str, t: float) -> None:
+        if phase != self.phase:
+            self._event(t, "phase", f"{self.phase} -> {phase}")
+            self.phase = phase
+            self.phase_started_s = t
+
+    def _event(self, t: float, kind: str, text: str, vessel: str | None = None) -> None:
+        self.events.append(MissionEvent(t, kind, text, vessel))
+
+    def _note_status_texts(self, state: FleetState) -> None:
+        for v in state.vessels:
+            if v.status_text and v.status_text != self._last_status[v.index]:
+                self._last_status[v.index] = v.status_text
+                self._event(state.time_s, "statustext", v.status_text, v.name)
+
+    def _log(self, state: FleetState, obj: ObjectState | None) -> None:
+        self.log.times_s.append(state.time_s)
+        self.log.phases.append(self.phase)
+        self.log.object_poses.append(obj.pose_world.copy() if obj is not None
+                                     else np.full(3, np.nan))
+        self.log.vessel_poses.append(self._vessel_poses(state))
+        self.log.target_poses.append(self.target_pose.copy())
+
+    # --- results --------------------------------------------------------------------------
+    def summary(self) -> dict[str, Any]:
+        """The summary contract (issue 2): pose_generation, engagement, manipulation, success."""
+        c = self.cfg
+        pg: dict[str, Any] = {"method": c.attachment.method}
+        if self.attachment is not None:
+            a = self.attachment
+            J = thrust_jacobian(a.poses_body, c.object.mass_kg, c.object.inertia_kg_m2)
+            pg.update({
+                "measure": c.attachment.measure,
+                "V_initial": float(ellipsoid_volume(thrust_jacobian(
+                    a.initial_poses_body, c.object.mass_kg, c.object.inertia_kg_m2)))
+                if len(a.initial_poses_body) else float("nan"),
+                "V_final": ellipsoid_volume(J),
+                "V_normalised_final": ellipsoid_volume(
+                    normalised_jacobian(J, c.object.mass_kg, c.object.inertia_kg_m2)),
+                "iterations": int(a.iterations),
+                "V_monotone": bool(a.monotone),
+                "min_separation_m": float(min_pairwise_distance_m(a.poses_body[:, :2])),
+                "poses": np.round(a.poses_body, 6).tolist(),
+            })
+        eng = {
+            "method": c.engagement.method,
+            "latched": [b is not None for b in self.latched_body],
+            "latch_time_s": [None if x is None else round(float(x), 3) for x in self.latch_time_s],
+            "max_hull_intrusion_m": float(self.max_hull_intrusion_m),
+            "min_vessel_distance_m": (float(self.min_vessel_distance_m)
+                                      if math.isfinite(self.min_vessel_distance_m) else None),
+        }
+        manip: dict[str, Any] = {"allocator": c.manipulation.allocator}
+        final_error = None
+        obj_poses = [p for p in self.log.object_poses if np.all(np.isfinite(p))]
+        if obj_poses:
+            final_error = pose_error_world(self.waypoints[-1], obj_poses[-1])
+        scales = np.array(self.log.scale)
+        manip.update({
+            "settle_time_s": None if self.settle_time_s is None else round(self.settle_time_s, 3),
+            "final_error": None if final_error is None else [float(x) for x in final_error],
+            "overshoot_m": self._overshoot_m(),
+            "max_thrust_ratio": float(self.max_thrust_ratio),
+            "saturated_fraction": float(np.mean(scales < 1 - 1e-9)) if len(scales) else 0.0,
+        })
+        success = bool(
+            self.phase == "done"
+            and all(eng["latched"])
+            and final_error is not None
+            and float(np.hypot(final_error[0], final_error[1])) <= c.mission.settle_position_m
+            and abs(float(final_error[2])) <= c.mission.settle_angle_rad
+            and self.max_thrust_ratio <= 1.0 + 1e-9
+            and eng["max_hull_intrusion_m"] <= 0.0
+            and pg.get("V_monotone", False)
+        )
+        return {
+            "pose_generation": pg,
+            "engagement": eng,
+            "manipulation": manip,
+            "success": success,
+            "phase": self.phase,
+            "failure": self.failure,
+        }
+
+    def _overshoot_m(self) -> float:
+        """Largest excursion past the target along the manipulation's start->target line."""
+        if self._manip_start_pose is None or not self.log.manip_times_s:
+            return 0.0
+        target = self.waypoints[-1][:2]
+        axis = target - self._manip_start_pose[:2]
+        norm = float(np.linalg.norm(axis))
+        if norm < 1e-9:
+            return 0.0
+        axis /= norm
+        t0 = self.log.manip_times_s[0]
+        past = [float((p[:2] - target) @ axis) for t, p in
+                zip(self.log.times_s, self.log.object_poses, strict=True)
+                if t >= t0 and np.all(np.isfinite(p))]
+        return max(0.0, max(past)) if past else 0.0
+
+
+# --- module-level helpers (pure) ------------------------------------------------------------
+def allocate(name: str, J: np.ndarray, demand_body: np.ndarray, forward_limit_n: np.ndarray,
+             reverse_limit_n: np.ndarray, *, null_space_gain_K_N: float = 1.0,
+             max_iterations: int = 50, literal_max_scale: bool = False) -> AllocationResult:
+    """Dispatch to the configured allocator ("pinv", "paper" or "optimal")."""
+    if name == "pinv":
+        return allocate_pinv_scaled(J, demand_body, forward_limit_n, reverse_limit_n)
+    if name == "paper":
+        return allocate_null_space_redistribution(
+            J, demand_body, forward_limit_n, reverse_limit_n,
+            null_space_gain_K_N=null_space_gain_K_N, max_iterations=max_iterations,
+            literal_max_scale=literal_max_scale)
+    if name == "optimal":
+        from controllers.allocation_optimal import allocate_optimal
+
+        return allocate_optimal(J, demand_body, forward_limit_n, reverse_limit_n)
+    raise ValueError(f"unknown allocator {name!r}")
+
+
+def plan_attachment(cfg: MissionConfig, state: FleetState, obj: ObjectState) -> AttachmentResult:
+    """Run the configured pose generator from the vessels' current poses (NOTES P7)."""
+    a = cfg.attachment
+    hull = cfg.object.hull
+    poses = np.array([v.pose_world for v in state.vessels])
+    pos_body = world_to_body_point(obj.pose_world, poses[:, :2])
+    head_body = poses[:, 2] - obj.pose_world[2]
+    s0, th0 = initial_phantoms(hull, pos_body, head_body, a.achievable_cone_rad)
+    measure = CapabilityMeasure(
+        kind="volume" if a.measure == "volume" else "task_compatibility",
+        direction_body=a.task_direction_body,
+        literal_task_compatibility=a.literal_task_compatibility,
+        normalised_jacobian=a.normalised_jacobian,
+    )
+    kwargs = dict(measure=measure, cone_half_angle_rad=a.achievable_cone_rad,
+                  min_separation_m=a.min_separation_m, max_iterations=a.max_iterations)
+    if a.method == "global":
+        from controllers.attachment import generate_attachment_poses_global
+
+        return generate_attachment_poses_global(hull, s0, th0, cfg.object.mass_kg,
+                                                cfg.object.inertia_kg_m2, starts=a.global_starts,
+                                                **kwargs)
+    return generate_attachment_poses(hull, s0, th0, cfg.object.mass_kg,
+                                     cfg.object.inertia_kg_m2, **kwargs)

@@ -1,0 +1,78 @@
+"""The mission runner: the one loop every transport shares.
+
+    state = transport.observe(); commands = mission.step(state); transport.apply(commands)
+    record + publish; transport.advance(control period)
+
+Recording and telemetry hang off this loop, so what the MCAP file holds is exactly what the
+mission saw and did. Whatever ends the loop (done, failure, Ctrl-C, an exception), the
+vessels are left safe (zero thrust, HOLD) and the recording is closed with its summary.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable
+from typing import Any, Protocol
+
+from gcs.mission import Mission
+from gcs.vessel import AddressedCommand, FleetState, FleetTransport
+
+
+class TickSink(Protocol):
+    def write_tick(self, state: FleetState, commands: list[AddressedCommand], phase: str,
+                   extra: dict | None = None) -> None: ...
+
+
+def run_mission(
+    mission: Mission,
+    transport: FleetTransport,
+    *,
+    recorder: Any | None = None,
+    bus: Any | None = None,
+    on_tick: Callable[[Mission, FleetState, list[AddressedCommand]], None] | None = None,
+    stop_event: threading.Event | None = None,
+) -> dict[str, Any]:
+    """Run ``mission`` over ``transport`` until it finishes or ``stop_event`` is set."""
+    period = mission.cfg.mission.control_period_s
+    events_sent = 0
+    state: FleetState | None = None
+    try:
+        while True:
+            state = transport.observe()
+            if stop_event is not None and stop_event.is_set():
+                commands = mission.abort(state.time_s, "stopped by the operator")
+            else:
+                commands = mission.step(state)
+            transport.apply(commands)
+            if recorder is not None:
+                recorder.write_tick(state, commands, mission.phase, None)
+            if bus is not None:
+                bus.publish_tick(state, commands, mission.phase)
+            events_sent = _flush_events(mission, recorder, bus, events_sent)
+            if on_tick is not None:
+                on_tick(mission, state, commands)
+            if mission.finished:
+                break
+            transport.advance(period)
+    except BaseException as exc:
+        t = state.time_s if state is not None else 0.0
+        if not mission.finished:
+            reason = "interrupted" if isinstance(exc, KeyboardInterrupt) else f"error: {exc!r}"
+            mission.abort(t, reason)
+        _flush_events(mission, recorder, bus, events_sent)
+        raise
+    finally:
+        transport.close()
+        summary = mission.summary()
+        if recorder is not None:
+            recorder.summary(summary)
+    return summary
+
+
+def _flush_events(mission: Mission, recorder: Any | None, bus: Any | None, start: int) -> int:
+    for ev in mission.events[start:]:
+        if recorder is not None:
+            recorder.event(ev.time_s, ev.kind, text=ev.text, vessel=ev.vessel)
+        if bus is not None and hasattr(bus, "publish_event"):
+            bus.publish_event(ev.time_s, ev.kind, ev.text, ev.vessel)
+    return len(mission.events)

@@ -1,0 +1,94 @@
+"""Thrust (N) <-> MAVLink throttle for a latched vessel in MANUAL.
+
+ArduPilot Rover reads MANUAL_CONTROL.z (-1000..1000) as RC3 = 1500 + z/2 and turns RC3
+into a throttle fraction with a dead zone around trim (RC3_DZ) and RC3_MIN/MAX ends:
+``f = (pwm - (trim + dz)) / (max - (trim + dz))`` above the dead zone (and mirrored below).
+The measured SITL pairs (../shared/ardupilot-rover-facts.md) fit RC3_MIN 1000, RC3_MAX 2000,
+RC3_DZ 30. The map below inverts that, so a commanded thrust is not swallowed by the dead
+zone: thrust -> fraction of the forward/reverse limit (linear, or a configured curve) ->
+the z that produces it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from gcs.config import ThrottleMap
+
+RC_TRIM_US = 1500.0
+RC_MIN_US = 1000.0
+RC_MAX_US = 2000.0
+
+
+def throttle_fraction_from_thrust(
+    thrust_n: float, forward_limit_n: float, reverse_limit_n: float, tmap: ThrottleMap
+) -> float:
+    """Throttle fraction in [-1, 1] for a thrust (N).
+
+    >>> throttle_fraction_from_thrust(250.0, 500.0, 300.0, ThrottleMap())
+    0.5
+    >>> throttle_fraction_from_thrust(-600.0, 500.0, 300.0, ThrottleMap())
+    -1.0
+    """
+    if tmap.kind == "curve":
+        return float(np.clip(np.interp(thrust_n, tmap.thrust_points_n, tmap.throttle_points),
+                             -1.0, 1.0))
+    if thrust_n >= 0:
+        return float(min(thrust_n / forward_limit_n, 1.0))
+    return float(max(thrust_n / reverse_limit_n, -1.0))
+
+
+def manual_control_z_from_fraction(fraction: float, deadzone_us: float = 30.0) -> int:
+    """MANUAL_CONTROL.z that makes the autopilot output this throttle fraction.
+
+    >>> manual_control_z_from_fraction(0.0), manual_control_z_from_fraction(1.0)
+    (0, 1000)
+    >>> manual_control_z_from_fraction(0.5), manual_control_z_from_fraction(-0.5)
+    (530, -530)
+    """
+    f = float(np.clip(fraction, -1.0, 1.0))
+    if abs(f) < 1e-6:
+        return 0
+    span = (RC_MAX_US - RC_TRIM_US) - deadzone_us
+    pwm_offset = deadzone_us + abs(f) * span
+    return int(round(np.sign(f) * min(2.0 * pwm_offset, 1000.0)))
+
+
+def fraction_from_manual_control_z(z: int, deadzone_us: float = 30.0) -> float:
+    """The autopilot's side: z -> RC3 -> throttle fraction (inverse of the map above).
+
+    >>> round(fraction_from_manual_control_z(530), 6)
+    0.5
+    >>> fraction_from_manual_control_z(40)  # inside the dead zone
+    0.0
+    """
+    pwm = RC_TRIM_US + float(z) / 2.0
+    return fraction_from_pwm(pwm, deadzone_us)
+
+
+def fraction_from_pwm(pwm_us: float, deadzone_us: float = 30.0) -> float:
+    """RC3 PWM -> throttle fraction with ArduPilot's dead zone around trim."""
+    pwm = float(np.clip(pwm_us, RC_MIN_US, RC_MAX_US))
+    hi, lo = RC_TRIM_US + deadzone_us, RC_TRIM_US - deadzone_us
+    if pwm > hi:
+        return (pwm - hi) / (RC_MAX_US - hi)
+    if pwm < lo:
+        return -(lo - pwm) / (lo - RC_MIN_US)
+    return 0.0
+
+
+def manual_control_z_from_thrust(
+    thrust_n: float, forward_limit_n: float, reverse_limit_n: float, tmap: ThrottleMap
+) -> int:
+    """Thrust (N) -> MANUAL_CONTROL.z through the vessel's throttle map and dead zone.
+
+    >>> manual_control_z_from_thrust(500.0, 500.0, 300.0, ThrottleMap())
+    1000
+    """
+    f = throttle_fraction_from_thrust(thrust_n, forward_limit_n, reverse_limit_n, tmap)
+    return manual_control_z_from_fraction(f, tmap.deadzone_us)
+
+
+def thrust_from_fraction(fraction: float, forward_limit_n: float, reverse_limit_n: float) -> float:
+    """Linear autopilot-side map: throttle fraction -> thrust (N)."""
+    return fraction * (forward_limit_n if fraction >= 0 else reverse_limit_n)

@@ -1,0 +1,122 @@
+"""In-process transport: the mission drives the simulator's own autopilot model directly.
+
+No sockets: each vessel is a :class:`vehicle_sim.autopilot.RoverAutopilot` on a shared
+:class:`vehicle_sim.world.World`, the same objects the MAVLink simulator serves, so guided
+timeouts, the throttle dead zone and slew, mode and arming rules behave exactly as they do
+over MAVLink. Commands take effect at once (their acknowledgements are immediate) and time
+is simulation time, advanced deterministically by :meth:`advance`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from gcs.config import MissionConfig
+from gcs.frames import ned_from_enu
+from gcs.throttle import manual_control_z_from_thrust
+from gcs.vessel import (
+    ROVER_MODE_NAMES,
+    ROVER_MODE_NUMBERS,
+    AddressedCommand,
+    ArmCommand,
+    FleetState,
+    GripperCommand,
+    ModeCommand,
+    ObjectState,
+    ThrustCommand,
+    VelocityCommand,
+    VesselState,
+)
+from vehicle_sim.autopilot import RoverAutopilot
+from vehicle_sim.scenario import build_world
+
+
+class InProcessTransport:
+    """FleetTransport over an in-memory world (deterministic, as fast as the CPU allows)."""
+
+    def __init__(self, cfg: MissionConfig, *, startup_delay_s: float = 0.0) -> None:
+        self.cfg = cfg
+        self.world = build_world(cfg)
+        self.dt_s = cfg.mission.dt_s
+        self.gcs_sysid = cfg.gcs.sysid
+        self.autopilots = [
+            RoverAutopilot(self.world, i, sysid=v.sysid, startup_delay_s=startup_delay_s,
+                           params={"FS_GCS_ENABLE": float(cfg.sim.fs_gcs_enable)})
+            for i, v in enumerate(cfg.vessels)
+        ]
+        self._status = [""] * len(cfg.vessels)
+        self._arm_refused = [False] * len(cfg.vessels)
+        self._next_heartbeat_s = 0.0
+        self.closed = False
+        self.commands_applied = 0
+
+    @property
+    def now_s(self) -> float:
+        return self.world.time_s
+
+    def observe(self) -> FleetState:
+        w = self.world
+        t = w.time_s
+        vessels = []
+        for i, (v, ap) in enumerate(zip(self.cfg.vessels, self.autopilots, strict=True)):
+            for _severity, text in ap.pop_status_texts():
+                self._status[i] = text
+            vessels.append(VesselState(
+                index=i, name=v.name, time_s=t, pose_world=w.vessel_pose(i),
+                velocity_world_mps=w.vessel_velocity(i),
+                mode=ROVER_MODE_NAMES.get(ap.mode, str(ap.mode)), armed=ap.armed,
+                latched=w.is_latched(i), link_healthy=True,
+                ready_to_arm=not self._arm_refused[i], status_text=self._status[i]))
+        obj = ObjectState(t, w.object_pose.copy(), w.object_velocity.copy(), source="world")
+        return FleetState(t, tuple(vessels), obj)
+
+    def apply(self, commands: Sequence[AddressedCommand]) -> None:
+        t = self.world.time_s
+        for i, cmd in commands:
+            ap = self.autopilots[i]
+            v = self.cfg.vessels[i]
+            self.commands_applied += 1
+            if isinstance(cmd, VelocityCommand):
+                north, east = ned_from_enu(cmd.velocity_world_mps)
+                ap.guided_velocity_ned(float(north), float(east), t)
+            elif isinstance(cmd, ThrustCommand):
+                z = manual_control_z_from_thrust(cmd.thrust_n, v.forward_thrust_limit_n,
+                                                 v.reverse_thrust_limit_n, v.throttle_map)
+                ap.manual_control(z, 0, self.gcs_sysid, t)
+            elif isinstance(cmd, GripperCommand):
+                ap.command_gripper(cmd.grab, t)
+            elif isinstance(cmd, ModeCommand):
+                ap.command_set_mode(ROVER_MODE_NUMBERS[cmd.mode], t)
+            elif isinstance(cmd, ArmCommand):
+                result, _text = ap.command_arm(cmd.arm, False, t)
+                self._arm_refused[i] = result != 0
+            else:  # pragma: no cover - the Command union is closed
+                raise TypeError(f"unknown command {cmd!r}")
+
+    def advance(self, period_s: float) -> None:
+        steps = max(1, int(round(period_s / self.dt_s)))
+        for _ in range(steps):
+            t = self.world.time_s
+            if t >= self._next_heartbeat_s:
+                for ap in self.autopilots:
+                    ap.gcs_heartbeat(self.gcs_sysid, t)
+                self._next_heartbeat_s = t + 1.0
+            for ap in self.autopilots:
+                ap.tick(t)
+            self.world.step(self.dt_s)
+
+    def close(self) -> None:
+        """Zero thrust and HOLD for every vessel (grippers stay as they are)."""
+        if self.closed:
+            return
+        t = self.world.time_s
+        for i, ap in enumerate(self.autopilots):
+            ap.manual_control(0, 0, self.gcs_sysid, t)
+            ap.command_set_mode(ROVER_MODE_NUMBERS["HOLD"], t)
+            self.world.set_thrust(i, 0.0)
+        self.closed = True
+
+    def vessel_thrusts_n(self) -> np.ndarray:
+        return np.array([self.world.vessel_thrust(i) for i in range(self.world.vessel_count)])

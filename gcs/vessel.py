@@ -1,0 +1,127 @@
+"""The one interface the mission uses to see and command vessels.
+
+The mission reads a :class:`FleetState` and returns a list of ``(vessel_index, command)``
+pairs. A *transport* turns those into actions: :mod:`gcs.transport_inproc` on the
+simulated world directly, :mod:`gcs.transport_mavlink` over MAVLink links. Everything in
+these types is in the paper frame (local ENU, NOTES P1): conversion to NED / WGS84 is the
+job of :mod:`gcs.frames`, called by the MAVLink transport only.
+
+Requests that an autopilot acknowledges (latch, mode, arm) are fire-and-forget here: their
+outcome shows up in later states (``latched``, ``mode``, ``armed``, ``status_text``), so the
+mission logic is the same whether a command takes one tick in-process or a round trip
+over a radio.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+# Rover mode names the mission uses (ArduPilot custom_mode numbers live in the transports).
+MODE_MANUAL = "MANUAL"
+MODE_GUIDED = "GUIDED"
+MODE_HOLD = "HOLD"
+
+
+@dataclass(frozen=True)
+class VesselState:
+    """What the ground station knows of one vessel at ``time_s``."""
+
+    index: int
+    name: str
+    time_s: float
+    pose_world: np.ndarray | None  # [x_m east, y_m north, theta_rad CCW from east]; None: unknown
+    velocity_world_mps: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    mode: str = "UNKNOWN"
+    armed: bool = False
+    latched: bool = False
+    link_healthy: bool = True
+    ready_to_arm: bool = True
+    status_text: str = ""  # the autopilot's latest STATUSTEXT (e.g. why arming is refused)
+
+
+@dataclass(frozen=True)
+class ObjectState:
+    """The object's pose: from its tracker, the world, or fused from latched vessels."""
+
+    time_s: float
+    pose_world: np.ndarray  # [x_m, y_m, theta_rad]
+    velocity_world: np.ndarray  # [xdot_mps, ydot_mps, thetadot_radps]
+    source: str = "tracker"
+
+
+@dataclass(frozen=True)
+class FleetState:
+    time_s: float
+    vessels: tuple[VesselState, ...]
+    object: ObjectState | None
+
+
+# --- commands -----------------------------------------------------------------------------
+@dataclass(frozen=True)
+class VelocityCommand:
+    """GUIDED velocity setpoint in the paper frame (m/s, east/north)."""
+
+    velocity_world_mps: np.ndarray
+
+
+@dataclass(frozen=True)
+class ThrustCommand:
+    """Thrust along the vessel's heading (N; < 0 reverse). MAVLink: MANUAL throttle."""
+
+    thrust_n: float
+
+
+@dataclass(frozen=True)
+class GripperCommand:
+    """Latch onto (grab=True) or release the hull."""
+
+    grab: bool
+
+
+@dataclass(frozen=True)
+class ModeCommand:
+    mode: str
+
+
+@dataclass(frozen=True)
+class ArmCommand:
+    arm: bool
+
+
+Command = VelocityCommand | ThrustCommand | GripperCommand | ModeCommand | ArmCommand
+AddressedCommand = tuple[int, Command]
+
+
+@runtime_checkable
+class FleetTransport(Protocol):
+    """How the mission runner reaches the vessels: observe, apply, advance, close."""
+
+    def observe(self) -> FleetState:
+        """The latest state of every vessel and of the object."""
+        ...
+
+    def apply(self, commands: Sequence[AddressedCommand]) -> None:
+        """Send commands (ack-able ones are requests; their outcome shows in later states)."""
+        ...
+
+    def advance(self, period_s: float) -> None:
+        """Let ``period_s`` of mission time pass (step the world, or wait on the clock)."""
+        ...
+
+    def close(self) -> None:
+        """Leave every vessel safe (zero thrust, HOLD) and release resources."""
+        ...
+
+
+# ArduPilot Rover custom_mode numbers (../shared/ardupilot-rover-facts.md), shared by both
+# transports: the in-process one drives the same autopilot model the simulator serves.
+ROVER_MODE_NUMBERS: dict[str, int] = {
+    "MANUAL": 0, "ACRO": 1, "STEERING": 3, "HOLD": 4, "LOITER": 5, "FOLLOW": 6, "SIMPLE": 7,
+    "DOCK": 8, "CIRCLE": 9, "AUTO": 10, "RTL": 11, "SMART_RTL": 12, "GUIDED": 15,
+    "INITIALISING": 16,
+}
+ROVER_MODE_NAMES: dict[int, str] = {v: k for k, v in ROVER_MODE_NUMBERS.items()}

@@ -1,0 +1,258 @@
+"""The physics world: N vessels and one floating object, stepped with a fixed dt.
+
+A free vessel follows eq. (1); what drives it is either a velocity setpoint tracked by
+eq. (2) (what its autopilot does in GUIDED) or a direct speed/rudder pair (MANUAL).
+A latched vessel is rigid with the object, and its thrust acts on the object through
+eqs. (3)-(4). The world keeps score of hull intrusions and vessel-vessel contacts.
+No I/O and no clocks: time advances only through :meth:`World.step`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from controllers.angles import body_to_world_point, rotation_2d, world_to_body_point, wrap_angle_rad
+from controllers.capability import thrust_jacobian
+from controllers.hull import ConvexHull
+from controllers.kinematics import integrate_vessel_pose, open_water_velocity_tracker
+from controllers.object_dynamics import integrate_object_state, object_world_acceleration
+
+
+@dataclass(frozen=True)
+class VesselSpec:
+    name: str
+    start_pose_world: np.ndarray  # [x_m, y_m, theta_rad]
+    forward_thrust_limit_n: float
+    reverse_thrust_limit_n: float
+    length_L_m: float = 0.5
+    max_rudder_rad: float = math.pi / 4
+    max_speed_mps: float = 2.0
+    heading_gain_K_u: float = 1.0
+    has_gripper: bool = True
+
+
+@dataclass(frozen=True)
+class ObjectSpec:
+    hull: ConvexHull
+    mass_kg: float  # lumped: object and attached vessels (NOTES P4)
+    inertia_kg_m2: float
+    damping_linear_per_s: float
+    damping_angular_per_s: float
+    start_pose_world: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    literal_damping: bool = False
+
+
+@dataclass(frozen=True)
+class LatchRules:
+    """When a latch request succeeds (NOTES P13 and P9)."""
+
+    capture_distance_m: float = 0.2
+    achievable_cone_rad: float = math.radians(60.0)
+
+
+@dataclass
+class _Vessel:
+    spec: VesselSpec
+    pose: np.ndarray
+    speed_mps: float = 0.0
+    rudder_rad: float = 0.0
+    velocity_setpoint: np.ndarray | None = None
+    thrust_n: float = 0.0
+    attachment_body: np.ndarray | None = None  # [x_i, y_i, theta_i] once latched
+
+
+@dataclass
+class WorldStats:
+    max_hull_intrusion_m: float = 0.0
+    min_vessel_distance_m: float = math.inf
+    contact_events: int = 0
+
+
+class World:
+    """Deterministic fixed-step simulation of the vessels and the object.
+
+    >>> from controllers.hull import ConvexHull
+    >>> obj = ObjectSpec(ConvexHull.rectangle(3, 2), 1000.0, 1083.0, 0.25, 0.25)
+    >>> v = VesselSpec("a", np.array([5.0, 0.0, np.pi]), 500.0, 300.0)
+    >>> w = World([v], obj)
+    >>> w.set_velocity_setpoint(0, np.array([-1.0, 0.0]))
+    >>> for _ in range(100): w.step(0.01)
+    >>> w.vessel_pose(0).round(3).tolist()
+    [4.0, 0.0, 3.142]
+    """
+
+    def __init__(
+        self,
+        vessels: list[VesselSpec],
+        obj: ObjectSpec,
+        latch_rules: LatchRules | None = None,
+        contact_distance_m: float = 0.3,
+    ) -> None:
+        self.object_spec = obj
+        self.latch_rules = latch_rules or LatchRules()
+        self.contact_distance_m = contact_distance_m
+        self.time_s = 0.0
+        self._vessels = [_Vessel(spec=s, pose=np.array(s.start_pose_world, float)) for s in vessels]
+        self.object_pose = np.array(obj.start_pose_world, dtype=float)
+        self.object_velocity = np.zeros(3)
+        self.stats = WorldStats()
+        self._in_contact: set[tuple[int, int]] = set()
+
+    # --- observation ----------------------------------------------------------------------
+    @property
+    def vessel_count(self) -> int:
+        return len(self._vessels)
+
+    def vessel_spec(self, i: int) -> VesselSpec:
+        return self._vessels[i].spec
+
+    def vessel_pose(self, i: int) -> np.ndarray:
+        v = self._vessels[i]
+        if v.attachment_body is None:
+            return v.pose.copy()
+        p = body_to_world_point(self.object_pose, v.attachment_body[:2])
+        return np.array([p[0], p[1], wrap_angle_rad(self.object_pose[2] + v.attachment_body[2])])
+
+    def vessel_velocity(self, i: int) -> np.ndarray:
+        v = self._vessels[i]
+        if v.attachment_body is None:
+            th = v.pose[2]
+            return v.speed_mps * np.array([math.cos(th), math.sin(th)])
+        r = rotation_2d(self.object_pose[2]) @ v.attachment_body[:2]
+        w = self.object_velocity[2]
+        return self.object_velocity[:2] + w * np.array([-r[1], r[0]])
+
+    def is_latched(self, i: int) -> bool:
+        return self._vessels[i].attachment_body is not None
+
+    def attachment_pose(self, i: int) -> np.ndarray | None:
+        a = self._vessels[i].attachment_body
+        return None if a is None else a.copy()
+
+    def vessel_thrust(self, i: int) -> float:
+        return self._vessels[i].thrust_n
+
+    def vessel_actuation(self, i: int) -> tuple[float, float]:
+        """(speed_mps, rudder_rad) of a free vessel's last step."""
+        v = self._vessels[i]
+        return v.speed_mps, v.rudder_rad
+
+    # --- actuation --------------------------------------------------------------------------
+    def set_velocity_setpoint(self, i: int, velocity_world_mps: np.ndarray | None) -> None:
+        """GUIDED: track this world velocity with eq. (2) (None or zero stops the vessel)."""
+        v = self._vessels[i]
+        v.velocity_setpoint = None if velocity_world_mps is None else np.array(velocity_world_mps)
+
+    def set_speed_rudder(self, i: int, speed_mps: float, rudder_rad: float) -> None:
+        """MANUAL on a free vessel: direct speed and rudder (clipped to the vessel's limits)."""
+        v = self._vessels[i]
+        v.velocity_setpoint = None
+        v.speed_mps = float(np.clip(speed_mps, -v.spec.max_speed_mps, v.spec.max_speed_mps))
+        v.rudder_rad = float(np.clip(rudder_rad, -v.spec.max_rudder_rad, v.spec.max_rudder_rad))
+
+    def set_thrust(self, i: int, thrust_n: float) -> None:
+        """Thrust of a latched vessel on the object (clipped to its own limits, P2)."""
+        s = self._vessels[i].spec
+        self._vessels[i].thrust_n = float(
+            np.clip(thrust_n, -s.reverse_thrust_limit_n, s.forward_thrust_limit_n)
+        )
+
+    def try_latch(self, i: int) -> tuple[bool, str]:
+        """Latch vessel i if it is within the capture distance of the hull with an
+        achievable heading (thrust into the hull within the cone of a face normal, P9/P13).
+        Returns (ok, reason)."""
+        v = self._vessels[i]
+        if v.attachment_body is not None:
+            return True, "already latched"
+        hull = self.object_spec.hull
+        p_body = world_to_body_point(self.object_pose, v.pose[:2])
+        dist = abs(float(hull.signed_distance_m(p_body)))
+        if dist > self.latch_rules.capture_distance_m:
+            return False, f"hull out of reach ({dist:.2f} m > {self.latch_rules.capture_distance_m:.2f} m)"
+        s = hull.closest_param(p_body)
+        theta_body = float(wrap_angle_rad(v.pose[2] - self.object_pose[2]))
+        heading = np.array([math.cos(theta_body), math.sin(theta_body)])
+        best = max(float(heading @ n) for n in hull.inward_normals_at(s))
+        off_deg = math.degrees(math.acos(max(-1.0, min(1.0, best))))
+        if off_deg > math.degrees(self.latch_rules.achievable_cone_rad) + 1e-9:
+            return False, f"heading {off_deg:.0f} deg off the hull normal (cone {math.degrees(self.latch_rules.achievable_cone_rad):.0f} deg)"
+        contact = hull.point_at(s)
+        v.attachment_body = np.array([contact[0], contact[1], theta_body])
+        v.velocity_setpoint = None
+        v.speed_mps = 0.0
+        v.rudder_rad = 0.0
+        v.thrust_n = 0.0
+        return True, "latched"
+
+    def release(self, i: int) -> None:
+        v = self._vessels[i]
+        if v.attachment_body is None:
+            return
+        v.pose = self.vessel_pose(i)
+        v.attachment_body = None
+        v.thrust_n = 0.0
+        v.speed_mps = 0.0
+
+    # --- time -------------------------------------------------------------------------------
+    def step(self, dt_s: float) -> None:
+        """Advance the world by dt: free vessels by eqs. (1)-(2), the object by eqs. (3)-(4)."""
+        latched = [i for i, v in enumerate(self._vessels) if v.attachment_body is not None]
+        for v in self._vessels:
+            if v.attachment_body is not None:
+                continue
+            if v.velocity_setpoint is not None:
+                v.speed_mps, v.rudder_rad = open_water_velocity_tracker(
+                    v.velocity_setpoint,
+                    float(v.pose[2]),
+                    heading_gain_K_u=v.spec.heading_gain_K_u,
+                    length_L_m=v.spec.length_L_m,
+                    max_speed_mps=v.spec.max_speed_mps,
+                    max_rudder_rad=v.spec.max_rudder_rad,
+                )
+            v.pose = integrate_vessel_pose(v.pose, v.speed_mps, v.rudder_rad, v.spec.length_L_m, dt_s)
+        obj = self.object_spec
+        if latched:
+            poses = np.array([self._vessels[i].attachment_body for i in latched])
+            thrust = np.array([self._vessels[i].thrust_n for i in latched])
+            body_acc = thrust_jacobian(poses, obj.mass_kg, obj.inertia_kg_m2) @ thrust
+        else:
+            body_acc = np.zeros(3)
+        acc = object_world_acceleration(
+            body_acc,
+            self.object_pose,
+            self.object_velocity,
+            obj.damping_linear_per_s,
+            obj.damping_angular_per_s,
+            literal_damping=obj.literal_damping,
+        )
+        self.object_pose, self.object_velocity = integrate_object_state(
+            self.object_pose, self.object_velocity, acc, dt_s
+        )
+        self.time_s += dt_s
+        self._score()
+
+    def _score(self) -> None:
+        hull = self.object_spec.hull
+        free = [i for i, v in enumerate(self._vessels) if v.attachment_body is None]
+        if free:
+            pts = np.array([self._vessels[i].pose[:2] for i in free])
+            sd = np.atleast_1d(hull.signed_distance_m(world_to_body_point(self.object_pose, pts)))
+            self.stats.max_hull_intrusion_m = max(self.stats.max_hull_intrusion_m, float(-sd.min()))
+        n = len(self._vessels)
+        positions = [self.vessel_pose(i)[:2] for i in range(n)]
+        for a in range(n):
+            for b in range(a + 1, n):
+                if self.is_latched(a) and self.is_latched(b):
+                    continue
+                d = float(np.linalg.norm(positions[a] - positions[b]))
+                self.stats.min_vessel_distance_m = min(self.stats.min_vessel_distance_m, d)
+                key = (a, b)
+                if d < self.contact_distance_m:
+                    if key not in self._in_contact:
+                        self._in_contact.add(key)
+                        self.stats.contact_events += 1
+                else:
+                    self._in_contact.discard(key)
