@@ -94,7 +94,9 @@ def allocate_pinv_scaled(
     """
     raw = pseudo_inverse(J) @ np.asarray(demand_body, dtype=float)
     s = uniform_thrust_scale(raw, forward_limit_n, reverse_limit_n)
-    return AllocationResult(raw * s, s, raw, 0, "pinv")
+    # the clip only removes floating-point residue: s already puts every thrust in range
+    return AllocationResult(clip_thrust(raw * s, forward_limit_n, reverse_limit_n), s, raw, 0,
+                            "pinv")
 
 
 def allocate_null_space_redistribution(
@@ -129,4 +131,5 @@ def allocate_null_space_redistribution(
             break
         v = v + (clipped - q)
     s = uniform_thrust_scale(q, fwd, rev, literal_max=literal_max_scale)
-    return AllocationResult(q * s, s, raw, iterations, "paper")
+    thrust = q * s if literal_max_scale else clip_thrust(q * s, fwd, rev)  # residue only
+    return AllocationResult(thrust, s, raw, iterations, "paper")

@@ -123,6 +123,7 @@ class SimSettings:
     base_port: int = 14550  # vessel i listens on base_port + i; the tracker on base + n
     startup_delay_s: float = 3.0  # arming refused and GUIDED inert this long after start
     fs_gcs_enable: int = 1
+    mot_slewrate_pct_per_s: float = 100.0  # ArduPilot MOT_SLEWRATE (0 = no limit)
 
 
 @dataclass(frozen=True)
@@ -187,7 +188,8 @@ def parse_config(data: dict[str, Any], source: str = "<dict>") -> MissionConfig:
         raise ConfigError("vessels: missing (need at least 3 [[vessels]] tables)")
     if len(vessels_raw) < 3:
         raise ConfigError(
-            f"vessels: {len(vessels_raw)} given, need at least 3 (the task has 3 degrees of freedom)"
+            f"vessels: {len(vessels_raw)} given, need at least 3 "
+            "(the task has 3 degrees of freedom)"
         )
     vessels = tuple(_vessel(_Reader(v, f"vessels[{i}]"), i) for i, v in enumerate(vessels_raw))
     names = [v.name for v in vessels]
@@ -312,11 +314,13 @@ class _Reader:
             raise ConfigError(f"{self.name(key)}: must be a list of {length} numbers (got {v!r})")
         return np.array(v, dtype=float)
 
-    def angle(self, base: str, default_rad: float | None = None, *, positive: bool = False) -> float:
+    def angle(self, base: str, default_rad: float | None = None, *,
+              positive: bool = False) -> float:
         """``base_deg`` or ``base_rad`` (exactly one), returned in radians."""
         has_deg, has_rad = f"{base}_deg" in self.t, f"{base}_rad" in self.t
         if has_deg and has_rad:
-            raise ConfigError(f"{self.name(base + '_deg')}: give {base}_deg or {base}_rad, not both")
+            raise ConfigError(
+                f"{self.name(base + '_deg')}: give {base}_deg or {base}_rad, not both")
         if has_deg:
             v = math.radians(self.num(f"{base}_deg"))
             key = base + "_deg"
@@ -497,6 +501,7 @@ def _sim(r: _Reader) -> SimSettings:
         base_port=r.int("base_port", 14550, lo=0, hi=65000),
         startup_delay_s=r.num("startup_delay_s", 3.0, nonneg=True),
         fs_gcs_enable=r.int("fs_gcs_enable", 1, lo=0, hi=1),
+        mot_slewrate_pct_per_s=r.num("mot_slewrate_pct_per_s", 100.0, nonneg=True),
     )
     r.check_unknown()
     return s

@@ -346,7 +346,8 @@ class Mission:
         else:
             body = body_acceleration_demand(world_demand, obj.pose_world)
         result = allocate(c.manipulation.allocator, J, body, self.forward_limit_n,
-                          self.reverse_limit_n, null_space_gain_K_N=c.manipulation.null_space_gain_K_N,
+                          self.reverse_limit_n,
+                          null_space_gain_K_N=c.manipulation.null_space_gain_K_N,
                           max_iterations=c.manipulation.redistribution_max_iterations,
                           literal_max_scale=c.manipulation.literal_max_scale)
         return result.thrust_n, result

@@ -21,7 +21,8 @@ def render_status_table(mission: Mission, state: FleetState, commands: list[Addr
     >>> from gcs.vessel import VesselState
     >>> cfg = load_config("configs/paper.toml")
     >>> m = Mission(cfg)
-    >>> vs = tuple(VesselState(i, v.name, 0.0, v.start_pose_world) for i, v in enumerate(cfg.vessels))
+    >>> vs = tuple(VesselState(i, v.name, 0.0, v.start_pose_world)
+    ...            for i, v in enumerate(cfg.vessels))
     >>> print(render_status_table(m, FleetState(0.0, vs, None), []).splitlines()[1].split()[:3])
     ['vessel', 'link', 'mode']
     """

@@ -30,7 +30,7 @@ from gcs.vessel import (
     VesselState,
 )
 from vehicle_sim.autopilot import RoverAutopilot
-from vehicle_sim.scenario import build_world
+from vehicle_sim.scenario import autopilot_params, build_world
 
 
 class InProcessTransport:
@@ -43,7 +43,7 @@ class InProcessTransport:
         self.gcs_sysid = cfg.gcs.sysid
         self.autopilots = [
             RoverAutopilot(self.world, i, sysid=v.sysid, startup_delay_s=startup_delay_s,
-                           params={"FS_GCS_ENABLE": float(cfg.sim.fs_gcs_enable)})
+                           params=autopilot_params(cfg))
             for i, v in enumerate(cfg.vessels)
         ]
         self._status = [""] * len(cfg.vessels)

@@ -171,14 +171,16 @@ class World:
         p_body = world_to_body_point(self.object_pose, v.pose[:2])
         dist = abs(float(hull.signed_distance_m(p_body)))
         if dist > self.latch_rules.capture_distance_m:
-            return False, f"hull out of reach ({dist:.2f} m > {self.latch_rules.capture_distance_m:.2f} m)"
+            reach = self.latch_rules.capture_distance_m
+            return False, f"hull out of reach ({dist:.2f} m > {reach:.2f} m)"
         s = hull.closest_param(p_body)
         theta_body = float(wrap_angle_rad(v.pose[2] - self.object_pose[2]))
         heading = np.array([math.cos(theta_body), math.sin(theta_body)])
         best = max(float(heading @ n) for n in hull.inward_normals_at(s))
         off_deg = math.degrees(math.acos(max(-1.0, min(1.0, best))))
         if off_deg > math.degrees(self.latch_rules.achievable_cone_rad) + 1e-9:
-            return False, f"heading {off_deg:.0f} deg off the hull normal (cone {math.degrees(self.latch_rules.achievable_cone_rad):.0f} deg)"
+            cone_deg = math.degrees(self.latch_rules.achievable_cone_rad)
+            return False, f"heading {off_deg:.0f} deg off the hull normal (cone {cone_deg:.0f} deg)"
         contact = hull.point_at(s)
         v.attachment_body = np.array([contact[0], contact[1], theta_body])
         v.velocity_setpoint = None
@@ -212,7 +214,8 @@ class World:
                     max_speed_mps=v.spec.max_speed_mps,
                     max_rudder_rad=v.spec.max_rudder_rad,
                 )
-            v.pose = integrate_vessel_pose(v.pose, v.speed_mps, v.rudder_rad, v.spec.length_L_m, dt_s)
+            v.pose = integrate_vessel_pose(v.pose, v.speed_mps, v.rudder_rad,
+                                           v.spec.length_L_m, dt_s)
         obj = self.object_spec
         if latched:
             poses = np.array([self._vessels[i].attachment_body for i in latched])

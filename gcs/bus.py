@@ -1,0 +1,491 @@
+"""Live telemetry over Eclipse Zenoh: JSON messages for dashboards, loggers and tools.
+
+Key expressions (``<prefix>`` defaults to ``swarm``):
+
+* ``<prefix>/vessel/<name>/state``  one per vessel per tick (:func:`gcs.records.vessel_to_dict`)
+* ``<prefix>/object/state``          per tick while the object is known
+* ``<prefix>/mission/phase``         per tick: ``{time_s, phase}``
+* ``<prefix>/mission/commands``      per tick: ``{time_s, phase, commands: [...]}``
+* ``<prefix>/mission/event``         free-form: ``{time_s, kind, **fields}``
+
+The Zenoh session is configured explicitly, never from Zenoh's defaults (which, in peer
+mode, listen on every interface and scout by UDP multicast): peer mode, multicast scouting
+off unless asked for, listening only on the given endpoints (default ``tcp/127.0.0.1:7447``,
+loopback) and connecting to the given ones. To serve other hosts, pass e.g.
+``listen=["tcp/0.0.0.0:7447"]`` on purpose. Port 0 asks the OS for a free port; the
+endpoints actually bound are in :attr:`TelemetryBus.locators` (read from the session's
+own admin space, which is therefore enabled read-only).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import re
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterable, Sequence
+from types import TracebackType
+from typing import Any
+
+from gcs.records import (
+    commands_to_list,
+    object_to_dict,
+    safe_name,
+    to_jsonable,
+    vessel_to_dict,
+)
+from gcs.vessel import AddressedCommand, FleetState
+
+log = logging.getLogger(__name__)
+
+DEFAULT_PREFIX = "swarm"
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+DEFAULT_LISTEN: tuple[str, ...] = (DEFAULT_ENDPOINT,)
+CONNECT_TIMEOUT_MS = 2000
+
+
+class BusError(RuntimeError):
+    """Zenoh could not be opened or used (message is one line, fit for a CLI)."""
+
+
+def _clean_zenoh_error(exc: BaseException) -> str:
+    """Zenoh's error text without the Rust source locations, on one line."""
+    text = re.sub(r"\s+at\s+\S+\.rs:\d+\.?", "", str(exc))
+    return " ".join(text.split()) or type(exc).__name__
+
+
+def _import_zenoh() -> Any:
+    try:
+        import zenoh
+    except ImportError as exc:  # pragma: no cover - zenoh is a dependency
+        raise BusError(f"eclipse-zenoh is not installed ({exc})") from exc
+    return zenoh
+
+
+def zenoh_config(
+    *,
+    listen: Sequence[str] = (),
+    connect: Sequence[str] = (),
+    multicast_scouting: bool = False,
+    require_connect: bool = False,
+    connect_timeout_ms: int = CONNECT_TIMEOUT_MS,
+) -> Any:
+    """An explicit peer-mode ``zenoh.Config`` (see the module doc)."""
+    zenoh = _import_zenoh()
+    conf = zenoh.Config()
+    try:
+        conf.insert_json5("mode", json.dumps("peer"))
+        conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
+        conf.insert_json5("listen/exit_on_failure", "true")
+        conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
+        if require_connect and connect:
+            # Without a timeout, exit_on_failure makes zenoh.open wait forever.
+            conf.insert_json5("connect/exit_on_failure", "true")
+            conf.insert_json5("connect/timeout_ms", str(int(connect_timeout_ms)))
+        conf.insert_json5("scouting/multicast/enabled", json.dumps(bool(multicast_scouting)))
+        # Read-only admin space: lets us read back the port bound for "...:0".
+        conf.insert_json5("adminspace/enabled", "true")
+        conf.insert_json5("adminspace/permissions", '{"read": true, "write": false}')
+    except Exception as exc:  # zenoh.ZError: e.g. a malformed endpoint
+        raise BusError(f"bad zenoh configuration: {_clean_zenoh_error(exc)}") from exc
+    return conf
+
+
+def open_session(
+    *,
+    listen: Sequence[str] = (),
+    connect: Sequence[str] = (),
+    multicast_scouting: bool = False,
+    require_connect: bool = False,
+) -> Any:
+    """Open a Zenoh session configured by :func:`zenoh_config`; :class:`BusError` if not."""
+    zenoh = _import_zenoh()
+    conf = zenoh_config(
+        listen=listen,
+        connect=connect,
+        multicast_scouting=multicast_scouting,
+        require_connect=require_connect,
+    )
+    try:
+        return zenoh.open(conf)
+    except Exception as exc:
+        where = []
+        if listen:
+            where.append("listen " + ",".join(listen))
+        if connect:
+            where.append("connect " + ",".join(connect))
+        raise BusError(
+            f"cannot open zenoh session ({'; '.join(where) or 'no endpoints'}): "
+            f"{_clean_zenoh_error(exc)}"
+        ) from exc
+
+
+def session_locators(session: Any, timeout_s: float = 2.0) -> list[str]:
+    """The endpoints a session actually listens on (from its admin space)."""
+    locators: list[str] = []
+    for reply in session.get(f"@/{session.zid()}/*", timeout=timeout_s):
+        if reply.ok is None:
+            continue
+        try:
+            info = json.loads(reply.ok.payload.to_string())
+        except (ValueError, UnicodeDecodeError):
+            continue
+        locators.extend(info.get("locators", []))
+    return locators
+
+
+def _decode_payload(sample: Any) -> Any:
+    raw = sample.payload.to_bytes()
+    try:
+        return json.loads(raw)
+    except ValueError:
+        return raw.decode("utf-8", errors="replace")
+
+
+def _dumps(payload: Any) -> bytes:
+    return json.dumps(payload, separators=(",", ":"), default=repr).encode()
+
+
+class TelemetryBus:
+    """Publishes mission telemetry on Zenoh (see the module doc for keys and config).
+
+    ``enabled=False`` opens nothing and makes every method a no-op (like :class:`NullBus`).
+    ``block_on_congestion=True`` makes puts wait for a full transmit queue instead of
+    dropping (for replays that must deliver every tick; a live mission should not block).
+    ``require_connect=True`` fails (:class:`BusError`) when no ``connect`` endpoint answers.
+    """
+
+    def __init__(
+        self,
+        prefix: str = DEFAULT_PREFIX,
+        *,
+        listen: Sequence[str] | None = None,
+        connect: Sequence[str] | None = None,
+        enabled: bool = True,
+        multicast_scouting: bool = False,
+        block_on_congestion: bool = False,
+        require_connect: bool = False,
+    ) -> None:
+        self.prefix = prefix.strip("/") or DEFAULT_PREFIX
+        self.enabled = enabled
+        self.listen = list(DEFAULT_LISTEN if listen is None else listen)
+        self.connect = list(connect or [])
+        self._lock = threading.Lock()
+        self._closed = False
+        self._session: Any = None
+        self._publishers: dict[str, Any] = {}
+        if not enabled:
+            return
+        zenoh = _import_zenoh()
+        self._put_options = {
+            "encoding": zenoh.Encoding.APPLICATION_JSON,
+            "congestion_control": (
+                zenoh.CongestionControl.BLOCK
+                if block_on_congestion
+                else zenoh.CongestionControl.DROP
+            ),
+        }
+        self._session = open_session(
+            listen=self.listen,
+            connect=self.connect,
+            multicast_scouting=multicast_scouting,
+            require_connect=require_connect,
+        )
+        try:
+            # The fixed keys, declared once; per-vessel ones on first use.
+            for suffix in ("object/state", "mission/phase", "mission/commands", "mission/event"):
+                self._publisher(suffix)
+        except BaseException:
+            self.close()
+            raise
+
+    # --- context manager ------------------------------------------------------------------
+    def __enter__(self) -> TelemetryBus:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    # --- info -----------------------------------------------------------------------------
+    @property
+    def session(self) -> Any:
+        """The underlying ``zenoh.Session`` (None when disabled)."""
+        return self._session
+
+    @property
+    def locators(self) -> list[str]:
+        """Endpoints this bus listens on, with real ports (``[]`` if disabled)."""
+        if self._session is None or self._closed:
+            return []
+        return session_locators(self._session)
+
+    def key(self, suffix: str) -> str:
+        return f"{self.prefix}/{suffix}"
+
+    def wait_for_subscribers(self, timeout_s: float, suffix: str = "mission/phase") -> bool:
+        """Wait until some subscriber matches ``<prefix>/<suffix>``; False on timeout.
+
+        Zenoh does not keep messages for late subscribers: a tool that must see the first
+        messages (a test, a replay) waits here after the subscriber has connected.
+        """
+        if self._session is None or self._closed:
+            return False
+        publisher = self._publisher(suffix)
+        matched = threading.Event()
+
+        def on_status(status: Any) -> None:
+            if status.matching:
+                matched.set()
+
+        listener = publisher.declare_matching_listener(on_status)
+        try:
+            if publisher.matching_status.matching:
+                return True
+            return matched.wait(timeout_s)
+        finally:
+            listener.undeclare()
+
+    # --- publishing -----------------------------------------------------------------------
+    def publish_tick(
+        self, state: FleetState, commands: Iterable[AddressedCommand], phase: str
+    ) -> None:
+        """Publish one tick: every vessel's state, the object, the phase, the commands."""
+        if self._session is None or self._closed:
+            return
+        t = float(state.time_s)
+        for vessel in state.vessels:
+            self._put(f"vessel/{safe_name(vessel.name)}/state", vessel_to_dict(vessel))
+        if state.object is not None:
+            self._put("object/state", object_to_dict(state.object))
+        self._put("mission/phase", {"time_s": t, "phase": str(phase)})
+        self._put(
+            "mission/commands",
+            {"time_s": t, "phase": str(phase), "commands": commands_to_list(commands)},
+        )
+
+    def publish_event(self, time_s: float, kind: str, **fields: Any) -> None:
+        """Publish a free-form event on ``<prefix>/mission/event``."""
+        if self._session is None or self._closed:
+            return
+        self._put(
+            "mission/event",
+            {**to_jsonable(fields), "time_s": float(time_s), "kind": str(kind)},
+        )
+
+    def close(self) -> None:
+        """Undeclare the publishers and close the session. Idempotent."""
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+            publishers, self._publishers = list(self._publishers.values()), {}
+            session, self._session = self._session, None
+        for publisher in publishers:
+            try:
+                publisher.undeclare()
+            except Exception:  # the session may already be gone
+                log.debug("undeclare failed", exc_info=True)
+        if session is not None:
+            session.close()
+
+    # --- internals ------------------------------------------------------------------------
+    def _publisher(self, suffix: str) -> Any:
+        publisher = self._publishers.get(suffix)
+        if publisher is None:
+            with self._lock:
+                publisher = self._publishers.get(suffix)
+                if publisher is None:
+                    if self._session is None:
+                        raise BusError("telemetry bus is closed")
+                    publisher = self._session.declare_publisher(
+                        self.key(suffix), **self._put_options
+                    )
+                    self._publishers[suffix] = publisher
+        return publisher
+
+    def _put(self, suffix: str, payload: Any) -> None:
+        try:
+            self._publisher(suffix).put(_dumps(payload))
+        except BusError:
+            raise
+        except Exception as exc:
+            if self._closed:
+                return  # closed from another thread meanwhile
+            raise BusError(f"zenoh put on {self.key(suffix)}: {_clean_zenoh_error(exc)}") from exc
+
+
+class NullBus:
+    """A :class:`TelemetryBus` stand-in that publishes nothing (Zenoh disabled)."""
+
+    enabled = False
+
+    def __init__(self, prefix: str = DEFAULT_PREFIX, **_ignored: Any) -> None:
+        self.prefix = prefix
+
+    def __enter__(self) -> NullBus:
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        self.close()
+
+    @property
+    def session(self) -> None:
+        return None
+
+    @property
+    def locators(self) -> list[str]:
+        return []
+
+    def key(self, suffix: str) -> str:
+        return f"{self.prefix}/{suffix}"
+
+    def wait_for_subscribers(self, timeout_s: float, suffix: str = "mission/phase") -> bool:
+        return False
+
+    def publish_tick(
+        self, state: FleetState, commands: Iterable[AddressedCommand], phase: str
+    ) -> None:
+        pass
+
+    def publish_event(self, time_s: float, kind: str, **fields: Any) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+def make_bus(
+    prefix: str = DEFAULT_PREFIX,
+    *,
+    listen: Sequence[str] | None = None,
+    connect: Sequence[str] | None = None,
+    enabled: bool = True,
+    **kwargs: Any,
+) -> TelemetryBus | NullBus:
+    """A :class:`TelemetryBus`, or a :class:`NullBus` when ``enabled`` is False."""
+    if not enabled:
+        return NullBus(prefix)
+    return TelemetryBus(prefix, listen=listen, connect=connect, **kwargs)
+
+
+# --- subscribing (tools, tests) -----------------------------------------------------------
+class Subscription:
+    """A session + subscriber from :func:`subscribe`; ``close()`` (or ``with``) ends both."""
+
+    def __init__(self, session: Any, subscriber: Any) -> None:
+        self.session = session
+        self._subscriber = subscriber
+        self._closed = False
+        self._lock = threading.Lock()
+
+    def __enter__(self) -> Subscription:
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+        try:
+            self._subscriber.undeclare()
+        finally:
+            self.session.close()
+
+
+def subscribe(
+    connect_endpoint: str | Sequence[str],
+    key_expr: str,
+    callback: Callable[[str, Any], None],
+    *,
+    require_connect: bool = True,
+) -> Subscription:
+    """Connect to ``connect_endpoint`` and call ``callback(key, message)`` per sample.
+
+    ``message`` is the decoded JSON (or the text, if not JSON). The callback runs on a
+    Zenoh thread; an exception in it is logged, not propagated. This session listens on
+    nothing. With ``require_connect`` (default) a dead endpoint is a :class:`BusError`.
+    """
+    endpoints = [connect_endpoint] if isinstance(connect_endpoint, str) else list(connect_endpoint)
+    session = open_session(listen=[], connect=endpoints, require_connect=require_connect)
+
+    def on_sample(sample: Any) -> None:
+        try:
+            callback(str(sample.key_expr), _decode_payload(sample))
+        except Exception:
+            log.exception("subscriber callback failed on %s", sample.key_expr)
+
+    try:
+        subscriber = session.declare_subscriber(key_expr, on_sample)
+    except Exception as exc:
+        session.close()
+        raise BusError(f"cannot subscribe to {key_expr!r}: {_clean_zenoh_error(exc)}") from exc
+    return Subscription(session, subscriber)
+
+
+# --- CLI: python -m gcs watch -------------------------------------------------------------
+def add_watch_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--zenoh-connect",
+        action="append",
+        metavar="ENDPOINT",
+        help=f"endpoint of the GCS bus to connect to (repeatable; default {DEFAULT_ENDPOINT})",
+    )
+    parser.add_argument("--prefix", default=DEFAULT_PREFIX, help="key prefix (default: swarm)")
+    parser.add_argument(
+        "--key",
+        default=None,
+        help="key expression under the prefix to watch (default: ** = everything)",
+    )
+    parser.add_argument("--count", type=int, default=0, help="stop after N messages (0: never)")
+    parser.add_argument(
+        "--duration", type=float, default=0.0, help="stop after S seconds (0: never)"
+    )
+
+
+def run_watch(args: argparse.Namespace) -> int:
+    """Print live bus messages as ``<key> <json>`` lines until Ctrl-C / --count / --duration."""
+    endpoints = args.zenoh_connect or [DEFAULT_ENDPOINT]
+    key_expr = f"{args.prefix.strip('/')}/{args.key or '**'}"
+    done = threading.Event()
+    lock = threading.Lock()
+    seen = 0
+
+    def on_message(key: str, message: Any) -> None:
+        nonlocal seen
+        with lock:
+            if done.is_set():
+                return
+            print(key, json.dumps(message, separators=(",", ":")), flush=True)
+            seen += 1
+            if args.count and seen >= args.count:
+                done.set()
+
+    try:
+        sub = subscribe(endpoints, key_expr, on_message)
+    except BusError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    deadline = time.monotonic() + args.duration if args.duration > 0 else None
+    try:
+        with sub:
+            while not done.is_set():
+                wait = 0.5 if deadline is None else min(0.5, deadline - time.monotonic())
+                if wait <= 0:
+                    break
+                done.wait(wait)
+    except KeyboardInterrupt:
+        return 130
+    finally:
+        done.set()
+    return 0
