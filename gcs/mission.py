@@ -127,6 +127,8 @@ class Mission:
         self._manip_start_pose: np.ndarray | None = None
         self.max_hull_intrusion_m = 0.0
         self.min_vessel_distance_m = math.inf
+        self.contact_events = 0
+        self._in_contact: set[tuple[int, int]] = set()
         self.max_thrust_ratio = 0.0
         limits = [(v.forward_thrust_limit_n, v.reverse_thrust_limit_n) for v in cfg.vessels]
         self.forward_limit_n = np.array([f for f, _ in limits])
@@ -387,13 +389,20 @@ class Mission:
                 sd = float(hull.signed_distance_m(world_to_body_point(obj.pose_world,
                                                                       v.pose_world[:2])))
                 self.max_hull_intrusion_m = max(self.max_hull_intrusion_m, -sd)
-        free = [v for v in state.vessels if v.pose_world is not None]
-        for a in range(len(free)):
-            for b in range(a + 1, len(free)):
-                if free[a].latched and free[b].latched:
+        known = [v for v in state.vessels if v.pose_world is not None]
+        contact = self.cfg.engagement.contact_distance_m
+        for a in range(len(known)):
+            for b in range(a + 1, len(known)):
+                if known[a].latched and known[b].latched:
                     continue
-                d = float(np.linalg.norm(free[a].pose_world[:2] - free[b].pose_world[:2]))
+                d = float(np.linalg.norm(known[a].pose_world[:2] - known[b].pose_world[:2]))
                 self.min_vessel_distance_m = min(self.min_vessel_distance_m, d)
+                pair = (known[a].index, known[b].index)
+                if d < contact and pair not in self._in_contact:
+                    self._in_contact.add(pair)
+                    self.contact_events += 1
+                elif d >= contact:
+                    self._in_contact.discard(pair)
 
     def _targets_world(self, obj: ObjectState) -> np.ndarray:
         assert self.attachment_body is not None
@@ -477,6 +486,7 @@ class Mission:
             "max_hull_intrusion_m": float(self.max_hull_intrusion_m),
             "min_vessel_distance_m": (float(self.min_vessel_distance_m)
                                       if math.isfinite(self.min_vessel_distance_m) else None),
+            "vessel_contacts": int(self.contact_events),
         }
         manip: dict[str, Any] = {"allocator": c.manipulation.allocator}
         final_error = None
@@ -499,6 +509,7 @@ class Mission:
             and abs(float(final_error[2])) <= c.mission.settle_angle_rad
             and self.max_thrust_ratio <= 1.0 + 1e-9
             and eng["max_hull_intrusion_m"] <= 0.0
+            and eng["vessel_contacts"] == 0
             and pg.get("V_monotone", False)
         )
         return {

@@ -84,3 +84,9 @@ def test_paper_config_matches_section_iv() -> None:
     assert cfg.mission.waypoints_world[0] == pytest.approx([-5, -10, 3.141592653589793])
     m = cfg.manipulation
     assert (m.K_p, m.K_v, m.K_ptheta, m.K_vtheta, m.null_space_gain_K_N) == (10, 10, 10, 10, 1)
+
+
+@pytest.mark.parametrize("path", sorted((ROOT / "configs").glob("*.toml")), ids=lambda p: p.name)
+def test_every_shipped_config_loads(path: Path) -> None:
+    cfg = load_config(path)
+    assert len(cfg.vessels) >= 3
