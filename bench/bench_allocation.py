@@ -1,0 +1,462 @@
+"""Benchmark of the thrust allocators: how much of the demand each one delivers, how fast.
+
+Methods: ``pinv`` (J+ A, then the uniform scale of eq. 8, NOTES P16), ``paper`` (the
+null-space redistribution of ref. [19], NOTES P15, then eq. 8), ``optimal``
+(controllers/allocation_optimal.py: the exact largest s, then least norm) and the HiGHS LP
+reference (``scipy.optimize.linprog(method="highs")`` on a row- and column-scaled LP).
+
+Each case: n = 3..64 vessels, attached around a random convex hull (thrust within +-60 deg
+of the inward normal) or at random body points (any thrust angle); lumped mass 200-5000 kg;
+asymmetric limits (forward 50-2000 N, reverse 5-100 % of it); a demand direction uniform in
+the (m, m, I_z)-weighted space (10 % pure surge, sway or yaw), with a magnitude from 0.1x to
+100x what the plain pseudo-inverse reaches along it. s is the achieved fraction of the demand
+along its direction (for ``paper`` and ``pinv``: the component of J q along A). A method
+"matches" when |s - s_LP| <= 1e-6 s_LP. Times are per call (time.perf_counter), each method
+run over all cases in its own pass. A closed-form section checks cases with a known optimum.
+
+Usage: ``python bench/bench_allocation.py [--cases N] [--seed S] [--quick]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+
+_ROOT = Path(__file__).resolve().parents[1]
+if str(_ROOT) not in sys.path:
+    sys.path.insert(0, str(_ROOT))
+
+from scipy.optimize import linprog  # noqa: E402  (reference only; not in the control path)
+
+from controllers.allocation import (  # noqa: E402
+    allocate_null_space_redistribution,
+    allocate_pinv_scaled,
+    pseudo_inverse,
+    uniform_thrust_scale,
+)
+from controllers.allocation_optimal import allocate_optimal  # noqa: E402
+from controllers.capability import thrust_jacobian  # noqa: E402
+
+MATCH_RTOL = 1e-6
+METHODS = ("pinv", "paper", "optimal", "highs")
+LABELS = {
+    "pinv": "pinv + scale (eq. 8)",
+    "paper": "paper redistribution (P15 + eq. 8)",
+    "optimal": "optimal (exact)",
+    "highs": "HiGHS LP reference",
+}
+
+
+# --- reference LP -------------------------------------------------------------------------
+
+
+def highs_scale(J: np.ndarray, A: np.ndarray, fwd: np.ndarray, rev: np.ndarray) -> float:
+    """max s in [0, 1] with J q = s A, -rev <= q <= fwd, by HiGHS.
+
+    Well posed: thrusts normalised by their limit span, rows of J by their norms (the 1/m
+    and r/I_z rows differ by orders of magnitude), s through a unit-norm column. Raises if
+    HiGHS does not report an optimum.
+    """
+    n = J.shape[1]
+    span = fwd + rev
+    Jc = J * span
+    rn = np.linalg.norm(Jc, axis=1)
+    Js = Jc / rn[:, None]
+    As = A / rn
+    sigma = float(np.linalg.norm(As))
+    if sigma == 0.0:
+        return 1.0
+    A_eq = np.hstack([Js, -(As / sigma)[:, None]])
+    c = np.zeros(n + 1)
+    c[-1] = -1.0
+    bounds = np.empty((n + 1, 2))
+    bounds[:n, 0] = -rev / span
+    bounds[:n, 1] = fwd / span
+    bounds[n] = (0.0, sigma)
+    res = linprog(
+        c,
+        A_eq=A_eq,
+        b_eq=np.zeros(3),
+        bounds=bounds,
+        method="highs",
+        options={"primal_feasibility_tolerance": 1e-10, "dual_feasibility_tolerance": 1e-10},
+    )
+    if res.status != 0:
+        raise RuntimeError(f"HiGHS reference failed (status {res.status}): {res.message}")
+    return float(res.x[-1] / sigma)
+
+
+# --- random cases -------------------------------------------------------------------------
+
+
+def _convex_polygon(rng: np.random.Generator) -> np.ndarray:
+    """3-9 vertices on a random ellipse (so convex), counter-clockwise, random rotation."""
+    k = int(rng.integers(3, 10))
+    ang = np.sort(rng.uniform(0.0, 2.0 * np.pi, k))
+    while np.min(np.diff(np.append(ang, ang[0] + 2 * np.pi))) < 0.15:
+        ang = np.sort(rng.uniform(0.0, 2.0 * np.pi, k))
+    ax, by = rng.uniform(0.5, 5.0, 2)
+    rot = rng.uniform(0.0, np.pi)
+    pts = np.column_stack([ax * np.cos(ang), by * np.sin(ang)])
+    c, s = math.cos(rot), math.sin(rot)
+    return pts @ np.array([[c, s], [-s, c]])
+
+
+def make_case(rng: np.random.Generator) -> dict:
+    """One random swarm and demand (see the module docstring); J is well conditioned."""
+    while True:
+        n = int(rng.integers(3, 65))
+        mass = float(rng.uniform(200.0, 5000.0))
+        hull = rng.random() < 0.5
+        if hull:
+            poly = _convex_polygon(rng)
+            edges = np.roll(poly, -1, axis=0) - poly
+            lengths = np.linalg.norm(edges, axis=1)
+            e = rng.choice(len(poly), n, p=lengths / lengths.sum())
+            t = rng.uniform(0.0, 1.0, n)
+            xy = poly[e] + t[:, None] * edges[e]
+            inward = np.arctan2(edges[e, 0], -edges[e, 1])  # left normal of a CCW edge
+            th = inward + rng.uniform(-np.pi / 3, np.pi / 3, n)
+            extent = np.ptp(poly, axis=0)
+        else:
+            extent = rng.uniform(1.0, 10.0, 2)
+            xy = rng.uniform(-0.5, 0.5, (n, 2)) * extent
+            th = rng.uniform(-np.pi, np.pi, n)
+        inertia = mass * float(extent @ extent) / 12.0 * float(rng.uniform(0.5, 2.0))
+        J = thrust_jacobian(np.column_stack([xy, th]), mass, inertia)
+        w = np.array([mass, mass, inertia])
+        if np.linalg.cond(w[:, None] * J) > 1e8:
+            continue
+        fwd = rng.uniform(50.0, 2000.0, n)
+        rev = fwd * rng.uniform(0.05, 1.0, n)
+        if rng.random() < 0.1:
+            u = np.zeros(3)
+            u[rng.integers(3)] = rng.choice([-1.0, 1.0])
+        else:
+            u = rng.normal(size=3)
+            u /= np.linalg.norm(u)
+        d = u / w
+        q1 = pseudo_inverse(J) @ d
+        reach = uniform_thrust_scale(q1 * 1e12, fwd, rev) * 1e12  # pinv reach along d
+        A = d * reach * 10.0 ** rng.uniform(-1.0, 2.0)
+        return {"J": J, "A": A, "fwd": fwd, "rev": rev, "w": w, "n": n, "hull": hull}
+
+
+def _scale_along(case: dict, q: np.ndarray) -> float:
+    wa = case["w"] * case["A"]
+    return float((case["w"] * (case["J"] @ q)) @ wa / (wa @ wa))
+
+
+# --- closed-form cases --------------------------------------------------------------------
+
+
+def _water_fill(limits: np.ndarray, total: float) -> np.ndarray:
+    lo_c, hi_c = 0.0, float(np.max(limits))
+    for _ in range(200):
+        c = 0.5 * (lo_c + hi_c)
+        lo_c, hi_c = (c, hi_c) if np.minimum(limits, c).sum() < total else (lo_c, c)
+    return np.minimum(limits, 0.5 * (lo_c + hi_c))
+
+
+def _square(rng: np.random.Generator, pairs: int, symmetric: bool):
+    L = 2.0
+    ys = rng.uniform(0.2, 1.8, pairs)
+    xs = rng.uniform(0.2, 1.8, pairs)
+    poses = np.vstack(
+        [
+            np.column_stack([np.full(pairs, -L), ys, np.zeros(pairs)]),
+            np.column_stack([np.full(pairs, -L), -ys, np.zeros(pairs)]),
+            np.column_stack([xs, np.full(pairs, -L), np.full(pairs, np.pi / 2)]),
+            np.column_stack([-xs, np.full(pairs, -L), np.full(pairs, np.pi / 2)]),
+        ]
+    )
+    f = rng.uniform(100.0, 800.0, 2 * pairs)
+    r = f if symmetric else f * rng.uniform(0.1, 1.0, 2 * pairs)
+    fwd = np.concatenate([f[:pairs], f[:pairs], f[pairs:], f[pairs:]])
+    rev = np.concatenate([r[:pairs], r[:pairs], r[pairs:], r[pairs:]])
+    return thrust_jacobian(poses, 1500.0, 2000.0), fwd, rev
+
+
+def closed_form_cases(seed: int) -> list[dict]:
+    """Cases whose optimum (s, and q where unique or known) follows from symmetry."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for pairs in (1, 3, 6):
+        J, fwd, rev = _square(rng, pairs, symmetric=False)
+        k = 2 * pairs
+        for frac in (0.6, 2.5, 80.0):
+            s = min(1.0, 1.0 / frac)
+            a = frac * fwd[:k].sum() / 1500.0
+            q = np.zeros(len(fwd))
+            q[:k] = _water_fill(fwd[:k], s * frac * fwd[:k].sum())
+            out.append(
+                {
+                    "name": f"square surge, {4 * pairs} units, {frac}x",
+                    "J": J,
+                    "A": np.array([a, 0.0, 0.0]),
+                    "fwd": fwd,
+                    "rev": rev,
+                    "s": s,
+                    "q": q,
+                }
+            )
+    for pairs in (1, 4):
+        J, fwd, rev = _square(rng, pairs, symmetric=True)
+        t_max = float(np.abs(J[2] * 2000.0) @ fwd)
+        out.append(
+            {
+                "name": f"square pure yaw, {4 * pairs} units, 3x",
+                "J": J,
+                "A": np.array([0.0, 0.0, 3.0 * t_max / 2000.0]),
+                "fwd": fwd,
+                "rev": rev,
+                "s": 1.0 / 3.0,
+                "q": np.sign(J[2]) * fwd,
+            }
+        )
+    n = 5
+    J1 = thrust_jacobian(
+        np.column_stack([np.linspace(-2, 2, n), np.zeros(n), np.zeros(n)]), 1000.0, 1200.0
+    )
+    f1 = np.array([100.0, 200.0, 300.0, 400.0, 500.0])
+    out.append(
+        {
+            "name": "rank 1 (all along x), 2x",
+            "J": J1,
+            "A": np.array([3.0, 0.0, 0.0]),
+            "fwd": f1,
+            "rev": f1 / 2,
+            "s": 0.5,
+            "q": f1,
+        }
+    )
+    out.append(
+        {
+            "name": "rank 1, demand outside range(J)",
+            "J": J1,
+            "A": np.array([1.0, 0.1, 0.0]),
+            "fwd": f1,
+            "rev": f1 / 2,
+            "s": 0.0,
+            "q": np.zeros(n),
+        }
+    )
+    for k in range(3):
+        m = 12
+        poses = np.column_stack(
+            [rng.uniform(-2, 2, m), rng.uniform(-1, 1, m), rng.uniform(-np.pi, np.pi, m)]
+        )
+        J = thrust_jacobian(poses, 1000.0, 1200.0)
+        fwd = rng.uniform(50, 500, m)
+        rev = fwd * rng.uniform(0.1, 1, m)
+        q = np.where(rng.normal(size=3) @ J > 0, fwd, -rev)
+        out.append(
+            {
+                "name": f"demand at a vertex of the reachable set #{k + 1}",
+                "J": J,
+                "A": J @ q,
+                "fwd": fwd,
+                "rev": rev,
+                "s": 1.0,
+                "q": q,
+            }
+        )
+    J3, f3 = out[0]["J"], out[0]["fwd"]
+    out.append(
+        {
+            "name": "every vessel duplicated (degenerate LP)",
+            "J": np.repeat(J3, 2, axis=1),
+            "A": out[1]["A"] * 2,
+            "fwd": np.repeat(f3, 2),
+            "rev": np.repeat(out[0]["rev"], 2),
+            "s": out[1]["s"],
+            "q": np.repeat(out[1]["q"], 2),
+        }
+    )
+    return out
+
+
+def check_closed_form(seed: int) -> list[dict]:
+    rows = []
+    for c in closed_form_cases(seed):
+        r = allocate_optimal(c["J"], c["A"], c["fwd"], c["rev"])
+        s_err = abs(r.scale - c["s"])
+        q_err = float(np.max(np.abs(r.thrust_n - c["q"]))) / float(np.max(c["fwd"]))
+        rows.append(
+            {
+                "name": c["name"],
+                "s_expected": c["s"],
+                "s": r.scale,
+                "s_err": s_err,
+                "q_err": q_err,
+                "ok": s_err <= 1e-9 and q_err <= 1e-7,
+            }
+        )
+    return rows
+
+
+# --- the run ------------------------------------------------------------------------------
+
+
+def _call(method: str, c: dict) -> float:
+    J, A, fwd, rev = c["J"], c["A"], c["fwd"], c["rev"]
+    if method == "pinv":
+        return allocate_pinv_scaled(J, A, fwd, rev).scale
+    if method == "paper":
+        return _scale_along(c, allocate_null_space_redistribution(J, A, fwd, rev).thrust_n)
+    if method == "optimal":
+        r = allocate_optimal(J, A, fwd, rev)
+        c["optimal_result"] = r
+        return r.scale
+    return highs_scale(J, A, fwd, rev)
+
+
+def run(cases: int = 10_000, seed: int = 0, progress: bool = False) -> dict:
+    """Generate ``cases`` random cases, run every method, return the statistics."""
+    rng = np.random.default_rng(seed)
+    data = [make_case(rng) for _ in range(cases)]
+    s = {m: np.empty(cases) for m in METHODS}
+    t = {m: np.empty(cases) for m in METHODS}
+    order = ("highs", "optimal", "pinv", "paper")
+    for mi, m in enumerate(order):
+        for c in data[:20]:  # warm up
+            _call(m, c)
+        step = max(cases // 10, 1)
+        for k, c in enumerate(data):
+            t0 = time.perf_counter()
+            s[m][k] = _call(m, c)
+            t[m][k] = time.perf_counter() - t0
+            if progress and (k + 1) % step == 0:
+                print(f"[{mi + 1}/4 {m}] {k + 1}/{cases}", file=sys.stderr, flush=True)
+    s_lp = s["highs"]
+    reach = s_lp >= 1.0 - 1e-12
+    methods = {}
+    for m in METHODS:
+        rel = np.abs(s[m] - s_lp) / np.maximum(s_lp, 1e-300)
+        methods[m] = {
+            "mean_s": float(np.mean(s[m])),
+            "frac_match": float(np.mean(rel <= MATCH_RTOL)),
+            "frac_below": float(np.mean(s[m] < s_lp * (1 - MATCH_RTOL))),
+            "max_rel_err": float(np.max(rel)),
+            # of the cases where the LP meets the whole demand, the share this method does not
+            "frac_short_when_reachable": float(np.mean(s[m][reach] < 1.0 - MATCH_RTOL))
+            if reach.any()
+            else 0.0,
+            # median s / s_LP over the cases where this method falls short
+            "median_ratio_when_short": float(np.median(s[m][short] / s_lp[short]))
+            if (short := s[m] < s_lp * (1 - MATCH_RTOL)).any()
+            else 1.0,
+            "median_us": float(np.median(t[m]) * 1e6),
+            "p99_us": float(np.percentile(t[m], 99) * 1e6),
+        }
+    # sanity of the optimal answers themselves
+    worst_viol = worst_res = 0.0
+    paths: Counter = Counter()
+    for c in data:
+        r = c.pop("optimal_result")
+        q = r.thrust_n
+        worst_viol = max(worst_viol, float(np.max(q - c["fwd"])), float(np.max(-c["rev"] - q)))
+        res = np.linalg.norm(c["w"] * (c["J"] @ q - r.scale * c["A"]))
+        worst_res = max(worst_res, float(res / np.linalg.norm(c["w"] * c["A"])))
+        paths[r.extra.get("path", "?")] += 1
+    ns = np.array([c["n"] for c in data])
+    rel_opt = np.abs(s["optimal"] - s_lp) / np.maximum(s_lp, 1e-300)
+    closed = check_closed_form(seed)
+    return {
+        "cases": cases,
+        "seed": seed,
+        "methods": methods,
+        "speed_ratio_highs_over_optimal": methods["highs"]["median_us"]
+        / methods["optimal"]["median_us"],
+        "all_optimal_match": bool(np.all(rel_opt <= MATCH_RTOL)),
+        "mismatch_indices": np.flatnonzero(rel_opt > MATCH_RTOL).tolist(),
+        "optimal_max_limit_violation_n": worst_viol,
+        "optimal_max_rel_residual": worst_res,
+        "optimal_paths": dict(paths),
+        "frac_lp_s_eq_1": float(np.mean(s_lp >= 1.0 - 1e-12)),
+        "frac_pinv_within_limits": float(np.mean(s["pinv"] >= 1.0)),
+        "median_us_by_n": {
+            f"{lo}-{hi}": {
+                m: float(np.median(t[m][(ns >= lo) & (ns <= hi)]) * 1e6) for m in METHODS
+            }
+            for lo, hi in ((3, 16), (17, 40), (41, 64))
+            if np.any((ns >= lo) & (ns <= hi))
+        },
+        "closed_form": closed,
+        "closed_form_ok": all(row["ok"] for row in closed),
+    }
+
+
+def format_report(res: dict) -> str:
+    lines = [
+        f"## Thrust allocation benchmark ({res['cases']} random cases, seed {res['seed']})",
+        "",
+        "| method | mean s | matches LP s (1e-6 rel) | below LP s | short when LP s = 1 "
+        "| median s/s_LP when short | max rel s error | median us | p99 us |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for m in METHODS:
+        st = res["methods"][m]
+        lines.append(
+            f"| {LABELS[m]} | {st['mean_s']:.4f} | {100 * st['frac_match']:.2f} % "
+            f"| {100 * st['frac_below']:.2f} % | {100 * st['frac_short_when_reachable']:.2f} % "
+            f"| {st['median_ratio_when_short']:.3f} | {st['max_rel_err']:.2e} "
+            f"| {st['median_us']:.0f} | {st['p99_us']:.0f} |"
+        )
+    lines += [
+        "",
+        f"- speed: HiGHS median / optimal median = "
+        f"**{res['speed_ratio_highs_over_optimal']:.1f}x** (same run)",
+        f"- optimal matches the LP on every case: **{res['all_optimal_match']}**"
+        + (f" (mismatches: {res['mismatch_indices'][:10]})" if res["mismatch_indices"] else ""),
+        f"- optimal: worst limit violation {res['optimal_max_limit_violation_n']:.1e} N, "
+        f"worst |W(Jq - sA)|/|WA| {res['optimal_max_rel_residual']:.1e}",
+        f"- cases where the LP reaches s = 1: {100 * res['frac_lp_s_eq_1']:.1f} %; "
+        f"where plain J+ A fits: {100 * res['frac_pinv_within_limits']:.1f} %",
+        "- optimal branches: "
+        + ", ".join(f"{k}: {v}" for k, v in sorted(res["optimal_paths"].items())),
+        "",
+        "Median solve time by swarm size (us):",
+        "",
+        "| n | " + " | ".join(LABELS[m] for m in METHODS) + " |",
+        "|---|" + "---:|" * len(METHODS),
+    ]
+    for band, row in res["median_us_by_n"].items():
+        lines.append(f"| {band} | " + " | ".join(f"{row[m]:.0f}" for m in METHODS) + " |")
+    lines += [
+        "",
+        "### Closed-form cases (optimal)",
+        "",
+        "| case | s expected | s | abs s error | max q error / max limit | ok |",
+        "|---|---:|---:|---:|---:|:-:|",
+    ]
+    for row in res["closed_form"]:
+        lines.append(
+            f"| {row['name']} | {row['s_expected']:.6f} | {row['s']:.6f} | {row['s_err']:.1e} "
+            f"| {row['q_err']:.1e} | {'yes' if row['ok'] else 'NO'} |"
+        )
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--cases", type=int, default=10_000)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--quick", action="store_true", help="1000 cases")
+    args = ap.parse_args(argv)
+    cases = min(args.cases, 1000) if args.quick else args.cases
+    t0 = time.perf_counter()
+    res = run(cases, args.seed, progress=True)
+    print(format_report(res))
+    print(f"\n(total {time.perf_counter() - t0:.0f} s)", file=sys.stderr)
+    return 0 if res["all_optimal_match"] and res["closed_form_ok"] else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
