@@ -159,6 +159,24 @@ class LocalNedFrame:
 
 
 # --- MAVLink integer units -----------------------------------------------------------------
+def theta_enu_from_heading_cdeg(hdg_cdeg: int) -> float:
+    """GLOBAL_POSITION_INT.hdg (centidegrees clockwise from north) -> theta (rad, CCW from east).
+
+    >>> round(theta_enu_from_heading_cdeg(9000), 6), round(theta_enu_from_heading_cdeg(0), 6)
+    (0.0, 1.570796)
+    """
+    return theta_enu_from_yaw_ned(math.radians(hdg_cdeg / 100.0))
+
+
+def yaw_rate_enu_from_ned(yaw_rate_ned_radps: float) -> float:
+    """Yaw rate clockwise-positive (NED, ATTITUDE.yawspeed) -> CCW-positive (ENU).
+
+    >>> yaw_rate_enu_from_ned(0.5)
+    -0.5
+    """
+    return -float(yaw_rate_ned_radps)
+
+
 def degrees_to_e7(deg: float) -> int:
     """WGS84 degrees -> MAVLink degE7 integer.
 

@@ -176,7 +176,9 @@ class World:
         s = hull.closest_param(p_body)
         theta_body = float(wrap_angle_rad(v.pose[2] - self.object_pose[2]))
         heading = np.array([math.cos(theta_body), math.sin(theta_body)])
-        best = max(float(heading @ n) for n in hull.inward_normals_at(s))
+        # every face within reach may serve (near a corner, either face: NOTES P9)
+        best = max(float(heading @ n) for n in _faces_within(hull, p_body, dist + 1e-9,
+                                                             self.latch_rules.capture_distance_m))
         off_deg = math.degrees(math.acos(max(-1.0, min(1.0, best))))
         if off_deg > math.degrees(self.latch_rules.achievable_cone_rad) + 1e-9:
             cone_deg = math.degrees(self.latch_rules.achievable_cone_rad)
@@ -259,3 +261,14 @@ class World:
                         self.stats.contact_events += 1
                 else:
                     self._in_contact.discard(key)
+
+
+def _faces_within(hull: ConvexHull, point_body: np.ndarray, closest_m: float,
+                  reach_m: float) -> list[np.ndarray]:
+    """Inward normals of the hull faces within ``reach_m`` of a point (at least the closest)."""
+    a = hull.vertices_m
+    e = hull.edge_vectors_m
+    u = np.clip(((point_body - a) * e).sum(axis=1) / hull.edge_lengths_m**2, 0.0, 1.0)
+    d = np.linalg.norm(a + u[:, None] * e - point_body, axis=1)
+    near = d <= max(reach_m, closest_m)
+    return [n for n, ok in zip(hull.edge_inward_normals, near, strict=True) if ok]

@@ -1,0 +1,296 @@
+"""Commands to one vehicle over its :class:`gcs.link.VesselLink`.
+
+Acknowledged commands (COMMAND_LONG -> COMMAND_ACK): each call blocks its caller (run them
+on a worker thread, never the control loop) until an ACK with a final result arrives, the
+per-attempt ``timeout_s`` passes ``retries`` + 1 times (each resend has ``confirmation``
+incremented, as MAVLink specifies), or :meth:`VesselCommands.cancel_pending` is called.
+MAV_RESULT_IN_PROGRESS extends the wait. The result carries the autopilot's STATUSTEXTs
+received while the command was in flight (e.g. "Arm: Gyros/Accels inconsistent"); after a
+refusal without one, it waits up to ``statustext_grace_s`` for the reason to arrive.
+
+Fire-and-forget senders (no ACK exists): GUIDED velocity setpoints and MANUAL_CONTROL.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass
+from typing import Any
+
+from gcs.link import MAVLinkMessage, VesselLink
+from gcs.telemetry import merge_statustexts, rover_mode_number
+
+MAV_RESULT_NAMES: dict[int, str] = {
+    0: "ACCEPTED",
+    1: "TEMPORARILY_REJECTED",
+    2: "DENIED",
+    3: "UNSUPPORTED",
+    4: "FAILED",
+    5: "IN_PROGRESS",
+    6: "CANCELLED",
+}
+MAV_RESULT_ACCEPTED = 0
+MAV_RESULT_IN_PROGRESS = 5
+
+MAV_CMD_DO_SET_MODE = 176
+MAV_CMD_DO_GRIPPER = 211
+MAV_CMD_COMPONENT_ARM_DISARM = 400
+MAV_CMD_SET_MESSAGE_INTERVAL = 511
+MAV_CMD_REQUEST_MESSAGE = 512
+MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
+ARM_FORCE_MAGIC = 21196
+
+MAV_FRAME_LOCAL_NED = 1
+# SET_POSITION_TARGET type_mask: ignore position (1|2|4), acceleration (64|128|256),
+# yaw (1024), yaw rate (2048): velocity only. Rover steers to atan2(vy, vx) at |v|.
+TYPE_MASK_VELOCITY_ONLY = 3527
+
+COMMAND_NAMES: dict[int, str] = {
+    MAV_CMD_DO_SET_MODE: "set mode",
+    MAV_CMD_DO_GRIPPER: "gripper",
+    MAV_CMD_COMPONENT_ARM_DISARM: "arm/disarm",
+    MAV_CMD_SET_MESSAGE_INTERVAL: "set message interval",
+    MAV_CMD_REQUEST_MESSAGE: "request message",
+}
+
+
+@dataclass(frozen=True)
+class CommandResult:
+    """Outcome of one acknowledged command."""
+
+    command: int
+    accepted: bool
+    result: int | None  # MAV_RESULT; None: no final ACK (timed out or cancelled)
+    attempts: int
+    elapsed_s: float
+    status_texts: tuple[str, ...] = ()
+    cancelled: bool = False
+
+    @property
+    def timed_out(self) -> bool:
+        return self.result is None and not self.cancelled
+
+    @property
+    def result_name(self) -> str:
+        if self.result is None:
+            return "CANCELLED" if self.cancelled else "TIMEOUT"
+        return MAV_RESULT_NAMES.get(self.result, str(self.result))
+
+    @property
+    def status_text(self) -> str:
+        """The last STATUSTEXT received around the command ("" if none)."""
+        return self.status_texts[-1] if self.status_texts else ""
+
+    def describe(self) -> str:
+        """One line for a status column, e.g. ``arm/disarm: FAILED (Arm: ...)``."""
+        what = COMMAND_NAMES.get(self.command, f"command {self.command}")
+        if self.timed_out:
+            return f"{what}: no response after {self.attempts} tries"
+        tail = f" ({self.status_text})" if self.status_text and not self.accepted else ""
+        return f"{what}: {self.result_name}{tail}"
+
+
+class VesselCommands:
+    """Acknowledged commands and setpoint senders for one vessel."""
+
+    def __init__(
+        self,
+        link: VesselLink,
+        *,
+        timeout_s: float = 1.5,
+        retries: int = 3,
+        statustext_grace_s: float = 0.3,
+    ) -> None:
+        self.link = link
+        self.timeout_s = float(timeout_s)
+        self.retries = int(retries)
+        self.statustext_grace_s = float(statustext_grace_s)
+        self._lock = threading.Lock()  # one acknowledged command in flight per link
+        self._cancel_gen = 0
+        self._blocked = False  # after cancel_pending(block=True): only urgent commands run
+        self._active: list[Any] = []
+        self._active_lock = threading.Lock()
+        self.setpoints_sent = 0
+        self.manual_controls_sent = 0
+
+    # --- acknowledged commands ---------------------------------------------------------------
+    def command_long(
+        self,
+        command: int,
+        params: tuple[float, ...] = (),
+        *,
+        timeout_s: float | None = None,
+        retries: int | None = None,
+        lock_timeout_s: float | None = None,
+        urgent: bool = False,
+        statustext_grace_s: float | None = None,
+    ) -> CommandResult:
+        """Send COMMAND_LONG and wait for its final COMMAND_ACK (see module docstring).
+
+        ``urgent`` commands run even after ``cancel_pending(block=True)`` (the safe stop).
+        """
+        p = [float(x) for x in params][:7]
+        p += [0.0] * (7 - len(p))
+        timeout = self.timeout_s if timeout_s is None else float(timeout_s)
+        tries = 1 + max(0, self.retries if retries is None else int(retries))
+        start = time.monotonic()
+        gen = self._cancel_gen
+        if self._blocked and not urgent:
+            return CommandResult(command, False, None, 0, 0.0, cancelled=True)
+        acquired = self._lock.acquire(timeout=-1 if lock_timeout_s is None else lock_timeout_s)
+        if not acquired:
+            return CommandResult(command, False, None, 0, time.monotonic() - start,
+                                 cancelled=True)
+        try:
+            if self._blocked and not urgent:
+                return CommandResult(command, False, None, 0, 0.0, cancelled=True)
+            grace = self.statustext_grace_s if statustext_grace_s is None else statustext_grace_s
+            return self._command_long_locked(command, p, timeout, tries, start, gen, grace)
+        finally:
+            self._lock.release()
+
+    def _command_long_locked(self, command: int, p: list[float], timeout: float, tries: int,
+                             start: float, gen: int, grace: float) -> CommandResult:
+        link = self.link
+        target, gcs = link.target_sysid, link.gcs_sysid
+
+        def is_ack(m: MAVLinkMessage) -> bool:
+            if m.get_type() != "COMMAND_ACK" or m.command != command:
+                return False
+            tsys = getattr(m, "target_system", 0)  # MAVLink 2 extension; 0 when absent
+            return tsys in (0, gcs)
+
+        def is_text(m: MAVLinkMessage) -> bool:
+            return m.get_type() == "STATUSTEXT"
+
+        with link.waiter(is_ack) as acks, link.waiter(is_text) as texts:
+            with self._active_lock:
+                self._active += [acks, texts]
+            try:
+                result: int | None = None
+                attempts = 0
+                cancelled = False
+                for attempt in range(tries):
+                    if gen != self._cancel_gen or link.closed:
+                        cancelled = True
+                        break
+                    attempts += 1
+                    link.send(link.mav.command_long_encode(
+                        target, link.target_compid, command, attempt & 0xFF, *p))
+                    deadline = time.monotonic() + timeout
+                    while True:
+                        ack = acks.wait(deadline - time.monotonic())
+                        if ack is None:
+                            break
+                        if int(ack.result) == MAV_RESULT_IN_PROGRESS:
+                            deadline = time.monotonic() + timeout
+                            continue
+                        result = int(ack.result)
+                        break
+                    if result is not None:
+                        break
+                    if acks.interrupted:
+                        cancelled = True
+                        break
+                raw = texts.drain()
+                if (result is not None and result != MAV_RESULT_ACCEPTED and not raw
+                        and not acks.interrupted and grace > 0):
+                    m = texts.wait(grace)
+                    if m is not None:
+                        time.sleep(0.01)  # let the rest of a chunked text arrive
+                        raw = [m, *texts.drain()]
+                collected = merge_statustexts(raw)
+            finally:
+                with self._active_lock:
+                    for w in (acks, texts):
+                        if w in self._active:
+                            self._active.remove(w)
+        return CommandResult(
+            command=command, accepted=result == MAV_RESULT_ACCEPTED, result=result,
+            attempts=attempts, elapsed_s=time.monotonic() - start,
+            status_texts=tuple(collected), cancelled=cancelled and result is None,
+        )
+
+    def cancel_pending(self, *, block: bool = False) -> None:
+        """Abort the command in flight (and any already waiting for the lock) now.
+
+        With ``block``, later non-urgent commands return "cancelled" at once (shutdown).
+        """
+        if block:
+            self._blocked = True
+        self._cancel_gen += 1
+        with self._active_lock:
+            active = list(self._active)
+        for w in active:
+            w.interrupt()
+
+    def set_mode(self, mode: str | int, **kw: Any) -> CommandResult:
+        """MAV_CMD_DO_SET_MODE (param1 = CUSTOM_MODE_ENABLED, param2 = Rover mode number)."""
+        number = rover_mode_number(mode) if isinstance(mode, str) else int(mode)
+        return self.command_long(MAV_CMD_DO_SET_MODE,
+                                 (MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, number), **kw)
+
+    def arm(self, arm: bool = True, *, force: bool = False, **kw: Any) -> CommandResult:
+        """MAV_CMD_COMPONENT_ARM_DISARM (param2 = 21196 skips the checks: use with care)."""
+        return self.command_long(MAV_CMD_COMPONENT_ARM_DISARM,
+                                 (1.0 if arm else 0.0, ARM_FORCE_MAGIC if force else 0.0), **kw)
+
+    def gripper(self, grab: bool, *, instance: int = 1, **kw: Any) -> CommandResult:
+        """MAV_CMD_DO_GRIPPER (param1 = instance, param2 = 1 grab / 0 release)."""
+        return self.command_long(MAV_CMD_DO_GRIPPER, (instance, 1.0 if grab else 0.0), **kw)
+
+    def set_message_interval(self, msg_id: int, hz: float, **kw: Any) -> CommandResult:
+        """MAV_CMD_SET_MESSAGE_INTERVAL: ``hz`` > 0 a rate, 0 the default, < 0 disable."""
+        if hz > 0:
+            interval_us = 1e6 / hz
+        elif hz == 0:
+            interval_us = 0.0
+        else:
+            interval_us = -1.0
+        return self.command_long(MAV_CMD_SET_MESSAGE_INTERVAL, (msg_id, interval_us), **kw)
+
+    def request_message(self, msg_id: int, *params: float, **kw: Any) -> CommandResult:
+        """MAV_CMD_REQUEST_MESSAGE: send ``msg_id`` once (params 2..7 message-specific)."""
+        return self.command_long(MAV_CMD_REQUEST_MESSAGE, (msg_id, *params), **kw)
+
+    # --- fire-and-forget ---------------------------------------------------------------------
+    def send_velocity_ned(self, vn_mps: float, ve_mps: float) -> bool:
+        """GUIDED velocity setpoint: SET_POSITION_TARGET_LOCAL_NED, velocity only.
+
+        A velocity vector does not depend on the frame's origin, so the vessel's own EKF
+        origin does not matter here (position setpoints would be in that frame).
+        """
+        link = self.link
+        ok = link.send(link.mav.set_position_target_local_ned_encode(
+            link.time_boot_ms(), link.target_sysid, link.target_compid, MAV_FRAME_LOCAL_NED,
+            TYPE_MASK_VELOCITY_ONLY, 0.0, 0.0, 0.0, float(vn_mps), float(ve_mps), 0.0,
+            0.0, 0.0, 0.0, 0.0, 0.0))
+        if ok:
+            self.setpoints_sent += 1
+        return ok
+
+    def send_manual_control(self, z: int, y: int = 0) -> bool:
+        """MANUAL_CONTROL to the vessel: z throttle (-1000..1000), y steering (0 neutral).
+
+        Rover only obeys this from sysid SYSID_MYGCS (255 by default): the link's sysid.
+        """
+        link = self.link
+        zi = int(max(-1000, min(1000, int(z))))
+        yi = int(max(-1000, min(1000, int(y))))
+        ok = link.send(link.mav.manual_control_encode(link.target_sysid, 0, yi, zi, 0, 0))
+        if ok:
+            self.manual_controls_sent += 1
+        return ok
+
+
+__all__ = [
+    "CommandResult",
+    "VesselCommands",
+    "MAV_CMD_DO_SET_MODE",
+    "MAV_CMD_DO_GRIPPER",
+    "MAV_CMD_COMPONENT_ARM_DISARM",
+    "MAV_CMD_SET_MESSAGE_INTERVAL",
+    "MAV_CMD_REQUEST_MESSAGE",
+    "TYPE_MASK_VELOCITY_ONLY",
+]

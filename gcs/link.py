@@ -1,0 +1,437 @@
+"""One MAVLink link to one vehicle (MAVSDK-style: one object per vehicle).
+
+A :class:`VesselLink` owns its own pymavlink connection (MAVProxy-style strings:
+``udpout:host:port``, ``udpin:host:port``, ``tcp:host:port``, serial ``device,baud``),
+always speaks MAVLink 2 as ``gcs_sysid``/``gcs_compid`` (255/190), and runs two threads:
+
+- receive: every message from ``target_sysid`` goes, in this order, to the registered
+  :class:`MessageWaiter` s (command ACKs, parameter values), the :class:`TelemetryCache`,
+  then the listeners. Messages from other systems are counted and dropped.
+- heartbeat: HEARTBEAT (MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID) at ``heartbeat_hz``. With
+  ``udpout:`` the peer only learns our address from what we send: the first heartbeat
+  goes out at once on :meth:`start`.
+
+Link health: seconds since the last message, packet loss from the peer's sequence numbers
+(per source component, this link only), and reconnect detection: the first message, and
+the first after more than ``reconnect_silence_s`` of silence, call the connect listeners
+with ``reconnected=False`` / ``True`` (the transport re-requests telemetry rates there).
+Listeners run on the receive thread and must not block (no ACK waits in them).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import select
+import threading
+import time
+from collections import deque
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from typing import Any
+
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+from gcs.frames import GeodeticOrigin
+from gcs.telemetry import TelemetryCache
+
+log = logging.getLogger(__name__)
+
+MAVLinkMessage = Any  # pymavlink MAVLink_message (untyped library)
+_URL_PREFIXES = ("udpout:", "udpin:", "udp:", "udpbcast:", "tcp:", "tcpin:", "uds:", "unix:",
+                 "mcast:", "ws:", "wss:", "wsserver:")
+DEFAULT_SERIAL_BAUD = 57600
+
+
+def parse_connection(connection: str) -> tuple[str, int | None]:
+    """MAVProxy-style connection string -> (pymavlink device, baud or None).
+
+    >>> parse_connection("udpout:127.0.0.1:14550")
+    ('udpout:127.0.0.1:14550', None)
+    >>> parse_connection("/dev/ttyUSB0,57600")
+    ('/dev/ttyUSB0', 57600)
+    >>> parse_connection("/dev/ttyACM0")
+    ('/dev/ttyACM0', 57600)
+    """
+    s = connection.strip()
+    if not s:
+        raise ValueError("empty MAVLink connection string")
+    if s.startswith(_URL_PREFIXES):
+        return s, None
+    if "," in s:
+        device, baud = s.rsplit(",", 1)
+        try:
+            b = int(baud)
+        except ValueError:
+            raise ValueError(f"{connection!r}: baud rate {baud!r} is not an integer") from None
+        if b <= 0 or not device:
+            raise ValueError(f"{connection!r}: expected 'device,baud'")
+        return device, b
+    if ":" in s:  # bare host:port -> pymavlink's legacy UDP (listen)
+        return s, None
+    return s, DEFAULT_SERIAL_BAUD
+
+
+def open_mavlink2(connection: str, source_system: int, source_component: int) -> Any:
+    """Open a pymavlink connection that sends MAVLink 2 from the start.
+
+    pymavlink picks the wire version from a process-wide environment variable; instead of
+    touching that, this gives the connection its own MAVLink 2 codec (which also parses
+    MAVLink 1 frames) and disables the auto-switch that would rewrite the global.
+    """
+    device, baud = parse_connection(connection)
+    kwargs: dict[str, Any] = {"source_system": source_system,
+                              "source_component": source_component}
+    if baud is not None:
+        kwargs["baud"] = baud
+    if device.startswith("tcp:"):
+        kwargs.update(autoreconnect=True)
+    conn = mavutil.mavlink_connection(device, **kwargs)
+    conn.mav = mavlink2.MAVLink(conn, srcSystem=source_system, srcComponent=source_component)
+    conn.mav.robust_parsing = True
+    conn.WIRE_PROTOCOL_VERSION = "2.0"
+    conn.first_byte = False
+    return conn
+
+
+class MessageWaiter:
+    """Collects messages matching a predicate (fed by the receive thread)."""
+
+    def __init__(self, predicate: Callable[[MAVLinkMessage], bool]) -> None:
+        self._predicate = predicate
+        self._cond = threading.Condition()
+        self._items: deque[MAVLinkMessage] = deque()
+        self._interrupted = False
+
+    def offer(self, msg: MAVLinkMessage) -> None:
+        try:
+            match = self._predicate(msg)
+        except Exception:  # a bad predicate must not kill the receive thread
+            log.exception("waiter predicate failed")
+            return
+        if match:
+            with self._cond:
+                self._items.append(msg)
+                self._cond.notify_all()
+
+    def wait(self, timeout_s: float) -> MAVLinkMessage | None:
+        """The next matching message, or None on timeout or :meth:`interrupt`."""
+        deadline = time.monotonic() + max(0.0, timeout_s)
+        with self._cond:
+            while not self._items and not self._interrupted:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    return None
+                self._cond.wait(left)
+            if self._items:
+                return self._items.popleft()
+            return None
+
+    def drain(self) -> list[MAVLinkMessage]:
+        with self._cond:
+            items = list(self._items)
+            self._items.clear()
+            return items
+
+    def interrupt(self) -> None:
+        with self._cond:
+            self._interrupted = True
+            self._cond.notify_all()
+
+    @property
+    def interrupted(self) -> bool:
+        return self._interrupted
+
+
+@dataclass(frozen=True)
+class LinkStats:
+    name: str
+    connected: bool  # heard from the vehicle at least once
+    messages_rx: int
+    messages_lost: int
+    loss_percent: float
+    seconds_since_last: float  # inf until heard
+    reconnects: int
+    messages_tx: int
+    other_systems_rx: int  # messages from sysids other than the target (dropped)
+
+
+class VesselLink:
+    """A MAVLink 2 link to one vehicle; see the module docstring."""
+
+    def __init__(
+        self,
+        connection: str,
+        *,
+        target_sysid: int,
+        target_compid: int = 1,
+        gcs_sysid: int = 255,
+        gcs_compid: int = 190,
+        heartbeat_hz: float = 1.0,
+        name: str = "",
+        world_origin: GeodeticOrigin | None = None,
+        reconnect_silence_s: float = 3.0,
+        heartbeat_compid_filter: bool = True,
+        start: bool = True,
+    ) -> None:
+        if heartbeat_hz <= 0:
+            raise ValueError("heartbeat_hz must be > 0")
+        self.connection = connection
+        self.name = name or f"sys{target_sysid}"
+        self.target_sysid = int(target_sysid)
+        self.target_compid = int(target_compid)
+        self.gcs_sysid = int(gcs_sysid)
+        self.gcs_compid = int(gcs_compid)
+        self.heartbeat_hz = float(heartbeat_hz)
+        self.reconnect_silence_s = float(reconnect_silence_s)
+        self.telemetry = TelemetryCache(
+            world_origin, autopilot_compid=self.target_compid if heartbeat_compid_filter else None
+        )
+        self._conn = open_mavlink2(connection, self.gcs_sysid, self.gcs_compid)
+        self._t0 = time.monotonic()
+        self._send_lock = threading.RLock()  # RLock: close() may run in a signal handler
+        self._state_lock = threading.Lock()
+        self._stop = threading.Event()
+        self._closed = False
+        self._waiters: list[MessageWaiter] = []
+        self._listeners: list[Callable[[MAVLinkMessage], None]] = []
+        self._connect_listeners: list[Callable[[bool], None]] = []
+        self._heard = threading.Event()
+        self._last_rx: float | None = None
+        self._rx = 0
+        self._lost = 0
+        self._other_rx = 0
+        self._tx = 0
+        self._reconnects = 0
+        self._last_seq: dict[int, int] = {}
+        self._rx_thread = threading.Thread(target=self._rx_loop, name=f"mav-rx-{self.name}",
+                                           daemon=True)
+        self._hb_thread = threading.Thread(target=self._hb_loop, name=f"mav-hb-{self.name}",
+                                           daemon=True)
+        self._started = False
+        if start:
+            self.start()
+
+    # --- lifecycle ---------------------------------------------------------------------------
+    def start(self) -> None:
+        if self._started:
+            return
+        self._started = True
+        self._rx_thread.start()
+        self._hb_thread.start()
+
+    def close(self) -> None:
+        """Stop the threads and close the connection; idempotent."""
+        with self._state_lock:
+            if self._closed:
+                return
+            self._closed = True
+        self._stop.set()
+        for w in self.waiters_snapshot():
+            w.interrupt()
+        me = threading.current_thread()
+        for t in (self._rx_thread, self._hb_thread):
+            if t.is_alive() and t is not me:
+                t.join(timeout=2.0)
+        with self._send_lock, contextlib.suppress(Exception):
+            self._conn.close()
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    def __enter__(self) -> VesselLink:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # --- sending -----------------------------------------------------------------------------
+    @property
+    def mav(self) -> Any:
+        """The MAVLink 2 codec: use its ``*_encode`` methods, then :meth:`send`."""
+        return self._conn.mav
+
+    def send(self, msg: MAVLinkMessage) -> bool:
+        """Send one message (thread-safe). False if the link is closed or the write failed."""
+        if self._closed:
+            return False
+        with self._send_lock:
+            try:
+                self._conn.mav.send(msg)
+            except (OSError, ValueError) as exc:
+                log.debug("%s: send failed: %s", self.name, exc)
+                return False
+            self._tx += 1
+        return True
+
+    def time_boot_ms(self) -> int:
+        """Milliseconds since this link started (for time_boot_ms fields)."""
+        return int((time.monotonic() - self._t0) * 1000.0) & 0xFFFFFFFF
+
+    def send_heartbeat(self) -> bool:
+        return self.send(self.mav.heartbeat_encode(
+            mavlink2.MAV_TYPE_GCS, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0,
+            mavlink2.MAV_STATE_ACTIVE))
+
+    # --- receiving ---------------------------------------------------------------------------
+    def add_listener(self, callback: Callable[[MAVLinkMessage], None]) -> Callable[[], None]:
+        """Call ``callback(msg)`` for each message from the vehicle; returns a remover."""
+        with self._state_lock:
+            self._listeners.append(callback)
+
+        def remove() -> None:
+            with self._state_lock:
+                if callback in self._listeners:
+                    self._listeners.remove(callback)
+        return remove
+
+    def add_connect_listener(self, callback: Callable[[bool], None]) -> None:
+        """``callback(reconnected)`` on first contact and after each silence > N s."""
+        with self._state_lock:
+            self._connect_listeners.append(callback)
+
+    @contextlib.contextmanager
+    def waiter(self, predicate: Callable[[MAVLinkMessage], bool]) -> Iterator[MessageWaiter]:
+        """Register a :class:`MessageWaiter` for the duration of a ``with`` block."""
+        w = MessageWaiter(predicate)
+        with self._state_lock:
+            self._waiters.append(w)
+        if self._closed:
+            w.interrupt()
+        try:
+            yield w
+        finally:
+            with self._state_lock:
+                if w in self._waiters:
+                    self._waiters.remove(w)
+
+    def waiters_snapshot(self) -> list[MessageWaiter]:
+        with self._state_lock:
+            return list(self._waiters)
+
+    def wait_heard(self, timeout_s: float) -> bool:
+        """Block until the first message from the vehicle (or timeout)."""
+        return self._heard.wait(timeout_s)
+
+    # --- health ------------------------------------------------------------------------------
+    @property
+    def heard(self) -> bool:
+        return self._heard.is_set()
+
+    def seconds_since_last_message(self, now: float | None = None) -> float:
+        last = self._last_rx
+        if last is None:
+            return float("inf")
+        return (time.monotonic() if now is None else now) - last
+
+    def healthy(self, max_silence_s: float = 2.0) -> bool:
+        return self.seconds_since_last_message() <= max_silence_s
+
+    def loss_percent(self) -> float:
+        rx, lost = self._rx, self._lost
+        return 100.0 * lost / (rx + lost) if rx + lost > 0 else 0.0
+
+    def stats(self) -> LinkStats:
+        return LinkStats(
+            name=self.name, connected=self.heard, messages_rx=self._rx,
+            messages_lost=self._lost, loss_percent=self.loss_percent(),
+            seconds_since_last=self.seconds_since_last_message(), reconnects=self._reconnects,
+            messages_tx=self._tx, other_systems_rx=self._other_rx,
+        )
+
+    # --- threads -----------------------------------------------------------------------------
+    def _hb_loop(self) -> None:
+        period = 1.0 / self.heartbeat_hz
+        next_t = time.monotonic()
+        while not self._stop.is_set():
+            self.send_heartbeat()
+            next_t += period
+            now = time.monotonic()
+            if next_t < now:  # fell behind (suspended?): don't burst
+                next_t = now + period
+            self._stop.wait(next_t - now)
+
+    def _wait_readable(self, timeout_s: float) -> None:
+        port = getattr(self._conn, "port", None)
+        try:
+            fileno = port.fileno() if port is not None else -1
+        except (OSError, AttributeError, ValueError):
+            fileno = -1
+        if fileno < 0:
+            time.sleep(min(timeout_s, 0.01))
+            return
+        with contextlib.suppress(OSError, ValueError):
+            select.select([fileno], [], [], timeout_s)
+
+    def _rx_loop(self) -> None:
+        while not self._stop.is_set():
+            self._wait_readable(0.05)
+            if self._stop.is_set():
+                break
+            for _ in range(1000):  # drain what is buffered, then check _stop again
+                try:
+                    msg = self._conn.recv_msg()
+                except OSError as exc:
+                    log.debug("%s: receive error: %s", self.name, exc)
+                    self._stop.wait(0.05)
+                    break
+                except Exception:
+                    log.exception("%s: receive failed", self.name)
+                    self._stop.wait(0.05)
+                    break
+                if msg is None:
+                    break
+                try:
+                    self._dispatch(msg)
+                except Exception:
+                    log.exception("%s: dispatching %s failed", self.name, msg.get_type())
+
+    def _dispatch(self, msg: MAVLinkMessage) -> None:
+        mtype = msg.get_type()
+        if mtype == "BAD_DATA" or msg.get_msgId() < 0:
+            return
+        if msg.get_srcSystem() != self.target_sysid:
+            self._other_rx += 1
+            return
+        now = time.monotonic()
+        reconnected: bool | None = None
+        if self._last_rx is None:
+            reconnected = False
+        elif now - self._last_rx > self.reconnect_silence_s:
+            reconnected = True
+            self._reconnects += 1
+            self._last_seq.clear()  # the peer may have restarted its sequence
+        self._last_rx = now
+        self._count_seq(msg)
+        self._rx += 1
+        with self._state_lock:
+            waiters = list(self._waiters)
+            listeners = list(self._listeners)
+            connect_listeners = list(self._connect_listeners) if reconnected is not None else []
+        for w in waiters:  # first: an ACK must reach its waiter even if a reader is slow
+            w.offer(msg)
+        self.telemetry.update(msg, now)
+        if reconnected is not None:
+            self._heard.set()
+            for cb in connect_listeners:
+                try:
+                    cb(reconnected)
+                except Exception:
+                    log.exception("%s: connect listener failed", self.name)
+        for cb in listeners:
+            try:
+                cb(msg)
+            except Exception:
+                log.exception("%s: listener failed", self.name)
+
+    def _count_seq(self, msg: MAVLinkMessage) -> None:
+        comp = msg.get_srcComponent()
+        seq = msg.get_seq()
+        last = self._last_seq.get(comp)
+        if last is not None:
+            gap = (seq - (last + 1)) % 256
+            if gap < 128:  # larger: duplicate/reordered packet, not 200+ losses
+                self._lost += gap
+        self._last_seq[comp] = seq

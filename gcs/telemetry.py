@@ -1,0 +1,302 @@
+"""Thread-safe telemetry cache of one MAVLink vehicle (an ASV or the object tracker).
+
+The link's receive thread calls :meth:`TelemetryCache.update` with every message from its
+vehicle; any thread takes a consistent :meth:`TelemetryCache.snapshot`. Raw MAVLink values
+are kept as received and turned into the paper (world ENU) frame in the snapshot, through
+:mod:`gcs.frames` only:
+
+- position: GLOBAL_POSITION_INT lat/lon -> world ENU via the world's ``GeodeticOrigin``;
+  when that is missing (or older than ``fallback_after_s`` while LOCAL_POSITION_NED keeps
+  coming), LOCAL_POSITION_NED through *this vehicle's own* EKF origin (GPS_GLOBAL_ORIGIN ->
+  ``LocalNedFrame``). Real boats each have their own EKF origin; none is assumed shared.
+- heading: the more recent of ATTITUDE.yaw and GLOBAL_POSITION_INT.hdg (NED, clockwise
+  from north) -> theta (ENU, counter-clockwise from east).
+- velocity: GLOBAL_POSITION_INT vx/vy (cm/s NED), else LOCAL_POSITION_NED vx/vy (m/s NED).
+
+Times are ``time.monotonic()`` seconds of reception.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from gcs.frames import (
+    GeodeticOrigin,
+    LocalNedFrame,
+    e7_to_degrees,
+    enu_from_ned,
+    theta_enu_from_heading_cdeg,
+    theta_enu_from_yaw_ned,
+    yaw_rate_enu_from_ned,
+)
+
+# ArduPilot Rover custom_mode numbers (../shared/ardupilot-rover-facts.md).
+ROVER_MODES: dict[int, str] = {
+    0: "MANUAL",
+    1: "ACRO",
+    3: "STEERING",
+    4: "HOLD",
+    5: "LOITER",
+    6: "FOLLOW",
+    7: "SIMPLE",
+    8: "DOCK",
+    9: "CIRCLE",
+    10: "AUTO",
+    11: "RTL",
+    12: "SMART_RTL",
+    15: "GUIDED",
+    16: "INITIALISING",
+}
+ROVER_MODE_NUMBERS: dict[str, int] = {name: num for num, name in ROVER_MODES.items()}
+
+MAV_MODE_FLAG_SAFETY_ARMED = 128
+MAV_TYPE_GCS = 6
+HDG_UNKNOWN = 65535
+
+
+def rover_mode_name(custom_mode: int) -> str:
+    """ArduPilot Rover ``custom_mode`` -> mode name (``MODE_<n>`` if unknown).
+
+    >>> rover_mode_name(15), rover_mode_name(2)
+    ('GUIDED', 'MODE_2')
+    """
+    return ROVER_MODES.get(int(custom_mode), f"MODE_{int(custom_mode)}")
+
+
+def rover_mode_number(mode_name: str) -> int:
+    """Mode name (case-insensitive) -> Rover ``custom_mode``; ValueError if unknown.
+
+    >>> rover_mode_number("hold")
+    4
+    """
+    try:
+        return ROVER_MODE_NUMBERS[mode_name.strip().upper()]
+    except KeyError:
+        raise ValueError(
+            f"unknown Rover mode {mode_name!r} (one of {sorted(ROVER_MODE_NUMBERS)})"
+        ) from None
+
+
+@dataclass(frozen=True)
+class StatusText:
+    time: float  # monotonic seconds of reception
+    severity: int
+    text: str
+    chunk_id: int = 0  # MAVLink 2 STATUSTEXT.id: != 0 for a text sent in 50-char chunks
+
+
+def merge_statustexts(msgs: list[Any]) -> list[str]:
+    """STATUSTEXT messages -> texts, joining MAVLink 2 chunks (same ``id``, chunk_seq > 0)."""
+    out: list[str] = []
+    last_id = 0
+    for m in msgs:
+        cid, seq = int(getattr(m, "id", 0) or 0), int(getattr(m, "chunk_seq", 0) or 0)
+        if cid and seq > 0 and out and cid == last_id:
+            out[-1] += str(m.text)
+        else:
+            out.append(str(m.text))
+        last_id = cid
+    return out
+
+
+@dataclass(frozen=True)
+class TelemetrySnapshot:
+    """One vehicle's state at ``time`` (monotonic), world quantities in the paper frame."""
+
+    time: float
+    messages: int = 0  # messages seen by the cache
+    # HEARTBEAT
+    heartbeat_time: float | None = None
+    mav_type: int | None = None
+    autopilot: int | None = None
+    custom_mode: int | None = None
+    mode: str = "UNKNOWN"
+    armed: bool = False
+    system_status: int | None = None
+    # position / attitude in the world (paper) frame
+    position_world_m: np.ndarray | None = None  # [x east, y north]
+    position_source: str | None = None  # "global" | "local"
+    position_time: float | None = None
+    theta_rad: float | None = None
+    heading_time: float | None = None
+    velocity_world_mps: np.ndarray | None = None  # [east, north]
+    yaw_rate_enu_radps: float | None = None  # theta-dot (CCW positive), from ATTITUDE
+    # raw geodetic
+    lat_deg: float | None = None
+    lon_deg: float | None = None
+    alt_m: float | None = None
+    global_time: float | None = None
+    # this vehicle's own EKF origin and its local position in it
+    ekf_origin: tuple[float, float, float] | None = None  # lat_deg, lon_deg, alt_m
+    local_ned_m: np.ndarray | None = None  # [north, east, down]
+    local_time: float | None = None
+    # misc
+    status_texts: tuple[StatusText, ...] = ()
+    sys_status: dict[str, Any] = field(default_factory=dict)
+    servo_outputs_us: tuple[int, ...] = ()
+
+    @property
+    def pose_world(self) -> np.ndarray | None:
+        """[x_m, y_m, theta_rad] in the paper frame, or None until position and heading exist."""
+        if self.position_world_m is None or self.theta_rad is None:
+            return None
+        return np.array([self.position_world_m[0], self.position_world_m[1], self.theta_rad])
+
+    @property
+    def last_status_text(self) -> StatusText | None:
+        return self.status_texts[-1] if self.status_texts else None
+
+
+class TelemetryCache:
+    """Latest telemetry of one vehicle; ``update`` from one thread, ``snapshot`` from any."""
+
+    def __init__(
+        self,
+        world_origin: GeodeticOrigin | None = None,
+        *,
+        autopilot_compid: int | None = 1,
+        status_text_history: int = 8,
+        fallback_after_s: float = 1.0,
+    ) -> None:
+        self.world_origin = world_origin
+        self.autopilot_compid = autopilot_compid
+        self.fallback_after_s = fallback_after_s
+        self._lock = threading.Lock()
+        self._messages = 0
+        self._hb: Any = None
+        self._hb_time: float | None = None
+        self._gpi: Any = None
+        self._gpi_time: float | None = None
+        self._att: Any = None
+        self._att_time: float | None = None
+        self._lpn: Any = None
+        self._lpn_time: float | None = None
+        self._origin: tuple[float, float, float] | None = None
+        self._ekf_frame: LocalNedFrame | None = None
+        self._texts: deque[StatusText] = deque(maxlen=max(1, status_text_history))
+        self._sys_status: dict[str, Any] = {}
+        self._servo: tuple[int, ...] = ()
+
+    # --- writer side (the link's receive thread) --------------------------------------------
+    def update(self, msg: Any, now: float) -> None:
+        mtype = msg.get_type()
+        with self._lock:
+            self._messages += 1
+            if mtype == "HEARTBEAT":
+                if msg.type == MAV_TYPE_GCS:
+                    return
+                if (self.autopilot_compid is not None
+                        and msg.get_srcComponent() != self.autopilot_compid):
+                    return
+                self._hb, self._hb_time = msg, now
+            elif mtype == "GLOBAL_POSITION_INT":
+                if msg.lat == 0 and msg.lon == 0:  # no fix yet
+                    return
+                self._gpi, self._gpi_time = msg, now
+            elif mtype == "ATTITUDE":
+                self._att, self._att_time = msg, now
+            elif mtype == "LOCAL_POSITION_NED":
+                self._lpn, self._lpn_time = msg, now
+            elif mtype == "GPS_GLOBAL_ORIGIN":
+                origin = (e7_to_degrees(msg.latitude), e7_to_degrees(msg.longitude),
+                          msg.altitude / 1000.0)
+                if origin != self._origin:
+                    self._origin = origin
+                    self._ekf_frame = (LocalNedFrame(self.world_origin, *origin)
+                                       if self.world_origin is not None else None)
+            elif mtype == "STATUSTEXT":
+                cid = int(getattr(msg, "id", 0) or 0)
+                seq = int(getattr(msg, "chunk_seq", 0) or 0)
+                last = self._texts[-1] if self._texts else None
+                if cid and seq > 0 and last is not None and last.chunk_id == cid:
+                    self._texts[-1] = StatusText(now, last.severity, last.text + str(msg.text),
+                                                 cid)
+                else:
+                    self._texts.append(StatusText(now, int(msg.severity), str(msg.text), cid))
+            elif mtype == "SYS_STATUS":
+                self._sys_status = {
+                    "voltage_battery_mv": msg.voltage_battery,
+                    "current_battery_ca": msg.current_battery,
+                    "battery_remaining_pct": msg.battery_remaining,
+                    "sensors_present": msg.onboard_control_sensors_present,
+                    "sensors_enabled": msg.onboard_control_sensors_enabled,
+                    "sensors_health": msg.onboard_control_sensors_health,
+                    "drop_rate_comm": msg.drop_rate_comm,
+                }
+            elif mtype == "SERVO_OUTPUT_RAW":
+                self._servo = tuple(int(getattr(msg, f"servo{i}_raw", 0) or 0)
+                                    for i in range(1, 17))
+
+    def clear_origin(self) -> None:
+        """Forget the EKF origin (e.g. after a reconnect: the vehicle may have rebooted)."""
+        with self._lock:
+            self._origin = None
+            self._ekf_frame = None
+
+    # --- reader side -------------------------------------------------------------------------
+    @property
+    def has_origin(self) -> bool:
+        with self._lock:
+            return self._origin is not None
+
+    def snapshot(self, now: float) -> TelemetrySnapshot:
+        with self._lock:
+            hb, hb_t = self._hb, self._hb_time
+            gpi, gpi_t = self._gpi, self._gpi_time
+            att, att_t = self._att, self._att_time
+            lpn, lpn_t = self._lpn, self._lpn_time
+            origin, frame = self._origin, self._ekf_frame
+            texts = tuple(self._texts)
+            sys_status = dict(self._sys_status)
+            servo = self._servo
+            count = self._messages
+
+        kw: dict[str, Any] = {"time": now, "messages": count, "status_texts": texts,
+                              "sys_status": sys_status, "servo_outputs_us": servo,
+                              "ekf_origin": origin}
+        if hb is not None:
+            kw.update(heartbeat_time=hb_t, mav_type=int(hb.type), autopilot=int(hb.autopilot),
+                      custom_mode=int(hb.custom_mode), mode=rover_mode_name(hb.custom_mode),
+                      armed=bool(hb.base_mode & MAV_MODE_FLAG_SAFETY_ARMED),
+                      system_status=int(hb.system_status))
+        global_xy: np.ndarray | None = None
+        if gpi is not None:
+            lat, lon, alt = e7_to_degrees(gpi.lat), e7_to_degrees(gpi.lon), gpi.alt / 1000.0
+            kw.update(lat_deg=lat, lon_deg=lon, alt_m=alt, global_time=gpi_t)
+            if self.world_origin is not None:
+                global_xy = self.world_origin.enu_from_geodetic(lat, lon, alt)[:2]
+        local_xy: np.ndarray | None = None
+        if lpn is not None:
+            kw.update(local_ned_m=np.array([lpn.x, lpn.y, lpn.z]), local_time=lpn_t)
+            if frame is not None:
+                local_xy = frame.world_from_ned(np.array([lpn.x, lpn.y]))
+
+        use_local = local_xy is not None and (
+            global_xy is None
+            or (lpn_t is not None and gpi_t is not None
+                and now - gpi_t > self.fallback_after_s and lpn_t > gpi_t)
+        )
+        if use_local:
+            kw.update(position_world_m=local_xy, position_source="local", position_time=lpn_t,
+                      velocity_world_mps=enu_from_ned(np.array([lpn.vx, lpn.vy])))
+        elif global_xy is not None:
+            kw.update(position_world_m=global_xy, position_source="global", position_time=gpi_t,
+                      velocity_world_mps=enu_from_ned(np.array([gpi.vx, gpi.vy]) / 100.0))
+        elif lpn is not None:  # no frame yet: velocity is frame-origin independent
+            kw.update(velocity_world_mps=enu_from_ned(np.array([lpn.vx, lpn.vy])))
+
+        # heading: the more recent of ATTITUDE.yaw and GLOBAL_POSITION_INT.hdg
+        hdg_ok = gpi is not None and gpi.hdg != HDG_UNKNOWN
+        if att is not None and (not hdg_ok or (att_t or 0.0) >= (gpi_t or 0.0)):
+            kw.update(theta_rad=theta_enu_from_yaw_ned(float(att.yaw)), heading_time=att_t)
+        elif hdg_ok:
+            kw.update(theta_rad=theta_enu_from_heading_cdeg(gpi.hdg), heading_time=gpi_t)
+        if att is not None:
+            # body yaw rate about "down" -> rate about "up" (a level hull: body z ~ down)
+            kw.update(yaw_rate_enu_radps=yaw_rate_enu_from_ned(att.yawspeed))
+        return TelemetrySnapshot(**kw)

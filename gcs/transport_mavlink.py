@@ -1,0 +1,525 @@
+"""The fleet transport over MAVLink: one :class:`gcs.link.VesselLink` per vessel (+ tracker).
+
+Implements :class:`gcs.vessel.FleetTransport` for the mission runner:
+
+- :meth:`MavlinkFleetTransport.observe` turns each link's telemetry cache into
+  :class:`gcs.vessel.VesselState` (paper frame, via :mod:`gcs.frames` in the cache) and the
+  tracker's GLOBAL_POSITION_INT + ATTITUDE into an :class:`gcs.vessel.ObjectState`
+  (``None`` if the tracker was never heard or is silent > ``object_timeout_s``).
+- :meth:`MavlinkFleetTransport.apply`: velocity setpoints and MANUAL_CONTROL throttle are
+  sent at once; mode / arm / gripper requests go to that vessel's command worker thread
+  (ACK wait, retry and timeout never block the control loop). A request equal to one
+  still pending is dropped. Outcomes show up in later states: mode and armed from
+  heartbeats, ``latched`` from ACCEPTED gripper ACKs, refusals in ``status_text`` and
+  ``ready_to_arm``. A vessel configured with ``has_gripper = false`` holds on by thrust
+  alone: a grab is not sent, ``latched`` becomes true at once (and false on release).
+- On first contact and after each reconnect the worker requests GLOBAL_POSITION_INT,
+  ATTITUDE and LOCAL_POSITION_NED at ``telemetry_hz`` (MAV_CMD_SET_MESSAGE_INTERVAL) and
+  GPS_GLOBAL_ORIGIN (MAV_CMD_REQUEST_MESSAGE, repeated until the vessel has sent one);
+  for the tracker GLOBAL_POSITION_INT and ATTITUDE.
+- :meth:`MavlinkFleetTransport.advance` sleeps to the next tick deadline
+  (``period_s / speedup`` wall seconds apart, at most one period of catch-up when late).
+- :meth:`MavlinkFleetTransport.close`: zero throttle and a zero velocity setpoint (a few
+  times), HOLD with a bounded ACK wait, then close the links. The gripper is left as it is.
+  Idempotent and safe to call from a signal handler.
+
+Mission time is wall time since construction multiplied by ``speedup`` (for a simulator
+running faster than real time). Message intervals are in the autopilot's own clock, which
+for the bundled simulator is simulation time: ``telemetry_hz`` per mission second, i.e.
+``telemetry_hz * speedup`` per wall second, without scaling the request. Heartbeats go at
+``heartbeat_hz * max(1, speedup)`` wall Hz, so a sped-up autopilot's GCS failsafe (timed in
+its clock) still sees them often enough.
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from gcs.commands import CommandResult, VesselCommands
+from gcs.config import MissionConfig, VesselConfig
+from gcs.frames import GeodeticOrigin, ned_from_enu
+from gcs.link import LinkStats, VesselLink
+from gcs.params import VesselParams
+from gcs.throttle import manual_control_z_from_thrust
+from gcs.vessel import (
+    AddressedCommand,
+    ArmCommand,
+    FleetState,
+    GripperCommand,
+    ModeCommand,
+    ObjectState,
+    ThrustCommand,
+    VelocityCommand,
+    VesselState,
+)
+
+log = logging.getLogger(__name__)
+
+MSG_ID_HEARTBEAT = 0
+MSG_ID_ATTITUDE = 30
+MSG_ID_LOCAL_POSITION_NED = 32
+MSG_ID_GLOBAL_POSITION_INT = 33
+MSG_ID_GPS_GLOBAL_ORIGIN = 49
+
+TRACKER_NAME = "tracker"
+LINK_HEALTHY_S = 2.0
+_STREAMS = "streams"  # worker job: (re)configure telemetry rates
+_STOP = None
+
+
+@dataclass(frozen=True)
+class VesselCounters:
+    """What the live status table shows per link."""
+
+    name: str
+    messages_rx: int
+    loss_percent: float
+    seconds_since_last: float
+    setpoints_sent: int
+    manual_controls_sent: int
+    reconnects: int
+
+
+class _Channel:
+    """One link plus its command worker thread and the transport-side vessel state."""
+
+    def __init__(self, transport: MavlinkFleetTransport, index: int, name: str,
+                 link: VesselLink, vcfg: VesselConfig | None, stream_ids: tuple[int, ...],
+                 want_origin: bool) -> None:
+        self.transport = transport
+        self.index = index
+        self.name = name
+        self.link = link
+        self.vcfg = vcfg
+        g = transport.cfg.gcs
+        self.commands = VesselCommands(link, timeout_s=g.command_timeout_s,
+                                       retries=g.command_retries)
+        self.params = VesselParams(link, timeout_s=g.command_timeout_s,
+                                   retries=g.command_retries)
+        self.stream_ids = stream_ids
+        self.want_origin = want_origin
+        self.queue: queue.Queue[Any] = queue.Queue()
+        self.pending: set[Any] = set()
+        self.lock = threading.Lock()
+        self.latched = False
+        self.ready_to_arm = True
+        self.note: tuple[float, str] | None = None  # (monotonic time, text)
+        self.last_result: CommandResult | None = None
+        self._last_origin_request = -1e9
+        self.worker = threading.Thread(target=self._work, name=f"gcs-cmd-{name}", daemon=True)
+        link.add_connect_listener(self._on_connect)
+
+    # --- called from other threads -----------------------------------------------------------
+    def submit(self, job: Any) -> bool:
+        """Queue a job unless an equal one is pending; False if dropped."""
+        with self.lock:
+            if job in self.pending:
+                return False
+            self.pending.add(job)
+        self.queue.put(job)
+        return True
+
+    def _on_connect(self, reconnected: bool) -> None:  # receive thread: must not block
+        if reconnected:
+            log.info("%s: link back after silence: re-requesting telemetry", self.name)
+            self.link.telemetry.clear_origin()
+        self.submit(_STREAMS)
+
+    def set_note(self, text: str) -> None:
+        with self.lock:
+            self.note = (time.monotonic(), text)
+
+    def stop(self) -> None:
+        self.commands.cancel_pending(block=True)
+        self.queue.put(_STOP)
+
+    # --- worker thread -----------------------------------------------------------------------
+    def _work(self) -> None:
+        while True:
+            try:
+                job = self.queue.get(timeout=0.5)
+            except queue.Empty:
+                job = None
+            else:
+                if job is _STOP:
+                    return
+                try:
+                    self._run(job)
+                except Exception:
+                    log.exception("%s: command job %r failed", self.name, job)
+                finally:
+                    with self.lock:
+                        self.pending.discard(job)
+            try:
+                self._idle()
+            except Exception:
+                log.exception("%s: origin request failed", self.name)
+
+    def _idle(self) -> None:
+        if (self.want_origin and self.link.heard and self.link.healthy()
+                and not self.link.telemetry.has_origin
+                and time.monotonic() - self._last_origin_request > 5.0):
+            self._last_origin_request = time.monotonic()
+            self.commands.request_message(MSG_ID_GPS_GLOBAL_ORIGIN, retries=0,
+                                          statustext_grace_s=0.0)
+
+    def _run(self, job: Any) -> None:
+        if job == _STREAMS:
+            self._configure_streams()
+        elif isinstance(job, ModeCommand):
+            try:
+                r = self.commands.set_mode(job.mode)
+            except ValueError as exc:  # not a Rover mode name: nothing to send
+                self.set_note(str(exc))
+                return
+            self._record(r, f"mode {job.mode}")
+            if r.accepted:
+                self._request_heartbeat()
+            else:
+                self.set_note(r.status_text or _refusal("mode change", r))
+        elif isinstance(job, ArmCommand):
+            r = self.commands.arm(job.arm)
+            self._record(r, "arm" if job.arm else "disarm")
+            if r.accepted:
+                self._request_heartbeat()
+            if job.arm and r.accepted:
+                with self.lock:
+                    self.ready_to_arm = True
+            elif not r.accepted:
+                if job.arm and r.result is not None:
+                    with self.lock:
+                        self.ready_to_arm = False
+                self.set_note(r.status_text or _refusal("arm" if job.arm else "disarm", r))
+        elif isinstance(job, GripperCommand):
+            r = self.commands.gripper(job.grab)
+            self._record(r, "grab" if job.grab else "release")
+            if r.accepted:
+                with self.lock:
+                    self.latched = job.grab
+            else:
+                self.set_note(r.status_text or _refusal("grab" if job.grab else "release", r))
+        else:
+            log.warning("%s: unknown job %r", self.name, job)
+
+    def _request_heartbeat(self) -> None:
+        """Mode / armed come from heartbeats (1 Hz): ask for one now after a change."""
+        self.commands.request_message(MSG_ID_HEARTBEAT, retries=0, statustext_grace_s=0.0)
+
+    def _record(self, r: CommandResult, what: str) -> None:
+        prev, self.last_result = self.last_result, r
+        text = r.describe()
+        repeated = prev is not None and prev.describe() == text
+        level = logging.DEBUG if r.accepted or repeated else logging.INFO
+        log.log(level, "%s: %s -> %s", self.name, what, text)
+
+    def _configure_streams(self) -> None:
+        hz = self.transport.telemetry_request_hz
+        for msg_id in self.stream_ids:
+            r = self.commands.set_message_interval(msg_id, hz, statustext_grace_s=0.0)
+            if r.cancelled:
+                return
+            if not r.accepted:
+                log.warning("%s: message %d at %.1f Hz: %s", self.name, msg_id, hz, r.describe())
+        if self.want_origin:
+            self._last_origin_request = time.monotonic()
+            r = self.commands.request_message(MSG_ID_GPS_GLOBAL_ORIGIN, retries=0,
+                                              statustext_grace_s=0.0)
+            if not r.accepted and not r.cancelled:
+                log.info("%s: GPS_GLOBAL_ORIGIN not (yet) available: %s", self.name,
+                         r.describe())
+
+
+def _refusal(what: str, r: CommandResult) -> str:
+    if r.result is None:
+        return f"{what}: no response after {r.attempts} tries"
+    return f"{what} refused (result {r.result})"
+
+
+class MavlinkFleetTransport:
+    """:class:`gcs.vessel.FleetTransport` over one MAVLink link per vessel."""
+
+    def __init__(
+        self,
+        cfg: MissionConfig,
+        *,
+        speedup: float = 1.0,
+        connections: dict[str, str] | None = None,
+        tracker_connection: str | None = None,
+        object_timeout_s: float = 1.0,
+        close_timeout_s: float = 3.0,
+        reconnect_silence_s: float = 3.0,
+    ) -> None:
+        if speedup <= 0:
+            raise ValueError("speedup must be > 0")
+        self.cfg = cfg
+        self.speedup = float(speedup)
+        self.object_timeout_s = float(object_timeout_s)
+        self.close_timeout_s = float(close_timeout_s)
+        # per second of the autopilot's clock (= mission time; see the module docstring)
+        self.telemetry_request_hz = cfg.gcs.telemetry_hz
+        self.world_origin = GeodeticOrigin(*cfg.sim.geodetic_origin)
+        conns = dict(connections or {})
+        unknown = set(conns) - {v.name for v in cfg.vessels}
+        if unknown:
+            raise ValueError(f"connections: unknown vessel names {sorted(unknown)}")
+        g = cfg.gcs
+        hb_hz = g.heartbeat_hz * max(1.0, self.speedup)
+        self._t0 = time.monotonic()
+        self._next_deadline: float | None = None
+        self._closed = False
+        self._close_guard = threading.Lock()
+        self._close_done = threading.Event()
+        self._closer: int | None = None
+        self.vessels: list[_Channel] = []
+        self.tracker: _Channel | None = None
+        n = len(cfg.vessels)
+        try:
+            for i, v in enumerate(cfg.vessels):
+                conn = (conns.get(v.name) or v.connection
+                        or f"udpout:{cfg.sim.host}:{cfg.sim.base_port + i}")
+                link = VesselLink(conn, target_sysid=v.sysid, gcs_sysid=g.sysid,
+                                  gcs_compid=g.compid, heartbeat_hz=hb_hz, name=v.name,
+                                  world_origin=self.world_origin,
+                                  reconnect_silence_s=reconnect_silence_s, start=False)
+                self.vessels.append(_Channel(
+                    self, i, v.name, link, v,
+                    (MSG_ID_GLOBAL_POSITION_INT, MSG_ID_ATTITUDE, MSG_ID_LOCAL_POSITION_NED),
+                    want_origin=True))
+            tconn = (tracker_connection or cfg.object.tracker_connection
+                     or f"udpout:{cfg.sim.host}:{cfg.sim.base_port + n}")
+            tlink = VesselLink(tconn, target_sysid=cfg.object.tracker_sysid, gcs_sysid=g.sysid,
+                               gcs_compid=g.compid, heartbeat_hz=hb_hz, name=TRACKER_NAME,
+                               world_origin=self.world_origin, heartbeat_compid_filter=False,
+                               reconnect_silence_s=reconnect_silence_s, start=False)
+            self.tracker = _Channel(self, n, TRACKER_NAME, tlink, None,
+                                    (MSG_ID_GLOBAL_POSITION_INT, MSG_ID_ATTITUDE),
+                                    want_origin=False)
+        except Exception:
+            for ch in self._channels():
+                ch.link.close()
+            raise
+        for ch in self._channels():
+            ch.worker.start()
+            ch.link.start()
+
+    def _channels(self) -> list[_Channel]:
+        return self.vessels + ([self.tracker] if self.tracker is not None else [])
+
+    # --- clock -------------------------------------------------------------------------------
+    def mission_time(self, monotonic_s: float | None = None) -> float:
+        t = time.monotonic() if monotonic_s is None else monotonic_s
+        return (t - self._t0) * self.speedup
+
+    def advance(self, period_s: float) -> None:
+        """Sleep until the next tick deadline (period_s of mission time after the last)."""
+        p = max(0.0, period_s) / self.speedup
+        now = time.monotonic()
+        target = (now if self._next_deadline is None else self._next_deadline) + p
+        if target < now - p:  # late by more than a period: drop the debt
+            target = now - p
+        self._next_deadline = target
+        if target > now:
+            time.sleep(target - now)
+
+    # --- FleetTransport ----------------------------------------------------------------------
+    def observe(self) -> FleetState:
+        now = time.monotonic()
+        t = self.mission_time(now)
+        states = []
+        for ch in self.vessels:
+            snap = ch.link.telemetry.snapshot(now)
+            with ch.lock:
+                latched, ready, note = ch.latched, ch.ready_to_arm, ch.note
+            text = ""
+            last = snap.last_status_text
+            if last is not None:
+                text = last.text
+            if note is not None and (last is None or note[0] >= last.time):
+                text = note[1]
+            vel = snap.velocity_world_mps
+            states.append(VesselState(
+                index=ch.index, name=ch.name, time_s=t, pose_world=snap.pose_world,
+                velocity_world_mps=np.zeros(2) if vel is None else np.asarray(vel, dtype=float),
+                mode=snap.mode, armed=snap.armed, latched=latched,
+                link_healthy=ch.link.seconds_since_last_message(now) <= LINK_HEALTHY_S,
+                ready_to_arm=ready or snap.armed,
+                status_text=text,
+            ))
+        return FleetState(time_s=t, vessels=tuple(states), object=self._object_state(now))
+
+    def _object_state(self, now: float) -> ObjectState | None:
+        if self.tracker is None:
+            return None
+        snap = self.tracker.link.telemetry.snapshot(now)
+        pose = snap.pose_world
+        if pose is None or snap.position_time is None:
+            return None
+        if now - snap.position_time > self.object_timeout_s:
+            return None
+        vel = snap.velocity_world_mps if snap.velocity_world_mps is not None else np.zeros(2)
+        rate = snap.yaw_rate_enu_radps or 0.0
+        return ObjectState(time_s=self.mission_time(snap.position_time), pose_world=pose,
+                           velocity_world=np.array([vel[0], vel[1], rate]), source="tracker")
+
+    def apply(self, commands: Sequence[AddressedCommand]) -> None:
+        if self._closed:
+            return
+        for index, cmd in commands:
+            if not 0 <= index < len(self.vessels):
+                raise ValueError(f"command for vessel index {index}: only "
+                                 f"{len(self.vessels)} vessels")
+            ch = self.vessels[index]
+            vcfg = ch.vcfg
+            assert vcfg is not None
+            if isinstance(cmd, VelocityCommand):
+                ve, vn = (float(x) for x in np.asarray(cmd.velocity_world_mps, dtype=float)[:2])
+                ned = ned_from_enu(np.array([ve, vn]))
+                ch.commands.send_velocity_ned(float(ned[0]), float(ned[1]))
+            elif isinstance(cmd, ThrustCommand):
+                z = manual_control_z_from_thrust(float(cmd.thrust_n), vcfg.forward_thrust_limit_n,
+                                                 vcfg.reverse_thrust_limit_n, vcfg.throttle_map)
+                ch.commands.send_manual_control(z)
+            elif isinstance(cmd, GripperCommand) and not vcfg.has_gripper:
+                with ch.lock:  # no gripper: it holds on by thrust alone
+                    ch.latched = cmd.grab
+            elif isinstance(cmd, ModeCommand | ArmCommand | GripperCommand):
+                ch.submit(cmd)
+            else:
+                raise TypeError(f"unknown command {cmd!r}")
+
+    def close(self) -> None:
+        """Zero throttle, HOLD (bounded ACK wait), close links. Idempotent."""
+        if not self._close_guard.acquire(blocking=False):
+            # someone is closing (or has closed); wait for it unless it is us (signal path)
+            if not self._close_done.is_set() and not self._closing_here():
+                self._close_done.wait(self.close_timeout_s + 3.0)
+            return
+        self._closer = threading.get_ident()
+        self._closed = True
+        try:
+            self._safe_stop()
+        finally:
+            for ch in self._channels():
+                ch.link.close()
+            self._close_done.set()
+
+    def _closing_here(self) -> bool:
+        return self._closer == threading.get_ident()
+
+    def _safe_stop(self) -> None:
+        channels = self._channels()
+        for ch in channels:
+            ch.stop()
+        for k in range(3):
+            for ch in self.vessels:
+                ch.commands.send_manual_control(0)
+                ch.commands.send_velocity_ned(0.0, 0.0)
+            if k < 2:
+                time.sleep(0.03)
+        deadline = time.monotonic() + self.close_timeout_s
+        per_try = max(0.2, min(self.cfg.gcs.command_timeout_s, self.close_timeout_s / 2.5))
+        results: dict[str, CommandResult] = {}
+
+        def hold(ch: _Channel) -> None:
+            results[ch.name] = ch.commands.set_mode(
+                "HOLD", timeout_s=per_try, retries=1, lock_timeout_s=per_try, urgent=True)
+
+        threads = []
+        for ch in self.vessels:
+            if not ch.link.heard:
+                continue
+            th = threading.Thread(target=hold, args=(ch,), name=f"gcs-hold-{ch.name}",
+                                  daemon=True)
+            th.start()
+            threads.append(th)
+        for th in threads:
+            th.join(max(0.0, deadline - time.monotonic()))
+        for name, r in results.items():
+            log.log(logging.INFO if r.accepted else logging.WARNING, "%s: HOLD on close: %s",
+                    name, r.describe())
+        for ch in channels:
+            if ch.worker.is_alive() and ch.worker is not threading.current_thread():
+                ch.worker.join(max(0.05, deadline - time.monotonic()))
+
+    # --- status / helpers --------------------------------------------------------------------
+    def counters(self) -> dict[str, VesselCounters]:
+        """Per link (vessels, then the tracker): traffic and health counters."""
+        out = {}
+        for ch in self._channels():
+            s = ch.link.stats()
+            out[ch.name] = VesselCounters(
+                name=ch.name, messages_rx=s.messages_rx, loss_percent=s.loss_percent,
+                seconds_since_last=s.seconds_since_last,
+                setpoints_sent=ch.commands.setpoints_sent,
+                manual_controls_sent=ch.commands.manual_controls_sent,
+                reconnects=s.reconnects)
+        return out
+
+    def link_stats(self) -> dict[str, dict[str, Any]]:
+        """:meth:`counters` as plain dicts for the live status table (``loss_pct`` etc.)."""
+        out: dict[str, dict[str, Any]] = {}
+        for ch in self._channels():
+            s: LinkStats = ch.link.stats()
+            out[ch.name] = {
+                "connected": s.connected,
+                "messages_rx": s.messages_rx,
+                "messages_lost": s.messages_lost,
+                "loss_pct": s.loss_percent,
+                "seconds_since_last": s.seconds_since_last,
+                "reconnects": s.reconnects,
+                "messages_tx": s.messages_tx,
+                "setpoints_sent": ch.commands.setpoints_sent,
+                "manual_controls_sent": ch.commands.manual_controls_sent,
+            }
+        return out
+
+    def wait_for_links(self, timeout_s: float, *, include_tracker: bool = True,
+                       require_pose: bool = False) -> list[str]:
+        """Poll until every link has been heard (and has a pose); the names still missing."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            missing = []
+            for ch in self._channels():
+                if ch is self.tracker and not include_tracker:
+                    continue
+                ok = ch.link.heard
+                if ok and require_pose:
+                    ok = ch.link.telemetry.snapshot(time.monotonic()).pose_world is not None
+                if not ok:
+                    missing.append(ch.name)
+            if not missing or time.monotonic() >= deadline:
+                return missing
+            time.sleep(0.02)
+
+    def link(self, name: str) -> VesselLink:
+        return self._channel(name).link
+
+    def vessel_commands(self, name: str) -> VesselCommands:
+        """Blocking command API of one vessel (for tools; not from the control loop)."""
+        return self._channel(name).commands
+
+    def vessel_params(self, name: str) -> VesselParams:
+        return self._channel(name).params
+
+    def last_command_result(self, name: str) -> CommandResult | None:
+        return self._channel(name).last_result
+
+    def _channel(self, name: str) -> _Channel:
+        for ch in self._channels():
+            if ch.name == name:
+                return ch
+        raise KeyError(name)
+
+    def __enter__(self) -> MavlinkFleetTransport:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
