@@ -10,6 +10,7 @@ vessels are left safe (zero thrust, HOLD) and the recording is closed with its s
 
 from __future__ import annotations
 
+import sys
 import threading
 from collections.abc import Callable
 from typing import Any, Protocol
@@ -47,7 +48,8 @@ def run_mission(
             if recorder is not None:
                 recorder.write_tick(state, commands, mission.phase, None)
             if bus is not None:
-                bus.publish_tick(state, commands, mission.phase)
+                bus = _publish(bus, lambda b, s=state, c=commands: b.publish_tick(
+                    s, c, mission.phase))
             events_sent = _flush_events(mission, recorder, bus, events_sent)
             if on_tick is not None:
                 on_tick(mission, state, commands)
@@ -73,6 +75,18 @@ def _flush_events(mission: Mission, recorder: Any | None, bus: Any | None, start
     for ev in mission.events[start:]:
         if recorder is not None:
             recorder.event(ev.time_s, ev.kind, text=ev.text, vessel=ev.vessel)
-        if bus is not None and hasattr(bus, "publish_event"):
-            bus.publish_event(ev.time_s, ev.kind, ev.text, ev.vessel)
+        if bus is not None:
+            _publish(bus, lambda b, ev=ev: b.publish_event(ev.time_s, ev.kind, text=ev.text,
+                                                           vessel=ev.vessel))
     return len(mission.events)
+
+
+def _publish(bus: Any, send: Callable[[Any], None]) -> Any | None:
+    """Telemetry is a side output: a failing bus is reported once and dropped, never
+    allowed to stop the mission."""
+    try:
+        send(bus)
+        return bus
+    except Exception as exc:  # noqa: BLE001
+        print(f"warning: telemetry bus failed ({exc}); continuing without it", file=sys.stderr)
+        return None
