@@ -36,8 +36,16 @@ from vehicle_sim.scenario import autopilot_params, build_world
 class InProcessTransport:
     """FleetTransport over an in-memory world (deterministic, as fast as the CPU allows)."""
 
-    def __init__(self, cfg: MissionConfig, *, startup_delay_s: float = 0.0) -> None:
+    def __init__(self, cfg: MissionConfig, *, startup_delay_s: float = 0.0,
+                 command_latency_s: float = 0.0, telemetry_latency_s: float = 0.0) -> None:
+        """``command_latency_s`` / ``telemetry_latency_s`` delay commands and observations by
+        that much simulation time (rounded to world steps): a deterministic stand-in for a
+        radio link, for testing that the mission tolerates one."""
         self.cfg = cfg
+        self.command_latency_s = command_latency_s
+        self.telemetry_latency_s = telemetry_latency_s
+        self._pending: list[tuple[float, list[AddressedCommand]]] = []
+        self._observed: list[FleetState] = []
         self.world = build_world(cfg)
         self.dt_s = cfg.mission.dt_s
         self.gcs_sysid = cfg.gcs.sysid
@@ -57,6 +65,18 @@ class InProcessTransport:
         return self.world.time_s
 
     def observe(self) -> FleetState:
+        now = self._observe_now()
+        if self.telemetry_latency_s <= 0:
+            return now
+        self._observed.append(now)
+        cutoff = now.time_s - self.telemetry_latency_s + 1e-9
+        while len(self._observed) > 1 and self._observed[1].time_s <= cutoff:
+            self._observed.pop(0)
+        old = self._observed[0]
+        # the mission's clock is now; what it sees is as old as the link makes it
+        return FleetState(now.time_s, old.vessels, old.object)
+
+    def _observe_now(self) -> FleetState:
         w = self.world
         t = w.time_s
         vessels = []
@@ -73,6 +93,12 @@ class InProcessTransport:
         return FleetState(t, tuple(vessels), obj)
 
     def apply(self, commands: Sequence[AddressedCommand]) -> None:
+        if self.command_latency_s > 0:
+            self._pending.append((self.world.time_s + self.command_latency_s, list(commands)))
+            return
+        self._apply_now(commands)
+
+    def _apply_now(self, commands: Sequence[AddressedCommand]) -> None:
         t = self.world.time_s
         for i, cmd in commands:
             ap = self.autopilots[i]
@@ -99,6 +125,8 @@ class InProcessTransport:
         steps = max(1, int(round(period_s / self.dt_s)))
         for _ in range(steps):
             t = self.world.time_s
+            while self._pending and self._pending[0][0] <= t + 1e-9:
+                self._apply_now(self._pending.pop(0)[1])
             if t >= self._next_heartbeat_s:
                 for ap in self.autopilots:
                     ap.gcs_heartbeat(self.gcs_sysid, t)
@@ -111,6 +139,9 @@ class InProcessTransport:
         """Zero thrust and HOLD for every vessel (grippers stay as they are)."""
         if self.closed:
             return
+        for _due, cmds in self._pending:  # what was already on the way still arrives
+            self._apply_now(cmds)
+        self._pending.clear()
         t = self.world.time_s
         for i, ap in enumerate(self.autopilots):
             ap.manual_control(0, 0, self.gcs_sysid, t)

@@ -1,0 +1,1061 @@
+"""Engagement: bring each free vessel to its attachment pose (Section III.B, eq. 6).
+
+Two methods, chosen by :class:`EngagementConfig.method`:
+
+``"paper"`` -- the paper's law, eq. (6), :func:`paper_engagement_velocity`, fed to the
+    open-water tracker of eq. (2). Read per NOTES P11 (gamma measured from the approach line
+    that points *away* from the object; the printed form is ``literal_gamma=True``). The
+    paper calls it ad hoc and leaves out obstacle avoidance (NOTES P12): vessels may drive
+    through the hull or each other, or never settle. It is kept for comparison only.
+
+``"docking"`` (default) -- a planner and tracker that docks every vessel:
+
+1. **Path.** For each vessel, the shortest collision-free candidate among Dubins paths
+   (``controllers.dubins``, six words, radius = ``turn_radius_margin`` x the vessel's minimum
+   turn radius) from its pose to a *standoff pose* on the approach line (the ray from the
+   attachment point along minus the thrust direction, heading along the thrust, i.e. into the
+   hull), followed by a straight terminal run to the attachment point. Candidates vary the
+   standoff distance and optionally pass through one *via pose* beside the hull (near a
+   corner or an edge, heading tangentially), which is how a vessel behind the object goes
+   round it. The Dubins part must keep ``hull_clearance_m`` from the hull; the terminal run is
+   outside the hull by convexity (NOTES P9: thrust within the cone of the face normal).
+2. **Fleet schedule.** Paths are fixed geometry; only their timing is negotiated. Vessels
+   are ranked (earliest nominal arrival first, but a vessel whose path passes close to another
+   target docks before that target's vessel) and, in that order, each gets a space-time
+   speed profile ``s(t)`` along its own path from a dynamic program over a grid in
+   (arc length, time), with 0 <= ds/dt <= max speed, that keeps ``separation_moving_m``
+   from every higher-ranked vessel's planned position and ``separation_static_m`` from
+   vessels that have latched or arrived (latched vessels are static obstacles on the hull).
+   Vessels can stop (u = 0) at once, so waiting is free; a vessel may not wait where a
+   higher-ranked one will pass, nor inside the capture zone (it would latch there), and it
+   may arrive only once no higher-ranked vessel will pass its attachment point any more
+   (from then on it is static). An infeasible ranking is repaired by promoting the vessel
+   that failed, then by other rankings, then by giving a failing vessel an alternative path
+   that keeps clear of where the others are now.
+3. **Tracker.** Each control period the vessel is projected on its path; the speed command
+   is deadbeat on the schedule (reach ``s_ref(t + T)`` at the end of the period) and limited
+   near the hull so that a period never ends closer than ``stop_margin_m`` to it (a missed
+   latch never becomes an intrusion). The heading command compensates eq. (2)'s lag
+   (``theta_dot = K_u * wrap(atan2(v_d) - theta)``, clipped by the rudder at u / R_min): the
+   desired heading change over the period is the path's own heading change ahead (curvature
+   feed-forward, kappa * u * T) plus a line-of-sight cross-track correction, and the direction
+   offset that realises it within one period is obtained by inverting the first-order
+   (saturating) heading response in closed form/bisection.
+4. **New pass.** If a vessel leaves its path (cross-track or heading error above a
+   threshold), is misaligned before the point of no return on its terminal run, or its target
+   or the hull moves, it gets a new path from its current pose and the fleet is rescheduled
+   with it ranked last.
+
+The final heading aimed at is the target's thrust angle moved ``cone_margin_rad`` inside the
+achievable cone of its face when it sits on the cone's edge (:func:`aim_heading_rad`, NOTES
+P9), so a latch request is not refused by a hair. ``ready_to_latch`` follows NOTES P13
+(within ``capture_distance_m`` of the attachment point and within ``heading_tolerance_rad``
+of the desired world thrust angle); with "docking" the flag is withheld until the vessel has
+also closed to ``latch_distance_m`` of the point (or is stopped there on schedule), so the
+latched contact lands on the target, not up to 0.2 m beside it, which matters for
+neighbours 0.5 m apart.
+
+Known limits of "docking": target sets in which each of two (or more) targets lies within
+about ``separation_static_m`` of the other's approach line admit no docking order (whoever
+latches first blocks the other's run); the planner then falls back to a best-effort schedule
+and contacts can happen. A vessel that starts inside the hull clearance with no clear path,
+or that is stopped at the hull misaligned (it cannot reverse), is reported "stuck" and held.
+The object is assumed (nearly) still during engagement: if it moves, every move of more than
+5 cm triggers a new pass for all free vessels.
+
+Pure numpy: no I/O, no clocks (time comes in as ``time_s``). World frame is local ENU,
+angles counter-clockwise from +x (NOTES P1); angle errors wrapped to (-pi, pi] (NOTES P3).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from controllers.angles import wrap_angle_rad
+from controllers.dubins import DubinsPath, dubins_all, sample_segments
+from controllers.hull import ConvexHull
+
+# --------------------------------------------------------------------------------------
+# the paper's law, eq. (6)
+# --------------------------------------------------------------------------------------
+
+
+def paper_engagement_velocity(
+    vessel_position_world: np.ndarray,
+    target_position_world: np.ndarray,
+    target_thrust_heading_world_rad: float | np.ndarray,
+    gain_K_e: float,
+    *,
+    literal_gamma: bool = False,
+) -> np.ndarray:
+    """Eq. (6): ``v = K_e e + (|e| gamma)^2 tau_bar`` (world frame, m/s, unsaturated).
+
+    ``e = target - position``, ``lambda = atan2(e)``; ``tau_bar`` is the unit vector at
+    ``lambda + sgn(gamma) pi/2`` (the shortest swing onto the approach line). NOTES P11:
+    ``gamma = wrap(lambda - theta_thrust)``, zero when the vessel sits behind the contact point
+    on the approach line (so the field there is purely radial); ``literal_gamma=True`` gives
+    the printed ``gamma = (pi + lambda) - theta_d`` (wrapped, NOTES P3), zero on the ray
+    through the object. Works on one vessel ((2,) arrays) or many ((n, 2) arrays).
+
+    >>> v = paper_engagement_velocity(np.array([5.0, 0.0]), np.array([1.5, 0.0]), np.pi, 1.0)
+    >>> v.round(6).tolist()  # on the approach line: purely radial, K_e e
+    [-3.5, 0.0]
+    >>> v = paper_engagement_velocity(np.array([5.0, 1.0]), np.array([1.5, 0.0]), np.pi, 1.0)
+    >>> bool(v[1] < 0)  # above the line: swung back down towards it
+    True
+    """
+    p = np.asarray(vessel_position_world, dtype=float)
+    q = np.asarray(target_position_world, dtype=float)
+    single = p.ndim == 1 and q.ndim == 1
+    p2, q2 = np.atleast_2d(p), np.atleast_2d(q)
+    e = q2 - p2
+    lam = np.arctan2(e[:, 1], e[:, 0])
+    theta_d = np.broadcast_to(np.asarray(target_thrust_heading_world_rad, float), lam.shape)
+    if literal_gamma:
+        gamma = np.asarray(wrap_angle_rad((np.pi + lam) - theta_d))  # as printed
+    else:
+        gamma = np.asarray(wrap_angle_rad(lam - theta_d))  # NOTES P11
+    sign = np.where(gamma >= 0.0, 1.0, -1.0)
+    ang = lam + sign * (np.pi / 2.0)
+    tau = np.stack([np.cos(ang), np.sin(ang)], axis=1)
+    mag = (np.linalg.norm(e, axis=1) * gamma) ** 2
+    v = gain_K_e * e + mag[:, None] * tau
+    return v[0] if single else v
+
+
+# --------------------------------------------------------------------------------------
+# configuration and state
+# --------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class EngagementConfig:
+    """Engagement settings. The first five are the mission-facing ones (NOTES P13).
+
+    >>> EngagementConfig().method, round(math.degrees(EngagementConfig().heading_tolerance_rad))
+    ('docking', 10)
+    """
+
+    method: str = "docking"  # or "paper"
+    gain_K_e: float = 1.0  # eq. (6)
+    capture_distance_m: float = 0.2  # NOTES P13
+    heading_tolerance_rad: float = math.radians(10)  # NOTES P13
+    contact_distance_m: float = 0.3  # vessel centres closer than this = contact
+    achievable_cone_rad: float = math.radians(60)  # NOTES P9: the latch's cone round a normal
+    cone_margin_rad: float = math.radians(0.5)  # docking aims this far inside the cone
+    # --- paper method
+    literal_gamma: bool = False  # NOTES P11
+    # --- docking: geometry
+    turn_radius_margin: float = 1.1  # plan at this x the minimum turn radius
+    hull_clearance_m: float = 0.5  # Dubins part of a path keeps this from the hull
+    standoff_distances_m: tuple[float, ...] = (0.3, 1.0, 2.0, 3.5, 6.0)  # terminal run lengths
+    via_offsets_m: tuple[float, ...] = (0.15, 0.8, 2.0)  # via poses: this beyond the clearance
+    path_spacing_m: float = 0.02  # path sampling for tracking
+    # --- docking: tracking
+    control_period_s: float = 0.05  # how often engagement_step is called
+    lookahead_m: float = 1.0  # line-of-sight cross-track correction
+    stop_margin_m: float = 0.03  # a period never ends closer than this to the hull
+    latch_distance_m: float = 0.06  # report ready once this close to the target
+    replan_cross_track_m: float = 0.5  # new pass if further off the path
+    replan_heading_rad: float = math.radians(45)
+    abort_cross_track_m: float = 0.1  # before the point of no return on the terminal run
+    abort_heading_rad: float = math.radians(5)
+    # --- docking: fleet schedule
+    separation_moving_m: float = 0.7  # planned centre distance to a moving vessel
+    separation_static_m: float = 0.4  # ... to a latched / arrived vessel
+    schedule_dt_s: float = 0.1
+    schedule_cells_per_step: int = 4  # arc-length cells a vessel may advance per step at v_max
+    schedule_horizon_s: float = 300.0
+    max_rankings_tried: int = 30
+
+
+@dataclass(frozen=True, eq=False)
+class _Path:
+    """A planned path, sampled: arc length, points, unwrapped heading, curvature."""
+
+    s: np.ndarray
+    xy: np.ndarray
+    psi: np.ndarray
+    kappa: np.ndarray
+    s_terminal: float  # where the straight terminal run starts
+    description: str
+
+    @property
+    def length_m(self) -> float:
+        return float(self.s[-1])
+
+    def at(self, s_m: float | np.ndarray) -> np.ndarray:
+        s = np.clip(s_m, 0.0, self.length_m)
+        return np.stack(
+            [np.interp(s, self.s, self.xy[:, 0]), np.interp(s, self.s, self.xy[:, 1])], -1
+        )
+
+    def heading_at(self, s_m: float) -> float:
+        return float(np.interp(min(max(s_m, 0.0), self.length_m), self.s, self.psi))
+
+
+@dataclass(frozen=True, eq=False)
+class _Plan:
+    path: _Path
+    target: np.ndarray  # (3,) the target the path was planned for
+    sched_t: np.ndarray  # plan-time stamps (s); the vessel is at sched_s[k] at sched_t[k]
+    sched_s: np.ndarray
+
+    @property
+    def arrival_t(self) -> float:
+        return float(self.sched_t[-1])
+
+    def s_ref(self, t: float | np.ndarray) -> np.ndarray:
+        return np.interp(t, self.sched_t, self.sched_s, right=self.path.length_m)
+
+    def position(self, t: np.ndarray) -> np.ndarray:
+        return self.path.at(self.s_ref(t))
+
+
+@dataclass(frozen=True, eq=False)
+class EngagementState:
+    """Opaque to the mission: paths, schedules, ranking, passes."""
+
+    config: EngagementConfig
+    max_speed_mps: np.ndarray
+    min_turn_radius_m: np.ndarray
+    heading_gain_K_u: np.ndarray
+    hull_world_vertices_m: np.ndarray
+    targets_world: np.ndarray
+    plans: tuple[_Plan | None, ...] = ()
+    ranking: tuple[int, ...] = ()
+    progress_s: tuple[float, ...] = ()
+    passes: tuple[int, ...] = ()
+    status: tuple[str, ...] = ()  # "approach", "latched", "stuck", "paper"
+    t_origin_s: float | None = None  # plan time 0 = time_s of the first step
+    notes: tuple[str, ...] = field(default_factory=tuple)  # replans, fallbacks (diagnostics)
+
+
+# --------------------------------------------------------------------------------------
+# geometry helpers
+# --------------------------------------------------------------------------------------
+
+
+def ray_hull_distance_m(point: np.ndarray, direction: np.ndarray, hull: ConvexHull) -> float:
+    """Distance along ``direction`` (unit) from ``point`` to the hull boundary (inf if none).
+
+    >>> h = ConvexHull.rectangle(3.0, 2.0)
+    >>> ray_hull_distance_m(np.array([5.0, 0.0]), np.array([-1.0, 0.0]), h)
+    3.5
+    """
+    p = np.asarray(point, float)
+    d = np.asarray(direction, float)
+    a = hull.vertices_m
+    e = hull.edge_vectors_m
+    ap = a - p
+    den = d[0] * e[:, 1] - d[1] * e[:, 0]
+    ok = np.abs(den) > 1e-12
+    den = np.where(ok, den, 1.0)
+    t = (ap[:, 0] * e[:, 1] - ap[:, 1] * e[:, 0]) / den
+    u = (ap[:, 0] * d[1] - ap[:, 1] * d[0]) / den
+    valid = ok & (t >= 0.0) & (u >= -1e-9) & (u <= 1.0 + 1e-9)
+    return float(t[valid].min()) if np.any(valid) else math.inf
+
+
+def heading_offset_for_turn(
+    heading_change_rad: float,
+    speed_mps: float,
+    min_turn_radius_m: float,
+    heading_gain_K_u: float,
+    period_s: float,
+    max_offset_rad: float = 3.0,
+) -> float:
+    """Direction offset ``atan2(v_d) - theta`` that turns the heading by the requested amount
+    over one control period under eq. (2) (command held, heading error decaying).
+
+    Unsaturated, eq. (2) gives ``theta_dot = K_u * err``, so a held command turns the heading
+    by ``err0 (1 - exp(-K_u T))``; while ``K_u err > u / R_min`` the rudder saturates and the
+    rate is ``u / R_min``. This inverts that response (the lag compensation of "docking").
+
+    >>> off = heading_offset_for_turn(0.05, 2.0, 1.414, 1.0, 0.05)
+    >>> round(off / 0.05, 3)  # unsaturated: 1 / (1 - e^-0.05)
+    20.504
+    >>> round(heading_offset_for_turn(1.0, 2.0, 1.414, 1.0, 0.05), 4)  # beyond reach: saturate
+    1.5351
+    """
+    if speed_mps <= 0.0 or heading_change_rad == 0.0:
+        return 0.0
+    sgn = 1.0 if heading_change_rad > 0 else -1.0
+    want = abs(heading_change_rad)
+    w_max = speed_mps / min_turn_radius_m
+    e_s = w_max / heading_gain_K_u
+    a = 1.0 - math.exp(-heading_gain_K_u * period_s)
+    if want <= e_s * a:
+        return sgn * min(want / a, max_offset_rad)
+    if want >= w_max * period_s or e_s >= max_offset_rad:
+        return sgn * min(e_s + w_max * period_s + 0.05, max_offset_rad)
+
+    def turned(e0: float) -> float:
+        t_sat = (e0 - e_s) / w_max
+        return (e0 - e_s) + e_s * (1.0 - math.exp(-heading_gain_K_u * (period_s - t_sat)))
+
+    lo, hi = e_s, e_s + w_max * period_s
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        if turned(mid) < want:
+            lo = mid
+        else:
+            hi = mid
+    return sgn * min(0.5 * (lo + hi), max_offset_rad)
+
+
+def _unit(angle: float) -> np.ndarray:
+    return np.array([math.cos(angle), math.sin(angle)])
+
+
+def aim_heading_rad(target_world: np.ndarray, hull: ConvexHull, config: EngagementConfig) -> float:
+    """The heading "docking" steers for: the target's thrust angle, moved inside the
+    achievable cone of its face (NOTES P9) by ``cone_margin_rad`` if it sits on or beyond the
+    cone's edge, so that a latch request is not refused for a hair's breadth. The change is
+    at most the margin for a valid target, far inside the heading tolerance (NOTES P13).
+
+    >>> h = ConvexHull.rectangle(3.0, 2.0)
+    >>> cfg = EngagementConfig()
+    >>> round(math.degrees(aim_heading_rad(np.array([1.5, 0.0, np.pi]), h, cfg)), 6)
+    180.0
+    >>> edge = np.pi + math.radians(60)  # on the cone's edge of the +x face
+    >>> round(math.degrees(aim_heading_rad(np.array([1.5, 0.0, edge]), h, cfg)), 6)
+    -120.5
+    """
+    th = float(target_world[2])
+    s = hull.closest_param(np.asarray(target_world[:2], float))
+    normals = hull.inward_normals_at(s)
+    lim = max(0.0, config.achievable_cone_rad - config.cone_margin_rad)
+    best, best_dev = th, math.inf
+    for nrm in normals:
+        phi = math.atan2(nrm[1], nrm[0])
+        dev = float(wrap_angle_rad(th - phi))
+        clipped = phi + max(-lim, min(lim, dev))
+        change = abs(dev - max(-lim, min(lim, dev)))
+        if change < best_dev:
+            best, best_dev = float(wrap_angle_rad(clipped)), change
+    return best
+
+
+def _via_poses(hull: ConvexHull, clearance: float, offsets: tuple[float, ...]) -> list[np.ndarray]:
+    """Poses beside the hull (off corners along the bisector, off edge midpoints), heading
+    tangentially both ways: the places a path may pass to go round the object."""
+    v = hull.vertices_m
+    n_out = -hull.edge_inward_normals  # outward normal of edge i (v_i -> v_{i+1})
+    k = len(v)
+    poses: list[np.ndarray] = []
+    for i in range(k):
+        b = n_out[i] + n_out[(i - 1) % k]
+        b = b / np.linalg.norm(b)
+        mid = v[i] + 0.5 * hull.edge_vectors_m[i]
+        for off in offsets:
+            for base, out in ((v[i], b), (mid, n_out[i])):
+                p = base + out * (clearance + off)
+                tang = math.atan2(out[1], out[0]) + math.pi / 2.0  # CCW round the hull
+                poses.append(np.array([p[0], p[1], tang]))
+                poses.append(np.array([p[0], p[1], tang + math.pi]))
+    return poses
+
+
+def _path_clear(
+    path: DubinsPath,
+    hull: ConvexHull,
+    clearance: float,
+    avoid_points: np.ndarray | None = None,
+    avoid_radius_m: float = 0.0,
+) -> bool:
+    _, xy, _, _ = sample_segments(np.asarray(path.start_pose), path.segments, 0.1)
+    sd = np.atleast_1d(hull.signed_distance_m(xy))
+    if sd.min() < clearance:
+        return False
+    if avoid_points is not None and len(avoid_points):
+        d = np.linalg.norm(xy[:, None, :] - avoid_points[None, :, :], axis=2)
+        if d.min() < avoid_radius_m:
+            return False
+    return True
+
+
+def plan_docking_path(
+    pose_world: np.ndarray,
+    target_world: np.ndarray,
+    hull: ConvexHull,
+    radius_m: float,
+    config: EngagementConfig,
+    avoid_points: np.ndarray | None = None,
+    avoid_radius_m: float = 0.0,
+) -> _Path | None:
+    """Shortest candidate path (Dubins to a standoff pose, optionally via one pose beside the
+    hull, then a straight terminal run) whose Dubins part keeps the hull clearance (and, if
+    given, ``avoid_radius_m`` from ``avoid_points``: other vessels, for an alternative path
+    when the fleet schedule is infeasible).
+
+    >>> h = ConvexHull.rectangle(3.0, 2.0)
+    >>> p = plan_docking_path(np.array([10.0, 0.0, np.pi]), np.array([1.5, 0.0, np.pi]), h,
+    ...                       1.6, EngagementConfig())
+    >>> round(p.length_m, 3), p.xy[-1].round(6).tolist()  # straight in
+    (8.5, [1.5, 0.0])
+    """
+    pose = np.asarray(pose_world, float)
+    tgt = np.asarray(target_world, float)
+    clearance = config.hull_clearance_m
+    if avoid_points is not None and len(avoid_points):
+        avoid = np.asarray(avoid_points, float).reshape(-1, 2)
+        avoid = avoid[np.linalg.norm(avoid - pose[:2], axis=1) > avoid_radius_m]
+    else:
+        avoid = None
+    sd0 = float(hull.signed_distance_m(pose[:2]))
+    first_clearance = min(clearance, sd0 - 0.02)  # a new pass may start inside the margin
+    if first_clearance < 0.0:
+        return None
+    out = -_unit(float(tgt[2]))
+    # standoff distances: the standoff pose itself must be clear of the hull margin
+    d = np.arange(0.0, 20.0, 0.02)
+    sd_line = np.atleast_1d(hull.signed_distance_m(tgt[:2] + d[:, None] * out))
+    ok = np.nonzero(sd_line >= clearance + 0.02)[0]
+    if len(ok) == 0:
+        return None
+    d_min = float(d[ok[0]])
+    offs = sorted({round(max(d_min, x), 6) for x in config.standoff_distances_m})
+    standoffs = [np.array([*(tgt[:2] + o * out), tgt[2]]) for o in offs]
+    vias = _via_poses(hull, clearance, config.via_offsets_m)
+
+    cand: list[tuple[float, tuple[DubinsPath, ...], float]] = []
+    first_parts = [dubins_all(pose, so, radius_m)[:4] for so in standoffs]
+    for o, parts in zip(offs, first_parts, strict=True):
+        cand.extend((p.length_m + o, (p,), o) for p in parts)
+    for via in vias:
+        a_parts = dubins_all(pose, via, radius_m)[:3]
+        if not a_parts:
+            continue
+        for o, so in zip(offs, standoffs, strict=True):
+            b_parts = dubins_all(via, so, radius_m)[:3]
+            for pa in a_parts:
+                for pb in b_parts:
+                    cand.append((pa.length_m + pb.length_m + o, (pa, pb), o))
+    cand.sort(key=lambda c: c[0])
+    cache: dict[int, bool] = {}
+    for _, parts, o in cand:
+        good = True
+        for j, part in enumerate(parts):
+            key = id(part)
+            if key not in cache:
+                cache[key] = _path_clear(
+                    part, hull, first_clearance if j == 0 else clearance, avoid, avoid_radius_m
+                )
+            if not cache[key]:
+                good = False
+                break
+        if good:
+            segs = [sg for part in parts for sg in part.segments] + [(0.0, o)]
+            s, xy, psi, kap = sample_segments(pose, segs, config.path_spacing_m)
+            xy[-1] = tgt[:2]  # exact end (round-off)
+            desc = " + ".join(p.word for p in parts) + f" + S{o:.2f}"
+            return _Path(s, xy, np.unwrap(psi), kap, float(s[-1] - o), desc)
+    return None
+
+
+# --------------------------------------------------------------------------------------
+# space-time speed scheduling along fixed paths
+# --------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class _Obstacle:
+    """Another vessel as seen by the scheduler: a plan (moving, then static on arrival) or
+    a fixed point."""
+
+    plan: _Plan | None
+    point: np.ndarray | None
+    d_moving: float
+    d_static: float
+
+    def positions_and_radii(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        if self.plan is None:
+            return np.broadcast_to(self.point, (len(t), 2)), np.full(len(t), self.d_static)
+        pos = self.plan.position(t)
+        r = np.where(t >= self.plan.arrival_t, self.d_static, self.d_moving)
+        return pos, r
+
+
+def schedule_along_path(
+    path: _Path,
+    s_start: float,
+    t_start: float,
+    max_speed_mps: float,
+    obstacles: list[_Obstacle],
+    config: EngagementConfig,
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """Earliest-arrival speed profile along a fixed path avoiding the obstacles in space-time.
+
+    Dynamic program over cells of arc length ``ds = v_max dt / m`` and steps ``dt``: a cell is
+    reachable at step k+1 if one of the m+1 cells behind it (speed 0..v_max) was reachable at
+    k and no obstacle is within its radius there and then. Inside the capture zone at the end
+    of the path the vessel may not wait (it would latch there), and it may only arrive once no
+    higher-ranked vessel will pass within ``separation_static_m`` of its attachment point
+    any more (it is static from then on). Backtracking from the first step that reaches the
+    goal gives ``(t, s)``; the last sample is the path end. None if infeasible.
+
+    >>> p = _Path(np.array([0.0, 10.0]), np.array([[0.0, 0.0], [10.0, 0.0]]), np.zeros(2),
+    ...           np.zeros(2), 0.0, "S")
+    >>> t, s = schedule_along_path(p, 0.0, 0.0, 2.0, [], EngagementConfig())
+    >>> round(float(t[-1]), 3), round(float(s[-1]), 3)  # free run: 10 m at 2 m/s
+    (5.0, 10.0)
+    """
+    dt = config.schedule_dt_s
+    m = max(1, int(config.schedule_cells_per_step))
+    ds = max_speed_mps * dt / m
+    length = path.length_m
+    end_xy = path.xy[-1]
+    # when may this vessel be static at its attachment point?
+    t_clear = -math.inf
+    for ob in obstacles:
+        if ob.plan is None:
+            if float(np.linalg.norm(ob.point - end_xy)) < ob.d_static:
+                return None
+            continue
+        tt = np.arange(t_start, max(t_start, ob.plan.arrival_t) + dt, dt)
+        pos, _ = ob.positions_and_radii(tt)
+        near = np.linalg.norm(pos - end_xy, axis=1) < ob.d_static
+        if near[-1] and float(np.linalg.norm(ob.plan.path.xy[-1] - end_xy)) < ob.d_static:
+            return None  # its attachment point is too close to ours
+        if near.any():
+            t_clear = max(t_clear, float(tt[np.nonzero(near)[0][-1]]) + 2.0 * dt)
+    goal = max(s_start, length - 0.05)
+    n_goal = max(0, int(math.ceil((goal - s_start) / ds - 1e-9)))
+    if n_goal == 0 and t_start >= t_clear:
+        return np.array([t_start]), np.array([length])
+    n_cells = n_goal + m + 1
+    cell_s = s_start + ds * np.arange(n_cells)
+    cell_xy = path.at(cell_s)
+    no_wait = cell_s >= length - config.capture_distance_m - 0.1
+    no_wait[0] = False  # already there (a new schedule from inside the zone)
+    reach = np.zeros(n_cells, dtype=bool)
+    reach[0] = True
+    history = [reach]
+    k_max = int(config.schedule_horizon_s / dt)
+    chunk = 100
+    k = 0
+    found = -1
+    while k < k_max and found < 0:
+        ks = np.arange(k + 1, min(k + 1 + chunk, k_max + 1))
+        times = t_start + ks * dt
+        forb = np.zeros((len(ks), n_cells), dtype=bool)
+        for ob in obstacles:
+            pos, rad = ob.positions_and_radii(times)
+            d2 = (cell_xy[None, :, 0] - pos[:, None, 0]) ** 2 + (
+                cell_xy[None, :, 1] - pos[:, None, 1]
+            ) ** 2
+            forb |= d2 < (rad**2)[:, None]
+        for j in range(len(ks)):
+            new = reach & ~no_wait
+            for sh in range(1, m + 1):
+                new[sh:] |= reach[:-sh]
+            new &= ~forb[j]
+            if not new.any():
+                return None
+            reach = new
+            history.append(reach)
+            k += 1
+            if times[j] >= t_clear and reach[n_goal:].any():
+                found = k
+                break
+    if found < 0:
+        return None
+    c = n_goal + int(np.argmax(history[found][n_goal:]))
+    cells = [c]
+    for kk in range(found - 1, -1, -1):
+        lo = max(0, c - m)
+        window = history[kk][lo : c + 1].copy()
+        if no_wait[c]:
+            window[-1] = False  # did not wait in a no-wait cell
+        idx = np.nonzero(window)[0]
+        c = lo + int(idx[-1])
+        cells.append(c)
+    cells.reverse()
+    s = np.minimum(cell_s[np.array(cells)], length)
+    s[-1] = length
+    t = t_start + dt * np.arange(len(cells))
+    return t, s
+
+
+# --------------------------------------------------------------------------------------
+# docking internals
+# --------------------------------------------------------------------------------------
+
+
+def _blocks(path: _Path, point: np.ndarray, radius: float) -> bool:
+    """True if ``path`` passes within ``radius`` of ``point`` (a latched vessel there would
+    block it)."""
+    d = np.linalg.norm(path.xy[:-1] - point, axis=1)
+    return bool(np.any(d < radius))
+
+
+def _initial_ranking(
+    paths_only: list[_Path | None],
+    targets: np.ndarray,
+    speeds: np.ndarray,
+    radius: float,
+) -> list[int]:
+    """Earliest nominal arrival first, subject to: if target j blocks i's path, i goes first."""
+    idx = [i for i, p in enumerate(paths_only) if p is not None]
+    nominal = {i: paths_only[i].length_m / speeds[i] for i in idx}  # type: ignore[union-attr]
+    before: dict[int, set[int]] = {i: set() for i in idx}  # j in before[i]: j must precede i
+    for i in idx:
+        for j in idx:
+            if i != j and _blocks(paths_only[i], targets[j, :2], radius):  # type: ignore[arg-type]
+                before[j].add(i)
+    order: list[int] = []
+    remaining = set(idx)
+    while remaining:
+        free = [i for i in remaining if not (before[i] & remaining)]
+        if not free:  # cycle: cannot be honoured, fall back to nominal order
+            free = list(remaining)
+        nxt = min(free, key=lambda i: (nominal[i], i))
+        order.append(nxt)
+        remaining.remove(nxt)
+    return order
+
+
+def _schedule_fleet(
+    state: EngagementState,
+    paths: list[_Path | None],
+    targets: list[np.ndarray],
+    s_now: list[float],
+    t_now: float,
+    poses: np.ndarray,
+    latched: np.ndarray,
+    ranking: list[int],
+    *,
+    try_permutations: bool = True,
+) -> tuple[list[_Plan | None], list[int], list[str], set[int]]:
+    """Schedule every free vessel with a path, in ranking order; repair infeasible rankings
+    (promote the vessel that failed; then other rankings). Returns plans, the ranking used,
+    notes and the vessels that could not be scheduled (empty on success)."""
+    cfg = state.config
+    n = len(paths)
+    notes: list[str] = []
+    fixed: list[_Obstacle] = []
+    for i in range(n):
+        if latched[i]:
+            fixed.append(_Obstacle(None, poses[i, :2].copy(), 0.0, cfg.separation_static_m))
+        elif paths[i] is None:
+            fixed.append(_Obstacle(None, poses[i, :2].copy(), 0.0, cfg.separation_moving_m))
+    active = [i for i in ranking if paths[i] is not None and not latched[i]]
+    failed: set[int] = set()
+
+    def pair_radius(i: int, j: int, base: float) -> float:
+        # two vessels already closer than the margin: do not demand what cannot be had
+        d_now = float(np.linalg.norm(poses[i, :2] - poses[j, :2]))
+        return min(base, max(cfg.contact_distance_m + 0.02, d_now - 0.05))
+
+    def attempt(order: list[int]) -> tuple[dict[int, _Plan], int | None]:
+        done: dict[int, _Plan] = {}
+        for i in order:
+            obs = list(fixed)
+            for j, pj in done.items():
+                obs.append(
+                    _Obstacle(
+                        pj,
+                        None,
+                        pair_radius(i, j, cfg.separation_moving_m),
+                        pair_radius(i, j, cfg.separation_static_m),
+                    )
+                )
+            path = paths[i]
+            assert path is not None
+            res = schedule_along_path(
+                path, s_now[i], t_now, float(state.max_speed_mps[i]), obs, cfg
+            )
+            if res is None:
+                failed.add(i)
+                return done, i
+            done[i] = _Plan(path, targets[i], res[0], res[1])
+        return done, None
+
+    order = list(active)
+    tried: set[tuple[int, ...]] = set()
+    best: dict[int, _Plan] | None = None
+    for _ in range(len(order) + 1):
+        tried.add(tuple(order))
+        done, fail = attempt(order)
+        if fail is None:
+            best = done
+            break
+        notes.append(f"ranking {order} failed at vessel {fail}")
+        order = [fail] + [i for i in order if i != fail]
+        if tuple(order) in tried:
+            break
+    if best is None and try_permutations:
+        best_cost = math.inf
+        for count, perm in enumerate(itertools.permutations(active)):
+            if count >= cfg.max_rankings_tried:
+                break
+            if perm in tried:
+                continue
+            done, fail = attempt(list(perm))
+            if fail is None:
+                cost = sum(p.arrival_t for p in done.values())
+                if cost < best_cost:
+                    best, best_cost, order = done, cost, list(perm)
+    unscheduled: set[int] = set()
+    if best is None:
+        # last resort: schedule in ranking order, unschedulable vessels run at full speed
+        order = list(active)
+        best = {}
+        for i in order:
+            done, fail = attempt([j for j in order if j in best] + [i])
+            if fail is None:
+                best[i] = done[i]
+            else:
+                unscheduled.add(i)
+                path = paths[i]
+                assert path is not None
+                res = schedule_along_path(
+                    path, s_now[i], t_now, float(state.max_speed_mps[i]), [], cfg
+                )
+                assert res is not None
+                best[i] = _Plan(path, targets[i], res[0], res[1])
+        notes.append(f"no conflict-free ranking; best effort, unscheduled {sorted(unscheduled)}")
+        unscheduled |= failed
+    plans: list[_Plan | None] = [best.get(i) for i in range(n)]
+    full_order = order + [i for i in ranking if i not in order]
+    return plans, full_order, notes, unscheduled
+
+
+def _track(
+    plan: _Plan,
+    pose: np.ndarray,
+    s_hint: float,
+    t_plan: float,
+    v_max: float,
+    r_min: float,
+    k_u: float,
+    hull: ConvexHull,
+    cfg: EngagementConfig,
+) -> tuple[np.ndarray, float, float, float, float]:
+    """Velocity command on a plan. Returns (v, s, cross_track, heading_error, speed)."""
+    path = plan.path
+    T = cfg.control_period_s
+    pos = pose[:2]
+    theta = float(pose[2])
+    # project on the path near the last arc length
+    i0 = int(np.searchsorted(path.s, s_hint - 0.5))
+    i1 = int(np.searchsorted(path.s, s_hint + max(1.0, 3.0 * v_max * T))) + 1
+    i0 = min(max(0, i0), len(path.s) - 2)
+    i1 = min(len(path.s), max(i1, i0 + 2))
+    seg_a = path.xy[i0 : i1 - 1]
+    seg_b = path.xy[i0 + 1 : i1]
+    ab = seg_b - seg_a
+    ab2 = np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-18)
+    u_par = np.clip(np.einsum("ij,ij->i", pos - seg_a, ab) / ab2, 0.0, 1.0)
+    proj = seg_a + u_par[:, None] * ab
+    j = int(np.argmin(np.einsum("ij,ij->i", proj - pos, proj - pos)))
+    s = float(path.s[i0 + j] + u_par[j] * (path.s[i0 + j + 1] - path.s[i0 + j]))
+    psi = path.heading_at(s)
+    rel = pos - proj[j]
+    cross = float(-math.sin(psi) * rel[0] + math.cos(psi) * rel[1])  # left of path positive
+    heading_err = float(wrap_angle_rad(theta - psi))
+    # speed: deadbeat on the schedule, limited near the hull and at the end of the run
+    u = (float(plan.s_ref(t_plan + T)) - s) / T
+    u = min(max(u, 0.0), v_max)
+    remaining = min(path.length_m - s, ray_hull_distance_m(pos, _unit(theta), hull))
+    u = min(u, max(0.0, remaining - cfg.stop_margin_m) / T)
+    if u <= 1e-9:
+        return np.zeros(2), s, cross, heading_err, 0.0
+    # heading: path heading one period ahead (curvature feed-forward) + line of sight
+    psi_ahead = path.heading_at(s + u * T)
+    want = float(wrap_angle_rad(psi_ahead - math.atan2(cross, cfg.lookahead_m) - theta))
+    off = heading_offset_for_turn(want, u, r_min, k_u, T)
+    ang = theta + off
+    return u * _unit(ang), s, cross, heading_err, u
+
+
+def _p13(pose: np.ndarray, target: np.ndarray, cfg: EngagementConfig) -> tuple[bool, float]:
+    dist = float(np.hypot(pose[0] - target[0], pose[1] - target[1]))
+    head = abs(float(wrap_angle_rad(pose[2] - target[2])))
+    return dist <= cfg.capture_distance_m and head <= cfg.heading_tolerance_rad, dist
+
+
+# --------------------------------------------------------------------------------------
+# mission API
+# --------------------------------------------------------------------------------------
+
+
+def start_engagement(
+    config: EngagementConfig,
+    vessel_poses_world: np.ndarray,
+    targets_world: np.ndarray,
+    hull_world_vertices_m: np.ndarray,
+    max_speed_mps: np.ndarray,
+    min_turn_radius_m: np.ndarray,
+    heading_gain_K_u: np.ndarray,
+) -> EngagementState:
+    """Plan the engagement (Section III.B): paths and a fleet schedule for "docking".
+
+    ``targets_world`` rows are ``[x_m, y_m, thrust_heading_rad]`` (the heading the vessel must
+    have when latched, NOTES P2/P13). The schedule is anchored at the first
+    :func:`engagement_step` call.
+
+    >>> cfg = EngagementConfig()
+    >>> hull = ConvexHull.rectangle(3.0, 2.0).vertices_m
+    >>> st = start_engagement(cfg, np.array([[10.0, 0.0, np.pi]]), np.array([[1.5, 0, np.pi]]),
+    ...                       hull, np.array([2.0]), np.array([1.414]), np.array([1.0]))
+    >>> st.status, round(st.plans[0].path.length_m, 2)
+    (('approach',), 8.5)
+    """
+    if config.method not in ("docking", "paper"):
+        raise ValueError(f"unknown engagement method {config.method!r}")
+    poses = np.asarray(vessel_poses_world, float).reshape(-1, 3)
+    targets = np.asarray(targets_world, float).reshape(-1, 3)
+    n = len(poses)
+    if len(targets) != n:
+        raise ValueError("one target per vessel")
+    base = EngagementState(
+        config=config,
+        max_speed_mps=np.broadcast_to(np.asarray(max_speed_mps, float), (n,)).copy(),
+        min_turn_radius_m=np.broadcast_to(np.asarray(min_turn_radius_m, float), (n,)).copy(),
+        heading_gain_K_u=np.broadcast_to(np.asarray(heading_gain_K_u, float), (n,)).copy(),
+        hull_world_vertices_m=np.asarray(hull_world_vertices_m, float).copy(),
+        targets_world=targets.copy(),
+        plans=(None,) * n,
+        ranking=tuple(range(n)),
+        progress_s=(0.0,) * n,
+        passes=(0,) * n,
+        status=("paper",) * n if config.method == "paper" else ("approach",) * n,
+    )
+    if config.method == "paper":
+        return base
+    return _replan(base, 0.0, poses, np.zeros(n, bool), list(range(n)), targets)
+
+
+def _replan(
+    state: EngagementState,
+    t_plan: float,
+    poses: np.ndarray,
+    latched: np.ndarray,
+    which: list[int],
+    targets: np.ndarray,
+) -> EngagementState:
+    """New paths for ``which`` (a new pass), then reschedule the whole free fleet."""
+    cfg = state.config
+    hull = ConvexHull.from_vertices(state.hull_world_vertices_m)
+    n = len(poses)
+    paths: list[_Path | None] = [p.path if p is not None else None for p in state.plans]
+    status = list(state.status)
+    passes = list(state.passes)
+    s_now = list(state.progress_s)
+    tg = [p.target if p is not None else targets[i] for i, p in enumerate(state.plans)]
+    notes = list(state.notes)
+    for i in which:
+        if latched[i]:
+            continue
+        radius = cfg.turn_radius_margin * float(state.min_turn_radius_m[i])
+        aim = np.array([targets[i, 0], targets[i, 1], aim_heading_rad(targets[i], hull, cfg)])
+        path = plan_docking_path(poses[i], aim, hull, radius, cfg)
+        paths[i] = path
+        tg[i] = targets[i].copy()
+        s_now[i] = 0.0
+        passes[i] += 1
+        if path is None:
+            status[i] = "stuck"
+            notes.append(f"t={t_plan:.2f}: vessel {i}: no collision-free path")
+        else:
+            status[i] = "approach"
+            notes.append(f"t={t_plan:.2f}: vessel {i}: pass {passes[i]} {path.description}")
+    for i in range(n):
+        if latched[i]:
+            paths[i] = None
+    keep = [i for i in state.ranking if i not in which]
+    if state.plans and all(p is None for p in state.plans):
+        ranking = _initial_ranking(paths, targets, state.max_speed_mps, cfg.separation_static_m)
+        ranking += [i for i in range(n) if i not in ranking]
+    else:
+        ranking = keep + [i for i in which if i not in keep]
+    plans, ranking, more, bad = _schedule_fleet(
+        state, paths, tg, s_now, t_plan, poses, latched, ranking
+    )
+    notes.extend(f"t={t_plan:.2f}: {m}" for m in more)
+    if bad:
+        # no ranking works with these paths: give a conflicting vessel a path that keeps
+        # clear of where the others are now (they may have to wait there)
+        for f in sorted(bad):
+            others = np.array([poses[j, :2] for j in range(n) if j != f and not latched[j]])
+            radius = cfg.turn_radius_margin * float(state.min_turn_radius_m[f])
+            aim = np.array([tg[f][0], tg[f][1], aim_heading_rad(tg[f], hull, cfg)])
+            alt = plan_docking_path(
+                poses[f],
+                aim,
+                hull,
+                radius,
+                cfg,
+                avoid_points=others,
+                avoid_radius_m=cfg.separation_moving_m + 0.5,
+            )
+            if alt is None:
+                continue
+            paths2 = list(paths)
+            paths2[f] = alt
+            s2 = list(s_now)
+            s2[f] = 0.0
+            plans2, ranking2, more2, bad2 = _schedule_fleet(
+                state, paths2, tg, s2, t_plan, poses, latched, ranking, try_permutations=False
+            )
+            if not bad2:
+                notes.append(f"t={t_plan:.2f}: vessel {f}: alternative path {alt.description}")
+                plans, ranking, paths, s_now = plans2, ranking2, paths2, s2
+                passes[f] += 1
+                break
+    return dataclasses.replace(
+        state,
+        plans=tuple(plans),
+        ranking=tuple(ranking),
+        progress_s=tuple(s_now),
+        passes=tuple(passes),
+        status=tuple(status),
+        notes=tuple(notes[-50:]),
+    )
+
+
+def engagement_step(
+    state: EngagementState,
+    time_s: float,
+    vessel_poses_world: np.ndarray,
+    latched: np.ndarray,
+    hull_world_vertices_m: np.ndarray,
+    targets_world: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, EngagementState]:
+    """One control period: velocity commands (n, 2) world m/s (zero for latched vessels),
+    ``ready_to_latch`` (n,) per NOTES P13, and the new state.
+
+    >>> cfg = EngagementConfig()
+    >>> hull = ConvexHull.rectangle(3.0, 2.0).vertices_m
+    >>> poses, tg = np.array([[10.0, 0.0, np.pi]]), np.array([[1.5, 0.0, np.pi]])
+    >>> st = start_engagement(cfg, poses, tg, hull, np.array([2.0]), np.array([1.414]),
+    ...                       np.array([1.0]))
+    >>> v, ready, st = engagement_step(st, 0.0, poses, np.array([False]), hull, tg)
+    >>> v.round(6).tolist(), ready.tolist()
+    ([[-2.0, 0.0]], [False])
+    """
+    cfg = state.config
+    poses = np.asarray(vessel_poses_world, float).reshape(-1, 3)
+    latched = np.asarray(latched, bool).reshape(-1)
+    targets = np.asarray(targets_world, float).reshape(-1, 3)
+    hull_v = np.asarray(hull_world_vertices_m, float)
+    n = len(poses)
+    v_cmd = np.zeros((n, 2))
+    ready = np.zeros(n, bool)
+
+    if cfg.method == "paper":
+        for i in range(n):
+            if latched[i]:
+                continue
+            ok, _ = _p13(poses[i], targets[i], cfg)
+            ready[i] = ok
+            v = paper_engagement_velocity(
+                poses[i, :2],
+                targets[i, :2],
+                float(targets[i, 2]),
+                cfg.gain_K_e,
+                literal_gamma=cfg.literal_gamma,
+            )
+            sp = float(np.linalg.norm(v))
+            if sp > state.max_speed_mps[i]:
+                v = v * (state.max_speed_mps[i] / sp)
+            v_cmd[i] = v
+        return v_cmd, ready, state
+
+    if state.t_origin_s is None:
+        state = dataclasses.replace(state, t_origin_s=float(time_s))
+    t_plan = float(time_s) - float(state.t_origin_s)  # type: ignore[arg-type]
+
+    # object moved (hull) or targets changed: new passes for the affected vessels
+    which: list[int] = []
+    hull_moved = (
+        hull_v.shape != state.hull_world_vertices_m.shape
+        or float(np.max(np.abs(hull_v - state.hull_world_vertices_m))) > 0.05
+    )
+    if hull_moved:
+        state = dataclasses.replace(state, hull_world_vertices_m=hull_v.copy())
+        which = [i for i in range(n) if not latched[i]]
+    for i, plan in enumerate(state.plans):
+        if plan is None or latched[i] or i in which:
+            continue
+        moved = float(np.hypot(*(plan.target[:2] - targets[i, :2])))
+        turned = abs(float(wrap_angle_rad(plan.target[2] - targets[i, 2])))
+        if moved > 0.05 or turned > math.radians(3.0):
+            which.append(i)
+    if which:
+        state = _replan(state, t_plan, poses, latched, which, targets)
+
+    hull = ConvexHull.from_vertices(state.hull_world_vertices_m)
+    progress = list(state.progress_s)
+    status = list(state.status)
+    new_pass: list[int] = []
+    for i in range(n):
+        if latched[i]:
+            status[i] = "latched"
+            continue
+        plan = state.plans[i]
+        if plan is None:
+            # no path (stuck): a vessel within capture that cannot move may still latch
+            ok, _ = _p13(poses[i], targets[i], cfg)
+            ready[i] = ok
+            continue
+        v, s, cross, herr, u = _track(
+            plan,
+            poses[i],
+            progress[i],
+            t_plan,
+            float(state.max_speed_mps[i]),
+            float(state.min_turn_radius_m[i]),
+            float(state.heading_gain_K_u[i]),
+            hull,
+            cfg,
+        )
+        progress[i] = s
+        ok, dist = _p13(poses[i], plan.target, cfg)
+        arrived = float(plan.s_ref(t_plan)) >= plan.path.length_m - cfg.latch_distance_m
+        if ok and (dist <= cfg.latch_distance_m or (u <= 1e-9 and arrived)):
+            ready[i] = True
+            continue
+        remaining = plan.path.length_m - s
+        r_commit = cfg.turn_radius_margin * float(state.min_turn_radius_m[i]) + 0.3
+        off_path = abs(cross) > cfg.replan_cross_track_m or abs(herr) > cfg.replan_heading_rad
+        misaligned = (
+            s >= plan.path.s_terminal
+            and remaining > r_commit
+            and (abs(cross) > cfg.abort_cross_track_m or abs(herr) > cfg.abort_heading_rad)
+        )
+        if (off_path or misaligned) and remaining > r_commit:
+            new_pass.append(i)
+            continue
+        v_cmd[i] = v
+    state = dataclasses.replace(state, progress_s=tuple(progress), status=tuple(status))
+    if new_pass:
+        state = _replan(state, t_plan, poses, latched, new_pass, targets)
+        hull = ConvexHull.from_vertices(state.hull_world_vertices_m)
+        progress = list(state.progress_s)
+        for i in new_pass:
+            plan = state.plans[i]
+            if plan is None:
+                continue
+            v, s, *_ = _track(
+                plan,
+                poses[i],
+                0.0,
+                t_plan,
+                float(state.max_speed_mps[i]),
+                float(state.min_turn_radius_m[i]),
+                float(state.heading_gain_K_u[i]),
+                hull,
+                cfg,
+            )
+            progress[i] = s
+            v_cmd[i] = v
+        state = dataclasses.replace(state, progress_s=tuple(progress))
+    return v_cmd, ready, state

@@ -1,0 +1,51 @@
+"""Smoke test of bench/bench_engagement.py: a few docking trials, both engines agree."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+
+
+def _bench():
+    path = Path(__file__).resolve().parents[1] / "bench" / "bench_engagement.py"
+    spec = importlib.util.spec_from_file_location("bench_engagement_smoke", path)
+    mod = importlib.util.module_from_spec(spec)
+    assert spec.loader is not None
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_bench_docking_smoke():
+    bench = _bench()
+    r = bench.run(trials=5, seed=0, method="docking")
+    assert r["trials"] == 5 and r["vessels"] == 20
+    assert r["latched"] == 20 and r["trials_all_latched"] == 5
+    assert r["trials_with_intrusion"] == 0 and r["max_intrusion_m"] == 0.0
+    assert r["contact_events"] == 0
+    assert r["median_ratio"] <= 1.3
+    table = bench.markdown_table([r])
+    assert "| docking |" in table
+
+
+def test_bench_batch_engine_matches_world():
+    """The vectorised engine replays vehicle_sim.world.World: same latches, same scores (the
+    paper's law intrudes and collides, so its scoring is exercised too)."""
+    bench = _bench()
+    pairs = []
+    for method, trials, seed in (("docking", 2, 7), ("paper", 2, 3)):
+        a = bench.run(trials=trials, seed=seed, method=method, engine="batch")
+        b = bench.run(trials=trials, seed=seed, method=method, engine="world")
+        pairs.extend(zip(a["per_trial"], b["per_trial"], strict=True))
+    for ra, rb in pairs:
+        assert np.allclose(ra["latch_t"], rb["latch_t"], equal_nan=True)
+        assert ra["contact_events"] == rb["contact_events"]
+        assert abs(ra["max_intrusion_m"] - rb["max_intrusion_m"]) < 1e-9
+
+
+def test_bench_paper_method_runs():
+    bench = _bench()
+    r = bench.run(trials=1, seed=1, method="paper")
+    assert r["method"] == "paper" and r["vessels"] == 4
+    assert 0.0 <= r["latch_rate"] <= 1.0

@@ -1,0 +1,101 @@
+"""``python -m vehicle_sim``: run the simulated fleet as MAVLink/UDP boats.
+
+Prints ``READY {"vessels": {...}, "tracker": port, "host": host}`` on stdout once the
+sockets are bound (ephemeral ports with ``--base-port 0``), then a status line on stderr
+every few seconds. Bad config: ``error: <field>: <problem>`` on stderr, exit 2.
+SIGINT / SIGTERM: clean stop, exit 0.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+import threading
+import time
+from types import FrameType
+
+from gcs.config import ConfigError, load_config
+from vehicle_sim.mavlink_server import SimulatorServer
+
+STATUS_PERIOD_S = 5.0
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="python -m vehicle_sim",
+        description="Simulated ArduPilot Rover boats (and an object tracker) over MAVLink/UDP.",
+    )
+    p.add_argument("--config", required=True, help="mission TOML (e.g. configs/paper.toml)")
+    p.add_argument("--speedup", type=float, default=1.0, help="run K times faster than wall time")
+    p.add_argument("--base-port", type=int, default=None,
+                   help="vessel i on P+i, tracker on P+n (0: ephemeral; default from [sim])")
+    p.add_argument("--host", default=None, help="bind address (default from [sim])")
+    p.add_argument("--startup-delay", type=float, default=None,
+                   help="seconds of simulated boot before arming/GUIDED work (default [sim])")
+    p.add_argument("--duration", type=float, default=None,
+                   help="stop after this many seconds of simulation time")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        cfg = load_config(args.config)
+    except ConfigError as exc:
+        print(f"error: {exc}", file=sys.stderr, flush=True)
+        return 2
+    if not args.speedup > 0:
+        print(f"error: --speedup: must be > 0 (got {args.speedup:g})", file=sys.stderr)
+        return 2
+    if args.base_port is not None and not 0 <= args.base_port <= 65000:
+        print(f"error: --base-port: must be in 0..65000 (got {args.base_port})", file=sys.stderr)
+        return 2
+    if args.startup_delay is not None and not args.startup_delay >= 0:
+        print(f"error: --startup-delay: must be >= 0 (got {args.startup_delay:g})",
+              file=sys.stderr)
+        return 2
+    server = SimulatorServer(cfg, speedup=args.speedup, base_port=args.base_port,
+                             host=args.host, startup_delay_s=args.startup_delay)
+    try:
+        server.start()
+    except OSError as exc:
+        host = server.host
+        print(f"error: sim.base_port: cannot bind {host}:{server.base_port} "
+              f"({exc.strerror or exc})", file=sys.stderr, flush=True)
+        return 2
+    done = threading.Event()
+
+    def _on_signal(signum: int, frame: FrameType | None) -> None:
+        done.set()
+
+    old = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        ports = server.ports()
+        ready = {
+            "vessels": {v.name: ports[v.name] for v in cfg.vessels},
+            "tracker": ports["tracker"],
+            "host": server.host,
+        }
+        print("READY " + json.dumps(ready), flush=True)
+        next_status = time.monotonic() + STATUS_PERIOD_S
+        while not done.is_set():
+            if args.duration is not None and server.sim_time_s >= args.duration:
+                break
+            if not server.running:
+                print("error: simulation thread stopped", file=sys.stderr, flush=True)
+                return 1
+            done.wait(0.05)
+            if time.monotonic() >= next_status:
+                next_status += STATUS_PERIOD_S
+                print(server.status_line(), file=sys.stderr, flush=True)
+    finally:
+        server.stop()
+        for s, h in old.items():
+            signal.signal(s, h)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

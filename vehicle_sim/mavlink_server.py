@@ -1,0 +1,866 @@
+"""MAVLink 2 over UDP for the simulated fleet: one ArduPilot-Rover-like system per boat.
+
+:class:`SimulatorServer` owns one :class:`~vehicle_sim.world.World` and one
+:class:`~vehicle_sim.autopilot.RoverAutopilot` per vessel. Every vessel is its own MAVLink
+system (sysid from the config, component 1) on its own UDP socket, bound at
+``host:base_port + i`` (``base_port`` 0: ephemeral ports, see :meth:`SimulatorServer.ports`);
+the object tracker is system ``cfg.object.tracker_sysid`` (component 1, HEARTBEAT type
+MAV_TYPE_GENERIC, autopilot MAV_AUTOPILOT_INVALID) on ``base_port + n``. Each socket
+answers whichever peer last sent it a valid MAVLink message; nothing is sent before that.
+
+One thread does everything: it waits on the sockets (selectors) until the next step's
+wall deadline, handles what arrived, then steps the world at ``cfg.mission.dt_s`` of sim
+time per step, paced to wall time / ``speedup``. Telemetry is scheduled in simulation time
+on a 50 Hz tick (like ArduPilot's 50 Hz GCS loop: 20 Hz requested -> 40/60 ms gaps); all
+timestamps in messages are simulation time since start. If the host cannot keep up, sim
+time slips behind wall time instead of being skipped.
+
+Anything odd (bad bytes, unknown messages, wrong target, unsupported frames/masks) is
+ignored and counted in :attr:`SimulatorServer.counters`; handling never raises.
+See docs/simulator.md for the full message list and differences from a real boat.
+"""
+
+from __future__ import annotations
+
+import math
+import selectors
+import socket
+import sys
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+from gcs.config import MissionConfig
+from gcs.frames import (
+    GeodeticOrigin,
+    LocalNedFrame,
+    degrees_to_e7,
+    heading_cdeg_from_theta_enu,
+    ned_from_enu,
+    yaw_ned_from_theta_enu,
+)
+from vehicle_sim.autopilot import (
+    ARM_FORCE_MAGIC,
+    MAV_RESULT_ACCEPTED,
+    MAV_RESULT_FAILED,
+    MAV_RESULT_UNSUPPORTED,
+    MODE_GUIDED,
+    MODE_HOLD,
+    MODE_MANUAL,
+    RoverAutopilot,
+)
+from vehicle_sim.scenario import autopilot_params, build_world
+
+M = mavlink2
+COMPONENT_ID = 1
+TELEMETRY_TICK_S = 0.02  # 50 Hz stream scheduler (sim time)
+MAX_CATCHUP_STEPS = 50  # world steps per loop pass before I/O is serviced again
+MAX_DATAGRAMS_PER_PASS = 512
+
+MAV_TYPE_SURFACE_BOAT = 11
+MAV_TYPE_GENERIC = 0
+MAV_AUTOPILOT_ARDUPILOTMEGA = 3
+MAV_AUTOPILOT_INVALID = 8
+MAV_PARAM_TYPE_REAL32 = 9
+MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
+MAV_MODE_FLAG_GUIDED_ENABLED = 8
+MAV_MODE_FLAG_STABILIZE_ENABLED = 16
+MAV_MODE_FLAG_MANUAL_INPUT_ENABLED = 64
+MAV_MODE_FLAG_SAFETY_ARMED = 128
+MAV_STATE_ACTIVE = 4
+
+MAV_FRAME_LOCAL_NED = 1
+MAV_FRAME_LOCAL_OFFSET_NED = 7
+MAV_FRAME_BODY_NED = 8
+MAV_FRAME_BODY_OFFSET_NED = 9
+SUPPORTED_SETPOINT_FRAMES = (
+    MAV_FRAME_LOCAL_NED, MAV_FRAME_LOCAL_OFFSET_NED, MAV_FRAME_BODY_NED, MAV_FRAME_BODY_OFFSET_NED
+)
+POS_IGNORE = 0x007
+VEL_IGNORE = 0x038
+ACC_IGNORE = 0x1C0
+YAW_IGNORE = 0x400
+YAW_RATE_IGNORE = 0x800
+
+CMD_DO_SET_MODE = 176
+CMD_DO_GRIPPER = 211
+CMD_COMPONENT_ARM_DISARM = 400
+CMD_GET_HOME_POSITION = 410
+CMD_SET_MESSAGE_INTERVAL = 511
+CMD_REQUEST_MESSAGE = 512
+CMD_REQUEST_AUTOPILOT_CAPABILITIES = 520
+
+# MAV_DATA_STREAM ids -> message ids (REQUEST_DATA_STREAM, ArduPilot's stream groups)
+DATA_STREAM_GROUPS: dict[int, tuple[int, ...]] = {
+    2: (M.MAVLINK_MSG_ID_SYS_STATUS,),  # EXTENDED_STATUS
+    3: (M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW,),  # RC_CHANNELS
+    6: (M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED),  # POSITION
+    10: (M.MAVLINK_MSG_ID_ATTITUDE,),  # EXTRA1
+    11: (M.MAVLINK_MSG_ID_VFR_HUD,),  # EXTRA2
+}
+DATA_STREAM_ALL = 0
+
+# default stream intervals (s; None = off): low rates, as a fresh ArduPilot link
+VESSEL_DEFAULT_INTERVALS: dict[int, float | None] = {
+    M.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
+    M.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
+    M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 1.0,
+    M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 1.0,
+    M.MAVLINK_MSG_ID_ATTITUDE: 1.0,
+    M.MAVLINK_MSG_ID_VFR_HUD: 1.0,
+    M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: 1.0,
+    M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: 10.0,
+    M.MAVLINK_MSG_ID_HOME_POSITION: 10.0,
+}
+TRACKER_DEFAULT_INTERVALS: dict[int, float | None] = {
+    M.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
+    M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 0.1,
+    M.MAVLINK_MSG_ID_ATTITUDE: 0.1,
+}
+VESSEL_REQUESTABLE = set(VESSEL_DEFAULT_INTERVALS) | {M.MAVLINK_MSG_ID_AUTOPILOT_VERSION}
+TRACKER_REQUESTABLE = set(TRACKER_DEFAULT_INTERVALS)
+
+FLIGHT_SW_VERSION = (4 << 24) | (5 << 16) | (7 << 8) | 255  # 4.5.7 official
+CAPABILITIES = (
+    1  # MISSION_FLOAT
+    | 2  # PARAM_FLOAT
+    | 8  # COMMAND_INT
+    | 128  # SET_POSITION_TARGET_LOCAL_NED
+    | 256  # SET_POSITION_TARGET_GLOBAL_INT
+    | 8192  # MAVLINK2
+)
+
+
+#: counters every endpoint has from the start (more appear as events happen, e.g. tx.<MSG>)
+BASE_COUNTERS = (
+    "rx", "rx_msgs", "rx_bad", "rx_wrong_target", "rx_unknown", "rx_ignored", "rx_errors",
+    "rx_heartbeats", "commands", "commands_unsupported", "setpoints", "setpoints_accepted",
+    "setpoints_ignored", "manual_controls", "manual_controls_ignored", "rc_overrides",
+    "rc_overrides_ignored", "param_unknown", "tx", "tx_errors",
+)
+
+
+def _as_int(v: float) -> int:
+    """A float command parameter as an int; NaN/inf become -1 (never a valid value here)."""
+    return int(v) if math.isfinite(v) and abs(v) < 2**31 else -1
+
+
+def _clamp_int(v: float, lo: int, hi: int) -> int:
+    if not math.isfinite(v):
+        return 0
+    return int(max(lo, min(hi, round(v))))
+
+
+# === FRAME CONVERSION (candidate for gcs/frames.py; kept here per the module rule) =========
+def ned_from_body_frd(vec_body: np.ndarray, yaw_ned_rad: float) -> np.ndarray:
+    """A planar body-frame (forward, right) vector -> local NED (north, east) for a vehicle
+    with heading ``yaw_ned_rad`` (ArduPilot's BODY_NED / BODY_OFFSET_NED rotation).
+
+    >>> np.round(ned_from_body_frd(np.array([1.0, 0.0]), math.pi / 2), 6).tolist()  # east
+    [0.0, 1.0]
+    """
+    c, s = math.cos(yaw_ned_rad), math.sin(yaw_ned_rad)
+    x, y = float(vec_body[0]), float(vec_body[1])
+    return np.array([x * c - y * s, x * s + y * c])
+# === end FRAME CONVERSION ===================================================================
+
+
+@dataclass
+class _Stream:
+    default_interval_s: float | None
+    interval_s: float | None
+    next_due_s: float = 0.0
+
+
+@dataclass
+class _Endpoint:
+    """One UDP socket and the MAVLink system behind it."""
+
+    name: str
+    sysid: int
+    sock: socket.socket
+    streams: dict[int, _Stream]
+    requestable: set[int]
+    autopilot: RoverAutopilot | None = None
+    index: int = -1
+    compid: int = COMPONENT_ID
+    peer: tuple[str, int] | None = None
+    counters: dict[str, int] = field(default_factory=dict)
+    ekf_frame: LocalNedFrame | None = None
+    text_id: int = 0
+
+    def __post_init__(self) -> None:
+        for key in BASE_COUNTERS:
+            self.counters.setdefault(key, 0)
+        self.encoder = M.MAVLink(None, srcSystem=self.sysid, srcComponent=self.compid)
+        self.decoder = M.MAVLink(None)
+        self.decoder.robust_parsing = True
+
+    def count(self, key: str, n: int = 1) -> None:
+        self.counters[key] = self.counters.get(key, 0) + n
+
+
+class SimulatorServer:
+    """The simulated fleet over MAVLink/UDP (see the module docstring)."""
+
+    def __init__(
+        self,
+        cfg: MissionConfig,
+        *,
+        speedup: float = 1.0,
+        base_port: int | None = None,
+        host: str | None = None,
+        startup_delay_s: float | None = None,
+    ) -> None:
+        if not (speedup > 0 and math.isfinite(speedup)):
+            raise ValueError(f"speedup: must be > 0 (got {speedup})")
+        self.cfg = cfg
+        self.speedup = float(speedup)
+        self.host = cfg.sim.host if host is None else host
+        self.base_port = cfg.sim.base_port if base_port is None else int(base_port)
+        self.startup_delay_s = (
+            cfg.sim.startup_delay_s if startup_delay_s is None else float(startup_delay_s)
+        )
+        self.dt_s = cfg.mission.dt_s
+        self.origin = GeodeticOrigin(*cfg.sim.geodetic_origin)
+        self.world = build_world(cfg)
+        self.autopilots: list[RoverAutopilot] = [
+            RoverAutopilot(
+                self.world,
+                i,
+                sysid=v.sysid,
+                startup_delay_s=self.startup_delay_s,
+                params=autopilot_params(cfg),
+            )
+            for i, v in enumerate(cfg.vessels)
+        ]
+        #: hold this while touching ``world`` / ``autopilots`` from another thread
+        self.lock = threading.RLock()
+        self._endpoints: list[_Endpoint] = []
+        self._tracker: _Endpoint | None = None
+        self._selector: selectors.BaseSelector | None = None
+        self._thread: threading.Thread | None = None
+        self._stop_event = threading.Event()
+        self._started = False
+        self._stopped = False
+        self._steps = 0
+        self._tel_every = max(1, int(round(TELEMETRY_TICK_S / self.dt_s)))
+        self.errors: list[str] = []  # unexpected exceptions caught in the loop (should stay empty)
+
+    # --- lifecycle -----------------------------------------------------------------------------
+    def start(self) -> SimulatorServer:
+        """Bind every socket and start the simulation thread (raises OSError if a port is taken)."""
+        if self._started:
+            return self
+        n = len(self.cfg.vessels)
+        socks: list[socket.socket] = []
+        try:
+            for k in range(n + 1):
+                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                socks.append(s)
+                s.setblocking(False)
+                s.bind((self.host, 0 if self.base_port == 0 else self.base_port + k))
+        except OSError:
+            for s in socks:
+                s.close()
+            raise
+        for i, v in enumerate(self.cfg.vessels):
+            ep = _Endpoint(
+                name=v.name,
+                sysid=v.sysid,
+                sock=socks[i],
+                streams={m: _Stream(d, d) for m, d in VESSEL_DEFAULT_INTERVALS.items()},
+                requestable=VESSEL_REQUESTABLE,
+                autopilot=self.autopilots[i],
+                index=i,
+            )
+            self._endpoints.append(ep)
+        self._tracker = _Endpoint(
+            name="tracker",
+            sysid=self.cfg.object.tracker_sysid,
+            sock=socks[n],
+            streams={m: _Stream(d, d) for m, d in TRACKER_DEFAULT_INTERVALS.items()},
+            requestable=TRACKER_REQUESTABLE,
+        )
+        self._selector = selectors.DefaultSelector()
+        for ep in self._all_endpoints():
+            self._selector.register(ep.sock, selectors.EVENT_READ, ep)
+        self._started = True
+        self._thread = threading.Thread(target=self._run, name="vehicle-sim", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        """Stop the thread and close the sockets (idempotent)."""
+        if self._stopped or not self._started:
+            self._stopped = True
+            return
+        self._stopped = True
+        self._stop_event.set()
+        if self._thread is not None and self._thread is not threading.current_thread():
+            self._thread.join(timeout=5.0)
+        if self._selector is not None:
+            self._selector.close()
+        for ep in self._all_endpoints():
+            ep.sock.close()
+
+    def __enter__(self) -> SimulatorServer:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    @property
+    def running(self) -> bool:
+        return self._thread is not None and self._thread.is_alive()
+
+    def ports(self) -> dict[str, int]:
+        """{vessel name: port, ..., "tracker": port} (after :meth:`start`)."""
+        out = {ep.name: int(ep.sock.getsockname()[1]) for ep in self._endpoints}
+        if self._tracker is not None:
+            out["tracker"] = int(self._tracker.sock.getsockname()[1])
+        return out
+
+    @property
+    def counters(self) -> dict[str, dict[str, int]]:
+        """A snapshot: {vessel name | "tracker": {counter: value}}. ``tx.<MSG>`` counts what
+        was sent per message type; ``tx`` all of it."""
+        with self.lock:
+            return {ep.name: dict(ep.counters) for ep in self._all_endpoints()}
+
+    @property
+    def sim_time_s(self) -> float:
+        return float(self.world.time_s)
+
+    def call(self, fn: Callable[[], Any]) -> Any:
+        """Run ``fn`` in step with the simulation (under :attr:`lock`)."""
+        with self.lock:
+            return fn()
+
+    def status_line(self) -> str:
+        with self.lock:
+            parts = []
+            for ep in self._endpoints:
+                ap = ep.autopilot
+                assert ap is not None
+                p = self.world.vessel_pose(ep.index)
+                parts.append(
+                    f"{ep.name} {ap.mode_name}{' ARMED' if ap.armed else ''}"
+                    f"{' LATCHED' if self.world.is_latched(ep.index) else ''}"
+                    f" ({p[0]:.1f},{p[1]:.1f})"
+                )
+            o = self.world.object_pose
+            return (
+                f"t={self.world.time_s:.1f}s object ({o[0]:.2f},{o[1]:.2f},"
+                f"{math.degrees(o[2]):.0f}deg) | " + " | ".join(parts)
+            )
+
+    def _all_endpoints(self) -> list[_Endpoint]:
+        return self._endpoints + ([self._tracker] if self._tracker is not None else [])
+
+    # --- the loop ------------------------------------------------------------------------------
+    def _run(self) -> None:
+        assert self._selector is not None
+        period = self.dt_s / self.speedup
+        next_wall = time.monotonic()
+        while not self._stop_event.is_set():
+            timeout = min(max(0.0, next_wall - time.monotonic()), 0.05)
+            try:
+                events = self._selector.select(timeout)
+            except (OSError, ValueError):
+                if self._stop_event.is_set():
+                    return
+                raise
+            with self.lock:
+                for key, _mask in events:
+                    self._drain(key.data)
+                now = time.monotonic()
+                steps = 0
+                while next_wall <= now and steps < MAX_CATCHUP_STEPS:
+                    self._guarded(self._step)
+                    next_wall += period
+                    steps += 1
+                if now - next_wall > 0.25:  # far behind: let sim time slip, do not burst
+                    next_wall = now
+
+    def _guarded(self, fn: Callable[[], None]) -> None:
+        try:
+            fn()
+        except Exception as exc:  # never let one bad step kill the fleet
+            msg = f"{type(exc).__name__}: {exc}"
+            if len(self.errors) < 100:
+                self.errors.append(msg)
+            print(f"vehicle_sim: internal error: {msg}", file=sys.stderr)
+
+    def _step(self) -> None:
+        t = self.world.time_s
+        for ap in self.autopilots:
+            ap.tick(t)
+        self.world.step(self.dt_s)
+        self._steps += 1
+        now = self.world.time_s
+        for ep in self._endpoints:
+            self._flush_texts(ep)
+        if self._steps % self._tel_every == 0:
+            for ep in self._all_endpoints():
+                self._telemetry(ep, now)
+
+    # --- receive -------------------------------------------------------------------------------
+    def _drain(self, ep: _Endpoint) -> None:
+        for _ in range(MAX_DATAGRAMS_PER_PASS):
+            try:
+                data, addr = ep.sock.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:
+                ep.count("rx_socket_errors")
+                return
+            ep.count("rx")
+            self._handle_datagram(ep, data, addr)
+
+    def _handle_datagram(self, ep: _Endpoint, data: bytes, addr: tuple[str, int]) -> None:
+        d = ep.decoder
+        d.buf = bytearray()  # one datagram = whole messages; never glue datagrams together
+        d.buf_index = 0
+        d.expected_length = M.HEADER_LEN_V1 + 2
+        d.have_prefix_error = False
+        try:
+            msgs = d.parse_buffer(data) or []
+        except Exception:
+            ep.count("rx_bad")
+            return
+        if not msgs:
+            ep.count("rx_bad")  # an incomplete or empty datagram
+            return
+        for msg in msgs:
+            mtype = msg.get_type()
+            if mtype == "BAD_DATA":
+                ep.count("rx_bad")
+                continue
+            ep.count("rx_msgs")
+            ep.peer = addr
+            try:
+                self._dispatch(ep, msg, mtype)
+            except Exception as exc:
+                ep.count("rx_errors")
+                if len(self.errors) < 100:
+                    self.errors.append(f"{mtype}: {type(exc).__name__}: {exc}")
+
+    def _addressed(self, ep: _Endpoint, target_system: int, target_component: int = 0) -> bool:
+        if (target_system != 0 and target_system != ep.sysid) or (
+            target_component != 0 and target_component != ep.compid
+        ):
+            ep.count("rx_wrong_target")
+            return False
+        return True
+
+    def _dispatch(self, ep: _Endpoint, msg: Any, mtype: str) -> None:
+        now = self.world.time_s
+        src = int(msg.get_srcSystem())
+        ap = ep.autopilot
+        if mtype.startswith("UNKNOWN"):
+            ep.count("rx_unknown")
+            return
+        if mtype == "HEARTBEAT":
+            ep.count("rx_heartbeats")
+            if ap is not None:
+                ap.gcs_heartbeat(src, now)
+            return
+        if mtype in ("COMMAND_LONG", "COMMAND_INT"):
+            if not self._addressed(ep, msg.target_system, msg.target_component):
+                return
+            ep.count("commands")
+            self._command(ep, msg, src, now)
+            return
+        if mtype in ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET"):
+            if ap is None:
+                ep.count("rx_ignored")
+                return
+            if not self._addressed(ep, msg.target_system, msg.target_component):
+                return
+            self._param(ep, ap, msg, mtype)
+            return
+        if mtype == "REQUEST_DATA_STREAM":
+            if self._addressed(ep, msg.target_system, msg.target_component):
+                self._request_data_stream(ep, msg, now)
+            return
+        if ap is None:
+            ep.count("rx_ignored")
+            return
+        if mtype == "SET_MODE":
+            if not self._addressed(ep, msg.target_system):
+                return
+            if msg.base_mode & MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+                result, _ = ap.command_set_mode(int(msg.custom_mode), now)
+            else:
+                result = MAV_RESULT_FAILED
+            # ArduPilot acks SET_MODE with a COMMAND_ACK whose command is the message id (11)
+            self._send(ep, ep.encoder.command_ack_encode(
+                M.MAVLINK_MSG_ID_SET_MODE, result, 0, 0, src, msg.get_srcComponent()))
+            self._flush_texts(ep)
+        elif mtype == "SET_POSITION_TARGET_LOCAL_NED":
+            if not self._addressed(ep, msg.target_system, msg.target_component):
+                return
+            ep.count("setpoints")
+            if self._setpoint(ep, ap, msg, now):
+                ep.count("setpoints_accepted")
+            else:
+                ep.count("setpoints_ignored")
+        elif mtype == "MANUAL_CONTROL":
+            if int(msg.target) != ep.sysid:  # Rover: only control aimed at us (0 is not ours)
+                ep.count("rx_wrong_target")
+                return
+            ep.count("manual_controls")
+            if not ap.manual_control(int(msg.z), int(msg.y), src, now):
+                ep.count("manual_controls_ignored")
+        elif mtype == "RC_CHANNELS_OVERRIDE":
+            if not self._addressed(ep, msg.target_system, msg.target_component):
+                return
+            ep.count("rc_overrides")
+            if not ap.rc_override(int(msg.chan1_raw), int(msg.chan3_raw), src, now):
+                ep.count("rc_overrides_ignored")
+        else:
+            ep.count("rx_ignored")
+
+    # --- commands ------------------------------------------------------------------------------
+    def _command(self, ep: _Endpoint, msg: Any, src: int, now: float) -> None:
+        cmd = int(msg.command)
+        p = [float(msg.param1), float(msg.param2), float(msg.param3), float(msg.param4)]
+        ap = ep.autopilot
+        result = MAV_RESULT_UNSUPPORTED
+        after: Callable[[], None] | None = None
+        if cmd == CMD_SET_MESSAGE_INTERVAL:
+            result = self._set_interval(ep, _as_int(p[0]), p[1], now)
+        elif cmd == CMD_REQUEST_MESSAGE:
+            mid = _as_int(p[0])
+            if mid in ep.requestable:
+                result = MAV_RESULT_ACCEPTED
+
+                def after() -> None:
+                    self._send_by_id(ep, mid, now)
+            else:
+                result = MAV_RESULT_FAILED
+        elif ap is None:
+            result = MAV_RESULT_UNSUPPORTED
+        elif cmd == CMD_DO_SET_MODE:
+            if _as_int(p[0]) > 0 and _as_int(p[0]) & MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+                result, _ = ap.command_set_mode(_as_int(p[1]), now)
+            else:
+                result = MAV_RESULT_FAILED
+        elif cmd == CMD_COMPONENT_ARM_DISARM:
+            if p[0] in (0.0, 1.0):
+                result, _ = ap.command_arm(p[0] == 1.0, _as_int(p[1]) == ARM_FORCE_MAGIC, now)
+            else:
+                result = MAV_RESULT_UNSUPPORTED
+        elif cmd == CMD_DO_GRIPPER:
+            if ap.params["GRIP_ENABLE"] <= 0 or p[1] not in (0.0, 1.0):
+                result = MAV_RESULT_FAILED
+            else:
+                result, _ = ap.command_gripper(p[1] == 1.0, now)
+        elif cmd == CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            result = MAV_RESULT_ACCEPTED
+
+            def after() -> None:
+                self._send_by_id(ep, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION, now)
+        elif cmd == CMD_GET_HOME_POSITION:
+            result = MAV_RESULT_ACCEPTED
+
+            def after() -> None:
+                self._send_by_id(ep, M.MAVLINK_MSG_ID_HOME_POSITION, now)
+        if result == MAV_RESULT_UNSUPPORTED:
+            ep.count("commands_unsupported")
+        self._send(ep, ep.encoder.command_ack_encode(
+            cmd, result, 0, 0, src, msg.get_srcComponent()))
+        if after is not None:
+            after()
+        self._flush_texts(ep)
+
+    def _set_interval(self, ep: _Endpoint, mid: int, interval_us: float, now: float) -> int:
+        st = ep.streams.get(mid)
+        if st is None:  # not a stream here (e.g. AUTOPILOT_VERSION, or unknown)
+            return MAV_RESULT_FAILED
+        if not math.isfinite(interval_us):
+            return MAV_RESULT_FAILED
+        if interval_us < 0:
+            st.interval_s = None
+        elif interval_us == 0:
+            st.interval_s = st.default_interval_s
+        else:
+            st.interval_s = interval_us * 1e-6
+        st.next_due_s = now
+        return MAV_RESULT_ACCEPTED
+
+    def _request_data_stream(self, ep: _Endpoint, msg: Any, now: float) -> None:
+        ep.count("data_stream_requests")
+        sid = int(msg.req_stream_id)
+        rate = float(msg.req_message_rate)
+        ids: tuple[int, ...]
+        if sid == DATA_STREAM_ALL:
+            ids = tuple(m for g in DATA_STREAM_GROUPS.values() for m in g)
+        else:
+            ids = DATA_STREAM_GROUPS.get(sid, ())
+        for mid in ids:
+            st = ep.streams.get(mid)
+            if st is None:
+                continue
+            st.interval_s = None if (msg.start_stop == 0 or rate <= 0) else 1.0 / rate
+            st.next_due_s = now
+
+    # --- parameters ----------------------------------------------------------------------------
+    @staticmethod
+    def _param_name(raw: Any) -> str:
+        if isinstance(raw, bytes | bytearray):
+            raw = raw.decode("ascii", "replace")
+        return str(raw).split("\x00", 1)[0]
+
+    def _send_param(self, ep: _Endpoint, ap: RoverAutopilot, name: str) -> None:
+        value = float(ap.params[name])
+        self._send(ep, ep.encoder.param_value_encode(
+            name.encode("ascii"), value, MAV_PARAM_TYPE_REAL32,
+            len(ap.params), ap.params.index_of(name)))
+
+    def _param(self, ep: _Endpoint, ap: RoverAutopilot, msg: Any, mtype: str) -> None:
+        if mtype == "PARAM_REQUEST_LIST":
+            ep.count("param_lists")
+            for name in ap.params.names():
+                self._send_param(ep, ap, name)
+            return
+        if mtype == "PARAM_REQUEST_READ":
+            ep.count("param_reads")
+            idx = int(msg.param_index)
+            name = ap.params.name_at(idx) if idx >= 0 else self._param_name(msg.param_id)
+            if name is None or name not in ap.params:
+                ep.count("param_unknown")
+                return
+            self._send_param(ep, ap, name)
+            return
+        ep.count("param_sets")
+        name = self._param_name(msg.param_id)
+        if not ap.params.set(name, float(msg.param_value)):
+            ep.count("param_unknown")
+            return
+        self._send_param(ep, ap, name)
+
+    # --- GUIDED setpoints ----------------------------------------------------------------------
+    def _setpoint(self, ep: _Endpoint, ap: RoverAutopilot, msg: Any, now: float) -> bool:
+        """SET_POSITION_TARGET_LOCAL_NED as Rover's handler reads it (velocity forms only)."""
+        frame = int(msg.coordinate_frame)
+        mask = int(msg.type_mask)
+        if frame not in SUPPORTED_SETPOINT_FRAMES:
+            ep.count("setpoints_bad_frame")
+            return False
+        pos_ignore = bool(mask & POS_IGNORE)
+        vel_ignore = bool(mask & VEL_IGNORE)
+        acc_ignore = bool(mask & ACC_IGNORE)
+        yaw_ignore = bool(mask & YAW_IGNORE)
+        rate_ignore = bool(mask & YAW_RATE_IGNORE)
+        if not (pos_ignore and not vel_ignore and acc_ignore and (yaw_ignore or rate_ignore)):
+            ep.count("setpoints_bad_mask")  # position / heading-only targets: not simulated
+            return False
+        vals = (msg.vx, msg.vy, msg.yaw, msg.yaw_rate)
+        if not all(math.isfinite(float(v)) for v in vals):
+            ep.count("setpoints_bad_value")
+            return False
+        body = frame in (MAV_FRAME_BODY_NED, MAV_FRAME_BODY_OFFSET_NED)
+        vehicle_yaw = yaw_ned_from_theta_enu(float(self.world.vessel_pose(ep.index)[2]))
+        v = np.array([float(msg.vx), float(msg.vy)])
+        if body:
+            v = ned_from_body_frd(v, vehicle_yaw)
+        yaw: float | None = None
+        rate: float | None = None
+        if not yaw_ignore:
+            yaw = float(msg.yaw) + (vehicle_yaw if body else 0.0)
+        elif not rate_ignore:
+            rate = float(msg.yaw_rate)
+        reverse = float(msg.vx) < 0 if (yaw is not None or rate is not None) else None
+        return ap.guided_velocity_ned(
+            float(v[0]), float(v[1]), now, yaw_ned_rad=yaw, yaw_rate_radps=rate, reverse=reverse
+        )
+
+    # --- send ----------------------------------------------------------------------------------
+    def _send(self, ep: _Endpoint, msg: Any) -> None:
+        if ep.peer is None:
+            ep.count("tx_no_peer")
+            return
+        try:
+            buf = msg.pack(ep.encoder)
+        except Exception as exc:
+            ep.count("tx_pack_errors")
+            if len(self.errors) < 100:
+                self.errors.append(f"pack {msg.get_type()}: {exc}")
+            return
+        ep.encoder.seq = (ep.encoder.seq + 1) % 256
+        try:
+            ep.sock.sendto(buf, ep.peer)
+        except OSError:
+            ep.count("tx_errors")
+            return
+        ep.count("tx")
+        ep.count("tx." + msg.get_type())
+
+    def _flush_texts(self, ep: _Endpoint) -> None:
+        ap = ep.autopilot
+        if ap is None:
+            return
+        for severity, text in ap.pop_status_texts():
+            self._send_text(ep, severity, text)
+
+    def _send_text(self, ep: _Endpoint, severity: int, text: str) -> None:
+        raw = text.encode("ascii", "replace")
+        if len(raw) <= 50:
+            self._send(ep, ep.encoder.statustext_encode(severity, raw, 0, 0))
+            return
+        ep.text_id = ep.text_id % 65535 + 1  # MAVLink 2 chunked STATUSTEXT
+        chunks = [raw[k:k + 50] for k in range(0, len(raw), 50)]
+        for seq, chunk in enumerate(chunks):
+            self._send(ep, ep.encoder.statustext_encode(severity, chunk, ep.text_id, seq))
+
+    def _telemetry(self, ep: _Endpoint, now: float) -> None:
+        if ep.peer is None:
+            return
+        for mid, st in ep.streams.items():
+            if st.interval_s is None or now + 1e-9 < st.next_due_s:
+                continue
+            if not self._send_by_id(ep, mid, now):
+                continue  # not available yet (no GPS fix): retry on the next tick
+            st.next_due_s += st.interval_s
+            if st.next_due_s <= now:
+                st.next_due_s = now + st.interval_s
+
+    def _send_by_id(self, ep: _Endpoint, mid: int, now: float) -> bool:
+        msg = self._tracker_message(mid, now) if ep.autopilot is None else self._vessel_message(
+            ep, mid, now)
+        if msg is None:
+            ep.count("tx_unavailable")
+            return False
+        self._send(ep, msg)
+        return True
+
+    # --- message contents ----------------------------------------------------------------------
+    def _geodetic(self, xy: np.ndarray) -> tuple[int, int, int]:
+        lat, lon, alt = self.origin.geodetic_from_enu(np.array([xy[0], xy[1], 0.0]))
+        return degrees_to_e7(lat), degrees_to_e7(lon), int(round(alt * 1000.0))
+
+    def _global_position(
+        self, enc: Any, boot_ms: int, pose: np.ndarray, vel_enu: np.ndarray
+    ) -> Any:
+        lat, lon, alt = self._geodetic(pose[:2])
+        v_ned = ned_from_enu(vel_enu)
+        return enc.global_position_int_encode(
+            boot_ms, lat, lon, alt, 0,
+            _clamp_int(v_ned[0] * 100, -32768, 32767), _clamp_int(v_ned[1] * 100, -32768, 32767),
+            0, heading_cdeg_from_theta_enu(float(pose[2])))
+
+    def _ekf_frame(self, ep: _Endpoint) -> LocalNedFrame | None:
+        ap = ep.autopilot
+        if ap is None or ap.ekf_origin_world is None:
+            return None
+        if ep.ekf_frame is None:
+            lat, lon, alt = self.origin.geodetic_from_enu(
+                np.array([ap.ekf_origin_world[0], ap.ekf_origin_world[1], 0.0]))
+            ep.ekf_frame = LocalNedFrame(self.origin, lat, lon, alt)
+        return ep.ekf_frame
+
+    def _vessel_rates(self, i: int) -> tuple[np.ndarray, np.ndarray, float]:
+        """(pose ENU, velocity ENU, theta rate CCW) of vessel i."""
+        pose = self.world.vessel_pose(i)
+        vel = self.world.vessel_velocity(i)
+        if self.world.is_latched(i):
+            rate = float(self.world.object_velocity[2])
+        else:
+            speed, rudder = self.world.vessel_actuation(i)
+            spec = self.world.vessel_spec(i)
+            rate = speed * math.sin(rudder) / (2.0 * spec.length_L_m)
+        return pose, vel, rate
+
+    def _vessel_message(self, ep: _Endpoint, mid: int, now: float) -> Any | None:
+        ap = ep.autopilot
+        assert ap is not None
+        enc = ep.encoder
+        i = ep.index
+        boot_ms = ap.time_boot_ms(now)
+        boot_us = int(round(ap.time_since_boot_s(now) * 1e6))
+        if mid == M.MAVLINK_MSG_ID_HEARTBEAT:
+            base = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+            if ap.mode == MODE_MANUAL:
+                base |= MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+            elif ap.mode == MODE_GUIDED:
+                base |= MAV_MODE_FLAG_GUIDED_ENABLED | MAV_MODE_FLAG_STABILIZE_ENABLED
+            elif ap.mode == MODE_HOLD:
+                base |= MAV_MODE_FLAG_STABILIZE_ENABLED
+            if ap.armed:
+                base |= MAV_MODE_FLAG_SAFETY_ARMED
+            return enc.heartbeat_encode(MAV_TYPE_SURFACE_BOAT, MAV_AUTOPILOT_ARDUPILOTMEGA,
+                                        base, ap.mode, ap.system_status, 3)
+        if mid == M.MAVLINK_MSG_ID_SYS_STATUS:
+            present = 1 | 2 | 4 | 32 | (1 << 15) | (1 << 16)  # gyro accel mag gps motors rc
+            health = present if ap.gps_ok(now) else present & ~32
+            if not ap.startup_complete(now):
+                health &= ~(1 | 2)  # "Gyros/Accels inconsistent" until start-up completes
+            return enc.sys_status_encode(present, present, health, 100, 12600, -1, -1,
+                                         0, 0, 0, 0, 0, 0)
+        if mid == M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW:
+            ch1, ch3 = ap.servo_outputs()
+            return enc.servo_output_raw_encode(boot_us & 0xFFFFFFFF, 0, ch1, 0, ch3,
+                                               0, 0, 0, 0, 0)
+        if mid == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+            return enc.autopilot_version_encode(
+                CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0,
+                ep.sysid)
+        pose, vel, rate = self._vessel_rates(i)
+        if mid == M.MAVLINK_MSG_ID_ATTITUDE:
+            return enc.attitude_encode(boot_ms, 0.0, 0.0, yaw_ned_from_theta_enu(float(pose[2])),
+                                       0.0, 0.0, -rate)
+        if mid == M.MAVLINK_MSG_ID_VFR_HUD:
+            hdg = heading_cdeg_from_theta_enu(float(pose[2])) // 100
+            throttle = _clamp_int(abs(ap.throttle_fraction) * 100.0, 0, 100)
+            return enc.vfr_hud_encode(0.0, float(np.hypot(vel[0], vel[1])), hdg, throttle,
+                                      self.origin.alt_m, 0.0)
+        if not ap.gps_ok(now):
+            return None  # no fix yet: no positions, no origin
+        if mid == M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
+            return self._global_position(enc, boot_ms, pose, vel)
+        frame = self._ekf_frame(ep)
+        if frame is None:
+            return None
+        if mid == M.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
+            ned = frame.ned_from_world(pose[:2])
+            v_ned = ned_from_enu(vel)
+            return enc.local_position_ned_encode(boot_ms, float(ned[0]), float(ned[1]), 0.0,
+                                                 float(v_ned[0]), float(v_ned[1]), 0.0)
+        if mid == M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN:
+            return enc.gps_global_origin_encode(degrees_to_e7(frame.lat_deg),
+                                                degrees_to_e7(frame.lon_deg),
+                                                int(round(frame.alt_m * 1000.0)), boot_us)
+        if mid == M.MAVLINK_MSG_ID_HOME_POSITION:
+            if ap.home_world is None:
+                return None
+            lat, lon, alt = self._geodetic(ap.home_world)
+            ned = frame.ned_from_world(ap.home_world)
+            return enc.home_position_encode(lat, lon, alt, float(ned[0]), float(ned[1]), 0.0,
+                                            [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, boot_us)
+        return None
+
+    def _tracker_message(self, mid: int, now: float) -> Any | None:
+        assert self._tracker is not None
+        enc = self._tracker.encoder
+        boot_ms = int(round(now * 1000.0)) & 0xFFFFFFFF
+        pose = self.world.object_pose
+        vel = self.world.object_velocity
+        if mid == M.MAVLINK_MSG_ID_HEARTBEAT:
+            return enc.heartbeat_encode(MAV_TYPE_GENERIC, MAV_AUTOPILOT_INVALID, 0, 0,
+                                        MAV_STATE_ACTIVE, 3)
+        if mid == M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
+            return self._global_position(enc, boot_ms, pose, vel[:2])
+        if mid == M.MAVLINK_MSG_ID_ATTITUDE:
+            return enc.attitude_encode(boot_ms, 0.0, 0.0, yaw_ned_from_theta_enu(float(pose[2])),
+                                       0.0, 0.0, -float(vel[2]))
+        return None
+
+
+__all__ = ["SimulatorServer", "ned_from_body_frd"]

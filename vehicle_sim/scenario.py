@@ -1,0 +1,86 @@
+"""Build the simulated :class:`~vehicle_sim.world.World` from a mission config."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from gcs.config import MissionConfig
+from vehicle_sim.world import LatchRules, ObjectSpec, VesselSpec, World
+
+
+def vessel_specs(cfg: MissionConfig) -> list[VesselSpec]:
+    """One VesselSpec per ``[[vessels]]`` table, in config order."""
+    return [
+        VesselSpec(
+            name=v.name,
+            start_pose_world=np.array(v.start_pose_world, dtype=float),
+            forward_thrust_limit_n=v.forward_thrust_limit_n,
+            reverse_thrust_limit_n=v.reverse_thrust_limit_n,
+            length_L_m=v.length_L_m,
+            max_rudder_rad=v.max_rudder_rad,
+            max_speed_mps=v.max_speed_mps,
+            heading_gain_K_u=v.heading_gain_K_u,
+            has_gripper=v.has_gripper,
+        )
+        for v in cfg.vessels
+    ]
+
+
+def object_spec(cfg: MissionConfig) -> ObjectSpec:
+    o = cfg.object
+    return ObjectSpec(
+        hull=o.hull,
+        mass_kg=o.mass_kg,
+        inertia_kg_m2=o.inertia_kg_m2,
+        damping_linear_per_s=o.damping_linear_per_s,
+        damping_angular_per_s=o.damping_angular_per_s,
+        start_pose_world=np.array(o.start_pose_world, dtype=float),
+        literal_damping=o.literal_damping,
+    )
+
+
+def latch_rules(cfg: MissionConfig) -> LatchRules:
+    """Latch tolerance: [engagement].capture_distance_m, and the gripper's angular range:
+    the planner's achievable cone widened by the docking heading tolerance (P9/P13).
+
+    The pose generator often puts a thrust angle exactly on the cone's edge (a constrained
+    optimum), and the engagement latches within the heading tolerance of it; a gripper whose
+    range were exactly the planner's cone would refuse half of those arrivals.
+    """
+    return LatchRules(
+        capture_distance_m=cfg.engagement.capture_distance_m,
+        achievable_cone_rad=cfg.attachment.achievable_cone_rad
+        + cfg.engagement.heading_tolerance_rad,
+    )
+
+
+def autopilot_params(cfg: MissionConfig) -> dict[str, float]:
+    """Parameter overrides every simulated autopilot gets from the config, the same for
+    both transports (the rest are :class:`~vehicle_sim.autopilot.RoverAutopilot` defaults,
+    some per vessel): FS_GCS_ENABLE, SYSID_MYGCS = [gcs].sysid, MOT_SLEWRATE.
+
+    >>> from gcs.config import load_config
+    >>> sorted(autopilot_params(load_config("configs/paper.toml")))
+    ['FS_GCS_ENABLE', 'MOT_SLEWRATE', 'SYSID_MYGCS']
+    """
+    return {
+        "FS_GCS_ENABLE": float(cfg.sim.fs_gcs_enable),
+        "SYSID_MYGCS": float(cfg.gcs.sysid),
+        "MOT_SLEWRATE": float(cfg.sim.mot_slewrate_pct_per_s),
+    }
+
+
+def build_world(cfg: MissionConfig) -> World:
+    """The world at t = 0: vessels at their start poses, the object at its start pose.
+
+    >>> from gcs.config import load_config
+    >>> w = build_world(load_config("configs/paper.toml"))
+    >>> w.vessel_count, w.vessel_pose(0).round(3).tolist()
+    (4, [10.0, -0.1, 3.142])
+    """
+    return World(
+        vessel_specs(cfg),
+        object_spec(cfg),
+        latch_rules(cfg),
+        contact_distance_m=cfg.engagement.contact_distance_m,
+    )
