@@ -74,6 +74,16 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--no-zenoh", action="store_true")
     r.set_defaults(func=cmd_run)
 
+    g = sub.add_parser("goal", help="send a new goal to a running mission (over Zenoh)")
+    g.add_argument("--connect", default="tcp/127.0.0.1:7447",
+                   help="the mission's Zenoh endpoint (default tcp/127.0.0.1:7447)")
+    g.add_argument("--prefix", default="swarm")
+    g.add_argument("--position", nargs=2, type=float, metavar=("X_M", "Y_M"), action="append",
+                   required=True, help="object position (repeat for waypoints)")
+    g.add_argument("--heading-deg", type=float, action="append", required=True,
+                   help="object heading for each --position")
+    g.set_defaults(func=cmd_goal)
+
     try:
         from gcs.replay import add_replay_arguments, run_replay
 
@@ -152,11 +162,19 @@ def _run_mavlink(args: argparse.Namespace, cfg: MissionConfig, out: Path,
                     force=m.finished)
 
     bus = _open_bus(cfg, disabled=args.no_zenoh)
+    goals = None
+    if bus is not None:
+        from gcs.goals import GoalInbox, subscribe_goals
+
+        goals = GoalInbox()
+        subscribe_goals(bus, goals)
+        print(f"telemetry on Zenoh {bus.locators} under '{cfg.bus.prefix}/'; new goals on "
+              f"'{cfg.bus.prefix}/mission/goal'", file=sys.stderr)
     t0 = time.monotonic()
     try:
         with _open_recorder(out, cfg, transport="mavlink") as recorder:
             summary = run_mission(mission, transport, recorder=recorder, bus=bus,
-                                  on_tick=on_tick, stop_event=stop)
+                                  on_tick=on_tick, stop_event=stop, goals=goals)
     finally:
         for s, h in old.items():
             signal.signal(s, h)
@@ -166,6 +184,32 @@ def _run_mavlink(args: argparse.Namespace, cfg: MissionConfig, out: Path,
     if received:
         return EXIT_SIGTERM if received[0] == signal.SIGTERM else EXIT_SIGINT
     return code
+
+
+def cmd_goal(args: argparse.Namespace) -> int:
+    from gcs.bus import BusError, open_session
+    from gcs.goals import parse_goal
+
+    if len(args.position) != len(args.heading_deg):
+        print("error: give one --heading-deg per --position", file=sys.stderr)
+        return EXIT_USAGE
+    payload = {"waypoints": [{"position_m": list(p), "heading_deg": h}
+                             for p, h in zip(args.position, args.heading_deg, strict=True)]}
+    parse_goal(payload)
+    try:
+        import zenoh
+
+        session = open_session(listen=[], connect=[args.connect], require_connect=True)
+    except BusError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_FAILED
+    try:
+        session.put(f"{args.prefix}/mission/goal", zenoh.ZBytes(json.dumps(payload).encode()))
+        time.sleep(0.2)  # let the sample leave before the session closes
+    finally:
+        session.close()
+    print(f"goal sent to {args.connect}: {payload}", file=sys.stderr)
+    return EXIT_OK
 
 
 # --- shared pieces --------------------------------------------------------------------------

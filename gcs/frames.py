@@ -63,6 +63,18 @@ def enu_from_ned(vec_ned: np.ndarray) -> np.ndarray:
     return np.array([v[1], v[0]] + ([-v[2]] if len(v) > 2 else []))
 
 
+def ned_from_body_frd(vec_body: np.ndarray, yaw_ned_rad: float) -> np.ndarray:
+    """A planar body-frame (forward, right) vector -> local NED (north, east) for a vehicle
+    with heading ``yaw_ned_rad`` (ArduPilot's BODY_NED / BODY_OFFSET_NED rotation).
+
+    >>> np.round(ned_from_body_frd(np.array([1.0, 0.0]), math.pi / 2), 6).tolist()  # east
+    [0.0, 1.0]
+    """
+    c, s = math.cos(yaw_ned_rad), math.sin(yaw_ned_rad)
+    x, y = float(vec_body[0]), float(vec_body[1])
+    return np.array([x * c - y * s, x * s + y * c])
+
+
 # --- WGS84 ----------------------------------------------------------------------------------
 def ecef_from_geodetic(lat_deg: float, lon_deg: float, alt_m: float) -> np.ndarray:
     lat, lon = math.radians(lat_deg), math.radians(lon_deg)

@@ -73,6 +73,7 @@ PHASES = ("connect", "prepare", "plan", "engage", "manipulate", "hold", "done", 
           "aborted")
 REQUEST_RETRY_S = 1.0
 OBJECT_STALE_S = 1.0
+FUSED_VELOCITY_TIME_CONSTANT_S = 0.15
 
 
 @dataclass
@@ -122,7 +123,8 @@ class Mission:
         self._engagement = None
         self._last_request: dict[tuple[int, str], float] = {}
         self._last_status: list[str] = [""] * self.n
-        self._object_estimate: ObjectState | None = None
+        self._last_object: ObjectState | None = None
+        self._fused_velocity = np.zeros(3)
         self._prev_fused: tuple[float, np.ndarray] | None = None
         self._manip_start_pose: np.ndarray | None = None
         self.max_hull_intrusion_m = 0.0
@@ -157,10 +159,14 @@ class Mission:
         t = time_s if time_s is not None else (self.log.times_s[-1] if self.log.times_s else 0.0)
         self._event(t, "goal", f"new goal: {len(self.waypoints)} waypoint(s), last "
                     f"{np.round(self.waypoints[-1], 3).tolist()}")
-        if self.phase in ("hold", "done") and all(b is not None for b in self.latched_body):
+        if self.phase in ("manipulate", "hold"):
+            # settle time and overshoot refer to the newest goal
             self._set_phase("manipulate", t)
             self.manip_started_s = t
             self._manip_start_pose = None
+
+    def reject_goal(self, time_s: float, reason: str) -> None:
+        self._event(time_s, "goal_rejected", f"goal rejected: {reason}")
 
     def abort(self, time_s: float, reason: str) -> list[AddressedCommand]:
         """Operator stop: zero thrust and HOLD for every vessel (grippers stay as they are)."""
@@ -175,6 +181,7 @@ class Mission:
         if self.phase_started_s is None:
             self.phase_started_s = t
         self._note_status_texts(state)
+        self._note_latches(state)
         obj = self._object(state)
         self._observe_geometry(state, obj)
         commands: list[AddressedCommand] = []
@@ -203,12 +210,15 @@ class Mission:
         cmds: list[AddressedCommand] = []
         waiting = []
         for v in state.vessels:
+            why = []
             if v.mode != MODE_GUIDED:
                 cmds += self._request(state.time_s, v.index, ModeCommand(MODE_GUIDED))
-                waiting.append(f"{v.name}: mode {v.mode}")
-            elif not v.armed:
+                why.append(f"mode {v.mode}")
+            if not v.armed:
                 cmds += self._request(state.time_s, v.index, ArmCommand(True), retry_s=2.0)
-                waiting.append(f"{v.name}: not armed ({v.status_text or 'waiting'})")
+                why.append("not armed")
+            if why:
+                waiting.append(f"{v.name}: {', '.join(why)} ({v.status_text or 'waiting'})")
         if not waiting:
             self._set_phase("plan", state.time_s)
         elif state.time_s - self.phase_started_s > self.cfg.gcs.arm_timeout_s:
@@ -252,12 +262,6 @@ class Mission:
         assert obj is not None and self._engagement is not None
         t = state.time_s
         latched = np.array([v.latched for v in state.vessels])
-        for v in state.vessels:
-            if v.latched and self.latched_body[v.index] is None and v.pose_world is not None:
-                self.latched_body[v.index] = attachment_pose_from_world(obj.pose_world,
-                                                                        v.pose_world)
-                self.latch_time_s[v.index] = t - (self.engage_started_s or t)
-                self._event(t, "latched", f"{v.name} latched", v.name)
         velocities, ready, self._engagement = engagement_step(
             self._engagement, t, self._vessel_poses(state), latched,
             body_to_world_point(obj.pose_world, self.cfg.object.hull.vertices_m),
@@ -354,24 +358,60 @@ class Mission:
                           literal_max_scale=c.manipulation.literal_max_scale)
         return result.thrust_n, result
 
-    def _object(self, state: FleetState) -> ObjectState | None:
-        """Tracker pose if fresh, else fused from the latched vessels (measured offsets)."""
+    def _fresh_tracker(self, state: FleetState) -> ObjectState | None:
         obj = state.object
         if obj is not None and state.time_s - obj.time_s <= OBJECT_STALE_S:
             return obj
+        return None
+
+    def _note_latches(self, state: FleetState) -> None:
+        """Measure each newly latched vessel's attachment offset against the object pose
+        (the tracker's, else the last one known)."""
+        ref = self._fresh_tracker(state) or self._last_object
+        for v in state.vessels:
+            if v.latched and self.latched_body[v.index] is None and v.pose_world is not None:
+                if ref is not None:
+                    body = attachment_pose_from_world(ref.pose_world, v.pose_world)
+                else:  # pragma: no cover - the object was seen before engaging
+                    body = self.attachment_body[v.index].copy()
+                self.latched_body[v.index] = body
+                self.latch_time_s[v.index] = state.time_s - (self.engage_started_s
+                                                             or state.time_s)
+                self._event(state.time_s, "latched", f"{v.name} latched", v.name)
+
+    def _object(self, state: FleetState) -> ObjectState | None:
+        """Tracker pose if fresh; else fused from the latched vessels (their poses and the
+        attachment offsets measured at latch); else, before manipulation, the last pose
+        known (the object is taken to be at rest while the vessels dock)."""
+        obj = self._fresh_tracker(state)
+        if obj is None:
+            obj = self._fused_object(state)
+        if obj is None and self._last_object is not None and self.phase in (
+                "prepare", "plan", "engage"):
+            obj = ObjectState(self._last_object.time_s, self._last_object.pose_world,
+                              np.zeros(3), source="last-known")
+        if obj is not None and obj.source != "last-known":
+            self._last_object = obj
+        return obj
+
+    def _fused_object(self, state: FleetState) -> ObjectState | None:
         known = [(v.pose_world, self.latched_body[v.index]) for v in state.vessels
                  if v.latched and v.pose_world is not None
                  and self.latched_body[v.index] is not None]
         if not known:
-            return obj if obj is not None and self.phase in ("connect",) else None
+            return None
         pose = object_pose_from_latched_vessels(np.array([k[0] for k in known]),
                                                 np.array([k[1] for k in known]))
-        vel = np.zeros(3)
+        vel = self._fused_velocity
         if self._prev_fused is not None and state.time_s > self._prev_fused[0]:
             dt = state.time_s - self._prev_fused[0]
             d = pose - self._prev_fused[1]
             d[2] = math.atan2(math.sin(d[2]), math.cos(d[2]))
-            vel = d / dt
+            # differenced positions carry the telemetry's quantisation (~1 cm steps of
+            # GLOBAL_POSITION_INT): a first-order low-pass keeps that out of the K_v term
+            a = dt / (FUSED_VELOCITY_TIME_CONSTANT_S + dt)
+            vel = vel + a * (d / dt - vel)
+        self._fused_velocity = vel
         self._prev_fused = (state.time_s, pose)
         return ObjectState(state.time_s, pose, vel, source="fused")
 

@@ -32,14 +32,24 @@ def run_mission(
     bus: Any | None = None,
     on_tick: Callable[[Mission, FleetState, list[AddressedCommand]], None] | None = None,
     stop_event: threading.Event | None = None,
+    goals: Any | None = None,
 ) -> dict[str, Any]:
-    """Run ``mission`` over ``transport`` until it finishes or ``stop_event`` is set."""
+    """Run ``mission`` over ``transport`` until it finishes or ``stop_event`` is set.
+
+    ``goals`` (a :class:`gcs.goals.GoalInbox`) delivers new goals between ticks.
+    """
     period = mission.cfg.mission.control_period_s
     events_sent = 0
     state: FleetState | None = None
     try:
         while True:
             state = transport.observe()
+            if goals is not None:
+                for waypoints, error in goals.take():
+                    if waypoints is None:
+                        mission.reject_goal(state.time_s, error)
+                    else:
+                        mission.set_goal(waypoints, state.time_s)
             if stop_event is not None and stop_event.is_set():
                 commands = mission.abort(state.time_s, "stopped by the operator")
             else:

@@ -69,3 +69,13 @@ def test_each_vessel_has_its_own_ekf_origin(ox: float, oy: float, px: float, py:
     # by the meridian convergence (~4e-5 rad per 300 m east at this latitude)
     assert ned == pytest.approx([py - oy, px - ox], abs=3e-2)
     assert ekf.world_from_ned(ned) == pytest.approx([px, py], abs=1e-4)  # 0.1 mm
+
+
+def test_body_frd_to_ned_both_ways() -> None:
+    from gcs.frames import ned_from_body_frd
+
+    # a boat heading east (yaw 90 deg): forward is east, right is south
+    assert ned_from_body_frd(np.array([1.0, 0.0]), math.pi / 2) == pytest.approx([0.0, 1.0])
+    assert ned_from_body_frd(np.array([0.0, 1.0]), math.pi / 2) == pytest.approx([-1.0, 0.0])
+    v = ned_from_body_frd(np.array([0.3, -0.7]), 1.1)
+    assert ned_from_body_frd(v, -1.1) == pytest.approx([0.3, -0.7])

@@ -41,6 +41,7 @@ from gcs.frames import (
     LocalNedFrame,
     degrees_to_e7,
     heading_cdeg_from_theta_enu,
+    ned_from_body_frd,
     ned_from_enu,
     yaw_ned_from_theta_enu,
 )
@@ -154,20 +155,6 @@ def _clamp_int(v: float, lo: int, hi: int) -> int:
     if not math.isfinite(v):
         return 0
     return int(max(lo, min(hi, round(v))))
-
-
-# === FRAME CONVERSION (candidate for gcs/frames.py; kept here per the module rule) =========
-def ned_from_body_frd(vec_body: np.ndarray, yaw_ned_rad: float) -> np.ndarray:
-    """A planar body-frame (forward, right) vector -> local NED (north, east) for a vehicle
-    with heading ``yaw_ned_rad`` (ArduPilot's BODY_NED / BODY_OFFSET_NED rotation).
-
-    >>> np.round(ned_from_body_frd(np.array([1.0, 0.0]), math.pi / 2), 6).tolist()  # east
-    [0.0, 1.0]
-    """
-    c, s = math.cos(yaw_ned_rad), math.sin(yaw_ned_rad)
-    x, y = float(vec_body[0]), float(vec_body[1])
-    return np.array([x * c - y * s, x * s + y * c])
-# === end FRAME CONVERSION ===================================================================
 
 
 @dataclass
@@ -863,4 +850,4 @@ class SimulatorServer:
         return None
 
 
-__all__ = ["SimulatorServer", "ned_from_body_frd"]
+__all__ = ["SimulatorServer"]

@@ -1,0 +1,137 @@
+"""Mission behaviour beyond the happy path: new goals, a silent tracker, refusals."""
+
+from __future__ import annotations
+
+import threading
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from gcs.config import load_config
+from gcs.goals import GoalInbox, parse_goal, subscribe_goals
+from gcs.mission import Mission
+from gcs.runner import run_mission
+from gcs.transport_inproc import InProcessTransport
+from gcs.vessel import FleetState
+from tests.conftest import PAPER_CONFIG
+
+
+@pytest.fixture
+def cfg():
+    return load_config(PAPER_CONFIG)
+
+
+def test_new_goal_mid_manipulation_keeps_vessels_latched(cfg) -> None:
+    inbox = GoalInbox()
+    new_goal = {"waypoints": [{"position_m": [-2.0, -4.0], "heading_deg": 90.0},
+                              {"position_m": [3.0, -6.0], "heading_deg": 0.0}]}
+    seen: dict[str, float] = {}
+    latched_after_goal: list[bool] = []
+
+    def on_tick(m: Mission, state: FleetState, _cmds) -> None:
+        if m.phase == "manipulate" and "sent" not in seen:
+            seen["sent"] = state.time_s
+            inbox.submit({"position_m": "nonsense"})
+            inbox.submit(new_goal)
+        if "sent" in seen:
+            latched_after_goal.append(all(v.latched for v in state.vessels))
+
+    m = Mission(cfg)
+    t = InProcessTransport(cfg)
+    s = run_mission(m, t, on_tick=on_tick, goals=inbox)
+    assert s["success"], s
+    assert all(latched_after_goal)
+    final = t.world.object_pose
+    assert np.hypot(final[0] - 3.0, final[1] + 6.0) < 0.1
+    assert abs(final[2]) < 0.05
+    kinds = [e.kind for e in m.events]
+    assert "goal_rejected" in kinds and "goal" in kinds and "waypoint" in kinds
+    # settle time is measured from the newest goal
+    assert s["manipulation"]["settle_time_s"] < m.log.times_s[-1] - seen["sent"]
+
+
+def test_parse_goal_errors_name_the_field() -> None:
+    with pytest.raises(ValueError, match=r"goal\.position_m"):
+        parse_goal({"position_m": [1.0], "heading_deg": 0})
+    with pytest.raises(ValueError, match=r"waypoints\[1\]: give exactly one"):
+        parse_goal({"waypoints": [{"position_m": [0, 0], "heading_deg": 0},
+                                  {"position_m": [0, 0]}]})
+
+
+def test_silent_tracker_object_pose_fused_from_latched_vessels(cfg) -> None:
+    """Once vessels are latched the tracker goes silent; the mission fuses the object pose
+    from the latched vessels and their attachment offsets and still finishes."""
+
+    class SilentTracker(InProcessTransport):
+        def observe(self) -> FleetState:
+            s = super().observe()
+            if any(v.latched for v in s.vessels):
+                return FleetState(s.time_s, s.vessels, None)
+            return s
+
+    m = Mission(cfg)
+    t = SilentTracker(cfg)
+    sources: list[str] = []
+    s = run_mission(m, t, on_tick=lambda mm, st, c: sources.append(
+        "none" if st.object is None else st.object.source))
+    assert s["success"], s
+    assert "none" in sources  # the tracker really was silent
+    assert np.hypot(*(t.world.object_pose[:2] - np.array([-5.0, -10.0]))) < 0.1
+
+
+def test_arming_refusal_is_reported_by_name_with_the_reason(cfg) -> None:
+    cfg = replace(cfg, gcs=replace(cfg.gcs, arm_timeout_s=3.0))
+    m = Mission(cfg)
+    s = run_mission(m, InProcessTransport(cfg, startup_delay_s=1000.0))
+    assert not s["success"]
+    assert s["phase"] == "failed"
+    # named, with the autopilot's own STATUSTEXT
+    assert "asv1: mode MANUAL, not armed (" in s["failure"]
+    assert any(t in s["failure"] for t in ("Arm:", "PreArm", "Flight mode change failed"))
+
+
+def test_operator_stop_leaves_vessels_safe(cfg) -> None:
+    stop = threading.Event()
+    t = InProcessTransport(cfg)
+
+    def on_tick(m: Mission, state: FleetState, _c) -> None:
+        if m.phase == "manipulate" and state.time_s - (m.manip_started_s or 0) > 2.0:
+            stop.set()
+
+    s = run_mission(Mission(cfg), t, on_tick=on_tick, stop_event=stop)
+    assert s["phase"] == "aborted" and not s["success"]
+    for i, ap in enumerate(t.autopilots):
+        assert ap.mode == 4  # HOLD
+        t.advance(0.1)
+        assert t.world.vessel_thrust(i) == 0.0
+        assert t.world.is_latched(i)
+
+
+def test_goal_over_zenoh_reaches_the_inbox() -> None:
+    import time
+
+    import zenoh
+
+    from gcs.bus import TelemetryBus, open_session
+
+    with TelemetryBus("testgoal", listen=["tcp/127.0.0.1:0"]) as bus:
+        inbox = GoalInbox()
+        sub = subscribe_goals(bus, inbox)
+        peer = open_session(listen=[], connect=bus.locators, require_connect=True)
+        try:
+            payload = b'{"position_m": [1.0, 2.0], "heading_deg": 45.0}'
+            deadline = time.monotonic() + 10
+            got = []
+            while time.monotonic() < deadline and not got:
+                peer.put("testgoal/mission/goal", zenoh.ZBytes(payload))
+                for _ in range(20):
+                    got = inbox.take()
+                    if got:
+                        break
+                    time.sleep(0.01)
+            assert got and got[0][1] == ""
+            assert got[0][0][0].round(3).tolist() == [1.0, 2.0, 0.785]
+        finally:
+            sub.undeclare()
+            peer.close()
