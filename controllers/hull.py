@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -82,7 +83,13 @@ class ConvexHull:
         return np.stack([-e[:, 1], e[:, 0]], axis=1)
 
     def wrap_s(self, s_m: float) -> float:
-        return float(np.mod(s_m, self.perimeter_m))
+        """Arc length wrapped into [0, perimeter).
+
+        >>> ConvexHull.rectangle(3.0, 2.0).wrap_s(-1e-17)  # not rounded up to 10.0
+        0.0
+        """
+        w = float(np.mod(s_m, self.perimeter_m))
+        return 0.0 if w >= self.perimeter_m else w
 
     def edge_index(self, s_m: float) -> int:
         """The edge that ``s`` lies on (at a vertex, the edge that starts there)."""
@@ -135,7 +142,86 @@ class ConvexHull:
             ahead = cum[cum > s + 1e-7]
             return float(ahead[0] - s) if len(ahead) else float(self.perimeter_m - s)
         behind = cum[cum < s - 1e-7]
-        return float(s - behind[-1]) if len(behind) else float(s)
+        if len(behind):
+            return float(s - behind[-1])
+        # on (or just past) vertex 0, going clockwise: the previous corner ends the last edge
+        return float(s + self.perimeter_m - self.cumulative_s_m[-1])
+
+    # --- vectorised boundary walk (many arc positions at once) ------------------------
+    # These mirror the scalar methods above element by element (except where a docstring
+    # says otherwise); the attachment pose generator, eq. (5), walks every phantom of every
+    # start in one go.
+    @cached_property
+    def boundary_tables(self) -> BoundaryTables:
+        """Edge vectors, lengths, arc lengths and normals, computed once per hull.
+
+        The hull is frozen; the tables assume ``vertices_m`` is not mutated in place.
+        """
+        return BoundaryTables.of(self.vertices_m)
+
+    def wrap_s_array(self, s_m: np.ndarray) -> np.ndarray:
+        """``wrap_s`` for an array of arc lengths, always in [0, perimeter) (the scalar
+        ``np.mod`` can round a tiny negative up to the perimeter itself)."""
+        t = self.boundary_tables
+        s = np.mod(np.asarray(s_m, dtype=float), t.perimeter_m)
+        return np.where(s >= t.perimeter_m, 0.0, s)
+
+    def edge_indices(self, s_m: np.ndarray) -> np.ndarray:
+        """``edge_index`` for an array of arc lengths (at a vertex, the edge starting there)."""
+        t = self.boundary_tables
+        s = self.wrap_s_array(s_m)
+        idx = np.searchsorted(t.cumulative_s_m, s + _EPS, side="right") - 1
+        return np.clip(idx, 0, len(t.vertices_m) - 1)
+
+    def vertex_indices(self, s_m: np.ndarray, tol_m: float = 1e-7) -> np.ndarray:
+        """``vertex_at`` for an array of arc lengths: the vertex index, or -1 off a corner.
+
+        >>> h = ConvexHull.rectangle(3.0, 2.0)
+        >>> h.vertex_indices(np.array([0.0, 1.0, 2.0, 9.99999999])).tolist()
+        [0, -1, 1, 0]
+        """
+        t = self.boundary_tables
+        s = self.wrap_s_array(s_m)
+        ext = t.cumulative_ext_m
+        j = np.clip(np.searchsorted(ext, s), 1, len(ext) - 1)
+        below, above = s - ext[j - 1], ext[j] - s
+        nearest = np.where(below <= above, j - 1, j)
+        dist = np.minimum(np.abs(below), np.abs(above))
+        return np.where(dist <= tol_m, nearest % len(t.vertices_m), -1)
+
+    def points_at(self, s_m: np.ndarray) -> np.ndarray:
+        """``point_at`` for an array of arc lengths: shape ``s.shape + (2,)``.
+
+        >>> ConvexHull.rectangle(3.0, 2.0).points_at(np.array([1.0, 3.5, 10.0])).tolist()
+        [[1.5, 0.0], [0.0, 1.0], [1.5, -1.0]]
+        """
+        t = self.boundary_tables
+        s = self.wrap_s_array(s_m)
+        i = self.edge_indices(s)
+        u = (s - t.cumulative_s_m[i]) / t.edge_lengths_m[i]
+        return t.vertices_m[i] + u[..., None] * t.edge_vectors_m[i]
+
+    def distances_to_corners_m(self, s_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``distance_to_corner_m`` for an array: (to the next corner CCW, to the next CW).
+
+        Unlike the scalar method (which returns 0 CW from vertex 0), CW from vertex 0 the
+        next corner is the last vertex.
+
+        >>> h = ConvexHull.rectangle(3.0, 2.0)
+        >>> ccw, cw = h.distances_to_corners_m(np.array([0.5, 2.0, 0.0]))
+        >>> ccw.tolist(), cw.tolist()
+        ([1.5, 3.0, 2.0], [0.5, 2.0, 3.0])
+        """
+        t = self.boundary_tables
+        s = self.wrap_s_array(s_m)
+        ext = t.cumulative_ext_m
+        k_ccw = np.searchsorted(ext, s + 1e-7, side="right")
+        ccw = np.where(k_ccw < len(ext), ext[np.minimum(k_ccw, len(ext) - 1)] - s,
+                       t.perimeter_m - s)
+        k_cw = np.searchsorted(ext, s - 1e-7, side="left") - 1
+        cw = np.where(k_cw >= 0, s - ext[np.maximum(k_cw, 0)],
+                      s + t.perimeter_m - t.cumulative_s_m[-1])
+        return ccw, cw
 
     def ray_from_centre_param(self, point_m: np.ndarray) -> float:
         """Arc length where the ray from the body origin toward ``point`` meets the hull (P7)."""
@@ -193,3 +279,31 @@ class ConvexHull:
 def _signed_area2(pts: np.ndarray) -> float:
     x, y = pts[:, 0], pts[:, 1]
     return float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
+
+
+@dataclass(frozen=True)
+class BoundaryTables:
+    """Per-hull arrays for the vectorised boundary walk (see ``ConvexHull.boundary_tables``)."""
+
+    vertices_m: np.ndarray
+    edge_vectors_m: np.ndarray
+    edge_lengths_m: np.ndarray
+    unit_tangents: np.ndarray  # CCW unit tangent of each edge
+    inward_normals: np.ndarray
+    normal_angles_rad: np.ndarray  # atan2 of each edge's inward normal
+    cumulative_s_m: np.ndarray  # arc length at each vertex, starting with 0
+    cumulative_ext_m: np.ndarray  # the same with the perimeter appended
+    perimeter_m: float
+
+    @staticmethod
+    def of(vertices_m: np.ndarray) -> BoundaryTables:
+        v = np.asarray(vertices_m, dtype=float)
+        e = np.roll(v, -1, axis=0) - v
+        lengths = np.linalg.norm(e, axis=1)
+        unit = e / lengths[:, None]
+        normals = np.stack([-unit[:, 1], unit[:, 0]], axis=1)
+        cum = np.concatenate([[0.0], np.cumsum(lengths)[:-1]])
+        perimeter = float(np.sum(lengths))
+        return BoundaryTables(v, e, lengths, unit, normals,
+                              np.arctan2(normals[:, 1], normals[:, 0]), cum,
+                              np.concatenate([cum, [perimeter]]), perimeter)

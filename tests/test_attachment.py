@@ -1,0 +1,269 @@
+"""Attachment pose generator, eq. (5) (controllers/attachment.py): the paper case, the corner
+rule (NOTES P8/P9), sigma (P10), monotone V (P6), the global method (issue 5) and the
+vectorised hull walk."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from controllers.angles import wrap_angle_rad
+from controllers.attachment import (
+    CapabilityMeasure,
+    achievable_thrust_angle,
+    attachment_starts,
+    generate_attachment_poses,
+    generate_attachment_poses_global,
+    generate_attachment_poses_many,
+    initial_phantoms,
+    min_pairwise_distance_m,
+    spread_phantoms,
+)
+from controllers.capability import (
+    ellipsoid_volume,
+    task_compatibility,
+    task_compatibility_literal,
+    thrust_jacobian,
+)
+from controllers.hull import ConvexHull
+
+M, IZ = 1000.0, 1083.0
+CONE = math.radians(60.0)
+SIGMA = 0.5
+
+
+def paper_start(cone: float = CONE) -> tuple[ConvexHull, np.ndarray, np.ndarray]:
+    hull = ConvexHull.rectangle(3.0, 2.0)
+    s0, th0 = initial_phantoms(hull, np.array([[10, -0.1], [15, 0], [13, 0.1], [7, 0.5]]),
+                               np.array([np.pi, np.pi, np.pi, np.pi + 0.1]), cone)
+    return hull, s0, th0
+
+
+def assert_feasible(hull: ConvexHull, poses: np.ndarray, arcs: np.ndarray, cone: float,
+                    sigma: float) -> None:
+    """Every pose on the hull at its arc length, every thrust angle within the cone of a face
+    there (either face on a corner, NOTES P9), every pair sigma apart (NOTES P10); checked
+    with the scalar ConvexHull methods, independently of the climb's vectorised walk."""
+    for (x, y, th), s in zip(poses, arcs, strict=True):
+        assert np.allclose(hull.point_at(s), [x, y], atol=1e-9)
+        errs = [abs(float(wrap_angle_rad(th - math.atan2(nv[1], nv[0]))))
+                for nv in hull.inward_normals_at(s)]
+        assert min(errs) <= cone + 1e-7, (s, th, errs)
+    assert min_pairwise_distance_m(poses[:, :2]) >= sigma - 1e-9
+
+
+def assert_monotone(history: np.ndarray) -> None:
+    d = np.diff(history)
+    assert np.all(d >= -1e-12 * np.abs(history[:-1])), d.min()
+
+
+# --- the paper case ------------------------------------------------------------------------
+def test_paper_case_climb_turns_the_corners() -> None:
+    hull, s0, th0 = paper_start()
+    r = generate_attachment_poses(hull, s0, th0, M, IZ)
+    assert_monotone(r.measure_history)
+    assert r.monotone and r.converged
+    assert r.measure_initial == pytest.approx(3.0047e-12, rel=1e-3)
+    assert r.measure_final > 5.3e-9  # the strict rule stops at 2.59e-9
+    assert r.measure_final == pytest.approx(
+        CapabilityMeasure().value(r.poses_body, M, IZ), rel=1e-9)
+    assert_feasible(hull, r.poses_body, r.arc_positions_m, CONE, SIGMA)
+    # the paper's text: the phantoms moved along the two horizontal edges
+    on_horizontal = np.isclose(np.abs(r.poses_body[:, 1]), 1.0) & (r.poses_body[:, 0] < 1.4)
+    assert on_horizontal.sum() >= 2
+
+
+def test_paper_case_strict_rule_reproduces_the_old_climb() -> None:
+    hull, s0, th0 = paper_start()
+    r = generate_attachment_poses(hull, s0, th0, M, IZ, corner_rule="strict")
+    assert_monotone(r.measure_history)
+    assert r.measure_final == pytest.approx(2.585e-9, rel=2e-3)  # before: 2.5852e-9
+    assert np.all(r.poses_body[:, 0] == 1.5)  # all four stuck on the +x face
+    assert np.allclose(np.sort(r.poses_body[:, 1]), [-1.0, -0.5, 0.5, 1.0], atol=1e-2)
+    assert_feasible(hull, r.poses_body, r.arc_positions_m, CONE, SIGMA)
+
+
+def test_corner_rule_is_checked() -> None:
+    hull, s0, th0 = paper_start()
+    with pytest.raises(ValueError, match="corner_rule"):
+        generate_attachment_poses(hull, s0, th0, M, IZ, corner_rule="loose")
+
+
+def test_corner_turn_from_where_the_strict_rule_stops() -> None:
+    """From the strict rule's end state (two phantoms on the corners (1.5, +-1) thrusting
+    inside the +x face's cone only, whose D points onto the horizontal faces), the transfer
+    rule turns both corners and raises V; the strict rule cannot move (NOTES P8, P9)."""
+    hull, s0, th0 = paper_start()
+    strict = generate_attachment_poses(hull, s0, th0, M, IZ, corner_rule="strict")
+    s1, th1 = strict.arc_positions_m, strict.poses_body[:, 2]
+    corner = [hull.vertex_at(s) is not None for s in s1]
+    assert sum(corner) == 2
+    again = generate_attachment_poses(hull, s1, th1, M, IZ, corner_rule="strict")
+    assert again.measure_final == pytest.approx(strict.measure_final, rel=1e-6)
+    turn = generate_attachment_poses(hull, s1, th1, M, IZ)
+    assert_monotone(turn.measure_history)
+    assert turn.measure_final > 1.5 * strict.measure_final
+    assert_feasible(hull, turn.poses_body, turn.arc_positions_m, CONE, SIGMA)
+    # the phantoms that sat on the corners left the +x face along the horizontal edges
+    moved = turn.poses_body[np.array(corner)]
+    assert np.all(moved[:, 0] < 1.5 - 1e-3)
+    assert np.allclose(np.abs(moved[:, 1]), 1.0)
+
+
+def test_union_of_cones_on_a_corner() -> None:
+    hull = ConvexHull.rectangle(3.0, 2.0)  # corner (1.5, 1) at s = 2: faces +x (pi), +y
+    assert achievable_thrust_angle(hull, 2.0, math.radians(200), CONE) == pytest.approx(
+        float(wrap_angle_rad(math.radians(200))))  # both cones
+    assert achievable_thrust_angle(hull, 2.0, math.radians(-40), CONE) == pytest.approx(
+        math.radians(-40))  # +y face only
+    assert achievable_thrust_angle(hull, 1.9, math.radians(-40), CONE) == pytest.approx(
+        math.radians(-120))  # just before the corner: +x face only
+
+
+def test_sigma_restart_when_the_start_is_clustered() -> None:
+    hull, s0, _ = paper_start()
+    th = np.full(4, np.pi)  # identical headings: J singular at the start, V = 0
+    r = generate_attachment_poses(hull, s0 + np.array([0, 0.001, 0.002, 0.003]), th, M, IZ)
+    assert_monotone(r.measure_history)
+    assert_feasible(hull, r.poses_body, r.arc_positions_m, CONE, SIGMA)
+
+
+# --- the global method ---------------------------------------------------------------------
+def test_global_paper_case() -> None:
+    hull, s0, th0 = paper_start()
+    paper = generate_attachment_poses(hull, s0, th0, M, IZ)
+    g = generate_attachment_poses_global(hull, s0, th0, M, IZ, seed=3)
+    assert g.method == "global" and g.starts > 64
+    assert g.measure_final >= paper.measure_final
+    assert g.measure_final >= 6.55e-9  # the corners, thrust diagonal (100-start search: 6.56e-9)
+    assert g.measure_final == pytest.approx(CapabilityMeasure().value(g.poses_body, M, IZ),
+                                            rel=1e-9)
+    assert_monotone(g.measure_history)
+    assert_feasible(hull, g.poses_body, g.arc_positions_m, CONE, SIGMA)
+    corners = np.array([[1.5, -1.0], [1.5, 1.0], [-1.5, 1.0], [-1.5, -1.0]])
+    d = np.linalg.norm(g.poses_body[:, None, :2] - corners[None], axis=2)
+    assert np.allclose(d.min(axis=1), 0.0, atol=1e-6)
+    # deterministic for a seed
+    again = generate_attachment_poses_global(hull, s0, th0, M, IZ, seed=3)
+    assert np.array_equal(again.poses_body, g.poses_body)
+
+
+def test_global_is_never_below_the_paper_climb() -> None:
+    hull, s0, th0 = paper_start()
+    paper = generate_attachment_poses(hull, s0, th0, M, IZ)
+    g = generate_attachment_poses_global(hull, s0, th0, M, IZ, starts=0, refine=0)
+    assert g.measure_final == paper.measure_final and g.best_start == 0
+
+
+# --- stacked climbs and measures -----------------------------------------------------------
+def test_stacked_climb_equals_single_climbs() -> None:
+    hull = ConvexHull.from_vertices([[2.0, -1.0], [2.5, 1.0], [-1.0, 1.5], [-2.0, -0.5]])
+    S, TH = attachment_starts(hull, 5, 6, CONE, 0.4, np.random.default_rng(2))
+    many = generate_attachment_poses_many(hull, S, TH, M, IZ, min_separation_m=0.4)
+    for row, r in enumerate(many):
+        one = generate_attachment_poses(hull, S[row], TH[row], M, IZ, min_separation_m=0.4)
+        assert one.measure_final == pytest.approx(r.measure_final, rel=1e-9)
+        assert np.allclose(one.poses_body, r.poses_body, atol=1e-9)
+        assert_monotone(r.measure_history)
+
+
+@pytest.mark.parametrize("measure", [
+    CapabilityMeasure(),
+    CapabilityMeasure(normalised_jacobian=True),
+    CapabilityMeasure("task_compatibility", (1.0, 0.5, 0.2)),
+    CapabilityMeasure("task_compatibility", (0.0, 1.0, 0.0), literal_task_compatibility=True),
+    CapabilityMeasure("task_compatibility", (0.3, 0.0, 1.0), normalised_jacobian=True),
+])
+def test_stacked_measures_match_capability_module(measure: CapabilityMeasure) -> None:
+    rng = np.random.default_rng(1)
+    poses = np.column_stack([rng.uniform(-2, 2, (7, 2)), rng.uniform(-np.pi, np.pi, 7)])
+    stack = np.stack([poses, poses[::-1] * [1.0, -1.0, 0.5]])
+    vals = measure.values(stack, M, IZ)
+    grads = measure.log_gradients(stack, M, IZ)
+    for b in range(2):
+        v = measure.value(stack[b], M, IZ)
+        assert vals[b] == pytest.approx(v, rel=1e-9)
+        assert np.allclose(grads[b], measure.gradient(stack[b], M, IZ) / v, rtol=1e-7,
+                           atol=1e-9)
+    J = thrust_jacobian(poses, M, IZ)
+    if measure == CapabilityMeasure():
+        assert vals[0] == pytest.approx(ellipsoid_volume(J), rel=1e-9)
+    if measure.kind == "task_compatibility" and not measure.normalised_jacobian:
+        f = task_compatibility_literal if measure.literal_task_compatibility else \
+            task_compatibility
+        assert vals[0] == pytest.approx(f(J, np.array(measure.direction_body)), rel=1e-9)
+
+
+def test_task_compatibility_climb_is_monotone() -> None:
+    hull, s0, th0 = paper_start()
+    meas = CapabilityMeasure("task_compatibility", (1.0, 0.0, 0.0))
+    r = generate_attachment_poses(hull, s0, th0, M, IZ, measure=meas)
+    assert_monotone(r.measure_history)
+    assert r.measure_final > r.measure_initial
+    assert_feasible(hull, r.poses_body, r.arc_positions_m, CONE, SIGMA)
+
+
+# --- property tests over random convex hulls -----------------------------------------------
+@st.composite
+def hull_cases(draw: st.DrawFn) -> dict:
+    k = draw(st.integers(3, 9))
+    gaps = np.array(draw(st.lists(st.floats(0.3, 1.0), min_size=k, max_size=k)))
+    rot = draw(st.floats(0.0, 2 * np.pi))
+    a = draw(st.floats(1.0, 3.0))
+    b = a * draw(st.floats(0.4, 1.0))
+    ang = rot + 2 * np.pi * np.cumsum(gaps) / gaps.sum()
+    pts = np.column_stack([a * np.cos(ang), b * np.sin(ang)])
+    pts -= pts.mean(axis=0)
+    hull = ConvexHull.from_vertices(pts)
+    n = draw(st.integers(3, 8))
+    cone = math.radians(draw(st.floats(30.0, 90.0)))
+    sigma = min(0.5, 0.1 * hull.perimeter_m / n)
+    s0 = np.array(draw(st.lists(st.floats(0.0, 0.999), min_size=n, max_size=n))) \
+        * hull.perimeter_m
+    th0 = np.array(draw(st.lists(st.floats(-np.pi, np.pi), min_size=n, max_size=n)))
+    return dict(hull=hull, s0=s0, th0=th0, cone=cone, sigma=sigma)
+
+
+@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(hull_cases())
+def test_property_random_hulls(case: dict) -> None:
+    hull, cone, sigma = case["hull"], case["cone"], case["sigma"]
+    kw = dict(cone_half_angle_rad=cone, min_separation_m=sigma)
+    r = generate_attachment_poses(hull, case["s0"], case["th0"], M, IZ, **kw)
+    assert_monotone(r.measure_history)
+    assert r.monotone
+    assert_feasible(hull, r.poses_body, r.arc_positions_m, cone, sigma)
+    g = generate_attachment_poses_global(hull, case["s0"], case["th0"], M, IZ, starts=6,
+                                         refine=2, rounds=1, grid_points=24, grid_thetas=5,
+                                         **kw)
+    assert g.measure_final >= r.measure_final
+    assert_monotone(g.measure_history)
+    assert_feasible(hull, g.poses_body, g.arc_positions_m, cone, sigma)
+
+
+@settings(max_examples=40, deadline=None)
+@given(hull_cases(), st.lists(st.floats(-20.0, 40.0), min_size=1, max_size=12))
+def test_property_vectorised_hull_walk(case: dict, s_list: list[float]) -> None:
+    hull = case["hull"]
+    s = np.array(s_list + hull.cumulative_s_m.tolist())  # include every vertex exactly
+    pts = hull.points_at(s)
+    verts = hull.vertex_indices(s)
+    ccw, cw = hull.distances_to_corners_m(s)
+    for i, si in enumerate(s):
+        if hull.wrap_s(si) >= hull.perimeter_m:
+            continue  # the scalar methods' wrap can round up to P (then disagree)
+        assert np.allclose(pts[i], hull.point_at(si), atol=1e-12)
+        v = hull.vertex_at(si)
+        assert verts[i] == (-1 if v is None else v)
+        assert ccw[i] == pytest.approx(hull.distance_to_corner_m(si, +1), abs=1e-12)
+        if hull.wrap_s(si) > 1e-7:  # the scalar method gives 0 CW from vertex 0
+            assert cw[i] == pytest.approx(hull.distance_to_corner_m(si, -1), abs=1e-12)
+
+
+def test_spread_phantoms_raises_when_impossible() -> None:
+    with pytest.raises(ValueError, match="too small"):
+        spread_phantoms(ConvexHull.rectangle(1.0, 1.0), np.zeros(6), 0.9)
