@@ -541,24 +541,31 @@ class Mission:
             "max_thrust_ratio": float(self.max_thrust_ratio),
             "saturated_fraction": float(np.mean(scales < 1 - 1e-9)) if len(scales) else 0.0,
         })
-        success = bool(
-            self.phase == "done"
-            and all(eng["latched"])
-            and final_error is not None
-            and float(np.hypot(final_error[0], final_error[1])) <= c.mission.settle_position_m
-            and abs(float(final_error[2])) <= c.mission.settle_angle_rad
-            and self.max_thrust_ratio <= 1.0 + 1e-9
-            and eng["max_hull_intrusion_m"] <= 0.0
-            and eng["vessel_contacts"] == 0
-            and pg.get("V_monotone", False)
-        )
+        pos_err = (float(np.hypot(final_error[0], final_error[1]))
+                   if final_error is not None else math.inf)
+        ang_err = abs(float(final_error[2])) if final_error is not None else math.inf
+        checks = {
+            f"mission ended in phase {self.phase}": self.phase == "done",
+            "not every vessel latched": all(eng["latched"]),
+            f"final position error {pos_err:.3f} m > {c.mission.settle_position_m} m":
+                pos_err <= c.mission.settle_position_m,
+            f"final angle error {ang_err:.3f} rad > {c.mission.settle_angle_rad:.3f} rad":
+                ang_err <= c.mission.settle_angle_rad,
+            f"max thrust ratio {self.max_thrust_ratio:.6f} > 1": self.max_thrust_ratio <= 1.0,
+            f"hull intrusion {eng['max_hull_intrusion_m']:.3f} m":
+                eng["max_hull_intrusion_m"] <= 0.0,
+            f"{eng['vessel_contacts']} vessel-vessel contact(s)": eng["vessel_contacts"] == 0,
+            "capability V decreased during pose generation": bool(pg.get("V_monotone", False)),
+        }
+        failed = [what for what, ok in checks.items() if not ok]
+        success = not failed
         return {
             "pose_generation": pg,
             "engagement": eng,
             "manipulation": manip,
             "success": success,
             "phase": self.phase,
-            "failure": self.failure,
+            "failure": self.failure or ("; ".join(failed) if failed else None),
         }
 
     def _overshoot_m(self) -> float:
