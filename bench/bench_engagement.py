@@ -6,14 +6,25 @@ pi/4, K_u = 1), and either random valid targets (points on the hull >= 0.5 m apa
 within +-60 deg of the face's inward normal, and a ranking exists in which no latched vessel
 sits on a later vessel's approach line) or, every 4th trial, the paper's four fixed targets.
 The engagement controller runs every 0.05 s, the vessels are stepped with dt = 0.01 s by
-eqs. (1)-(2); a vessel flagged ``ready_to_latch`` requests a latch (the World's rule).
+eqs. (1)-(2); a vessel flagged ``ready_to_latch`` requests a latch (the World's rule),
+re-sent every 0.5 s while flagged, as the mission does.
+
+Between the worlds and the controllers sits a link (:class:`LinkModel`, as
+``gcs.transport_inproc.InProcessTransport`` does it): commands and telemetry delayed by a
+latency each way, and optionally MAVLink-like telemetry (1e-7 deg position grid for the
+vessels and the object, centidegree headings, the simulator's 20 Hz 40/60 ms telemetry
+schedule) and ground-station timing (late ticks, computing time, long planning ticks) as
+over MAVLink with the simulator sped up ten times. The default run has the zero-latency
+rows of both methods, then "docking" at 0.1 and 0.25 s each way, plain and MAVLink-like.
+Latch times are when the latch happens in the world.
 
 Two engines: ``batch`` (default) steps all trials at once with a vectorised replica of
 ``vehicle_sim.world.World`` for free vessels next to a static object (latched vessels do not
 thrust during engagement, so the object never moves); ``world`` uses one ``World`` per
 trial (slow; the smoke test checks that both agree).
 
-Usage: ``python bench/bench_engagement.py [--trials N] [--seed S] [--jobs J] [--engine E]``.
+Usage: ``python bench/bench_engagement.py [--trials N] [--latency-trials M]
+[--latencies 0.1,0.25,0.1m,0.25m] [--seed S] [--jobs J] [--engine E] [--methods M]``.
 """
 
 from __future__ import annotations
@@ -24,6 +35,7 @@ import multiprocessing
 import sys
 import time
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -240,115 +252,307 @@ def _new_passes(state) -> int:
     return int(sum(max(0, p - 1) for p in state.passes))
 
 
-def _simulate_batch(trials, method: str, progress: bool) -> list[dict]:
+# --------------------------------------------------------------------------------------
+# the link between the worlds and their ground stations
+# --------------------------------------------------------------------------------------
+
+# GLOBAL_POSITION_INT carries lat/lon in 1e-7 deg: ~1.11 cm north, ~0.87 cm east at the
+# paper config's origin (38.98 deg N); the heading in centidegrees (ATTITUDE yaw is a float)
+QUANT_NORTH_M = 1e-7 * math.pi / 180.0 * 6378137.0
+QUANT_EAST_M = QUANT_NORTH_M * math.cos(math.radians(38.9786))
+QUANT_HEADING_RAD = math.radians(0.01)
+
+
+class LinkSpec(NamedTuple):
+    """One benchmark row's link: latencies each way, and whether telemetry looks like
+    MAVLink's (``mavlink``: positions on the 1e-7 deg grid with a random grid phase, the
+    object's position too, headings in centidegrees, telemetry sampled on the simulator's
+    20 Hz schedule of 40/60 ms gaps at a random phase, and the ground station's ticks and
+    computing time jittered as at speedup 10: see :func:`_drive`)."""
+
+    command_latency_s: float = 0.0
+    telemetry_latency_s: float = 0.0
+    mavlink: bool = False
+
+    def label(self) -> str:
+        base = f"{self.command_latency_s:g} / {self.telemetry_latency_s:g}"
+        return base + (" + MAVLink-like" if self.mavlink else "")
+
+
+class LinkModel:
+    """Delays (and optionally quantises) what B worlds and their controllers exchange.
+
+    Mirrors :class:`gcs.transport_inproc.InProcessTransport`: an observation at control time
+    t is the newest telemetry sample taken at or before ``t - telemetry_latency_s`` (samples
+    at the control ticks, or on the MAVLink-like schedule); a command sent at t takes effect
+    at the first world step at or after ``t + command_latency_s`` (+ jitter, order kept).
+    Random draws come from one generator per trial, so both engines see the same link.
+    """
+
+    def __init__(self, spec: LinkSpec, n_trials: int, rngs: list[np.random.Generator]) -> None:
+        self.spec = spec
+        self.rngs = rngs
+        b = n_trials
+        self.samples: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # world step -> state
+        self.pending: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+        self.last_due = np.full(b, -math.inf)
+        if spec.mavlink:
+            self.phase_steps = np.array([int(r.integers(0, 10)) for r in rngs])
+            self.grid = np.array([r.uniform(0.0, 1.0, 2) for r in rngs])  # (B, 2) phase
+            self.hull_offset = np.array(
+                [r.uniform(-0.5, 0.5, 2) for r in rngs]
+            ) * np.array([QUANT_EAST_M, QUANT_NORTH_M])
+        else:
+            self.phase_steps = np.zeros(b, int)
+            self.grid = np.zeros((b, 2))
+            self.hull_offset = np.zeros((b, 2))
+
+    @staticmethod
+    def _step(t: float) -> int:
+        return int(round(t / WORLD_DT))
+
+    def record(self, t: float, pose: np.ndarray, latched: np.ndarray) -> None:
+        """The true state after the world step that ends at t."""
+        k = self._step(t)
+        self.samples[k] = (pose.copy(), latched.copy())
+        keep = self._step(self.spec.telemetry_latency_s + 0.5)
+        for old in [j for j in self.samples if j < k - keep]:
+            del self.samples[old]
+
+    def _sample_step(self, t: float) -> np.ndarray:
+        """Per trial, the world step of the sample an observation at t shows."""
+        latest = int(math.floor((t - self.spec.telemetry_latency_s) / WORLD_DT + 1e-6))
+        if not self.spec.mavlink:
+            tick = int(round(CONTROL_DT / WORLD_DT))
+            return np.full(len(self.rngs), max(0, latest - latest % tick))
+        out = np.zeros(len(self.rngs), int)
+        for b, ph in enumerate(self.phase_steps):
+            j = latest
+            while j > 0 and (j - ph) % 10 not in (0, 4):
+                j -= 1
+            out[b] = max(0, j)
+        return out
+
+    def observe(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        steps = self._sample_step(t)
+        first = min(self.samples)
+        poses, latched = [], []
+        for b, k in enumerate(steps):
+            p, lat = self.samples[max(first, int(k))]
+            poses.append(p[b])
+            latched.append(lat[b])
+        pose = np.array(poses)
+        if self.spec.mavlink:
+            q = np.array([QUANT_EAST_M, QUANT_NORTH_M])
+            g = self.grid[:, None, :] * q
+            pose[..., :2] = np.round((pose[..., :2] - g) / q) * q + g
+            pose[..., 2] = np.round(pose[..., 2] / QUANT_HEADING_RAD) * QUANT_HEADING_RAD
+        return pose, np.array(latched)
+
+    def send(
+        self, t: float, setpoints: np.ndarray, grabs: np.ndarray, sent: np.ndarray,
+        busy_s: np.ndarray | None = None,
+    ) -> None:
+        """Commands of the trials in ``sent`` (B,), computed from what was seen at t, leave
+        ``busy_s`` (B,) later."""
+        due = np.full(len(self.rngs), t + self.spec.command_latency_s)
+        if busy_s is not None:
+            due = due + busy_s
+        due = np.maximum(due, self.last_due)  # no overtaking
+        self.last_due = np.where(sent, due, self.last_due)
+        due = np.where(sent, due, math.inf)
+        self.pending.append((due, setpoints.copy(), grabs & sent[:, None]))
+
+    def deliver(self, t: float) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """(trials it reaches (B,), setpoints, grabs) of what reaches the worlds at t."""
+        out, keep = [], []
+        for due, sp, gr in self.pending:
+            now = due <= t + 1e-9
+            if now.any():
+                out.append((now, sp, gr & now[:, None]))
+            if not now.all():
+                keep.append((np.where(now, math.inf, due), sp, gr))
+        self.pending = [p for p in keep if np.isfinite(p[0]).any()]
+        return out
+
+
+# --------------------------------------------------------------------------------------
+# engines
+# --------------------------------------------------------------------------------------
+
+
+def _trial_rngs(seed: int, ids: list[int]) -> list[np.random.Generator]:
+    return [np.random.default_rng([seed, k, 1729]) for k in ids]
+
+
+def _drive(
+    cases, ids, method: str, link_spec: LinkSpec, seed: int, world, progress: bool,
+    overrides: dict | None = None,
+) -> list[dict]:
+    """The closed loop shared by both engines; ``world`` is a BatchWorld or a _WorldBatch.
+
+    Time runs in world steps. Each trial's ground station ticks every control period
+    (MAVLink-like: sometimes a few steps late, catching up after, as the runner's deadline
+    clock does when the host is busy); what a tick sends leaves after its computing time
+    (MAVLink-like: a step or two; the first tick, which plans, and any tick that replans,
+    take longer, as they do over MAVLink with a simulator sped up ten times) and crosses
+    the link (:class:`LinkModel`)."""
     hull = paper_hull()
-    cfg = EngagementConfig(method=method)
+    cfg = EngagementConfig(method=method, **(overrides or {}))
     rmin = min_turn_radius_m(LENGTH_L, MAX_RUDDER)
-    starts = np.array([s for s, _ in trials])
-    world = BatchWorld(starts, hull)
-    bsz, n = starts.shape[:2]
+    bsz, n = len(cases), N_VESSELS
     speeds, radii, gains = np.full(n, MAX_SPEED), np.full(n, rmin), np.full(n, K_U)
-    states = [start_engagement(cfg, s, t, hull.vertices_m, speeds, radii, gains) for s, t in trials]
+    rngs = _trial_rngs(seed, ids)
+    link = LinkModel(link_spec, bsz, rngs)
+    hulls = [hull.vertices_m + link.hull_offset[b] for b in range(bsz)]
+    link.record(0.0, world.poses(), world.latched_now())
+    states = [None] * bsz
     latch_t = np.full((bsz, n), np.nan)
+    last_grab = np.full((bsz, n), -math.inf)
     active = np.ones(bsz, bool)
-    substeps = int(round(CONTROL_DT / WORLD_DT))
-    n_ctrl = int(round(TIME_LIMIT_S / CONTROL_DT))
-    for k in range(n_ctrl + 1):
-        t = k * CONTROL_DT
-        for b in np.nonzero(active)[0]:
-            v, ready, states[b] = engagement_step(
-                states[b], t, world.pose[b], world.latched[b], hull.vertices_m, trials[b][1]
-            )
-            for i in np.nonzero(ready & ~world.latched[b])[0]:
-                if world.try_latch(b, i):
-                    latch_t[b, i] = t
-            world.setpoint[b] = np.where(world.latched[b][:, None], 0.0, v)
-            if world.latched[b].all():
-                active[b] = False
-        if not active.any() or k == n_ctrl:
+    every = int(round(CONTROL_DT / WORLD_DT))
+    n_steps = int(round(TIME_LIMIT_S / WORLD_DT))
+    deadline = np.zeros(bsz, int)  # step of each trial's next nominal tick
+    next_tick = np.zeros(bsz, int)
+    jitter = link_spec.mavlink
+
+    def deliver(ts: float) -> None:
+        for reach, sp, gr in link.deliver(ts):
+            for b, i in zip(*np.nonzero(gr), strict=True):
+                if world.try_latch(int(b), int(i)) and np.isnan(latch_t[b, i]):
+                    latch_t[b, i] = ts
+            world.set_setpoints(reach, sp)
+
+    for step in range(n_steps + 1):
+        ts = step * WORLD_DT
+        deliver(ts)
+        due = active & (next_tick == step)
+        if due.any():
+            obs_pose, obs_lat = link.observe(ts)
+            cmds = np.zeros((bsz, n, 2))
+            grabs = np.zeros((bsz, n), bool)
+            busy = np.zeros(bsz)
+            for b in np.nonzero(due)[0]:
+                first = states[b] is None
+                if first:
+                    states[b] = start_engagement(
+                        cfg, obs_pose[b], cases[b][1], hulls[b], speeds, radii, gains
+                    )
+                passes = states[b].passes
+                v, ready, states[b] = engagement_step(
+                    states[b], ts, obs_pose[b], obs_lat[b], hulls[b], cases[b][1]
+                )
+                cmds[b] = np.where(obs_lat[b][:, None], 0.0, v)
+                want = ready & ~obs_lat[b] & (ts - last_grab[b] >= 0.5 - 1e-9)  # mission retry
+                last_grab[b, want] = ts
+                grabs[b] = want
+                if jitter:
+                    r = rngs[b]
+                    steps = int(r.integers(0, 3))
+                    if first:
+                        steps = int(r.integers(50, 150))  # planning
+                    elif states[b].passes != passes:
+                        steps = int(r.integers(20, 60))  # a new pass: planning again
+                    busy[b] = steps * WORLD_DT
+                    late = int(r.integers(1, 6)) if r.random() < 0.12 else 0
+                    deadline[b] += every
+                    next_tick[b] = max(deadline[b] + late, step + steps + 1)
+                    deadline[b] = max(deadline[b], next_tick[b] - every)  # drop the debt
+                else:
+                    deadline[b] += every
+                    next_tick[b] = deadline[b]
+            link.send(ts, cmds, grabs, due, busy)
+            deliver(ts)  # zero latency: before the world steps on
+        active &= ~world.latched_now().all(axis=1)
+        if not active.any() or step == n_steps:
             break
-        for _ in range(substeps):
-            world.step(WORLD_DT, active)
-        if progress and k % 200 == 0:
-            print(f"  [{method}] t={t:5.1f} s, {int(active.sum())} trials running", file=sys.stderr)
+        world.step(WORLD_DT, active)
+        link.record(ts + WORLD_DT, world.poses(), world.latched_now())
+        if progress and step % 2000 == 0:
+            print(f"  [{method}] t={ts:5.1f} s, {int(active.sum())} trials running",
+                  file=sys.stderr)
     return [
         {
             "latch_t": latch_t[b],
-            "max_intrusion_m": float(world.max_intrusion[b]),
-            "contact_events": int(world.contacts[b]),
-            "new_passes": _new_passes(states[b]),
+            "max_intrusion_m": world.intrusion_of(b),
+            "contact_events": world.contacts_of(b),
+            "new_passes": _new_passes(states[b]) if states[b] is not None else 0,
         }
         for b in range(bsz)
     ]
 
 
-def _simulate_world(trials, method: str, progress: bool) -> list[dict]:
-    from vehicle_sim.world import ObjectSpec, VesselSpec, World
+class _BatchEngine(BatchWorld):
+    """BatchWorld with the interface :func:`_drive` uses."""
 
-    hull = paper_hull()
-    cfg = EngagementConfig(method=method)
-    rmin = min_turn_radius_m(LENGTH_L, MAX_RUDDER)
-    out = []
-    for count, (starts, targets) in enumerate(trials):
-        obj = ObjectSpec(hull, 1000.0, 1083.0, 0.25, 0.25)
-        vs = [
-            VesselSpec(
-                f"v{i}",
-                s,
-                500.0,
-                300.0,
-                length_L_m=LENGTH_L,
-                max_rudder_rad=MAX_RUDDER,
-                max_speed_mps=MAX_SPEED,
-                heading_gain_K_u=K_U,
-            )
-            for i, s in enumerate(starts)
-        ]
-        w = World(vs, obj, contact_distance_m=CONTACT_M)
-        n = len(vs)
-        st = start_engagement(
-            cfg,
-            starts,
-            targets,
-            hull.vertices_m,
-            np.full(n, MAX_SPEED),
-            np.full(n, rmin),
-            np.full(n, K_U),
-        )
-        latch_t = np.full(n, np.nan)
-        n_ctrl = int(round(TIME_LIMIT_S / CONTROL_DT))
-        for k in range(n_ctrl + 1):
-            t = k * CONTROL_DT
-            poses = np.array([w.vessel_pose(i) for i in range(n)])
-            lat = np.array([w.is_latched(i) for i in range(n)])
-            v, ready, st = engagement_step(st, t, poses, lat, hull.vertices_m, targets)
-            for i in np.nonzero(ready & ~lat)[0]:
-                if w.try_latch(int(i))[0]:
-                    latch_t[i] = t
-            for i in range(n):
+    def poses(self) -> np.ndarray:
+        return self.pose
+
+    def latched_now(self) -> np.ndarray:
+        return self.latched
+
+    def set_setpoints(self, reach: np.ndarray, setpoints: np.ndarray) -> None:
+        sel = reach[:, None] & ~self.latched
+        self.setpoint = np.where(sel[..., None], setpoints, self.setpoint)
+
+    def intrusion_of(self, b: int) -> float:
+        return float(self.max_intrusion[b])
+
+    def contacts_of(self, b: int) -> int:
+        return int(self.contacts[b])
+
+
+class _WorldBatch:
+    """One ``vehicle_sim.world.World`` per trial behind the same interface (slow, exact)."""
+
+    def __init__(self, starts: np.ndarray) -> None:
+        from vehicle_sim.world import ObjectSpec, VesselSpec, World
+
+        hull = paper_hull()
+        self.worlds = []
+        for s in starts:
+            obj = ObjectSpec(hull, 1000.0, 1083.0, 0.25, 0.25)
+            vs = [
+                VesselSpec(
+                    f"v{i}", p, 500.0, 300.0, length_L_m=LENGTH_L, max_rudder_rad=MAX_RUDDER,
+                    max_speed_mps=MAX_SPEED, heading_gain_K_u=K_U,
+                )
+                for i, p in enumerate(s)
+            ]
+            self.worlds.append(World(vs, obj, contact_distance_m=CONTACT_M))
+
+    def poses(self) -> np.ndarray:
+        return np.array([[w.vessel_pose(i) for i in range(w.vessel_count)] for w in self.worlds])
+
+    def latched_now(self) -> np.ndarray:
+        return np.array([[w.is_latched(i) for i in range(w.vessel_count)] for w in self.worlds])
+
+    def try_latch(self, b: int, i: int) -> bool:
+        return bool(self.worlds[b].try_latch(i)[0])
+
+    def set_setpoints(self, reach: np.ndarray, setpoints: np.ndarray) -> None:
+        for b in np.nonzero(reach)[0]:
+            w = self.worlds[b]
+            for i in range(w.vessel_count):
                 if not w.is_latched(i):
-                    w.set_velocity_setpoint(i, v[i])
-            if all(w.is_latched(i) for i in range(n)) or k == n_ctrl:
-                break
-            for _ in range(int(round(CONTROL_DT / WORLD_DT))):
-                w.step(WORLD_DT)
-        out.append(
-            {
-                "latch_t": latch_t,
-                "max_intrusion_m": w.stats.max_hull_intrusion_m,
-                "contact_events": w.stats.contact_events,
-                "new_passes": _new_passes(st),
-            }
-        )
-        if progress:
-            print(f"  [{method}/world] trial {count + 1}/{len(trials)}", file=sys.stderr)
-    return out
+                    w.set_velocity_setpoint(i, setpoints[b, i])
+
+    def step(self, dt: float, active: np.ndarray) -> None:
+        for b in np.nonzero(active)[0]:
+            self.worlds[b].step(dt)
+
+    def intrusion_of(self, b: int) -> float:
+        return float(self.worlds[b].stats.max_hull_intrusion_m)
+
+    def contacts_of(self, b: int) -> int:
+        return int(self.worlds[b].stats.contact_events)
 
 
 def _worker(args) -> list[dict]:
-    trials, method, engine, progress = args
-    sim = _simulate_batch if engine == "batch" else _simulate_world
-    return sim(trials, method, progress)
+    cases, ids, method, engine, link_spec, seed, progress, overrides = args
+    starts = np.array([s for s, _ in cases])
+    world = _BatchEngine(starts, paper_hull()) if engine == "batch" else _WorldBatch(starts)
+    return _drive(cases, ids, method, link_spec, seed, world, progress, overrides)
 
 
 def run(
@@ -359,31 +563,44 @@ def run(
     jobs: int = 1,
     engine: str = "batch",
     progress: bool = False,
+    command_latency_s: float = 0.0,
+    telemetry_latency_s: float = 0.0,
+    mavlink_like: bool = False,
+    overrides: dict | None = None,
 ) -> dict:
-    """Run ``trials`` trials of one method; returns the summary (and per-trial results).
+    """Run ``trials`` trials of one method over one link; returns the summary (and per-trial
+    results).
 
-    Keys: method, trials, vessels, latched, latch_rate, trials_all_latched,
+    Keys: method, link, trials, vessels, latched, latch_rate, trials_all_latched,
     trials_with_intrusion, max_intrusion_m, contact_events, new_passes, median_latch_s,
     p90_latch_s, median_ratio, p90_ratio, wall_s, per_trial (latch_t, bound_s, ... per trial).
     The ratio is latch time / Dubins bound (shortest Dubins path at the minimum turn radius
-    from the start pose to the attachment pose with its final heading, over max speed).
+    from the start pose to the attachment pose with its final heading, over max speed); the
+    latch time is when the latch happens in the world (the grab has crossed the link).
+    ``overrides``: EngagementConfig fields to change (e.g. ``{"latency_s": 0.2}``).
     """
     t0 = time.time()
+    spec = LinkSpec(command_latency_s, telemetry_latency_s, mavlink_like)
     cases = make_trials(trials, seed)
     rmin = min_turn_radius_m(LENGTH_L, MAX_RUDDER)
+    ids = list(range(trials))
     if jobs > 1 and trials > 1:
-        chunks = [cases[j::jobs] for j in range(jobs)]
+        chunks = [(cases[j::jobs], ids[j::jobs]) for j in range(jobs)]
         ctx = multiprocessing.get_context("fork" if sys.platform != "win32" else "spawn")
         with ctx.Pool(jobs) as pool:
             parts = pool.map(
-                _worker, [(c, method, engine, progress and j == 0) for j, c in enumerate(chunks)]
+                _worker,
+                [
+                    (c, i, method, engine, spec, seed, progress and j == 0, overrides)
+                    for j, (c, i) in enumerate(chunks)
+                ],
             )
         results: list[dict] = [None] * trials  # type: ignore[list-item]
         for j, part in enumerate(parts):
             for m, r in enumerate(part):
                 results[j + m * jobs] = r
     else:
-        results = _worker((cases, method, engine, progress))
+        results = _worker((cases, ids, method, engine, spec, seed, progress, overrides))
     lt, ratio = [], []
     for (starts, targets), r in zip(cases, results, strict=True):
         bound = np.array(
@@ -400,6 +617,7 @@ def run(
 
     return {
         "method": method,
+        "link": spec.label(),
         "trials": trials,
         "vessels": n_v,
         "latched": len(lt),
@@ -420,15 +638,16 @@ def run(
 
 def markdown_table(rows: list[dict]) -> str:
     head = (
-        "| method | latch rate | trials all latched | trials w/ intrusion | max intrusion (m) "
-        "| contact events | median latch (s) | p90 latch (s) | median t/Dubins | p90 t/Dubins "
-        "| new passes |"
+        "| method | latency cmd / tel (s) | latch rate | trials all latched "
+        "| trials w/ intrusion | max intrusion (m) | contact events | median latch (s) "
+        "| p90 latch (s) | median t/Dubins | p90 t/Dubins | new passes |"
     )
-    sep = "|" + "---|" * 11
+    sep = "|" + "---|" * 12
     lines = [head, sep]
     for r in rows:
         lines.append(
-            f"| {r['method']} | {100 * r['latch_rate']:.1f}% ({r['latched']}/{r['vessels']}) "
+            f"| {r['method']} | {r.get('link', '0 / 0')} "
+            f"| {100 * r['latch_rate']:.1f}% ({r['latched']}/{r['vessels']}) "
             f"| {r['trials_all_latched']}/{r['trials']} | {r['trials_with_intrusion']} "
             f"| {r['max_intrusion_m']:.3f} | {r['contact_events']} | {r['median_latch_s']:.2f} "
             f"| {r['p90_latch_s']:.2f} | {r['median_ratio']:.3f} | {r['p90_ratio']:.3f} "
@@ -437,23 +656,48 @@ def markdown_table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def _parse_latencies(text: str) -> list[LinkSpec]:
+    """``"0,0.1,0.25,0.1m"``: each way that many seconds; a trailing ``m`` adds the
+    MAVLink-like telemetry (quantisation, 20 Hz 40/60 ms schedule, command jitter)."""
+    out = []
+    for item in text.split(","):
+        item = item.strip()
+        if not item:
+            continue
+        mav = item.endswith("m")
+        lat = float(item[:-1] if mav else item)
+        out.append(LinkSpec(lat, lat, mav))
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--trials", type=int, default=200)
+    ap.add_argument("--trials", type=int, default=200, help="trials of the zero-latency rows")
+    ap.add_argument("--latency-trials", type=int, default=100,
+                    help="trials of each docking row with latency")
+    ap.add_argument("--latencies", default="0.1,0.25,0.1m,0.25m",
+                    help="docking rows with this latency each way (s); 'm': MAVLink-like")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--engine", choices=("batch", "world"), default="batch")
     ap.add_argument("--methods", default="paper,docking")
     a = ap.parse_args(argv)
+    plan = [(m, LinkSpec(), a.trials) for m in a.methods.split(",")]
+    if "docking" in a.methods.split(","):
+        plan += [("docking", spec, a.latency_trials) for spec in _parse_latencies(a.latencies)
+                 if spec != LinkSpec()]
     rows = []
-    for method in a.methods.split(","):
-        print(f"{method}: {a.trials} trials ...", file=sys.stderr)
-        r = run(a.trials, a.seed, method, jobs=a.jobs, engine=a.engine, progress=True)
+    for method, spec, trials in plan:
+        print(f"{method} [{spec.label()}]: {trials} trials ...", file=sys.stderr)
+        r = run(trials, a.seed, method, jobs=a.jobs, engine=a.engine, progress=True,
+                command_latency_s=spec.command_latency_s,
+                telemetry_latency_s=spec.telemetry_latency_s, mavlink_like=spec.mavlink)
         print(f"{method}: done in {r['wall_s']:.1f} s", file=sys.stderr)
         rows.append(r)
     print(
-        f"{a.trials} trials, seed {a.seed}, {N_VESSELS} vessels, {MAX_SPEED} m/s, time limit "
-        f"{TIME_LIMIT_S:.0f} s, world dt {WORLD_DT} s, control {CONTROL_DT} s\n"
+        f"seed {a.seed}, {N_VESSELS} vessels, {MAX_SPEED} m/s, time limit "
+        f"{TIME_LIMIT_S:.0f} s, world dt {WORLD_DT} s, control {CONTROL_DT} s; latency = "
+        "command / telemetry, each way\n"
     )
     print(markdown_table(rows))
     return 0

@@ -32,28 +32,58 @@ Two methods, chosen by :class:`EngagementConfig.method`:
    (from then on it is static). An infeasible ranking is repaired by promoting the vessel
    that failed, then by other rankings, then by giving a failing vessel an alternative path
    that keeps clear of where the others are now.
-3. **Tracker.** Each control period the vessel is projected on its path; the speed command
-   is deadbeat on the schedule (reach ``s_ref(t + T)`` at the end of the period) and limited
-   near the hull so that a period never ends closer than ``stop_margin_m`` to it (a missed
-   latch never becomes an intrusion). The heading command compensates eq. (2)'s lag
+3. **Link latency.** Every real link delays commands and telemetry, so the vessel a command
+   reaches is not where the ground station last saw it. Measured in the time of the commands
+   (each acts from when it was sent, shifted by the command latency), a pose seen at
+   ``time_s`` is the vessel's state one round trip (command + telemetry latency) ago, and the
+   command being computed starts acting at ``time_s``. "Docking" remembers the commands it
+   returned (:class:`LinkHistory`; it assumes the mission sent them) and integrates
+   eqs. (1)-(2) over the round trip from the pose seen (:func:`predict_vessel_poses`):
+   everything below works on that *predicted* pose, so planning, tracking, the hull stop and
+   ``ready_to_latch`` all refer to the moment the command and the grab arrive. The round trip
+   is ``latency_s`` if configured, else estimated online
+   (:func:`update_latency_estimate`: which delay best explains the displacement seen over a
+   short window from the speeds commanded, eq. 2 making speed immediate; NOTES P3). A pose
+   identical to the one before is a repeated telemetry sample, one step older; a step that
+   comes more than a period late means the previous command left late (the ground station
+   was busy), and if that was the first command the schedule starts later too.
+4. **Tracker.** Each control period the vessel is projected on its path; the speed command
+   is the schedule's own speed plus ``speed_feedback_fraction`` of the schedule error per
+   period (1 = deadbeat: reach ``s_ref(t + T)`` at the end of the period), and limited near
+   the hull (a missed latch never becomes an intrusion, a vessel that overshoots stops: it
+   cannot reverse): the vessel stops ``stop_margin_m`` (signed distance) outside the hull
+   along its heading and before the path's end (:func:`stop_back_m`), and the speed is at
+   most the distance left over (T + run-on allowance), the allowance being
+   ``latency_uncertainty_s`` plus how late recent steps came plus twice the latency
+   estimate's recent error (:meth:`LinkHistory.run_on_s`; nil in simulation time), so a
+   command held longer than expected still ends short of the hull: the terminal approach
+   slows exponentially. The heading command compensates eq. (2)'s lag
    (``theta_dot = K_u * wrap(atan2(v_d) - theta)``, clipped by the rudder at u / R_min): the
    desired heading change over the period is the path's own heading change ahead (curvature
-   feed-forward, kappa * u * T) plus a line-of-sight cross-track correction, and the direction
-   offset that realises it within one period is obtained by inverting the first-order
-   (saturating) heading response in closed form/bisection.
-4. **New pass.** If a vessel leaves its path (cross-track or heading error above a
-   threshold), is misaligned before the point of no return on its terminal run, or its target
-   or the hull moves, it gets a new path from its current pose and the fleet is rescheduled
-   with it ranked last.
+   feed-forward, kappa * u * T) plus ``heading_feedback_fraction`` of the heading and
+   line-of-sight cross-track error (a share well below 1: prediction errors of a jittery
+   link are not amplified into a zig-zag; the cross-track part fades out over the last
+   ``terminal_heading_only_m``, where the heading matters for the latch and a few cm aside
+   do not), and the direction offset that realises it within one period is obtained by
+   inverting the first-order (saturating) heading response in closed form/bisection.
+5. **New pass.** If a vessel leaves its path (cross-track or heading error above a
+   threshold), is misaligned before the point of no return on its terminal run, has stopped
+   at its end without being ready (e.g. a heading the latch would refuse), or its target or
+   the hull moves, it gets a new path from its current pose and the fleet is rescheduled
+   with it ranked last. With ``halt_to_replan`` the whole fleet is first stopped for one step
+   and the planning done at the next: planning takes tens of milliseconds (tenths of a
+   second of a simulator run ten times faster than real time), during which every vessel
+   would keep its last command.
 
 The final heading aimed at is the target's thrust angle moved ``cone_margin_rad`` inside the
-achievable cone of its face when it sits on the cone's edge (:func:`aim_heading_rad`, NOTES
-P9), so a latch request is not refused by a hair. ``ready_to_latch`` follows NOTES P13
+achievable cone of its face when it sits near the cone's edge (:func:`aim_heading_rad`,
+NOTES P9), so a latch request is not refused by a hair. ``ready_to_latch`` follows NOTES P13
 (within ``capture_distance_m`` of the attachment point and within ``heading_tolerance_rad``
-of the desired world thrust angle); with "docking" the flag is withheld until the vessel has
-also closed to ``latch_distance_m`` of the point (or is stopped there on schedule), so the
-latched contact lands on the target, not up to 0.2 m beside it, which matters for
-neighbours 0.5 m apart.
+of the desired world thrust angle, for the predicted pose) and the latch's own cone rule;
+with "docking" the flag is withheld until the vessel has also closed to within
+``latch_distance_m`` of its stop point (or is stopped on schedule), so the latched contact
+lands on the target, not up to 0.2 m beside it, which matters for neighbours 0.5 m apart. A
+ready vessel is stopped: the grab, sent with the command, meets it where it was predicted.
 
 Known limits of "docking": target sets in which each of two (or more) targets lies within
 about ``separation_static_m`` of the other's approach line admit no docking order (whoever
@@ -61,7 +91,9 @@ latches first blocks the other's run); the planner then falls back to a best-eff
 and contacts can happen. A vessel that starts inside the hull clearance with no clear path,
 or that is stopped at the hull misaligned (it cannot reverse), is reported "stuck" and held.
 The object is assumed (nearly) still during engagement: if it moves, every move of more than
-5 cm triggers a new pass for all free vessels.
+5 cm triggers a new pass for all free vessels. The predictor assumes the commands returned
+are the commands sent, and a latency that changes faster than the estimate's memory
+(``latency_memory_s``) is covered only by the run-on allowance.
 
 Pure numpy: no I/O, no clocks (time comes in as ``time_s``). World frame is local ENU,
 angles counter-clockwise from +x (NOTES P1); angle errors wrapped to (-pi, pi] (NOTES P3).
@@ -69,6 +101,7 @@ angles counter-clockwise from +x (NOTES P1); angle errors wrapped to (-pi, pi] (
 
 from __future__ import annotations
 
+import bisect
 import dataclasses
 import itertools
 import math
@@ -147,7 +180,7 @@ class EngagementConfig:
     heading_tolerance_rad: float = math.radians(10)  # NOTES P13
     contact_distance_m: float = 0.3  # vessel centres closer than this = contact
     achievable_cone_rad: float = math.radians(60)  # NOTES P9: the latch's cone round a normal
-    cone_margin_rad: float = math.radians(0.5)  # docking aims this far inside the cone
+    cone_margin_rad: float = math.radians(3.0)  # docking aims this far inside the cone
     # --- paper method
     literal_gamma: bool = False  # NOTES P11
     # --- docking: geometry
@@ -159,8 +192,28 @@ class EngagementConfig:
     # --- docking: tracking
     control_period_s: float = 0.05  # how often engagement_step is called
     lookahead_m: float = 1.0  # line-of-sight cross-track correction
-    stop_margin_m: float = 0.03  # a period never ends closer than this to the hull
-    latch_distance_m: float = 0.06  # report ready once this close to the target
+    stop_margin_m: float = 0.04  # a vessel stops this far (signed distance) outside the hull
+    latch_distance_m: float = 0.03  # report ready once this close to the stop point
+    terminal_lookahead_m: float = 0.5  # line of sight on the straight terminal run
+    terminal_heading_only_m: float = 0.15  # the cross-track correction fades out this far
+    speed_feedback_fraction: float = 0.5  # of the schedule error corrected per period
+    heading_feedback_fraction: float = 0.3  # of the heading error corrected per period
+    # --- docking: link latency (commands and telemetry; see "Link latency" above)
+    latency_s: float | None = None  # round trip (command + telemetry); None: estimate online
+    latency_max_s: float = 1.0  # the online estimate lies in [0, latency_max_s]
+    latency_resolution_s: float = 0.01  # grid of the online estimate
+    latency_window_s: float = 0.2  # displacement window the estimate compares
+    latency_memory_s: float = 10.0  # forgetting time of the estimator's evidence
+    latency_loss_scale_m: float = 0.05  # residuals beyond this count less (robust loss)
+    latency_uncertainty_s: float = 0.05  # extra run-on allowed for near the hull ...
+    late_step_memory: int = 200  # ... plus the lateness of the latest steps (this many)
+    late_step_ignore_s: float = 0.5  # steps later than this (planning) are not counted
+    timing_error_gain: float = 2.0  # ... plus this x the latency estimate's recent error
+    timing_error_memory_s: float = 5.0  # which fades over this time
+    timing_error_min_speed_mps: float = 0.5  # (displacement error / speed, at least this)
+    prediction_step_s: float = 0.01  # integration step of the eq. (1)-(2) predictor
+    repeat_age_max_s: float = 0.3  # a repeated pose is taken as at most this much older
+    halt_to_replan: bool = True  # stop the fleet for one step before planning new passes
     replan_cross_track_m: float = 0.5  # new pass if further off the path
     replan_heading_rad: float = math.radians(45)
     abort_cross_track_m: float = 0.1  # before the point of no return on the terminal run
@@ -184,6 +237,7 @@ class _Path:
     kappa: np.ndarray
     s_terminal: float  # where the straight terminal run starts
     description: str
+    stop_back_m: float = 0.0  # the vessel stops this far before the end (stop_margin_m)
 
     @property
     def length_m(self) -> float:
@@ -217,6 +271,325 @@ class _Plan:
         return self.path.at(self.s_ref(t))
 
 
+# --------------------------------------------------------------------------------------
+# link latency: what was sent, what was seen, and the pose the next command will meet
+# --------------------------------------------------------------------------------------
+
+
+def latency_candidates_s(config: EngagementConfig) -> np.ndarray:
+    """The grid of round-trip latencies the online estimate chooses from.
+
+    >>> c = latency_candidates_s(EngagementConfig())
+    >>> len(c), float(c[0]), round(float(c[-1]), 6)
+    (101, 0.0, 1.0)
+    """
+    k = max(1, int(round(config.latency_max_s / config.latency_resolution_s)))
+    return np.arange(k + 1) * (config.latency_max_s / k)
+
+
+@dataclass(frozen=True, eq=False)
+class LinkHistory:
+    """What "docking" remembers of the link (opaque to the mission).
+
+    The velocity commands it returned (it assumes the mission sent them: zero for latched
+    vessels), recent poses it was given with the time each was first seen (a pose identical
+    to the one before, heading included, is a repeat of an old sample rather than a vessel
+    that stopped dead: telemetry at the control rate beats against it, and a repeated sample
+    is one period older than a fresh one; at rest the two readings agree anyway), and the
+    online latency estimate with its evidence:
+    ``cost[c]`` is the (forgetting) sum of squared differences between the displacement seen
+    over a short window and the displacement the commands would have produced had the
+    round trip been ``latency_candidates_s()[c]``. Arrays are replaced, never modified in
+    place, so an old :class:`EngagementState` stays valid.
+    """
+
+    cmd_t: np.ndarray  # (K,) when the commands took effect, as far as can be told
+    cmd_v: np.ndarray  # (K, n, 2) world m/s
+    tick_t: np.ndarray  # (M,) times of the steps that saw the poses below
+    obs_t: np.ndarray  # (M, n) when each pose was first seen (repeats keep the first time)
+    obs_pose: np.ndarray  # (M, n, 3)
+    obs_free: np.ndarray  # (M, n) bool
+    cost: np.ndarray  # (C,)
+    latency_s: float = 0.0
+    sent: int = 0  # commands recorded so far
+    gaps: np.ndarray = field(default_factory=lambda: np.zeros(0))  # recent step intervals
+    timing_error_s: float = 0.0  # fading maximum of the latency estimate's recent error
+
+    def run_on_s(self, config: EngagementConfig) -> float:
+        """How long past one period a command may stay in force: the latency allowance,
+        plus how late recent steps came, plus (a multiple of) how far off the latency
+        estimate has recently been. The last two are nil in simulation time and tenths of a
+        second over a busy MAVLink link with a sped-up simulator."""
+        late = float(self.gaps.max()) - config.control_period_s if len(self.gaps) else 0.0
+        return (
+            config.latency_uncertainty_s
+            + max(0.0, late)
+            + config.timing_error_gain * self.timing_error_s
+        )
+
+    @staticmethod
+    def empty(n: int, config: EngagementConfig) -> LinkHistory:
+        c = len(latency_candidates_s(config))
+        return LinkHistory(
+            np.zeros(0), np.zeros((0, n, 2)), np.zeros(0), np.zeros((0, n)), np.zeros((0, n, 3)),
+            np.zeros((0, n), bool), np.zeros(c), 0.0,
+        )
+
+    def observed(
+        self,
+        time_s: float,
+        poses: np.ndarray,
+        free: np.ndarray,
+        config: EngagementConfig,
+        pose_times_s: np.ndarray | None = None,
+    ) -> LinkHistory:
+        """With one more observation (keeps what the estimator's window needs).
+
+        ``pose_times_s`` (mission clock), when the transport knows when each pose was
+        measured, replaces the guess from repeated poses.
+
+        A step that comes more than a period after the last command means that command left
+        late (the ground station was busy, e.g. planning: with a simulator running faster
+        than real time a few milliseconds of computing are tenths of a second of its time):
+        it is taken as sent one period before this step, as an on-time command would be."""
+        keep = max(1, int(round(config.latency_window_s / config.control_period_s)))
+        first = max(0, len(self.obs_t) - keep)  # keep + 1 observations with the new one
+        seen = np.full(len(poses), float(time_s))
+        if pose_times_s is not None:
+            seen = np.minimum(np.asarray(pose_times_s, float).reshape(-1), float(time_s))
+        elif len(self.obs_t):
+            same = np.all(poses == self.obs_pose[-1], axis=1)
+            oldest = float(time_s) - config.repeat_age_max_s
+            seen = np.where(same, np.maximum(self.obs_t[-1], oldest), seen)
+        gaps = self.gaps
+        if len(self.tick_t):
+            gap = float(time_s) - float(self.tick_t[-1])
+            if gap <= config.late_step_ignore_s:
+                gaps = np.append(gaps[-config.late_step_memory + 1 :], gap)
+        cmd_t = self.cmd_t
+        if len(cmd_t) and float(time_s) - float(cmd_t[-1]) > config.control_period_s:
+            cmd_t = cmd_t.copy()
+            cmd_t[-1] = max(float(time_s) - config.control_period_s, float(cmd_t[-2:-1].max(
+                initial=-math.inf)))
+        return dataclasses.replace(
+            self,
+            gaps=gaps,
+            cmd_t=cmd_t,
+            tick_t=np.append(self.tick_t[first:], float(time_s)),
+            obs_t=np.concatenate([self.obs_t[first:], seen[None]]),
+            obs_pose=np.concatenate([self.obs_pose[first:], np.asarray(poses, float)[None]]),
+            obs_free=np.concatenate([self.obs_free[first:], free[None]]),
+        )
+
+    def commanded(
+        self, time_s: float, velocities: np.ndarray, config: EngagementConfig
+    ) -> LinkHistory:
+        """With one more command; drops commands older than any latency still considered
+        (keeping the one in force at the cut, so the command signal stays exact there)."""
+        cut = time_s - (
+            max(config.latency_max_s, self.latency_s) + config.latency_window_s
+            + config.repeat_age_max_s + 3.0 * config.control_period_s
+        )
+        first = max(0, int(np.searchsorted(self.cmd_t, cut, side="right")) - 1)
+        return dataclasses.replace(
+            self,
+            sent=self.sent + 1,
+            cmd_t=np.append(self.cmd_t[first:], time_s),
+            cmd_v=np.concatenate([self.cmd_v[first:], np.asarray(velocities, float)[None]]),
+        )
+
+
+def _commanded_distance(
+    cmd_t: np.ndarray, speeds: np.ndarray, query: np.ndarray
+) -> np.ndarray:
+    """Distance commanded between the first kept command and each query time, per vessel
+    (speed held between commands, zero before the first): ``(n, len(query))``."""
+    dt = np.diff(cmd_t)
+    cum = np.vstack([np.zeros((1, speeds.shape[1])), np.cumsum(speeds[:-1] * dt[:, None], 0)])
+    far = 1e3
+    knots = np.append(cmd_t, cmd_t[-1] + far)
+    cum = np.vstack([cum, cum[-1] + speeds[-1] * far])
+    return np.array([np.interp(query, knots, cum[:, i]) for i in range(speeds.shape[1])])
+
+
+def update_latency_estimate(
+    link: LinkHistory, config: EngagementConfig, max_speed_mps: np.ndarray
+) -> LinkHistory:
+    """One step of the online round-trip latency estimate (after the newest observation).
+
+    Under eq. (2) the applied speed is ``min(|v_d|, max_speed)`` at once (NOTES P3), so the
+    distance a vessel covers over a window is the integral of its commanded speed over the
+    same window moved back by the round trip. For each candidate latency, the difference
+    between the displacement seen over the last ``latency_window_s`` and that integral is
+    added to its evidence through a robust loss (``c^2 log(1 + r^2 / c^2)``, c =
+    ``latency_loss_scale_m``: a rare odd window does not outvote the rest; old evidence
+    fades over ``latency_memory_s``); the
+    estimate is the candidate with the least evidence against it, the smallest one on a tie.
+    While a vessel has not moved since its first command, every candidate at least as long
+    as the time since is exact, so the estimate is that lower bound; once it moves, the
+    onset pins it. Constant speed leaves every candidate equally good (no information), so
+    a sluggish clock or a steady speed error does not bias it.
+    """
+    m_obs = len(link.obs_t)
+    if m_obs < 2 or len(link.cmd_t) == 0:
+        return link
+    k = m_obs - 1
+    a = 0  # the window: from the oldest kept observation (latency_window_s back)
+    free = link.obs_free[a] & link.obs_free[k]
+    cand = latency_candidates_s(config)
+    step = max(0.0, float(np.max(link.obs_t[k]) - np.max(link.obs_t[k - 1])))
+    cost = link.cost * math.exp(-step / config.latency_memory_s)
+    idx = np.nonzero(free & (link.obs_t[k] > link.obs_t[a]))[0]
+    if len(idx):
+        speeds = np.minimum(np.linalg.norm(link.cmd_v[:, idx], axis=2), max_speed_mps[None, idx])
+        nc = len(cand)
+        residuals = []
+        for col, i in enumerate(idx):
+            q = np.concatenate([link.obs_t[k, i] - cand, link.obs_t[a, i] - cand])
+            dist = _commanded_distance(link.cmd_t, speeds[:, col : col + 1], q)[0]
+            seen = float(np.hypot(*(link.obs_pose[k, i, :2] - link.obs_pose[a, i, :2])))
+            pred = dist[:nc] - dist[nc:]
+            c2 = config.latency_loss_scale_m**2
+            cost = cost + c2 * np.log1p((seen - pred) ** 2 / c2)
+            span = max(1e-6, float(link.obs_t[k, i] - link.obs_t[a, i]))
+            residuals.append((seen - pred, pred / span))
+    j = int(np.argmin(cost))
+    timing = link.timing_error_s * math.exp(-step / config.timing_error_memory_s)
+    if len(idx):
+        # how far off the chosen latency is now, in seconds (the displacement not explained
+        # over the commanded speed): a link that is late now and then (a busy host) leaves
+        # the vessels that much further on than predicted
+        for r, mean_speed in residuals:
+            speed = max(config.timing_error_min_speed_mps, float(mean_speed[j]))
+            timing = max(timing, abs(float(r[j])) / speed)
+    return dataclasses.replace(
+        link, cost=cost, latency_s=float(cand[j]), timing_error_s=min(timing, 1.0)
+    )
+
+
+def predict_vessel_poses(
+    poses_world: np.ndarray,
+    latency_s: float | np.ndarray,
+    time_s: float,
+    command_times_s: np.ndarray,
+    command_velocities: np.ndarray,
+    max_speed_mps: np.ndarray,
+    min_turn_radius_m: np.ndarray,
+    heading_gain_K_u: np.ndarray,
+    step_s: float = 0.01,
+) -> np.ndarray:
+    """Where free vessels are when a command sent at ``time_s`` reaches them.
+
+    A pose observed at ``time_s`` left the vessel one telemetry latency ago; a command sent
+    now acts one command latency from now. Measured in the time of the commands (each acts
+    from when it was sent, shifted by the command latency), the observation is the state at
+    ``time_s - latency_s`` (the round trip) and the new command starts acting at ``time_s``.
+    This integrates eqs. (1)-(2) over that interval under the commands already sent (held
+    between sends; zero before the first): speed ``min(|v_d|, max_speed)``, heading rate
+    ``K_u * wrap(atan2(v_d) - theta)`` clipped by the rudder at ``u / R_min`` (NOTES P3),
+    exact arcs over ``step_s`` steps, as ``vehicle_sim.world.World`` does. ``latency_s`` may
+    differ per vessel (an observation that repeats an older sample is older still).
+
+    >>> p = predict_vessel_poses(np.array([[0.0, 0.0, 0.0]]), 0.5, 1.0, np.array([0.0]),
+    ...                          np.array([[[2.0, 0.0]]]), np.array([2.0]), np.array([1.4]),
+    ...                          np.array([1.0]))
+    >>> p.round(6).tolist()  # observed at rest at t = 0.5 - 0.5: 0.5 s at 2 m/s since
+    [[1.0, 0.0, 0.0]]
+    """
+    out = np.array(poses_world, float).reshape(-1, 3).copy()
+    lat = np.broadcast_to(np.asarray(latency_s, float), (len(out),))
+    if len(command_times_s) == 0 or float(np.max(lat)) <= 1e-9:
+        return out
+    hi_t = float(time_s)
+    tol = 1e-6
+    times = [float(t) for t in command_times_s]
+    vmax = np.broadcast_to(np.asarray(max_speed_mps, float), (len(out),))
+    rmin = np.broadcast_to(np.asarray(min_turn_radius_m, float), (len(out),))
+    ku = np.broadcast_to(np.asarray(heading_gain_K_u, float), (len(out),))
+    vel = np.asarray(command_velocities, float)
+    two_pi = 2.0 * math.pi
+    # plain floats: a few vessels, tens of steps (numpy's per-call overhead would dominate)
+    for i in range(len(out)):
+        if lat[i] <= 1e-9:
+            continue
+        lo_t = hi_t - float(lat[i])
+        bounds = [lo_t, *(t for t in times if lo_t + tol < t < hi_t - tol), hi_t]
+        x, y, th = (float(c) for c in out[i])
+        v_lim, r_i, k_i = float(vmax[i]), float(rmin[i]), float(ku[i])
+        for lo, hi in itertools.pairwise(bounds):
+            span = hi - lo
+            if span <= tol:
+                continue
+            j = bisect.bisect_right(times, lo + tol) - 1
+            if j < 0:
+                continue  # before the first command: at rest
+            vx, vy = float(vel[j, i, 0]), float(vel[j, i, 1])
+            demand = math.hypot(vx, vy)
+            if demand <= 1e-12:
+                continue
+            u = min(demand, v_lim)
+            phi = math.atan2(vy, vx)
+            w_max = u / r_i
+            n_sub = max(1, int(round(span / step_s)))
+            h = span / n_sub
+            c, sn = math.cos(th), math.sin(th)
+            for _ in range(n_sub):
+                err = math.pi - (math.pi - (phi - th)) % two_pi
+                w = min(max(k_i * err, -w_max), w_max)
+                dth = w * h
+                if abs(dth) < 1e-9:
+                    x += u * h * c
+                    y += u * h * sn
+                    continue
+                r = u / w
+                th += dth
+                c2, s2 = math.cos(th), math.sin(th)
+                x += r * (s2 - sn)
+                y -= r * (c2 - c)
+                c, sn = c2, s2
+        out[i] = (x, y, float(wrap_angle_rad(th)))
+    return out
+    lo_t, hi_t = float(time_s) - float(latency_s), float(time_s)
+    tol = 1e-6
+    inner = [float(t) for t in command_times_s if lo_t + tol < t < hi_t - tol]
+    bounds = [lo_t, *inner, hi_t]
+    x, y, th = out[:, 0].copy(), out[:, 1].copy(), out[:, 2].copy()
+    vmax = np.asarray(max_speed_mps, float)
+    rmin = np.asarray(min_turn_radius_m, float)
+    ku = np.asarray(heading_gain_K_u, float)
+    for lo, hi in itertools.pairwise(bounds):
+        span = hi - lo
+        if span <= tol:
+            continue
+        j = int(np.searchsorted(command_times_s, lo + tol, side="right")) - 1
+        if j < 0:
+            continue  # before the first command: at rest
+        v = command_velocities[j]
+        demand = np.hypot(v[:, 0], v[:, 1])
+        moving = demand > 1e-12
+        if not moving.any():
+            continue
+        u = np.where(moving, np.minimum(demand, vmax), 0.0)
+        phi = np.arctan2(v[:, 1], v[:, 0])
+        w_max = u / rmin
+        n_sub = max(1, int(round(span / step_s)))
+        h = span / n_sub
+        for _ in range(n_sub):
+            err = np.pi - np.mod(np.pi - (phi - th), 2.0 * np.pi)
+            w = np.clip(ku * err, -w_max, w_max)
+            dth = w * h
+            straight = np.abs(dth) < 1e-9
+            nth = th + dth
+            with np.errstate(divide="ignore", invalid="ignore"):
+                r = np.where(straight, 0.0, u / np.where(straight, 1.0, w))
+            x = np.where(straight, x + u * h * np.cos(th), x + r * (np.sin(nth) - np.sin(th)))
+            y = np.where(straight, y + u * h * np.sin(th), y - r * (np.cos(nth) - np.cos(th)))
+            th = np.where(straight, th, nth)
+    out[:, 0], out[:, 1] = x, y
+    out[:, 2] = np.asarray(wrap_angle_rad(th))
+    return out
+
+
 @dataclass(frozen=True, eq=False)
 class EngagementState:
     """Opaque to the mission: paths, schedules, ranking, passes."""
@@ -234,6 +607,15 @@ class EngagementState:
     status: tuple[str, ...] = ()  # "approach", "latched", "stuck", "paper"
     t_origin_s: float | None = None  # plan time 0 = time_s of the first step
     notes: tuple[str, ...] = field(default_factory=tuple)  # replans, fallbacks (diagnostics)
+    link: LinkHistory | None = None  # commands sent, poses seen, the latency estimate
+    pending_pass: tuple[int, ...] = ()  # new passes planned next step (the fleet halted)
+
+    @property
+    def latency_estimate_s(self) -> float:
+        """The round-trip latency the predictor uses (configured, or estimated online)."""
+        if self.config.latency_s is not None:
+            return float(self.config.latency_s)
+        return 0.0 if self.link is None else self.link.latency_s
 
 
 # --------------------------------------------------------------------------------------
@@ -260,6 +642,48 @@ def ray_hull_distance_m(point: np.ndarray, direction: np.ndarray, hull: ConvexHu
     u = (ap[:, 0] * d[1] - ap[:, 1] * d[0]) / den
     valid = ok & (t >= 0.0) & (u >= -1e-9) & (u <= 1.0 + 1e-9)
     return float(t[valid].min()) if np.any(valid) else math.inf
+
+
+def _ray_hull_hit(
+    point: np.ndarray, direction: np.ndarray, hull: ConvexHull
+) -> tuple[float, float]:
+    """(distance along the unit ``direction`` to the hull boundary, cosine between the
+    direction and the inward normal of the edge hit); ``(inf, 1)`` if the ray misses."""
+    p = np.asarray(point, float)
+    d = np.asarray(direction, float)
+    a = hull.vertices_m
+    e = hull.edge_vectors_m
+    ap = a - p
+    den = d[0] * e[:, 1] - d[1] * e[:, 0]
+    ok = np.abs(den) > 1e-12
+    den = np.where(ok, den, 1.0)
+    t = (ap[:, 0] * e[:, 1] - ap[:, 1] * e[:, 0]) / den
+    u = (ap[:, 0] * d[1] - ap[:, 1] * d[0]) / den
+    valid = ok & (t >= 0.0) & (u >= -1e-9) & (u <= 1.0 + 1e-9)
+    if not np.any(valid):
+        return math.inf, 1.0
+    j = int(np.argmin(np.where(valid, t, np.inf)))
+    return float(t[j]), float(d @ hull.edge_inward_normals[j])
+
+
+def stop_back_m(target_world: np.ndarray, hull: ConvexHull, config: EngagementConfig) -> float:
+    """How far before the attachment point, along its approach line, "docking" stops a
+    vessel: ``stop_margin_m / cos(alpha)`` with alpha the angle between the aimed thrust and
+    the face's inward normal (the best face at a corner; at most 60 deg by NOTES P9), so the
+    stopped vessel is at least ``stop_margin_m`` (signed distance) outside the hull however
+    the link delays or quantises what the ground station sees, yet well within the gripper's
+    reach (NOTES P13, 0.2 m).
+
+    >>> h = ConvexHull.rectangle(3.0, 2.0)
+    >>> round(stop_back_m(np.array([1.5, 0.0, np.pi]), h, EngagementConfig()), 6)
+    0.04
+    >>> round(stop_back_m(np.array([1.5, 0.0, np.pi + np.pi / 3]), h, EngagementConfig()), 6)
+    0.08
+    """
+    s = hull.closest_param(np.asarray(target_world[:2], float))
+    h = _unit(float(target_world[2]))
+    c = max(float(h @ nrm) for nrm in hull.inward_normals_at(s))
+    return config.stop_margin_m / max(0.5, c)
 
 
 def heading_offset_for_turn(
@@ -325,7 +749,7 @@ def aim_heading_rad(target_world: np.ndarray, hull: ConvexHull, config: Engageme
     180.0
     >>> edge = np.pi + math.radians(60)  # on the cone's edge of the +x face
     >>> round(math.degrees(aim_heading_rad(np.array([1.5, 0.0, edge]), h, cfg)), 6)
-    -120.5
+    -123.0
     """
     th = float(target_world[2])
     s = hull.closest_param(np.asarray(target_world[:2], float))
@@ -455,7 +879,8 @@ def plan_docking_path(
             s, xy, psi, kap = sample_segments(pose, segs, config.path_spacing_m)
             xy[-1] = tgt[:2]  # exact end (round-off)
             desc = " + ".join(p.word for p in parts) + f" + S{o:.2f}"
-            return _Path(s, xy, np.unwrap(psi), kap, float(s[-1] - o), desc)
+            back = min(stop_back_m(tgt, hull, config), 0.5 * o) if o > 0 else 0.0
+            return _Path(s, xy, np.unwrap(psi), kap, float(s[-1] - o), desc, back)
     return None
 
 
@@ -737,8 +1162,12 @@ def _track(
     k_u: float,
     hull: ConvexHull,
     cfg: EngagementConfig,
-) -> tuple[np.ndarray, float, float, float, float]:
-    """Velocity command on a plan. Returns (v, s, cross_track, heading_error, speed)."""
+    run_on_s: float = 0.0,
+) -> tuple[np.ndarray, float, float, float, float, float]:
+    """Velocity command on a plan for a vessel at ``pose`` (its predicted pose when the
+    command arrives). Returns (v, s, cross_track, heading_error, speed, to_stop), ``to_stop``
+    being the distance left to where the vessel must stop (path end or hull, less the
+    stop margin)."""
     path = plan.path
     T = cfg.control_period_s
     pos = pose[:2]
@@ -760,19 +1189,48 @@ def _track(
     rel = pos - proj[j]
     cross = float(-math.sin(psi) * rel[0] + math.cos(psi) * rel[1])  # left of path positive
     heading_err = float(wrap_angle_rad(theta - psi))
-    # speed: deadbeat on the schedule, limited near the hull and at the end of the run
-    u = (float(plan.s_ref(t_plan + T)) - s) / T
+    # speed: the schedule's own speed plus a share of the schedule error (1 = deadbeat)
+    s_ref_now = float(plan.s_ref(t_plan))
+    v_ff = (float(plan.s_ref(t_plan + T)) - s_ref_now) / T
+    u = v_ff + cfg.speed_feedback_fraction * (s_ref_now - s) / T
     u = min(max(u, 0.0), v_max)
-    remaining = min(path.length_m - s, ray_hull_distance_m(pos, _unit(theta), hull))
-    u = min(u, max(0.0, remaining - cfg.stop_margin_m) / T)
+    # never run on past the stop point, even if the command is late by the allowance
+    to_stop = path.length_m - s - path.stop_back_m
+    ray, cos_in = _ray_hull_hit(pos, _unit(theta), hull)
+    if math.isfinite(ray):
+        to_stop = min(to_stop, ray - cfg.stop_margin_m / max(0.5, cos_in))
+    u = min(u, max(0.0, to_stop) / (T + run_on_s))
     if u <= 1e-9:
-        return np.zeros(2), s, cross, heading_err, 0.0
-    # heading: path heading one period ahead (curvature feed-forward) + line of sight
+        return np.zeros(2), s, cross, heading_err, 0.0, to_stop
+    # heading: the path's own turn over the period (curvature feed-forward) plus a share of
+    # the heading / line-of-sight error, realised through eq. (2)'s lag
     psi_ahead = path.heading_at(s + u * T)
-    want = float(wrap_angle_rad(psi_ahead - math.atan2(cross, cfg.lookahead_m) - theta))
+    if s >= path.s_terminal:
+        los = math.atan2(cross, cfg.terminal_lookahead_m)
+        # at the very end the heading matters (the latch's cone), a cm or two aside does not
+        los *= min(1.0, max(0.0, to_stop / cfg.terminal_heading_only_m))
+    else:
+        los = math.atan2(cross, cfg.lookahead_m)
+    err = float(wrap_angle_rad(psi - los - theta))
+    want = (psi_ahead - psi) + cfg.heading_feedback_fraction * err
     off = heading_offset_for_turn(want, u, r_min, k_u, T)
     ang = theta + off
-    return u * _unit(ang), s, cross, heading_err, u
+    return u * _unit(ang), s, cross, heading_err, u, to_stop
+
+
+def _in_cone(pose: np.ndarray, hull: ConvexHull, cfg: EngagementConfig) -> bool:
+    """The latch's own rule (NOTES P9, as ``vehicle_sim.world.World.try_latch`` applies it):
+    the heading within the achievable cone of the inward normal of a face within reach."""
+    p = np.asarray(pose[:2], float)
+    a = hull.vertices_m
+    e = hull.edge_vectors_m
+    u = np.clip(((p - a) * e).sum(axis=1) / hull.edge_lengths_m**2, 0.0, 1.0)
+    d = np.linalg.norm(a + u[:, None] * e - p, axis=1)
+    near = d <= max(cfg.capture_distance_m, float(d.min()) + 1e-9)
+    h = _unit(float(pose[2]))
+    best = max(float(h @ nrm) for nrm, ok in zip(hull.edge_inward_normals, near, strict=True)
+               if ok)
+    return best >= math.cos(cfg.achievable_cone_rad) - 1e-12
 
 
 def _p13(pose: np.ndarray, target: np.ndarray, cfg: EngagementConfig) -> tuple[bool, float]:
@@ -921,6 +1379,30 @@ def _replan(
     )
 
 
+def _halt(
+    state: EngagementState,
+    time_s: float,
+    which: list[int],
+    v_cmd: np.ndarray,
+    ready: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, EngagementState]:
+    """Stop every vessel this step and plan the new passes of ``which`` at the next one.
+
+    Planning takes the ground station a while (tens of milliseconds; several tenths of a
+    second of a simulator running ten times faster than real time), and meanwhile every
+    vessel keeps its last command: one that was slowing for the hull would run on into it.
+    Stopped first, the fleet waits safely (u = 0 at once, eq. 2) and the plan starts from
+    where the vessels are."""
+    assert state.link is not None
+    cmd = np.zeros_like(v_cmd)
+    state = dataclasses.replace(
+        state,
+        pending_pass=tuple(sorted(set(state.pending_pass) | set(which))),
+        link=state.link.commanded(float(time_s), cmd, state.config),
+    )
+    return cmd, ready, state
+
+
 def engagement_step(
     state: EngagementState,
     time_s: float,
@@ -928,9 +1410,16 @@ def engagement_step(
     latched: np.ndarray,
     hull_world_vertices_m: np.ndarray,
     targets_world: np.ndarray,
+    *,
+    pose_times_s: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, EngagementState]:
     """One control period: velocity commands (n, 2) world m/s (zero for latched vessels),
     ``ready_to_latch`` (n,) per NOTES P13, and the new state.
+
+    ``time_s`` is the mission clock when the poses were read (the commands returned are
+    taken as sent then, "Link latency" above); ``pose_times_s`` (n,), optional, is when each
+    pose was measured on the same clock, if the transport knows (otherwise a repeated pose
+    is taken as a repeated sample).
 
     >>> cfg = EngagementConfig()
     >>> hull = ConvexHull.rectangle(3.0, 2.0).vertices_m
@@ -971,7 +1460,36 @@ def engagement_step(
 
     if state.t_origin_s is None:
         state = dataclasses.replace(state, t_origin_s=float(time_s))
+
+    # the link: remember what was seen, estimate the round trip, predict where each free
+    # vessel will be when this step's command reaches it ("Link latency")
+    link = state.link if state.link is not None else LinkHistory.empty(n, cfg)
+    before = link
+    link = link.observed(float(time_s), poses, ~latched, cfg, pose_times_s)
+    if before.sent == 1 and link.cmd_t[-1] > before.cmd_t[-1]:
+        # the first command left late (planning): the whole fleet started late, so the
+        # schedule starts then too
+        late = float(link.cmd_t[-1] - before.cmd_t[-1])
+        state = dataclasses.replace(state, t_origin_s=float(state.t_origin_s) + late)
     t_plan = float(time_s) - float(state.t_origin_s)  # type: ignore[arg-type]
+    if cfg.latency_s is None:
+        link = update_latency_estimate(link, cfg, state.max_speed_mps)
+    state = dataclasses.replace(state, link=link)
+    free = ~latched
+    if free.any():
+        age = float(time_s) - link.obs_t[-1]  # > 0: a repeated (older) sample
+        poses = poses.copy()
+        poses[free] = predict_vessel_poses(
+            poses[free],
+            state.latency_estimate_s + age[free],
+            float(time_s),
+            link.cmd_t,
+            link.cmd_v[:, free],
+            state.max_speed_mps[free],
+            state.min_turn_radius_m[free],
+            state.heading_gain_K_u[free],
+            cfg.prediction_step_s,
+        )
 
     # object moved (hull) or targets changed: new passes for the affected vessels
     which: list[int] = []
@@ -989,13 +1507,21 @@ def engagement_step(
         turned = abs(float(wrap_angle_rad(plan.target[2] - targets[i, 2])))
         if moved > 0.05 or turned > math.radians(3.0):
             which.append(i)
-    if which:
+    pending = [i for i in state.pending_pass if not latched[i]]
+    if pending:  # the fleet was halted last step: plan now
+        which = sorted(set(which) | set(pending))
+        state = dataclasses.replace(state, pending_pass=())
+        state = _replan(state, t_plan, poses, latched, which, targets)
+    elif which and cfg.halt_to_replan:
+        return _halt(state, time_s, which, v_cmd, ready)
+    elif which:
         state = _replan(state, t_plan, poses, latched, which, targets)
 
     hull = ConvexHull.from_vertices(state.hull_world_vertices_m)
     progress = list(state.progress_s)
     status = list(state.status)
     new_pass: list[int] = []
+    run_on = link.run_on_s(cfg)
     for i in range(n):
         if latched[i]:
             status[i] = "latched"
@@ -1004,9 +1530,9 @@ def engagement_step(
         if plan is None:
             # no path (stuck): a vessel within capture that cannot move may still latch
             ok, _ = _p13(poses[i], targets[i], cfg)
-            ready[i] = ok
+            ready[i] = ok and _in_cone(poses[i], hull, cfg)
             continue
-        v, s, cross, herr, u = _track(
+        v, s, cross, herr, u, to_stop = _track(
             plan,
             poses[i],
             progress[i],
@@ -1016,12 +1542,17 @@ def engagement_step(
             float(state.heading_gain_K_u[i]),
             hull,
             cfg,
+            run_on,
         )
         progress[i] = s
         ok, dist = _p13(poses[i], plan.target, cfg)
-        arrived = float(plan.s_ref(t_plan)) >= plan.path.length_m - cfg.latch_distance_m
-        if ok and (dist <= cfg.latch_distance_m or (u <= 1e-9 and arrived)):
-            ready[i] = True
+        ok = ok and _in_cone(poses[i], hull, cfg)
+        near = plan.path.stop_back_m + cfg.latch_distance_m
+        arrived = float(plan.s_ref(t_plan)) >= plan.path.length_m - near
+        if ok and (
+            dist <= near or to_stop <= cfg.latch_distance_m or (u <= 1e-9 and arrived)
+        ):
+            ready[i] = True  # and stopped: the grab reaches it where it was predicted
             continue
         remaining = plan.path.length_m - s
         r_commit = cfg.turn_radius_margin * float(state.min_turn_radius_m[i]) + 0.3
@@ -1031,11 +1562,16 @@ def engagement_step(
             and remaining > r_commit
             and (abs(cross) > cfg.abort_cross_track_m or abs(herr) > cfg.abort_heading_rad)
         )
-        if (off_path or misaligned) and remaining > r_commit:
+        # stopped at the end but not ready (e.g. a heading the latch would refuse): it would
+        # wait there for ever, so it goes round again if it can
+        missed = to_stop <= cfg.latch_distance_m
+        if ((off_path or misaligned) and remaining > r_commit) or missed:
             new_pass.append(i)
             continue
         v_cmd[i] = v
     state = dataclasses.replace(state, progress_s=tuple(progress), status=tuple(status))
+    if new_pass and cfg.halt_to_replan:
+        return _halt(state, time_s, new_pass, np.zeros_like(v_cmd), ready)
     if new_pass:
         state = _replan(state, t_plan, poses, latched, new_pass, targets)
         hull = ConvexHull.from_vertices(state.hull_world_vertices_m)
@@ -1054,8 +1590,11 @@ def engagement_step(
                 float(state.heading_gain_K_u[i]),
                 hull,
                 cfg,
+                run_on,
             )
             progress[i] = s
             v_cmd[i] = v
         state = dataclasses.replace(state, progress_s=tuple(progress))
+    assert state.link is not None
+    state = dataclasses.replace(state, link=state.link.commanded(float(time_s), v_cmd, cfg))
     return v_cmd, ready, state

@@ -1,4 +1,5 @@
-"""Smoke test of bench/bench_engagement.py: a few docking trials, both engines agree."""
+"""Smoke test of bench/bench_engagement.py: a few docking trials, both engines agree, the
+link rows (latency, MAVLink-like telemetry) run."""
 
 from __future__ import annotations
 
@@ -49,3 +50,32 @@ def test_bench_paper_method_runs():
     r = bench.run(trials=1, seed=1, method="paper")
     assert r["method"] == "paper" and r["vessels"] == 4
     assert 0.0 <= r["latch_rate"] <= 1.0
+
+
+def test_bench_engines_agree_through_a_delayed_link():
+    bench = _bench()
+    a = bench.run(trials=1, seed=7, method="docking", command_latency_s=0.1,
+                  telemetry_latency_s=0.15)
+    b = bench.run(trials=1, seed=7, method="docking", engine="world", command_latency_s=0.1,
+                  telemetry_latency_s=0.15)
+    for ra, rb in zip(a["per_trial"], b["per_trial"], strict=True):
+        assert np.allclose(ra["latch_t"], rb["latch_t"], equal_nan=True)
+        assert ra["contact_events"] == rb["contact_events"]
+        assert abs(ra["max_intrusion_m"] - rb["max_intrusion_m"]) < 1e-9
+
+
+def test_bench_link_rows_and_table():
+    bench = _bench()
+    rows = [
+        bench.run(trials=2, seed=0, method="docking", command_latency_s=0.25,
+                  telemetry_latency_s=0.25),
+        bench.run(trials=2, seed=0, method="docking", command_latency_s=0.1,
+                  telemetry_latency_s=0.1, mavlink_like=True),
+    ]
+    for r in rows:
+        assert r["latched"] == r["vessels"] and r["trials_with_intrusion"] == 0
+        assert r["contact_events"] == 0
+    table = bench.markdown_table(rows)
+    assert "| docking | 0.25 / 0.25 |" in table and "0.1 / 0.1 + MAVLink-like" in table
+    specs = bench._parse_latencies("0.1,0.25m")
+    assert specs == [bench.LinkSpec(0.1, 0.1, False), bench.LinkSpec(0.25, 0.25, True)]

@@ -15,12 +15,15 @@ from controllers.angles import wrap_angle_rad
 from controllers.dubins import WORDS, dubins_all, dubins_length_m, dubins_shortest
 from controllers.engagement import (
     EngagementConfig,
+    LinkHistory,
     aim_heading_rad,
     engagement_step,
     heading_offset_for_turn,
     paper_engagement_velocity,
     plan_docking_path,
+    predict_vessel_poses,
     start_engagement,
+    stop_back_m,
 )
 from controllers.hull import ConvexHull
 from controllers.kinematics import min_turn_radius_m, open_water_velocity_tracker
@@ -262,8 +265,9 @@ def test_aim_heading_moves_edge_targets_inside_the_cone():
         tg = np.array([1.5, 0.2, math.pi + tilt])
         aim = aim_heading_rad(tg, HULL, cfg)
         dev = abs(float(wrap_angle_rad(aim - math.pi)))
-        assert dev <= math.radians(59.5) + 1e-9
-        assert abs(float(wrap_angle_rad(aim - tg[2]))) <= math.radians(0.5) + 1e-9
+        assert dev <= cfg.achievable_cone_rad - cfg.cone_margin_rad + 1e-9
+        assert abs(float(wrap_angle_rad(aim - tg[2]))) <= cfg.cone_margin_rad + 1e-9
+        assert cfg.cone_margin_rad < cfg.heading_tolerance_rad / 2
 
 
 def test_planned_paths_keep_clear_of_the_hull():
@@ -296,14 +300,20 @@ def _dock(
     disturb=None,
     move_target=None,
     never_latch=(),
+    command_latency_s=0.0,
+    telemetry_latency_s=0.0,
+    config=None,
+    on_step=None,
 ):
     """Run engagement in a World; latch when ready (asserting the World agrees), except for
-    the vessels in ``never_latch`` (the mission ignores their flag)."""
+    the vessels in ``never_latch`` (the mission ignores their flag). Commands (and latch
+    requests) reach the World ``command_latency_s`` after they are sent, the controller sees
+    poses ``telemetry_latency_s`` old (both as InProcessTransport does)."""
     obj = ObjectSpec(HULL, 1000.0, 1083.0, 0.25, 0.25)
     vs = [VesselSpec(f"v{i}", np.array(s, float), 500.0, 300.0) for i, s in enumerate(starts)]
     w = World(vs, obj)
     n = len(vs)
-    cfg = EngagementConfig(method=method)
+    cfg = config if config is not None else EngagementConfig(method=method)
     targets = np.array(targets, float)
     state = start_engagement(
         cfg,
@@ -316,37 +326,58 @@ def _dock(
     )
     latch_t = [None] * n
     max_cmd = 0.0
+    seen = []  # (t, poses, latched) at each control step
+    pending = []  # (due, velocities, latch requests)
+    last_grab = np.full(n, -np.inf)
+
+    def deliver(t):
+        while pending and pending[0][0] <= t + 1e-9:
+            _, v, grab = pending.pop(0)
+            for i in np.nonzero(grab)[0]:
+                if i in never_latch or w.is_latched(int(i)):
+                    continue
+                ok, why = w.try_latch(int(i))
+                if method == "docking":
+                    assert ok, why
+                if ok:
+                    latch_t[i] = t
+            for i in range(n):
+                if w.is_latched(i):
+                    continue
+                if disturb is not None and disturb[0] <= t < disturb[1] and i == disturb[2]:
+                    w.set_speed_rudder(i, 2.0, math.pi / 4)  # MANUAL: a hard turn off the path
+                else:
+                    w.set_velocity_setpoint(i, v[i])
+
     for k in range(int(t_max / 0.05) + 1):
         t = k * 0.05
         if move_target is not None and abs(t - move_target[0]) < 1e-9:
             targets = targets.copy()
             targets[move_target[1]] = move_target[2]
-        poses = np.array([w.vessel_pose(i) for i in range(n)])
-        lat = np.array([w.is_latched(i) for i in range(n)])
+        seen.append(
+            (t, np.array([w.vessel_pose(i) for i in range(n)]),
+             np.array([w.is_latched(i) for i in range(n)]))
+        )
+        while len(seen) > 1 and seen[1][0] <= t - telemetry_latency_s + 1e-9:
+            seen.pop(0)
+        _, poses, lat = seen[0]
         v, ready, state = engagement_step(state, t, poses, lat, HULL.vertices_m, targets)
+        if on_step is not None:
+            on_step(t, v, ready, state)
         assert v.shape == (n, 2) and ready.shape == (n,)
         assert np.all(np.isfinite(v))
         assert np.all(v[lat] == 0.0)
         max_cmd = max(max_cmd, float(np.max(np.linalg.norm(v, axis=1))))
-        for i in np.nonzero(ready)[0]:
-            assert not lat[i]
-            if i in never_latch:
-                continue
-            ok, why = w.try_latch(int(i))
-            if method == "docking":
-                assert ok, why
-            if ok:
-                latch_t[i] = t
-        for i in range(n):
-            if w.is_latched(i):
-                continue
-            if disturb is not None and disturb[0] <= t < disturb[1] and i == disturb[2]:
-                w.set_speed_rudder(i, 2.0, math.pi / 4)  # MANUAL: a hard turn off the path
-            else:
-                w.set_velocity_setpoint(i, v[i])
+        assert not np.any(ready & lat)
+        grab = ready & (t - last_grab >= 0.5 - 1e-9)  # the mission's retry
+        last_grab[grab] = t
+        pending.append((t + command_latency_s, v.copy(), grab))
+        deliver(t)
         if all(w.is_latched(i) for i in range(n)):
             break
-        for _ in range(5):
+        for j in range(5):
+            if j:
+                deliver(t + 0.01 * j)
             w.step(0.01)
     return latch_t, w.stats, state, max_cmd, w
 
@@ -493,3 +524,277 @@ def test_unknown_method_rejected():
 
 def test_words_constant():
     assert set(WORDS) == {"LSL", "RSR", "LSR", "RSL", "RLR", "LRL"}
+
+
+# --------------------------------------------------------------------------------------
+# link latency and telemetry noise ("docking": Link latency)
+# --------------------------------------------------------------------------------------
+
+
+def test_predictor_matches_the_world_over_the_round_trip():
+    """The pose seen one round trip ago, integrated under the commands already sent, is the
+    pose the next command meets (eqs. 1-2 exactly as the World steps them)."""
+    rng = np.random.default_rng(3)
+    cmd_lat, tel_lat = 0.15, 0.1
+    obj = ObjectSpec(HULL, 1000.0, 1083.0, 0.25, 0.25)
+    w = World([VesselSpec("v", np.array([20.0, 5.0, 1.0]), 500.0, 300.0)], obj)
+    cmd_t, cmd_v, seen, pending, checks = [], [], [], [], []
+    errors = []
+    for k in range(200):
+        t = k * 0.05
+        seen.append((t, w.vessel_pose(0)))
+        while len(seen) > 1 and seen[1][0] <= t - tel_lat + 1e-9:
+            seen.pop(0)
+        if cmd_t:
+            pred = predict_vessel_poses(
+                seen[0][1][None], cmd_lat + tel_lat, t, np.array(cmd_t), np.array(cmd_v),
+                np.array([2.0]), np.array([R_MIN]), np.array([1.0]),
+            )[0]
+            checks.append((t + cmd_lat, pred))  # where this step's command will meet it
+        v = rng.uniform(-2.0, 2.0, 2) * (k % 17 != 0)  # now and then a stop
+        cmd_t.append(t)
+        cmd_v.append(v[None])
+        pending.append((t + cmd_lat, v))
+        for j in range(5):
+            tt = t + 0.01 * j
+            while pending and pending[0][0] <= tt + 1e-9:
+                w.set_velocity_setpoint(0, pending.pop(0)[1])
+            while checks and checks[0][0] <= tt + 1e-9:
+                _, p_hat = checks.pop(0)
+                p = w.vessel_pose(0)
+                errors.append(max(float(np.hypot(*(p[:2] - p_hat[:2]))),
+                                  abs(float(wrap_angle_rad(p[2] - p_hat[2])))))
+            w.step(0.01)
+    assert len(errors) > 150
+    assert max(errors) < 1e-6
+
+
+@pytest.mark.parametrize("cmd_lat,tel_lat", [(0.1, 0.15), (0.25, 0.25), (0.0, 0.2)])
+def test_latency_estimate_finds_the_round_trip(cmd_lat, tel_lat):
+    estimates = []
+    latch_t, stats, state, _, _ = _dock(
+        PAPER_STARTS, PAPER_TARGETS, command_latency_s=cmd_lat, telemetry_latency_s=tel_lat,
+        on_step=lambda t, v, r, st: estimates.append((t, st.latency_estimate_s)),
+    )
+    assert all(t is not None for t in latch_t), state.notes
+    late = [e for t, e in estimates if t > 1.0]
+    assert np.allclose(late, cmd_lat + tel_lat, atol=0.011)
+
+
+@pytest.mark.parametrize(
+    "cmd_lat,tel_lat", [(0.05, 0.05), (0.1, 0.1), (0.25, 0.25), (0.25, 0.0), (0.0, 0.25)]
+)
+def test_docking_through_a_delayed_link(cmd_lat, tel_lat):
+    latch_t, stats, state, max_cmd, _ = _dock(
+        PAPER_STARTS, PAPER_TARGETS, command_latency_s=cmd_lat, telemetry_latency_s=tel_lat
+    )
+    assert all(t is not None for t in latch_t), state.notes
+    assert stats.max_hull_intrusion_m == 0.0
+    assert stats.contact_events == 0
+    assert max_cmd <= 2.0 + 1e-9
+    ratios = [
+        t / _bound(s, g) for t, s, g in zip(latch_t, PAPER_STARTS, PAPER_TARGETS, strict=True)
+    ]
+    assert np.median(ratios) <= 1.3, ratios
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_docking_random_sets_through_a_delayed_link(seed):
+    bench = _bench()
+    rng = np.random.default_rng(200 + seed)
+    starts = bench.random_starts(rng, HULL, 4)
+    targets = bench.random_targets(rng, HULL, 4)
+    latch_t, stats, state, _, _ = _dock(
+        starts, targets, command_latency_s=0.25, telemetry_latency_s=0.25
+    )
+    assert all(t is not None for t in latch_t), state.notes
+    assert stats.max_hull_intrusion_m == 0.0 and stats.contact_events == 0
+
+
+def test_configured_latency_is_used_as_given():
+    cfg = EngagementConfig(latency_s=0.3)
+    latch_t, stats, state, _, _ = _dock(
+        PAPER_STARTS, PAPER_TARGETS, command_latency_s=0.15, telemetry_latency_s=0.15,
+        config=cfg,
+    )
+    assert state.latency_estimate_s == 0.3
+    assert all(t is not None for t in latch_t), state.notes
+    assert stats.max_hull_intrusion_m == 0.0 and stats.contact_events == 0
+
+
+def test_unanswered_ready_holds_at_the_hull_through_a_delayed_link():
+    latch_t, stats, state, _, w = _dock(
+        PAPER_STARTS, PAPER_TARGETS, t_max=15.0, never_latch=(1,), command_latency_s=0.2,
+        telemetry_latency_s=0.2,
+    )
+    assert latch_t[1] is None and all(latch_t[i] is not None for i in (0, 2, 3))
+    assert stats.max_hull_intrusion_m == 0.0 and stats.contact_events == 0
+    pose = w.vessel_pose(1)
+    assert np.hypot(*(pose[:2] - PAPER_TARGETS[1, :2])) <= 0.2
+    assert w.vessel_actuation(1)[0] == 0.0
+    assert HULL.signed_distance_m(pose[:2]) >= EngagementConfig().stop_margin_m - 1e-6
+    assert w.try_latch(1)[0]
+
+
+def test_a_late_stop_never_pushes_into_the_hull():
+    """A vessel predicted at the stop point is stopped there, whatever the latency; the
+    stop point keeps the margin outside the hull (NOTES P9/P13: the gripper reaches it)."""
+    for tg in PAPER_TARGETS:
+        back = stop_back_m(tg, HULL, EngagementConfig())
+        stop = tg[:2] - back * np.array([math.cos(tg[2]), math.sin(tg[2])])
+        assert HULL.signed_distance_m(stop) >= EngagementConfig().stop_margin_m - 1e-9
+        assert back + EngagementConfig().latch_distance_m < 0.2
+
+
+def test_a_repeated_pose_counts_as_an_older_sample():
+    cfg = EngagementConfig()
+    link = LinkHistory.empty(2, cfg)
+    poses = np.array([[5.0, 0.0, 1.0], [8.0, 1.0, 2.0]])
+    link = link.observed(0.0, poses, np.ones(2, bool), cfg)
+    moved = poses.copy()
+    moved[1, 0] += 0.1
+    link = link.observed(0.05, moved, np.ones(2, bool), cfg)
+    assert link.obs_t[-1].tolist() == [0.0, 0.05]
+    link = link.observed(0.10, moved, np.ones(2, bool), cfg)
+    assert link.obs_t[-1].tolist() == [0.0, 0.05]
+    link = link.observed(1.0, moved, np.ones(2, bool), cfg)  # at rest long: capped
+    assert link.obs_t[-1].tolist() == pytest.approx([1.0 - cfg.repeat_age_max_s] * 2)
+    stamped = link.observed(1.05, moved, np.ones(2, bool), cfg, np.array([0.9, 1.0]))
+    assert stamped.obs_t[-1].tolist() == [0.9, 1.0]
+
+
+def test_a_late_first_command_starts_the_schedule_late():
+    """The first step plans; if that took a while (the next step comes late), the fleet
+    started late, and so does the schedule (a sped-up simulator does not wait)."""
+    cfg = EngagementConfig()
+    st = start_engagement(
+        cfg, PAPER_STARTS, PAPER_TARGETS, HULL.vertices_m, np.full(4, 2.0), np.full(4, R_MIN),
+        np.ones(4),
+    )
+    _, _, st = engagement_step(st, 10.0, PAPER_STARTS, np.zeros(4, bool), HULL.vertices_m,
+                               PAPER_TARGETS)
+    assert st.t_origin_s == 10.0
+    _, _, st = engagement_step(st, 11.0, PAPER_STARTS, np.zeros(4, bool), HULL.vertices_m,
+                               PAPER_TARGETS)
+    assert st.t_origin_s == pytest.approx(11.0 - cfg.control_period_s)
+    assert st.link.cmd_t[0] == pytest.approx(11.0 - cfg.control_period_s)
+
+
+def test_the_fleet_halts_for_one_step_before_a_new_pass():
+    halts = []
+
+    def on_step(t, v, ready, st):
+        if st.pending_pass:
+            halts.append((t, float(np.abs(v).max())))
+
+    latch_t, stats, state, _, _ = _dock(
+        np.array([[12.0, 3.0, math.pi], [-10.0, -6.0, 0.0]]),
+        np.array([[1.5, 0.0, math.pi], [-0.5, -1.0, math.pi / 2]]),
+        disturb=(1.0, 2.5, 0),
+        command_latency_s=0.1,
+        telemetry_latency_s=0.1,
+        on_step=on_step,
+    )
+    assert all(t is not None for t in latch_t), state.notes
+    assert state.passes[0] >= 2 and halts
+    assert all(vmax == 0.0 for _, vmax in halts)  # every vessel stopped while it plans
+    assert stats.max_hull_intrusion_m == 0.0 and stats.contact_events == 0
+
+
+def test_ready_needs_a_heading_the_latch_accepts():
+    """P13 within tolerance is not enough if the latch's own cone (NOTES P9) refuses."""
+    cfg = EngagementConfig()
+    edge = np.array([[1.5, 0.0, math.pi + math.radians(59.0)]])
+    st = start_engagement(
+        cfg, np.array([[10.0, 0.0, math.pi]]), edge, HULL.vertices_m, np.array([2.0]),
+        np.array([R_MIN]), np.array([1.0]),
+    )
+    for dev, want in ((57.0, True), (61.5, False)):
+        pose = np.array([[1.55, 0.0, math.pi + math.radians(dev)]])
+        _, ready, _ = engagement_step(st, 0.0, pose, np.zeros(1, bool), HULL.vertices_m, edge)
+        assert bool(ready[0]) is want
+
+
+def test_bench_link_rows_dock_everyone():
+    """Random target sets through 0.25 s each way, and through the MAVLink-like link
+    (quantised telemetry, 40/60 ms telemetry schedule, late ticks, long planning ticks)."""
+    bench = _bench()
+    for mav in (False, True):
+        r = bench.run(3, 5, "docking", command_latency_s=0.25, telemetry_latency_s=0.25,
+                      mavlink_like=mav)
+        assert r["latched"] == r["vessels"], r["per_trial"]
+        assert r["trials_with_intrusion"] == 0 and r["contact_events"] == 0
+
+
+# --------------------------------------------------------------------------------------
+# the mission over a delayed, quantised in-process link
+# --------------------------------------------------------------------------------------
+
+
+def _mission_summary(cmd_lat, tel_lat, *, quantise=False, stop_after_engage=False):
+    import dataclasses
+    import threading
+
+    from gcs.config import load_config
+    from gcs.mission import Mission
+    from gcs.runner import run_mission
+    from gcs.transport_inproc import InProcessTransport
+
+    cfg = load_config(Path(__file__).resolve().parents[1] / "configs" / "paper.toml")
+    bench = _bench()
+
+    class Quantised(InProcessTransport):
+        """GLOBAL_POSITION_INT-like: positions on the 1e-7 deg grid (vessels and tracker),
+        headings in centidegrees."""
+
+        def observe(self):
+            fs = super().observe()
+            q = np.array([bench.QUANT_EAST_M, bench.QUANT_NORTH_M])
+
+            def pose(p):
+                p = np.array(p, float)
+                p[:2] = np.round(p[:2] / q) * q
+                p[2] = np.round(p[2] / bench.QUANT_HEADING_RAD) * bench.QUANT_HEADING_RAD
+                return p
+
+            vessels = tuple(
+                dataclasses.replace(v, pose_world=pose(v.pose_world)) for v in fs.vessels
+            )
+            obj = fs.object
+            if obj is not None:
+                obj = dataclasses.replace(obj, pose_world=pose(obj.pose_world))
+            return dataclasses.replace(fs, vessels=vessels, object=obj)
+
+    kind = Quantised if quantise else InProcessTransport
+    stop = threading.Event()
+
+    def on_tick(mission, state, commands):
+        if stop_after_engage and mission.phase not in ("connect", "prepare", "plan", "engage"):
+            stop.set()
+
+    return run_mission(
+        Mission(cfg), kind(cfg, command_latency_s=cmd_lat, telemetry_latency_s=tel_lat),
+        on_tick=on_tick, stop_event=stop,
+    )
+
+
+@pytest.mark.parametrize("latency", [0.0, 0.1, 0.25])
+def test_mission_latency_sweep(latency):
+    """The paper mission in process through latency each way: everyone latches, no free
+    vessel inside the hull, no contact. (At 0.25 s each way the manipulation phase, eqs.
+    7-8 with K_p = K_v = 10, limit-cycles round the goal and never settles: not
+    engagement's doing, so there the run stops once engagement is over.)"""
+    s = _mission_summary(latency, latency, stop_after_engage=latency > 0.2)
+    e = s["engagement"]
+    assert all(e["latched"]), (s["failure"], e)
+    assert e["max_hull_intrusion_m"] == 0.0
+    assert e["vessel_contacts"] == 0
+    if latency <= 0.2:
+        assert s["success"], s["failure"]
+
+
+def test_mission_with_quantised_telemetry_and_latency():
+    s = _mission_summary(0.1, 0.1, quantise=True)
+    e = s["engagement"]
+    assert all(e["latched"]) and e["max_hull_intrusion_m"] == 0.0 and e["vessel_contacts"] == 0
+    assert s["success"], s["failure"]
