@@ -74,6 +74,8 @@ PHASES = ("connect", "prepare", "plan", "engage", "manipulate", "hold", "done", 
 REQUEST_RETRY_S = 1.0
 OBJECT_STALE_S = 1.0
 FUSED_VELOCITY_TIME_CONSTANT_S = 0.15
+LATCH_RACE_WINDOW_S = 1.0
+TELEMETRY_POSITION_RESOLUTION_M = 0.015  # GLOBAL_POSITION_INT: 1e-7 deg ~ 1.1 cm
 
 
 @dataclass
@@ -420,15 +422,19 @@ class Mission:
         if obj is None:
             return
         hull = self.cfg.object.hull
-        pts = []
         for v in state.vessels:
-            if v.pose_world is None:
+            if v.pose_world is None or v.latched:
                 continue
-            pts.append(v.pose_world[:2])
-            if not v.latched:
-                sd = float(hull.signed_distance_m(world_to_body_point(obj.pose_world,
+            depth = -float(hull.signed_distance_m(world_to_body_point(obj.pose_world,
                                                                       v.pose_world[:2])))
-                self.max_hull_intrusion_m = max(self.max_hull_intrusion_m, -sd)
+            grab = self._last_request.get((v.index, "GripperCommand"))
+            if (grab is not None and state.time_s - grab <= LATCH_RACE_WINDOW_S
+                    and depth <= TELEMETRY_POSITION_RESOLUTION_M):
+                # a gripper that has just closed snaps the boat onto the hull; telemetry can
+                # show that pose (on the surface, within MAVLink's ~1.1 cm position grid)
+                # before the ACK marks the boat latched: not an intrusion
+                continue
+            self.max_hull_intrusion_m = max(self.max_hull_intrusion_m, depth)
         known = [v for v in state.vessels if v.pose_world is not None]
         contact = self.cfg.engagement.contact_distance_m
         for a in range(len(known)):

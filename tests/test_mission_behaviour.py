@@ -135,3 +135,26 @@ def test_goal_over_zenoh_reaches_the_inbox() -> None:
         finally:
             sub.undeclare()
             peer.close()
+
+
+def test_latch_race_on_the_hull_surface_is_not_an_intrusion(cfg) -> None:
+    """Telemetry may show a boat snapped onto the hull before its gripper ACK: within the
+    position grid and just after a grab, that is not counted; a real intrusion is."""
+    from gcs.vessel import GripperCommand, ObjectState, VesselState
+
+    m = Mission(cfg)
+    obj = ObjectState(0.0, np.zeros(3), np.zeros(3))
+
+    def state(t: float, x: float) -> FleetState:
+        vs = tuple(VesselState(i, v.name, t, np.array([x if i == 0 else 10.0 + i, 0.0, np.pi]))
+                   for i, v in enumerate(cfg.vessels))
+        return FleetState(t, vs, obj)
+
+    m._request(1.0, 0, GripperCommand(True))
+    m._observe_geometry(state(1.2, 1.5 - 0.008), obj)  # 8 mm "inside", just after a grab
+    assert m.max_hull_intrusion_m == 0.0
+    m._observe_geometry(state(1.3, 1.5 - 0.05), obj)  # 5 cm inside: an intrusion
+    assert m.max_hull_intrusion_m == pytest.approx(0.05)
+    m2 = Mission(cfg)
+    m2._observe_geometry(state(1.2, 1.5 - 0.008), obj)  # no grab pending: counted
+    assert m2.max_hull_intrusion_m == pytest.approx(0.008)
