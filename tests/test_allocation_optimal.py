@@ -480,6 +480,8 @@ def test_property_limits_and_dominance(n: int, seed: int, log_mag: float, rect: 
     assert weighted_residual(J, q, r.scale, A, w) <= 1e-9
     pinv = allocate_pinv_scaled(J, A, fwd, rev)
     paper = allocate_null_space_redistribution(J, A, fwd, rev)
-    assert r.scale >= pinv.scale - 1e-9
-    assert r.scale >= achieved_scale(J, paper.thrust_n, A, w) - 1e-9
-    assert r.scale >= achieved_scale(J, pinv.thrust_n, A, w) - 1e-9
+    # dominance up to the 1e-6 relative agreement the exact allocator promises (a square,
+    # ill-conditioned J leaves ~1e-8 relative rounding in either side's scale)
+    for other in (pinv.scale, achieved_scale(J, paper.thrust_n, A, w),
+                  achieved_scale(J, pinv.thrust_n, A, w)):
+        assert r.scale >= other * (1 - 1e-6) - 1e-12
