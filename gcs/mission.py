@@ -40,6 +40,7 @@ from controllers.attachment import (
     generate_attachment_poses,
     initial_phantoms,
     min_pairwise_distance_m,
+    poses_from_phantoms,
 )
 from controllers.capability import ellipsoid_volume, normalised_jacobian, thrust_jacobian
 from controllers.engagement import EngagementConfig, engagement_step, start_engagement
@@ -114,6 +115,7 @@ class Mission:
         self.waypoints: list[np.ndarray] = [np.array(w, float) for w in cfg.mission.waypoints_world]
         self.waypoint_index = 0
         self.attachment: AttachmentResult | None = None
+        self.initial_phantom_poses: np.ndarray | None = None
         self.attachment_body: np.ndarray | None = None  # planned (n, 3)
         self.latched_body: list[np.ndarray | None] = [None] * self.n  # measured at latch
         self.latch_time_s: list[float | None] = [None] * self.n
@@ -230,6 +232,8 @@ class Mission:
     def _phase_plan(self, state: FleetState, obj: ObjectState | None) -> list[AddressedCommand]:
         assert obj is not None
         self.attachment = plan_attachment(self.cfg, state, obj)
+        # the phantoms of NOTES P7 (for "global" the winning climb may start elsewhere)
+        self.initial_phantom_poses = initial_phantom_poses(self.cfg, state, obj)
         self.attachment_body = self.attachment.poses_body
         self._event(state.time_s, "plan",
                     f"attachment poses planned: V {self.attachment.measure_initial:.3e} -> "
@@ -515,8 +519,7 @@ class Mission:
             pg.update({
                 "measure": c.attachment.measure,
                 "V_initial": float(ellipsoid_volume(thrust_jacobian(
-                    a.initial_poses_body, c.object.mass_kg, c.object.inertia_kg_m2)))
-                if len(a.initial_poses_body) else float("nan"),
+                    self.initial_phantom_poses, c.object.mass_kg, c.object.inertia_kg_m2))),
                 "V_final": ellipsoid_volume(J),
                 "V_normalised_final": ellipsoid_volume(
                     normalised_jacobian(J, c.object.mass_kg, c.object.inertia_kg_m2)),
@@ -610,14 +613,27 @@ def allocate(name: str, J: np.ndarray, demand_body: np.ndarray, forward_limit_n:
     raise ValueError(f"unknown allocator {name!r}")
 
 
+def initial_phantom_poses(cfg: MissionConfig, state: FleetState,
+                          obj: ObjectState) -> np.ndarray:
+    """Body-frame phantom poses where the centre->vessel rays meet the hull (NOTES P7)."""
+    s0, th0 = _initial_phantoms(cfg, state, obj)
+    return poses_from_phantoms(cfg.object.hull, s0, th0)
+
+
+def _initial_phantoms(cfg: MissionConfig, state: FleetState,
+                      obj: ObjectState) -> tuple[np.ndarray, np.ndarray]:
+    poses = np.array([v.pose_world for v in state.vessels])
+    pos_body = world_to_body_point(obj.pose_world, poses[:, :2])
+    head_body = poses[:, 2] - obj.pose_world[2]
+    return initial_phantoms(cfg.object.hull, pos_body, head_body,
+                            cfg.attachment.achievable_cone_rad)
+
+
 def plan_attachment(cfg: MissionConfig, state: FleetState, obj: ObjectState) -> AttachmentResult:
     """Run the configured pose generator from the vessels' current poses (NOTES P7)."""
     a = cfg.attachment
     hull = cfg.object.hull
-    poses = np.array([v.pose_world for v in state.vessels])
-    pos_body = world_to_body_point(obj.pose_world, poses[:, :2])
-    head_body = poses[:, 2] - obj.pose_world[2]
-    s0, th0 = initial_phantoms(hull, pos_body, head_body, a.achievable_cone_rad)
+    s0, th0 = _initial_phantoms(cfg, state, obj)
     measure = CapabilityMeasure(
         kind="volume" if a.measure == "volume" else "task_compatibility",
         direction_body=a.task_direction_body,

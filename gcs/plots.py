@@ -48,7 +48,9 @@ def _fig4(m: Mission):
     fig, ax = plt.subplots(figsize=(6, 5))
     h = _hull_xy(m)
     ax.plot(h[:, 0], h[:, 1], "k-", lw=2, label="hull (body frame)")
-    for label, poses, marker in (("initial phantoms", a.initial_poses_body, "x"),
+    start = m.initial_phantom_poses if m.initial_phantom_poses is not None else \
+        a.initial_poses_body
+    for label, poses, marker in (("initial phantoms", start, "x"),
                                  ("attachment poses", a.poses_body, "o")):
         ax.plot(poses[:, 0], poses[:, 1], marker, ms=9, mfc="none", label=label)
         for p in poses:
@@ -92,7 +94,9 @@ def _fig6(m: Mission):
     fig, axes = plt.subplots(1, 3, figsize=(13, 4))
     pairs = ((0, 1, "a_x (m/s^2 per N)", "a_y"), (0, 2, "a_x", "alpha (rad/s^2 per N)"),
              (1, 2, "a_y", "alpha"))
-    for label, poses, style in (("start", a.initial_poses_body, "--"),
+    start = m.initial_phantom_poses if m.initial_phantom_poses is not None else \
+        a.initial_poses_body
+    for label, poses, style in (("start", start, "--"),
                                 ("end", a.poses_body, "-")):
         J = thrust_jacobian(poses, c.mass_kg, c.inertia_kg_m2)
         M = J @ J.T

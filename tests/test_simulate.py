@@ -91,3 +91,24 @@ def test_every_allocator_completes_the_mission(allocator: str) -> None:
     s = run_mission(Mission(cfg), InProcessTransport(cfg))
     assert s["success"], s
     assert s["manipulation"]["max_thrust_ratio"] <= 1.0
+
+
+@pytest.mark.parametrize(("method", "measure"), [("global", "volume"),
+                                                 ("paper", "task_compatibility")])
+def test_attachment_options_complete_the_mission(method: str, measure: str) -> None:
+    from dataclasses import replace
+
+    from gcs.config import load_config
+    from gcs.mission import Mission
+    from gcs.runner import run_mission
+    from gcs.transport_inproc import InProcessTransport
+
+    cfg = load_config(PAPER_CONFIG)
+    cfg = replace(cfg, attachment=replace(cfg.attachment, method=method, measure=measure,
+                                          task_direction_body=(-1.0, -2.0, 0.0)))
+    s = run_mission(Mission(cfg), InProcessTransport(cfg))
+    assert s["success"], s
+    pg = s["pose_generation"]
+    assert pg["method"] == method and pg["V_monotone"]
+    # V_initial is always the V of the NOTES P7 phantoms, whatever the method
+    assert pg["V_initial"] == pytest.approx(3.0047e-12, rel=1e-3)
