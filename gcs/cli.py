@@ -107,9 +107,11 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     transport = InProcessTransport(cfg)
     progress = _Progress(quiet=args.quiet)
     t0 = time.monotonic()
-    with _open_recorder(out, cfg, transport="in-process") as recorder:
-        summary = run_mission(mission, transport, recorder=recorder, on_tick=progress.tick)
-    return _finish(args, cfg, mission, summary, out, time.monotonic() - t0)
+    with _OperatorSignals() as signals, _open_recorder(out, cfg, "in-process") as recorder:
+        summary = run_mission(mission, transport, recorder=recorder, on_tick=progress.tick,
+                              stop_event=signals.stop)
+    code = _finish(args, cfg, mission, summary, out, time.monotonic() - t0)
+    return signals.exit_code(code)
 
 
 # --- demo / run --------------------------------------------------------------------------------
@@ -146,44 +148,64 @@ def _run_mavlink(args: argparse.Namespace, cfg: MissionConfig, out: Path,
     mission = Mission(cfg)
     transport = MavlinkFleetTransport(cfg, speedup=args.speedup, connections=connections,
                                       tracker_connection=tracker_connection)
-    stop = threading.Event()
-    received: list[int] = []
-
-    def on_signal(signum: int, _frame: Any) -> None:
-        received.append(signum)
-        stop.set()
-
-    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    view = LiveView()
-    stats_fn = getattr(transport, "link_stats", None)
-
-    def on_tick(m: Mission, state: Any, commands: Any) -> None:
-        view.update(render_status_table(m, state, commands, stats_fn() if stats_fn else None),
-                    force=m.finished)
-
-    bus = _open_bus(cfg, disabled=args.no_zenoh)
-    goals = None
-    if bus is not None:
-        from gcs.goals import GoalInbox, subscribe_goals
-
-        goals = GoalInbox()
-        subscribe_goals(bus, goals)
-        print(f"telemetry on Zenoh {bus.locators} under '{cfg.bus.prefix}/'; new goals on "
-              f"'{cfg.bus.prefix}/mission/goal'", file=sys.stderr)
-    t0 = time.monotonic()
+    bus = None
     try:
-        with _open_recorder(out, cfg, transport="mavlink") as recorder:
+        view = LiveView()
+        stats_fn = getattr(transport, "link_stats", None)
+
+        def on_tick(m: Mission, state: Any, commands: Any) -> None:
+            view.update(render_status_table(m, state, commands,
+                                            stats_fn() if stats_fn else None),
+                        force=m.finished)
+
+        bus = _open_bus(cfg, disabled=args.no_zenoh)
+        goals = None
+        if bus is not None:
+            from gcs.goals import GoalInbox, subscribe_goals
+
+            goals = GoalInbox()
+            subscribe_goals(bus, goals)
+            print(f"telemetry on Zenoh {bus.locators} under '{cfg.bus.prefix}/'; new goals "
+                  f"on '{cfg.bus.prefix}/mission/goal'", file=sys.stderr)
+        t0 = time.monotonic()
+        with _OperatorSignals() as signals, _open_recorder(out, cfg, "mavlink") as recorder:
             summary = run_mission(mission, transport, recorder=recorder, bus=bus,
-                                  on_tick=on_tick, stop_event=stop, goals=goals)
+                                  on_tick=on_tick, stop_event=signals.stop, goals=goals)
     finally:
-        for s, h in old.items():
-            signal.signal(s, h)
+        transport.close()  # idempotent: also covers a failure before the mission started
         if bus is not None:
             bus.close()
     code = _finish(args, cfg, mission, summary, out, time.monotonic() - t0)
-    if received:
-        return EXIT_SIGTERM if received[0] == signal.SIGTERM else EXIT_SIGINT
-    return code
+    return signals.exit_code(code)
+
+
+class _OperatorSignals:
+    """Ctrl-C / SIGTERM set an event the runner polls: the mission stops safely (zero
+    thrust, HOLD), the recording and summary are written, and the exit code says why."""
+
+    def __init__(self) -> None:
+        self.stop = threading.Event()
+        self.received: list[int] = []
+        self._old: dict[int, Any] = {}
+
+    def _on_signal(self, signum: int, _frame: Any) -> None:
+        self.received.append(signum)
+        self.stop.set()
+
+    def __enter__(self) -> _OperatorSignals:
+        if threading.current_thread() is threading.main_thread():
+            self._old = {s: signal.signal(s, self._on_signal)
+                         for s in (signal.SIGINT, signal.SIGTERM)}
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        for s, h in self._old.items():
+            signal.signal(s, h)
+
+    def exit_code(self, code: int) -> int:
+        if not self.received:
+            return code
+        return EXIT_SIGTERM if self.received[0] == signal.SIGTERM else EXIT_SIGINT
 
 
 def cmd_goal(args: argparse.Namespace) -> int:

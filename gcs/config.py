@@ -347,8 +347,6 @@ class _Reader:
         for key in self.t:
             if key in self.used or key in extra_ok:
                 continue
-            if key.endswith(("_deg", "_rad")):
-                continue
             raise ConfigError(f"{self.name(key)}: unknown field")
 
 
@@ -371,6 +369,9 @@ def _vessel(r: _Reader, i: int) -> VesselConfig:
             raise ConfigError(f"{tm.name('thrust_points_n')}: must be strictly increasing")
         if any(abs(u) > 1 for u in throttle_pts):
             raise ConfigError(f"{tm.name('throttle_points')}: must lie in [-1, 1]")
+        if abs(float(np.interp(0.0, thrust_pts, throttle_pts))) > 1e-9:
+            raise ConfigError(f"{tm.name('throttle_points')}: the curve must pass through "
+                              "(0 N, 0 throttle) so that zero thrust is zero throttle")
     throttle_map = ThrottleMap(kind, thrust_pts, throttle_pts,
                                tm.num("deadzone_us", 30.0, nonneg=True, hi=200))
     tm.check_unknown()

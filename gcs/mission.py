@@ -75,6 +75,7 @@ PHASES = ("connect", "prepare", "plan", "engage", "manipulate", "hold", "done", 
 REQUEST_RETRY_S = 1.0
 OBJECT_STALE_S = 1.0
 FUSED_VELOCITY_TIME_CONSTANT_S = 0.15
+LINK_LOST_S = 1.0  # mission time a vessel's link may be unhealthy before the mission stops
 LATCH_RACE_WINDOW_S = 1.0
 TELEMETRY_POSITION_RESOLUTION_M = 0.015  # GLOBAL_POSITION_INT: 1e-7 deg ~ 1.1 cm
 
@@ -128,6 +129,8 @@ class Mission:
         self._last_request: dict[tuple[int, str], float] = {}
         self._last_status: list[str] = [""] * self.n
         self._last_object: ObjectState | None = None
+        self._unhealthy_since: dict[int, float] = {}
+        self._manip_start_time_s: float | None = None
         self._fused_velocity = np.zeros(3)
         self._prev_fused: tuple[float, np.ndarray] | None = None
         self._manip_start_pose: np.ndarray | None = None
@@ -194,6 +197,9 @@ class Mission:
         if t - self.start_time_s > self.cfg.mission.max_duration_s:
             return self._fail(t, f"mission exceeded max_duration_s = "
                                  f"{self.cfg.mission.max_duration_s:g} s in phase {self.phase}")
+        lost = self._lost_vessels(state)
+        if lost:
+            return self._fail(t, lost)
         handler = getattr(self, f"_phase_{self.phase}")
         commands = handler(state, obj)
         self._log(state, obj)
@@ -303,6 +309,7 @@ class Mission:
             return self._fail(t, "vessel(s) came off the object: " + ", ".join(lost))
         if self._manip_start_pose is None:
             self._manip_start_pose = obj.pose_world.copy()
+            self._manip_start_time_s = t
         # intermediate waypoints: switch when close
         err = pose_error_world(self.target_pose, obj.pose_world)
         if (self.waypoint_index < len(self.waypoints) - 1
@@ -351,10 +358,12 @@ class Mission:
         world_demand = pd_world_acceleration_demand(
             self.target_pose, obj.pose_world, obj.velocity_world, self.gains)
         if c.manipulation.damping_feedforward:
+            kf, kft = c.object.damping_linear_per_s, c.object.damping_angular_per_s
+            if c.object.literal_damping:  # the world damps with the printed K_f [K_f, K_ftheta]
+                kf, kft = kf * kf, kf * kft
             body = body_acceleration_demand(
                 world_demand, obj.pose_world, obj.velocity_world,
-                damping_linear_per_s=c.object.damping_linear_per_s,
-                damping_angular_per_s=c.object.damping_angular_per_s)
+                damping_linear_per_s=kf, damping_angular_per_s=kft)
         else:
             body = body_acceleration_demand(world_demand, obj.pose_world)
         result = allocate(c.manipulation.allocator, J, body, self.forward_limit_n,
@@ -363,6 +372,29 @@ class Mission:
                           max_iterations=c.manipulation.redistribution_max_iterations,
                           literal_max_scale=c.manipulation.literal_max_scale)
         return result.thrust_n, result
+
+    def _lost_vessels(self, state: FleetState) -> str | None:
+        """Once vessels are under command, a link silent for LINK_LOST_S, or a latched vessel
+        leaving MANUAL while the object is being moved (a failsafe, a pilot's switch), ends
+        the mission safely instead of allocating thrust to a vessel that is not pushing."""
+        if self.phase not in ("plan", "engage", "manipulate", "hold"):
+            return None
+        t = state.time_s
+        silent = []
+        for v in state.vessels:
+            if v.link_healthy:
+                self._unhealthy_since.pop(v.index, None)
+                continue
+            since = self._unhealthy_since.setdefault(v.index, t)
+            if t - since >= LINK_LOST_S:
+                silent.append(v.name)
+        if silent:
+            return "link lost: " + ", ".join(silent)
+        if self.phase in ("manipulate", "hold"):
+            off = [f"{v.name} ({v.mode})" for v in state.vessels if v.mode != MODE_MANUAL]
+            if off:
+                return "vessel(s) left MANUAL while moving the object: " + ", ".join(off)
+        return None
 
     def _fresh_tracker(self, state: FleetState) -> ObjectState | None:
         obj = state.object
@@ -390,7 +422,10 @@ class Mission:
         attachment offsets measured at latch); else, before manipulation, the last pose
         known (the object is taken to be at rest while the vessels dock)."""
         obj = self._fresh_tracker(state)
-        if obj is None:
+        if obj is not None:  # a later dropout starts its fused estimate afresh
+            self._prev_fused = None
+            self._fused_velocity = np.asarray(obj.velocity_world, dtype=float).copy()
+        else:
             obj = self._fused_object(state)
         if obj is None and self._last_object is not None and self.phase in (
                 "prepare", "plan", "engage"):
@@ -587,7 +622,8 @@ class Mission:
         if norm < 1e-9:
             return 0.0
         axis /= norm
-        t0 = self.log.manip_times_s[0]
+        t0 = (self._manip_start_time_s if self._manip_start_time_s is not None
+              else self.log.manip_times_s[0])
         past = [float((p[:2] - target) @ axis) for t, p in
                 zip(self.log.times_s, self.log.object_poses, strict=True)
                 if t >= t0 and np.all(np.isfinite(p))]

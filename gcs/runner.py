@@ -41,6 +41,7 @@ def run_mission(
     period = mission.cfg.mission.control_period_s
     events_sent = 0
     state: FleetState | None = None
+    completed = False
     try:
         while True:
             state = transport.observe()
@@ -60,35 +61,55 @@ def run_mission(
             if bus is not None:
                 bus = _publish(bus, lambda b, s=state, c=commands: b.publish_tick(
                     s, c, mission.phase))
-            events_sent = _flush_events(mission, recorder, bus, events_sent)
+            events_sent, bus = _flush_events(mission, recorder, bus, events_sent)
             if on_tick is not None:
                 on_tick(mission, state, commands)
             if mission.finished:
                 break
             transport.advance(period)
+        completed = True
     except BaseException as exc:
         t = state.time_s if state is not None else 0.0
         if not mission.finished:
             reason = "interrupted" if isinstance(exc, KeyboardInterrupt) else f"error: {exc!r}"
-            mission.abort(t, reason)
-        _flush_events(mission, recorder, bus, events_sent)
+            safe = mission.abort(t, reason)
+            _best_effort("sending the safe stop", lambda: transport.apply(safe))
+        _best_effort("recording the last events",
+                     lambda: _flush_events(mission, recorder, bus, events_sent))
         raise
     finally:
-        transport.close()
-        summary = mission.summary()
+        # each step on its own: a failure in one must not skip the others or hide the cause
+        _best_effort("closing the transport (vessels to zero thrust + HOLD)", transport.close)
+        summary: dict[str, Any] = {}
+        try:
+            summary = mission.summary()
+        except Exception as exc:  # noqa: BLE001
+            print(f"warning: building the summary failed ({exc!r})", file=sys.stderr)
+            summary = {"success": False, "failure": mission.failure or repr(exc)}
+        if not completed:
+            summary["completed"] = False
         if recorder is not None:
-            recorder.summary(summary)
+            _best_effort("writing the summary", lambda: recorder.summary(summary))
     return summary
 
 
-def _flush_events(mission: Mission, recorder: Any | None, bus: Any | None, start: int) -> int:
+def _best_effort(what: str, fn: Callable[[], Any]) -> None:
+    try:
+        fn()
+    except Exception as exc:  # noqa: BLE001 - reported; the caller's own error wins
+        print(f"warning: {what} failed ({exc!r})", file=sys.stderr)
+
+
+def _flush_events(mission: Mission, recorder: Any | None, bus: Any | None,
+                  start: int) -> tuple[int, Any | None]:
+    """Record and publish the mission's new events; returns (count, the bus or None)."""
     for ev in mission.events[start:]:
         if recorder is not None:
             recorder.event(ev.time_s, ev.kind, text=ev.text, vessel=ev.vessel)
         if bus is not None:
-            _publish(bus, lambda b, ev=ev: b.publish_event(ev.time_s, ev.kind, text=ev.text,
-                                                           vessel=ev.vessel))
-    return len(mission.events)
+            bus = _publish(bus, lambda b, ev=ev: b.publish_event(
+                ev.time_s, ev.kind, text=ev.text, vessel=ev.vessel))
+    return len(mission.events), bus
 
 
 def _publish(bus: Any, send: Callable[[Any], None]) -> Any | None:

@@ -51,7 +51,8 @@ class SimulatorProcess:
         env = dict(os.environ)
         env["PYTHONPATH"] = root + os.pathsep + env.get("PYTHONPATH", "")
         self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                     text=True, env=env, cwd=root)
+                                     text=True, env=env, cwd=root,
+                                     start_new_session=True)  # Ctrl-C reaches us, not it
         threading.Thread(target=self._drain_stderr, daemon=True).start()
         ready: list[str] = []
 

@@ -30,6 +30,8 @@ def throttle_fraction_from_thrust(
     >>> throttle_fraction_from_thrust(-600.0, 500.0, 300.0, ThrottleMap())
     -1.0
     """
+    if abs(thrust_n) < 1e-9:
+        return 0.0  # zero thrust is zero throttle, whatever the curve says
     if tmap.kind == "curve":
         return float(np.clip(np.interp(thrust_n, tmap.thrust_points_n, tmap.throttle_points),
                              -1.0, 1.0))

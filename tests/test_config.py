@@ -44,6 +44,13 @@ CASES = [
     ("typo field", lambda t: t.replace("K_p = 10.0", "K_pp = 10.0"),
      r"manipulation\.K_pp: unknown field"),
     ("not toml", lambda t: t + "\n[[[", r"not valid TOML"),
+    ("misspelt angle", lambda t: t.replace("heading_tolerance_deg", "heading_tolerence_deg"),
+     r"engagement\.heading_tolerence_deg: unknown field"),
+    ("throttle curve not through zero",
+     lambda t: t.replace('sysid = 1\n', 'sysid = 1\nthrottle_map = { kind = "curve", '
+                         'thrust_points_n = [-300.0, 500.0], throttle_points = [-1.0, 1.0] }\n',
+                         1),
+     r"vessels\[0\]\.throttle_map\.throttle_points: the curve must pass through"),
     ("vessel inside hull",
      lambda t: t.replace("start_position_m = [10.0, -0.1]", "start_position_m = [0.5, 0.0]"),
      r"vessels\[0\]\.start_position_m: inside the object's hull"),

@@ -158,3 +158,61 @@ def test_latch_race_on_the_hull_surface_is_not_an_intrusion(cfg) -> None:
     m2 = Mission(cfg)
     m2._observe_geometry(state(1.2, 1.5 - 0.008), obj)  # no grab pending: counted
     assert m2.max_hull_intrusion_m == pytest.approx(0.008)
+
+
+def test_a_lost_link_mid_manipulation_stops_the_mission_safely(cfg) -> None:
+    from gcs.vessel import VesselState
+
+    class FlakyLink(InProcessTransport):
+        lose_at: float | None = None
+
+        def observe(self) -> FleetState:
+            s = super().observe()
+            if self.lose_at is None or s.time_s < self.lose_at:
+                return s
+            vs = tuple(VesselState(**{**v.__dict__, "link_healthy": v.index != 1})
+                       for v in s.vessels)
+            return FleetState(s.time_s, vs, s.object)
+
+    t = FlakyLink(cfg)
+
+    def on_tick(m: Mission, state: FleetState, _c) -> None:
+        if m.phase == "manipulate" and t.lose_at is None:
+            t.lose_at = state.time_s + 1.0
+
+    m = Mission(cfg)
+    s = run_mission(m, t, on_tick=on_tick)
+    assert s["phase"] == "failed" and "link lost: asv2" in s["failure"]
+    lost_for = m.log.times_s[-1] - t.lose_at
+    assert 0.9 <= lost_for <= 1.2
+    t.advance(0.5)
+    assert all(ap.mode == 4 for ap in t.autopilots)  # HOLD
+    assert all(t.world.vessel_thrust(i) == 0.0 for i in range(4))
+
+
+def test_simulate_ctrl_c_exits_130_with_a_summary(tmp_path) -> None:
+    import json
+    import signal
+    import subprocess
+    import sys
+
+    from tests.conftest import ROOT
+
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "gcs", "simulate", "--config", str(PAPER_CONFIG), "--out",
+         str(tmp_path), "--no-figures"], stderr=subprocess.PIPE, stdout=subprocess.DEVNULL,
+        text=True, cwd=ROOT)
+    try:
+        assert proc.stderr is not None
+        for line in proc.stderr:  # progress lines: interrupt once docking has begun
+            if "engage" in line:
+                proc.send_signal(signal.SIGINT)
+                break
+        proc.stderr.read()
+        assert proc.wait(timeout=60) == 130
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert s["phase"] == "aborted" and s["failure"] == "stopped by the operator"
