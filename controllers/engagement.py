@@ -630,18 +630,7 @@ def ray_hull_distance_m(point: np.ndarray, direction: np.ndarray, hull: ConvexHu
     >>> ray_hull_distance_m(np.array([5.0, 0.0]), np.array([-1.0, 0.0]), h)
     3.5
     """
-    p = np.asarray(point, float)
-    d = np.asarray(direction, float)
-    a = hull.vertices_m
-    e = hull.edge_vectors_m
-    ap = a - p
-    den = d[0] * e[:, 1] - d[1] * e[:, 0]
-    ok = np.abs(den) > 1e-12
-    den = np.where(ok, den, 1.0)
-    t = (ap[:, 0] * e[:, 1] - ap[:, 1] * e[:, 0]) / den
-    u = (ap[:, 0] * d[1] - ap[:, 1] * d[0]) / den
-    valid = ok & (t >= 0.0) & (u >= -1e-9) & (u <= 1.0 + 1e-9)
-    return float(t[valid].min()) if np.any(valid) else math.inf
+    return _ray_hull_hit(point, direction, hull)[0]
 
 
 def _ray_hull_hit(

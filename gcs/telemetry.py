@@ -34,25 +34,10 @@ from gcs.frames import (
     theta_enu_from_yaw_ned,
     yaw_rate_enu_from_ned,
 )
+from gcs.vessel import ROVER_MODE_NAMES, ROVER_MODE_NUMBERS
 
-# ArduPilot Rover custom_mode numbers (../shared/ardupilot-rover-facts.md).
-ROVER_MODES: dict[int, str] = {
-    0: "MANUAL",
-    1: "ACRO",
-    3: "STEERING",
-    4: "HOLD",
-    5: "LOITER",
-    6: "FOLLOW",
-    7: "SIMPLE",
-    8: "DOCK",
-    9: "CIRCLE",
-    10: "AUTO",
-    11: "RTL",
-    12: "SMART_RTL",
-    15: "GUIDED",
-    16: "INITIALISING",
-}
-ROVER_MODE_NUMBERS: dict[str, int] = {name: num for num, name in ROVER_MODES.items()}
+# ArduPilot Rover custom_mode numbers: one table, in gcs.vessel, for both transports.
+ROVER_MODES = ROVER_MODE_NAMES
 
 MAV_MODE_FLAG_SAFETY_ARMED = 128
 MAV_TYPE_GCS = 6
