@@ -225,6 +225,18 @@ class EngagementConfig:
     schedule_cells_per_step: int = 4  # arc-length cells a vessel may advance per step at v_max
     schedule_horizon_s: float = 300.0
     max_rankings_tried: int = 30
+    # --- docking: the vessels' speed and heading response, passes
+    vessel_response: str = "ideal"  # "ideal" (eqs. 1-2: speed at once) | "ardupilot" (lags)
+    approach_speed_mps: float | None = None  # cruise speed on the path; None: the vessel's max
+    terminal_speed_mps: float = 0.3  # ardupilot: speed of the last metres before the grab
+    terminal_slow_m: float = 1.0  # ... over this distance before the stop point
+    decel_mps2: float = 0.3  # ardupilot: the deceleration the planner asks for
+    accel_mps2: float = 0.5  # ardupilot: commanded speed rises at most this fast
+    max_passes: int = 4  # failed passes (missed / no path) per vessel before engagement fails
+    backoff_distance_m: float = 2.0  # a missed vessel backs off this far from the hull
+    backoff_speed_mps: float = 0.4  # astern, holding its heading
+    retry_interval_s: float = 1.0  # a vessel with no path tries planning again this often
+    grab_timeout_s: float = 3.0  # ready this long without a latch: a missed pass
 
 
 @dataclass(frozen=True, eq=False)
@@ -609,6 +621,18 @@ class EngagementState:
     notes: tuple[str, ...] = field(default_factory=tuple)  # replans, fallbacks (diagnostics)
     link: LinkHistory | None = None  # commands sent, poses seen, the latency estimate
     pending_pass: tuple[int, ...] = ()  # new passes planned next step (the fleet halted)
+    events: tuple[tuple[int, str, str], ...] = ()  # (vessel, new status, why) of this step
+    astern_speed_mps: tuple[float, ...] = ()  # > 0: back off astern at this speed, own heading
+    failure_notes: tuple[tuple[int, str], ...] = ()  # (vessel, why) for status "failed"
+    next_try_s: tuple[float, ...] = ()  # plan time of the next planning try ("stuck" vessels)
+    last_reschedule_s: float = -math.inf  # plan time of the last re-timing (slip)
+    pending_reschedule: bool = False  # re-time the fleet's schedules at the next step
+    misses: tuple[int, ...] = ()  # failed passes (missed, or no path) per vessel
+    ready_since_s: tuple[float, ...] = ()  # plan time each vessel became ready (nan: not)
+
+    @property
+    def failures(self) -> dict[int, str]:
+        return dict(self.failure_notes)
 
     @property
     def latency_estimate_s(self) -> float:
@@ -1152,11 +1176,13 @@ def _track(
     hull: ConvexHull,
     cfg: EngagementConfig,
     run_on_s: float = 0.0,
+    u_prev_mps: float = math.inf,
 ) -> tuple[np.ndarray, float, float, float, float, float]:
     """Velocity command on a plan for a vessel at ``pose`` (its predicted pose when the
     command arrives). Returns (v, s, cross_track, heading_error, speed, to_stop), ``to_stop``
     being the distance left to where the vessel must stop (path end or hull, less the
-    stop margin)."""
+    stop margin). ``u_prev_mps`` is the speed commanded last step (ArduPilot response: the
+    command rises at most ``accel_mps2``)."""
     path = plan.path
     T = cfg.control_period_s
     pos = pose[:2]
@@ -1188,6 +1214,8 @@ def _track(
     ray, cos_in = _ray_hull_hit(pos, _unit(theta), hull)
     if math.isfinite(ray):
         to_stop = min(to_stop, ray - cfg.stop_margin_m / max(0.5, cos_in))
+    if cfg.vessel_response == "ardupilot":
+        u = _ardupilot_speed(u, to_stop, v_max, u_prev_mps, cfg)
     u = min(u, max(0.0, to_stop) / (T + run_on_s))
     if u <= 1e-9:
         return np.zeros(2), s, cross, heading_err, 0.0, to_stop
@@ -1205,6 +1233,27 @@ def _track(
     off = heading_offset_for_turn(want, u, r_min, k_u, T)
     ang = theta + off
     return u * _unit(ang), s, cross, heading_err, u, to_stop
+
+
+def _ardupilot_speed(u: float, to_stop_m: float, v_max: float, u_prev_mps: float,
+                     cfg: EngagementConfig) -> float:
+    """Speed command shaped for a boat whose speed lags and overshoots (ArduPilot's
+    ATC_ACCEL_MAX ramp and speed PID): at most the approach speed; braking early, so that
+    the boat is down to ``terminal_speed_mps`` ``terminal_slow_m`` before its stop point
+    (the boat is asked for ``decel_mps2``, well inside what it can do, so the lag does not
+    carry it on); and rising at most ``accel_mps2``.
+
+    >>> c = EngagementConfig(vessel_response="ardupilot", approach_speed_mps=1.0)
+    >>> _ardupilot_speed(2.0, 20.0, 2.0, 0.5, c), _ardupilot_speed(2.0, 20.0, 2.0, 1.0, c)
+    (0.525, 1.0)
+    >>> round(_ardupilot_speed(2.0, 1.2, 2.0, 1.0, c), 3), _ardupilot_speed(2.0, 0.5, 2.0, 1.0, c)
+    (0.458, 0.3)
+    """
+    v_app = min(v_max, cfg.approach_speed_mps if cfg.approach_speed_mps else v_max)
+    brake = math.sqrt(cfg.terminal_speed_mps**2
+                      + 2.0 * cfg.decel_mps2 * max(0.0, to_stop_m - cfg.terminal_slow_m))
+    u = min(u, v_app, brake)
+    return min(u, max(0.0, u_prev_mps) + cfg.accel_mps2 * cfg.control_period_s)
 
 
 def _in_cone(pose: np.ndarray, hull: ConvexHull, cfg: EngagementConfig) -> bool:
@@ -1226,6 +1275,198 @@ def _p13(pose: np.ndarray, target: np.ndarray, cfg: EngagementConfig) -> tuple[b
     dist = float(np.hypot(pose[0] - target[0], pose[1] - target[1]))
     head = abs(float(wrap_angle_rad(pose[2] - target[2])))
     return dist <= cfg.capture_distance_m and head <= cfg.heading_tolerance_rad, dist
+
+
+REPLAN_CAP_FACTOR = 5  # new paths (any reason) per vessel at most this x max_passes
+
+
+def _previous_speeds(state: EngagementState) -> np.ndarray:
+    """The speed each vessel was commanded at the last step (0 before the first)."""
+    n = len(state.max_speed_mps)
+    link = state.link
+    if link is None or len(link.cmd_v) == 0:
+        return np.zeros(n)
+    return np.hypot(link.cmd_v[-1][:, 0], link.cmd_v[-1][:, 1])
+
+
+def _track_fleet(
+    state: EngagementState,
+    t_plan: float,
+    poses: np.ndarray,
+    latched: np.ndarray,
+    hull: ConvexHull,
+    link: LinkHistory,
+) -> tuple[EngagementState, np.ndarray, np.ndarray, list[int]]:
+    """One tracking step for every free vessel, and its engagement state machine:
+
+    ``planned`` -> ``approaching`` (on its path; ``holding`` while its schedule waits) ->
+    ready to latch; a vessel that ends its run without being ready (``missed``), or that has
+    no collision-free path close to the hull (``stuck``), is ``backing_off``: astern on its
+    own heading until ``backoff_distance_m`` from the hull, then ``retrying`` (a new pass).
+    A vessel with no path further out holds its heading and tries planning again every
+    ``retry_interval_s``. Passes are bounded by ``max_passes`` (then ``failed``).
+    No vessel is ever left without something to do, and none is sent a zero velocity:
+    stops and waits are heading holds (the mission sends them as such).
+    """
+    cfg = state.config
+    n = len(poses)
+    v_cmd = np.zeros((n, 2))
+    ready = np.zeros(n, bool)
+    progress = list(state.progress_s)
+    status = list(state.status)
+    astern = [0.0] * n
+    next_try = list(state.next_try_s) if len(state.next_try_s) == n else [-math.inf] * n
+    events = list(state.events)
+    misses = list(state.misses) if len(state.misses) == n else [0] * n
+    ready_since = (list(state.ready_since_s) if len(state.ready_since_s) == n
+                   else [math.nan] * n)
+    run_on = link.run_on_s(cfg)
+    prev = _previous_speeds(state)
+    new_pass: list[int] = []
+    slipped = False
+
+    def move(i: int, new: str, why: str) -> None:
+        if status[i] != new:
+            events.append((i, new, why))
+        status[i] = new
+
+    for i in range(n):
+        if latched[i]:
+            status[i] = "latched"
+            continue
+        if status[i] == "failed":
+            continue
+        plan = state.plans[i]
+        d_hull = float(hull.signed_distance_m(poses[i, :2]))
+        if status[i] == "backing_off":
+            if d_hull >= cfg.backoff_distance_m:
+                move(i, "retrying", f"{d_hull:.1f} m off the hull: new pass")
+                new_pass.append(i)
+            else:
+                astern[i] = cfg.backoff_speed_mps
+            continue
+        if plan is None:
+            ok, _ = _p13(poses[i], state.targets_world[i], cfg)
+            ready[i] = ok and _in_cone(poses[i], hull, cfg)
+            if ready[i]:
+                continue
+            if d_hull < cfg.backoff_distance_m:
+                if status[i] != "backing_off":
+                    misses[i] += 1
+                move(i, "backing_off", f"no collision-free path {d_hull:.2f} m from the hull")
+                astern[i] = cfg.backoff_speed_mps
+            elif t_plan >= next_try[i]:
+                misses[i] += 1
+                next_try[i] = t_plan + cfg.retry_interval_s
+                move(i, "retrying", "no collision-free path yet: planning again")
+                new_pass.append(i)
+            continue
+        v, s, cross, herr, u, to_stop = _track(
+            plan, poses[i], progress[i], t_plan, float(state.max_speed_mps[i]),
+            float(state.min_turn_radius_m[i]), float(state.heading_gain_K_u[i]), hull, cfg,
+            run_on, float(prev[i]))
+        progress[i] = s
+        ok, dist = _p13(poses[i], plan.target, cfg)
+        ok = ok and _in_cone(poses[i], hull, cfg)
+        near = plan.path.stop_back_m + cfg.latch_distance_m
+        if cfg.vessel_response == "ardupilot":  # the boat cannot stop on the spot: grab early
+            near = max(near, cfg.terminal_speed_mps * (state.latency_estimate_s
+                                                       + 3.0 * cfg.control_period_s))
+        arrived = float(plan.s_ref(t_plan)) >= plan.path.length_m - near
+        if ok and (dist <= near or to_stop <= cfg.latch_distance_m or (u <= 1e-9 and arrived)):
+            if math.isnan(ready_since[i]):
+                ready_since[i] = t_plan
+            if t_plan - ready_since[i] <= cfg.grab_timeout_s:
+                ready[i] = True  # and stopped: the grab reaches it where it was predicted
+                move(i, "ready", f"{dist:.2f} m from the attachment point")
+                continue
+            ready_since[i] = math.nan
+            events.append((i, "missed", f"not latched {cfg.grab_timeout_s:g} s after it was "
+                                        "ready (the grab failed or did not hold)"))
+            status[i] = "missed"
+            misses[i] += 1
+            move(i, "backing_off", f"astern to {cfg.backoff_distance_m:g} m off the hull")
+            astern[i] = cfg.backoff_speed_mps
+            continue
+        ready_since[i] = math.nan
+        remaining = plan.path.length_m - s
+        r_commit = cfg.turn_radius_margin * float(state.min_turn_radius_m[i]) + 0.3
+        off_path = abs(cross) > cfg.replan_cross_track_m or abs(herr) > cfg.replan_heading_rad
+        misaligned = (
+            s >= plan.path.s_terminal
+            and remaining > r_commit
+            and (abs(cross) > cfg.abort_cross_track_m or abs(herr) > cfg.abort_heading_rad)
+        )
+        if to_stop <= cfg.latch_distance_m:
+            # at the end of its run but not ready (e.g. a heading the latch would refuse):
+            # back off and go round again
+            events.append((i, "missed", f"{dist:.2f} m from the attachment point, heading "
+                                        f"{math.degrees(abs(herr)):.0f} deg off the path"))
+            status[i] = "missed"
+            misses[i] += 1
+            move(i, "backing_off", f"astern to {cfg.backoff_distance_m:g} m off the hull")
+            astern[i] = cfg.backoff_speed_mps
+            continue
+        if (off_path or misaligned) and remaining > r_commit:
+            why = (f"{abs(cross):.2f} m off its path" if abs(cross) > cfg.abort_cross_track_m
+                   else f"heading {math.degrees(abs(herr)):.0f} deg off its path")
+            move(i, "retrying", why + ": new pass")
+            new_pass.append(i)
+            continue
+        if cfg.vessel_response == "ardupilot" and abs(float(plan.s_ref(t_plan)) - s) > 1.5:
+            slipped = True
+        move(i, "approaching" if u > 1e-9 or arrived else "holding",
+             f"pass {state.passes[i]}: {plan.path.description}" if u > 1e-9 or arrived
+             else "waiting for the vessels ahead")
+        v_cmd[i] = v
+    state = dataclasses.replace(state, progress_s=tuple(progress), status=tuple(status),
+                                astern_speed_mps=tuple(astern), next_try_s=tuple(next_try),
+                                events=tuple(events), misses=tuple(misses),
+                                ready_since_s=tuple(ready_since))
+    if slipped and not new_pass and t_plan - state.last_reschedule_s > 2.0:
+        state = dataclasses.replace(state, last_reschedule_s=t_plan,
+                                    pending_reschedule=True)
+    return state, v_cmd, ready, new_pass
+
+
+def _bound_passes(state: EngagementState) -> EngagementState:
+    """A vessel past ``max_passes`` passes has failed (the mission stops with the reason)."""
+    cfg = state.config
+    status = list(state.status)
+    notes = dict(state.failure_notes)
+    events = list(state.events)
+    misses = state.misses if len(state.misses) == len(status) else (0,) * len(status)
+    for i, (k, m) in enumerate(zip(state.passes, misses, strict=True)):
+        if status[i] in ("latched", "failed"):
+            continue
+        if m >= cfg.max_passes:
+            notes[i] = f"not latched after {m} failed passes (max_passes = {cfg.max_passes})"
+        elif k > REPLAN_CAP_FACTOR * cfg.max_passes:
+            notes[i] = f"re-planned {k} times without latching"
+        else:
+            continue
+        status[i] = "failed"
+        events.append((i, "failed", notes[i]))
+    return dataclasses.replace(state, status=tuple(status), failure_notes=tuple(notes.items()),
+                               events=tuple(events))
+
+
+def _with_events(state: EngagementState, old: EngagementState) -> EngagementState:
+    """Add an event for every status change this step that has none yet (planning)."""
+    events = list(state.events)
+    have = {(i, k) for i, k, _ in events}
+    for i, (a, b) in enumerate(zip(old.status, state.status, strict=False)):
+        if a == b or (i, b) in have or b == "latched":
+            continue
+        plan = state.plans[i] if i < len(state.plans) else None
+        if b == "planned" and plan is not None:
+            why = f"pass {state.passes[i]}: {plan.path.description}"
+        elif b == "stuck":
+            why = "no collision-free path"
+        else:
+            why = ""
+        events.append((i, b, why))
+    return dataclasses.replace(state, events=tuple(events))
 
 
 # --------------------------------------------------------------------------------------
@@ -1253,7 +1494,7 @@ def start_engagement(
     >>> st = start_engagement(cfg, np.array([[10.0, 0.0, np.pi]]), np.array([[1.5, 0, np.pi]]),
     ...                       hull, np.array([2.0]), np.array([1.414]), np.array([1.0]))
     >>> st.status, round(st.plans[0].path.length_m, 2)
-    (('approach',), 8.5)
+    (('planned',), 8.5)
     """
     if config.method not in ("docking", "paper"):
         raise ValueError(f"unknown engagement method {config.method!r}")
@@ -1277,7 +1518,8 @@ def start_engagement(
     )
     if config.method == "paper":
         return base
-    return _replan(base, 0.0, poses, np.zeros(n, bool), list(range(n)), targets)
+    planned = _replan(base, 0.0, poses, np.zeros(n, bool), list(range(n)), targets)
+    return _with_events(planned, base)
 
 
 def _replan(
@@ -1312,7 +1554,7 @@ def _replan(
             status[i] = "stuck"
             notes.append(f"t={t_plan:.2f}: vessel {i}: no collision-free path")
         else:
-            status[i] = "approach"
+            status[i] = "planned"
             notes.append(f"t={t_plan:.2f}: vessel {i}: pass {passes[i]} {path.description}")
     for i in range(n):
         if latched[i]:
@@ -1496,6 +1738,8 @@ def engagement_step(
         turned = abs(float(wrap_angle_rad(plan.target[2] - targets[i, 2])))
         if moved > 0.05 or turned > math.radians(3.0):
             which.append(i)
+    old = state
+    state = dataclasses.replace(state, events=(), astern_speed_mps=(0.0,) * n)
     pending = [i for i in state.pending_pass if not latched[i]]
     if pending:  # the fleet was halted last step: plan now
         which = sorted(set(which) | set(pending))
@@ -1505,85 +1749,36 @@ def engagement_step(
         return _halt(state, time_s, which, v_cmd, ready)
     elif which:
         state = _replan(state, t_plan, poses, latched, which, targets)
+    if pending or which:
+        state = _bound_passes(state)
 
+    if state.pending_reschedule and not which and not pending:
+        # vessels slipped far from their schedules (lag): re-time everyone, same paths
+        state = _replan(dataclasses.replace(state, pending_reschedule=False), t_plan, poses,
+                        latched, [], targets)
     hull = ConvexHull.from_vertices(state.hull_world_vertices_m)
-    progress = list(state.progress_s)
-    status = list(state.status)
-    new_pass: list[int] = []
     run_on = link.run_on_s(cfg)
-    for i in range(n):
-        if latched[i]:
-            status[i] = "latched"
-            continue
-        plan = state.plans[i]
-        if plan is None:
-            # no path (stuck): a vessel within capture that cannot move may still latch
-            ok, _ = _p13(poses[i], targets[i], cfg)
-            ready[i] = ok and _in_cone(poses[i], hull, cfg)
-            continue
-        v, s, cross, herr, u, to_stop = _track(
-            plan,
-            poses[i],
-            progress[i],
-            t_plan,
-            float(state.max_speed_mps[i]),
-            float(state.min_turn_radius_m[i]),
-            float(state.heading_gain_K_u[i]),
-            hull,
-            cfg,
-            run_on,
-        )
-        progress[i] = s
-        ok, dist = _p13(poses[i], plan.target, cfg)
-        ok = ok and _in_cone(poses[i], hull, cfg)
-        near = plan.path.stop_back_m + cfg.latch_distance_m
-        arrived = float(plan.s_ref(t_plan)) >= plan.path.length_m - near
-        if ok and (
-            dist <= near or to_stop <= cfg.latch_distance_m or (u <= 1e-9 and arrived)
-        ):
-            ready[i] = True  # and stopped: the grab reaches it where it was predicted
-            continue
-        remaining = plan.path.length_m - s
-        r_commit = cfg.turn_radius_margin * float(state.min_turn_radius_m[i]) + 0.3
-        off_path = abs(cross) > cfg.replan_cross_track_m or abs(herr) > cfg.replan_heading_rad
-        misaligned = (
-            s >= plan.path.s_terminal
-            and remaining > r_commit
-            and (abs(cross) > cfg.abort_cross_track_m or abs(herr) > cfg.abort_heading_rad)
-        )
-        # stopped at the end but not ready (e.g. a heading the latch would refuse): it would
-        # wait there for ever, so it goes round again if it can
-        missed = to_stop <= cfg.latch_distance_m
-        if ((off_path or misaligned) and remaining > r_commit) or missed:
-            new_pass.append(i)
-            continue
-        v_cmd[i] = v
-    state = dataclasses.replace(state, progress_s=tuple(progress), status=tuple(status))
+    state, v_cmd, ready, new_pass = _track_fleet(state, t_plan, poses, latched, hull, link)
     if new_pass and cfg.halt_to_replan:
         return _halt(state, time_s, new_pass, np.zeros_like(v_cmd), ready)
     if new_pass:
         state = _replan(state, t_plan, poses, latched, new_pass, targets)
+        state = _bound_passes(state)
         hull = ConvexHull.from_vertices(state.hull_world_vertices_m)
         progress = list(state.progress_s)
+        prev = _previous_speeds(state)
         for i in new_pass:
             plan = state.plans[i]
-            if plan is None:
+            if plan is None or state.status[i] == "failed":
                 continue
-            v, s, *_ = _track(
-                plan,
-                poses[i],
-                0.0,
-                t_plan,
-                float(state.max_speed_mps[i]),
-                float(state.min_turn_radius_m[i]),
-                float(state.heading_gain_K_u[i]),
-                hull,
-                cfg,
-                run_on,
-            )
-            progress[i] = s
+            v, s_i, *_ = _track(plan, poses[i], 0.0, t_plan, float(state.max_speed_mps[i]),
+                                float(state.min_turn_radius_m[i]),
+                                float(state.heading_gain_K_u[i]), hull, cfg, run_on,
+                                float(prev[i]))
+            progress[i] = s_i
             v_cmd[i] = v
         state = dataclasses.replace(state, progress_s=tuple(progress))
+    state = _with_events(state, old)
     assert state.link is not None
     state = dataclasses.replace(state, link=state.link.commanded(float(time_s), v_cmd, cfg))
     return v_cmd, ready, state

@@ -45,6 +45,7 @@ MAV_FRAME_LOCAL_NED = 1
 # SET_POSITION_TARGET type_mask: ignore position (1|2|4), acceleration (64|128|256),
 # yaw (1024), yaw rate (2048): velocity only. Rover steers to atan2(vy, vx) at |v|.
 TYPE_MASK_VELOCITY_ONLY = 3527
+TYPE_MASK_VELOCITY_YAW = 2503  # velocity + yaw: Rover's heading + signed speed
 
 COMMAND_NAMES: dict[int, str] = {
     MAV_CMD_DO_SET_MODE: "set mode",
@@ -270,6 +271,21 @@ class VesselCommands:
             self.setpoints_sent += 1
         return ok
 
+    def send_heading_speed_ned(self, yaw_ned_rad: float, speed_mps: float) -> bool:
+        """GUIDED heading + signed speed: SET_POSITION_TARGET_LOCAL_NED, velocity + yaw.
+
+        Rover uses |v| as the speed and the sign of vx as its direction (< 0 astern), and
+        the yaw field as the heading, so vx = speed, vy = 0 whatever the heading is.
+        """
+        link = self.link
+        ok = link.send(link.mav.set_position_target_local_ned_encode(
+            link.time_boot_ms(), link.target_sysid, link.target_compid, MAV_FRAME_LOCAL_NED,
+            TYPE_MASK_VELOCITY_YAW, 0.0, 0.0, 0.0, float(speed_mps), 0.0, 0.0,
+            0.0, 0.0, 0.0, float(yaw_ned_rad), 0.0))
+        if ok:
+            self.setpoints_sent += 1
+        return ok
+
     def send_manual_control(self, z: int, y: int = 0) -> bool:
         """MANUAL_CONTROL to the vessel: z throttle (-1000..1000), y steering (0 neutral).
 
@@ -293,4 +309,5 @@ __all__ = [
     "MAV_CMD_SET_MESSAGE_INTERVAL",
     "MAV_CMD_REQUEST_MESSAGE",
     "TYPE_MASK_VELOCITY_ONLY",
+    "TYPE_MASK_VELOCITY_YAW",
 ]

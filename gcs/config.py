@@ -16,7 +16,10 @@ from typing import Any
 
 import numpy as np
 
+from controllers.engagement import EngagementConfig
 from controllers.hull import ConvexHull
+
+_ENG = EngagementConfig()  # the engagement's defaults, written once (in controllers/)
 
 
 class ConfigError(ValueError):
@@ -83,12 +86,29 @@ class AttachmentConfig:
 
 @dataclass(frozen=True)
 class EngagementSettings:
-    method: str = "docking"  # "docking" (default) | "paper" (eq. 6)
-    gain_K_e: float = 1.0
-    capture_distance_m: float = 0.2  # NOTES P13
-    heading_tolerance_rad: float = math.radians(10.0)
-    contact_distance_m: float = 0.3
+    """The ``[engagement]`` table. Defaults come from the controllers' own
+    :class:`controllers.engagement.EngagementConfig` (written once, there);
+    :func:`gcs.controller_settings.engagement_config` turns this into that config.
+    ``docs/configuration.md`` documents every field."""
+
+    method: str = _ENG.method  # "docking" (default) | "paper" (eq. 6)
+    gain_K_e: float = _ENG.gain_K_e
+    capture_distance_m: float = _ENG.capture_distance_m  # NOTES P13
+    heading_tolerance_rad: float = _ENG.heading_tolerance_rad
+    contact_distance_m: float = _ENG.contact_distance_m
     timeout_s: float = 120.0
+    vessel_response: str = ""  # "ardupilot" | "ideal"; "" = follow sim.vessel_model
+    approach_speed_mps: float | None = _ENG.approach_speed_mps  # None: each vessel's max
+    terminal_speed_mps: float = _ENG.terminal_speed_mps
+    decel_mps2: float = _ENG.decel_mps2
+    standoff_m: float | None = None  # shortest terminal run; None: the response's preset
+    hull_clearance_m: float = _ENG.hull_clearance_m
+    turn_radius_margin: float | None = None  # None: the vessel response's preset
+    max_passes: int = _ENG.max_passes
+    backoff_distance_m: float = _ENG.backoff_distance_m
+    separation_moving_m: float | None = None  # None: the vessel response's preset
+    separation_static_m: float = _ENG.separation_static_m
+    latency_s: float | None = _ENG.latency_s  # None: estimated online
 
 
 @dataclass(frozen=True)
@@ -114,6 +134,7 @@ class MissionSettings:
     settle_angle_rad: float = 0.05
     settle_hold_s: float = 5.0  # object must stay inside the tolerance this long
     waypoint_switch_m: float = 0.5  # intermediate waypoints: switch when this close
+    detach_distance_m: float = 0.5  # a latched vessel this far from its attachment point: off
 
 
 @dataclass(frozen=True)
@@ -135,6 +156,7 @@ class GcsSettings:
     command_timeout_s: float = 1.5
     command_retries: int = 3
     arm_timeout_s: float = 90.0
+    link_timeout_s: float = 1.5  # mission time without telemetry before a link counts as lost
 
 
 @dataclass(frozen=True)
@@ -436,6 +458,7 @@ def _mission(r: _Reader) -> MissionSettings:
         settle_angle_rad=r.angle("settle_angle", 0.05, positive=True),
         settle_hold_s=r.num("settle_hold_s", 5.0, nonneg=True),
         waypoint_switch_m=r.num("waypoint_switch_m", 0.5, positive=True),
+        detach_distance_m=r.num("detach_distance_m", 0.5, positive=True),
     )
     if m.control_period_s < m.dt_s - 1e-12:
         raise ConfigError(f"{r.name('control_period_s')}: must be >= dt_s")
@@ -464,14 +487,42 @@ def _attachment(r: _Reader) -> AttachmentConfig:
 
 
 def _engagement(r: _Reader) -> EngagementSettings:
+    d = EngagementSettings()
+
+    def optional_num(key: str, default: float | None, **kw: Any) -> float | None:
+        if key not in r.t:
+            r.used.add(key)
+            return default
+        return r.num(key, **kw)
+
     e = EngagementSettings(
-        method=r.str("method", "docking", ("docking", "paper")),
-        gain_K_e=r.num("gain_K_e", 1.0, positive=True),
-        capture_distance_m=r.num("capture_distance_m", 0.2, positive=True),
-        heading_tolerance_rad=r.angle("heading_tolerance", math.radians(10.0), positive=True),
-        contact_distance_m=r.num("contact_distance_m", 0.3, nonneg=True),
-        timeout_s=r.num("timeout_s", 120.0, positive=True),
+        method=r.str("method", d.method, ("docking", "paper")),
+        gain_K_e=r.num("gain_K_e", d.gain_K_e, positive=True),
+        capture_distance_m=r.num("capture_distance_m", d.capture_distance_m, positive=True),
+        heading_tolerance_rad=r.angle("heading_tolerance", d.heading_tolerance_rad,
+                                      positive=True),
+        contact_distance_m=r.num("contact_distance_m", d.contact_distance_m, nonneg=True),
+        timeout_s=r.num("timeout_s", d.timeout_s, positive=True),
+        vessel_response=r.str("vessel_response", d.vessel_response, ("", "ardupilot", "ideal")),
+        approach_speed_mps=optional_num("approach_speed_mps", d.approach_speed_mps,
+                                        positive=True),
+        terminal_speed_mps=r.num("terminal_speed_mps", d.terminal_speed_mps, positive=True),
+        decel_mps2=r.num("decel_mps2", d.decel_mps2, positive=True),
+        standoff_m=optional_num("standoff_m", d.standoff_m, positive=True, hi=50.0),
+        hull_clearance_m=r.num("hull_clearance_m", d.hull_clearance_m, nonneg=True, hi=20.0),
+        turn_radius_margin=optional_num("turn_radius_margin", d.turn_radius_margin, lo=1.0,
+                                        hi=10.0),
+        max_passes=r.int("max_passes", d.max_passes, lo=1, hi=100),
+        backoff_distance_m=r.num("backoff_distance_m", d.backoff_distance_m, positive=True,
+                                 hi=50.0),
+        separation_moving_m=optional_num("separation_moving_m", d.separation_moving_m,
+                                         nonneg=True, hi=50.0),
+        separation_static_m=r.num("separation_static_m", d.separation_static_m, nonneg=True,
+                                  hi=50.0),
+        latency_s=optional_num("latency_s", d.latency_s, nonneg=True, hi=5.0),
     )
+    if e.capture_distance_m > e.backoff_distance_m:
+        raise ConfigError(f"{r.name('backoff_distance_m')}: must be >= capture_distance_m")
     r.check_unknown()
     return e
 
@@ -517,6 +568,7 @@ def _gcs(r: _Reader) -> GcsSettings:
         command_timeout_s=r.num("command_timeout_s", 1.5, positive=True),
         command_retries=r.int("command_retries", 3, lo=0),
         arm_timeout_s=r.num("arm_timeout_s", 90.0, positive=True),
+        link_timeout_s=r.num("link_timeout_s", 1.5, positive=True),
     )
     r.check_unknown()
     return g

@@ -33,7 +33,7 @@ from controllers.allocation import (
     allocate_null_space_redistribution,
     allocate_pinv_scaled,
 )
-from controllers.angles import body_to_world_point, world_to_body_point
+from controllers.angles import body_to_world_point, world_to_body_point, wrap_angle_rad
 from controllers.attachment import (
     AttachmentResult,
     CapabilityMeasure,
@@ -43,7 +43,7 @@ from controllers.attachment import (
     poses_from_phantoms,
 )
 from controllers.capability import ellipsoid_volume, normalised_jacobian, thrust_jacobian
-from controllers.engagement import EngagementConfig, engagement_step, start_engagement
+from controllers.engagement import engagement_step, start_engagement
 from controllers.kinematics import min_turn_radius_m
 from controllers.manipulation import (
     PdGains,
@@ -56,6 +56,7 @@ from controllers.object_estimate import (
     object_pose_from_latched_vessels,
 )
 from gcs.config import MissionConfig
+from gcs.controller_settings import engagement_config
 from gcs.vessel import (
     MODE_GUIDED,
     MODE_HOLD,
@@ -64,10 +65,12 @@ from gcs.vessel import (
     ArmCommand,
     FleetState,
     GripperCommand,
+    HeadingSpeedCommand,
     ModeCommand,
     ObjectState,
     ThrustCommand,
     VelocityCommand,
+    VesselState,
 )
 
 PHASES = ("connect", "prepare", "plan", "engage", "manipulate", "hold", "done", "failed",
@@ -75,9 +78,10 @@ PHASES = ("connect", "prepare", "plan", "engage", "manipulate", "hold", "done", 
 REQUEST_RETRY_S = 1.0
 OBJECT_STALE_S = 1.0
 FUSED_VELOCITY_TIME_CONSTANT_S = 0.15
-LINK_LOST_S = 1.0  # mission time a vessel's link may be unhealthy before the mission stops
 LATCH_RACE_WINDOW_S = 1.0
 TELEMETRY_POSITION_RESOLUTION_M = 0.015  # GLOBAL_POSITION_INT: 1e-7 deg ~ 1.1 cm
+DETACH_HOLD_S = 1.0  # a latched vessel must be off its attachment point this long
+MIN_SETPOINT_MPS = 1e-3  # a velocity setpoint slower than this is sent as a heading hold
 
 
 @dataclass
@@ -120,6 +124,8 @@ class Mission:
         self.attachment_body: np.ndarray | None = None  # planned (n, 3)
         self.latched_body: list[np.ndarray | None] = [None] * self.n  # measured at latch
         self.latch_time_s: list[float | None] = [None] * self.n
+        self._latch_refused: list[bool] = [False] * self.n
+        self._off_since: dict[int, float] = {}
         self.engage_started_s: float | None = None
         self.manip_started_s: float | None = None
         self.settled_since_s: float | None = None
@@ -251,17 +257,9 @@ class Mission:
         return self._phase_engage(state, obj)
 
     def _start_engagement(self, state: FleetState, obj: ObjectState) -> None:
-        e = self.cfg.engagement
-        cfg = EngagementConfig(
-            method=e.method,
-            gain_K_e=e.gain_K_e,
-            capture_distance_m=e.capture_distance_m,
-            heading_tolerance_rad=e.heading_tolerance_rad,
-            contact_distance_m=e.contact_distance_m,
-        )
         vs = self.cfg.vessels
         self._engagement = start_engagement(
-            cfg,
+            engagement_config(self.cfg),
             self._vessel_poses(state),
             self._targets_world(obj),
             body_to_world_point(obj.pose_world, self.cfg.object.hull.vertices_m),
@@ -269,35 +267,84 @@ class Mission:
             np.array([min_turn_radius_m(v.length_L_m, v.max_rudder_rad) for v in vs]),
             np.array([v.heading_gain_K_u for v in vs]),
         )
+        self._drain_engagement_events(state.time_s)
 
     def _phase_engage(self, state: FleetState, obj: ObjectState | None) -> list[AddressedCommand]:
         assert obj is not None and self._engagement is not None
         t = state.time_s
-        latched = np.array([v.latched for v in state.vessels])
+        attached = self._attached(state)
         velocities, ready, self._engagement = engagement_step(
-            self._engagement, t, self._vessel_poses(state), latched,
+            self._engagement, t, self._vessel_poses(state), attached,
             body_to_world_point(obj.pose_world, self.cfg.object.hull.vertices_m),
             self._targets_world(obj),
         )
+        self._drain_engagement_events(t)
+        gave_up = [i for i, st in enumerate(self._engagement.status) if st == "failed"]
+        if gave_up:
+            names = ", ".join(self.cfg.vessels[i].name for i in gave_up)
+            why = "; ".join(self._engagement.failures.get(i, "") for i in gave_up)
+            return self._fail(t, f"engagement failed for {names}: {why}")
+        targets = self._targets_world(obj)
+        astern = self._engagement.astern_speed_mps
         cmds: list[AddressedCommand] = []
         for v in state.vessels:
             i = v.index
-            if v.latched:
+            if attached[i]:
                 if v.mode != MODE_MANUAL:
                     cmds += self._request(t, i, ModeCommand(MODE_MANUAL))
                 cmds.append((i, ThrustCommand(0.0)))
                 continue
-            cmds.append((i, VelocityCommand(np.asarray(velocities[i], dtype=float))))
-            if ready[i]:
+            if v.latched:  # gripper closed but not verified on the hull: open it again
+                cmds += self._request(t, i, GripperCommand(False), retry_s=0.5)
+            cmds.append((i, self._guidance_command(v, velocities[i],
+                                                   astern[i] if astern else 0.0)))
+            if ready[i] and not v.latched and self._in_capture(v, targets[i]):
                 cmds += self._request(t, i, GripperCommand(True), retry_s=0.5)
         if all(b is not None for b in self.latched_body) and all(
                 v.mode == MODE_MANUAL for v in state.vessels):
             self._set_phase("manipulate", t)
             self.manip_started_s = t
         elif t - (self.engage_started_s or t) > self.cfg.engagement.timeout_s:
-            free = [v.name for v in state.vessels if not v.latched]
+            free = [v.name for v in state.vessels if not attached[v.index]]
             return self._fail(t, "engagement timed out; not latched: " + ", ".join(free))
         return cmds
+
+    @staticmethod
+    def _guidance_command(v: VesselState, velocity: np.ndarray, astern_mps: float,
+                          ) -> VelocityCommand | HeadingSpeedCommand:
+        """What a free boat is sent: the engagement's velocity; backing off: astern on its
+        own heading; a stop or a wait: its own heading at speed 0. Never a zero velocity
+        vector, which ArduPilot reads as "steer to north" (atan2(0, 0) = 0)."""
+        heading = float(v.pose_world[2]) if v.pose_world is not None else 0.0
+        if astern_mps > 0:
+            return HeadingSpeedCommand(heading, -float(astern_mps))
+        vel = np.asarray(velocity, dtype=float)
+        if not np.all(np.isfinite(vel)) or float(np.hypot(vel[0], vel[1])) < MIN_SETPOINT_MPS:
+            return HeadingSpeedCommand(heading, 0.0)
+        return VelocityCommand(vel.copy())
+
+    def _in_capture(self, v: VesselState, target_world: np.ndarray) -> bool:
+        """NOTES P13 checked by the ground station on the telemetry itself (not on a
+        prediction) before it asks for a grab: a servo gripper closes wherever it is told."""
+        if v.pose_world is None:
+            return False
+        e = self.cfg.engagement
+        dist = float(np.hypot(*(v.pose_world[:2] - target_world[:2])))
+        head = abs(float(wrap_angle_rad(v.pose_world[2] - target_world[2])))
+        return dist <= e.capture_distance_m and head <= e.heading_tolerance_rad
+
+    def _attached(self, state: FleetState) -> np.ndarray:
+        """Vessels held on the hull as far as the ground station can tell: gripper closed
+        (acknowledged) and the pose checked against the attachment point when it closed."""
+        return np.array([v.latched and self.latched_body[v.index] is not None
+                         for v in state.vessels])
+
+    def _drain_engagement_events(self, t: float) -> None:
+        if self._engagement is None:
+            return
+        for i, kind, text in self._engagement.events:
+            name = self.cfg.vessels[i].name
+            self._event(t, "engagement", f"{name}: {kind}: {text}", name)
 
     def _phase_manipulate(self, state: FleetState, obj: ObjectState | None,
                           ) -> list[AddressedCommand]:
@@ -307,6 +354,11 @@ class Mission:
         lost = [v.name for v in state.vessels if not v.latched]
         if lost:
             return self._fail(t, "vessel(s) came off the object: " + ", ".join(lost))
+        detached = self._detached_vessels(state)
+        if detached:
+            for name, text in detached:
+                self._event(t, "detached", text, name)
+            return self._fail(t, "vessel(s) detached: " + "; ".join(x for _, x in detached))
         if self._manip_start_pose is None:
             self._manip_start_pose = obj.pose_world.copy()
             self._manip_start_time_s = t
@@ -374,27 +426,64 @@ class Mission:
         return result.thrust_n, result
 
     def _lost_vessels(self, state: FleetState) -> str | None:
-        """Once vessels are under command, a link silent for LINK_LOST_S, or a latched vessel
-        leaving MANUAL while the object is being moved (a failsafe, a pilot's switch), ends
-        the mission safely instead of allocating thrust to a vessel that is not pushing."""
+        """Once vessels are under command: a link the transport reports lost (silent for
+        ``gcs.link_timeout_s`` of mission time, the one clock), a vessel that is no longer
+        armed, or a latched vessel leaving MANUAL while the object is being moved (a failsafe, a pilot's switch, a
+        stranger's command) ends the mission safely instead of commanding a vessel that is
+        not doing what the ground station believes."""
         if self.phase not in ("plan", "engage", "manipulate", "hold"):
             return None
-        t = state.time_s
-        silent = []
-        for v in state.vessels:
-            if v.link_healthy:
-                self._unhealthy_since.pop(v.index, None)
-                continue
-            since = self._unhealthy_since.setdefault(v.index, t)
-            if t - since >= LINK_LOST_S:
-                silent.append(v.name)
+        # the transport judges link health with gcs.link_timeout_s of mission time
+        silent = [f"{v.name} (silent {v.telemetry_age_s:.1f} s)" for v in state.vessels
+                  if not v.link_healthy]
         if silent:
             return "link lost: " + ", ".join(silent)
+        disarmed = [v.name for v in state.vessels if not v.armed]
+        if disarmed:
+            return "vessel(s) disarmed under command: " + ", ".join(disarmed)
         if self.phase in ("manipulate", "hold"):
             off = [f"{v.name} ({v.mode})" for v in state.vessels if v.mode != MODE_MANUAL]
             if off:
                 return "vessel(s) left MANUAL while moving the object: " + ", ".join(off)
         return None
+
+    def _detached_vessels(self, state: FleetState) -> list[tuple[str, str]]:
+        """Latched vessels further than ``mission.detach_distance_m`` from where their
+        attachment point is on the object (a gripper ACKs anywhere; a servo can slip) for
+        ``DETACH_HOLD_S`` of mission time without a break: compared with the tracker's pose
+        (brought forward to the tick by its velocity) while it is fresh, else with the pose
+        fused from the *other* latched vessels. The hold time keeps telemetry skew between
+        the tracker and a boat (which moves the comparison by speed x skew on a busy link)
+        from counting as a detachment."""
+        limit = self.cfg.mission.detach_distance_m
+        t = state.time_s
+        tracker = self._fresh_tracker(state)
+        out: list[tuple[str, str]] = []
+        known = [v for v in state.vessels if v.pose_world is not None
+                 and self.latched_body[v.index] is not None]
+        for v in known:
+            if tracker is not None:
+                ref = tracker.pose_world + tracker.velocity_world * max(0.0, t - tracker.time_s)
+                src = "tracker"
+            else:
+                others = [u for u in known if u.index != v.index]
+                if len(others) < 2:
+                    continue
+                ref = object_pose_from_latched_vessels(
+                    np.array([u.pose_world for u in others]),
+                    np.array([self.latched_body[u.index] for u in others]))
+                src = "other vessels"
+            body = self.latched_body[v.index]
+            off = float(np.hypot(*(v.pose_world[:2] - body_to_world_point(ref, body[:2]))))
+            if off <= limit:
+                self._off_since.pop(v.index, None)
+                continue
+            since = self._off_since.setdefault(v.index, t)
+            if t - since >= DETACH_HOLD_S:
+                out.append((v.name, f"{v.name} is {off:.2f} m from its attachment point "
+                                    f"(by the {src}; limit {limit:g} m for "
+                                    f"{DETACH_HOLD_S:g} s)"))
+        return out
 
     def _fresh_tracker(self, state: FleetState) -> ObjectState | None:
         obj = state.object
@@ -403,19 +492,40 @@ class Mission:
         return None
 
     def _note_latches(self, state: FleetState) -> None:
-        """Measure each newly latched vessel's attachment offset against the object pose
-        (the tracker's, else the last one known)."""
+        """A vessel whose gripper reports closed counts as latched only if it is where it
+        should be: within the capture tolerance of its planned attachment point (NOTES
+        P13). Its attachment offset is then measured against the object pose (the
+        tracker's, else the last one known). A closed gripper elsewhere is reported, and
+        the engage phase opens it again."""
         ref = self._fresh_tracker(state) or self._last_object
         for v in state.vessels:
-            if v.latched and self.latched_body[v.index] is None and v.pose_world is not None:
-                if ref is not None:
-                    body = attachment_pose_from_world(ref.pose_world, v.pose_world)
-                else:  # pragma: no cover - the object was seen before engaging
-                    body = self.attachment_body[v.index].copy()
-                self.latched_body[v.index] = body
-                self.latch_time_s[v.index] = state.time_s - (self.engage_started_s
-                                                             or state.time_s)
-                self._event(state.time_s, "latched", f"{v.name} latched", v.name)
+            i = v.index
+            if not v.latched:
+                if self.latched_body[i] is not None and self.phase == "engage":
+                    self._event(state.time_s, "detached", f"{v.name} gripper opened", v.name)
+                    self.latched_body[i] = None
+                    self.latch_time_s[i] = None
+                self._latch_refused[i] = False
+                continue
+            if self.latched_body[i] is not None or v.pose_world is None or ref is None:
+                continue
+            if self.attachment_body is None:
+                continue
+            target = np.concatenate([
+                body_to_world_point(ref.pose_world, self.attachment_body[i, :2]),
+                [self.attachment_body[i, 2] + ref.pose_world[2]]])
+            dist = float(np.hypot(*(v.pose_world[:2] - target[:2])))
+            if dist > self.cfg.engagement.capture_distance_m + TELEMETRY_POSITION_RESOLUTION_M:
+                if not self._latch_refused[i]:
+                    self._latch_refused[i] = True
+                    self._event(state.time_s, "engagement",
+                                f"{v.name}: grab acknowledged {dist:.2f} m from its attachment "
+                                "point: not counted as latched, releasing", v.name)
+                continue
+            self.latched_body[i] = attachment_pose_from_world(ref.pose_world, v.pose_world)
+            self.latch_time_s[i] = state.time_s - (self.engage_started_s or state.time_s)
+            self._event(state.time_s, "latched", f"{v.name} latched ({dist:.2f} m from its "
+                        "attachment point)", v.name)
 
     def _object(self, state: FleetState) -> ObjectState | None:
         """Tracker pose if fresh; else fused from the latched vessels (their poses and the

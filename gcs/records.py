@@ -42,6 +42,7 @@ from gcs.vessel import (
     Command,
     FleetState,
     GripperCommand,
+    HeadingSpeedCommand,
     ModeCommand,
     ObjectState,
     ThrustCommand,
@@ -55,6 +56,7 @@ RECORD_VERSION = 1
 #: Command class <-> the ``"type"`` tag of its dict.
 COMMAND_TYPES: dict[str, type] = {
     "velocity": VelocityCommand,
+    "heading_speed": HeadingSpeedCommand,
     "thrust": ThrustCommand,
     "gripper": GripperCommand,
     "mode": ModeCommand,

@@ -14,7 +14,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from gcs.config import MissionConfig
-from gcs.frames import ned_from_enu
+from gcs.frames import ned_from_enu, yaw_ned_from_theta_enu
 from gcs.throttle import manual_control_z_from_thrust
 from gcs.vessel import (
     ROVER_MODE_NAMES,
@@ -23,6 +23,7 @@ from gcs.vessel import (
     ArmCommand,
     FleetState,
     GripperCommand,
+    HeadingSpeedCommand,
     ModeCommand,
     ObjectState,
     ThrustCommand,
@@ -56,6 +57,9 @@ class InProcessTransport:
         ]
         self._status = [""] * len(cfg.vessels)
         self._arm_refused = [False] * len(cfg.vessels)
+        # what the ground station knows of each gripper: closed once a grab is ACCEPTED (as
+        # over MAVLink); the world's latch is the physical truth, which it cannot see
+        self._gripper_closed = [False] * len(cfg.vessels)
         self._next_heartbeat_s = 0.0
         self.closed = False
         self.commands_applied = 0
@@ -87,7 +91,7 @@ class InProcessTransport:
                 index=i, name=v.name, time_s=t, pose_world=w.vessel_pose(i),
                 velocity_world_mps=w.vessel_velocity(i),
                 mode=ROVER_MODE_NAMES.get(ap.mode, str(ap.mode)), armed=ap.armed,
-                latched=w.is_latched(i), link_healthy=True,
+                latched=self._gripper_closed[i], link_healthy=True,
                 ready_to_arm=not self._arm_refused[i], status_text=self._status[i]))
         obj = ObjectState(t, w.object_pose.copy(), w.object_velocity.copy(), source="world")
         return FleetState(t, tuple(vessels), obj)
@@ -107,12 +111,19 @@ class InProcessTransport:
             if isinstance(cmd, VelocityCommand):
                 north, east = ned_from_enu(cmd.velocity_world_mps)
                 ap.guided_velocity_ned(float(north), float(east), t)
+            elif isinstance(cmd, HeadingSpeedCommand):
+                # as Rover reads a velocity + yaw target: speed |vx|, direction sign(vx)
+                ap.guided_velocity_ned(float(cmd.speed_mps), 0.0, t,
+                                       yaw_ned_rad=yaw_ned_from_theta_enu(cmd.heading_world_rad))
             elif isinstance(cmd, ThrustCommand):
                 z = manual_control_z_from_thrust(cmd.thrust_n, v.forward_thrust_limit_n,
                                                  v.reverse_thrust_limit_n, v.throttle_map)
                 ap.manual_control(z, 0, self.gcs_sysid, t)
             elif isinstance(cmd, GripperCommand):
-                ap.command_gripper(cmd.grab, t)
+                # no gripper: it holds on by thrust alone (as over MAVLink); else the ACK
+                # (0 = MAV_RESULT_ACCEPTED) closes or opens it as far as the GCS knows
+                if not v.has_gripper or ap.command_gripper(cmd.grab, t)[0] == 0:
+                    self._gripper_closed[i] = cmd.grab
             elif isinstance(cmd, ModeCommand):
                 ap.command_set_mode(ROVER_MODE_NUMBERS[cmd.mode], t)
             elif isinstance(cmd, ArmCommand):

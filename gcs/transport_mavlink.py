@@ -45,7 +45,7 @@ import numpy as np
 
 from gcs.commands import CommandResult, VesselCommands
 from gcs.config import MissionConfig, VesselConfig
-from gcs.frames import GeodeticOrigin, ned_from_enu
+from gcs.frames import GeodeticOrigin, ned_from_enu, yaw_ned_from_theta_enu
 from gcs.link import LinkStats, VesselLink
 from gcs.params import VesselParams
 from gcs.throttle import manual_control_z_from_thrust
@@ -54,6 +54,7 @@ from gcs.vessel import (
     ArmCommand,
     FleetState,
     GripperCommand,
+    HeadingSpeedCommand,
     ModeCommand,
     ObjectState,
     ThrustCommand,
@@ -70,7 +71,11 @@ MSG_ID_GLOBAL_POSITION_INT = 33
 MSG_ID_GPS_GLOBAL_ORIGIN = 49
 
 TRACKER_NAME = "tracker"
-LINK_HEALTHY_S = 2.0
+SIMULATOR_SILENT_WALL_S = 2.0  # a sped-up simulator silent this long (wall) has gone
+# A link is lost after gcs.link_timeout_s of mission time, but never on less than this much
+# wall time: at speedup 10, 1.5 s of simulation is 150 ms, within a busy host's scheduling
+# noise for one receive thread (real boats run at speedup 1, where the timeout is larger)
+LINK_MIN_WALL_S = 0.5
 _STREAMS = "streams"  # worker job: (re)configure telemetry rates
 _STOP = None
 
@@ -116,6 +121,28 @@ class _Channel:
         self._last_origin_request = -1e9
         self.worker = threading.Thread(target=self._work, name=f"gcs-cmd-{name}", daemon=True)
         link.add_connect_listener(self._on_connect)
+        # the vehicle's own clock: (monotonic reception time, time_boot_ms / 1000) of the
+        # newest message that carries one, and the offset that maps it to mission time
+        self.vehicle_clock: tuple[float, float] | None = None
+        self.vehicle_offset_s: float | None = None
+        link.add_listener(self._on_message)
+
+    def _on_message(self, msg: Any) -> None:  # receive thread: must not block
+        tb = getattr(msg, "time_boot_ms", None)
+        if not isinstance(tb, int) or isinstance(tb, bool):
+            return
+        now = time.monotonic()
+        t_vehicle = tb / 1000.0
+        if self.vehicle_offset_s is None or (
+                self.vehicle_clock is not None and t_vehicle < self.vehicle_clock[1] - 1.0):
+            # first message, or the clock went back (a reboot): align it with mission time
+            self.vehicle_offset_s = t_vehicle - self.transport.mission_time(now)
+        self.vehicle_clock = (now, t_vehicle)
+
+    def vehicle_time_s(self) -> float | None:
+        """Mission time of this vessel's newest timestamped message (its own clock)."""
+        vc, off = self.vehicle_clock, self.vehicle_offset_s
+        return None if vc is None or off is None else vc[1] - off
 
     # --- called from other threads -----------------------------------------------------------
     def submit(self, job: Any) -> bool:
@@ -333,6 +360,7 @@ class MavlinkFleetTransport:
     def observe(self) -> FleetState:
         now = time.monotonic()
         t = self.mission_time(now)
+        ages = self._telemetry_ages_s(now)
         states = []
         for ch in self.vessels:
             snap = ch.link.telemetry.snapshot(now)
@@ -345,15 +373,42 @@ class MavlinkFleetTransport:
             if note is not None and (last is None or note[0] >= last.time):
                 text = note[1]
             vel = snap.velocity_world_mps
+            age_s = ages[ch.index]
             states.append(VesselState(
                 index=ch.index, name=ch.name, time_s=t, pose_world=snap.pose_world,
                 velocity_world_mps=np.zeros(2) if vel is None else np.asarray(vel, dtype=float),
                 mode=snap.mode, armed=snap.armed, latched=latched,
-                link_healthy=ch.link.seconds_since_last_message(now) <= LINK_HEALTHY_S,
+                link_healthy=(age_s <= self.cfg.gcs.link_timeout_s
+                              or ch.link.seconds_since_last_message(now) <= LINK_MIN_WALL_S),
+                telemetry_age_s=age_s,
                 ready_to_arm=ready or snap.armed,
                 status_text=text,
             ))
         return FleetState(time_s=t, vessels=tuple(states), object=self._object_state(now))
+
+    def _telemetry_ages_s(self, now: float) -> list[float]:
+        """How long each vessel has been silent, in mission time (the one clock).
+
+        Against real boats (speedup 1) that is wall time since its last message. Against a
+        sped-up simulator, the simulator's own clock (``time_boot_ms``) decides: when the
+        host is too busy the simulation slips behind wall time x speedup, and a vessel is
+        silent only if the others' clocks have moved on without it. The newest clock is
+        carried forward by wall time x speedup, but by less than the link timeout, so a
+        starved simulator (every clock stopped together) is not a lost link; a simulator
+        silent for ``SIMULATOR_SILENT_WALL_S`` of wall time is (all links lost).
+        """
+        wall = [ch.link.seconds_since_last_message(now) for ch in self.vessels]
+        if self.speedup <= 1.0:
+            return [w * self.speedup for w in wall]
+        clocks = [(ch.vehicle_clock, ch.vehicle_time_s()) for ch in self.vessels]
+        known = [(vc[0], vt) for vc, vt in clocks if vc is not None and vt is not None]
+        if not known or min(wall) > SIMULATOR_SILENT_WALL_S:
+            return [w * self.speedup for w in wall]
+        rx, newest = max(known, key=lambda x: x[1])
+        carry = min((now - rx) * self.speedup, 0.5 * self.cfg.gcs.link_timeout_s)
+        ref = newest + carry
+        return [w * self.speedup if vt is None else max(0.0, ref - vt)
+                for w, (_vc, vt) in zip(wall, clocks, strict=True)]
 
     def _object_state(self, now: float) -> ObjectState | None:
         if self.tracker is None:
@@ -383,6 +438,9 @@ class MavlinkFleetTransport:
                 ve, vn = (float(x) for x in np.asarray(cmd.velocity_world_mps, dtype=float)[:2])
                 ned = ned_from_enu(np.array([ve, vn]))
                 ch.commands.send_velocity_ned(float(ned[0]), float(ned[1]))
+            elif isinstance(cmd, HeadingSpeedCommand):
+                ch.commands.send_heading_speed_ned(
+                    yaw_ned_from_theta_enu(float(cmd.heading_world_rad)), float(cmd.speed_mps))
             elif isinstance(cmd, ThrustCommand):
                 z = manual_control_z_from_thrust(float(cmd.thrust_n), vcfg.forward_thrust_limit_n,
                                                  vcfg.reverse_thrust_limit_n, vcfg.throttle_map)

@@ -41,6 +41,7 @@ class VesselState:
     link_healthy: bool = True
     ready_to_arm: bool = True
     status_text: str = ""  # the autopilot's latest STATUSTEXT (e.g. why arming is refused)
+    telemetry_age_s: float = 0.0  # mission time since the last message from this vessel
 
 
 @dataclass(frozen=True)
@@ -69,6 +70,21 @@ class VelocityCommand:
 
 
 @dataclass(frozen=True)
+class HeadingSpeedCommand:
+    """GUIDED heading + signed speed (paper frame heading, rad CCW from east; m/s, < 0 astern).
+
+    Holding a free boat is ``speed_mps = 0`` with the heading it has: ArduPilot then brakes and
+    keeps that heading. A zero *velocity vector* would instead make it steer toward north
+    (atan2(0, 0) = 0), so the mission never sends one to a free boat. Over MAVLink this is
+    SET_POSITION_TARGET_LOCAL_NED with velocity + yaw (type_mask 2503), vx = speed, vy = 0:
+    Rover takes the speed's direction from the sign of vx.
+    """
+
+    heading_world_rad: float
+    speed_mps: float
+
+
+@dataclass(frozen=True)
 class ThrustCommand:
     """Thrust along the vessel's heading (N; < 0 reverse). MAVLink: MANUAL throttle."""
 
@@ -92,7 +108,8 @@ class ArmCommand:
     arm: bool
 
 
-Command = VelocityCommand | ThrustCommand | GripperCommand | ModeCommand | ArmCommand
+Command = (VelocityCommand | HeadingSpeedCommand | ThrustCommand | GripperCommand | ModeCommand
+           | ArmCommand)
 AddressedCommand = tuple[int, Command]
 
 

@@ -23,3 +23,26 @@ PAPER_CONFIG = ROOT / "configs" / "paper.toml"
 @pytest.fixture
 def paper_config_path() -> Path:
     return PAPER_CONFIG
+
+
+def _burn() -> None:  # pragma: no cover - runs in a child process
+    while True:
+        pass
+
+
+@pytest.fixture
+def busy_cores():
+    """Keep every core busy (one spinning process per core) for the test's duration: the
+    UDP/process tests must pass on a loaded machine. The spinners are killed on any exit."""
+    import multiprocessing as mp
+
+    procs = [mp.get_context("spawn").Process(target=_burn, daemon=True)
+             for _ in range(os.cpu_count() or 2)]
+    for p in procs:
+        p.start()
+    try:
+        yield len(procs)
+    finally:
+        for p in procs:
+            p.kill()
+            p.join(5)

@@ -170,8 +170,11 @@ def test_a_lost_link_mid_manipulation_stops_the_mission_safely(cfg) -> None:
             s = super().observe()
             if self.lose_at is None or s.time_s < self.lose_at:
                 return s
-            vs = tuple(VesselState(**{**v.__dict__, "link_healthy": v.index != 1})
-                       for v in s.vessels)
+            age = s.time_s - self.lose_at  # asv2 silent since lose_at (mission time)
+            healthy = age <= cfg.gcs.link_timeout_s  # as a transport judges it
+            vs = tuple(VesselState(**{**v.__dict__, "telemetry_age_s": age,
+                                      "link_healthy": healthy}) if v.index == 1
+                       else v for v in s.vessels)
             return FleetState(s.time_s, vs, s.object)
 
     t = FlakyLink(cfg)
@@ -184,7 +187,8 @@ def test_a_lost_link_mid_manipulation_stops_the_mission_safely(cfg) -> None:
     s = run_mission(m, t, on_tick=on_tick)
     assert s["phase"] == "failed" and "link lost: asv2" in s["failure"]
     lost_for = m.log.times_s[-1] - t.lose_at
-    assert 0.9 <= lost_for <= 1.2
+    timeout = cfg.gcs.link_timeout_s  # one clock, one timeout: mission time
+    assert timeout - 1e-9 <= lost_for <= timeout + 2 * cfg.mission.control_period_s
     t.advance(0.5)
     assert all(ap.mode == 4 for ap in t.autopilots)  # HOLD
     assert all(t.world.vessel_thrust(i) == 0.0 for i in range(4))

@@ -1,0 +1,79 @@
+"""The one adapter from a :class:`~gcs.config.MissionConfig` to the controllers' settings.
+
+Every value a mission file sets reaches the controller that uses it through here, and every
+default is written once: in the controllers' own dataclasses (``controllers/``), which the
+config parser reads its defaults from. ``docs/configuration.md`` lists the fields;
+``tests/test_controller_settings.py`` changes each one and checks that it has an effect.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+from controllers.engagement import EngagementConfig
+from gcs.config import MissionConfig
+
+#: Presets of the docking planner per vessel response. ArduPilot boats lag and overshoot
+#: (speed t63 0.5-1.7 s, speed steps overshoot 7-42 %, heading steps take 1-2 s): plan wider
+#: turns and keep moving vessels further apart than ideal eq. (1)-(2) vessels need.
+RESPONSE_PRESETS: dict[str, dict[str, object]] = {
+    "ideal": {},
+    "ardupilot": {
+        "turn_radius_margin": 1.6,
+        "separation_moving_m": 1.2,
+        "standoff_distances_m": (2.0, 3.5, 6.0),
+        "halt_to_replan": False,
+        "latency_s": 0.1,
+    },
+}
+
+
+def vessel_response(cfg: MissionConfig) -> str:
+    """How the vessels respond to setpoints: ``[engagement] vessel_response``, else the
+    simulator's vessel model (``[sim] vessel_model``), else ArduPilot."""
+    if cfg.engagement.vessel_response:
+        return cfg.engagement.vessel_response
+    model = getattr(cfg.sim, "vessel_model", "ideal")
+    return "ideal" if model == "ideal" else "ardupilot"
+
+
+def engagement_config(cfg: MissionConfig) -> EngagementConfig:
+    """The engagement controller's settings for this mission.
+
+    >>> from gcs.config import load_config
+    >>> e = engagement_config(load_config("configs/paper.toml"))
+    >>> e.method, e.control_period_s, round(e.capture_distance_m, 2)
+    ('docking', 0.05, 0.2)
+    """
+    e = cfg.engagement
+    response = vessel_response(cfg)
+    base = dataclasses.replace(EngagementConfig(), **RESPONSE_PRESETS[response])
+    standoffs = base.standoff_distances_m
+    if e.standoff_m is not None:
+        s0 = e.standoff_m
+        standoffs = tuple(sorted({s0, *[x for x in standoffs if x > s0]}))
+    changes: dict[str, object] = {
+        "method": e.method,
+        "gain_K_e": e.gain_K_e,
+        "capture_distance_m": e.capture_distance_m,
+        "heading_tolerance_rad": e.heading_tolerance_rad,
+        "contact_distance_m": e.contact_distance_m,
+        "achievable_cone_rad": cfg.attachment.achievable_cone_rad,
+        "control_period_s": cfg.mission.control_period_s,
+        "vessel_response": response,
+        "approach_speed_mps": e.approach_speed_mps,
+        "terminal_speed_mps": e.terminal_speed_mps,
+        "decel_mps2": e.decel_mps2,
+        "standoff_distances_m": standoffs,
+        "hull_clearance_m": e.hull_clearance_m,
+        "max_passes": e.max_passes,
+        "backoff_distance_m": e.backoff_distance_m,
+        "separation_static_m": e.separation_static_m,
+    }
+    if e.turn_radius_margin is not None:
+        changes["turn_radius_margin"] = e.turn_radius_margin
+    if e.separation_moving_m is not None:
+        changes["separation_moving_m"] = e.separation_moving_m
+    if e.latency_s is not None:
+        changes["latency_s"] = e.latency_s
+    return dataclasses.replace(base, **changes)
