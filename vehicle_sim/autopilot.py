@@ -31,6 +31,23 @@ Actuation pushed to the world each tick (NOTES P2/P3 semantics live in the world
   * MANUAL, free: ``set_speed_rudder(throttle * max_speed, -steering * max_rudder)``
     (steering > 0 = right stick = clockwise, i.e. negative ENU rudder);
   * MANUAL, latched: ``set_thrust(thrust_from_fraction(throttle, SIM_THR_FWD_N, SIM_THR_REV_N))``.
+
+A free vessel of the realistic model (``VesselSpec.model == "ardupilot"``) instead gets servo
+outputs through ``world.set_actuators``, computed as ArduPilot Rover 4.5 does at
+SCHED_LOOP_RATE (:mod:`vehicle_sim.rover_control`, parameters ATC_* / CRUISE_* / LOIT_* in
+:attr:`RoverAutopilot.params`):
+  * GUIDED velocity target (3527): heading atan2(v_e, v_n), speed |v|; so (0, 0) steers to
+    north while braking; velocity + yaw (2503): that heading, speed |v| (0 brakes);
+    velocity + yaw rate (1479): the steering-rate controller; all through the speed
+    controller (accel limit, cruise feed-forward, brake, stop below ATC_STOP_SPEED);
+  * no target (entering GUIDED, or 3 s after the last one): boat loiter around the stopping
+    point (within LOIT_RADIUS: brake; outside: drive back); before start-up completes: stop;
+  * HOLD / disarmed: throttle 0, rudder centred: the hull coasts;
+  * MANUAL: RC3 (dead zone, slew) and RC1 straight to the servos (steering reversed when
+    the throttle is astern, as AP_MotorsUGV does without speed scaling).
+Servo outputs are whole microseconds, and the hull sees exactly what SERVO_OUTPUT_RAW shows.
+The gripper follows ``VesselSpec.gripper``: "sensing" FAILs a grab out of reach, "servo"
+ACKs it anyway (the autopilot does not know whether anything is held).
 """
 
 from __future__ import annotations
@@ -44,6 +61,7 @@ import numpy as np
 from controllers.angles import wrap_angle_rad
 from gcs.frames import enu_from_ned, theta_enu_from_yaw_ned
 from gcs.throttle import fraction_from_pwm, thrust_from_fraction
+from vehicle_sim import rover_control as rc
 from vehicle_sim.world import World
 
 # --- ArduPilot Rover custom_mode numbers ---------------------------------------------------
@@ -222,6 +240,9 @@ class RoverAutopilot:
             "SIM_THR_FWD_N": float(spec.forward_thrust_limit_n),
             "SIM_THR_REV_N": float(spec.reverse_thrust_limit_n),
         }
+        for k, v in rc.ROVER_DEFAULTS.items():  # the Rover controllers' parameters
+            defaults.setdefault(k, v)
+        defaults["CRUISE_THROTTLE"] = float(spec.cruise_throttle)
         if params:
             for k, v in params.items():
                 defaults[str(k)] = float(v)
@@ -241,6 +262,12 @@ class RoverAutopilot:
         self._failsafe_on = False  # the GCS-lost condition holds
         self._failsafe_triggered = False  # its action has run
         self._status: list[tuple[int, str]] = []
+        self.realistic = spec.model == "ardupilot"
+        self._speed_ctl = rc.SpeedController()
+        self._steer_ctl = rc.SteeringController()
+        self._motors = rc.Motors()
+        self._ctl_last_s: float | None = None  # last run of the 50 Hz controllers
+        self._loiter: tuple[float, float, float] | None = None  # ENU x, y; yaw NED
         self.ekf_origin_world: np.ndarray | None = None  # ENU [x, y] of the EKF origin
         self.home_world: np.ndarray | None = None
         self.counters: dict[str, int] = {
@@ -371,6 +398,9 @@ class RoverAutopilot:
     def _actuate(self, now_s: float, dt: float) -> None:
         w, i = self.world, self.index
         latched = w.is_latched(i)
+        if self.realistic and not latched:
+            self._actuate_realistic(now_s, dt)
+            return
         running = self.armed and self.mode not in (MODE_HOLD, MODE_INITIALISING)
         if not running:
             self._throttle_out = 0.0
@@ -409,6 +439,91 @@ class RoverAutopilot:
         speed, rudder = w.vessel_actuation(i)
         self._throttle_out = _clip(speed / self.spec.max_speed_mps, -1.0, 1.0)
         self._steering_out = _clip(-rudder / self.spec.max_rudder_rad, -1.0, 1.0)
+
+    # --- the realistic model: ArduPilot Rover's controllers on the hull -----------------------
+    def _set_servos(self, servo1_us: int, servo3_us: int) -> None:
+        self._steering_out = (servo1_us - RC_TRIM_PWM) / 500.0
+        self._throttle_out = (servo3_us - RC_TRIM_PWM) / 500.0
+        self.world.set_actuators(self.index, self._throttle_out, self._steering_out)
+
+    def _actuate_realistic(self, now_s: float, dt: float) -> None:
+        running = self.armed and self.mode not in (MODE_HOLD, MODE_INITIALISING)
+        if not running or self.mode == MODE_MANUAL:
+            self._ctl_last_s = None
+            if not running:
+                throttle = 0.0
+                steering = self._manual_steering() if self.mode == MODE_MANUAL else 0.0
+            else:  # MANUAL: RC3 dead zone + whole percent, MOT_SLEWRATE, RC1 passthrough
+                throttle = self._slew(self._manual_throttle_demand(), dt)
+                steering = self._manual_steering()
+                if throttle < 0.0:  # AP_MotorsUGV: steering reversed when backing up
+                    steering = -steering
+            self._motors.throttle_pct = 100.0 * throttle
+            self._set_servos(rc.servo_pwm(steering), rc.servo_pwm(throttle))
+            return
+        # GUIDED: the controllers run at SCHED_LOOP_RATE; outputs hold in between
+        loop = 1.0 / max(1.0, float(self.params["SCHED_LOOP_RATE"]))
+        last = self._ctl_last_s
+        if last is not None and now_s - last < loop - 1e-6:
+            self.world.set_actuators(self.index, self._throttle_out, self._steering_out)
+            return
+        cdt = loop if last is None else min(1.0, max(loop, now_s - last))
+        self._ctl_last_s = now_s
+        throttle, steering, scale = self._guided_controllers(now_s, cdt)
+        u = self.world.vessel_body_velocity(self.index)[0]
+        self._set_servos(*self._motors.output(throttle, steering, u, cdt, self.params,
+                                              scale_steering=scale))
+
+    def _guided_controllers(self, now_s: float, dt: float) -> tuple[float, float, bool]:
+        """One loop of Rover's GUIDED (boat): (throttle, steering, speed-scale steering)."""
+        P = self.params
+        w, i = self.world, self.index
+        pose = w.vessel_pose(i)
+        u, _v, r_enu = w.vessel_body_velocity(i)
+        yaw = math.pi / 2 - float(pose[2])  # NED yaw of the boat
+        yaw_rate = -r_enu  # clockwise +
+        m = self._motors
+        lim_lo, lim_hi, lim_steer = m.limit_throttle_low, m.limit_throttle_high, m.limit_steer
+        sc, st = self._speed_ctl, self._steer_ctl
+        t = self._target
+        if not self.startup_complete(now_s):  # stop_vehicle(): estimator not ready
+            thr = sc.throttle_to_stop(u, dt, P, t=now_s, limit_low=lim_lo, limit_high=lim_hi)
+            return thr, 0.0, False
+        if t is not None:
+            self._loiter = None
+            if t.kind == "turn_rate":
+                steer = st.steering_for_rate(-t.turn_rate_enu_radps, yaw_rate, dt, P, t=now_s,
+                                             limit=lim_steer)
+                speed = t.speed_mps
+            else:
+                if t.kind == "velocity":  # heading atan2(v_e, v_n): (0, 0) -> north
+                    heading = math.atan2(float(t.velocity_enu_mps[0]),
+                                         float(t.velocity_enu_mps[1]))
+                else:
+                    heading = math.pi / 2 - t.heading_enu_rad
+                steer = st.steering_for_heading(heading, yaw, yaw_rate, u, dt, P, t=now_s,
+                                                limit=lim_steer)
+                speed = t.speed_mps
+            thr = sc.calc_throttle(speed, u, dt, P, t=now_s, limit_low=lim_lo, limit_high=lim_hi)
+            return thr, steer, True
+        # no target: boat loiter at the stopping point (ModeGuided::start_loiter)
+        if self._loiter is None:
+            vel = w.vessel_velocity(i)
+            speed_g = float(math.hypot(vel[0], vel[1]))
+            x, y = float(pose[0]), float(pose[1])
+            if speed_g > 0.0:
+                d = rc.stopping_distance_m(speed_g, P) / speed_g
+                x, y = x + float(vel[0]) * d, y + float(vel[1]) * d
+            self._loiter = (x, y, yaw)
+        lx, ly, lyaw = self._loiter
+        dx, dy = lx - float(pose[0]), ly - float(pose[1])
+        speed, heading = rc.loiter_speed_heading(
+            math.hypot(dx, dy), math.atan2(dx, dy), yaw, 0.0, lyaw, self.speed_limit_mps(), P,
+            dt, sc, now_s)
+        steer = st.steering_for_heading(heading, yaw, yaw_rate, u, dt, P, t=now_s,
+                                        limit=lim_steer)
+        thr = sc.calc_throttle(speed, u, dt, P, t=now_s, limit_low=lim_lo, limit_high=lim_hi)
+        return thr, steer, True
 
     def _heading_law(self, t: GuidedTarget) -> tuple[float, float]:
         """Speed and rudder for heading+speed or turn-rate+speed targets (eq. 2's rudder law,
@@ -555,11 +670,17 @@ class RoverAutopilot:
     def _enter_mode(self, mode: int) -> None:
         self.mode = mode
         self._target = None  # GUIDED starts stopped; leaving GUIDED drops its target
+        self._loiter = None  # (realistic model) GUIDED starts by loitering where it stops
 
     def command_gripper(self, grab: bool, now_s: float) -> tuple[int, str | None]:
-        """MAV_CMD_DO_GRIPPER. GRIP_ENABLE=0: FAILED. Grab latches through world.try_latch:
-        ACCEPTED ("Gripper load grabbed") or FAILED with the reason. A gripper enabled only
-        at run time (or with no hardware) answers ACCEPTED and does nothing (as measured)."""
+        """MAV_CMD_DO_GRIPPER. GRIP_ENABLE=0: FAILED. A gripper enabled only at run time (or
+        with no hardware) answers ACCEPTED and does nothing (as measured).
+
+        Grab with ``VesselSpec.gripper == "sensing"``: latches through world.try_latch,
+        ACCEPTED ("Gripper load grabbed") or FAILED with the reason. With ``"servo"`` (what
+        ArduPilot's servo gripper does): always ACCEPTED with "Gripper load grabbing" /
+        "Gripper load grabbed"; it latches only if world.try_latch succeeds, else nothing
+        is held (``world.is_latched`` is the truth)."""
         if self.params["GRIP_ENABLE"] <= 0:
             return MAV_RESULT_FAILED, None
         if not self._gripper_configured:
@@ -567,6 +688,11 @@ class RoverAutopilot:
         if grab:
             self._text(MAV_SEVERITY_INFO, "Gripper load grabbing")
             ok, reason = self.world.try_latch(self.index)
+            if self.spec.gripper == "servo":
+                if ok:
+                    self._throttle_out = 0.0
+                self._text(MAV_SEVERITY_INFO, "Gripper load grabbed")
+                return MAV_RESULT_ACCEPTED, "Gripper load grabbed"
             if not ok:
                 text = f"Gripper grab failed: {reason}"
                 self._text(MAV_SEVERITY_WARNING, text)

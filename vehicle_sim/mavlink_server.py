@@ -757,13 +757,7 @@ class SimulatorServer:
         """(pose ENU, velocity ENU, theta rate CCW) of vessel i."""
         pose = self.world.vessel_pose(i)
         vel = self.world.vessel_velocity(i)
-        if self.world.is_latched(i):
-            rate = float(self.world.object_velocity[2])
-        else:
-            speed, rudder = self.world.vessel_actuation(i)
-            spec = self.world.vessel_spec(i)
-            rate = speed * math.sin(rudder) / (2.0 * spec.length_L_m)
-        return pose, vel, rate
+        return pose, vel, self.world.vessel_yaw_rate(i)
 
     def _vessel_message(self, ep: _Endpoint, mid: int, now: float) -> Any | None:
         ap = ep.autopilot

@@ -1,9 +1,17 @@
 """The physics world: N vessels and one floating object, stepped with a fixed dt.
 
-A free vessel follows eq. (1); what drives it is either a velocity setpoint tracked by
-eq. (2) (what its autopilot does in GUIDED) or a direct speed/rudder pair (MANUAL).
-A latched vessel is rigid with the object, and its thrust acts on the object through
-eqs. (3)-(4). The world keeps score of hull intrusions and vessel-vessel contacts.
+Each vessel has a ``model``:
+
+* ``"ideal"`` (the paper's boats): a free vessel follows eq. (1); what drives it is either a
+  velocity setpoint tracked by eq. (2) (what its autopilot does in GUIDED) or a direct
+  speed/rudder pair (MANUAL). Speed changes instantly, it stops dead.
+* ``"ardupilot"`` (realistic): a free vessel is a hull (:mod:`vehicle_sim.boat_model`:
+  thrust, quadratic drag, inertia, kinematic yaw, sway) driven by throttle and steering
+  servo outputs (:meth:`World.set_actuators`), which its autopilot computes with ArduPilot
+  Rover's controllers (:mod:`vehicle_sim.rover_control`).
+
+A latched vessel (either model) is rigid with the object, and its thrust acts on the object
+through eqs. (3)-(4). The world keeps score of hull intrusions and vessel-vessel contacts.
 No I/O and no clocks: time advances only through :meth:`World.step`.
 """
 
@@ -19,6 +27,15 @@ from controllers.capability import thrust_jacobian
 from controllers.hull import ConvexHull
 from controllers.kinematics import integrate_vessel_pose, open_water_velocity_tracker
 from controllers.object_dynamics import integrate_object_state, object_world_acceleration
+from vehicle_sim.boat_model import (
+    BoatState,
+    HullParams,
+    drag_coefficient_from_top_speed,
+    turn_radius_full_from_geometry_m,
+)
+
+VESSEL_MODELS = ("ideal", "ardupilot")
+GRIPPER_KINDS = ("sensing", "servo")
 
 
 @dataclass(frozen=True)
@@ -32,6 +49,53 @@ class VesselSpec:
     max_speed_mps: float = 2.0
     heading_gain_K_u: float = 1.0
     has_gripper: bool = True
+    #: "ideal" (eqs. 1-2, the paper's boats) | "ardupilot" (hull + Rover controllers)
+    model: str = "ideal"
+    #: "sensing" (grab FAILED out of reach) | "servo" (ACCEPTED anywhere, like ArduPilot's
+    #: servo gripper; latches only if the hull is within reach)
+    gripper: str = "sensing"
+    # --- hull of an "ardupilot" vessel (see docs/simulator.md for the defaults' reasons) ---
+    hull_mass_kg: float = 50.0
+    top_speed_mps: float | None = None  # at full throttle; None: 2 x max_speed_mps
+    sway_damping_per_s: float = 1.0
+    turn_radius_full_m: float | None = None  # None: 2 L / sin(max_rudder) (eq. 1)
+    cruise_throttle_pct: float | None = None  # CRUISE_THROTTLE; None: see cruise_throttle
+
+    def __post_init__(self) -> None:
+        if self.model not in VESSEL_MODELS:
+            raise ValueError(f"model: must be one of {list(VESSEL_MODELS)} (got {self.model!r})")
+        if self.gripper not in GRIPPER_KINDS:
+            raise ValueError(f"gripper: must be one of {list(GRIPPER_KINDS)} "
+                             f"(got {self.gripper!r})")
+
+    @property
+    def top_speed(self) -> float:
+        """Full-throttle speed (m/s) of the hull."""
+        return 2.0 * self.max_speed_mps if self.top_speed_mps is None else self.top_speed_mps
+
+    def hull(self) -> HullParams:
+        """The hull parameters of the "ardupilot" model, from this vessel's config."""
+        radius = (turn_radius_full_from_geometry_m(self.length_L_m, self.max_rudder_rad)
+                  if self.turn_radius_full_m is None else self.turn_radius_full_m)
+        return HullParams(
+            mass_kg=self.hull_mass_kg,
+            forward_thrust_n=self.forward_thrust_limit_n,
+            reverse_thrust_n=self.reverse_thrust_limit_n,
+            drag_n_per_mps2=drag_coefficient_from_top_speed(self.forward_thrust_limit_n,
+                                                            self.top_speed),
+            turn_radius_full_m=radius,
+            rudder_max_rad=self.max_rudder_rad,
+            sway_damping_per_s=self.sway_damping_per_s,
+        )
+
+    @property
+    def cruise_throttle(self) -> float:
+        """CRUISE_THROTTLE (%) for this vessel: the configured value, else 1.2 x the
+        throttle that really holds CRUISE_SPEED (= max_speed_mps) on this hull, i.e. tuned
+        as (un)well as the SITL motorboat's defaults (30 % where 25 % would do)."""
+        if self.cruise_throttle_pct is not None:
+            return self.cruise_throttle_pct
+        return min(100.0, 120.0 * (self.max_speed_mps / self.top_speed) ** 2)
 
 
 @dataclass(frozen=True)
@@ -62,6 +126,10 @@ class _Vessel:
     velocity_setpoint: np.ndarray | None = None
     thrust_n: float = 0.0
     attachment_body: np.ndarray | None = None  # [x_i, y_i, theta_i] once latched
+    boat: BoatState | None = None  # "ardupilot" model: the hull's state
+    hull: HullParams | None = None
+    throttle: float = 0.0  # "ardupilot" model: servo outputs, -1..1
+    steering: float = 0.0
 
 
 @dataclass
@@ -96,6 +164,10 @@ class World:
         self.contact_distance_m = contact_distance_m
         self.time_s = 0.0
         self._vessels = [_Vessel(spec=s, pose=np.array(s.start_pose_world, float)) for s in vessels]
+        for v in self._vessels:
+            if v.spec.model == "ardupilot":
+                v.hull = v.spec.hull()
+                v.boat = BoatState(*v.pose)
         self.object_pose = np.array(obj.start_pose_world, dtype=float)
         self.object_velocity = np.zeros(3)
         self.stats = WorldStats()
@@ -119,6 +191,8 @@ class World:
     def vessel_velocity(self, i: int) -> np.ndarray:
         v = self._vessels[i]
         if v.attachment_body is None:
+            if v.boat is not None:
+                return np.array(v.boat.world_velocity())
             th = v.pose[2]
             return v.speed_mps * np.array([math.cos(th), math.sin(th)])
         r = rotation_2d(self.object_pose[2]) @ v.attachment_body[:2]
@@ -136,9 +210,39 @@ class World:
         return self._vessels[i].thrust_n
 
     def vessel_actuation(self, i: int) -> tuple[float, float]:
-        """(speed_mps, rudder_rad) of a free vessel's last step."""
+        """(speed_mps, rudder_rad) of a free vessel's last step (for an "ardupilot" vessel:
+        its surge speed and the rudder angle its steering servo gives)."""
         v = self._vessels[i]
+        if v.boat is not None:
+            return v.boat.u, -v.steering * v.spec.max_rudder_rad
         return v.speed_mps, v.rudder_rad
+
+    def vessel_body_velocity(self, i: int) -> tuple[float, float, float]:
+        """(surge u m/s, sway v m/s to port, yaw rate rad/s CCW) of a free vessel."""
+        v = self._vessels[i]
+        if v.boat is not None:
+            return v.boat.u, v.boat.v, v.boat.r
+        return v.speed_mps, 0.0, self.vessel_yaw_rate(i)
+
+    def vessel_yaw_rate(self, i: int) -> float:
+        """Heading rate (rad/s, CCW) of vessel i: the object's if latched, else its own."""
+        v = self._vessels[i]
+        if v.attachment_body is not None:
+            return float(self.object_velocity[2])
+        if v.boat is not None:
+            return v.boat.r
+        return v.speed_mps * math.sin(v.rudder_rad) / (2.0 * v.spec.length_L_m)
+
+    def vessel_model(self, i: int) -> str:
+        return self._vessels[i].spec.model
+
+    def set_actuators(self, i: int, throttle: float, steering: float) -> None:
+        """"ardupilot" vessel: servo outputs, throttle and steering in -1..1 (steering > 0 =
+        right rudder). A latched vessel ignores them (its thrust comes from set_thrust)."""
+        v = self._vessels[i]
+        v.velocity_setpoint = None
+        v.throttle = min(1.0, max(-1.0, float(throttle)))
+        v.steering = min(1.0, max(-1.0, float(steering)))
 
     # --- actuation --------------------------------------------------------------------------
     def set_velocity_setpoint(self, i: int, velocity_world_mps: np.ndarray | None) -> None:
@@ -147,9 +251,18 @@ class World:
         v.velocity_setpoint = None if velocity_world_mps is None else np.array(velocity_world_mps)
 
     def set_speed_rudder(self, i: int, speed_mps: float, rudder_rad: float) -> None:
-        """MANUAL on a free vessel: direct speed and rudder (clipped to the vessel's limits)."""
+        """MANUAL on a free vessel: direct speed and rudder (clipped to the vessel's limits).
+        An "ardupilot" vessel gets the throttle and steering that hold them in steady state."""
         v = self._vessels[i]
         v.velocity_setpoint = None
+        if v.boat is not None and v.hull is not None:
+            top = v.hull.top_speed_mps
+            f = max(-1.0, min(1.0, speed_mps / top))
+            thr = math.copysign(f * f, f)
+            if thr < 0:
+                thr *= v.hull.forward_thrust_n / v.hull.reverse_thrust_n
+            self.set_actuators(i, thr, -rudder_rad / v.spec.max_rudder_rad)
+            return
         v.speed_mps = float(np.clip(speed_mps, -v.spec.max_speed_mps, v.spec.max_speed_mps))
         v.rudder_rad = float(np.clip(rudder_rad, -v.spec.max_rudder_rad, v.spec.max_rudder_rad))
 
@@ -189,6 +302,7 @@ class World:
         v.speed_mps = 0.0
         v.rudder_rad = 0.0
         v.thrust_n = 0.0
+        v.throttle = v.steering = 0.0
         return True, "latched"
 
     def release(self, i: int) -> None:
@@ -199,6 +313,8 @@ class World:
         v.attachment_body = None
         v.thrust_n = 0.0
         v.speed_mps = 0.0
+        if v.boat is not None:
+            v.boat = BoatState(*v.pose)
 
     # --- time -------------------------------------------------------------------------------
     def step(self, dt_s: float) -> None:
@@ -206,6 +322,14 @@ class World:
         latched = [i for i, v in enumerate(self._vessels) if v.attachment_body is not None]
         for v in self._vessels:
             if v.attachment_body is not None:
+                continue
+            b = v.boat
+            if b is not None and v.hull is not None:
+                if v.velocity_setpoint is not None:  # a bare world driven by setpoints
+                    self._track_setpoint_realistic(v)
+                b.step(v.throttle, v.steering, v.hull, dt_s)
+                pose = v.pose
+                pose[0], pose[1], pose[2] = b.x, b.y, b.theta
                 continue
             if v.velocity_setpoint is not None:
                 v.speed_mps, v.rudder_rad = open_water_velocity_tracker(
@@ -238,6 +362,19 @@ class World:
         )
         self.time_s += dt_s
         self._score()
+
+    @staticmethod
+    def _track_setpoint_realistic(v: _Vessel) -> None:
+        """set_velocity_setpoint on an "ardupilot" vessel without an autopilot: the eq. (2)
+        speed and rudder, turned into the throttle and steering that hold them."""
+        assert v.boat is not None and v.hull is not None and v.velocity_setpoint is not None
+        speed, rudder = open_water_velocity_tracker(
+            v.velocity_setpoint, v.boat.theta, heading_gain_K_u=v.spec.heading_gain_K_u,
+            length_L_m=v.spec.length_L_m, max_speed_mps=v.spec.max_speed_mps,
+            max_rudder_rad=v.spec.max_rudder_rad)
+        f = max(-1.0, min(1.0, speed / v.hull.top_speed_mps))
+        v.throttle = math.copysign(f * f, f)
+        v.steering = max(-1.0, min(1.0, -rudder / v.spec.max_rudder_rad))
 
     def _score(self) -> None:
         hull = self.object_spec.hull
