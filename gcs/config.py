@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -53,6 +53,12 @@ class VesselConfig:
     has_gripper: bool = True
     connection: str = ""  # GCS-side pymavlink connection string; "" = from [sim]
     throttle_map: ThrottleMap = field(default_factory=ThrottleMap)
+    # hull of the simulator's realistic ("ardupilot") model; see docs/simulator.md
+    hull_mass_kg: float = 50.0
+    top_speed_mps: float | None = None  # full-throttle speed; None = 2 x max_speed_mps
+    sway_damping_per_s: float = 1.0
+    turn_radius_full_m: float | None = None  # None = 2 L / sin(max_rudder)
+    cruise_throttle_pct: float | None = None  # None = 1.2 x what holds max_speed_mps
 
 
 @dataclass(frozen=True)
@@ -124,6 +130,8 @@ class SimSettings:
     startup_delay_s: float = 3.0  # arming refused and GUIDED inert this long after start
     fs_gcs_enable: int = 1
     mot_slewrate_pct_per_s: float = 100.0  # ArduPilot MOT_SLEWRATE (0 = no limit)
+    vessel_model: str = "ideal"  # "ideal" (eqs. 1-2) | "ardupilot" (hull + Rover controllers)
+    gripper: str = "sensing"  # "sensing" (FAILED out of reach) | "servo" (ACCEPTED anywhere)
 
 
 @dataclass(frozen=True)
@@ -391,8 +399,29 @@ def _vessel(r: _Reader, i: int) -> VesselConfig:
     )
     if v.max_rudder_rad >= math.pi / 2:
         raise ConfigError(f"{r.name('max_rudder_deg')}: must be below 90 deg")
+    v = _vessel_hull(r, v)
     r.check_unknown()
     return v
+
+
+def _optional_num(r: _Reader, key: str, **kw: Any) -> float | None:
+    return r.num(key, **kw) if key in r.t else None
+
+
+def _vessel_hull(r: _Reader, v: VesselConfig) -> VesselConfig:
+    """The optional hull fields of the simulator's realistic model."""
+    top = _optional_num(r, "top_speed_mps", positive=True)
+    if top is not None and top <= v.max_speed_mps:
+        raise ConfigError(f"{r.name('top_speed_mps')}: must be > max_speed_mps "
+                          f"({top:g} <= {v.max_speed_mps:g}: CRUISE_SPEED out of reach)")
+    return replace(
+        v,
+        hull_mass_kg=r.num("hull_mass_kg", 50.0, positive=True),
+        top_speed_mps=top,
+        sway_damping_per_s=r.num("sway_damping_per_s", 1.0, nonneg=True),
+        turn_radius_full_m=_optional_num(r, "turn_radius_full_m", positive=True),
+        cruise_throttle_pct=_optional_num(r, "cruise_throttle_pct", positive=True, hi=100.0),
+    )
 
 
 def _object(r: _Reader) -> ObjectConfig:
@@ -503,6 +532,8 @@ def _sim(r: _Reader) -> SimSettings:
         startup_delay_s=r.num("startup_delay_s", 3.0, nonneg=True),
         fs_gcs_enable=r.int("fs_gcs_enable", 1, lo=0, hi=1),
         mot_slewrate_pct_per_s=r.num("mot_slewrate_pct_per_s", 100.0, nonneg=True),
+        vessel_model=r.str("vessel_model", "ideal", ("ideal", "ardupilot")),
+        gripper=r.str("gripper", "sensing", ("sensing", "servo")),
     )
     r.check_unknown()
     return s

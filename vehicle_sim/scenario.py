@@ -9,7 +9,8 @@ from vehicle_sim.world import LatchRules, ObjectSpec, VesselSpec, World
 
 
 def vessel_specs(cfg: MissionConfig) -> list[VesselSpec]:
-    """One VesselSpec per ``[[vessels]]`` table, in config order."""
+    """One VesselSpec per ``[[vessels]]`` table, in config order, with the ``[sim]``
+    vessel model ("ideal" / "ardupilot") and gripper kind ("sensing" / "servo")."""
     return [
         VesselSpec(
             name=v.name,
@@ -21,6 +22,13 @@ def vessel_specs(cfg: MissionConfig) -> list[VesselSpec]:
             max_speed_mps=v.max_speed_mps,
             heading_gain_K_u=v.heading_gain_K_u,
             has_gripper=v.has_gripper,
+            model=cfg.sim.vessel_model,
+            gripper=cfg.sim.gripper,
+            hull_mass_kg=v.hull_mass_kg,
+            top_speed_mps=v.top_speed_mps,
+            sway_damping_per_s=v.sway_damping_per_s,
+            turn_radius_full_m=v.turn_radius_full_m,
+            cruise_throttle_pct=v.cruise_throttle_pct,
         )
         for v in cfg.vessels
     ]

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vehicle_sim.autopilot import MODE_GUIDED, MODE_MANUAL, RoverAutopilot
+from vehicle_sim.autopilot import MODE_GUIDED, RoverAutopilot
 from vehicle_sim.boat_model import SITL_MOTORBOAT
 from vehicle_sim.world import LatchRules, ObjectSpec, VesselSpec, World
 
