@@ -8,7 +8,7 @@ Call :meth:`RoverAutopilot.tick` once per world step, *before* ``world.step``; i
 timers (GUIDED target timeout, RC override lapse, GCS failsafe), the throttle dead zone
 and slew limit, and pushes the actuation into the :class:`~vehicle_sim.world.World`.
 
-Behaviour follows the measured SITL facts (``/work/shared/ardupilot-rover-facts.md``):
+Behaviour follows the measured SITL facts (docs/simulator.md lists them):
 
 Start-up (``D`` = ``startup_delay_s``, times after construction):
   * ``t < min(1 s, D/4)``: mode INITIALISING (16), system_status BOOT; mode changes refused.
