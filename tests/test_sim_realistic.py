@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -10,6 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from controllers.hull import ConvexHull
+from gcs.config import ConfigError, load_config
 from vehicle_sim import rover_control as rc
 from vehicle_sim.autopilot import (
     MAV_RESULT_ACCEPTED,
@@ -20,6 +22,7 @@ from vehicle_sim.autopilot import (
     RoverAutopilot,
 )
 from vehicle_sim.boat_model import SITL_MOTORBOAT, BoatState, HullParams
+from vehicle_sim.scenario import vessel_specs
 from vehicle_sim.world import LatchRules, ObjectSpec, VesselSpec, World
 
 DT = 0.01
@@ -255,3 +258,59 @@ def test_controllers_stay_finite(desired, speed, rate, head) -> None:
 def test_sitl_hull_constants() -> None:
     assert SITL_MOTORBOAT.top_speed_mps == pytest.approx(10.0)
     assert SITL_MOTORBOAT.forward_thrust_n / 500.0 == pytest.approx(0.1)  # N per us
+
+
+# --- config: [sim] vessel_model / gripper and the per-vessel hull fields ------------------
+SITL_TOML = Path(__file__).resolve().parent.parent / "configs" / "sitl_motorboat.toml"
+PAPER_TOML = Path(__file__).resolve().parent.parent / "configs" / "paper.toml"
+
+
+def _cfg(tmp_path: Path, text: str):
+    p = tmp_path / "c.toml"
+    p.write_text(text)
+    return load_config(p)
+
+
+def test_parser_defaults_keep_the_ideal_model_and_sensing_gripper() -> None:
+    cfg = load_config(PAPER_TOML)
+    assert cfg.sim.vessel_model == "ideal" and cfg.sim.gripper == "sensing"
+    assert all(s.model == "ideal" and s.gripper == "sensing" for s in vessel_specs(cfg))
+
+
+def test_config_selects_the_realistic_model(tmp_path: Path) -> None:
+    text = PAPER_TOML.read_text().replace(
+        "[sim]\n", '[sim]\nvessel_model = "ardupilot"\ngripper = "servo"\n', 1).replace(
+        "max_speed_mps = 2.0\n", "max_speed_mps = 2.0\nhull_mass_kg = 80.0\n"
+        "top_speed_mps = 3.0\ncruise_throttle_pct = 55.0\nsway_damping_per_s = 2.0\n"
+        "turn_radius_full_m = 2.5\n", 1)
+    specs = vessel_specs(_cfg(tmp_path, text))
+    assert all(s.model == "ardupilot" and s.gripper == "servo" for s in specs)
+    s0 = specs[0]
+    h = s0.hull()
+    assert (h.mass_kg, h.sway_damping_per_s, h.turn_radius_full_m) == (80.0, 2.0, 2.5)
+    assert h.top_speed_mps == pytest.approx(3.0) and s0.cruise_throttle == 55.0
+    assert specs[1].hull().mass_kg == 50.0 and specs[1].top_speed == 4.0  # defaults
+
+
+@pytest.mark.parametrize(("old", "new", "message"), [
+    ("[sim]\n", '[sim]\nvessel_model = "real"\n', r"sim\.vessel_model: must be one of"),
+    ("[sim]\n", '[sim]\ngripper = "magnet"\n', r"sim\.gripper: must be one of"),
+    ("max_speed_mps = 2.0\n", "max_speed_mps = 2.0\ntop_speed_mps = 1.5\n",
+     r"vessels\[0\]\.top_speed_mps: must be > max_speed_mps"),
+    ("max_speed_mps = 2.0\n", "max_speed_mps = 2.0\nhull_mass_kg = -1.0\n",
+     r"vessels\[0\]\.hull_mass_kg: must be > 0"),
+    ("max_speed_mps = 2.0\n", "max_speed_mps = 2.0\ncruise_throttle_pct = 120\n",
+     r"vessels\[0\]\.cruise_throttle_pct: must be <= 100"),
+    ("max_speed_mps = 2.0\n", "max_speed_mps = 2.0\nsway_damping_per_s = -1\n",
+     r"vessels\[0\]\.sway_damping_per_s: must be >= 0"),
+    ("max_speed_mps = 2.0\n", "max_speed_mps = 2.0\nturn_radius_full_m = 0\n",
+     r"vessels\[0\]\.turn_radius_full_m: must be > 0"),
+])
+def test_bad_hull_or_model_values_name_the_field(tmp_path: Path, old, new, message) -> None:
+    with pytest.raises(ConfigError, match=message):
+        _cfg(tmp_path, PAPER_TOML.read_text().replace(old, new, 1))
+
+
+def test_the_shipped_sitl_config_loads() -> None:
+    cfg = load_config(SITL_TOML)
+    assert cfg.sim.vessel_model == "ardupilot" and cfg.sim.gripper == "servo"
