@@ -231,12 +231,16 @@ class EngagementConfig:
     terminal_speed_mps: float = 0.3  # ardupilot: speed of the last metres before the grab
     terminal_slow_m: float = 1.0  # ... over this distance before the stop point
     decel_mps2: float = 0.3  # ardupilot: the deceleration the planner asks for
+    final_time_constant_s: float = 1.0  # ardupilot: within terminal speed x this of the stop
+    creep_speed_mps: float = 0.1  # ... the speed falls with the distance, down to this
     accel_mps2: float = 0.5  # ardupilot: commanded speed rises at most this fast
     max_passes: int = 4  # failed passes (missed / no path) per vessel before engagement fails
     backoff_distance_m: float = 2.0  # a missed vessel backs off this far from the hull
     backoff_speed_mps: float = 0.4  # astern, holding its heading
     retry_interval_s: float = 1.0  # a vessel with no path tries planning again this often
     grab_timeout_s: float = 3.0  # ready this long without a latch: a missed pass
+    pursuit_lookahead_m: float = 1.0  # ardupilot: pure pursuit of a point this far ahead ...
+    pursuit_lookahead_s: float = 1.5  # ... or this many seconds ahead at the commanded speed
 
 
 @dataclass(frozen=True, eq=False)
@@ -1219,6 +1223,18 @@ def _track(
     u = min(u, max(0.0, to_stop) / (T + run_on_s))
     if u <= 1e-9:
         return np.zeros(2), s, cross, heading_err, 0.0, to_stop
+    if cfg.vessel_response == "ardupilot":
+        # the autopilot steers to the direction it is sent with its own heading controller
+        # (lag ~1 s): pure pursuit of a point ahead on the path, further ahead at speed
+        ahead = max(cfg.pursuit_lookahead_m, cfg.pursuit_lookahead_s * u)
+        if s >= path.s_terminal:
+            ahead = min(ahead, max(cfg.terminal_lookahead_m, path.length_m - s))
+        p_ahead = path.at(s + ahead)
+        if s + ahead > path.length_m:  # past the end: keep on the final line
+            p_ahead = path.at(path.length_m) + (s + ahead - path.length_m) * _unit(
+                path.heading_at(path.length_m))
+        d = p_ahead - pos
+        return u * d / max(1e-9, float(np.hypot(d[0], d[1]))), s, cross, heading_err, u, to_stop
     # heading: the path's own turn over the period (curvature feed-forward) plus a share of
     # the heading / line-of-sight error, realised through eq. (2)'s lag
     psi_ahead = path.heading_at(s + u * T)
@@ -1252,7 +1268,9 @@ def _ardupilot_speed(u: float, to_stop_m: float, v_max: float, u_prev_mps: float
     v_app = min(v_max, cfg.approach_speed_mps if cfg.approach_speed_mps else v_max)
     brake = math.sqrt(cfg.terminal_speed_mps**2
                       + 2.0 * cfg.decel_mps2 * max(0.0, to_stop_m - cfg.terminal_slow_m))
-    u = min(u, v_app, brake)
+    # the last decimetres: slower the closer (time constant 1 s), down to a creep
+    final = max(cfg.creep_speed_mps, to_stop_m / cfg.final_time_constant_s)
+    u = min(u, v_app, brake, final)
     return min(u, max(0.0, u_prev_mps) + cfg.accel_mps2 * cfg.control_period_s)
 
 

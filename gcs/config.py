@@ -151,8 +151,8 @@ class SimSettings:
     startup_delay_s: float = 3.0  # arming refused and GUIDED inert this long after start
     fs_gcs_enable: int = 1
     mot_slewrate_pct_per_s: float = 100.0  # ArduPilot MOT_SLEWRATE (0 = no limit)
-    vessel_model: str = "ideal"  # "ideal" (eqs. 1-2) | "ardupilot" (hull + Rover controllers)
-    gripper: str = "sensing"  # "sensing" (FAILED out of reach) | "servo" (ACCEPTED anywhere)
+    vessel_model: str = "ardupilot"  # "ardupilot" (hull + Rover controllers) | "ideal" (1)-(2)
+    gripper: str = "servo"  # "servo" (ACCEPTED anywhere) | "sensing" (FAILED out of reach)
 
 
 @dataclass(frozen=True)
@@ -583,8 +583,8 @@ def _sim(r: _Reader) -> SimSettings:
         startup_delay_s=r.num("startup_delay_s", 3.0, nonneg=True),
         fs_gcs_enable=r.int("fs_gcs_enable", 1, lo=0, hi=1),
         mot_slewrate_pct_per_s=r.num("mot_slewrate_pct_per_s", 100.0, nonneg=True),
-        vessel_model=r.str("vessel_model", "ideal", ("ideal", "ardupilot")),
-        gripper=r.str("gripper", "sensing", ("sensing", "servo")),
+        vessel_model=r.str("vessel_model", SimSettings.vessel_model, ("ardupilot", "ideal")),
+        gripper=r.str("gripper", SimSettings.gripper, ("servo", "sensing")),
     )
     r.check_unknown()
     return s

@@ -24,6 +24,13 @@ RESPONSE_PRESETS: dict[str, dict[str, object]] = {
         "standoff_distances_m": (2.0, 3.5, 6.0),
         "halt_to_replan": False,
         "latency_s": 0.1,
+        "approach_speed_mps": 1.0,
+        "stop_margin_m": 0.06,
+        "cone_margin_rad": 0.1,
+        "replan_cross_track_m": 1.0,
+        "replan_heading_rad": 1.0,
+        "abort_cross_track_m": 0.25,
+        "abort_heading_rad": 0.2,
     },
 }
 
@@ -33,8 +40,7 @@ def vessel_response(cfg: MissionConfig) -> str:
     simulator's vessel model (``[sim] vessel_model``), else ArduPilot."""
     if cfg.engagement.vessel_response:
         return cfg.engagement.vessel_response
-    model = getattr(cfg.sim, "vessel_model", "ideal")
-    return "ideal" if model == "ideal" else "ardupilot"
+    return "ideal" if cfg.sim.vessel_model == "ideal" else "ardupilot"
 
 
 def engagement_config(cfg: MissionConfig) -> EngagementConfig:
@@ -61,7 +67,6 @@ def engagement_config(cfg: MissionConfig) -> EngagementConfig:
         "achievable_cone_rad": cfg.attachment.achievable_cone_rad,
         "control_period_s": cfg.mission.control_period_s,
         "vessel_response": response,
-        "approach_speed_mps": e.approach_speed_mps,
         "terminal_speed_mps": e.terminal_speed_mps,
         "decel_mps2": e.decel_mps2,
         "standoff_distances_m": standoffs,
@@ -70,6 +75,8 @@ def engagement_config(cfg: MissionConfig) -> EngagementConfig:
         "backoff_distance_m": e.backoff_distance_m,
         "separation_static_m": e.separation_static_m,
     }
+    if e.approach_speed_mps is not None:
+        changes["approach_speed_mps"] = e.approach_speed_mps
     if e.turn_radius_margin is not None:
         changes["turn_radius_margin"] = e.turn_radius_margin
     if e.separation_moving_m is not None:
