@@ -428,9 +428,9 @@ class Mission:
     def _lost_vessels(self, state: FleetState) -> str | None:
         """Once vessels are under command: a link the transport reports lost (silent for
         ``gcs.link_timeout_s`` of mission time, the one clock), a vessel that is no longer
-        armed, or a latched vessel leaving MANUAL while the object is being moved (a failsafe, a pilot's switch, a
-        stranger's command) ends the mission safely instead of commanding a vessel that is
-        not doing what the ground station believes."""
+        armed, or a latched vessel leaving MANUAL while the object is being moved (a
+        failsafe, a pilot's switch, a stranger's command) ends the mission safely instead of
+        commanding a vessel that is not doing what the ground station believes."""
         if self.phase not in ("plan", "engage", "manipulate", "hold"):
             return None
         # the transport judges link health with gcs.link_timeout_s of mission time
