@@ -101,14 +101,15 @@ def test_a_missing_vessel_backs_off_retries_and_the_passes_are_bounded() -> None
 
 def test_a_vessel_touching_the_hull_with_no_path_backs_off_and_docks() -> None:
     cfg = load_config(PAPER_CONFIG)
-    # asv1 starts on the hull's east face, pointing into it: no Dubins path from there
+    # asv1 starts on the hull's west face, pointing into it: no Dubins path from there
     vessels = list(cfg.vessels)
     vessels[0] = dataclasses.replace(vessels[0],
-                                     start_pose_world=np.array([1.62, 0.9, np.pi + 0.3]))
+                                     start_pose_world=np.array([-1.62, 0.3, 0.3]))
     cfg = dataclasses.replace(cfg, vessels=tuple(vessels))
     m = Mission(cfg)
     s = run_mission(m, RecordingTransport(cfg))
     texts = [e.text for e in m.events if e.vessel == "asv1"]
+    assert any(": stuck:" in x for x in texts) and any(": backing_off:" in x for x in texts)
     assert s["success"], (s["failure"], texts)
     assert all(s["engagement"]["latched"])
 

@@ -188,7 +188,9 @@ def test_a_lost_link_mid_manipulation_stops_the_mission_safely(cfg) -> None:
     assert s["phase"] == "failed" and "link lost: asv2" in s["failure"]
     lost_for = m.log.times_s[-1] - t.lose_at
     timeout = cfg.gcs.link_timeout_s  # one clock, one timeout: mission time
-    assert timeout - 1e-9 <= lost_for <= timeout + 2 * cfg.mission.control_period_s
+    # the failing tick is not logged: the last logged one is a period before it
+    period = cfg.mission.control_period_s
+    assert timeout - period - 1e-9 <= lost_for <= timeout + period
     t.advance(0.5)
     assert all(ap.mode == 4 for ap in t.autopilots)  # HOLD
     assert all(t.world.vessel_thrust(i) == 0.0 for i in range(4))

@@ -271,14 +271,20 @@ def _cfg(tmp_path: Path, text: str):
     return load_config(p)
 
 
-def test_parser_defaults_keep_the_ideal_model_and_sensing_gripper() -> None:
-    cfg = load_config(PAPER_TOML)
-    assert cfg.sim.vessel_model == "ideal" and cfg.sim.gripper == "sensing"
-    assert all(s.model == "ideal" and s.gripper == "sensing" for s in vessel_specs(cfg))
+def _without_model_lines(text: str) -> str:
+    return text.replace('vessel_model = "ardupilot"\n', "").replace('gripper = "servo"\n', "")
+
+
+def test_parser_defaults_are_the_realistic_model_and_servo_gripper(tmp_path: Path) -> None:
+    cfg = _cfg(tmp_path, _without_model_lines(PAPER_TOML.read_text()))
+    assert cfg.sim.vessel_model == "ardupilot" and cfg.sim.gripper == "servo"
+    assert all(s.model == "ardupilot" and s.gripper == "servo" for s in vessel_specs(cfg))
+    ideal = load_config(PAPER_TOML.parent / "paper_ideal.toml")
+    assert all(s.model == "ideal" and s.gripper == "sensing" for s in vessel_specs(ideal))
 
 
 def test_config_selects_the_realistic_model(tmp_path: Path) -> None:
-    text = PAPER_TOML.read_text().replace(
+    text = _without_model_lines(PAPER_TOML.read_text()).replace(
         "[sim]\n", '[sim]\nvessel_model = "ardupilot"\ngripper = "servo"\n', 1).replace(
         "max_speed_mps = 2.0\n", "max_speed_mps = 2.0\nhull_mass_kg = 80.0\n"
         "top_speed_mps = 3.0\ncruise_throttle_pct = 55.0\nsway_damping_per_s = 2.0\n"
@@ -308,7 +314,7 @@ def test_config_selects_the_realistic_model(tmp_path: Path) -> None:
 ])
 def test_bad_hull_or_model_values_name_the_field(tmp_path: Path, old, new, message) -> None:
     with pytest.raises(ConfigError, match=message):
-        _cfg(tmp_path, PAPER_TOML.read_text().replace(old, new, 1))
+        _cfg(tmp_path, _without_model_lines(PAPER_TOML.read_text()).replace(old, new, 1))
 
 
 def test_the_shipped_sitl_config_loads() -> None:

@@ -19,7 +19,10 @@ from gcs.frames import GeodeticOrigin, e7_to_degrees
 from vehicle_sim.mavlink_server import SimulatorServer
 
 REPO = Path(__file__).resolve().parents[1]
-PAPER_TOML = REPO / "configs" / "paper.toml"
+# The autopilot's wire semantics are checked with the paper's ideal vessels, whose motion is
+# exact (speed at once, eq. 2); the realistic (ArduPilot) model has its own tests
+# (test_sim_realistic.py, test_sitl_traces.py) and drives every mission test.
+PAPER_TOML = REPO / "configs" / "paper_ideal.toml"
 GCS_SYSID = 255
 GCS_COMPID = 190
 
