@@ -1395,8 +1395,13 @@ def _track_fleet(
             if math.isnan(ready_since[i]):
                 ready_since[i] = t_plan
             if t_plan - ready_since[i] <= cfg.grab_timeout_s:
-                ready[i] = True  # and stopped: the grab reaches it where it was predicted
+                ready[i] = True
                 move(i, "ready", f"{dist:.2f} m from the attachment point")
+                if cfg.vessel_response == "ardupilot":
+                    # a boat told to stop brakes and drifts back: it keeps creeping onto
+                    # the hull until the grab closes (its run ends short of the hull)
+                    v_cmd[i] = v
+                # ideal vessels stop at once: the grab reaches them where predicted
                 continue
             ready_since[i] = math.nan
             events.append((i, "missed", f"not latched {cfg.grab_timeout_s:g} s after it was "

@@ -80,7 +80,8 @@ OBJECT_STALE_S = 1.0
 FUSED_VELOCITY_TIME_CONSTANT_S = 0.15
 LATCH_RACE_WINDOW_S = 1.0
 TELEMETRY_POSITION_RESOLUTION_M = 0.015  # GLOBAL_POSITION_INT: 1e-7 deg ~ 1.1 cm
-DETACH_HOLD_S = 1.0  # a latched vessel must be off its attachment point this long
+DETACH_HOLD_S = 2.0  # a latched vessel must be off its attachment point this long ...
+DETACH_FRESH_S = 0.5  # ... judged only on telemetry (and a tracker pose) at most this old
 MIN_SETPOINT_MPS = 1e-3  # a velocity setpoint slower than this is sent as a heading hold
 
 
@@ -458,9 +459,13 @@ class Mission:
         limit = self.cfg.mission.detach_distance_m
         t = state.time_s
         tracker = self._fresh_tracker(state)
+        if tracker is not None and t - tracker.time_s > DETACH_FRESH_S:
+            tracker = None
         out: list[tuple[str, str]] = []
+        # only poses recent enough to compare: on a busy link the object moves on meanwhile
         known = [v for v in state.vessels if v.pose_world is not None
-                 and self.latched_body[v.index] is not None]
+                 and self.latched_body[v.index] is not None
+                 and max(t - v.time_s, v.telemetry_age_s) <= DETACH_FRESH_S]
         for v in known:
             if tracker is not None:
                 ref = tracker.pose_world + tracker.velocity_world * max(0.0, t - tracker.time_s)
@@ -474,7 +479,11 @@ class Mission:
                     np.array([self.latched_body[u.index] for u in others]))
                 src = "other vessels"
             body = self.latched_body[v.index]
-            off = float(np.hypot(*(v.pose_world[:2] - body_to_world_point(ref, body[:2]))))
+            # both brought forward to this tick by their own velocities: the vessel's pose
+            # and the tracker's are of different ages, and the object may be moving fast
+            age = max(t - v.time_s, v.telemetry_age_s)
+            here = v.pose_world[:2] + np.asarray(v.velocity_world_mps, float)[:2] * age
+            off = float(np.hypot(*(here - body_to_world_point(ref, body[:2]))))
             if off <= limit:
                 self._off_since.pop(v.index, None)
                 continue

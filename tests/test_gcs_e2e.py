@@ -167,8 +167,12 @@ def test_on_the_wire_and_sigterm(tmp_path: Path) -> None:
             rate = (len(times) - 1) / (times[-1] - times[0])
             assert rate >= 10.0, (v.name, rate)
             assert np.max(np.diff(times)) < 1.0  # never near the 3 s guided timeout
-            assert all(r[5]["type_mask"] == 3527 and r[5]["target_system"] == v.sysid
+            # velocity setpoints (3527) or, to stop or wait, heading + speed (2503); a zero
+            # velocity vector never goes to a free boat (ArduPilot would steer it north)
+            assert all(r[5]["type_mask"] in (3527, 2503) and r[5]["target_system"] == v.sysid
                        for r in sp)
+            assert all(math.hypot(r[5]["vx"], r[5]["vy"]) > 0 for r in sp
+                       if r[5]["type_mask"] == 3527), v.name
 
         # throttle on the wire = the allocator's thrust through the throttle map
         rec = read_mission(out / "mission.mcap")
