@@ -122,6 +122,7 @@ def test_guided_heading_steps(figures) -> None:
         assert _rel(sim["t63_s"], ref["t63_s"]) < 0.25, ref["step_deg"]
         assert abs(sim["peak_yaw_rate_dps"]) == pytest.approx(abs(ref["peak_yaw_rate_dps"]),
                                                               rel=0.1)
+        assert abs(sim["overshoot_deg"] - ref["overshoot_deg"]) < 2.0, ref["step_deg"]
 
 
 def test_manual_throttle_steps(figures) -> None:

@@ -291,6 +291,7 @@ class SteeringController:
         self.pid = Pid()
         self.desired_radps = 0.0
         self._last_t: float | None = None
+        self._saturated = False  # the last output hit +-1: do not wind the integrator up
 
     def steering_for_rate(self, desired_radps: float, yaw_rate_radps: float, dt_s: float,
                           P: Mapping[str, float], *, t: float, limit: bool = False) -> float:
@@ -310,9 +311,10 @@ class SteeringController:
         out = self.pid.update(
             desired_radps, yaw_rate_radps, dt_s, kp=P["ATC_STR_RAT_P"], ki=P["ATC_STR_RAT_I"],
             kd=P["ATC_STR_RAT_D"], imax=P["ATC_STR_RAT_IMAX"], flte_hz=P["ATC_STR_RAT_FLTE"],
-            limit=limit,
+            limit=limit or self._saturated,
         )
         out += desired_radps * P["ATC_STR_RAT_FF"]
+        self._saturated = abs(out) >= 1.0
         return _clip(out, -1.0, 1.0)
 
     def steering_for_heading(self, heading_ned_rad: float, yaw_ned_rad: float,
