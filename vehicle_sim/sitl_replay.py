@@ -36,6 +36,10 @@ EXPERIMENTS = {
 COLUMNS = ("t_s", "mode", "vx_cmd", "vy_cmd", "z_cmd", "y_cmd", "x_east_m", "y_north_m",
            "speed_mps", "heading_deg", "yaw_rate_dps", "servo1_us", "servo3_us", "v_fwd_mps")
 COMMAND_PERIOD_S = 0.1  # the recording streamed commands at 10 Hz
+#: from sending a command to its effect in the SITL (MAVLink handling, the next 50 Hz
+#: control loop, the servo output reaching the physics): about two autopilot loops; the
+#: one value that fits the GUIDED and the MANUAL step timings of the recording together
+COMMAND_LATENCY_S = 0.04
 RUN_GAP_S = 1.0  # a jump in t_s this large is a cut-out SITL reboot: restart from rest
 
 
@@ -108,53 +112,98 @@ def _far_hull():  # an object far away: these runs are open water
     return ConvexHull.rectangle(1.0, 1.0)
 
 
-def replay(rec: Trace, dt_s: float = 0.01) -> Trace:
-    """The recorded command sequence through the simulator; samples at the recorded times."""
+def _command(rec: Trace, k: int) -> tuple[int, int, int, float, float]:
+    z, y = rec["z_cmd"][k], rec["y_cmd"][k]
+    return (int(rec["mode"][k]), int(0 if math.isnan(z) else z), int(0 if math.isnan(y) else y),
+            float(rec["vx_cmd"][k]), float(rec["vy_cmd"][k]))
+
+
+def _send(sim: _Sim, cmd: tuple[int, int, int, float, float]) -> None:
+    ap, now = sim.ap, sim.world.time_s
+    mode, z, y, vx, vy = cmd
+    if ap.mode != mode:
+        ap.command_set_mode(mode, now)
+    sim.next_cmd_s = now + COMMAND_PERIOD_S
+    ap.manual_control(z, y, 255, now)
+    if mode == MODE_GUIDED and not (math.isnan(vx) or math.isnan(vy)):
+        ap.guided_velocity_ned(vx, vy, now)
+
+
+def _advance(sim: _Sim, until_s: float, cmd: tuple[int, int, int, float, float],
+             dt_s: float) -> None:
+    """Step to ``until_s`` (sim time), repeating the command at 10 Hz as the recording did."""
+    w, ap = sim.world, sim.ap
+    while w.time_s < until_s - 1e-9:
+        if w.time_s >= sim.next_cmd_s - 1e-9:
+            _send(sim, cmd)
+        ap.tick(w.time_s)
+        w.step(dt_s)
+
+
+def _runs(t_rec: np.ndarray) -> list[tuple[int, int]]:
+    """(first, end) rows of each run between the cut-out SITL reboots."""
+    cuts = [0] + [k for k in range(1, len(t_rec)) if t_rec[k] - t_rec[k - 1] > RUN_GAP_S]
+    return list(zip(cuts, cuts[1:] + [len(t_rec)], strict=True))
+
+
+def replay(rec: Trace, dt_s: float = 0.01, latency_s: float = COMMAND_LATENCY_S) -> Trace:
+    """The recorded command sequence through the simulator; samples at the recorded times.
+
+    A command that changes between two rows was sent somewhere between them (the first row
+    after a command is where the recording's times start): it takes effect at the midpoint
+    plus ``latency_s`` (the way from the ground station to the SITL's physics)."""
     n = len(rec)
     out = {c: np.full(n, math.nan) for c in COLUMNS}
     t_rec = rec["t_s"]
-    sim: _Sim | None = None
-    for k in range(n):
-        if sim is None or t_rec[k] - t_rec[k - 1] > RUN_GAP_S:
-            sim = _start_run(rec, k, dt_s)
-        ap, w = sim.ap, sim.world
-        target = t_rec[k] - sim.t0
-        mode = int(rec["mode"][k])
-        # commands in force at this row, applied as time advances to it
-        while True:
-            now = w.time_s
-            if ap.mode != mode:
-                ap.command_set_mode(mode, now)
-            if now >= sim.next_cmd_s - 1e-9:
-                sim.next_cmd_s = now + COMMAND_PERIOD_S
-                z = rec["z_cmd"][k]
-                y = rec["y_cmd"][k]
-                ap.manual_control(int(0 if math.isnan(z) else z), int(0 if math.isnan(y) else y),
-                                  255, now)
-                vx, vy = rec["vx_cmd"][k], rec["vy_cmd"][k]
-                if mode == MODE_GUIDED and not (math.isnan(vx) or math.isnan(vy)):
-                    ap.guided_velocity_ned(float(vx), float(vy), now)
-            if now >= target - 1e-9:
-                break
-            ap.tick(now)
-            w.step(dt_s)
-        pose = w.vessel_pose(0)
-        vel = w.vessel_velocity(0)
-        u, _v, r = w.vessel_body_velocity(0)
-        s1, s3 = ap.servo_outputs()
-        out["t_s"][k] = t_rec[k]
-        out["mode"][k] = ap.mode
-        out["x_east_m"][k] = pose[0]
-        out["y_north_m"][k] = pose[1]
-        out["speed_mps"][k] = math.hypot(vel[0], vel[1])
-        out["heading_deg"][k] = (90.0 - math.degrees(pose[2])) % 360.0
-        out["yaw_rate_dps"][k] = -math.degrees(r)
-        out["servo1_us"][k] = s1
-        out["servo3_us"][k] = s3
-        out["v_fwd_mps"][k] = u
-        for c in ("vx_cmd", "vy_cmd", "z_cmd", "y_cmd"):
-            out[c][k] = rec[c][k]
+    for a, b in _runs(t_rec):
+        sim = _start_run(rec, a, dt_s)
+        cmd = _command(rec, a)
+        _send(sim, cmd)
+        # command changes (sim time, command), in order
+        events: list[tuple[float, tuple[int, int, int, float, float]]] = []
+        prev = cmd
+        for k in range(a + 1, b):
+            new = _command(rec, k)
+            if not _same(new, prev):
+                events.append((0.5 * (t_rec[k - 1] + t_rec[k]) - sim.t0 + latency_s, new))
+                prev = new
+        e = 0
+        for k in range(a, b):
+            t_k = t_rec[k] - sim.t0
+            while e < len(events) and events[e][0] <= t_k + 1e-9:
+                _advance(sim, events[e][0], cmd, dt_s)
+                cmd = events[e][1]
+                _send(sim, cmd)
+                e += 1
+            _advance(sim, t_k, cmd, dt_s)
+            _sample(sim, rec, k, out)
     return Trace(out, list(rec.seg))
+
+
+def _same(c1: tuple, c2: tuple) -> bool:
+    return all(x == y or (isinstance(x, float) and math.isnan(x) and math.isnan(y))
+               for x, y in zip(c1, c2, strict=True))
+
+
+def _sample(sim: _Sim, rec: Trace, k: int, out: dict[str, np.ndarray]) -> None:
+    w, ap = sim.world, sim.ap
+    t_rec = rec["t_s"]
+    pose = w.vessel_pose(0)
+    vel = w.vessel_velocity(0)
+    u, _v, r = w.vessel_body_velocity(0)
+    s1, s3 = ap.servo_outputs()
+    out["t_s"][k] = t_rec[k]
+    out["mode"][k] = ap.mode
+    out["x_east_m"][k] = pose[0]
+    out["y_north_m"][k] = pose[1]
+    out["speed_mps"][k] = math.hypot(vel[0], vel[1])
+    out["heading_deg"][k] = (90.0 - math.degrees(pose[2])) % 360.0
+    out["yaw_rate_dps"][k] = -math.degrees(r)
+    out["servo1_us"][k] = s1
+    out["servo3_us"][k] = s3
+    out["v_fwd_mps"][k] = u
+    for c in ("vx_cmd", "vy_cmd", "z_cmd", "y_cmd"):
+        out[c][k] = rec[c][k]
 
 
 # --- key figures (README definitions, one implementation for recorded and simulated) -------
