@@ -314,3 +314,53 @@ def test_bad_hull_or_model_values_name_the_field(tmp_path: Path, old, new, messa
 def test_the_shipped_sitl_config_loads() -> None:
     cfg = load_config(SITL_TOML)
     assert cfg.sim.vessel_model == "ardupilot" and cfg.sim.gripper == "servo"
+
+
+# --- over MAVLink: the telemetry reports what the realistic model does -------------------
+def test_mavlink_telemetry_reports_the_realistic_model() -> None:
+    from pymavlink.dialects.v20 import ardupilotmega as M  # noqa: N812
+
+    from tests.test_sim_support import (
+        CMD_DO_GRIPPER,
+        Link,
+        modified_config,
+        running_server,
+    )
+
+    def edit(raw):
+        raw["sim"]["vessel_model"] = "ardupilot"
+        raw["sim"]["gripper"] = "servo"
+
+    with running_server(modified_config(edit), speedup=4.0) as srv:
+        link = Link(srv.ports()["asv1"], target=1)
+        try:
+            link.heartbeat()
+            link.wait_ready(srv)
+            assert link.set_mode(MODE_GUIDED) == 0
+            link.wait_mode(MODE_GUIDED)
+            for mid in (M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW, M.MAVLINK_MSG_ID_VFR_HUD,
+                        M.MAVLINK_MSG_ID_ATTITUDE):
+                assert link.set_interval(mid, 10) == 0
+            t_end = srv.sim_time_s + 4.0
+            while srv.sim_time_s < t_end:
+                link.velocity_ned(0.0, 1.0)  # east; the boat starts facing west: it turns
+                link.heartbeat()
+                link.wait("ATTITUDE")
+            servo = link.wait("SERVO_OUTPUT_RAW")
+            hud = link.wait("VFR_HUD")
+            att = link.wait("ATTITUDE")
+            with srv.lock:
+                ap = srv.autopilots[0]
+                s1, s3 = ap.servo_outputs()
+                u, _v, r = srv.world.vessel_body_velocity(0)
+                assert not srv.world.is_latched(0)
+            assert servo.servo3_raw != 1500 or servo.servo1_raw != 1500
+            assert abs(servo.servo3_raw - s3) <= 40 and abs(servo.servo1_raw - s1) <= 500
+            assert hud.groundspeed == pytest.approx(abs(u), abs=0.6)
+            assert abs(att.yawspeed + r) < 1.0  # clockwise + on the wire, the model's rate
+            # servo gripper: ACCEPTED out of reach, nothing held
+            assert link.command(CMD_DO_GRIPPER, 1, 1) == 0
+            with srv.lock:
+                assert not srv.world.is_latched(0)
+        finally:
+            link.close()
