@@ -1,12 +1,18 @@
 """Live telemetry over Eclipse Zenoh: JSON messages for dashboards, loggers and tools.
 
-Key expressions (``<prefix>`` defaults to ``swarm``):
+Key expressions (``<prefix>`` defaults to ``swarm``; every key, its payload and rate are
+in ``docs/telemetry.md``):
 
 * ``<prefix>/vessel/<name>/state``  one per vessel per tick (:func:`gcs.records.vessel_to_dict`)
 * ``<prefix>/object/state``          per tick while the object is known
 * ``<prefix>/mission/phase``         per tick: ``{time_s, phase}``
 * ``<prefix>/mission/commands``      per tick: ``{time_s, phase, commands: [...]}``
 * ``<prefix>/mission/event``         free-form: ``{time_s, kind, **fields}``
+* ``<prefix>/mission/status``        per tick: the status table's data
+  (:class:`gcs.status_view.StatusBoard`); also a *queryable* answering the latest one
+* ``<prefix>/mission/summary``       once, at the end: the mission summary; also a queryable
+* ``<prefix>/alive/gcs``             liveliness token while the ground station runs
+* ``<prefix>/alive/vessel/<name>``   liveliness token while that vessel's link is healthy
 
 The Zenoh session is configured explicitly, never from Zenoh's defaults (which, in peer
 mode, listen on every interface and scout by UDP multicast): peer mode, multicast scouting
@@ -19,13 +25,10 @@ own admin space, which is therefore enabled read-only).
 
 from __future__ import annotations
 
-import argparse
 import json
 import logging
 import re
-import sys
 import threading
-import time
 from collections.abc import Callable, Iterable, Sequence
 from types import TracebackType
 from typing import Any
@@ -177,6 +180,10 @@ class TelemetryBus:
         self._closed = False
         self._session: Any = None
         self._publishers: dict[str, Any] = {}
+        self._tokens: dict[str, Any] = {}  # liveliness tokens by key suffix
+        self._queryables: list[Any] = []
+        self._status: Any = None
+        self._summary: Any = None
         if not enabled:
             return
         zenoh = _import_zenoh()
@@ -196,8 +203,14 @@ class TelemetryBus:
         )
         try:
             # The fixed keys, declared once; per-vessel ones on first use.
-            for suffix in ("object/state", "mission/phase", "mission/commands", "mission/event"):
+            for suffix in ("object/state", "mission/phase", "mission/commands", "mission/event",
+                           "mission/status", "mission/summary"):
                 self._publisher(suffix)
+            self._queryables.append(self._session.declare_queryable(
+                self.key("mission/status"), lambda q: self._answer(q, self._status)))
+            self._queryables.append(self._session.declare_queryable(
+                self.key("mission/summary"), lambda q: self._answer(q, self._summary)))
+            self._set_token("alive/gcs", True)
         except BaseException:
             self.close()
             raise
@@ -263,6 +276,8 @@ class TelemetryBus:
         t = float(state.time_s)
         for vessel in state.vessels:
             self._put(f"vessel/{safe_name(vessel.name)}/state", vessel_to_dict(vessel))
+            self._set_token(f"alive/vessel/{safe_name(vessel.name)}",
+                            bool(vessel.link_healthy and vessel.pose_world is not None))
         if state.object is not None:
             self._put("object/state", object_to_dict(state.object))
         self._put("mission/phase", {"time_s": t, "phase": str(phase)})
@@ -280,13 +295,34 @@ class TelemetryBus:
             {**to_jsonable(fields), "time_s": float(time_s), "kind": str(kind)},
         )
 
+    def publish_status(self, status: Any) -> None:
+        """Publish the status table's data (and keep it for the ``mission/status`` queryable)."""
+        if self._session is None or self._closed:
+            return
+        self._status = to_jsonable(status)
+        self._put("mission/status", self._status)
+
+    def publish_summary(self, summary: Any) -> None:
+        """Publish the mission summary (and keep it for the ``mission/summary`` queryable)."""
+        if self._session is None or self._closed:
+            return
+        self._summary = to_jsonable(summary)
+        self._put("mission/summary", self._summary)
+
+    @property
+    def alive_tokens(self) -> list[str]:
+        """Keys of the liveliness tokens currently declared."""
+        return sorted(self.key(k) for k in self._tokens)
+
     def close(self) -> None:
-        """Undeclare the publishers and close the session. Idempotent."""
+        """Undeclare tokens, queryables and publishers, close the session. Idempotent."""
         with self._lock:
             if self._closed:
                 return
             self._closed = True
             publishers, self._publishers = list(self._publishers.values()), {}
+            publishers += list(self._tokens.values()) + self._queryables
+            self._tokens, self._queryables = {}, []
             session, self._session = self._session, None
         for publisher in publishers:
             try:
@@ -310,6 +346,24 @@ class TelemetryBus:
                     )
                     self._publishers[suffix] = publisher
         return publisher
+
+    def _set_token(self, suffix: str, alive: bool) -> None:
+        token = self._tokens.get(suffix)
+        if alive and token is None and self._session is not None:
+            self._tokens[suffix] = self._session.liveliness().declare_token(self.key(suffix))
+        elif not alive and token is not None:
+            del self._tokens[suffix]
+            token.undeclare()
+
+    def _answer(self, query: Any, payload: Any) -> None:
+        try:
+            if payload is None:
+                query.reply_err(_dumps({"error": "not yet available"}))
+            else:
+                query.reply(query.key_expr, _dumps(payload), encoding=self._put_options[
+                    "encoding"])
+        except Exception:  # the querier may be gone
+            log.debug("query reply failed", exc_info=True)
 
     def _put(self, suffix: str, payload: Any) -> None:
         try:
@@ -357,6 +411,16 @@ class NullBus:
 
     def publish_event(self, time_s: float, kind: str, **fields: Any) -> None:
         pass
+
+    def publish_status(self, status: Any) -> None:
+        pass
+
+    def publish_summary(self, summary: Any) -> None:
+        pass
+
+    @property
+    def alive_tokens(self) -> list[str]:
+        return []
 
     def close(self) -> None:
         pass
@@ -431,61 +495,3 @@ def subscribe(
         session.close()
         raise BusError(f"cannot subscribe to {key_expr!r}: {_clean_zenoh_error(exc)}") from exc
     return Subscription(session, subscriber)
-
-
-# --- CLI: python -m gcs watch -------------------------------------------------------------
-def add_watch_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
-        "--zenoh-connect",
-        action="append",
-        metavar="ENDPOINT",
-        help=f"endpoint of the GCS bus to connect to (repeatable; default {DEFAULT_ENDPOINT})",
-    )
-    parser.add_argument("--prefix", default=DEFAULT_PREFIX, help="key prefix (default: swarm)")
-    parser.add_argument(
-        "--key",
-        default=None,
-        help="key expression under the prefix to watch (default: ** = everything)",
-    )
-    parser.add_argument("--count", type=int, default=0, help="stop after N messages (0: never)")
-    parser.add_argument(
-        "--duration", type=float, default=0.0, help="stop after S seconds (0: never)"
-    )
-
-
-def run_watch(args: argparse.Namespace) -> int:
-    """Print live bus messages as ``<key> <json>`` lines until Ctrl-C / --count / --duration."""
-    endpoints = args.zenoh_connect or [DEFAULT_ENDPOINT]
-    key_expr = f"{args.prefix.strip('/')}/{args.key or '**'}"
-    done = threading.Event()
-    lock = threading.Lock()
-    seen = 0
-
-    def on_message(key: str, message: Any) -> None:
-        nonlocal seen
-        with lock:
-            if done.is_set():
-                return
-            print(key, json.dumps(message, separators=(",", ":")), flush=True)
-            seen += 1
-            if args.count and seen >= args.count:
-                done.set()
-
-    try:
-        sub = subscribe(endpoints, key_expr, on_message)
-    except BusError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 1
-    deadline = time.monotonic() + args.duration if args.duration > 0 else None
-    try:
-        with sub:
-            while not done.is_set():
-                wait = 0.5 if deadline is None else min(0.5, deadline - time.monotonic())
-                if wait <= 0:
-                    break
-                done.wait(wait)
-    except KeyboardInterrupt:
-        return 130
-    finally:
-        done.set()
-    return 0

@@ -1,11 +1,18 @@
-"""``python -m gcs``: simulate | demo | run | replay.
+"""``python -m gcs``: simulate | demo | run | goal | replay | summary | plot | watch.
 
-- ``simulate --config FILE --out DIR``: the mission in-process against the simulated world
+- ``simulate --config FILE [--out DIR]``: the mission in-process against the simulated world
   (deterministic, fast); writes summary.json, mission.mcap and the Fig. 4-9 analogues.
 - ``demo``: starts the bundled MAVLink simulator as a child process and runs the same
   mission over UDP with a live status table.
 - ``run --config FILE``: the mission against whatever the config's connections point at.
-- ``replay FILE``: what a recorded mission did.
+- ``replay FILE``: what a recorded mission did, re-published on Zenoh at the recorded pace.
+- ``summary FILE``: the summary JSON of a recording (also of a truncated one).
+- ``plot FILE --out DIR``: the Fig. 4-9 analogues from a recording alone.
+- ``watch [--connect ENDPOINT]``: the live status table from Zenoh (from another machine).
+
+Every run writes into its own ``runs/<UTC time>-<mission name>/`` unless ``--out DIR`` is
+given (refused if DIR is not empty, unless ``--force``). ``--foxglove`` serves the live
+Foxglove view (see :mod:`gcs.foxglove_live`).
 
 Exit codes: 0 success, 1 mission failed, 2 bad input (config, arguments), 130 Ctrl-C,
 143 SIGTERM (vessels are left at zero thrust in HOLD in every case).
@@ -47,7 +54,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("simulate", help="run the mission in-process (deterministic)")
     s.add_argument("--config", type=Path, default=DEFAULT_CONFIG)
-    s.add_argument("--out", type=Path, default=Path("out/simulate"))
+    _add_output_arguments(s)
     s.add_argument("--allocator", choices=("pinv", "paper", "optimal"),
                    help="override manipulation.allocator")
     s.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
@@ -56,7 +63,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     d = sub.add_parser("demo", help="the mission over MAVLink against the bundled simulator")
     d.add_argument("--config", type=Path, default=DEFAULT_CONFIG)
-    d.add_argument("--out", type=Path, default=Path("out/demo"))
+    _add_output_arguments(d)
     d.add_argument("--speedup", type=float, default=2.0,
                    help="simulation speed relative to real time (default 2)")
     d.add_argument("--startup-delay", type=float, default=None,
@@ -67,7 +74,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     r = sub.add_parser("run", help="the mission against the config's MAVLink connections")
     r.add_argument("--config", type=Path, required=True)
-    r.add_argument("--out", type=Path, default=Path("out/run"))
+    _add_output_arguments(r)
     r.add_argument("--speedup", type=float, default=1.0,
                    help="only for a simulator started with --speedup K")
     r.add_argument("--no-figures", action="store_true")
@@ -92,24 +99,160 @@ def build_parser() -> argparse.ArgumentParser:
         rp.set_defaults(func=run_replay)
     except ImportError:  # pragma: no cover
         pass
+    _add_log_commands(sub)
     return p
+
+
+# --- issue 9: output directories, log tools, live views ----------------------------------------
+RUNS_DIR = Path("runs")
+
+
+class OutDirError(ConfigError):
+    """--out cannot be used (exit 2, one line)."""
+
+
+def _add_output_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--out", type=Path, default=None,
+                   help="output directory (default: runs/<UTC time>-<mission name>/); "
+                        "must be empty unless --force")
+    p.add_argument("--force", action="store_true",
+                   help="write into --out even if it is not empty (files there are replaced)")
+    p.add_argument("--foxglove", action="store_true",
+                   help="serve the live Foxglove view (WebSocket; [foxglove] in the config)")
+    p.add_argument("--foxglove-port", type=int, default=None,
+                   help="port of the Foxglove server (default: [foxglove] port, 8765)")
+
+
+def _add_log_commands(sub: Any) -> None:
+    from gcs.replay import add_plot_arguments, add_summary_arguments, run_plot, run_summary
+    from gcs.watch import add_watch_arguments, run_watch
+
+    sm = sub.add_parser("summary", help="print a recording's summary JSON (also truncated)")
+    add_summary_arguments(sm)
+    sm.set_defaults(func=run_summary)
+    pl = sub.add_parser("plot", help="draw the Fig. 4-9 analogues from a recording")
+    add_plot_arguments(pl)
+    pl.set_defaults(func=run_plot)
+    w = sub.add_parser("watch", help="live status table from the ground station's Zenoh bus")
+    add_watch_arguments(w)
+    w.set_defaults(func=run_watch)
+
+
+def default_run_dir(mission_name: str, now: float | None = None,
+                    root: Path = RUNS_DIR) -> Path:
+    """``runs/<UTC timestamp>-<mission name>/``, never an existing directory.
+
+    >>> default_run_dir("paper/iv", now=0.0, root=Path("/nonexistent")).name
+    '19700101T000000Z-paper_iv'
+    """
+    from gcs.records import safe_name
+
+    stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime(time.time() if now is None else now))
+    base = root / f"{stamp}-{safe_name(mission_name)}"
+    path, k = base, 2
+    while path.exists():
+        path = base.with_name(f"{base.name}-{k}")
+        k += 1
+    return path
+
+
+def prepare_out(out: Path | None, cfg: MissionConfig, force: bool = False) -> Path:
+    """The run's output directory, created; :class:`OutDirError` if ``out`` is not empty
+    (a second run must not silently replace the first one's log) unless ``force``."""
+    if out is None:
+        out = default_run_dir(cfg.name)
+    elif out.exists() and not out.is_dir():
+        raise OutDirError(f"--out {out}: exists and is not a directory")
+    elif out.is_dir() and any(out.iterdir()) and not force:
+        raise OutDirError(f"--out {out}: not empty (a run is already there); "
+                          "use another directory, or --force to replace its files")
+    return _prepare_out(out)
+
+
+def _start_foxglove(args: argparse.Namespace, cfg: MissionConfig) -> Any | None:
+    """The live Foxglove server if --foxglove or [foxglove] enabled; None otherwise."""
+    if not (getattr(args, "foxglove", False) or cfg.foxglove.enabled):
+        return None
+    from gcs.foxglove_live import FoxgloveLive, FoxgloveLiveError
+
+    port = args.foxglove_port if getattr(args, "foxglove_port", None) is not None \
+        else cfg.foxglove.port
+    try:
+        live = FoxgloveLive(host=cfg.foxglove.host, port=port)
+    except FoxgloveLiveError as exc:
+        print(f"warning: live Foxglove view disabled ({exc})", file=sys.stderr)
+        return None
+    print(f"FOXGLOVE {live.url}  (Foxglove app: Open connection -> Foxglove WebSocket)",
+          file=sys.stderr, flush=True)
+    return live
+
+
+def _record_mavlink(transport: Any, recorder: Any) -> None:
+    """Record every MAVLink message each vessel (and the tracker) sends us."""
+    for ch in getattr(transport, "_channels", lambda: [])():
+        ch.link.add_listener(recorder.mavlink_listener(ch.name))
+
+
+def _figures_from_log(out: Path, mission: Any) -> list[Path]:
+    """The figures, drawn from the run's own recording (the same path as ``gcs plot``)."""
+    from gcs.plots import figure_data_from_recording, write_figures
+    from gcs.replay import RecordingError, read_mission
+
+    try:
+        data = figure_data_from_recording(read_mission(out / "mission.mcap"))
+    except RecordingError as exc:
+        print(f"warning: figures from memory, the recording is unreadable ({exc})",
+              file=sys.stderr)
+        data = None
+    return write_figures(data if data is not None else mission, out)
+
+
+def _end_of_run(transport: Any, mission: Any, board: Any, bus: Any | None, summary: dict,
+                view: Any | None = None) -> dict[str, str]:
+    """After the safe stop: the final modes in the table and on the bus, the summary."""
+    from gcs.status_view import final_modes, render_status
+
+    modes = final_modes(transport, [v.name for v in mission.cfg.vessels])
+    snap = board.finish(modes)
+    if snap is not None and view is not None:
+        view.update(render_status(snap), force=True)
+    if bus is not None:
+        for what, fn in (("status", lambda: bus.publish_status(snap)),
+                         ("summary", lambda: bus.publish_summary(summary))):
+            try:
+                if what == "summary" or snap is not None:
+                    fn()
+            except Exception as exc:  # noqa: BLE001 - telemetry is a side output
+                print(f"warning: publishing the final {what} failed ({exc})", file=sys.stderr)
+    return modes
 
 
 # --- simulate -------------------------------------------------------------------------------
 def cmd_simulate(args: argparse.Namespace) -> int:
     from gcs.mission import Mission
     from gcs.runner import run_mission
+    from gcs.status_view import StatusBoard
     from gcs.transport_inproc import InProcessTransport
 
     cfg = _load(args.config, allocator=args.allocator)
-    out = _prepare_out(args.out)
+    out = prepare_out(args.out, cfg, args.force)
     mission = Mission(cfg)
     transport = InProcessTransport(cfg)
     progress = _Progress(quiet=args.quiet)
+    live = _start_foxglove(args, cfg)
     t0 = time.monotonic()
-    with _OperatorSignals() as signals, _open_recorder(out, cfg, "in-process") as recorder:
-        summary = run_mission(mission, transport, recorder=recorder, on_tick=progress.tick,
-                              stop_event=signals.stop)
+    try:
+        with _OperatorSignals() as signals, \
+                _open_recorder(out, cfg, "in-process", mission, live) as recorder:
+            summary = run_mission(mission, transport, recorder=recorder, on_tick=progress.tick,
+                                  stop_event=signals.stop)
+    finally:
+        if live is not None:
+            live.close()
+    modes = _end_of_run(transport, mission, StatusBoard(cfg.name), None, summary)
+    if not args.quiet:
+        print("final modes: " + ", ".join(f"{k} {v}" for k, v in modes.items()),
+              file=sys.stderr)
     code = _finish(args, cfg, mission, summary, out, time.monotonic() - t0)
     return signals.exit_code(code)
 
@@ -122,7 +265,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     if args.speedup <= 0:
         print("error: --speedup: must be > 0", file=sys.stderr)
         return EXIT_USAGE
-    out = _prepare_out(args.out)
+    out = prepare_out(args.out, cfg, args.force)
     print(f"starting the bundled simulator ({cfg.source_path}, speedup {args.speedup:g}) ...",
           file=sys.stderr)
     with SimulatorProcess(args.config, speedup=args.speedup,
@@ -134,28 +277,30 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 def cmd_run(args: argparse.Namespace) -> int:
     cfg = _load(args.config)
-    out = _prepare_out(args.out)
+    out = prepare_out(args.out, cfg, args.force)
     return _run_mavlink(args, cfg, out, connections=None, tracker_connection=None)
 
 
 def _run_mavlink(args: argparse.Namespace, cfg: MissionConfig, out: Path,
                  connections: dict[str, str] | None, tracker_connection: str | None) -> int:
     from gcs.mission import Mission
+    from gcs.run_outputs import RunBus
     from gcs.runner import run_mission
-    from gcs.status_view import LiveView, render_status_table
+    from gcs.status_view import LiveView, StatusBoard, render_status
     from gcs.transport_mavlink import MavlinkFleetTransport
 
     mission = Mission(cfg)
     transport = MavlinkFleetTransport(cfg, speedup=args.speedup, connections=connections,
                                       tracker_connection=tracker_connection)
-    bus = None
+    bus = live = None
+    board = StatusBoard(cfg.name)
     try:
         view = LiveView()
         stats_fn = getattr(transport, "link_stats", None)
 
         def on_tick(m: Mission, state: Any, commands: Any) -> None:
-            view.update(render_status_table(m, state, commands,
-                                            stats_fn() if stats_fn else None),
+            view.update(render_status(board.update(m, state, commands,
+                                                   stats_fn() if stats_fn else None)),
                         force=m.finished)
 
         bus = _open_bus(cfg, disabled=args.no_zenoh)
@@ -166,15 +311,26 @@ def _run_mavlink(args: argparse.Namespace, cfg: MissionConfig, out: Path,
             goals = GoalInbox()
             subscribe_goals(bus, goals)
             print(f"telemetry on Zenoh {bus.locators} under '{cfg.bus.prefix}/'; new goals "
-                  f"on '{cfg.bus.prefix}/mission/goal'", file=sys.stderr)
+                  f"on '{cfg.bus.prefix}/mission/goal'; watch it with: python -m gcs watch "
+                  "--connect ENDPOINT (keys: docs/telemetry.md)", file=sys.stderr)
+        live = _start_foxglove(args, cfg)
         t0 = time.monotonic()
-        with _OperatorSignals() as signals, _open_recorder(out, cfg, "mavlink") as recorder:
-            summary = run_mission(mission, transport, recorder=recorder, bus=bus,
-                                  on_tick=on_tick, stop_event=signals.stop, goals=goals)
+        with _OperatorSignals() as signals, \
+                _open_recorder(out, cfg, "mavlink", mission, live) as recorder:
+            _record_mavlink(transport, recorder)
+            summary = run_mission(
+                mission, transport, recorder=recorder,
+                bus=None if bus is None else RunBus(bus, mission, StatusBoard(cfg.name),
+                                                    stats_fn),
+                on_tick=on_tick, stop_event=signals.stop, goals=goals)
+        transport.close()  # done already by the runner; idempotent
+        _end_of_run(transport, mission, board, bus, summary, view)
     finally:
         transport.close()  # idempotent: also covers a failure before the mission started
         if bus is not None:
             bus.close()
+        if live is not None:
+            live.close()
     code = _finish(args, cfg, mission, summary, out, time.monotonic() - t0)
     return signals.exit_code(code)
 
@@ -252,11 +408,20 @@ def _prepare_out(out: Path) -> Path:
     return out
 
 
-def _open_recorder(out: Path, cfg: MissionConfig, transport: str):
+def _open_recorder(out: Path, cfg: MissionConfig, transport: str, mission: Any = None,
+                   live: Any = None):
     from gcs.recorder import McapRecorder
+    from gcs.run_outputs import RunRecorder
 
     meta = {"config_path": cfg.source_path, "config": cfg.raw, "transport": transport}
-    return McapRecorder(out / "mission.mcap", metadata=meta)
+    rec = McapRecorder(out / "mission.mcap", metadata=meta)
+    if mission is None:
+        return rec
+    try:
+        return RunRecorder(rec, mission, live=live)
+    except BaseException:
+        rec.close()
+        raise
 
 
 def _open_bus(cfg: MissionConfig, disabled: bool) -> Any | None:
@@ -277,9 +442,7 @@ def _finish(args: argparse.Namespace, cfg: MissionConfig, mission: Any, summary:
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     figures = []
     if not getattr(args, "no_figures", False):
-        from gcs.plots import write_figures
-
-        figures = write_figures(mission, out)
+        figures = _figures_from_log(out, mission)
     m = summary["manipulation"]
     e = summary["engagement"]
     print(f"\nmission {cfg.name}: {'SUCCESS' if summary['success'] else 'FAILED'}"

@@ -146,6 +146,15 @@ class BusSettings:
 
 
 @dataclass(frozen=True)
+class FoxgloveSettings:
+    """``[foxglove]``: the live Foxglove WebSocket view (off unless asked for)."""
+
+    enabled: bool = False
+    host: str = "127.0.0.1"
+    port: int = 8765
+
+
+@dataclass(frozen=True)
 class MissionConfig:
     name: str
     vessels: tuple[VesselConfig, ...]
@@ -159,6 +168,7 @@ class MissionConfig:
     bus: BusSettings
     source_path: str = ""
     raw: dict = field(default_factory=dict)
+    foxglove: FoxgloveSettings = field(default_factory=FoxgloveSettings)
 
 
 # --- loading ----------------------------------------------------------------------------
@@ -179,7 +189,7 @@ def load_config(path: str | Path) -> MissionConfig:
 def parse_config(data: dict[str, Any], source: str = "<dict>") -> MissionConfig:
     r = _Reader(data, "")
     known_top = {"name", "mission", "object", "attachment", "engagement", "manipulation",
-                 "vessels", "sim", "gcs", "bus"}
+                 "vessels", "sim", "gcs", "bus", "foxglove"}
     for key in data:
         if key not in known_top:
             raise ConfigError(f"{key}: unknown section (expected one of {sorted(known_top)})")
@@ -220,6 +230,7 @@ def parse_config(data: dict[str, Any], source: str = "<dict>") -> MissionConfig:
         bus=_bus(r.section("bus", required=False)),
         source_path=source,
         raw=data,
+        foxglove=_foxglove(r.section("foxglove", required=False)),
     )
     if cfg.gcs.sysid in sysids:
         raise ConfigError(f"gcs.sysid: {cfg.gcs.sysid} is also a vessel's sysid")
@@ -537,3 +548,13 @@ def _bus(r: _Reader) -> BusSettings:
     )
     r.check_unknown()
     return b
+
+
+def _foxglove(r: _Reader) -> FoxgloveSettings:
+    f = FoxgloveSettings(
+        enabled=r.bool("enabled", False),
+        host=r.str("host", "127.0.0.1"),
+        port=r.int("port", 8765, lo=0, hi=65535),
+    )
+    r.check_unknown()
+    return f

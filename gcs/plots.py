@@ -1,81 +1,270 @@
-"""The analogues of the paper's Figs. 4-9, drawn from a finished mission (matplotlib, Agg)."""
+"""The analogues of the paper's Figs. 4-9 (matplotlib, Agg), drawn from :class:`FigureData`.
+
+One code path for every source: :func:`figure_data_from_mission` takes the figures' data
+from a mission in memory, :func:`figure_data_from_recording` from a mission recording
+(the ``/mission/plan`` and ``/mission/analysis`` channels of :mod:`gcs.recorder`), and
+:func:`write_figures` draws either. A run draws its figures from the recording it has
+just closed, so ``gcs plot LOG.mcap`` redraws exactly what the run drew, and a run that
+crashed or was killed still gets its figures from what reached the disk.
+"""
 
 from __future__ import annotations
 
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.lines import Line2D  # noqa: E402
 
 from controllers.angles import body_to_world_point  # noqa: E402
 from controllers.capability import thrust_jacobian  # noqa: E402
-from gcs.mission import Mission  # noqa: E402
 
 FIGURES = ("fig4_attachment.png", "fig5_capability.png", "fig6_ellipsoids.png",
            "fig7_engagement.png", "fig8_object_motion.png", "fig9_thrust.png")
 
+#: Units of the attachment measures (J has rows a_x, a_y per N in m/s^2/N = 1/kg, and
+#: alpha per N in rad/s^2/N).
+MEASURE_UNITS = {
+    "volume": "V = sqrt(det J J^T)  [(m/s² per N)² · (rad/s² per N)]",
+    "task_compatibility": "alpha along the task direction  [(m/s² or rad/s²) per N]",
+}
 
-def write_figures(mission: Mission, out_dir: Path) -> list[Path]:
-    """Write every figure the mission has data for; returns the paths written."""
+
+@dataclass
+class FigureData:
+    """Everything the six figures show; JSON-able via :meth:`to_dict` / :meth:`from_dict`."""
+
+    # context (from the config)
+    hull_vertices_m: np.ndarray
+    vessel_names: list[str]
+    forward_limit_n: np.ndarray
+    reverse_limit_n: np.ndarray
+    mass_kg: float
+    inertia_kg_m2: float
+    allocator: str
+    measure: str
+    engagement_method: str
+    # the attachment plan (None before planning)
+    poses_body: np.ndarray | None = None
+    initial_poses_body: np.ndarray | None = None
+    measure_history: np.ndarray | None = None
+    # per tick (the mission's own log: object pose as the mission used it, nan = unknown)
+    times_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    phases: list[str] = field(default_factory=list)
+    object_poses: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    vessel_poses: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 3)))
+    target_poses: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    # per manipulation tick
+    manip_times_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    raw_thrust_n: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    applied_thrust_n: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+
+    def equals(self, other: FigureData) -> bool:
+        """Same data, bit for bit (nan equal to nan)."""
+        a, b = self.to_dict(), other.to_dict()
+        return _same(a, b)
+
+
+def _same(a: Any, b: Any) -> bool:
+    if isinstance(a, dict) and isinstance(b, dict):
+        return a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
+    if isinstance(a, list) and isinstance(b, list):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b, strict=True))
+    return a == b
+
+
+# --- context, plan and per-tick rows: what the recorder writes -----------------------------
+def figure_context(cfg: Any) -> dict[str, Any]:
+    """The config values the figures need (from a :class:`gcs.config.MissionConfig`)."""
+    return {
+        "hull_vertices_m": np.asarray(cfg.object.hull.vertices_m, float).tolist(),
+        "vessel_names": [v.name for v in cfg.vessels],
+        "forward_limit_n": [float(v.forward_thrust_limit_n) for v in cfg.vessels],
+        "reverse_limit_n": [float(v.reverse_thrust_limit_n) for v in cfg.vessels],
+        "mass_kg": float(cfg.object.mass_kg),
+        "inertia_kg_m2": float(cfg.object.inertia_kg_m2),
+        "allocator": str(cfg.manipulation.allocator),
+        "measure": str(cfg.attachment.measure),
+        "engagement_method": str(cfg.engagement.method),
+    }
+
+
+def attachment_plan(mission: Any) -> dict[str, Any] | None:
+    """The attachment result as the figures use it (None before planning)."""
+    a = mission.attachment
+    if a is None:
+        return None
+    start = (mission.initial_phantom_poses if mission.initial_phantom_poses is not None
+             else a.initial_poses_body)
+    return {
+        "poses_body": np.asarray(a.poses_body, float).tolist(),
+        "initial_poses_body": np.asarray(start, float).tolist(),
+        "measure_history": np.asarray(a.measure_history, float).tolist(),
+    }
+
+
+def _nan_to_none(a: np.ndarray) -> Any:
+    x = np.asarray(a, float)
+    if x.ndim == 0:
+        return None if not math.isfinite(float(x)) else float(x)
+    return [_nan_to_none(v) for v in x]
+
+
+def _none_to_nan(v: Any) -> Any:
+    if v is None:
+        return math.nan
+    if isinstance(v, list):
+        return [_none_to_nan(x) for x in v]
+    return v
+
+
+def log_row(mission: Any, k: int) -> dict[str, Any]:
+    """Row ``k`` of the mission's per-tick log (JSON-able; unknown poses are null)."""
+    log = mission.log
+    return {
+        "time_s": float(log.times_s[k]),
+        "phase": str(log.phases[k]),
+        "object_pose": _nan_to_none(log.object_poses[k]),
+        "vessel_poses": _nan_to_none(log.vessel_poses[k]),
+        "target_pose": _nan_to_none(log.target_poses[k]),
+    }
+
+
+def manip_row(mission: Any, k: int) -> dict[str, Any]:
+    """Row ``k`` of the mission's manipulation log (thrust before / after allocation)."""
+    log = mission.log
+    return {
+        "time_s": float(log.manip_times_s[k]),
+        "raw_thrust_n": np.asarray(log.raw_thrust_n[k], float).tolist(),
+        "applied_thrust_n": np.asarray(log.applied_thrust_n[k], float).tolist(),
+        "scale": float(log.scale[k]),
+    }
+
+
+def figure_data_from_parts(context: Mapping[str, Any], plan: Mapping[str, Any] | None,
+                           rows: Sequence[Mapping[str, Any]],
+                           manip: Sequence[Mapping[str, Any]]) -> FigureData:
+    """:class:`FigureData` from the recorded dicts (the inverse of the row functions)."""
+    n = len(context["vessel_names"])
+
+    def arr(v: Any, shape: tuple[int, ...]) -> np.ndarray:
+        a = np.asarray(_none_to_nan(v), float)
+        return a.reshape(shape) if a.size == 0 else a
+
+    return FigureData(
+        hull_vertices_m=np.asarray(context["hull_vertices_m"], float),
+        vessel_names=list(context["vessel_names"]),
+        forward_limit_n=np.asarray(context["forward_limit_n"], float),
+        reverse_limit_n=np.asarray(context["reverse_limit_n"], float),
+        mass_kg=float(context["mass_kg"]),
+        inertia_kg_m2=float(context["inertia_kg_m2"]),
+        allocator=str(context["allocator"]),
+        measure=str(context["measure"]),
+        engagement_method=str(context["engagement_method"]),
+        poses_body=None if plan is None else np.asarray(plan["poses_body"], float),
+        initial_poses_body=None if plan is None else np.asarray(plan["initial_poses_body"],
+                                                                float),
+        measure_history=None if plan is None else np.asarray(plan["measure_history"], float),
+        times_s=np.array([r["time_s"] for r in rows], float),
+        phases=[str(r["phase"]) for r in rows],
+        object_poses=arr([r["object_pose"] for r in rows], (0, 3)),
+        vessel_poses=arr([r["vessel_poses"] for r in rows], (0, n, 3)),
+        target_poses=arr([r["target_pose"] for r in rows], (0, 3)),
+        manip_times_s=np.array([r["time_s"] for r in manip], float),
+        raw_thrust_n=arr([r["raw_thrust_n"] for r in manip], (0, n)),
+        applied_thrust_n=arr([r["applied_thrust_n"] for r in manip], (0, n)),
+    )
+
+
+def figure_data_from_mission(mission: Any) -> FigureData:
+    """The figures' data from a mission in memory."""
+    rows = [log_row(mission, k) for k in range(len(mission.log.times_s))]
+    manip = [manip_row(mission, k) for k in range(len(mission.log.manip_times_s))]
+    return figure_data_from_parts(figure_context(mission.cfg), attachment_plan(mission), rows,
+                                  manip)
+
+
+def figure_data_from_recording(rec: Any) -> FigureData | None:
+    """The figures' data from a :class:`gcs.replay.Recording` (None: no figure channels)."""
+    if rec.figure_context is None:
+        return None
+    return figure_data_from_parts(rec.figure_context, rec.plan, rec.analysis, rec.manip)
+
+
+# --- drawing ---------------------------------------------------------------------------------
+def write_figures(data: Any, out_dir: Path) -> list[Path]:
+    """Write every figure ``data`` (a :class:`FigureData`, or a mission) has data for."""
+    if not isinstance(data, FigureData):
+        data = figure_data_from_mission(data)
+    out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     written = []
-    for name, fn in (("fig4_attachment.png", _fig4), ("fig5_capability.png", _fig5),
-                     ("fig6_ellipsoids.png", _fig6), ("fig7_engagement.png", _fig7),
-                     ("fig8_object_motion.png", _fig8), ("fig9_thrust.png", _fig9)):
-        fig = fn(mission)
+    for name, fn in zip(FIGURES, (_fig4, _fig5, _fig6, _fig7, _fig8, _fig9), strict=True):
+        fig = fn(data)
         if fig is None:
             continue
         path = out_dir / name
-        fig.savefig(path, dpi=110, bbox_inches="tight")
+        fig.savefig(path, dpi=110, bbox_inches="tight", metadata={"Software": None})
         plt.close(fig)
         written.append(path)
     return written
 
 
-def _hull_xy(mission: Mission, pose: np.ndarray | None = None) -> np.ndarray:
-    v = mission.cfg.object.hull.vertices_m
-    pts = v if pose is None else body_to_world_point(pose, v)
+def _closed(pts: np.ndarray) -> np.ndarray:
     return np.vstack([pts, pts[:1]])
 
 
-def _fig4(m: Mission):
-    a = m.attachment
-    if a is None:
+def _hull_xy(d: FigureData, pose: np.ndarray | None = None) -> np.ndarray:
+    v = d.hull_vertices_m
+    return _closed(v if pose is None else body_to_world_point(pose, v))
+
+
+def _arrow_handle(color: str, label: str) -> Line2D:
+    return Line2D([], [], color=color, marker=r"$\rightarrow$", ms=14, lw=0, label=label)
+
+
+def _fig4(d: FigureData):
+    if d.poses_body is None:
         return None
-    fig, ax = plt.subplots(figsize=(6, 5))
-    h = _hull_xy(m)
+    fig, ax = plt.subplots(figsize=(6.5, 5))
+    h = _hull_xy(d)
     ax.plot(h[:, 0], h[:, 1], "k-", lw=2, label="hull (body frame)")
-    start = m.initial_phantom_poses if m.initial_phantom_poses is not None else \
-        a.initial_poses_body
-    for label, poses, marker in (("initial phantoms", start, "x"),
-                                 ("attachment poses", a.poses_body, "o")):
-        ax.plot(poses[:, 0], poses[:, 1], marker, ms=9, mfc="none", label=label)
+    for label, poses, marker, color in (("initial phantoms", d.initial_poses_body, "x", "C7"),
+                                        ("attachment poses", d.poses_body, "o", "C3")):
+        ax.plot(poses[:, 0], poses[:, 1], marker, ms=9, mfc="none", color=color, label=label)
         for p in poses:
             ax.arrow(p[0], p[1], 0.45 * np.cos(p[2]), 0.45 * np.sin(p[2]), head_width=0.08,
-                     color="C3" if marker == "o" else "C7", length_includes_head=True)
-    for i, p in enumerate(a.poses_body):
-        ax.annotate(m.cfg.vessels[i].name, p[:2], textcoords="offset points", xytext=(6, 6))
+                     color=color, length_includes_head=True)
+    for i, p in enumerate(d.poses_body):
+        ax.annotate(d.vessel_names[i], p[:2], textcoords="offset points", xytext=(6, 6))
+    handles, _ = ax.get_legend_handles_labels()
+    handles += [_arrow_handle("C7", "thrust direction (initial)"),
+                _arrow_handle("C3", "thrust direction (final)")]
     ax.set_aspect("equal")
     ax.set_xlabel("x body (m)")
     ax.set_ylabel("y body (m)")
-    ax.set_title("Fig. 4 analogue: attachment pose generation (arrows: thrust direction)")
-    ax.legend(loc="best", fontsize=8)
+    ax.set_title("Fig. 4 analogue: attachment pose generation")
+    ax.legend(handles=handles, loc="center left", bbox_to_anchor=(1.02, 0.5), fontsize=8)
     ax.grid(alpha=0.3)
     return fig
 
 
-def _fig5(m: Mission):
-    a = m.attachment
-    if a is None:
+def _fig5(d: FigureData):
+    if d.measure_history is None:
         return None
-    fig, ax = plt.subplots(figsize=(6, 4))
-    ax.plot(np.arange(len(a.measure_history)), a.measure_history, "-o", ms=3)
+    fig, ax = plt.subplots(figsize=(6.5, 4))
+    ax.plot(np.arange(len(d.measure_history)), d.measure_history, "-o", ms=3)
     ax.set_xlabel("iteration")
-    ax.set_ylabel(f"capability ({m.cfg.attachment.measure})")
-    ax.set_title("Fig. 5 analogue: capability during attachment pose generation")
+    ax.set_ylabel(MEASURE_UNITS.get(d.measure, d.measure), fontsize=8)
+    ax.ticklabel_format(axis="y", style="sci", scilimits=(-2, 3))
+    ax.set_title(f"Fig. 5 analogue: capability ({d.measure}) during pose generation")
     ax.grid(alpha=0.3)
     return fig
 
@@ -86,116 +275,137 @@ def _ellipse(M2: np.ndarray) -> np.ndarray:
     return (L @ np.vstack([np.cos(t), np.sin(t)])).T
 
 
-def _fig6(m: Mission):
-    a = m.attachment
-    if a is None:
+def _fig6(d: FigureData):
+    if d.poses_body is None:
         return None
-    c = m.cfg.object
-    fig, axes = plt.subplots(1, 3, figsize=(13, 4))
-    pairs = ((0, 1, "a_x (m/s^2 per N)", "a_y"), (0, 2, "a_x", "alpha (rad/s^2 per N)"),
-             (1, 2, "a_y", "alpha"))
-    start = m.initial_phantom_poses if m.initial_phantom_poses is not None else \
-        a.initial_poses_body
-    for label, poses, style in (("start", start, "--"),
-                                ("end", a.poses_body, "-")):
-        J = thrust_jacobian(poses, c.mass_kg, c.inertia_kg_m2)
+    fig, axes = plt.subplots(1, 3, figsize=(14, 4.6), layout="constrained")
+    # J's rows in readable units: 1e-3 (m/s^2 per N), 1e-3 (rad/s^2 per N)
+    names = ("a_x  (10⁻³ m/s² per N)", "a_y  (10⁻³ m/s² per N)", "α  (10⁻³ rad/s² per N)")
+    pairs = ((0, 1), (0, 2), (1, 2))
+    for label, poses, style in (("start (initial phantoms)", d.initial_poses_body, "--"),
+                                ("end (attachment poses)", d.poses_body, "-")):
+        J = thrust_jacobian(poses, d.mass_kg, d.inertia_kg_m2) * 1e3
         M = J @ J.T
-        for ax, (i, j, xl, yl) in zip(axes, pairs, strict=True):
+        for ax, (i, j) in zip(axes, pairs, strict=True):
             e = _ellipse(M[np.ix_([i, j], [i, j])])
             ax.plot(e[:, 0], e[:, 1], style, label=label)
-            ax.set_xlabel(xl)
-            ax.set_ylabel(yl)
-    for ax in axes:
+    for ax, (i, j) in zip(axes, pairs, strict=True):
+        ax.set_xlabel(names[i])
+        ax.set_ylabel(names[j])
+        ax.set_aspect("equal", adjustable="datalim")
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
-    fig.suptitle("Fig. 6 analogue: capability ellipsoid {J q : |q| <= 1}, projections, "
+    axes[0].legend(fontsize=8, loc="upper right")
+    fig.suptitle("Fig. 6 analogue: capability ellipsoid {J q : |q| <= 1} in three projections, "
                  "start vs end")
     return fig
 
 
-def _phase_mask(m: Mission, phases: tuple[str, ...]) -> np.ndarray:
-    return np.array([p in phases for p in m.log.phases])
+def _phase_mask(d: FigureData, phases: tuple[str, ...]) -> np.ndarray:
+    return np.array([p in phases for p in d.phases], dtype=bool)
 
 
-def _fig7(m: Mission):
-    if not m.log.times_s or m.attachment is None:
+def _fig7(d: FigureData):
+    if not len(d.times_s) or d.poses_body is None:
         return None
-    mask = _phase_mask(m, ("plan", "engage"))
+    mask = _phase_mask(d, ("plan", "engage"))
     if not mask.any():
         return None
-    vp = np.array(m.log.vessel_poses)[mask]
-    obj = np.array(m.log.object_poses)[mask][0]
-    fig, ax = plt.subplots(figsize=(7, 5))
-    h = _hull_xy(m, obj)
+    vp = d.vessel_poses[mask]
+    obj = d.object_poses[mask][0]
+    fig, ax = plt.subplots(figsize=(7.5, 5.5))
+    h = _hull_xy(d, obj)
     ax.fill(h[:, 0], h[:, 1], color="0.85", label="object")
     styles = ["-", "--", "-.", ":"]
-    targets = body_to_world_point(obj, m.attachment.poses_body[:, :2])
+    targets = body_to_world_point(obj, d.poses_body[:, :2])
     for i in range(vp.shape[1]):
-        ax.plot(vp[:, i, 0], vp[:, i, 1], styles[i % 4], lw=1.5, label=m.cfg.vessels[i].name)
-        ax.plot(vp[0, i, 0], vp[0, i, 1], "k^", ms=5)
-        ax.plot(targets[i, 0], targets[i, 1], "ro", ms=5, mfc="none")
+        ax.plot(vp[:, i, 0], vp[:, i, 1], styles[i % 4], lw=1.5, label=d.vessel_names[i])
+        ax.plot(vp[0, i, 0], vp[0, i, 1], "k^", ms=6)
+        ax.plot(targets[i, 0], targets[i, 1], "ro", ms=6, mfc="none")
+    handles, _ = ax.get_legend_handles_labels()
+    handles += [Line2D([], [], color="k", marker="^", lw=0, label="start"),
+                Line2D([], [], color="r", marker="o", mfc="none", lw=0,
+                       label="attachment target")]
     ax.set_aspect("equal")
     ax.set_xlabel("x east (m)")
     ax.set_ylabel("y north (m)")
-    ax.set_title(f"Fig. 7 analogue: engagement ({m.cfg.engagement.method})")
-    ax.legend(fontsize=8)
+    ax.set_title(f"Fig. 7 analogue: engagement ({d.engagement_method})")
+    ax.legend(handles=handles, fontsize=8, loc="center left", bbox_to_anchor=(1.02, 0.5))
     ax.grid(alpha=0.3)
     return fig
 
 
-def _fig8(m: Mission):
-    mask = _phase_mask(m, ("manipulate", "hold", "done"))
+def _distinct_targets(tgt: np.ndarray, t: np.ndarray) -> list[tuple[float, np.ndarray]]:
+    out: list[tuple[float, np.ndarray]] = []
+    for time_s, p in zip(t, tgt, strict=True):
+        if not out or not np.allclose(out[-1][1], p):
+            out.append((float(time_s), p))
+    return out
+
+
+def _fig8(d: FigureData):
+    mask = _phase_mask(d, ("manipulate", "hold", "done"))
     if not mask.any():
         return None
-    t = np.array(m.log.times_s)[mask]
-    obj = np.array(m.log.object_poses)[mask]
-    tgt = np.array(m.log.target_poses)[mask]
-    fig, ax = plt.subplots(figsize=(7, 6))
-    ax.plot(obj[:, 0], obj[:, 1], "-", label="object centre")
-    for k in np.linspace(0, len(obj) - 1, 8).astype(int):
-        h = _hull_xy(m, obj[k])
-        ax.plot(h[:, 0], h[:, 1], "-", color="0.6", lw=0.8)
-    ax.plot(tgt[-1, 0], tgt[-1, 1], "r*", ms=12, label="target")
-    ax.set_aspect("equal")
+    t = d.times_s[mask]
+    obj = d.object_poses[mask]
+    tgt = d.target_poses[mask]
+    good = np.all(np.isfinite(obj), axis=1)
+    t, obj, tgt = t[good], obj[good], tgt[good]
+    if not len(t):
+        return None
+    fig, (ax, ex) = plt.subplots(2, 1, figsize=(7.5, 9), height_ratios=(3, 1.3),
+                                 layout="constrained")
+    ax.plot(obj[:, 0], obj[:, 1], "-", color="C0", label="object centre")
+    for k in np.linspace(0, len(obj) - 2, 7).astype(int):
+        h = _hull_xy(d, obj[k])
+        ax.plot(h[:, 0], h[:, 1], "-", color="0.65", lw=0.8)
+    h = _hull_xy(d, obj[-1])
+    ax.plot(h[:, 0], h[:, 1], "-", color="C0", lw=1.8, label="final outline")
+    handles, _ = ax.get_legend_handles_labels()
+    handles.insert(1, Line2D([], [], color="0.65", lw=0.8, label="outline along the way"))
+    t0 = t[0]
+    for n, (ts, p) in enumerate(_distinct_targets(tgt, t)):
+        c = f"C{3 + n}"
+        h = _hull_xy(d, p)
+        ax.plot(h[:, 0], h[:, 1], ":", color=c, lw=1.2)
+        label = "target" if n == 0 else f"target {n + 1} (new goal at t = {ts - t0:.1f} s)"
+        handles.append(Line2D([], [], color=c, marker="*", ms=12, ls=":", label=label))
+        ax.plot(p[0], p[1], "*", color=c, ms=14)
+    ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x east (m)")
     ax.set_ylabel("y north (m)")
-    ax.set_title("Fig. 8 analogue: object motion (inset: tracking errors)")
-    ax.legend(loc="upper right", fontsize=8)
+    ax.set_title("Fig. 8 analogue: object motion (dotted: hull at the target)")
+    ax.legend(handles=handles, fontsize=8, loc="best")
     ax.grid(alpha=0.3)
-    inset = ax.inset_axes([0.08, 0.08, 0.38, 0.3])
     err = tgt - obj
     err[:, 2] = np.arctan2(np.sin(err[:, 2]), np.cos(err[:, 2]))
-    t0 = t - t[0]
-    inset.plot(t0, err[:, 0], label="e_x (m)")
-    inset.plot(t0, err[:, 1], label="e_y (m)")
-    inset.plot(t0, err[:, 2], label="e_theta (rad)")
-    inset.set_xlabel("t (s)", fontsize=7)
-    inset.tick_params(labelsize=7)
-    inset.legend(fontsize=6)
-    inset.grid(alpha=0.3)
+    ex.plot(t - t0, err[:, 0], label="e_x (m)")
+    ex.plot(t - t0, err[:, 1], label="e_y (m)")
+    ex.plot(t - t0, err[:, 2], label="e_θ (rad)")
+    ex.set_xlabel("time since manipulation start (s)")
+    ex.set_ylabel("tracking error (m, rad)")
+    ex.legend(fontsize=8, loc="upper right")
+    ex.grid(alpha=0.3)
     return fig
 
 
-def _fig9(m: Mission):
-    if not m.log.manip_times_s:
+def _fig9(d: FigureData):
+    if not len(d.manip_times_s):
         return None
-    t = np.array(m.log.manip_times_s)
-    t = t - t[0]
-    raw = np.array(m.log.raw_thrust_n)
-    app = np.array(m.log.applied_thrust_n)
+    t = d.manip_times_s - d.manip_times_s[0]
+    raw, app = d.raw_thrust_n, d.applied_thrust_n
     n = raw.shape[1]
-    fig, axes = plt.subplots(n, 1, figsize=(8, 2.0 * n), sharex=True)
+    fig, axes = plt.subplots(n, 1, figsize=(8, 2.0 * n), sharex=True, layout="constrained")
     for i, ax in enumerate(np.atleast_1d(axes)):
         ax.plot(t, raw[:, i], "--", label="J+ A (raw)")
-        ax.plot(t, app[:, i], "-", label=f"applied ({m.cfg.manipulation.allocator})")
-        ax.axhline(m.forward_limit_n[i], color="r", lw=0.8)
-        ax.axhline(-m.reverse_limit_n[i], color="r", lw=0.8)
-        ax.set_ylabel(f"{m.cfg.vessels[i].name} (N)")
+        ax.plot(t, app[:, i], "-", label=f"applied ({d.allocator})")
+        ax.axhline(d.forward_limit_n[i], color="r", lw=0.8, label="thrust limits")
+        ax.axhline(-d.reverse_limit_n[i], color="r", lw=0.8)
+        ax.set_ylabel(f"{d.vessel_names[i]} (N)")
         ax.grid(alpha=0.3)
-        ymax = 1.3 * max(m.forward_limit_n[i], m.reverse_limit_n[i])
+        ymax = 1.3 * max(d.forward_limit_n[i], d.reverse_limit_n[i])
         ax.set_ylim(-ymax, ymax)
-    np.atleast_1d(axes)[0].legend(fontsize=7, loc="upper right")
+    np.atleast_1d(axes)[0].legend(fontsize=7, loc="upper right", ncols=3)
     np.atleast_1d(axes)[-1].set_xlabel("time since manipulation start (s)")
-    fig.suptitle("Fig. 9 analogue: raw desired thrust vs thrust after allocation "
-                 "(red: limits)")
+    fig.suptitle("Fig. 9 analogue: raw desired thrust vs thrust after allocation")
     return fig

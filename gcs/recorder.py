@@ -9,17 +9,22 @@ Channels (topic -> one message of):
 * ``/mission/commands``  every tick: ``{time_s, phase, commands: [...]}``;
 * ``/mission/events``    free-form: ``{time_s, kind, **fields}`` (phase changes, latch
   results, status texts, errors...);
-* ``/mission/summary``   once, at the end.
+* ``/mission/summary``   once, at the end;
+* anything else through :meth:`McapRecorder.write_json` (the figures' data, raw MAVLink)
+  and :meth:`McapRecorder.write_foxglove` (Foxglove's well-known protobuf messages, with
+  the schemas of ``foxglove-sdk``; see :mod:`gcs.foxglove_scene` and :mod:`gcs.run_outputs`).
 
-Log (and publish) time is *mission* time in nanoseconds, so reading a recording back is
-deterministic; every message also carries ``wall_time_unix_s`` (when it was written).
+Log (and publish) time is *wall-clock* epoch time in nanoseconds, when the message was
+written (so Foxglove's timeline shows the real date and time of the run); mission time
+stays in every payload (``time_s``), and readers (:mod:`gcs.replay`) order and pace by it.
 
-Nothing is lost on a crash short of the process dying: the file is flushed (the chunk in
-progress is written out) every ``flush_interval_s`` of wall time and after every
-``error`` event, ``__exit__`` closes the file even when the ``with`` body raised (after
-logging the exception as an ``error`` event and an incomplete summary), and ``close`` is
-idempotent. A file whose writer died without closing still reads back (linearly, minus
-the last unflushed chunk) with :func:`gcs.replay.read_mission`.
+Nothing is lost on a crash short of the process dying, and a killed process loses at most
+the last ``flush_interval_s`` (0.5 s) of data: chunks are at most ``chunk_size`` (256 KiB)
+and the chunk in progress is written out and the file flushed every ``flush_interval_s``
+of wall time and after every ``error`` event. ``__exit__`` closes the file even when the
+``with`` body raised (after logging the exception as an ``error`` event and an incomplete
+summary), and ``close`` is idempotent. A file whose writer died without closing still
+reads back (every complete chunk) with :func:`gcs.replay.read_mission`.
 """
 
 from __future__ import annotations
@@ -53,6 +58,10 @@ TOPIC_COMMANDS = "/mission/commands"
 TOPIC_EVENTS = "/mission/events"
 TOPIC_CONFIG = "/mission/config"
 TOPIC_SUMMARY = "/mission/summary"
+# the figures' data, written through write_json by gcs.run_outputs
+TOPIC_PLAN = "/mission/plan"
+TOPIC_ANALYSIS = "/mission/analysis"
+TOPIC_MANIP = "/mission/manip"
 
 
 def vessel_topic(name: str) -> str:
@@ -153,8 +162,12 @@ CONFIG_SCHEMA: dict[str, Any] = {"title": "swarm.MissionConfig", "type": "object
 SUMMARY_SCHEMA: dict[str, Any] = {"title": "swarm.MissionSummary", "type": "object"}
 
 
+CHUNK_SIZE = 256 * 1024
+FLUSH_INTERVAL_S = 0.5
+
+
 def time_ns(time_s: float) -> int:
-    """Mission seconds -> MCAP nanoseconds (MCAP times are unsigned: clamped at 0)."""
+    """Seconds -> MCAP nanoseconds (MCAP times are unsigned: clamped at 0)."""
     return max(0, round(float(time_s) * 1e9))
 
 
@@ -180,7 +193,8 @@ class McapRecorder:
         path: str | os.PathLike[str],
         *,
         metadata: Mapping[str, Any] | None = None,
-        flush_interval_s: float = 1.0,
+        flush_interval_s: float = FLUSH_INTERVAL_S,
+        chunk_size: int = CHUNK_SIZE,
         compression: str = "zstd",
         wall_clock: Callable[[], float] = time.time,
     ) -> None:
@@ -209,7 +223,7 @@ class McapRecorder:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._stream: IO[bytes] = open(self.path, "wb")  # noqa: SIM115 (closed in close())
         try:
-            self._writer = Writer(self._stream, compression=comp)
+            self._writer = Writer(self._stream, compression=comp, chunk_size=int(chunk_size))
             self._writer.start(profile=PROFILE, library=LIBRARY)
             config = to_jsonable(dict(metadata or {}))
             self._writer.add_metadata(
@@ -220,7 +234,7 @@ class McapRecorder:
                     "format": "swarm-gcs mission recording v1",
                 },
             )
-            self._write(TOPIC_CONFIG, CONFIG_SCHEMA, 0, config)
+            self._write(TOPIC_CONFIG, CONFIG_SCHEMA, self.wall_ns(), config)
             self._writer.flush()
         except BaseException:
             self._stream.close()
@@ -272,10 +286,10 @@ class McapRecorder:
         """Record one mission tick (on the tick, per-vessel, object and commands channels)."""
         record = tick_record(state, list(commands), phase, extra)
         t = record["time_s"]
-        log = time_ns(t)
         with self._lock:
             self._check_open()
             wall = self._wall_clock()
+            log = time_ns(wall)
             self._write(TOPIC_TICK, TICK_SCHEMA, log, {**record, "wall_time_unix_s": wall})
             for vessel in record["state"]["vessels"]:
                 if vessel["name"] not in self.vessel_names:
@@ -308,26 +322,28 @@ class McapRecorder:
         """Record commands sent outside a tick (e.g. the safe stop on close)."""
         with self._lock:
             self._check_open()
+            wall = self._wall_clock()
             payload = {
                 "time_s": float(time_s),
                 "phase": phase,
                 "commands": commands_to_list(commands),
-                "wall_time_unix_s": self._wall_clock(),
+                "wall_time_unix_s": wall,
             }
-            self._write(TOPIC_COMMANDS, COMMANDS_SCHEMA, time_ns(time_s), payload)
+            self._write(TOPIC_COMMANDS, COMMANDS_SCHEMA, time_ns(wall), payload)
             self._maybe_flush()
 
     def event(self, time_s: float, kind: str, **fields: Any) -> None:
         """Record a free-form event (``kind`` e.g. "phase", "latch", "status_text", "error")."""
         with self._lock:
             self._check_open()
+            wall = self._wall_clock()
             payload = {
                 **to_jsonable(fields),
                 "time_s": float(time_s),
                 "kind": str(kind),
-                "wall_time_unix_s": self._wall_clock(),
+                "wall_time_unix_s": wall,
             }
-            self._write(TOPIC_EVENTS, EVENT_SCHEMA, time_ns(time_s), payload)
+            self._write(TOPIC_EVENTS, EVENT_SCHEMA, time_ns(wall), payload)
             self.event_count += 1
             self._note_time(float(time_s))
             if kind == "error":
@@ -341,16 +357,49 @@ class McapRecorder:
             self._check_open()
             if self._summary_written:
                 raise RuntimeError("McapRecorder: the summary was already written")
-            t = self.last_time_s if self.last_time_s is not None else 0.0
+            wall = self._wall_clock()
             payload = {
                 "completed": True,
                 **to_jsonable(dict(d)),
                 "recorder": self.stats(),
-                "wall_time_unix_s": self._wall_clock(),
+                "wall_time_unix_s": wall,
             }
-            self._write(TOPIC_SUMMARY, SUMMARY_SCHEMA, time_ns(t), payload)
+            self._write(TOPIC_SUMMARY, SUMMARY_SCHEMA, time_ns(wall), payload)
             self._summary_written = True
             self.flush()
+
+    def wall_ns(self) -> int:
+        """Now, as a log time (wall-clock epoch nanoseconds, from the recorder's clock)."""
+        return time_ns(self._wall_clock())
+
+    def write_json(self, topic: str, schema: dict[str, Any], payload: Any,
+                   log_time_ns: int | None = None) -> None:
+        """Write one JSON message on ``topic`` (channel registered on first use, with
+        ``schema``, a JSON Schema whose ``title`` names it)."""
+        with self._lock:
+            self._check_open()
+            log = self.wall_ns() if log_time_ns is None else int(log_time_ns)
+            self._write(topic, schema, log, to_jsonable(payload))
+            self._maybe_flush()
+
+    def write_foxglove(self, topic: str, message: Any, log_time_ns: int | None = None) -> None:
+        """Write a ``foxglove.messages`` object (protobuf, with the SDK's own schema)."""
+        with self._lock:
+            self._check_open()
+            log = self.wall_ns() if log_time_ns is None else int(log_time_ns)
+            channel_id = self._channels.get(topic)
+            if channel_id is None:
+                schema = message.get_schema()
+                schema_id = self._schemas.get(schema.name)
+                if schema_id is None:
+                    schema_id = self._writer.register_schema(
+                        name=schema.name, encoding=schema.encoding, data=bytes(schema.data))
+                    self._schemas[schema.name] = schema_id
+                channel_id = self._writer.register_channel(
+                    topic=topic, message_encoding=MessageEncoding.Protobuf, schema_id=schema_id)
+                self._channels[topic] = channel_id
+            self._add(channel_id, log, bytes(message.encode()))
+            self._maybe_flush()
 
     def stats(self) -> dict[str, Any]:
         first, last = self.first_time_s, self.last_time_s
@@ -422,14 +471,16 @@ class McapRecorder:
         return channel_id
 
     def _write(self, topic: str, schema: dict[str, Any], log_time: int, payload: Any) -> None:
-        channel_id = self._channel(topic, schema)
+        self._add(self._channel(topic, schema), log_time, _dumps(payload))
+
+    def _add(self, channel_id: int, log_time: int, data: bytes) -> None:
         seq = self._sequence.get(channel_id, 0)
         self._sequence[channel_id] = seq + 1
         self._writer.add_message(
             channel_id=channel_id,
             log_time=log_time,
             publish_time=log_time,
-            data=_dumps(payload),
+            data=data,
             sequence=seq,
         )
 

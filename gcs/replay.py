@@ -5,9 +5,15 @@ the recording (duration, phases, vessels, final summary) and re-publishes its ti
 events on the bus at K x real time (K = 0: as fast as possible). A file that is not a
 readable recording is one line on stderr and exit code 2.
 
-The file is read linearly, so a recording whose writer died before closing it (no MCAP
-summary section) still reads back, up to its last flushed chunk: ``Recording.complete``
-is then False and ``Recording.problems`` says why.
+``python -m gcs summary FILE`` prints the mission's summary JSON (with a ``recording``
+section: complete or not, what was read); ``python -m gcs plot FILE --out DIR`` draws the
+Figs. 4-9 analogues from the file alone (:mod:`gcs.plots`).
+
+The file is read linearly, record by record (the ``mcap`` library's ``StreamReader``, not
+its indexed reader, which needs the summary section at the end), so a recording whose
+writer died before closing it still reads back: every complete chunk before the cut (the
+recorder closes a chunk at least every 0.5 s, see :mod:`gcs.recorder`).
+``Recording.complete`` is then False and ``Recording.problems`` says why.
 """
 
 from __future__ import annotations
@@ -24,13 +30,24 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from mcap.exceptions import EndOfFile, InvalidMagic
-from mcap.records import Channel, DataEnd, Footer, Header, Message, Metadata
+from mcap.records import Channel, DataEnd, Footer, Header, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
 from gcs.bus import DEFAULT_ENDPOINT, DEFAULT_PREFIX, BusError, TelemetryBus
-from gcs.recorder import TOPIC_CONFIG, TOPIC_EVENTS, TOPIC_SUMMARY, TOPIC_TICK
+from gcs.recorder import (
+    TOPIC_ANALYSIS,
+    TOPIC_CONFIG,
+    TOPIC_EVENTS,
+    TOPIC_MANIP,
+    TOPIC_PLAN,
+    TOPIC_SUMMARY,
+    TOPIC_TICK,
+)
 from gcs.records import RecordError, decode_tick
 from gcs.vessel import AddressedCommand, FleetState
+
+_READ_TOPICS = (TOPIC_TICK, TOPIC_EVENTS, TOPIC_CONFIG, TOPIC_SUMMARY, TOPIC_PLAN,
+                TOPIC_ANALYSIS, TOPIC_MANIP)
 
 Tick = tuple[FleetState, list[AddressedCommand], str, dict[str, Any]]
 
@@ -51,6 +68,16 @@ class Recording:
     problems: list[str] = field(default_factory=list)
     # File order of ticks and events: ("tick" | "event", index into ticks / events).
     timeline: list[tuple[str, int]] = field(default_factory=list)
+    # the figures' data (gcs.plots.figure_data_from_recording)
+    figure_context: dict[str, Any] | None = None
+    plan: dict[str, Any] | None = None
+    analysis: list[dict[str, Any]] = field(default_factory=list)
+    manip: list[dict[str, Any]] = field(default_factory=list)
+    # every message read (all channels), and their log times (wall-clock epoch ns)
+    message_count: int = 0
+    first_log_time_ns: int | None = None
+    last_log_time_ns: int | None = None
+    topics: dict[str, str] = field(default_factory=dict)  # topic -> schema name
 
     @property
     def start_s(self) -> float:
@@ -92,6 +119,7 @@ def read_mission(path: str | os.PathLike[str]) -> Recording:
     except OSError as exc:
         raise RecordingError(f"cannot open {path}: {exc.strerror or exc}") from exc
     channels: dict[int, Channel] = {}
+    schemas: dict[int, str] = {}
     saw_header = saw_footer = False
     with stream:
         reader = StreamReader(stream, validate_crcs=True, record_size_limit=1 << 30)
@@ -99,13 +127,22 @@ def read_mission(path: str | os.PathLike[str]) -> Recording:
             for record in reader.records:
                 if isinstance(record, Header):
                     saw_header = True
+                elif isinstance(record, Schema):
+                    schemas[record.id] = record.name
                 elif isinstance(record, Channel):
                     channels[record.id] = record
+                    rec.topics[record.topic] = schemas.get(record.schema_id, "")
                 elif isinstance(record, Message):
                     channel = channels.get(record.channel_id)
                     if channel is None:
                         rec.problems.append(f"message on unknown channel {record.channel_id}")
                         continue
+                    rec.message_count += 1
+                    lt = int(record.log_time)
+                    if rec.first_log_time_ns is None or lt < rec.first_log_time_ns:
+                        rec.first_log_time_ns = lt
+                    if rec.last_log_time_ns is None or lt > rec.last_log_time_ns:
+                        rec.last_log_time_ns = lt
                     _take_message(rec, channel.topic, record.data)
                 elif isinstance(record, Metadata):
                     rec.metadata[record.name] = dict(record.metadata)
@@ -135,7 +172,7 @@ def read_mission(path: str | os.PathLike[str]) -> Recording:
 
 
 def _take_message(rec: Recording, topic: str, data: bytes) -> None:
-    if topic not in (TOPIC_TICK, TOPIC_EVENTS, TOPIC_CONFIG, TOPIC_SUMMARY):
+    if topic not in _READ_TOPICS:
         return  # per-vessel / object / commands: redundant with the tick record
     try:
         payload = json.loads(data)
@@ -154,6 +191,14 @@ def _take_message(rec: Recording, topic: str, data: bytes) -> None:
         rec.timeline.append(("event", len(rec.events) - 1))
     elif topic == TOPIC_CONFIG:
         rec.config = payload
+    elif topic == TOPIC_PLAN:
+        rec.figure_context = payload.get("context")
+        if payload.get("plan") is not None:
+            rec.plan = payload["plan"]
+    elif topic == TOPIC_ANALYSIS:
+        rec.analysis.append(payload)
+    elif topic == TOPIC_MANIP:
+        rec.manip.append(payload)
     else:
         rec.summary = payload
 
@@ -232,6 +277,69 @@ def format_summary(rec: Recording) -> str:
         shown = {k: v for k, v in rec.summary.items() if k not in hidden}
         lines.append("summary: " + json.dumps(shown, sort_keys=True, default=repr))
     return "\n".join(lines)
+
+
+def summary_json(rec: Recording) -> dict[str, Any]:
+    """The mission's summary (or ``{"completed": false}`` if the run never wrote one) with
+    a ``recording`` section saying what was read."""
+    out: dict[str, Any] = dict(rec.summary) if rec.summary is not None else {
+        "completed": False, "success": False,
+        "failure": "no summary in the recording (the run did not finish writing it)"}
+    out["recording"] = {
+        "file": str(rec.path),
+        "complete": rec.complete,
+        "problems": rec.problems[:20],
+        "messages": rec.message_count,
+        "ticks": len(rec.ticks),
+        "events": len(rec.events),
+        "mission_time_s": [rec.start_s, rec.end_s],
+        "log_time_ns": [rec.first_log_time_ns, rec.last_log_time_ns],
+        "phases": [{"phase": p, "start_s": t} for p, t in rec.phases],
+        "vessels": rec.vessel_names,
+    }
+    return out
+
+
+def run_summary(args: argparse.Namespace) -> int:
+    """``gcs summary FILE``: the summary JSON on stdout; exit 2 if not a recording."""
+    try:
+        rec = read_mission(args.file)
+    except RecordingError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(json.dumps(summary_json(rec), indent=None if args.compact else 2, default=repr))
+    return 0
+
+
+def add_summary_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("file", metavar="FILE", help="mission recording (.mcap)")
+    parser.add_argument("--compact", action="store_true", help="one line of JSON")
+
+
+def run_plot(args: argparse.Namespace) -> int:
+    """``gcs plot FILE --out DIR``: the Figs. 4-9 analogues from the recording alone."""
+    from gcs.plots import figure_data_from_recording, write_figures
+
+    try:
+        rec = read_mission(args.file)
+    except RecordingError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    data = figure_data_from_recording(rec)
+    if data is None:
+        print(f"error: {args.file}: no figure data in this recording (written before "
+              "/mission/plan existed?)", file=sys.stderr)
+        return 2
+    out = Path(args.out)
+    written = write_figures(data, out)
+    note = "" if rec.complete else " (from an incomplete recording)"
+    print(f"{len(written)} figures in {out}/{note}: " + ", ".join(p.name for p in written))
+    return 0
+
+
+def add_plot_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("file", metavar="FILE", help="mission recording (.mcap)")
+    parser.add_argument("--out", type=Path, required=True, help="directory for the PNGs")
 
 
 def add_replay_arguments(parser: argparse.ArgumentParser) -> None:

@@ -445,6 +445,7 @@ class MavlinkFleetTransport:
         for name, r in results.items():
             log.log(logging.INFO if r.accepted else logging.WARNING, "%s: HOLD on close: %s",
                     name, r.describe())
+        self.hold_results = dict(results)  # issue 9: the status table's final modes
         for ch in channels:
             if ch.worker.is_alive() and ch.worker is not threading.current_thread():
                 ch.worker.join(max(0.05, deadline - time.monotonic()))
