@@ -182,6 +182,7 @@ class TelemetryBus:
         self._publishers: dict[str, Any] = {}
         self._tokens: dict[str, Any] = {}  # liveliness tokens by key suffix
         self._queryables: list[Any] = []
+        self._callback_threads: list[threading.Thread] = []
         self._status: Any = None
         self._summary: Any = None
         if not enabled:
@@ -206,10 +207,15 @@ class TelemetryBus:
             for suffix in ("object/state", "mission/phase", "mission/commands", "mission/event",
                            "mission/status", "mission/summary"):
                 self._publisher(suffix)
+            # zenoh-python runs each Python callback on a thread of its own that ends after
+            # the undeclare; remember them so close() can wait for them.
+            before = set(threading.enumerate())
             self._queryables.append(self._session.declare_queryable(
                 self.key("mission/status"), lambda q: self._answer(q, self._status)))
             self._queryables.append(self._session.declare_queryable(
                 self.key("mission/summary"), lambda q: self._answer(q, self._summary)))
+            self._callback_threads = [t for t in threading.enumerate()
+                                      if t not in before and "pyo3" in t.name]
             self._set_token("alive/gcs", True)
         except BaseException:
             self.close()
@@ -331,6 +337,9 @@ class TelemetryBus:
                 log.debug("undeclare failed", exc_info=True)
         if session is not None:
             session.close()
+        for thread in self._callback_threads:
+            if thread is not threading.current_thread():
+                thread.join(2.0)
 
     # --- internals ------------------------------------------------------------------------
     def _publisher(self, suffix: str) -> Any:

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -39,7 +39,7 @@ MEASURE_UNITS = {
 
 @dataclass
 class FigureData:
-    """Everything the six figures show; JSON-able via :meth:`to_dict` / :meth:`from_dict`."""
+    """Everything the six figures show (recorded as the dicts of the row functions below)."""
 
     # context (from the config)
     hull_vertices_m: np.ndarray
@@ -68,16 +68,15 @@ class FigureData:
 
     def equals(self, other: FigureData) -> bool:
         """Same data, bit for bit (nan equal to nan)."""
-        a, b = self.to_dict(), other.to_dict()
-        return _same(a, b)
-
-
-def _same(a: Any, b: Any) -> bool:
-    if isinstance(a, dict) and isinstance(b, dict):
-        return a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
-    if isinstance(a, list) and isinstance(b, list):
-        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b, strict=True))
-    return a == b
+        for f in fields(self):
+            a, b = getattr(self, f.name), getattr(other, f.name)
+            if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+                if not (isinstance(a, np.ndarray) and isinstance(b, np.ndarray)
+                        and a.shape == b.shape and np.array_equal(a, b, equal_nan=True)):
+                    return False
+            elif a != b:
+                return False
+        return True
 
 
 # --- context, plan and per-tick rows: what the recorder writes -----------------------------

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
 
 import numpy as np
@@ -95,9 +96,11 @@ def test_channels_and_messages_via_mcap_reader(tmp_path: Path) -> None:
             (m.log_time, json.loads(m.data))
             for _, _, m in reader.iter_messages(topics=["/mission/tick"])
         ]
-    # Log time is mission time in ns; the payload also has a wall time.
-    assert [lt for lt, _ in ticks] == [round(0.1 * k * 1e9) for k in range(6)]
-    assert all("wall_time_unix_s" in d for _, d in ticks)
+    # Log time is the wall-clock time in ns (the payload's wall_time_unix_s); mission time
+    # stays in the payload.
+    assert [lt for lt, _ in ticks] == [round(d["wall_time_unix_s"] * 1e9) for _, d in ticks]
+    assert [d["time_s"] for _, d in ticks] == [0.1 * k for k in range(6)]
+    assert all(abs(lt / 1e9 - time.time()) < 60 for lt, _ in ticks)
     assert ticks[0][1]["state"]["vessels"][2]["pose_world"] is None
 
 
