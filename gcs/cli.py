@@ -188,9 +188,22 @@ def _start_foxglove(args: argparse.Namespace, cfg: MissionConfig) -> Any | None:
 
 
 def _record_mavlink(transport: Any, recorder: Any) -> None:
-    """Record every MAVLink message each vessel (and the tracker) sends us."""
+    """Record the MAVLink traffic of each vessel (and the tracker): every message received
+    (a link listener) and every message sent (the link's ``send``, wrapped here so that
+    gcs/link.py needs no hook)."""
     for ch in getattr(transport, "_channels", lambda: [])():
-        ch.link.add_listener(recorder.mavlink_listener(ch.name))
+        link = ch.link
+        link.add_listener(recorder.mavlink_listener(ch.name, "rx"))
+        on_tx = recorder.mavlink_listener(ch.name, "tx")
+        send = link.send
+
+        def send_and_record(msg: Any, _send: Any = send, _on_tx: Any = on_tx) -> bool:
+            ok = _send(msg)
+            if ok:
+                _on_tx(msg)
+            return ok
+
+        link.send = send_and_record
 
 
 def _figures_from_log(out: Path, mission: Any) -> list[Path]:

@@ -363,7 +363,8 @@ def _fig8(d: FigureData):
     handles, _ = ax.get_legend_handles_labels()
     handles.insert(1, Line2D([], [], color="0.65", lw=0.8, label="outline along the way"))
     t0 = t[0]
-    for n, (ts, p) in enumerate(_distinct_targets(tgt, t)):
+    targets = _distinct_targets(tgt, t)
+    for n, (ts, p) in enumerate(targets):
         c = f"C{3 + n}"
         h = _hull_xy(d, p)
         ax.plot(h[:, 0], h[:, 1], ":", color=c, lw=1.2)
@@ -381,6 +382,9 @@ def _fig8(d: FigureData):
     ex.plot(t - t0, err[:, 0], label="e_x (m)")
     ex.plot(t - t0, err[:, 1], label="e_y (m)")
     ex.plot(t - t0, err[:, 2], label="e_θ (rad)")
+    for n, (ts, _p) in enumerate(targets[1:], start=1):
+        ex.axvline(ts - t0, color=f"C{3 + n}", ls=":", lw=1.2,
+                   label="new goal" if n == 1 else None)
     ex.set_xlabel("time since manipulation start (s)")
     ex.set_ylabel("tracking error (m, rad)")
     ex.legend(fontsize=8, loc="upper right")

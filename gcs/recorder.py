@@ -373,13 +373,15 @@ class McapRecorder:
         return time_ns(self._wall_clock())
 
     def write_json(self, topic: str, schema: dict[str, Any], payload: Any,
-                   log_time_ns: int | None = None) -> None:
+                   log_time_ns: int | None = None, *, plain: bool = False) -> None:
         """Write one JSON message on ``topic`` (channel registered on first use, with
-        ``schema``, a JSON Schema whose ``title`` names it)."""
+        ``schema``, a JSON Schema whose ``title`` names it). ``plain=True``: ``payload``
+        is already made of JSON types (skips the conversion of numpy values)."""
+        data = _dumps(payload if plain else to_jsonable(payload))
         with self._lock:
             self._check_open()
             log = self.wall_ns() if log_time_ns is None else int(log_time_ns)
-            self._write(topic, schema, log, to_jsonable(payload))
+            self._add(self._channel(topic, schema), log, data)
             self._maybe_flush()
 
     def write_foxglove(self, topic: str, message: Any, log_time_ns: int | None = None) -> None:

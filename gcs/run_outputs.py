@@ -166,14 +166,15 @@ class RunRecorder:
     # --- raw MAVLink ------------------------------------------------------------------------
     def mavlink_listener(self, vessel: str, direction: str = "rx") -> Any:
         """A ``callback(msg)`` for :meth:`gcs.link.VesselLink.add_listener` that records
-        each pymavlink message on ``/mavlink/<vessel>`` (frame bytes + decoded fields)."""
+        each pymavlink message on ``/mavlink/<vessel>`` (frame bytes + decoded fields);
+        ``direction`` "rx" (from the vessel) or "tx" (to it, called after the send)."""
         topic = mavlink_topic(vessel)
 
         def on_message(msg: Any) -> None:
             if self.recorder.closed:
                 return
             try:
-                buf = bytes(msg.get_msgbuf())
+                buf = bytes(msg.get_msgbuf() or b"")
                 fields = msg.to_dict()
                 fields.pop("mavpackettype", None)
                 payload = {
@@ -181,7 +182,7 @@ class RunRecorder:
                     "compid": int(msg.get_srcComponent()), "msg_id": int(msg.get_msgId()),
                     "name": str(msg.get_type()), "bytes_hex": buf.hex(), "fields": fields,
                 }
-                self.recorder.write_json(topic, MAVLINK_SCHEMA, payload)
+                self.recorder.write_json(topic, MAVLINK_SCHEMA, payload, plain=True)
             except RuntimeError:  # closed meanwhile
                 pass
 

@@ -178,10 +178,10 @@ def final_modes(transport: Any, names: list[str]) -> dict[str, str]:
             if r is None:
                 out[name] = "HOLD not sent (never heard)"
             elif getattr(r, "accepted", False):
-                out[name] = "HOLD (acknowledged)"
+                out[name] = "HOLD (ack)"
             else:
                 describe = getattr(r, "describe", None)
-                out[name] = f"HOLD NOT confirmed: {describe() if describe else r}"[:40]
+                out[name] = f"HOLD unconfirmed: {describe() if describe else r}"[:40]
         return out
     try:
         state = transport.observe()

@@ -153,6 +153,7 @@ def test_demo_log_has_valid_foxglove_channels(demo_run: dict[str, Any]) -> None:
         counts: dict[str, int] = {}
         frames: set[str] = set()
         levels: set[int] = set()
+        directions: set[str] = set()
         for schema, channel, message in reader.iter_messages():
             assert t0 <= message.log_time <= t1, (channel.topic, message.log_time, t0, t1)
             counts[channel.topic] = counts.get(channel.topic, 0) + 1
@@ -160,7 +161,7 @@ def test_demo_log_has_valid_foxglove_channels(demo_run: dict[str, Any]) -> None:
                 cls = decoders.get(schema.id) or decoders.setdefault(
                     schema.id, _decoder(schema.data, schema.name))
                 decoded = cls.FromString(message.data)  # raises on a malformed message
-                assert decoded.SerializeToString() == message.data or decoded.ByteSize()
+                assert decoded.ListFields()  # a non-empty message of that schema
                 if schema.name == "foxglove.FrameTransform":
                     frames.add(decoded.child_frame_id)
                     stamp = decoded.timestamp.seconds * 10**9 + decoded.timestamp.nanos
@@ -169,7 +170,10 @@ def test_demo_log_has_valid_foxglove_channels(demo_run: dict[str, Any]) -> None:
                     levels.add(decoded.level)
                 elif schema.name == "foxglove.LocationFix":
                     assert abs(decoded.latitude - 38.9786) < 0.01
-            elif counts[channel.topic] <= 50:  # JSON: validate a sample of each channel
+            elif channel.topic == "/mavlink/asv1":
+                directions.add(json.loads(message.data)["direction"])
+            if schema.encoding != "protobuf" and counts[channel.topic] <= 50:
+                # JSON: validate a sample of each channel
                 v = validators.get(schema.id) or validators.setdefault(
                     schema.id, jsonschema.Draft202012Validator(json.loads(schema.data)))
                 v.validate(json.loads(message.data))
@@ -178,6 +182,7 @@ def test_demo_log_has_valid_foxglove_channels(demo_run: dict[str, Any]) -> None:
                     assert bytes.fromhex(payload["bytes_hex"])[0] in (0xFD, 0xFE)
                     assert payload["fields"]
     assert frames == {"object", "asv1", "asv2", "asv3", "asv4"}
+    assert directions == {"rx", "tx"}  # what the vessel sent us and what we sent it
     scene = [e for e in _scene_entities(demo_run["out"] / "mission.mcap")]
     ids = {e for e in scene}
     assert {"hull", "attachment_points", "target", "docking_paths"} <= ids
