@@ -2,7 +2,7 @@
 
 Channels (topic -> one message of):
 
-* ``/mission/config``    once, at log time 0: the config dict given as ``metadata``;
+* ``/mission/config``    once, first: the config dict given as ``metadata``;
 * ``/mission/tick``      every tick: the whole :func:`gcs.records.tick_record`;
 * ``/vessel/<name>/state`` every tick, per vessel: :func:`gcs.records.vessel_to_dict`;
 * ``/object/state``      every tick the object is known: :func:`gcs.records.object_to_dict`;

@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
 
+import numpy as np
 from mcap.exceptions import EndOfFile, InvalidMagic
 from mcap.records import Channel, DataEnd, Footer, Header, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
@@ -229,6 +230,7 @@ def replay_to_bus(
         raise ValueError(f"speed must be >= 0, got {speed}")
     rec = path if isinstance(path, Recording) else read_mission(path)
     stop = stop or threading.Event()
+    status = _ReplayStatus.of(rec) if hasattr(bus, "publish_status") else None
     t0: float | None = None
     wall0 = time.monotonic()
     published = 0
@@ -249,12 +251,58 @@ def replay_to_bus(
                 break
         if kind == "tick":
             bus.publish_tick(state, commands, phase)
+            if status is not None:
+                bus.publish_status(status.update(state, commands, phase))  # type: ignore[attr-defined]
             published += 1
         elif events:
             skip = ("time_s", "kind", "wall_time_unix_s")  # the recorder's, not the event's
             fields = {k: v for k, v in event.items() if k not in skip}
             bus.publish_event(t, str(event.get("kind", "")), **fields)
     return published
+
+
+class _ReplayStatus:
+    """The status table's data (``mission/status``) rebuilt from a recording, so that
+    ``gcs watch`` shows a replay as it showed the live mission."""
+
+    def __init__(self, rec: Recording, cfg: Any) -> None:
+        from gcs.status_view import StatusBoard
+
+        self.cfg = cfg
+        self.phase = ""
+        self.failure: str | None = None
+        self.target_pose = np.zeros(3)
+        self._board = StatusBoard(cfg.name)
+        self._targets = sorted((float(r["time_s"]), r["target_pose"]) for r in rec.analysis
+                               if r.get("target_pose") is not None)
+        self._k = 0
+        fails = [e for e in rec.events if e.get("kind") == "failed"]
+        self._failure = str(fails[-1].get("text")) if fails else None
+
+    @classmethod
+    def of(cls, rec: Recording) -> _ReplayStatus | None:
+        from gcs.config import ConfigError, parse_config
+
+        raw = rec.config.get("config") if isinstance(rec.config, dict) else None
+        if not isinstance(raw, dict):
+            return None
+        try:
+            return cls(rec, parse_config(raw, source=str(rec.path)))
+        except (ConfigError, KeyError, TypeError, ValueError):
+            return None  # a config this version cannot read: ticks and events only
+
+    @property
+    def finished(self) -> bool:
+        return self.phase in ("done", "failed", "aborted")
+
+    def update(self, state: FleetState, commands: Sequence[AddressedCommand],
+               phase: str) -> dict[str, Any]:
+        self.phase = phase
+        while self._k < len(self._targets) and self._targets[self._k][0] <= state.time_s:
+            self.target_pose = np.asarray(self._targets[self._k][1], float)
+            self._k += 1
+        self.failure = self._failure if phase in ("failed", "aborted") else None
+        return self._board.update(self, state, list(commands))
 
 
 # --- CLI ----------------------------------------------------------------------------------
@@ -415,6 +463,8 @@ def run_replay(args: argparse.Namespace) -> int:
             speed = "max" if args.speed == 0 else f"{args.speed:g}x"
             print(f"replaying {len(rec.ticks)} ticks at {speed} on {where}", flush=True)
             n = replay_to_bus(rec, bus, args.speed)
+            if rec.summary is not None and hasattr(bus, "publish_summary"):
+                bus.publish_summary(rec.summary)
             print(f"replayed {n} ticks", flush=True)
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)

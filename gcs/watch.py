@@ -86,8 +86,10 @@ class WatchModel:
                 lines.append(f"summary: {ok}"[:width])
                 m = s.get("manipulation") or {}
                 if m:
+                    err = m.get("final_error")
+                    err_text = "-" if not err else "[" + ", ".join(f"{x:.3f}" for x in err) + "]"
                     lines.append(f"  settle time {m.get('settle_time_s')} s, final error "
-                                 f"{m.get('final_error')}"[:width])
+                                 f"{err_text} (m, m, rad)"[:width])
             return "\n".join(lines)
 
 

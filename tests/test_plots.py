@@ -64,3 +64,21 @@ def test_fig6_units_on_every_axis_fig5_unit_and_legends(goal_change_data) -> Non
     fig = plots._fig7(goal_change_data)
     assert {"start", "attachment target", "object"} <= set(_legend(fig.axes[0]))
     plt.close(fig)
+
+
+def test_foxglove_config_section(tmp_path) -> None:
+    from gcs.config import ConfigError, load_config
+
+    base = PAPER_CONFIG.read_text()
+    assert load_config(PAPER_CONFIG).foxglove.enabled is False
+    good = tmp_path / "good.toml"
+    good.write_text(base.replace("[bus]\n", '[foxglove]\nenabled = true\nport = 0\n\n[bus]\n'))
+    f = load_config(good).foxglove
+    assert (f.enabled, f.host, f.port) == (True, "127.0.0.1", 0)
+    bad = tmp_path / "bad.toml"
+    bad.write_text(base.replace("[bus]\n", "[foxglove]\nport = 70000\n\n[bus]\n"))
+    with pytest.raises(ConfigError, match=r"foxglove\.port"):
+        load_config(bad)
+    bad.write_text(base.replace("[bus]\n", "[foxglove]\nprot = 1\n\n[bus]\n"))
+    with pytest.raises(ConfigError, match=r"foxglove\.prot"):
+        load_config(bad)

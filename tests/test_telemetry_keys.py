@@ -214,3 +214,34 @@ def test_status_table_waiting_lost_loss_and_compass(width: int) -> None:
     table = render_status(board.update(mission, FleetState(2.0, lost, None), []), width)
     assert table.splitlines()[3].split()[1] == "LOST"
     assert all(len(line) <= width for line in table.splitlines())
+
+
+def test_replay_publishes_the_status_table_too(tmp_path) -> None:
+    from gcs.recorder import McapRecorder
+    from gcs.replay import replay_to_bus
+    from gcs.run_outputs import RunRecorder
+
+    cfg = load_config(PAPER_CONFIG)
+    mission = Mission(cfg)
+    path = tmp_path / "m.mcap"
+    with RunRecorder(McapRecorder(path, metadata={"config": cfg.raw}), mission) as rec:
+        run_mission(mission, InProcessTransport(cfg), recorder=rec)
+    statuses: list[dict] = []
+
+    class Bus:
+        def publish_tick(self, *a: Any) -> None:
+            pass
+
+        def publish_event(self, *a: Any, **k: Any) -> None:
+            pass
+
+        def publish_status(self, status: dict) -> None:
+            statuses.append(status)
+
+    n = replay_to_bus(path, Bus(), speed=0)
+    assert n == len(statuses) > 100
+    assert statuses[0]["phase"] in ("connect", "prepare") and statuses[-1]["phase"] == "done"
+    assert statuses[-1]["finished"] and statuses[-1]["object"]["error_m"] < 0.1
+    model = WatchModel("swarm")
+    model.on_message("swarm/mission/status", statuses[-1])
+    assert "phase done" in model.render()
