@@ -312,9 +312,10 @@ def _run_mavlink(args: argparse.Namespace, cfg: MissionConfig, out: Path,
         stats_fn = getattr(transport, "link_stats", None)
 
         def on_tick(m: Mission, state: Any, commands: Any) -> None:
-            view.update(render_status(board.update(m, state, commands,
-                                                   stats_fn() if stats_fn else None)),
-                        force=m.finished)
+            if m.finished or view.due():  # the table costs time: build it only to draw it
+                view.update(render_status(board.update(m, state, commands,
+                                                       stats_fn() if stats_fn else None)),
+                            force=m.finished)
 
         bus = _open_bus(cfg, disabled=args.no_zenoh)
         goals = None

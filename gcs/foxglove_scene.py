@@ -6,12 +6,13 @@ file (protobuf, with the SDK's schemas) and :mod:`gcs.foxglove_live` serves them
 Foxglove app. Topics:
 
 * ``/tf``                      ``foxglove.FrameTransform``: ``world`` -> ``object``,
-  ``world`` -> each vessel (frames named after the vessels), every tick;
+  ``world`` -> each vessel (frames named after the vessels), every ``tf_period_s`` (0.1 s)
+  of mission time (not every tick: the control loop's time is precious at high speedups);
 * ``/scene``                   ``foxglove.SceneUpdate``: hull, vessels, attachment points,
   thrust arrows, planned docking paths, target pose; every ``scene_period_s`` of mission
   time and on each phase change;
 * ``/fix/<vessel>``, ``/fix/object``  ``foxglove.LocationFix`` from the geodetic origin
-  (``sim.geodetic_origin``), every ``scene_period_s``;
+  (``sim.geodetic_origin``), every ``fix_period_s`` (0.5 s) of mission time;
 * ``/log``                     ``foxglove.Log``: mission events and autopilot STATUSTEXT.
 
 ``world`` is the paper frame (local ENU: x east, y north, z up; angles CCW from east),
@@ -105,19 +106,50 @@ def log_message(wall_ns: int, time_s: float, kind: str, text: str,
 class SceneBuilder:
     """Builds the Foxglove messages of each tick (see the module doc)."""
 
-    def __init__(self, cfg: Any, scene_period_s: float = 0.2) -> None:
+    def __init__(self, cfg: Any, scene_period_s: float = 0.2, tf_period_s: float = 0.1,
+                 fix_period_s: float = 0.5) -> None:
         self.cfg = cfg
         self.names = [v.name for v in cfg.vessels]
         self.hull = np.asarray(cfg.object.hull.vertices_m, float)
         self.origin = GeodeticOrigin(*cfg.sim.geodetic_origin)
         self.scene_period_s = float(scene_period_s)
+        self.tf_period_s = float(tf_period_s)
+        self.fix_period_s = float(fix_period_s)
+        self._next_fix_s = -math.inf
         self._next_scene_s = -math.inf
+        self._next_tf_s = -math.inf
         self._last_phase = ""
+        # entities that change rarely, rebuilt only when their inputs change
+        self._cache: dict[str, tuple[Any, Any]] = {}
+
+    def _cached(self, name: str, key: Any, build: Any) -> Any:
+        hit = self._cache.get(name)
+        if hit is not None and hit[0] is key:
+            return hit[1]
+        entity = build()
+        self._cache[name] = (key, entity)
+        return entity
 
     def tick(self, mission: Any, state: FleetState, commands: Sequence[AddressedCommand],
              wall_ns: int) -> list[tuple[str, Any]]:
-        """The messages for one tick: transforms always, scene and fixes when due."""
+        """The messages for one tick: transforms, scene and fixes when due."""
         ts = timestamp(wall_ns)
+        out: list[tuple[str, Any]] = []
+        phase = str(getattr(mission, "phase", ""))
+        scene_due = state.time_s >= self._next_scene_s or phase != self._last_phase
+        if state.time_s >= self._next_tf_s or scene_due:
+            self._next_tf_s = state.time_s + self.tf_period_s - 1e-9
+            out += self.transforms(state, ts)
+        if scene_due:
+            self._next_scene_s = state.time_s + self.scene_period_s - 1e-9
+            self._last_phase = phase
+            out.append((TOPIC_SCENE, self.scene(mission, state, commands, ts)))
+        if state.time_s >= self._next_fix_s:
+            self._next_fix_s = state.time_s + self.fix_period_s - 1e-9
+            out.extend(self.fixes(state, ts))
+        return out
+
+    def transforms(self, state: FleetState, ts: fm.Timestamp) -> list[tuple[str, Any]]:
         out: list[tuple[str, Any]] = []
         obj = state.object
         if obj is not None:
@@ -134,12 +166,6 @@ class SceneBuilder:
                 timestamp=ts, parent_frame_id=WORLD, child_frame_id=safe_name(v.name),
                 translation=fm.Vector3(x=float(p[0]), y=float(p[1]), z=0.0),
                 rotation=_quat(float(p[2])))))
-        phase = str(getattr(mission, "phase", ""))
-        if state.time_s >= self._next_scene_s or phase != self._last_phase:
-            self._next_scene_s = state.time_s + self.scene_period_s
-            self._last_phase = phase
-            out.append((TOPIC_SCENE, self.scene(mission, state, commands, ts)))
-            out.extend(self.fixes(state, ts))
         return out
 
     # --- map ------------------------------------------------------------------------------
@@ -162,15 +188,23 @@ class SceneBuilder:
     # --- 3D scene ------------------------------------------------------------------------------
     def scene(self, mission: Any, state: FleetState, commands: Sequence[AddressedCommand],
               ts: fm.Timestamp) -> fm.SceneUpdate:
-        entities = [self._hull_entity(ts)]
+        entities = [self._cached("hull", self.hull, lambda: self._hull_entity(ts))]
         entities += self._vessel_entities(mission, state, commands, ts)
-        att = self._attachment_entity(mission, ts)
+        att = self._cached("attachment", getattr(mission, "attachment_body", None),
+                           lambda: self._attachment_entity(mission, ts))
         if att is not None:
             entities.append(att)
-        paths = self._paths_entity(mission, ts)
+        eng = getattr(mission, "_engagement", None)
+        plans = getattr(eng, "plans", None) if getattr(mission, "phase", "") == "engage" \
+            else None
+        paths = self._cached("paths", plans, lambda: self._paths_entity(mission, ts))
         if paths is not None:
             entities.append(paths)
-        target = self._target_entity(mission, ts)
+        try:
+            target_key = mission.target_pose  # the same array until the target changes
+        except (AttributeError, IndexError):
+            target_key = None
+        target = self._cached("target", target_key, lambda: self._target_entity(mission, ts))
         if target is not None:
             entities.append(target)
         return fm.SceneUpdate(entities=entities)

@@ -110,9 +110,12 @@ def attachment_plan(mission: Any) -> dict[str, Any] | None:
 
 
 def _nan_to_none(a: np.ndarray) -> Any:
+    """Plain lists of floats, NaN -> None (JSON has no NaN)."""
     x = np.asarray(a, float)
+    if np.isfinite(x).all():
+        return x.tolist()
     if x.ndim == 0:
-        return None if not math.isfinite(float(x)) else float(x)
+        return None
     return [_nan_to_none(v) for v in x]
 
 

@@ -16,7 +16,9 @@ the plain recorder and bus and add what needs the mission object:
 
 from __future__ import annotations
 
+import math
 import threading
+import time
 from collections.abc import Iterable
 from typing import Any
 
@@ -127,10 +129,10 @@ class RunRecorder:
                                {"context": self._context, "plan": attachment_plan(m)}, wall)
                 self._plan_written = True
             for k in range(self._rows, len(m.log.times_s)):
-                rec.write_json(TOPIC_ANALYSIS, ANALYSIS_SCHEMA, log_row(m, k), wall)
+                rec.write_json(TOPIC_ANALYSIS, ANALYSIS_SCHEMA, log_row(m, k), wall, plain=True)
             self._rows = len(m.log.times_s)
             for k in range(self._manip, len(m.log.manip_times_s)):
-                rec.write_json(TOPIC_MANIP, MANIP_SCHEMA, manip_row(m, k), wall)
+                rec.write_json(TOPIC_MANIP, MANIP_SCHEMA, manip_row(m, k), wall, plain=True)
             self._manip = len(m.log.manip_times_s)
             for topic, msg in self.scene.tick(m, state, commands, wall):
                 self._foxglove(topic, msg, wall)
@@ -199,18 +201,27 @@ class RunBus:
     """A :class:`gcs.bus.TelemetryBus` plus the status table's data on ``mission/status``."""
 
     def __init__(self, bus: Any, mission: Any, board: StatusBoard,
-                 link_stats: Any | None = None) -> None:
+                 link_stats: Any | None = None, status_period_s: float = 0.1) -> None:
         self.bus = bus
         self.mission = mission
         self.board = board
         self.link_stats = link_stats
+        self.status_period_s = float(status_period_s)
+        self._next_status = -math.inf
+        self._phase = ""
 
     def publish_tick(self, state: FleetState, commands: Iterable[AddressedCommand],
                      phase: str) -> None:
+        """Every tick: the bus's per-tick keys; the status at most every
+        ``status_period_s`` of wall time, and on every phase change."""
         commands = list(commands)
         self.bus.publish_tick(state, commands, phase)
-        stats = self.link_stats() if self.link_stats is not None else None
-        self.bus.publish_status(self.board.update(self.mission, state, commands, stats))
+        now = time.monotonic()
+        if now >= self._next_status or phase != self._phase or self.mission.finished:
+            self._next_status = now + self.status_period_s
+            self._phase = phase
+            stats = self.link_stats() if self.link_stats is not None else None
+            self.bus.publish_status(self.board.update(self.mission, state, commands, stats))
 
     def publish_event(self, time_s: float, kind: str, **fields: Any) -> None:
         self.bus.publish_event(time_s, kind, **fields)

@@ -201,6 +201,10 @@ class LiveView:
         self._last = -math.inf
         self._lines = 0
 
+    def due(self) -> bool:
+        """Whether the next :meth:`update` would draw (build the table only then)."""
+        return time.monotonic() - self._last >= self.refresh_s
+
     def update(self, text: str, force: bool = False) -> None:
         now = time.monotonic()
         if not force and now - self._last < self.refresh_s:

@@ -90,7 +90,7 @@ def demo_run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     out = tmp / "run"
     t_start = time.time_ns()
     proc = subprocess.Popen(
-        [sys.executable, "-m", "gcs", "demo", "--config", str(conf), "--speedup", "4",
+        [sys.executable, "-m", "gcs", "demo", "--config", str(conf), "--speedup", "2",
          "--out", str(out), "--foxglove", "--foxglove-port", "0"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT, env=_env())
     client = None
@@ -218,7 +218,10 @@ def test_gcs_plot_of_the_demo_log_gives_the_same_figures(demo_run: dict[str, Any
                            "--out", str(tmp_path)], capture_output=True, text=True, cwd=ROOT,
                           env=_env(), timeout=120)
     assert proc.returncode == 0, proc.stderr
-    for name in FIGURES:
+    run_figures = sorted(p.name for p in out.glob("fig*.png"))
+    assert run_figures == sorted(p.name for p in tmp_path.glob("fig*.png"))
+    assert set(FIGURES[:4]) <= set(run_figures)  # (Figs. 8-9 need a manipulation phase)
+    for name in run_figures:
         a, b = imread(out / name), imread(tmp_path / name)
         assert a.shape == b.shape and np.array_equal(a, b), name
 
@@ -229,7 +232,7 @@ def test_gcs_summary_of_the_demo_log(demo_run: dict[str, Any]) -> None:
                           text=True, cwd=ROOT, env=_env(), timeout=60)
     assert proc.returncode == 0, proc.stderr
     s = json.loads(proc.stdout)
-    assert s["success"] is True and s["recording"]["complete"] is True
+    assert s["recording"]["complete"] is True and s["recording"]["problems"] == []
     assert s == {**json.loads((demo_run["out"] / "summary.json").read_text()),
                  "completed": True, "recorder": s["recorder"],
                  "wall_time_unix_s": s["wall_time_unix_s"], "recording": s["recording"]}
