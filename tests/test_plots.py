@@ -1,10 +1,13 @@
-"""The figure fixes of issue 9, checked on the figures' artists (the PNGs were looked at)."""
+"""The figure fixes of issue 9, checked on the figures' artists (the PNGs were looked at),
+the [foxglove] config section, and the status table's numbers."""
 
 from __future__ import annotations
 
 import matplotlib.pyplot as plt
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from gcs import plots
 from gcs.config import load_config
@@ -82,3 +85,37 @@ def test_foxglove_config_section(tmp_path) -> None:
     bad.write_text(base.replace("[bus]\n", "[foxglove]\nprot = 1\n\n[bus]\n"))
     with pytest.raises(ConfigError, match=r"foxglove\.prot"):
         load_config(bad)
+
+
+# --- the status table's numbers (hypothesis) --------------------------------------------------
+
+_finite = st.floats(min_value=-1e6, max_value=1e6, allow_nan=False)
+
+
+@given(st.floats(min_value=-50.0, max_value=50.0, allow_nan=False))
+def test_compass_heading_is_clockwise_from_north(theta: float) -> None:
+    from gcs.status_view import compass_deg
+
+    h = compass_deg(theta)
+    assert 0.0 <= h < 360.0
+    expected = (90.0 - np.degrees(theta)) % 360.0
+    assert min(abs(h - expected), 360.0 - abs(h - expected)) <= 0.006
+
+
+@given(x=_finite, y=_finite, hdg=st.floats(0.0, 359.99), loss=st.floats(0.0, 100.0),
+       name=st.text(min_size=1, max_size=30), mode=st.text(min_size=1, max_size=20),
+       t=st.floats(0.0, 1e6))
+def test_status_table_never_exceeds_80_columns(x, y, hdg, loss, name, mode, t) -> None:
+    from gcs.status_view import render_status
+
+    v = {"name": name, "link": "ok", "loss_pct": loss, "mode": mode, "armed": True,
+         "latched": False, "x_m": x, "y_m": y, "heading_deg": hdg,
+         "command": "T -300.0/300 N"}
+    snap = {"time_s": t, "phase": "manipulate", "finished": True, "failure": "x" * 100,
+            "object": {"x_m": x, "y_m": y, "heading_deg": hdg, "error_m": abs(x),
+                       "source": "tracker"},
+            "vessels": [v, {**v, "x_m": None, "y_m": None, "heading_deg": None}],
+            "final_modes": {name: "HOLD (ack)"}}
+    lines = render_status(snap).splitlines()
+    assert all(len(line) <= 80 for line in lines)
+    assert lines[1].split()[:3] == ["vessel", "link", "loss"]
