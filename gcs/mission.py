@@ -179,6 +179,12 @@ class Mission:
             self.manip_started_s = t
             self._manip_start_pose = None
 
+    def engagement_stages(self) -> dict[int, str]:
+        """Each vessel's engagement state while engaging ("approaching", "backing_off" ...)."""
+        if self._engagement is None or self.phase != "engage":
+            return {}
+        return dict(enumerate(self._engagement.status))
+
     def reject_goal(self, time_s: float, reason: str) -> None:
         self._event(time_s, "goal_rejected", f"goal rejected: {reason}")
 

@@ -20,7 +20,13 @@ from typing import Any, TextIO
 import numpy as np
 
 from gcs.frames import heading_cdeg_from_theta_enu
-from gcs.vessel import AddressedCommand, FleetState, ThrustCommand, VelocityCommand
+from gcs.vessel import (
+    AddressedCommand,
+    FleetState,
+    HeadingSpeedCommand,
+    ThrustCommand,
+    VelocityCommand,
+)
 
 WIDTH = 80
 
@@ -32,6 +38,12 @@ def compass_deg(theta_enu_rad: float) -> float:
     (90.0, 0.0)
     """
     return heading_cdeg_from_theta_enu(theta_enu_rad) / 100.0
+
+
+#: the engagement's per-vessel states, short enough for the 80-column table
+STAGE_LABELS = {"planned": "plan", "approaching": "appr", "holding": "wait", "ready": "grab",
+                "missed": "miss", "backing_off": "back", "retrying": "retry", "stuck": "stuck",
+                "failed": "FAIL", "latched": "held"}
 
 
 class StatusBoard:
@@ -47,6 +59,10 @@ class StatusBoard:
         thrust = {i: c.thrust_n for i, c in commands if isinstance(c, ThrustCommand)}
         speed = {i: float(np.hypot(*c.velocity_world_mps)) for i, c in commands
                  if isinstance(c, VelocityCommand)}
+        hold = {i: c for i, c in commands if isinstance(c, HeadingSpeedCommand)}
+        stages = getattr(mission, "engagement_stages", lambda: {})()
+        recent = [e for e in getattr(mission, "events", [])
+                  if e.kind in ("engagement", "latched", "detached", "failed", "goal")][-3:]
         snap: dict[str, Any] = {
             "time_s": float(state.time_s),
             "mission": self.mission_name or str(getattr(mission.cfg, "name", "")),
@@ -57,6 +73,7 @@ class StatusBoard:
             "target": _pose_dict(mission.target_pose),
             "vessels": [],
             "final_modes": None,
+            "recent_events": [{"time_s": float(e.time_s), "text": str(e.text)} for e in recent],
         }
         obj = state.object
         if obj is not None:
@@ -76,8 +93,15 @@ class StatusBoard:
                 command = f"T {t:6.1f}/{lim:.0f} N"
             elif v.index in speed:
                 command = f"v {speed[v.index]:4.2f}/{vc.max_speed_mps:.1f} m/s"
+            elif v.index in hold:
+                c = hold[v.index]
+                command = (f"astern {-c.speed_mps:4.2f} m/s" if c.speed_mps < 0
+                           else f"hold hdg {compass_deg(c.heading_world_rad):3.0f}")
             else:
                 command = v.status_text or ""
+            stage = STAGE_LABELS.get(stages.get(v.index, ""), stages.get(v.index, ""))
+            if stage and v.index not in thrust:
+                command = f"{command.replace(' m/s', '')} [{stage}]".strip()
             loss = stats.get("loss_pct")
             snap["vessels"].append({
                 "name": v.name, "link": link,
@@ -107,7 +131,8 @@ def _num(v: Any, fmt: str, width: int) -> str:
     return f"{'-':>{width}}" if v is None else f"{v:{fmt}}"
 
 
-LEGEND = "hdg: compass deg (0 = north, clockwise)   loss: MAVLink packets lost"
+LEGEND = ("hdg: compass deg (0 = north, clockwise)   loss: MAVLink packets lost\n"
+          "[appr] approaching [wait] holding [grab] grabbing [back] backing off [retry]")
 
 
 def render_status(snap: dict[str, Any], width: int = WIDTH) -> str:
@@ -138,12 +163,14 @@ def render_status(snap: dict[str, Any], width: int = WIDTH) -> str:
             f"{'yes' if v['armed'] else 'no':<3} {'yes' if v['latched'] else 'no':<5} "
             f"{_num(v.get('x_m'), '7.2f', 7)} {_num(v.get('y_m'), '7.2f', 7)} "
             f"{_num(v.get('heading_deg'), '4.0f', 4)}  {cmd}".rstrip())
+    for e in snap.get("recent_events") or []:
+        lines.append(f"  {e['time_s']:7.1f} s  {e['text']}")
     if snap.get("finished"):
         end = f"mission over: {snap['phase']}"
         if snap.get("failure"):
             end += f" ({snap['failure']})"
         lines.append(end)
-    lines.append(LEGEND)
+    lines.extend(LEGEND.splitlines())
     return "\n".join(line[:width] for line in lines)
 
 
