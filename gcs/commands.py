@@ -13,6 +13,7 @@ Fire-and-forget senders (no ACK exists): GUIDED velocity setpoints and MANUAL_CO
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 from dataclasses import dataclass
@@ -255,12 +256,16 @@ class VesselCommands:
         return self.command_long(MAV_CMD_REQUEST_MESSAGE, (msg_id, *params), **kw)
 
     # --- fire-and-forget ---------------------------------------------------------------------
-    def send_velocity_ned(self, vn_mps: float, ve_mps: float) -> bool:
+    def send_velocity_ned(self, vn_mps: float, ve_mps: float,
+                          max_speed_mps: float | None = None) -> bool:
         """GUIDED velocity setpoint: SET_POSITION_TARGET_LOCAL_NED, velocity only.
 
         A velocity vector does not depend on the frame's origin, so the vessel's own EKF
-        origin does not matter here (position setpoints would be in that frame).
+        origin does not matter here (position setpoints would be in that frame). What goes
+        out is finite by construction (a non-finite component sends zero velocity) and no
+        faster than ``max_speed_mps`` (the direction is kept).
         """
+        vn_mps, ve_mps = bounded_velocity(vn_mps, ve_mps, max_speed_mps)
         link = self.link
         ok = link.send(link.mav.set_position_target_local_ned_encode(
             link.time_boot_ms(), link.target_sysid, link.target_compid, MAV_FRAME_LOCAL_NED,
@@ -276,12 +281,50 @@ class VesselCommands:
         Rover only obeys this from sysid SYSID_MYGCS (255 by default): the link's sysid.
         """
         link = self.link
-        zi = int(max(-1000, min(1000, int(z))))
-        yi = int(max(-1000, min(1000, int(y))))
+        zi = _bounded_int(z, 1000)
+        yi = _bounded_int(y, 1000)
         ok = link.send(link.mav.manual_control_encode(link.target_sysid, 0, yi, zi, 0, 0))
         if ok:
             self.manual_controls_sent += 1
         return ok
+
+
+def _bounded_int(v: Any, limit: int) -> int:
+    """``v`` as an int in [-limit, limit]; non-finite or non-numeric -> 0 (neutral).
+
+    >>> _bounded_int(float("nan"), 1000), _bounded_int(3.4e38, 1000), _bounded_int(-7.9, 1000)
+    (0, 1000, -7)
+    """
+    try:
+        f = float(v)
+    except (TypeError, ValueError):
+        return 0
+    if not math.isfinite(f):
+        return 0
+    return int(max(-limit, min(limit, int(f))))
+
+
+def bounded_velocity(vn: Any, ve: Any, max_speed_mps: float | None) -> tuple[float, float]:
+    """A velocity that is finite and at most ``max_speed_mps`` long (direction kept).
+
+    >>> bounded_velocity(3.0, 4.0, 2.0)
+    (1.2, 1.6)
+    >>> bounded_velocity(float("inf"), 1.0, 2.0)
+    (0.0, 0.0)
+    """
+    try:
+        a, b = float(vn), float(ve)
+    except (TypeError, ValueError):
+        return 0.0, 0.0
+    if not (math.isfinite(a) and math.isfinite(b)):
+        return 0.0, 0.0
+    if max_speed_mps is not None:
+        limit = max(0.0, float(max_speed_mps)) if math.isfinite(max_speed_mps) else 0.0
+        n = math.hypot(a, b)
+        if n > limit:
+            scale = limit / n if n > 0 else 0.0
+            a, b = a * scale, b * scale
+    return a, b
 
 
 __all__ = [

@@ -17,6 +17,14 @@ from typing import Any
 import numpy as np
 
 from controllers.hull import ConvexHull
+from gcs.endpoints import (
+    check_host,
+    check_mavlink_connection,
+    check_zenoh_endpoint,
+    is_loopback,
+    split_host_port,
+    udpin_address,
+)
 
 
 class ConfigError(ValueError):
@@ -53,6 +61,8 @@ class VesselConfig:
     has_gripper: bool = True
     connection: str = ""  # GCS-side pymavlink connection string; "" = from [sim]
     throttle_map: ThrottleMap = field(default_factory=ThrottleMap)
+    signing_key_file: str = ""  # absolute path of the MAVLink 2 signing key; "" = unsigned
+    udp_peer: str = ""  # UDP: "" = first peer heard, "any" = no lock, "host:port" = only it
 
 
 @dataclass(frozen=True)
@@ -66,6 +76,8 @@ class ObjectConfig:
     literal_damping: bool = False  # NOTES P4
     tracker_sysid: int = 100
     tracker_connection: str = ""
+    tracker_signing_key_file: str = ""
+    tracker_udp_peer: str = ""
 
 
 @dataclass(frozen=True)
@@ -114,6 +126,10 @@ class MissionSettings:
     settle_angle_rad: float = 0.05
     settle_hold_s: float = 5.0  # object must stay inside the tolerance this long
     waypoint_switch_m: float = 0.5  # intermediate waypoints: switch when this close
+    # goals (config waypoints and goals sent while running) must lie inside this area:
+    operating_area_radius_m: float = 1000.0  # around the geodetic origin (world [0, 0])
+    operating_area_polygon_m: tuple[tuple[float, float], ...] = ()  # convex or not; () = none
+    max_goal_waypoints: int = 100
 
 
 @dataclass(frozen=True)
@@ -143,6 +159,18 @@ class BusSettings:
     prefix: str = "swarm"
     listen: tuple[str, ...] = ()
     connect: tuple[str, ...] = ()
+    remote_goals: bool = False  # accept new goals from Zenoh (``<prefix>/mission/goal``)
+    # Zenoh's own authentication, for listening beyond loopback (paths are absolute):
+    tls_root_ca_certificate: str = ""
+    tls_listen_certificate: str = ""
+    tls_listen_private_key: str = ""
+    tls_connect_certificate: str = ""
+    tls_connect_private_key: str = ""
+    tls_enable_mtls: bool = False
+    auth_user: str = ""
+    auth_password_file: str = ""  # the password is read from this file, never the config
+    auth_dictionary_file: str = ""  # "user:password" lines of the peers allowed in
+    insecure_remote: bool = False  # listen beyond loopback without TLS or a password
 
 
 @dataclass(frozen=True)
@@ -191,7 +219,9 @@ def parse_config(data: dict[str, Any], source: str = "<dict>") -> MissionConfig:
             f"vessels: {len(vessels_raw)} given, need at least 3 "
             "(the task has 3 degrees of freedom)"
         )
-    vessels = tuple(_vessel(_Reader(v, f"vessels[{i}]"), i) for i, v in enumerate(vessels_raw))
+    base = Path.cwd() if source.startswith("<") else Path(source).resolve().parent
+    vessels = tuple(_vessel(_Reader(v, f"vessels[{i}]"), i, base)
+                    for i, v in enumerate(vessels_raw))
     names = [v.name for v in vessels]
     sysids = [v.sysid for v in vessels]
     for i, v in enumerate(vessels):
@@ -199,7 +229,7 @@ def parse_config(data: dict[str, Any], source: str = "<dict>") -> MissionConfig:
             raise ConfigError(f"vessels[{i}].name: duplicate name {v.name!r}")
         if sysids.count(v.sysid) > 1:
             raise ConfigError(f"vessels[{i}].sysid: duplicate sysid {v.sysid}")
-    obj = _object(r.section("object"))
+    obj = _object(r.section("object"), base)
     if obj.tracker_sysid in sysids:
         raise ConfigError(f"object.tracker_sysid: {obj.tracker_sysid} is also a vessel's sysid")
     for i, v in enumerate(vessels):
@@ -217,13 +247,76 @@ def parse_config(data: dict[str, Any], source: str = "<dict>") -> MissionConfig:
         manipulation=_manipulation(r.section("manipulation", required=False)),
         sim=_sim(r.section("sim", required=False)),
         gcs=_gcs(r.section("gcs", required=False)),
-        bus=_bus(r.section("bus", required=False)),
+        bus=_bus(r.section("bus", required=False), base),
         source_path=source,
         raw=data,
     )
     if cfg.gcs.sysid in sysids:
         raise ConfigError(f"gcs.sysid: {cfg.gcs.sysid} is also a vessel's sysid")
+    _check_bound_ports(cfg)
+    for k, w in enumerate(cfg.mission.waypoints_world):
+        problem = operating_area_problem(cfg.mission, w)
+        if problem:
+            raise ConfigError(f"mission.waypoints[{k}].position_m: {problem}")
+    if len(cfg.mission.waypoints_world) > cfg.mission.max_goal_waypoints:
+        raise ConfigError(f"mission.waypoints: {len(cfg.mission.waypoints_world)} given, "
+                          f"mission.max_goal_waypoints is {cfg.mission.max_goal_waypoints}")
     return cfg
+
+
+def _check_bound_ports(cfg: MissionConfig) -> None:
+    """Two links binding the same local UDP port would steal each other's packets."""
+    seen: dict[tuple[str, int], str] = {}
+    items = [(f"vessels[{i}].connection", v.connection) for i, v in enumerate(cfg.vessels)]
+    items.append(("object.tracker_connection", cfg.object.tracker_connection))
+    for field_name, conn in items:
+        addr = udpin_address(conn) if conn else None
+        if addr is None:
+            continue
+        port = addr[1]
+        for (h, p), other in seen.items():
+            if p == port and (h == addr[0] or "0.0.0.0" in (h, addr[0])):
+                raise ConfigError(f"{field_name}: UDP port {port} is also bound by {other}")
+        seen[addr] = field_name
+
+
+def operating_area_problem(m: MissionSettings, pose: np.ndarray) -> str:
+    """Why an object target pose is not allowed ("" if it is).
+
+    >>> operating_area_problem(MissionSettings(waypoints_world=()), np.array([1e6, 0, 0]))
+    'outside the operating area (1e+06 m from the origin, mission.operating_area_radius_m = 1000)'
+    """
+    p = np.asarray(pose, dtype=float)
+    if p.shape[0] < 2 or not np.all(np.isfinite(p)):
+        return "must be finite"
+    r = float(math.hypot(p[0], p[1]))
+    if r > m.operating_area_radius_m:
+        return (f"outside the operating area ({r:.4g} m from the origin, "
+                f"mission.operating_area_radius_m = {m.operating_area_radius_m:g})")
+    if m.operating_area_polygon_m and not _inside_polygon(m.operating_area_polygon_m,
+                                                          float(p[0]), float(p[1])):
+        return "outside the operating area (mission.operating_area_polygon_m)"
+    return ""
+
+
+def _inside_polygon(poly: tuple[tuple[float, float], ...], x: float, y: float) -> bool:
+    """Even-odd rule; points on an edge count as inside.
+
+    >>> sq = ((0.0, 0.0), (2.0, 0.0), (2.0, 2.0), (0.0, 2.0))
+    >>> _inside_polygon(sq, 1, 1), _inside_polygon(sq, 3, 1), _inside_polygon(sq, 2, 1)
+    (True, False, True)
+    """
+    inside = False
+    n = len(poly)
+    for k in range(n):
+        (x1, y1), (x2, y2) = poly[k], poly[(k + 1) % n]
+        cross = (x2 - x1) * (y - y1) - (y2 - y1) * (x - x1)
+        if (min(x1, x2) <= x <= max(x1, x2) and min(y1, y2) <= y <= max(y1, y2)
+                and abs(cross) <= 1e-9 * max(1.0, abs(x2 - x1) + abs(y2 - y1))):
+            return True
+        if (y1 > y) != (y2 > y) and x < x1 + (y - y1) * (x2 - x1) / (y2 - y1):
+            inside = not inside
+    return inside
 
 
 def _world_to_body(pose: np.ndarray, p: np.ndarray) -> np.ndarray:
@@ -350,7 +443,47 @@ class _Reader:
             raise ConfigError(f"{self.name(key)}: unknown field")
 
 
-def _vessel(r: _Reader, i: int) -> VesselConfig:
+def _connection(r: _Reader, key: str) -> str:
+    v = r.str(key, "")
+    if v:
+        try:
+            check_mavlink_connection(v)
+        except ValueError as exc:
+            raise ConfigError(f"{r.name(key)}: {exc}") from None
+    return v
+
+
+def _udp_peer(r: _Reader, key: str) -> str:
+    v = r.str(key, "")
+    if v and v != "any":
+        try:
+            split_host_port(v)
+        except ValueError as exc:
+            raise ConfigError(f"{r.name(key)}: {exc} (or \"any\", or \"\" for the first "
+                              "peer heard)") from None
+    return v
+
+
+def _file(r: _Reader, key: str, base: Path, *, signing_key: bool = False) -> str:
+    """An existing file named relative to the config's directory -> its absolute path."""
+    v = r.str(key, "")
+    if not v:
+        return ""
+    p = Path(v).expanduser()
+    p = p if p.is_absolute() else base / p
+    if not p.is_file():
+        raise ConfigError(f"{r.name(key)}: no such file {str(p)!r}")
+    if signing_key:
+        from gcs.signing import KeyFileError, read_key_file
+
+        try:
+            read_key_file(p)
+        except KeyFileError as exc:
+            raise ConfigError(f"{r.name(key)}: {exc}") from None
+    return str(p)
+
+
+def _vessel(r: _Reader, i: int, base: Path) -> VesselConfig:
     name = r.str("name", f"asv{i + 1}")
     tm = r.section("throttle_map", required=False)
     kind = tm.str("kind", "linear", ("linear", "curve"))
@@ -363,12 +496,20 @@ def _vessel(r: _Reader, i: int) -> VesselConfig:
                 or len(raw_t) < 2:
             raise ConfigError(f"{tm.name('thrust_points_n')}: needs >= 2 points, "
                               "as many as throttle_points")
+        for key, pts in (("thrust_points_n", raw_t), ("throttle_points", raw_u)):
+            for k, x in enumerate(pts):
+                if isinstance(x, bool) or not isinstance(x, int | float) or not math.isfinite(x):
+                    raise ConfigError(f"{tm.name(key)}[{k}]: must be a finite number (got {x!r})")
         thrust_pts = tuple(float(x) for x in raw_t)
         throttle_pts = tuple(float(x) for x in raw_u)
         if any(b <= a for a, b in zip(thrust_pts, thrust_pts[1:], strict=False)):
             raise ConfigError(f"{tm.name('thrust_points_n')}: must be strictly increasing")
         if any(abs(u) > 1 for u in throttle_pts):
             raise ConfigError(f"{tm.name('throttle_points')}: must lie in [-1, 1]")
+        if (any(b < a for a, b in zip(throttle_pts, throttle_pts[1:], strict=False))
+                or throttle_pts[-1] <= throttle_pts[0]):
+            raise ConfigError(f"{tm.name('throttle_points')}: must increase with thrust "
+                              "(an inverted curve would push the wrong way)")
         if abs(float(np.interp(0.0, thrust_pts, throttle_pts))) > 1e-9:
             raise ConfigError(f"{tm.name('throttle_points')}: the curve must pass through "
                               "(0 N, 0 throttle) so that zero thrust is zero throttle")
@@ -386,8 +527,10 @@ def _vessel(r: _Reader, i: int) -> VesselConfig:
         max_speed_mps=r.num("max_speed_mps", 2.0, positive=True),
         heading_gain_K_u=r.num("heading_gain_K_u", 1.0, positive=True),
         has_gripper=r.bool("has_gripper", True),
-        connection=r.str("connection", ""),
+        connection=_connection(r, "connection"),
         throttle_map=throttle_map,
+        signing_key_file=_file(r, "signing_key_file", base, signing_key=True),
+        udp_peer=_udp_peer(r, "udp_peer"),
     )
     if v.max_rudder_rad >= math.pi / 2:
         raise ConfigError(f"{r.name('max_rudder_deg')}: must be below 90 deg")
@@ -395,7 +538,7 @@ def _vessel(r: _Reader, i: int) -> VesselConfig:
     return v
 
 
-def _object(r: _Reader) -> ObjectConfig:
+def _object(r: _Reader, base: Path) -> ObjectConfig:
     verts = r._get("hull_vertices_m", None, True)
     try:
         hull = ConvexHull.from_vertices(np.asarray(verts, dtype=float))
@@ -410,7 +553,9 @@ def _object(r: _Reader) -> ObjectConfig:
         start_pose_world=r.pose("start", np.zeros(3)),
         literal_damping=r.bool("literal_damping", False),
         tracker_sysid=r.int("tracker_sysid", 100, lo=1, hi=254),
-        tracker_connection=r.str("tracker_connection", ""),
+        tracker_connection=_connection(r, "tracker_connection"),
+        tracker_signing_key_file=_file(r, "tracker_signing_key_file", base, signing_key=True),
+        tracker_udp_peer=_udp_peer(r, "tracker_udp_peer"),
     )
     r.check_unknown()
     return o
@@ -436,11 +581,27 @@ def _mission(r: _Reader) -> MissionSettings:
         settle_angle_rad=r.angle("settle_angle", 0.05, positive=True),
         settle_hold_s=r.num("settle_hold_s", 5.0, nonneg=True),
         waypoint_switch_m=r.num("waypoint_switch_m", 0.5, positive=True),
+        operating_area_radius_m=r.num("operating_area_radius_m", 1000.0, positive=True,
+                                      hi=1e5),
+        operating_area_polygon_m=_polygon(r, "operating_area_polygon_m"),
+        max_goal_waypoints=r.int("max_goal_waypoints", 100, lo=1, hi=10000),
     )
     if m.control_period_s < m.dt_s - 1e-12:
         raise ConfigError(f"{r.name('control_period_s')}: must be >= dt_s")
     r.check_unknown()
     return m
+
+
+def _polygon(r: _Reader, key: str) -> tuple[tuple[float, float], ...]:
+    v = r._get(key, [], False)
+    if v == []:
+        return ()
+    if (not isinstance(v, list) or len(v) < 3 or not all(
+            isinstance(p, list) and len(p) == 2 and all(
+                isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
+                for x in p) for p in v)):
+        raise ConfigError(f"{r.name(key)}: must be a list of >= 3 [x, y] points (metres)")
+    return tuple((float(p[0]), float(p[1])) for p in v)
 
 
 def _attachment(r: _Reader) -> AttachmentConfig:
@@ -496,9 +657,14 @@ def _sim(r: _Reader) -> SimSettings:
     origin = r.vec("geodetic_origin", 3, [38.9786, -76.4800, 0.0])
     if not -90 <= origin[0] <= 90 or not -180 <= origin[1] <= 180:
         raise ConfigError(f"{r.name('geodetic_origin')}: latitude/longitude out of range")
+    host = r.str("host", "127.0.0.1")
+    try:
+        check_host(host)
+    except ValueError as exc:
+        raise ConfigError(f"{r.name('host')}: {exc}") from None
     s = SimSettings(
         geodetic_origin=(float(origin[0]), float(origin[1]), float(origin[2])),
-        host=r.str("host", "127.0.0.1"),
+        host=host,
         base_port=r.int("base_port", 14550, lo=0, hi=65000),
         startup_delay_s=r.num("startup_delay_s", 3.0, nonneg=True),
         fs_gcs_enable=r.int("fs_gcs_enable", 1, lo=0, hi=1),
@@ -522,18 +688,56 @@ def _gcs(r: _Reader) -> GcsSettings:
     return g
 
 
-def _bus(r: _Reader) -> BusSettings:
-    def strlist(key: str) -> tuple[str, ...]:
+def _bus(r: _Reader, base: Path) -> BusSettings:
+    def endpoints(key: str) -> tuple[str, ...]:
         v = r._get(key, [], False)
         if not isinstance(v, list) or not all(isinstance(x, str) for x in v):
             raise ConfigError(f"{r.name(key)}: must be a list of strings")
+        for k, e in enumerate(v):
+            try:
+                check_zenoh_endpoint(e)
+            except ValueError as exc:
+                raise ConfigError(f"{r.name(key)}[{k}]: {exc}") from None
         return tuple(v)
 
+    prefix = r.str("prefix", "swarm")
+    if not prefix.strip("/") or any(c in prefix for c in "*$?# "):
+        raise ConfigError(f"{r.name('prefix')}: must be a plain key expression (got {prefix!r})")
     b = BusSettings(
         enabled=r.bool("enabled", True),
-        prefix=r.str("prefix", "swarm"),
-        listen=strlist("listen"),
-        connect=strlist("connect"),
+        prefix=prefix,
+        listen=endpoints("listen"),
+        connect=endpoints("connect"),
+        remote_goals=r.bool("remote_goals", False),
+        tls_root_ca_certificate=_file(r, "tls_root_ca_certificate", base),
+        tls_listen_certificate=_file(r, "tls_listen_certificate", base),
+        tls_listen_private_key=_file(r, "tls_listen_private_key", base),
+        tls_connect_certificate=_file(r, "tls_connect_certificate", base),
+        tls_connect_private_key=_file(r, "tls_connect_private_key", base),
+        tls_enable_mtls=r.bool("tls_enable_mtls", False),
+        auth_user=r.str("auth_user", ""),
+        auth_password_file=_file(r, "auth_password_file", base),
+        auth_dictionary_file=_file(r, "auth_dictionary_file", base),
+        insecure_remote=r.bool("insecure_remote", False),
     )
+    if bool(b.auth_user) != bool(b.auth_password_file):
+        raise ConfigError(f"{r.name('auth_user')}: give auth_user and auth_password_file "
+                          "together")
+    if bool(b.tls_listen_certificate) != bool(b.tls_listen_private_key):
+        raise ConfigError(f"{r.name('tls_listen_certificate')}: give tls_listen_certificate "
+                          "and tls_listen_private_key together")
+    for k, e in enumerate(b.listen):
+        proto, host = check_zenoh_endpoint(e)
+        if proto == "tls" and not b.tls_listen_certificate:
+            raise ConfigError(f"{r.name('listen')}[{k}]: a tls/ endpoint needs "
+                              "bus.tls_listen_certificate and bus.tls_listen_private_key")
+        if is_loopback(host) or b.insecure_remote:
+            continue
+        authenticated = b.auth_dictionary_file or (proto in ("tls", "quic") and b.tls_enable_mtls)
+        if not authenticated:
+            raise ConfigError(
+                f"{r.name('listen')}[{k}]: {e!r} listens beyond loopback without "
+                "authentication: set bus.auth_dictionary_file (user/password) or use a tls/ "
+                "endpoint with bus.tls_enable_mtls (or bus.insecure_remote = true)")
     r.check_unknown()
     return b

@@ -11,6 +11,19 @@ always speaks MAVLink 2 as ``gcs_sysid``/``gcs_compid`` (255/190), and runs two 
   ``udpout:`` the peer only learns our address from what we send: the first heartbeat
   goes out at once on :meth:`start`.
 
+Security (see README "Security"):
+
+- signing: with ``signing_key`` every frame we send is MAVLink 2 signed and every frame
+  received must carry a valid signature with a newer timestamp (:mod:`gcs.signing`);
+  unsigned, wrong-key and replayed frames are dropped and counted (``signing`` in
+  :meth:`VesselLink.stats`). The timestamps are saved next to the key file.
+- source address: a ``udpout:`` link takes datagrams only from the address it sends to
+  (the socket is connected, and bound to loopback when the peer is on loopback); a
+  ``udpin:`` link locks onto the first address that delivered a valid message from the
+  target system and ignores (and counts) every other address from then on.
+  ``udp_peer="host:port"`` allows only that address, ``"any"`` turns the lock off.
+- telemetry: out-of-range values are dropped by the :class:`TelemetryCache` and counted.
+
 Link health: seconds since the last message, packet loss from the peer's sequence numbers
 (per source component, this link only), and reconnect detection: the first message, and
 the first after more than ``reconnect_silence_s`` of silence, call the connect listeners
@@ -21,8 +34,10 @@ Listeners run on the receive thread and must not block (no ACK waits in them).
 from __future__ import annotations
 
 import contextlib
+import errno
 import logging
 import select
+import socket
 import threading
 import time
 from collections import deque
@@ -33,7 +48,9 @@ from typing import Any
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+from gcs.endpoints import is_loopback, split_host_port
 from gcs.frames import GeodeticOrigin
+from gcs.signing import SecureMAVLink, SigningState
 from gcs.telemetry import TelemetryCache
 
 log = logging.getLogger(__name__)
@@ -88,7 +105,7 @@ def open_mavlink2(connection: str, source_system: int, source_component: int) ->
     if device.startswith("tcp:"):
         kwargs.update(autoreconnect=True)
     conn = mavutil.mavlink_connection(device, **kwargs)
-    conn.mav = mavlink2.MAVLink(conn, srcSystem=source_system, srcComponent=source_component)
+    conn.mav = SecureMAVLink(conn, srcSystem=source_system, srcComponent=source_component)
     conn.mav.robust_parsing = True
     conn.WIRE_PROTOCOL_VERSION = "2.0"
     conn.first_byte = False
@@ -155,6 +172,13 @@ class LinkStats:
     reconnects: int
     messages_tx: int
     other_systems_rx: int  # messages from sysids other than the target (dropped)
+    foreign_address_rx: int = 0  # UDP datagrams from an address other than the peer (dropped)
+    telemetry_rejected: int = 0  # messages with out-of-range fields (dropped)
+    signed: bool = False
+    rejected_unsigned: int = 0
+    rejected_bad_signature: int = 0
+    rejected_replayed: int = 0
+    peer: str = ""  # the UDP address locked onto ("" until then / not UDP)
 
 
 class VesselLink:
@@ -174,6 +198,10 @@ class VesselLink:
         reconnect_silence_s: float = 3.0,
         heartbeat_compid_filter: bool = True,
         start: bool = True,
+        signing_key: bytes | None = None,
+        signing_state: SigningState | None = None,
+        link_id: int = 0,
+        udp_peer: str = "",
     ) -> None:
         if heartbeat_hz <= 0:
             raise ValueError("heartbeat_hz must be > 0")
@@ -189,7 +217,16 @@ class VesselLink:
             world_origin, autopilot_compid=self.target_compid if heartbeat_compid_filter else None
         )
         self._conn = open_mavlink2(connection, self.gcs_sysid, self.gcs_compid)
+        self.signing_state = signing_state
+        if signing_key is not None:
+            self._conn.mav.enable_signing(signing_key, link_id=link_id, state=signing_state)
+        self._foreign_rx = 0
+        self._peer: tuple[str, int] | None = None
+        self._peer_locked = False
+        self._last_src: tuple[str, int] | None = None
+        self._setup_udp_peer(connection, udp_peer)
         self._t0 = time.monotonic()
+        self._last_ts_save = self._t0
         self._send_lock = threading.RLock()  # RLock: close() may run in a signal handler
         self._state_lock = threading.Lock()
         self._stop = threading.Event()
@@ -234,8 +271,66 @@ class VesselLink:
         for t in (self._rx_thread, self._hb_thread):
             if t.is_alive() and t is not me:
                 t.join(timeout=2.0)
+        self.save_signing_state()
         with self._send_lock, contextlib.suppress(Exception):
             self._conn.close()
+
+    def save_signing_state(self) -> None:
+        if self.signing_state is not None:
+            with self._send_lock:
+                self.signing_state.save(self._conn.mav)
+
+    # --- UDP source address ------------------------------------------------------------------
+    def _setup_udp_peer(self, connection: str, udp_peer: str) -> None:
+        conn = self._conn
+        if not isinstance(conn, mavutil.mavudp) or udp_peer == "any":
+            return
+        if udp_peer:
+            host, port = split_host_port(udp_peer)
+            self._peer = (socket.gethostbyname(host), port)
+            self._peer_locked = True
+        elif not conn.udp_server:  # udpout: the peer is where we send
+            host, port = conn.destination_addr
+            ip = socket.gethostbyname(host)
+            self._peer = (ip, int(port))
+            self._peer_locked = True
+            with contextlib.suppress(OSError):
+                if is_loopback(ip):
+                    conn.port.bind(("127.0.0.1", 0))
+                conn.port.connect(self._peer)  # the kernel drops datagrams from others
+        conn.recv = self._udp_recv
+
+    def _udp_recv(self, n: int | None = None) -> bytes | str:
+        conn = self._conn
+        while True:
+            try:
+                data, addr = conn.port.recvfrom(65535)
+            except OSError as exc:
+                if exc.errno in (errno.EAGAIN, errno.EWOULDBLOCK, errno.ECONNREFUSED):
+                    return ""
+                raise
+            if self._peer_locked and addr != self._peer:
+                self._foreign_rx += 1
+                continue
+            self._last_src = addr
+            if conn.udp_server:
+                if self._peer_locked:
+                    conn.clients = {addr}
+                else:
+                    conn.clients.add(addr)
+                conn.clients_last_alive[addr] = time.time()
+            return data
+
+    def _lock_peer(self) -> None:
+        conn = self._conn
+        if self._peer_locked or self._last_src is None or not isinstance(conn, mavutil.mavudp):
+            return
+        if conn.recv != self._udp_recv:  # "any": no lock
+            return
+        self._peer = self._last_src
+        self._peer_locked = True
+        conn.clients = {self._peer}
+        log.info("%s: locked onto %s:%d", self.name, *self._peer)
 
     @property
     def closed(self) -> bool:
@@ -334,11 +429,20 @@ class VesselLink:
         return 100.0 * lost / (rx + lost) if rx + lost > 0 else 0.0
 
     def stats(self) -> LinkStats:
+        mav = self._conn.mav
+        sc = mav.signing_counters() if isinstance(mav, SecureMAVLink) else {}
         return LinkStats(
             name=self.name, connected=self.heard, messages_rx=self._rx,
             messages_lost=self._lost, loss_percent=self.loss_percent(),
             seconds_since_last=self.seconds_since_last_message(), reconnects=self._reconnects,
             messages_tx=self._tx, other_systems_rx=self._other_rx,
+            foreign_address_rx=self._foreign_rx,
+            telemetry_rejected=self.telemetry.rejected_total,
+            signed=bool(getattr(mav, "signing_enabled", False)),
+            rejected_unsigned=sc.get("rejected_unsigned", 0),
+            rejected_bad_signature=sc.get("rejected_bad_signature", 0),
+            rejected_replayed=sc.get("rejected_replayed", 0),
+            peer=f"{self._peer[0]}:{self._peer[1]}" if self._peer_locked and self._peer else "",
         )
 
     # --- threads -----------------------------------------------------------------------------
@@ -346,6 +450,13 @@ class VesselLink:
         period = 1.0 / self.heartbeat_hz
         next_t = time.monotonic()
         while not self._stop.is_set():
+            mav = self._conn.mav
+            if isinstance(mav, SecureMAVLink) and mav.signing_enabled:
+                with self._send_lock:
+                    mav.advance_timestamp()
+                if self.signing_state is not None and time.monotonic() - self._last_ts_save > 2.0:
+                    self._last_ts_save = time.monotonic()
+                    self.save_signing_state()
             self.send_heartbeat()
             next_t += period
             now = time.monotonic()
@@ -395,6 +506,8 @@ class VesselLink:
         if msg.get_srcSystem() != self.target_sysid:
             self._other_rx += 1
             return
+        if not self._peer_locked:
+            self._lock_peer()
         now = time.monotonic()
         reconnected: bool | None = None
         if self._last_rx is None:
@@ -412,7 +525,8 @@ class VesselLink:
             connect_listeners = list(self._connect_listeners) if reconnected is not None else []
         for w in waiters:  # first: an ACK must reach its waiter even if a reader is slow
             w.offer(msg)
-        self.telemetry.update(msg, now)
+        if not self.telemetry.update(msg, now):
+            return  # out-of-range fields: counted by the cache, seen by nobody
         if reconnected is not None:
             self._heard.set()
             for cb in connect_listeners:

@@ -13,11 +13,18 @@ are kept as received and turned into the paper (world ENU) frame in the snapshot
   from north) -> theta (ENU, counter-clockwise from east).
 - velocity: GLOBAL_POSITION_INT vx/vy (cm/s NED), else LOCAL_POSITION_NED vx/vy (m/s NED).
 
+Every field used is checked at this boundary (:func:`telemetry_problem`): finite and in
+its documented range (latitude/longitude, heading centidegrees, yaw within +-2 pi, speeds
+and yaw rates no boat reaches, local positions within 100 km). A message that fails is
+dropped and counted in :attr:`TelemetryCache.rejected` (by message type), never raised:
+one bad number must neither crash the ground station nor move its view of a vessel.
+
 Times are ``time.monotonic()`` seconds of reception.
 """
 
 from __future__ import annotations
 
+import math
 import threading
 from collections import deque
 from dataclasses import dataclass, field
@@ -42,6 +49,66 @@ ROVER_MODES = ROVER_MODE_NAMES
 MAV_MODE_FLAG_SAFETY_ARMED = 128
 MAV_TYPE_GCS = 6
 HDG_UNKNOWN = 65535
+MAX_SPEED_MPS = 50.0  # no surface vessel here is faster; beyond: a corrupt or forged value
+MAX_YAW_RATE_RADPS = 20.0
+MAX_LOCAL_M = 100_000.0
+MAX_ABS_ALT_M = 100_000.0
+
+
+def _finite(*values: Any) -> bool:
+    try:
+        return all(math.isfinite(float(v)) for v in values)
+    except (TypeError, ValueError, OverflowError):
+        return False
+
+
+def telemetry_problem(msg: Any) -> str:
+    """Why a message's fields are unusable ("" if they are fine).
+
+    >>> class A:
+    ...     def get_type(self): return "ATTITUDE"
+    ...     roll = pitch = 0.0; yaw = float("nan"); rollspeed = pitchspeed = yawspeed = 0.0
+    >>> telemetry_problem(A())
+    'ATTITUDE: non-finite angle or rate'
+    """
+    mtype = msg.get_type()
+    if mtype == "GLOBAL_POSITION_INT":
+        if not (-900_000_000 <= msg.lat <= 900_000_000 and -1_800_000_000 <= msg.lon
+                <= 1_800_000_000):
+            return f"{mtype}: latitude/longitude out of range"
+        if not (msg.hdg == HDG_UNKNOWN or 0 <= msg.hdg <= 35999):
+            return f"{mtype}: hdg {msg.hdg} out of range"
+        if abs(msg.alt) > MAX_ABS_ALT_M * 1000:
+            return f"{mtype}: altitude out of range"
+        if math.hypot(msg.vx, msg.vy) > MAX_SPEED_MPS * 100:
+            return f"{mtype}: speed out of range"
+    elif mtype == "ATTITUDE":
+        if not _finite(msg.roll, msg.pitch, msg.yaw, msg.rollspeed, msg.pitchspeed,
+                       msg.yawspeed):
+            return f"{mtype}: non-finite angle or rate"
+        if abs(msg.yaw) > 2 * math.pi + 1e-3 or abs(msg.roll) > math.pi + 1e-3 \
+                or abs(msg.pitch) > math.pi + 1e-3:
+            return f"{mtype}: angle out of range"
+        if abs(msg.yawspeed) > MAX_YAW_RATE_RADPS:
+            return f"{mtype}: yaw rate out of range"
+    elif mtype == "LOCAL_POSITION_NED":
+        if not _finite(msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz):
+            return f"{mtype}: non-finite position or velocity"
+        if max(abs(msg.x), abs(msg.y), abs(msg.z)) > MAX_LOCAL_M:
+            return f"{mtype}: position out of range"
+        if math.hypot(msg.vx, msg.vy) > MAX_SPEED_MPS:
+            return f"{mtype}: speed out of range"
+    elif mtype == "GPS_GLOBAL_ORIGIN":
+        if not (-900_000_000 <= msg.latitude <= 900_000_000 and -1_800_000_000
+                <= msg.longitude <= 1_800_000_000) or abs(msg.altitude) > MAX_ABS_ALT_M * 1000:
+            return f"{mtype}: origin out of range"
+    elif mtype == "STATUSTEXT":
+        if not 0 <= msg.severity <= 7:
+            return f"{mtype}: severity {msg.severity} out of range"
+    elif mtype == "HEARTBEAT":
+        if not 0 <= msg.custom_mode < 2**32:
+            return f"{mtype}: custom_mode out of range"
+    return ""
 
 
 def rover_mode_name(custom_mode: int) -> str:
@@ -166,22 +233,39 @@ class TelemetryCache:
         self._texts: deque[StatusText] = deque(maxlen=max(1, status_text_history))
         self._sys_status: dict[str, Any] = {}
         self._servo: tuple[int, ...] = ()
+        #: messages dropped at the boundary, by message type (see :func:`telemetry_problem`)
+        self.rejected: dict[str, int] = {}
+        self.last_rejection = ""
+
+    @property
+    def rejected_total(self) -> int:
+        return sum(self.rejected.values())
 
     # --- writer side (the link's receive thread) --------------------------------------------
-    def update(self, msg: Any, now: float) -> None:
+    def update(self, msg: Any, now: float) -> bool:
+        """Take one message; False (and counted) if its fields are out of range."""
         mtype = msg.get_type()
+        try:
+            problem = telemetry_problem(msg)
+        except Exception as exc:  # a field of the wrong type: as bad as out of range
+            problem = f"{mtype}: {type(exc).__name__}"
+        if problem:
+            with self._lock:
+                self.rejected[mtype] = self.rejected.get(mtype, 0) + 1
+                self.last_rejection = problem
+            return False
         with self._lock:
             self._messages += 1
             if mtype == "HEARTBEAT":
                 if msg.type == MAV_TYPE_GCS:
-                    return
+                    return True
                 if (self.autopilot_compid is not None
                         and msg.get_srcComponent() != self.autopilot_compid):
-                    return
+                    return True
                 self._hb, self._hb_time = msg, now
             elif mtype == "GLOBAL_POSITION_INT":
                 if msg.lat == 0 and msg.lon == 0:  # no fix yet
-                    return
+                    return True
                 self._gpi, self._gpi_time = msg, now
             elif mtype == "ATTITUDE":
                 self._att, self._att_time = msg, now
@@ -216,6 +300,7 @@ class TelemetryCache:
             elif mtype == "SERVO_OUTPUT_RAW":
                 self._servo = tuple(int(getattr(msg, f"servo{i}_raw", 0) or 0)
                                     for i in range(1, 17))
+        return True
 
     def clear_origin(self) -> None:
         """Forget the EKF origin (e.g. after a reconnect: the vehicle may have rebooted)."""

@@ -33,7 +33,9 @@ its clock) still sees them often enough.
 
 from __future__ import annotations
 
+import contextlib
 import logging
+import math
 import queue
 import threading
 import time
@@ -48,6 +50,7 @@ from gcs.config import MissionConfig, VesselConfig
 from gcs.frames import GeodeticOrigin, ned_from_enu
 from gcs.link import LinkStats, VesselLink
 from gcs.params import VesselParams
+from gcs.signing import SigningState, read_key_file
 from gcs.throttle import manual_control_z_from_thrust
 from gcs.vessel import (
     AddressedCommand,
@@ -237,10 +240,28 @@ class _Channel:
                          r.describe())
 
 
+def bounded_thrust(thrust_n: Any, vcfg: VesselConfig) -> float:
+    """A thrust command inside the vessel's limits; non-finite -> 0 N."""
+    try:
+        t = float(thrust_n)
+    except (TypeError, ValueError):
+        return 0.0
+    if not math.isfinite(t):
+        return 0.0
+    return max(-vcfg.reverse_thrust_limit_n, min(vcfg.forward_thrust_limit_n, t))
+
+
 def _refusal(what: str, r: CommandResult) -> str:
     if r.result is None:
         return f"{what}: no response after {r.attempts} tries"
     return f"{what} refused (result {r.result})"
+
+
+def _signing_kwargs(key_file: str) -> dict[str, Any]:
+    """VesselLink keyword arguments for a vessel's key file ("" = unsigned)."""
+    if not key_file:
+        return {}
+    return {"signing_key": read_key_file(key_file), "signing_state": SigningState(key_file)}
 
 
 class MavlinkFleetTransport:
@@ -288,7 +309,9 @@ class MavlinkFleetTransport:
                 link = VesselLink(conn, target_sysid=v.sysid, gcs_sysid=g.sysid,
                                   gcs_compid=g.compid, heartbeat_hz=hb_hz, name=v.name,
                                   world_origin=self.world_origin,
-                                  reconnect_silence_s=reconnect_silence_s, start=False)
+                                  reconnect_silence_s=reconnect_silence_s, start=False,
+                                  link_id=i, udp_peer=v.udp_peer,
+                                  **_signing_kwargs(v.signing_key_file))
                 self.vessels.append(_Channel(
                     self, i, v.name, link, v,
                     (MSG_ID_GLOBAL_POSITION_INT, MSG_ID_ATTITUDE, MSG_ID_LOCAL_POSITION_NED),
@@ -298,7 +321,9 @@ class MavlinkFleetTransport:
             tlink = VesselLink(tconn, target_sysid=cfg.object.tracker_sysid, gcs_sysid=g.sysid,
                                gcs_compid=g.compid, heartbeat_hz=hb_hz, name=TRACKER_NAME,
                                world_origin=self.world_origin, heartbeat_compid_filter=False,
-                               reconnect_silence_s=reconnect_silence_s, start=False)
+                               reconnect_silence_s=reconnect_silence_s, start=False,
+                               link_id=n, udp_peer=cfg.object.tracker_udp_peer,
+                               **_signing_kwargs(cfg.object.tracker_signing_key_file))
             self.tracker = _Channel(self, n, TRACKER_NAME, tlink, None,
                                     (MSG_ID_GLOBAL_POSITION_INT, MSG_ID_ATTITUDE),
                                     want_origin=False)
@@ -380,12 +405,17 @@ class MavlinkFleetTransport:
             vcfg = ch.vcfg
             assert vcfg is not None
             if isinstance(cmd, VelocityCommand):
-                ve, vn = (float(x) for x in np.asarray(cmd.velocity_world_mps, dtype=float)[:2])
-                ned = ned_from_enu(np.array([ve, vn]))
-                ch.commands.send_velocity_ned(float(ned[0]), float(ned[1]))
+                v = np.zeros(2)
+                with contextlib.suppress(TypeError, ValueError):
+                    v = np.asarray(cmd.velocity_world_mps, dtype=float).reshape(-1)[:2]
+                ned = ned_from_enu(v) if v.shape == (2,) else np.zeros(2)
+                # finite and within the vessel's max speed by construction (commands.py)
+                ch.commands.send_velocity_ned(float(ned[0]), float(ned[1]),
+                                              max_speed_mps=vcfg.max_speed_mps)
             elif isinstance(cmd, ThrustCommand):
-                z = manual_control_z_from_thrust(float(cmd.thrust_n), vcfg.forward_thrust_limit_n,
-                                                 vcfg.reverse_thrust_limit_n, vcfg.throttle_map)
+                z = manual_control_z_from_thrust(
+                    bounded_thrust(cmd.thrust_n, vcfg), vcfg.forward_thrust_limit_n,
+                    vcfg.reverse_thrust_limit_n, vcfg.throttle_map)
                 ch.commands.send_manual_control(z)
             elif isinstance(cmd, GripperCommand) and not vcfg.has_gripper:
                 with ch.lock:  # no gripper: it holds on by thrust alone
@@ -478,6 +508,13 @@ class MavlinkFleetTransport:
                 "messages_tx": s.messages_tx,
                 "setpoints_sent": ch.commands.setpoints_sent,
                 "manual_controls_sent": ch.commands.manual_controls_sent,
+                "signed": s.signed,
+                "rejected_unsigned": s.rejected_unsigned,
+                "rejected_bad_signature": s.rejected_bad_signature,
+                "rejected_replayed": s.rejected_replayed,
+                "other_systems_rx": s.other_systems_rx,
+                "foreign_address_rx": s.foreign_address_rx,
+                "telemetry_rejected": s.telemetry_rejected,
             }
         return out
 
