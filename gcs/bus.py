@@ -15,6 +15,14 @@ loopback) and connecting to the given ones. To serve other hosts, pass e.g.
 ``listen=["tcp/0.0.0.0:7447"]`` on purpose. Port 0 asks the OS for a free port; the
 endpoints actually bound are in :attr:`TelemetryBus.locators` (read from the session's
 own admin space, which is therefore enabled read-only).
+
+Beyond loopback, Zenoh's own authentication (``security``, a
+:class:`gcs.config.BusSettings`): TLS (``tls/`` endpoints; certificates and keys by path;
+``tls_enable_mtls`` makes peers prove themselves with a certificate of the same CA) and
+user/password (``auth_user`` + ``auth_password_file`` to present, ``auth_dictionary_file``
+of ``user:password`` lines to check peers against). The password is read from its file
+when the session opens and goes only into Zenoh's in-memory config, never into a log, the
+MCAP metadata or a published message.
 """
 
 from __future__ import annotations
@@ -72,6 +80,7 @@ def zenoh_config(
     multicast_scouting: bool = False,
     require_connect: bool = False,
     connect_timeout_ms: int = CONNECT_TIMEOUT_MS,
+    security: Any = None,
 ) -> Any:
     """An explicit peer-mode ``zenoh.Config`` (see the module doc)."""
     zenoh = _import_zenoh()
@@ -89,9 +98,41 @@ def zenoh_config(
         # Read-only admin space: lets us read back the port bound for "...:0".
         conf.insert_json5("adminspace/enabled", "true")
         conf.insert_json5("adminspace/permissions", '{"read": true, "write": false}')
+        if security is not None:
+            _insert_security(conf, security)
+    except BusError:
+        raise
     except Exception as exc:  # zenoh.ZError: e.g. a malformed endpoint
         raise BusError(f"bad zenoh configuration: {_clean_zenoh_error(exc)}") from exc
     return conf
+
+
+_TLS_FIELDS = ("root_ca_certificate", "listen_certificate", "listen_private_key",
+               "connect_certificate", "connect_private_key")
+
+
+def _insert_security(conf: Any, sec: Any) -> None:
+    """TLS and user/password settings of a BusSettings-like object into a zenoh.Config."""
+    for name in _TLS_FIELDS:
+        path = getattr(sec, f"tls_{name}", "")
+        if path:
+            conf.insert_json5(f"transport/link/tls/{name}", json.dumps(str(path)))
+    if getattr(sec, "tls_enable_mtls", False):
+        conf.insert_json5("transport/link/tls/enable_mtls", "true")
+    user, pw_file = getattr(sec, "auth_user", ""), getattr(sec, "auth_password_file", "")
+    if user and pw_file:
+        try:
+            with open(pw_file, encoding="utf-8") as f:
+                password = f.readline().rstrip("\r\n")
+        except OSError as exc:
+            raise BusError(f"bus.auth_password_file: cannot read ({exc.strerror or exc})") from None
+        if not password:
+            raise BusError("bus.auth_password_file: empty password")
+        conf.insert_json5("transport/auth/usrpwd/user", json.dumps(user))
+        conf.insert_json5("transport/auth/usrpwd/password", json.dumps(password))
+    dictionary = getattr(sec, "auth_dictionary_file", "")
+    if dictionary:
+        conf.insert_json5("transport/auth/usrpwd/dictionary_file", json.dumps(str(dictionary)))
 
 
 def open_session(
@@ -100,6 +141,7 @@ def open_session(
     connect: Sequence[str] = (),
     multicast_scouting: bool = False,
     require_connect: bool = False,
+    security: Any = None,
 ) -> Any:
     """Open a Zenoh session configured by :func:`zenoh_config`; :class:`BusError` if not."""
     zenoh = _import_zenoh()
@@ -108,6 +150,7 @@ def open_session(
         connect=connect,
         multicast_scouting=multicast_scouting,
         require_connect=require_connect,
+        security=security,
     )
     try:
         return zenoh.open(conf)
@@ -168,6 +211,7 @@ class TelemetryBus:
         multicast_scouting: bool = False,
         block_on_congestion: bool = False,
         require_connect: bool = False,
+        security: Any = None,
     ) -> None:
         self.prefix = prefix.strip("/") or DEFAULT_PREFIX
         self.enabled = enabled
@@ -193,6 +237,7 @@ class TelemetryBus:
             connect=self.connect,
             multicast_scouting=multicast_scouting,
             require_connect=require_connect,
+            security=security,
         )
         try:
             # The fixed keys, declared once; per-vessel ones on first use.

@@ -6,6 +6,7 @@
   mission over UDP with a live status table.
 - ``run --config FILE``: the mission against whatever the config's connections point at.
 - ``replay FILE``: what a recorded mission did.
+- ``keys create|id|install``: MAVLink 2 signing keys (see :mod:`gcs.keys`).
 
 Exit codes: 0 success, 1 mission failed, 2 bad input (config, arguments), 130 Ctrl-C,
 143 SIGTERM (vessels are left at zero thrust in HOLD in every case).
@@ -15,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import signal
 import sys
 import threading
@@ -41,8 +43,15 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_USAGE
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """Usage errors as one line naming the flag (``error: argument --x: ...``), exit 2."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        self.exit(EXIT_USAGE, f"error: {message} (see --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m gcs", description=__doc__.split("\n\n")[0])
+    p = OneLineParser(prog="python -m gcs", description=__doc__.split("\n\n")[0])
     sub = p.add_subparsers(dest="command")
 
     s = sub.add_parser("simulate", help="run the mission in-process (deterministic)")
@@ -82,7 +91,13 @@ def build_parser() -> argparse.ArgumentParser:
                    required=True, help="object position (repeat for waypoints)")
     g.add_argument("--heading-deg", type=float, action="append", required=True,
                    help="object heading for each --position")
+    g.add_argument("--config", type=Path, default=None,
+                   help="check the goal against this mission's operating area first")
     g.set_defaults(func=cmd_goal)
+
+    from gcs.keys import add_keys_arguments
+
+    add_keys_arguments(sub)
 
     try:
         from gcs.replay import add_replay_arguments, run_replay
@@ -119,8 +134,9 @@ def cmd_demo(args: argparse.Namespace) -> int:
     from gcs.sim_process import SimulatorProcess
 
     cfg = _load(args.config)
-    if args.speedup <= 0:
-        print("error: --speedup: must be > 0", file=sys.stderr)
+    problem = flag_problem(args)
+    if problem:
+        print(f"error: {problem}", file=sys.stderr)
         return EXIT_USAGE
     out = _prepare_out(args.out)
     print(f"starting the bundled simulator ({cfg.source_path}, speedup {args.speedup:g}) ...",
@@ -132,8 +148,25 @@ def cmd_demo(args: argparse.Namespace) -> int:
                             tracker_connection=sim.tracker_connection())
 
 
+def flag_problem(args: argparse.Namespace) -> str:
+    """The first bad numeric flag of ``demo`` / ``run``, one line naming it ("" if none)."""
+    speedup = getattr(args, "speedup", 1.0)
+    if not (math.isfinite(speedup) and speedup > 0):
+        return f"--speedup: must be a finite number > 0 (got {speedup:g})"
+    if speedup > 1000:
+        return f"--speedup: must be <= 1000 (got {speedup:g})"
+    delay = getattr(args, "startup_delay", None)
+    if delay is not None and not (math.isfinite(delay) and delay >= 0):
+        return f"--startup-delay: must be a finite number >= 0 (got {delay:g})"
+    return ""
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     cfg = _load(args.config)
+    problem = flag_problem(args)
+    if problem:
+        print(f"error: {problem}", file=sys.stderr)
+        return EXIT_USAGE
     out = _prepare_out(args.out)
     return _run_mavlink(args, cfg, out, connections=None, tracker_connection=None)
 
@@ -159,14 +192,7 @@ def _run_mavlink(args: argparse.Namespace, cfg: MissionConfig, out: Path,
                         force=m.finished)
 
         bus = _open_bus(cfg, disabled=args.no_zenoh)
-        goals = None
-        if bus is not None:
-            from gcs.goals import GoalInbox, subscribe_goals
-
-            goals = GoalInbox()
-            subscribe_goals(bus, goals)
-            print(f"telemetry on Zenoh {bus.locators} under '{cfg.bus.prefix}/'; new goals "
-                  f"on '{cfg.bus.prefix}/mission/goal'", file=sys.stderr)
+        goals = _remote_goals(cfg, bus)
         t0 = time.monotonic()
         with _OperatorSignals() as signals, _open_recorder(out, cfg, "mavlink") as recorder:
             summary = run_mission(mission, transport, recorder=recorder, bus=bus,
@@ -208,16 +234,44 @@ class _OperatorSignals:
         return EXIT_SIGTERM if self.received[0] == signal.SIGTERM else EXIT_SIGINT
 
 
+def _remote_goals(cfg: MissionConfig, bus: Any) -> Any:
+    """A GoalInbox fed from Zenoh if the config allows remote goals, else None."""
+    if bus is None:
+        return None
+    if not cfg.bus.remote_goals:
+        print(f"telemetry on Zenoh {bus.locators} under '{cfg.bus.prefix}/' (remote goals "
+              "off: bus.remote_goals = false)", file=sys.stderr)
+        return None
+    from gcs.goals import GoalInbox, subscribe_goals
+
+    goals = GoalInbox(cfg.mission)
+    subscribe_goals(bus, goals)
+    print(f"telemetry on Zenoh {bus.locators} under '{cfg.bus.prefix}/'; new goals "
+          f"on '{cfg.bus.prefix}/mission/goal'", file=sys.stderr)
+    return goals
+
+
 def cmd_goal(args: argparse.Namespace) -> int:
     from gcs.bus import BusError, open_session
+    from gcs.endpoints import check_zenoh_endpoint
     from gcs.goals import parse_goal
 
     if len(args.position) != len(args.heading_deg):
-        print("error: give one --heading-deg per --position", file=sys.stderr)
+        print("error: --heading-deg: give one per --position", file=sys.stderr)
+        return EXIT_USAGE
+    try:
+        check_zenoh_endpoint(args.connect)
+    except ValueError as exc:
+        print(f"error: --connect: {exc}", file=sys.stderr)
         return EXIT_USAGE
     payload = {"waypoints": [{"position_m": list(p), "heading_deg": h}
                              for p, h in zip(args.position, args.heading_deg, strict=True)]}
-    parse_goal(payload)
+    limits = load_config(args.config).mission if args.config is not None else None
+    try:
+        parse_goal(payload, limits)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
     try:
         import zenoh
 
@@ -266,7 +320,7 @@ def _open_bus(cfg: MissionConfig, disabled: bool) -> Any | None:
         from gcs.bus import TelemetryBus
 
         return TelemetryBus(cfg.bus.prefix, listen=list(cfg.bus.listen) or None,
-                            connect=list(cfg.bus.connect) or None)
+                            connect=list(cfg.bus.connect) or None, security=cfg.bus)
     except Exception as exc:  # noqa: BLE001 - telemetry is optional; say why and go on
         print(f"warning: Zenoh telemetry disabled ({exc})", file=sys.stderr)
         return None

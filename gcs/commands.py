@@ -307,8 +307,8 @@ def _bounded_int(v: Any, limit: int) -> int:
 def bounded_velocity(vn: Any, ve: Any, max_speed_mps: float | None) -> tuple[float, float]:
     """A velocity that is finite and at most ``max_speed_mps`` long (direction kept).
 
-    >>> bounded_velocity(3.0, 4.0, 2.0)
-    (1.2, 1.6)
+    >>> [round(v, 9) for v in bounded_velocity(3.0, 4.0, 2.0)]
+    [1.2, 1.6]
     >>> bounded_velocity(float("inf"), 1.0, 2.0)
     (0.0, 0.0)
     """

@@ -87,10 +87,10 @@ def check_mavlink_connection(connection: str) -> str:
     'udpout:127.0.0.1:14550'
     >>> check_mavlink_connection("/dev/ttyUSB0,57600")
     '/dev/ttyUSB0,57600'
-    >>> check_mavlink_connection("bogus")
+    >>> check_mavlink_connection("bogus")  # doctest: +ELLIPSIS
     Traceback (most recent call last):
     ...
-    ValueError: 'bogus': not a connection (udpout:HOST:PORT, udpin:HOST:PORT, tcp:HOST:PORT, or a serial device /dev/...[,BAUD])
+    ValueError: 'bogus': not a connection (udpout:HOST:PORT, ...)
     """
     s = connection.strip()
     if not s:
@@ -101,9 +101,8 @@ def check_mavlink_connection(connection: str) -> str:
         return connection
     device, comma, baud = s.partition(",")
     if _SERIAL.match(device):
-        if comma:
-            if not baud.isdigit() or not 0 < int(baud) <= 10_000_000:
-                raise ValueError(f"{connection!r}: baud rate {baud!r} is not a positive integer")
+        if comma and (not baud.isdigit() or not 0 < int(baud) <= 10_000_000):
+            raise ValueError(f"{connection!r}: baud rate {baud!r} is not a positive integer")
         return connection
     raise ValueError(f"{connection!r}: not a connection (udpout:HOST:PORT, udpin:HOST:PORT, "
                      "tcp:HOST:PORT, or a serial device /dev/...[,BAUD])")

@@ -102,12 +102,8 @@ def telemetry_problem(msg: Any) -> str:
         if not (-900_000_000 <= msg.latitude <= 900_000_000 and -1_800_000_000
                 <= msg.longitude <= 1_800_000_000) or abs(msg.altitude) > MAX_ABS_ALT_M * 1000:
             return f"{mtype}: origin out of range"
-    elif mtype == "STATUSTEXT":
-        if not 0 <= msg.severity <= 7:
-            return f"{mtype}: severity {msg.severity} out of range"
-    elif mtype == "HEARTBEAT":
-        if not 0 <= msg.custom_mode < 2**32:
-            return f"{mtype}: custom_mode out of range"
+    elif mtype == "STATUSTEXT" and not 0 <= msg.severity <= 7:
+        return f"{mtype}: severity {msg.severity} out of range"
     return ""
 
 

@@ -9,21 +9,51 @@ SIGINT / SIGTERM: clean stop, exit 0.
 from __future__ import annotations
 
 import argparse
+import errno
 import json
+import math
 import signal
+import socket
 import sys
 import threading
 import time
 from types import FrameType
 
 from gcs.config import ConfigError, load_config
+from gcs.endpoints import check_host
 from vehicle_sim.mavlink_server import SimulatorServer
 
 STATUS_PERIOD_S = 5.0
 
 
+class _OneLineParser(argparse.ArgumentParser):
+    """Usage errors on one line (``error: ...``), exit 2, like every other bad input."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        self.exit(2, f"error: {message} (see --help)\n")
+
+
+def _flag_problem(args: argparse.Namespace) -> str:
+    """The first bad flag value, as one line naming it ("" if all are fine)."""
+    if not (math.isfinite(args.speedup) and args.speedup > 0):
+        return f"--speedup: must be a finite number > 0 (got {args.speedup:g})"
+    if args.base_port is not None and not 0 <= args.base_port <= 65000:
+        return f"--base-port: must be in 0..65000 (got {args.base_port})"
+    if args.startup_delay is not None and not (math.isfinite(args.startup_delay)
+                                               and args.startup_delay >= 0):
+        return f"--startup-delay: must be a finite number >= 0 (got {args.startup_delay:g})"
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+        return f"--duration: must be a finite number > 0 (got {args.duration:g})"
+    if args.host is not None:
+        try:
+            check_host(args.host)
+        except ValueError as exc:
+            return f"--host: {exc}"
+    return ""
+
+
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = _OneLineParser(
         prog="python -m vehicle_sim",
         description="Simulated ArduPilot Rover boats (and an object tracker) over MAVLink/UDP.",
     )
@@ -46,15 +76,9 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr, flush=True)
         return 2
-    if not args.speedup > 0:
-        print(f"error: --speedup: must be > 0 (got {args.speedup:g})", file=sys.stderr)
-        return 2
-    if args.base_port is not None and not 0 <= args.base_port <= 65000:
-        print(f"error: --base-port: must be in 0..65000 (got {args.base_port})", file=sys.stderr)
-        return 2
-    if args.startup_delay is not None and not args.startup_delay >= 0:
-        print(f"error: --startup-delay: must be >= 0 (got {args.startup_delay:g})",
-              file=sys.stderr)
+    problem = _flag_problem(args)
+    if problem:
+        print(f"error: {problem}", file=sys.stderr, flush=True)
         return 2
     server = SimulatorServer(cfg, speedup=args.speedup, base_port=args.base_port,
                              host=args.host, startup_delay_s=args.startup_delay)
@@ -62,7 +86,11 @@ def main(argv: list[str] | None = None) -> int:
         server.start()
     except OSError as exc:
         host = server.host
-        print(f"error: sim.base_port: cannot bind {host}:{server.base_port} "
+        field = "--base-port" if args.base_port is not None else "sim.base_port"
+        if exc.errno in (errno.EADDRNOTAVAIL, errno.EAFNOSUPPORT) or isinstance(
+                exc, socket.gaierror):
+            field = "--host" if args.host is not None else "sim.host"
+        print(f"error: {field}: cannot bind {host}:{server.base_port} "
               f"({exc.strerror or exc})", file=sys.stderr, flush=True)
         return 2
     done = threading.Event()

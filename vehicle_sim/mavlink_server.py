@@ -5,8 +5,18 @@
 system (sysid from the config, component 1) on its own UDP socket, bound at
 ``host:base_port + i`` (``base_port`` 0: ephemeral ports, see :meth:`SimulatorServer.ports`);
 the object tracker is system ``cfg.object.tracker_sysid`` (component 1, HEARTBEAT type
-MAV_TYPE_GENERIC, autopilot MAV_AUTOPILOT_INVALID) on ``base_port + n``. Each socket
-answers whichever peer last sent it a valid MAVLink message; nothing is sent before that.
+MAV_TYPE_GENERIC, autopilot MAV_AUTOPILOT_INVALID) on ``base_port + n``. Telemetry streams
+go to every peer that has sent the socket a HEARTBEAT in the last
+:data:`PEER_TIMEOUT_S` (simulation) seconds, at most :data:`MAX_PEERS` of them (before any
+heartbeat: to the last sender); replies (ACKs, parameter values, requested messages) go to
+whoever asked. A packet from a new address never diverts another peer's stream.
+
+Signing, as ArduPilot does it: a vessel (or the tracker) whose config names a signing key
+file signs everything it sends and ignores every frame not signed with that key (except
+RADIO_STATUS / RADIO); SETUP_SIGNING installs a key at run time (refused while armed; an
+all-zero key and timestamp turn signing off). Once a key is set, SETUP_SIGNING itself must
+be signed with it. PARAM_SET values outside ArduPilot's documented range
+(:mod:`vehicle_sim.param_limits`) are refused.
 
 One thread does everything: it waits on the sockets (selectors) until the next step's
 wall deadline, handles what arrived, then steps the world at ``cfg.mission.dt_s`` of sim
@@ -45,6 +55,7 @@ from gcs.frames import (
     ned_from_enu,
     yaw_ned_from_theta_enu,
 )
+from gcs.signing import SecureMAVLink, SigningState, key_id, read_key_file
 from vehicle_sim.autopilot import (
     ARM_FORCE_MAGIC,
     MAV_RESULT_ACCEPTED,
@@ -55,6 +66,7 @@ from vehicle_sim.autopilot import (
     MODE_MANUAL,
     RoverAutopilot,
 )
+from vehicle_sim.param_limits import param_value_problem
 from vehicle_sim.scenario import autopilot_params, build_world
 
 M = mavlink2
@@ -62,6 +74,8 @@ COMPONENT_ID = 1
 TELEMETRY_TICK_S = 0.02  # 50 Hz stream scheduler (sim time)
 MAX_CATCHUP_STEPS = 50  # world steps per loop pass before I/O is serviced again
 MAX_DATAGRAMS_PER_PASS = 512
+PEER_TIMEOUT_S = 10.0  # a GCS silent this long (sim time) stops getting telemetry
+MAX_PEERS = 8
 
 MAV_TYPE_SURFACE_BOAT = 11
 MAV_TYPE_GENERIC = 0
@@ -180,13 +194,31 @@ class _Endpoint:
     counters: dict[str, int] = field(default_factory=dict)
     ekf_frame: LocalNedFrame | None = None
     text_id: int = 0
+    peers: dict[tuple[str, int], float] = field(default_factory=dict)  # addr -> last HB
+    replying_to: tuple[str, int] | None = None  # set while handling a request
 
     def __post_init__(self) -> None:
         for key in BASE_COUNTERS:
             self.counters.setdefault(key, 0)
-        self.encoder = M.MAVLink(None, srcSystem=self.sysid, srcComponent=self.compid)
-        self.decoder = M.MAVLink(None)
+        self.encoder = SecureMAVLink(None, srcSystem=self.sysid, srcComponent=self.compid)
+        self.decoder = SecureMAVLink(None)
         self.decoder.robust_parsing = True
+
+    def set_signing_key(self, key: bytes | None, initial_timestamp: int = 0) -> None:
+        """Require (and sign with) ``key`` from now on; None turns signing off."""
+        if key is None:
+            self.decoder.disable_signing()
+            self.encoder.signing = self.decoder.signing
+            return
+        self.decoder.enable_signing(key, link_id=self.index + 1 if self.index >= 0 else 0,
+                                    state=SigningState(None))
+        sig = self.decoder.signing
+        sig.timestamp = max(int(sig.timestamp), int(initial_timestamp))
+        self.encoder.signing = sig  # one timestamp for both directions, as ArduPilot
+
+    @property
+    def signed(self) -> bool:
+        return self.decoder.signing_enabled
 
     def count(self, key: str, n: int = 1) -> None:
         self.counters[key] = self.counters.get(key, 0) + n
@@ -266,6 +298,8 @@ class SimulatorServer:
                 autopilot=self.autopilots[i],
                 index=i,
             )
+            if v.signing_key_file:
+                ep.set_signing_key(read_key_file(v.signing_key_file))
             self._endpoints.append(ep)
         self._tracker = _Endpoint(
             name="tracker",
@@ -274,6 +308,8 @@ class SimulatorServer:
             streams={m: _Stream(d, d) for m, d in TRACKER_DEFAULT_INTERVALS.items()},
             requestable=TRACKER_REQUESTABLE,
         )
+        if self.cfg.object.tracker_signing_key_file:
+            self._tracker.set_signing_key(read_key_file(self.cfg.object.tracker_signing_key_file))
         self._selector = selectors.DefaultSelector()
         for ep in self._all_endpoints():
             self._selector.register(ep.sock, selectors.EVENT_READ, ep)
@@ -318,7 +354,12 @@ class SimulatorServer:
         """A snapshot: {vessel name | "tracker": {counter: value}}. ``tx.<MSG>`` counts what
         was sent per message type; ``tx`` all of it."""
         with self.lock:
-            return {ep.name: dict(ep.counters) for ep in self._all_endpoints()}
+            out = {}
+            for ep in self._all_endpoints():
+                c = dict(ep.counters)
+                c.update({f"sig_{k}": v for k, v in ep.decoder.signing_counters().items()})
+                out[ep.name] = c
+            return out
 
     @property
     def sim_time_s(self) -> float:
@@ -431,12 +472,15 @@ class SimulatorServer:
                 continue
             ep.count("rx_msgs")
             ep.peer = addr
+            ep.replying_to = addr
             try:
                 self._dispatch(ep, msg, mtype)
             except Exception as exc:
                 ep.count("rx_errors")
                 if len(self.errors) < 100:
                     self.errors.append(f"{mtype}: {type(exc).__name__}: {exc}")
+            finally:
+                ep.replying_to = None
 
     def _addressed(self, ep: _Endpoint, target_system: int, target_component: int = 0) -> bool:
         if (target_system != 0 and target_system != ep.sysid) or (
@@ -455,8 +499,13 @@ class SimulatorServer:
             return
         if mtype == "HEARTBEAT":
             ep.count("rx_heartbeats")
+            self._note_peer(ep, now)
             if ap is not None:
                 ap.gcs_heartbeat(src, now)
+            return
+        if mtype == "SETUP_SIGNING":
+            if self._addressed(ep, msg.target_system, msg.target_component):
+                self._setup_signing(ep, msg)
             return
         if mtype in ("COMMAND_LONG", "COMMAND_INT"):
             if not self._addressed(ep, msg.target_system, msg.target_component):
@@ -513,6 +562,33 @@ class SimulatorServer:
                 ep.count("rc_overrides_ignored")
         else:
             ep.count("rx_ignored")
+
+    def _note_peer(self, ep: _Endpoint, now: float) -> None:
+        addr = ep.replying_to
+        if addr is None:
+            return
+        for a, t in list(ep.peers.items()):
+            if now - t > PEER_TIMEOUT_S:
+                del ep.peers[a]
+        if addr in ep.peers or len(ep.peers) < MAX_PEERS:
+            ep.peers[addr] = now
+        else:
+            ep.count("peers_refused")
+
+    def _setup_signing(self, ep: _Endpoint, msg: Any) -> None:
+        ap = ep.autopilot
+        ep.count("signing_setups")
+        if ap is not None and ap.armed:
+            ep.count("signing_setups_refused")
+            self._send_text(ep, 3, "ERROR: Won't setup signing when armed")
+            return
+        key = bytes(bytearray(msg.secret_key))
+        if key == bytes(32) and int(msg.initial_timestamp) == 0:
+            ep.set_signing_key(None)
+            self._send_text(ep, 6, "Signing disabled")
+            return
+        ep.set_signing_key(key, int(msg.initial_timestamp))
+        self._send_text(ep, 6, f"Signing key set (id {key_id(key)})")
 
     # --- commands ------------------------------------------------------------------------------
     def _command(self, ep: _Endpoint, msg: Any, src: int, now: float) -> None:
@@ -628,6 +704,15 @@ class SimulatorServer:
             return
         ep.count("param_sets")
         name = self._param_name(msg.param_id)
+        if name not in ap.params:
+            ep.count("param_unknown")
+            return
+        problem = param_value_problem(name, msg.param_value)
+        if problem:
+            ep.count("param_rejected")
+            self._send_text(ep, 4, f"Param rejected: {problem}"[:50])
+            self._send_param(ep, ap, name)  # the unchanged value
+            return
         if not ap.params.set(name, float(msg.param_value)):
             ep.count("param_unknown")
             return
@@ -670,8 +755,18 @@ class SimulatorServer:
         )
 
     # --- send ----------------------------------------------------------------------------------
+    def _destinations(self, ep: _Endpoint) -> list[tuple[str, int]]:
+        if ep.replying_to is not None:
+            return [ep.replying_to]
+        now = self.world.time_s
+        peers = [a for a, t in ep.peers.items() if now - t <= PEER_TIMEOUT_S]
+        if peers:
+            return peers
+        return [ep.peer] if ep.peer is not None else []
+
     def _send(self, ep: _Endpoint, msg: Any) -> None:
-        if ep.peer is None:
+        dests = self._destinations(ep)
+        if not dests:
             ep.count("tx_no_peer")
             return
         try:
@@ -682,10 +777,14 @@ class SimulatorServer:
                 self.errors.append(f"pack {msg.get_type()}: {exc}")
             return
         ep.encoder.seq = (ep.encoder.seq + 1) % 256
-        try:
-            ep.sock.sendto(buf, ep.peer)
-        except OSError:
-            ep.count("tx_errors")
+        sent = False
+        for addr in dests:
+            try:
+                ep.sock.sendto(buf, addr)
+                sent = True
+            except OSError:
+                ep.count("tx_errors")
+        if not sent:
             return
         ep.count("tx")
         ep.count("tx." + msg.get_type())
@@ -708,7 +807,7 @@ class SimulatorServer:
             self._send(ep, ep.encoder.statustext_encode(severity, chunk, ep.text_id, seq))
 
     def _telemetry(self, ep: _Endpoint, now: float) -> None:
-        if ep.peer is None:
+        if ep.peer is None and not ep.peers:
             return
         for mid, st in ep.streams.items():
             if st.interval_s is None or now + 1e-9 < st.next_due_s:
