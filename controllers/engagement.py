@@ -1181,6 +1181,7 @@ def _track(
     cfg: EngagementConfig,
     run_on_s: float = 0.0,
     u_prev_mps: float = math.inf,
+    step_s: float | None = None,
 ) -> tuple[np.ndarray, float, float, float, float, float]:
     """Velocity command on a plan for a vessel at ``pose`` (its predicted pose when the
     command arrives). Returns (v, s, cross_track, heading_error, speed, to_stop), ``to_stop``
@@ -1219,7 +1220,7 @@ def _track(
     if math.isfinite(ray):
         to_stop = min(to_stop, ray - cfg.stop_margin_m / max(0.5, cos_in))
     if cfg.vessel_response == "ardupilot":
-        u = _ardupilot_speed(u, to_stop, v_max, u_prev_mps, cfg)
+        u = _ardupilot_speed(u, to_stop, v_max, u_prev_mps, cfg, step_s)
     u = min(u, max(0.0, to_stop) / (T + run_on_s))
     if u <= 1e-9:
         return np.zeros(2), s, cross, heading_err, 0.0, to_stop
@@ -1252,12 +1253,13 @@ def _track(
 
 
 def _ardupilot_speed(u: float, to_stop_m: float, v_max: float, u_prev_mps: float,
-                     cfg: EngagementConfig) -> float:
+                     cfg: EngagementConfig, step_s: float | None = None) -> float:
     """Speed command shaped for a boat whose speed lags and overshoots (ArduPilot's
     ATC_ACCEL_MAX ramp and speed PID): at most the approach speed; braking early, so that
     the boat is down to ``terminal_speed_mps`` ``terminal_slow_m`` before its stop point
     (the boat is asked for ``decel_mps2``, well inside what it can do, so the lag does not
-    carry it on); and rising at most ``accel_mps2``.
+    carry it on); and rising at most ``accel_mps2`` over ``step_s`` (the time since the last
+    command; the control period if not given: a busy ground station steps less often).
 
     >>> c = EngagementConfig(vessel_response="ardupilot", approach_speed_mps=1.0)
     >>> _ardupilot_speed(2.0, 20.0, 2.0, 0.5, c), _ardupilot_speed(2.0, 20.0, 2.0, 1.0, c)
@@ -1271,7 +1273,8 @@ def _ardupilot_speed(u: float, to_stop_m: float, v_max: float, u_prev_mps: float
     # the last decimetres: slower the closer (time constant 1 s), down to a creep
     final = max(cfg.creep_speed_mps, to_stop_m / cfg.final_time_constant_s)
     u = min(u, v_app, brake, final)
-    return min(u, max(0.0, u_prev_mps) + cfg.accel_mps2 * cfg.control_period_s)
+    step = cfg.control_period_s if step_s is None else max(cfg.control_period_s, step_s)
+    return min(u, max(0.0, u_prev_mps) + cfg.accel_mps2 * step)
 
 
 def _in_cone(pose: np.ndarray, hull: ConvexHull, cfg: EngagementConfig) -> bool:
@@ -1296,6 +1299,7 @@ def _p13(pose: np.ndarray, target: np.ndarray, cfg: EngagementConfig) -> tuple[b
 
 
 REPLAN_CAP_FACTOR = 5  # new paths (any reason) per vessel at most this x max_passes
+RESCHEDULE_COOLDOWN_S = 5.0  # re-time slipped schedules at most this often
 
 
 def _previous_speeds(state: EngagementState) -> np.ndarray:
@@ -1340,6 +1344,7 @@ def _track_fleet(
                    else [math.nan] * n)
     run_on = link.run_on_s(cfg)
     prev = _previous_speeds(state)
+    step_s = float(link.tick_t[-1] - link.tick_t[-2]) if len(link.tick_t) >= 2 else None
     new_pass: list[int] = []
     slipped = False
 
@@ -1382,7 +1387,7 @@ def _track_fleet(
         v, s, cross, herr, u, to_stop = _track(
             plan, poses[i], progress[i], t_plan, float(state.max_speed_mps[i]),
             float(state.min_turn_radius_m[i]), float(state.heading_gain_K_u[i]), hull, cfg,
-            run_on, float(prev[i]))
+            run_on, float(prev[i]), step_s)
         progress[i] = s
         ok, dist = _p13(poses[i], plan.target, cfg)
         ok = ok and _in_cone(poses[i], hull, cfg)
@@ -1446,7 +1451,7 @@ def _track_fleet(
                                 astern_speed_mps=tuple(astern), next_try_s=tuple(next_try),
                                 events=tuple(events), misses=tuple(misses),
                                 ready_since_s=tuple(ready_since))
-    if slipped and not new_pass and t_plan - state.last_reschedule_s > 2.0:
+    if slipped and not new_pass and t_plan - state.last_reschedule_s > RESCHEDULE_COOLDOWN_S:
         state = dataclasses.replace(state, last_reschedule_s=t_plan,
                                     pending_reschedule=True)
     return state, v_cmd, ready, new_pass

@@ -27,7 +27,7 @@ RESPONSE_PRESETS: dict[str, dict[str, object]] = {
         "approach_speed_mps": 1.0,
         "stop_margin_m": 0.06,
         "cone_margin_rad": 0.1,
-        "replan_cross_track_m": 1.0,
+        "replan_cross_track_m": 1.5,
         "replan_heading_rad": 1.0,
         "abort_cross_track_m": 0.25,
         "abort_heading_rad": 0.2,

@@ -75,6 +75,7 @@ MSG_ID_GPS_GLOBAL_ORIGIN = 49
 
 TRACKER_NAME = "tracker"
 SIMULATOR_SILENT_WALL_S = 2.0  # a sped-up simulator silent this long (wall) has gone
+CLOCK_CARRY_S = 0.5  # the simulator's clock is carried forward at most this far (mission s)
 # A link is lost after gcs.link_timeout_s of mission time, but never on less than this much
 # wall time: at speedup 10, 1.5 s of simulation is 150 ms, within a busy host's scheduling
 # noise for one receive thread (real boats run at speedup 1, where the timeout is larger)
@@ -139,8 +140,9 @@ class _Channel:
         if self.vehicle_offset_s is None or (
                 self.vehicle_clock is not None and t_vehicle < self.vehicle_clock[1] - 1.0):
             # first message, or the clock went back (a reboot): align it with mission time
-            self.vehicle_offset_s = t_vehicle - self.transport.mission_time(now)
+            self.vehicle_offset_s = self.transport.align_vehicle_clock(now, t_vehicle)
         self.vehicle_clock = (now, t_vehicle)
+        self.transport.note_vehicle_time(now, t_vehicle - self.vehicle_offset_s)
 
     def vehicle_time_s(self) -> float | None:
         """Mission time of this vessel's newest timestamped message (its own clock)."""
@@ -321,6 +323,10 @@ class MavlinkFleetTransport:
         g = cfg.gcs
         hb_hz = g.heartbeat_hz * max(1.0, self.speedup)
         self._t0 = time.monotonic()
+        self._clock_lock = threading.Lock()
+        self._clock_anchor: tuple[float, float] | None = None  # (monotonic, mission time)
+        self._clock_offset_s: float | None = None
+        self._last_t = -math.inf
         self._next_deadline: float | None = None
         self._closed = False
         self._close_guard = threading.Lock()
@@ -367,8 +373,42 @@ class MavlinkFleetTransport:
 
     # --- clock -------------------------------------------------------------------------------
     def mission_time(self, monotonic_s: float | None = None) -> float:
+        """The mission clock at monotonic time ``monotonic_s`` (now by default).
+
+        Against real boats (speedup 1): wall seconds since the transport started. Against
+        a sped-up simulator: the *simulator's* clock (its ``time_boot_ms``, one clock for
+        all its systems), carried forward between messages by wall time x speedup but by
+        no more than ``CLOCK_CARRY_S``. A busy host makes the simulation slip behind wall
+        time x speedup; with its own clock the mission's times, speeds, schedules and
+        timeouts stay those of the boats. (Before the first timestamped message, and
+        after ``SIMULATOR_SILENT_WALL_S`` of silence: wall time x speedup.)
+        """
         t = time.monotonic() if monotonic_s is None else monotonic_s
-        return (t - self._t0) * self.speedup
+        wall_based = (t - self._t0) * self.speedup
+        anchor = self._clock_anchor
+        if self.speedup <= 1.0 or anchor is None:
+            return wall_based
+        rx, vt = anchor
+        if t - rx > SIMULATOR_SILENT_WALL_S:
+            return max(wall_based, vt)
+        return vt + min((t - rx) * self.speedup, CLOCK_CARRY_S)
+
+    def align_vehicle_clock(self, monotonic_s: float, vehicle_time_s: float) -> float:
+        """The offset mapping a vehicle's clock to mission time (vehicle - offset). A
+        sped-up simulator's systems share one clock, hence one offset, set by the first."""
+        with self._clock_lock:
+            if self.speedup > 1.0 and self._clock_offset_s is not None:
+                return self._clock_offset_s
+            off = vehicle_time_s - self.mission_time(monotonic_s)
+            if self.speedup > 1.0:
+                self._clock_offset_s = off
+            return off
+
+    def note_vehicle_time(self, monotonic_s: float, mission_time_s: float) -> None:
+        with self._clock_lock:
+            a = self._clock_anchor
+            if a is None or mission_time_s >= a[1]:
+                self._clock_anchor = (monotonic_s, mission_time_s)
 
     def advance(self, period_s: float) -> None:
         """Sleep until the next tick deadline (period_s of mission time after the last)."""
@@ -384,8 +424,9 @@ class MavlinkFleetTransport:
     # --- FleetTransport ----------------------------------------------------------------------
     def observe(self) -> FleetState:
         now = time.monotonic()
-        t = self.mission_time(now)
-        ages = self._telemetry_ages_s(now)
+        t = max(self.mission_time(now), self._last_t)  # never backwards
+        self._last_t = t
+        ages = self._telemetry_ages_s(now, t)
         states = []
         for ch in self.vessels:
             snap = ch.link.telemetry.snapshot(now)
@@ -411,29 +452,21 @@ class MavlinkFleetTransport:
             ))
         return FleetState(time_s=t, vessels=tuple(states), object=self._object_state(now))
 
-    def _telemetry_ages_s(self, now: float) -> list[float]:
+    def _telemetry_ages_s(self, now: float, t: float) -> list[float]:
         """How long each vessel has been silent, in mission time (the one clock).
 
         Against real boats (speedup 1) that is wall time since its last message. Against a
-        sped-up simulator, the simulator's own clock (``time_boot_ms``) decides: when the
-        host is too busy the simulation slips behind wall time x speedup, and a vessel is
-        silent only if the others' clocks have moved on without it. The newest clock is
-        carried forward by wall time x speedup, but by less than the link timeout, so a
-        starved simulator (every clock stopped together) is not a lost link; a simulator
-        silent for ``SIMULATOR_SILENT_WALL_S`` of wall time is (all links lost).
+        sped-up simulator, mission time is the simulator's own clock (:meth:`mission_time`),
+        so a vessel is silent only if the simulation has moved on without it: a starved
+        simulator (every clock stopped together) is not a lost link, and one silent for
+        ``SIMULATOR_SILENT_WALL_S`` of wall time is (the clock falls back to the wall).
         """
         wall = [ch.link.seconds_since_last_message(now) for ch in self.vessels]
-        if self.speedup <= 1.0:
+        if self.speedup <= 1.0 or self._clock_anchor is None:
             return [w * self.speedup for w in wall]
-        clocks = [(ch.vehicle_clock, ch.vehicle_time_s()) for ch in self.vessels]
-        known = [(vc[0], vt) for vc, vt in clocks if vc is not None and vt is not None]
-        if not known or min(wall) > SIMULATOR_SILENT_WALL_S:
-            return [w * self.speedup for w in wall]
-        rx, newest = max(known, key=lambda x: x[1])
-        carry = min((now - rx) * self.speedup, 0.5 * self.cfg.gcs.link_timeout_s)
-        ref = newest + carry
-        return [w * self.speedup if vt is None else max(0.0, ref - vt)
-                for w, (_vc, vt) in zip(wall, clocks, strict=True)]
+        return [w * self.speedup if vt is None else max(0.0, t - vt)
+                for w, vt in zip(wall, (ch.vehicle_time_s() for ch in self.vessels),
+                                 strict=True)]
 
     def _object_state(self, now: float) -> ObjectState | None:
         if self.tracker is None:
@@ -446,7 +479,10 @@ class MavlinkFleetTransport:
             return None
         vel = snap.velocity_world_mps if snap.velocity_world_mps is not None else np.zeros(2)
         rate = snap.yaw_rate_enu_radps or 0.0
-        return ObjectState(time_s=self.mission_time(snap.position_time), pose_world=pose,
+        t_pose = (self.tracker.vehicle_time_s() if self.speedup > 1.0 else None)
+        if t_pose is None:
+            t_pose = self.mission_time(snap.position_time)
+        return ObjectState(time_s=t_pose, pose_world=pose,
                            velocity_world=np.array([vel[0], vel[1], rate]), source="tracker")
 
     def apply(self, commands: Sequence[AddressedCommand]) -> None:
