@@ -229,9 +229,9 @@ class EngagementConfig:
     vessel_response: str = "ideal"  # "ideal" (eqs. 1-2: speed at once) | "ardupilot" (lags)
     approach_speed_mps: float | None = None  # cruise speed on the path; None: the vessel's max
     terminal_speed_mps: float = 0.3  # ardupilot: speed of the last metres before the grab
-    terminal_slow_m: float = 1.0  # ... over this distance before the stop point
-    decel_mps2: float = 0.3  # ardupilot: the deceleration the planner asks for
-    final_time_constant_s: float = 1.0  # ardupilot: within terminal speed x this of the stop
+    terminal_slow_m: float = 1.5  # ... over this distance before the stop point
+    decel_mps2: float = 0.2  # ardupilot: the deceleration the planner asks for
+    final_time_constant_s: float = 1.5  # ardupilot: within terminal speed x this of the stop
     creep_speed_mps: float = 0.1  # ... the speed falls with the distance, down to this
     accel_mps2: float = 0.5  # ardupilot: commanded speed rises at most this fast
     max_passes: int = 4  # failed passes (missed / no path) per vessel before engagement fails
@@ -239,6 +239,9 @@ class EngagementConfig:
     backoff_speed_mps: float = 0.4  # astern, holding its heading
     retry_interval_s: float = 1.0  # a vessel with no path tries planning again this often
     grab_timeout_s: float = 3.0  # ready this long without a latch: a missed pass
+    late_abort_m: float = 1.0  # ardupilot: within this of its stop point, a boat far off its
+    # final line (3 x heading tolerance, or the capture distance + half the distance left
+    # aside) has missed
     pursuit_lookahead_m: float = 1.0  # ardupilot: pure pursuit of a point this far ahead ...
     pursuit_lookahead_s: float = 1.5  # ... or this many seconds ahead at the commanded speed
 
@@ -629,8 +632,6 @@ class EngagementState:
     astern_speed_mps: tuple[float, ...] = ()  # > 0: back off astern at this speed, own heading
     failure_notes: tuple[tuple[int, str], ...] = ()  # (vessel, why) for status "failed"
     next_try_s: tuple[float, ...] = ()  # plan time of the next planning try ("stuck" vessels)
-    last_reschedule_s: float = -math.inf  # plan time of the last re-timing (slip)
-    pending_reschedule: bool = False  # re-time the fleet's schedules at the next step
     misses: tuple[int, ...] = ()  # failed passes (missed, or no path) per vessel
     ready_since_s: tuple[float, ...] = ()  # plan time each vessel became ready (nan: not)
 
@@ -1264,8 +1265,10 @@ def _ardupilot_speed(u: float, to_stop_m: float, v_max: float, u_prev_mps: float
     >>> c = EngagementConfig(vessel_response="ardupilot", approach_speed_mps=1.0)
     >>> _ardupilot_speed(2.0, 20.0, 2.0, 0.5, c), _ardupilot_speed(2.0, 20.0, 2.0, 1.0, c)
     (0.525, 1.0)
-    >>> round(_ardupilot_speed(2.0, 1.2, 2.0, 1.0, c), 3), _ardupilot_speed(2.0, 0.5, 2.0, 1.0, c)
-    (0.458, 0.3)
+    >>> round(_ardupilot_speed(2.0, 2.0, 2.0, 1.0, c), 3), _ardupilot_speed(2.0, 1.2, 2.0, 1.0, c)
+    (0.539, 0.3)
+    >>> round(_ardupilot_speed(2.0, 0.3, 2.0, 1.0, c), 3)  # the last decimetres: slower
+    0.2
     """
     v_app = min(v_max, cfg.approach_speed_mps if cfg.approach_speed_mps else v_max)
     brake = math.sqrt(cfg.terminal_speed_mps**2
@@ -1299,7 +1302,6 @@ def _p13(pose: np.ndarray, target: np.ndarray, cfg: EngagementConfig) -> tuple[b
 
 
 REPLAN_CAP_FACTOR = 5  # new paths (any reason) per vessel at most this x max_passes
-RESCHEDULE_COOLDOWN_S = 5.0  # re-time slipped schedules at most this often
 
 
 def _previous_speeds(state: EngagementState) -> np.ndarray:
@@ -1346,7 +1348,6 @@ def _track_fleet(
     prev = _previous_speeds(state)
     step_s = float(link.tick_t[-1] - link.tick_t[-2]) if len(link.tick_t) >= 2 else None
     new_pass: list[int] = []
-    slipped = False
 
     def move(i: int, new: str, why: str) -> None:
         if status[i] != new:
@@ -1425,11 +1426,21 @@ def _track_fleet(
             and remaining > r_commit
             and (abs(cross) > cfg.abort_cross_track_m or abs(herr) > cfg.abort_heading_rad)
         )
-        if to_stop <= cfg.latch_distance_m:
+        # ArduPilot boats cannot stop on the spot: one that is still well off its final line
+        # close to the hull will not make the latch; it backs off before it gets there
+        path_left = remaining - plan.path.stop_back_m
+        # (what can still be corrected shrinks with the distance left)
+        late_off = (cfg.vessel_response == "ardupilot" and s >= plan.path.s_terminal
+                    and cfg.latch_distance_m < to_stop and path_left <= cfg.late_abort_m
+                    and (abs(herr) > 3.0 * cfg.heading_tolerance_rad
+                         or abs(cross) > cfg.capture_distance_m + 0.5 * path_left))
+        if to_stop <= cfg.latch_distance_m or late_off:
             # at the end of its run but not ready (e.g. a heading the latch would refuse):
             # back off and go round again
-            events.append((i, "missed", f"{dist:.2f} m from the attachment point, heading "
-                                        f"{math.degrees(abs(herr)):.0f} deg off the path"))
+            where = "close to the hull, " if late_off else ""
+            events.append((i, "missed", f"{where}{dist:.2f} m from the attachment point, "
+                                        f"heading {math.degrees(abs(herr)):.0f} deg and "
+                                        f"{abs(cross):.2f} m off the path"))
             status[i] = "missed"
             misses[i] += 1
             move(i, "backing_off", f"astern to {cfg.backoff_distance_m:g} m off the hull")
@@ -1441,8 +1452,6 @@ def _track_fleet(
             move(i, "retrying", why + ": new pass")
             new_pass.append(i)
             continue
-        if cfg.vessel_response == "ardupilot" and abs(float(plan.s_ref(t_plan)) - s) > 1.5:
-            slipped = True
         move(i, "approaching" if u > 1e-9 or arrived else "holding",
              f"pass {state.passes[i]}: {plan.path.description}" if u > 1e-9 or arrived
              else "waiting for the vessels ahead")
@@ -1451,9 +1460,6 @@ def _track_fleet(
                                 astern_speed_mps=tuple(astern), next_try_s=tuple(next_try),
                                 events=tuple(events), misses=tuple(misses),
                                 ready_since_s=tuple(ready_since))
-    if slipped and not new_pass and t_plan - state.last_reschedule_s > RESCHEDULE_COOLDOWN_S:
-        state = dataclasses.replace(state, last_reschedule_s=t_plan,
-                                    pending_reschedule=True)
     return state, v_cmd, ready, new_pass
 
 
@@ -1780,10 +1786,6 @@ def engagement_step(
     if pending or which:
         state = _bound_passes(state)
 
-    if state.pending_reschedule and not which and not pending:
-        # vessels slipped far from their schedules (lag): re-time everyone, same paths
-        state = _replan(dataclasses.replace(state, pending_reschedule=False), t_plan, poses,
-                        latched, [], targets)
     hull = ConvexHull.from_vertices(state.hull_world_vertices_m)
     run_on = link.run_on_s(cfg)
     state, v_cmd, ready, new_pass = _track_fleet(state, t_plan, poses, latched, hull, link)

@@ -35,6 +35,10 @@ RESPONSE_PRESETS: dict[str, dict[str, object]] = {
 }
 
 
+CONTACT_MARGIN_STATIC_M = 0.1  # planned distance to a latched boat: contact distance + this
+CONTACT_MARGIN_MOVING_M = 0.9  # ... to a moving one (ArduPilot preset: 0.3 + 0.9 = 1.2 m)
+
+
 def vessel_response(cfg: MissionConfig) -> str:
     """How the vessels respond to setpoints: ``[engagement] vessel_response``, else the
     simulator's vessel model (``[sim] vessel_model``), else ArduPilot."""
@@ -73,12 +77,17 @@ def engagement_config(cfg: MissionConfig) -> EngagementConfig:
         "hull_clearance_m": e.hull_clearance_m,
         "max_passes": e.max_passes,
         "backoff_distance_m": e.backoff_distance_m,
-        "separation_static_m": e.separation_static_m,
     }
     if e.approach_speed_mps is not None:
         changes["approach_speed_mps"] = e.approach_speed_mps
     if e.turn_radius_margin is not None:
         changes["turn_radius_margin"] = e.turn_radius_margin
+    # planned spacing never below what counts as a contact (boats ~1 m wide need more
+    # room than the paper's points): the presets are for contact_distance_m = 0.3
+    changes["separation_static_m"] = max(e.separation_static_m,
+                                         e.contact_distance_m + CONTACT_MARGIN_STATIC_M)
+    changes["separation_moving_m"] = max(base.separation_moving_m,
+                                         e.contact_distance_m + CONTACT_MARGIN_MOVING_M)
     if e.separation_moving_m is not None:
         changes["separation_moving_m"] = e.separation_moving_m
     if e.latency_s is not None:
