@@ -147,3 +147,15 @@ def test_runs_never_overwrite_each_other(tmp_path: Path, monkeypatch, capsys) ->
     assert (runs[0] / "mission.mcap").read_bytes() == before
     assert cli.main([*args, "--out", str(runs[0]), "--force"]) == 0
     assert cli.main([*args, "--out", str(tmp_path / "fresh")]) == 0  # new or empty: fine
+
+
+def test_plot_of_a_log_without_figure_data_says_so(tmp_path: Path, capsys) -> None:
+    cfg = load_config(PAPER_CONFIG)
+    path = tmp_path / "plain.mcap"
+    with McapRecorder(path, metadata={"config": cfg.raw}) as rec:  # no RunRecorder
+        run_mission(Mission(cfg), InProcessTransport(cfg), recorder=rec)
+    assert cli.main(["plot", str(path), "--out", str(tmp_path / "figs")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no figure data" in err[0]
+    assert cli.main(["summary", str(path)]) == 0  # the summary is there all the same
+    assert json.loads(capsys.readouterr().out)["success"] is True
