@@ -191,10 +191,15 @@ def _record_mavlink(transport: Any, recorder: Any) -> None:
     """Record the MAVLink traffic of each vessel (and the tracker): every message received
     (a link listener) and every message sent (the link's ``send``, wrapped here so that
     gcs/link.py needs no hook)."""
-    for ch in getattr(transport, "_channels", lambda: [])():
-        link = ch.link
-        link.add_listener(recorder.mavlink_listener(ch.name, "rx"))
-        on_tx = recorder.mavlink_listener(ch.name, "tx")
+    from gcs.transport_mavlink import TRACKER_NAME
+
+    for name in [v.name for v in transport.cfg.vessels] + [TRACKER_NAME]:
+        try:
+            link = transport.link(name)
+        except KeyError:
+            continue
+        link.add_listener(recorder.mavlink_listener(name, "rx"))
+        on_tx = recorder.mavlink_listener(name, "tx")
         send = link.send
 
         def send_and_record(msg: Any, _send: Any = send, _on_tx: Any = on_tx) -> bool:
