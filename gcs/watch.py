@@ -136,6 +136,7 @@ def run_watch(args: argparse.Namespace) -> int:
                                  json.loads(reply.ok.payload.to_bytes()))
     except Exception as exc:  # noqa: BLE001 - the table still works from the stream
         print(f"warning: {exc}", file=sys.stderr)
+    print(f"watching {prefix}/** on {', '.join(endpoints)}", file=sys.stderr, flush=True)
     view = LiveView(sys.stdout, refresh_s=0.25, plain_every_s=2.0)
     deadline = time.monotonic() + args.duration if args.duration > 0 else None
     try:

@@ -54,15 +54,20 @@ def test_the_key_table_is_documented() -> None:
 def test_second_process_receives_every_documented_key() -> None:
     cfg = load_config(PAPER_CONFIG)
     bus = TelemetryBus(cfg.bus.prefix, listen=["tcp/127.0.0.1:0"])
-    watcher = None
+    watcher = table = None
     try:
         endpoint = next(loc for loc in bus.locators if loc.startswith("tcp/127.0.0.1:"))
         watcher = subprocess.Popen(
             [sys.executable, "-m", "gcs", "watch", "--raw", "--connect", endpoint,
              "--exit-at-end", "--duration", "120"],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT, env=_env())
-        assert watcher.stderr is not None
+        table = subprocess.Popen(  # and one drawing the status table, as a person sees it
+            [sys.executable, "-m", "gcs", "watch", "--connect", endpoint, "--exit-at-end",
+             "--duration", "120"],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT, env=_env())
+        assert watcher.stderr is not None and table.stderr is not None
         assert "watching" in watcher.stderr.readline()
+        assert "watching" in table.stderr.readline()
         assert bus.wait_for_subscribers(20.0, "mission/status")
         assert bus.wait_for_subscribers(20.0, "mission/summary")
         mission = Mission(cfg)
@@ -71,10 +76,12 @@ def test_second_process_receives_every_documented_key() -> None:
         summary = run_mission(mission, transport, bus=RunBus(bus, mission, board))
         _end_of_run(transport, mission, board, bus, summary)
         stdout, _ = watcher.communicate(timeout=60)
+        screen, _ = table.communicate(timeout=60)
     finally:
-        if watcher is not None and watcher.poll() is None:
-            watcher.kill()
-            watcher.communicate()
+        for proc in (watcher, table):
+            if proc is not None and proc.poll() is None:
+                proc.kill()
+                proc.communicate()
         bus.close()
     received: dict[str, list[Any]] = {}
     for line in stdout.splitlines():
@@ -89,6 +96,10 @@ def test_second_process_receives_every_documented_key() -> None:
     assert received[f"{cfg.bus.prefix}/mission/summary"][-1]["success"] is True
     final = received[f"{cfg.bus.prefix}/mission/status"][-1]
     assert final["finished"] and final["final_modes"] == {v.name: "HOLD" for v in cfg.vessels}
+    last = screen.split("\nt = ")[-1]  # the last table drawn
+    assert "phase done" in last and "summary: SUCCESS" in last, screen[-2000:]
+    for v in cfg.vessels:
+        assert re.search(rf"^{v.name}\s+ok\s.*final: HOLD$", last, flags=re.M), last
 
 
 def _fleet(t: float, healthy: dict[str, bool]) -> FleetState:
