@@ -159,3 +159,42 @@ def test_plot_of_a_log_without_figure_data_says_so(tmp_path: Path, capsys) -> No
     assert len(err) == 1 and "no figure data" in err[0]
     assert cli.main(["summary", str(path)]) == 0  # the summary is there all the same
     assert json.loads(capsys.readouterr().out)["success"] is True
+
+
+def test_foxglove_scene_geometry_is_consistent(recorded) -> None:
+    """At the end, each boat's /tf sits on its attachment point of the /scene, placed by the
+    object's /tf: frames, quaternions and the object frame agree."""
+    import math
+
+    from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+
+    path, mission = recorded
+
+    def decoder(schema):
+        pool = descriptor_pool.DescriptorPool()
+        for fd in descriptor_pb2.FileDescriptorSet.FromString(schema.data).file:
+            pool.Add(fd)
+        return message_factory.GetMessageClass(pool.FindMessageTypeByName(schema.name))
+
+    tf: dict[str, tuple[float, float, float]] = {}
+    spheres = []
+    with open(path, "rb") as f:
+        for schema, channel, message in make_reader(f).iter_messages(topics=["/tf", "/scene"]):
+            msg = decoder(schema).FromString(message.data)
+            if channel.topic == "/tf":
+                q = msg.rotation
+                tf[msg.child_frame_id] = (msg.translation.x, msg.translation.y,
+                                          2.0 * math.atan2(q.z, q.w))
+            else:
+                for e in msg.entities:
+                    if e.id == "attachment_points":
+                        assert e.frame_id == "object"
+                        spheres = [(s.pose.position.x, s.pose.position.y) for s in e.spheres]
+    ox, oy, oth = tf["object"]
+    assert math.hypot(ox - mission.target_pose[0], oy - mission.target_pose[1]) < 0.1
+    assert len(spheres) == len(mission.cfg.vessels)
+    for v, (sx, sy) in zip(mission.cfg.vessels, spheres, strict=True):
+        wx = ox + math.cos(oth) * sx - math.sin(oth) * sy
+        wy = oy + math.sin(oth) * sx + math.cos(oth) * sy
+        vx, vy, _ = tf[v.name]
+        assert math.hypot(vx - wx, vy - wy) < 0.3, (v.name, (vx, vy), (wx, wy))
