@@ -3,17 +3,19 @@
 ``python -m gcs demo --foxglove`` (or ``run``/``simulate``; or ``[foxglove] enabled = true``
 in the config) starts ``foxglove-sdk``'s WebSocket server while the mission runs and logs
 on it the same ``/tf``, ``/scene``, ``/fix/*`` and ``/log`` messages the recording gets
-(:mod:`gcs.foxglove_scene`). In the Foxglove app: *Open connection* -> *Foxglove
-WebSocket* -> ``ws://HOST:8765``.
+(:mod:`gcs.foxglove_scene`), and the JSON ``/vessel/<name>/state``, ``/object/state`` and
+``/mission/events`` channels (for the Plot and Raw Messages panels). In the Foxglove app:
+*Open connection* -> *Foxglove WebSocket* -> ``ws://HOST:8765``.
 
-The server binds ``127.0.0.1`` by default (``[foxglove] host`` / ``--foxglove-host`` to
-serve another machine, on purpose); port 0 picks a free one (:attr:`FoxgloveLive.port`).
+The server binds ``127.0.0.1`` by default (``[foxglove] host`` to serve another machine,
+on purpose); port 0 picks a free one (:attr:`FoxgloveLive.port`).
 It uses its own ``foxglove.Context``, so nothing else in the process logs to it.
 """
 
 from __future__ import annotations
 
 import contextlib
+import json
 import threading
 from typing import Any
 
@@ -66,6 +68,24 @@ class FoxgloveLive:
                         context=self._context)
                     self._channels[topic] = channel
         channel.log(bytes(message.encode()), log_time=log_time_ns)
+
+    def log_json(self, topic: str, schema: dict[str, Any], payload: bytes,
+                 log_time_ns: int | None = None) -> None:
+        """Send one JSON message (``payload``, encoded) on a channel with a JSON Schema."""
+        if self._closed:
+            return
+        channel = self._channels.get(topic)
+        if channel is None:
+            with self._lock:
+                channel = self._channels.get(topic)
+                if channel is None:
+                    channel = self._foxglove.Channel(
+                        topic, schema=self._foxglove.Schema(
+                            name=str(schema.get("title", topic)), encoding="jsonschema",
+                            data=json.dumps(schema).encode()),
+                        message_encoding="json", context=self._context)
+                    self._channels[topic] = channel
+        channel.log(payload, log_time=log_time_ns)
 
     def close(self) -> None:
         if self._closed:

@@ -24,8 +24,19 @@ from typing import Any
 
 from gcs.foxglove_scene import TOPIC_LOG, SceneBuilder, log_message
 from gcs.plots import attachment_plan, figure_context, log_row, manip_row
-from gcs.recorder import TOPIC_ANALYSIS, TOPIC_MANIP, TOPIC_PLAN
-from gcs.records import safe_name
+from gcs.recorder import (
+    EVENT_SCHEMA,
+    OBJECT_SCHEMA,
+    TOPIC_ANALYSIS,
+    TOPIC_EVENTS,
+    TOPIC_MANIP,
+    TOPIC_OBJECT,
+    TOPIC_PLAN,
+    VESSEL_SCHEMA,
+    _dumps,
+    vessel_topic,
+)
+from gcs.records import object_to_dict, safe_name, to_jsonable, vessel_to_dict
 from gcs.status_view import StatusBoard
 from gcs.vessel import AddressedCommand, FleetState
 
@@ -136,6 +147,8 @@ class RunRecorder:
             self._manip = len(m.log.manip_times_s)
             for topic, msg in self.scene.tick(m, state, commands, wall):
                 self._foxglove(topic, msg, wall)
+            if self.live is not None:
+                self._live_states(state, wall)
 
     def write_commands(self, time_s: float, commands: Iterable[AddressedCommand],
                        phase: str = "") -> None:
@@ -152,6 +165,10 @@ class RunRecorder:
             self._foxglove(TOPIC_LOG, log_message(wall, time_s, kind, text,
                                                   None if vessel is None else str(vessel)),
                            wall)
+            if self.live is not None:
+                self.live.log_json(TOPIC_EVENTS, EVENT_SCHEMA, _dumps(
+                    {**to_jsonable(fields), "time_s": float(time_s), "kind": str(kind),
+                     "wall_time_unix_s": wall / 1e9}), wall)
 
     def summary(self, d: Any) -> None:
         self.recorder.summary(d)
@@ -191,6 +208,16 @@ class RunRecorder:
         return on_message
 
     # --- internals ----------------------------------------------------------------------------
+    def _live_states(self, state: FleetState, wall: int) -> None:
+        """The project's per-vessel and object JSON channels, live (as in the recording)."""
+        wall_s = wall / 1e9
+        for v in state.vessels:
+            self.live.log_json(vessel_topic(v.name), VESSEL_SCHEMA,
+                               _dumps({**vessel_to_dict(v), "wall_time_unix_s": wall_s}), wall)
+        if state.object is not None:
+            self.live.log_json(TOPIC_OBJECT, OBJECT_SCHEMA, _dumps(
+                {**object_to_dict(state.object), "wall_time_unix_s": wall_s}), wall)
+
     def _foxglove(self, topic: str, msg: Any, wall: int) -> None:
         self.recorder.write_foxglove(topic, msg, wall)
         if self.live is not None:

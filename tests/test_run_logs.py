@@ -207,6 +207,8 @@ def test_live_foxglove_view_sends_scene_and_transforms(demo_run: dict[str, Any])
     assert client.error is None, repr(client.error)
     assert client.by_schema.get("foxglove.SceneUpdate", 0) > 0, client.by_schema
     assert client.by_schema.get("foxglove.FrameTransform", 0) > 0, client.by_schema
+    assert client.by_schema.get("swarm.VesselState", 0) > 0, client.by_schema  # Plot panel
+    assert client.by_schema.get("swarm.MissionEvent", 0) > 0, client.by_schema
 
 
 def test_gcs_plot_of_the_demo_log_gives_the_same_figures(demo_run: dict[str, Any],
