@@ -163,9 +163,14 @@ def prepare_out(out: Path | None, cfg: MissionConfig, force: bool = False) -> Pa
         out = default_run_dir(cfg.name)
     elif out.exists() and not out.is_dir():
         raise OutDirError(f"--out {out}: exists and is not a directory")
-    elif out.is_dir() and any(out.iterdir()) and not force:
-        raise OutDirError(f"--out {out}: not empty (a run is already there); "
-                          "use another directory, or --force to replace its files")
+    elif out.is_dir() and any(out.iterdir()):
+        if not force:
+            raise OutDirError(f"--out {out}: not empty (a run is already there); "
+                              "use another directory, or --force to replace its files")
+        from gcs.plots import FIGURES
+
+        for name in ("mission.mcap", "summary.json", *FIGURES):  # no mix of two runs
+            (out / name).unlink(missing_ok=True)
     return _prepare_out(out)
 
 

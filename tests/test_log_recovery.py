@@ -145,7 +145,10 @@ def test_runs_never_overwrite_each_other(tmp_path: Path, monkeypatch, capsys) ->
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "not empty" in err[0] and "--force" in err[0]
     assert (runs[0] / "mission.mcap").read_bytes() == before
+    (runs[0] / "fig8_object_motion.png").write_bytes(b"from an older run")
     assert cli.main([*args, "--out", str(runs[0]), "--force"]) == 0
+    assert not (runs[0] / "fig8_object_motion.png").exists()  # --no-figures: none left over
+    assert (runs[0] / "mission.mcap").read_bytes() != before
     assert cli.main([*args, "--out", str(tmp_path / "fresh")]) == 0  # new or empty: fine
 
 
