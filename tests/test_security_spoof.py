@@ -155,8 +155,6 @@ def test_signed_mission_ignores_a_spoofer(tmp_path: Path) -> None:
     assert not m.server.errors
 
 
-@pytest.mark.xfail(reason="needs the lead's mission checks (a vessel disarmed or released "
-                          "under the mission is a failure event)", strict=False)
 def test_unsigned_spoof_is_detected_as_a_failure(tmp_path: Path) -> None:
     """Without signing the simulator obeys the spoofer's disarm / release / HOLD; the
     mission must then fail naming it, never report SUCCESS."""

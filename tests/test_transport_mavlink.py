@@ -297,7 +297,13 @@ def test_close_zero_throttle_and_hold(fleet: Fleet) -> None:
     fleet.t.apply([(0, ThrustCommand(100.0))])  # ignored after close
     time.sleep(0.05)
     assert all(m.z == 0 for m in fleet.fakes["asv1"].messages("MANUAL_CONTROL"))
-    names = [t.name for t in threading.enumerate()]
+    # the link threads end after close (polled: on a loaded machine joining takes a while)
+    deadline = time.monotonic() + 10.0
+    while True:
+        names = [t.name for t in threading.enumerate()]
+        if not any(n.startswith(("mav-", "gcs-")) for n in names) or time.monotonic() > deadline:
+            break
+        time.sleep(0.02)
     assert not any(n.startswith(("mav-", "gcs-")) for n in names), names
 
 
