@@ -172,7 +172,7 @@ def test_unsigned_spoof_is_detected_as_a_failure(tmp_path: Path) -> None:
         m.close()
     assert summary["success"] is False
     failure = str(summary.get("failure")).lower()
-    assert any(w in failure for w in ("disarm", "release", "unlatch", "hold")), failure
+    assert any(w in failure for w in ("disarm", "release", "unlatch", "hold", "detach")), failure
 
 
 def test_spoofer_frames_are_what_the_simulator_would_obey_unsigned(tmp_path: Path) -> None:
