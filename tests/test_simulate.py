@@ -112,3 +112,19 @@ def test_attachment_options_complete_the_mission(method: str, measure: str) -> N
     assert pg["method"] == method and pg["V_monotone"]
     # V_initial is always the V of the NOTES P7 phantoms, whatever the method
     assert pg["V_initial"] == pytest.approx(3.0047e-12, rel=1e-3)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["paper_ideal.toml", "ardupilot_boats.example.toml"])
+def test_the_other_shipped_configs_complete_their_missions(name: str) -> None:
+    """The paper's ideal vessels and the example fleet of ArduPilot boats (realistic model,
+    servo grippers) each dock every vessel and complete the mission in process."""
+    from gcs.config import load_config
+    from gcs.mission import Mission
+    from gcs.runner import run_mission
+    from gcs.transport_inproc import InProcessTransport
+
+    cfg = load_config(ROOT / "configs" / name)
+    s = run_mission(Mission(cfg), InProcessTransport(cfg))
+    assert s["success"], s["failure"]
+    assert all(s["engagement"]["latched"]) and s["engagement"]["max_hull_intrusion_m"] == 0.0
