@@ -114,7 +114,7 @@ class EngagementSettings:
     capture_distance_m: float = _ENG.capture_distance_m  # NOTES P13
     heading_tolerance_rad: float = _ENG.heading_tolerance_rad
     contact_distance_m: float = _ENG.contact_distance_m
-    timeout_s: float = 120.0
+    timeout_s: float = 300.0  # ArduPilot boats may need several passes
     vessel_response: str = ""  # "ardupilot" | "ideal"; "" = follow sim.vessel_model
     approach_speed_mps: float | None = _ENG.approach_speed_mps  # None: each vessel's max
     terminal_speed_mps: float = _ENG.terminal_speed_mps
