@@ -18,6 +18,7 @@ import argparse
 import json
 import multiprocessing as mp
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -58,6 +59,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--burners", type=int, default=os.cpu_count() or 2)
     ap.add_argument("--config", type=Path, default=ROOT / "configs" / "paper.toml")
     ap.add_argument("--timeout", type=float, default=300.0, help="wall seconds per run")
+    ap.add_argument("--keep-failed", type=Path, default=None,
+                    help="copy the log of every failed run into this directory")
     a = ap.parse_args(argv)
     burners = [mp.Process(target=_burn, daemon=True) for _ in range(a.burners)]
     for b in burners:
@@ -73,6 +76,9 @@ def main(argv: list[str] | None = None) -> int:
                 s = r["summary"]
                 good = bool(s.get("success")) and r["code"] == 0
                 ok += good
+                if not good and a.keep_failed is not None:
+                    shutil.copytree(Path(tmp) / f"run{k}", a.keep_failed / f"run{k}",
+                                    dirs_exist_ok=True)
                 eng = s.get("engagement", {})
                 lt = ", ".join("-" if x is None else f"{x:.1f}"
                                for x in eng.get("latch_time_s", []))

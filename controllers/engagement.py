@@ -67,10 +67,11 @@ Two methods, chosen by :class:`EngagementConfig.method`:
    do not), and the direction offset that realises it within one period is obtained by
    inverting the first-order (saturating) heading response in closed form/bisection.
 5. **New pass.** If a vessel leaves its path (cross-track or heading error above a
-   threshold), is misaligned before the point of no return on its terminal run, has stopped
-   at its end without being ready (e.g. a heading the latch would refuse), or its target or
-   the hull moves, it gets a new path from its current pose and the fleet is rescheduled
-   with it ranked last. With ``halt_to_replan`` the whole fleet is first stopped for one step
+   threshold), is misaligned before the point of no return on its terminal run, or its
+   target or the hull moves, it gets a new path from its current pose and the fleet is
+   rescheduled with it ranked last; one that has stopped at its end without being ready
+   (e.g. a heading the latch would refuse) first backs off (see "Passes" below). With
+   ``halt_to_replan`` the whole fleet is first stopped for one step
    and the planning done at the next: planning takes tens of milliseconds (tenths of a
    second of a simulator run ten times faster than real time), during which every vessel
    would keep its last command.
@@ -85,11 +86,27 @@ with "docking" the flag is withheld until the vessel has also closed to within
 lands on the target, not up to 0.2 m beside it, which matters for neighbours 0.5 m apart. A
 ready vessel is stopped: the grab, sent with the command, meets it where it was predicted.
 
+Passes (:func:`_track_fleet`): a vessel that ends its run unready, or stays ready
+``grab_timeout_s`` without a latch, has missed; it backs off astern on its own heading to
+``backoff_distance_m`` from the hull and takes a new pass. One with no collision-free path
+backs off first when near the hull, else holds its heading and plans again every
+``retry_interval_s``. Failed passes are bounded by ``max_passes`` (status "failed", with the
+reason in ``failures``). No vessel is ever left without a command, and a stop is never a
+zero velocity vector (the mission sends zero rows as heading holds, ``astern_speed_mps``
+as astern targets). Every status change is in ``events`` for the mission to report.
+
+``vessel_response = "ardupilot"`` (boats whose speed and heading lag and overshoot): the
+tracker pursues a point ahead on the path instead of inverting eq. (2)'s lag, shapes the
+speed (:func:`_ardupilot_speed`: approach speed, early braking to the terminal speed, a
+creep, a rise limited to ``accel_mps2``), keeps a ready boat creeping until the grab closes,
+holds a boat stopped at the hull off it with a slow astern target, and backs off early a
+boat that arrives near the hull far off its final line.
+
 Known limits of "docking": target sets in which each of two (or more) targets lies within
 about ``separation_static_m`` of the other's approach line admit no docking order (whoever
 latches first blocks the other's run); the planner then falls back to a best-effort schedule
-and contacts can happen. A vessel that starts inside the hull clearance with no clear path,
-or that is stopped at the hull misaligned (it cannot reverse), is reported "stuck" and held.
+and contacts can happen. The schedule's timing assumes vessels can stop at once, which
+ArduPilot boats cannot: larger spacing absorbs most of it.
 The object is assumed (nearly) still during engagement: if it moves, every move of more than
 5 cm triggers a new pass for all free vessels. The predictor assumes the commands returned
 are the commands sent, and a latency that changes faster than the estimate's memory
@@ -242,6 +259,8 @@ class EngagementConfig:
     late_abort_m: float = 1.0  # ardupilot: within this of its stop point, a boat far off its
     # final line (3 x heading tolerance, or the capture distance + half the distance left
     # aside) has missed
+    brake_zone_m: float = 0.3  # ardupilot: a boat stopped this close to the hull is held ...
+    brake_astern_mps: float = 0.05  # ... by a slow astern target (it would coast on)
     pursuit_lookahead_m: float = 1.0  # ardupilot: pure pursuit of a point this far ahead ...
     pursuit_lookahead_s: float = 1.5  # ... or this many seconds ahead at the commanded speed
 
@@ -1405,8 +1424,13 @@ def _track_fleet(
                 move(i, "ready", f"{dist:.2f} m from the attachment point")
                 if cfg.vessel_response == "ardupilot":
                     # a boat told to stop brakes and drifts back: it keeps creeping onto
-                    # the hull until the grab closes (its run ends short of the hull)
+                    # the hull until the grab closes (its run ends short of the hull) ...
                     v_cmd[i] = v
+                    if u <= 1e-9 and to_stop <= cfg.brake_zone_m:
+                        # ... and at its stop point it is held off the hull: below
+                        # ATC_STOP_SPEED (0.1 m/s) a zero speed target stops controlling
+                        # and the hull coasts on (quadratic drag barely slows it)
+                        astern[i] = cfg.brake_astern_mps
                 # ideal vessels stop at once: the grab reaches them where predicted
                 continue
             ready_since[i] = math.nan
@@ -1452,6 +1476,8 @@ def _track_fleet(
             move(i, "retrying", why + ": new pass")
             new_pass.append(i)
             continue
+        if cfg.vessel_response == "ardupilot" and u <= 1e-9 and to_stop <= cfg.brake_zone_m:
+            astern[i] = cfg.brake_astern_mps  # held off the hull, as above
         move(i, "approaching" if u > 1e-9 or arrived else "holding",
              f"pass {state.passes[i]}: {plan.path.description}" if u > 1e-9 or arrived
              else "waiting for the vessels ahead")
