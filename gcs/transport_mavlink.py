@@ -75,6 +75,7 @@ MSG_ID_GPS_GLOBAL_ORIGIN = 49
 
 TRACKER_NAME = "tracker"
 SIMULATOR_SILENT_WALL_S = 2.0  # a sped-up simulator silent this long (wall) has gone
+FALLBACK_STREAM_FRACTION = 0.25  # of gcs.telemetry_hz, for LOCAL_POSITION_NED
 CLOCK_CARRY_S = 0.5  # the simulator's clock is carried forward at most this far (mission s)
 # A link is lost after gcs.link_timeout_s of mission time, but never on less than this much
 # wall time: at speedup 10, 1.5 s of simulation is 150 ms, within a busy host's scheduling
@@ -253,8 +254,12 @@ class _Channel:
         log.log(level, "%s: %s -> %s", self.name, what, text)
 
     def _configure_streams(self) -> None:
-        hz = self.transport.telemetry_request_hz
         for msg_id in self.stream_ids:
+            # LOCAL_POSITION_NED is only the fallback for a missing GLOBAL_POSITION_INT: at a
+            # quarter of the rate it costs the receive threads (and the GIL) a quarter as much
+            hz = self.transport.telemetry_request_hz
+            if msg_id == MSG_ID_LOCAL_POSITION_NED:
+                hz *= FALLBACK_STREAM_FRACTION
             r = self.commands.set_message_interval(msg_id, hz, statustext_grace_s=0.0)
             if r.cancelled:
                 return

@@ -87,8 +87,9 @@ def test_telemetry_rates_requested_on_connect_and_after_reconnect(fleet: Fleet) 
     for f in fleet.fakes.values():
         got = poll(lambda f=f: iv if len(iv := intervals(f)) == 3 else None, 3.0,
                    "3 message intervals")
+        # LOCAL_POSITION_NED (32), only the fallback, at a quarter of the rate
         assert got == {33: pytest.approx(want), 30: pytest.approx(want),
-                       32: pytest.approx(want)}
+                       32: pytest.approx(want / 0.25)}
         poll(lambda f=f: [m for m in f.commands(512) if int(m.param1) == 49], 3.0,
              "GPS_GLOBAL_ORIGIN request")
     got = poll(lambda: iv if len(iv := intervals(fleet.tracker)) == 2 else None, 3.0,
