@@ -102,7 +102,7 @@ def main(spec_path: str) -> int:
     sent = 0
     k = 0
     while time.monotonic() < end:
-        batch = {"sim": boat_frames, "gcs": gcs_frames}.get(
+        batch = {"sim": boat_frames, "gcs": gcs_frames, "none": []}.get(
             spec.get("only", ""), boat_frames + gcs_frames)
         for group in replays:
             batch = batch + [group[(k * 32 + j) % len(group)] for j in range(32)]
