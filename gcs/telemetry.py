@@ -15,7 +15,7 @@ are kept as received and turned into the paper (world ENU) frame in the snapshot
 
 Every field used is checked at this boundary (:func:`telemetry_problem`): finite and in
 its documented range (latitude/longitude, heading centidegrees, yaw within +-2 pi, speeds
-and yaw rates no boat reaches, local positions within 100 km). A message that fails is
+and yaw rates no boat reaches, positions within 50 km of the world origin). A message that fails is
 dropped and counted in :attr:`TelemetryCache.rejected` (by message type), never raised:
 one bad number must neither crash the ground station nor move its view of a vessel.
 
@@ -51,7 +51,7 @@ MAV_TYPE_GCS = 6
 HDG_UNKNOWN = 65535
 MAX_SPEED_MPS = 50.0  # no surface vessel here is faster; beyond: a corrupt or forged value
 MAX_YAW_RATE_RADPS = 20.0
-MAX_LOCAL_M = 100_000.0
+MAX_LOCAL_M = 50_000.0  # also the farthest a position may be from the world origin
 MAX_ABS_ALT_M = 100_000.0
 
 
@@ -245,6 +245,12 @@ class TelemetryCache:
             problem = telemetry_problem(msg)
         except Exception as exc:  # a field of the wrong type: as bad as out of range
             problem = f"{mtype}: {type(exc).__name__}"
+        if not problem and mtype == "GLOBAL_POSITION_INT" and self.world_origin is not None \
+                and not (msg.lat == 0 and msg.lon == 0):
+            xy = self.world_origin.enu_from_geodetic(e7_to_degrees(msg.lat),
+                                                     e7_to_degrees(msg.lon), 0.0)[:2]
+            if not (np.all(np.isfinite(xy)) and float(np.hypot(*xy)) <= MAX_LOCAL_M):
+                problem = f"{mtype}: more than {MAX_LOCAL_M / 1000:g} km from the world origin"
         if problem:
             with self._lock:
                 self.rejected[mtype] = self.rejected.get(mtype, 0) + 1

@@ -30,7 +30,7 @@ ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from pymavlink.dialects.v20 import ardupilotmega as M  # noqa: E402
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2  # noqa: E402
 
 from gcs.signing import SecureMAVLink  # noqa: E402
 
@@ -119,7 +119,7 @@ def main(spec_path: str) -> int:
     wrong = SecureMAVLink(None, srcSystem=1, srcComponent=1)
     wrong.enable_signing(bytes(rng.randrange(256) for _ in range(32)), link_id=9)
     plain = SecureMAVLink(None, srcSystem=1, srcComponent=1)
-    classes = [c for c in M.mavlink_map.values() if c.id >= 0]
+    classes = [c for c in mavlink2.mavlink_map.values() if c.id >= 0]
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", 0))
     print("READY", flush=True)

@@ -59,12 +59,12 @@ def _to_boat(mav: SecureMAVLink, target: int) -> list[bytes]:
     return [m.pack(mav) for m in msgs]
 
 
-def _to_gcs(mav: SecureMAVLink, fake_latlon_e7: tuple[int, int]) -> list[bytes]:
+def _to_gcs(mav: SecureMAVLink, fake_latlon_e7: tuple[int, int], yaw: float) -> list[bytes]:
     lat, lon = fake_latlon_e7
     msgs = [
         mav.heartbeat_encode(11, 3, 1, 4, 4),  # boat, ArduPilot, HOLD, disarmed
-        mav.global_position_int_encode(1000, lat, lon, 0, 0, 0, 0, 0, 9000),
-        mav.attitude_encode(1000, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0),
+        mav.global_position_int_encode(1000, lat, lon, 0, 0, 0, 0, 0, 65535),
+        mav.attitude_encode(1000, 0.0, 0.0, yaw, 0.0, 0.0, 0.0),
         mav.command_ack_encode(ARM_DISARM, 0, 0, 0, 255, 190),
     ]
     return [m.pack(mav) for m in msgs]
@@ -86,9 +86,10 @@ def main(spec_path: str) -> int:
             for name, port in sim_ports.items():
                 if name != "tracker":
                     boat_frames += [(port, f) for f in _to_boat(mav, sysids[name])]
+    yaw = float(spec.get("fake_yaw_ned", 1.0))
     for name, port in gcs_ports.items():
         for mav in _codecs(sysids[name], 1, wrong_key):
-            gcs_frames += [(port, f) for f in _to_gcs(mav, fake)]
+            gcs_frames += [(port, f) for f in _to_gcs(mav, fake, yaw)]
     print("READY", flush=True)
     spec.update(json.loads(sys.stdin.readline() or "{}"))
     replays: list[list[tuple[int, bytes]]] = []  # groups, each sent 32 frames a round
@@ -102,7 +103,9 @@ def main(spec_path: str) -> int:
     sent = 0
     k = 0
     while time.monotonic() < end:
-        batch = {"sim": boat_frames, "gcs": gcs_frames, "none": []}.get(
+        tracker_port = gcs_ports.get("tracker")
+        batch = {"sim": boat_frames, "gcs": gcs_frames, "none": [],
+                 "tracker": [f for f in gcs_frames if f[0] == tracker_port]}.get(
             spec.get("only", ""), boat_frames + gcs_frames)
         for group in replays:
             batch = batch + [group[(k * 32 + j) % len(group)] for j in range(32)]

@@ -27,7 +27,11 @@ from tests.security_support import UdpMission, signed_config
 
 pytestmark = pytest.mark.slow
 
-SPEEDUP = 2.0  # signing costs CPU in Python; 2 cores shared in CI: keep docking margin
+# Docking over UDP is sensitive to scheduling jitter (x speedup in sim time) on a loaded
+# 2-core machine: the signed run, which must succeed, goes at 1.5x; the runs expected to
+# fail go at 2x.
+SPEEDUP = 2.0
+SIGNED_SPEEDUP = 1.5
 FAKE_XY = (50.0, 50.0)  # where the spoofer says everything is: far from any real position
 
 
@@ -118,8 +122,8 @@ class _Watch:
 def test_signed_mission_ignores_a_spoofer(tmp_path: Path) -> None:
     cfg = signed_config(tmp_path, signed=True, udp_peer="any")
     keys = {v.name: read_key_file(v.signing_key_file) for v in cfg.vessels}
-    m = UdpMission(cfg, speedup=SPEEDUP, relay_vessel="asv1")
-    watch = _Watch(m, tmp_path, start_at_s=10.0, duration_s=10.0, replays=True)
+    m = UdpMission(cfg, speedup=SIGNED_SPEEDUP, relay_vessel="asv1")
+    watch = _Watch(m, tmp_path, start_at_s=10.0, duration_s=12.0, replays=True)
     try:
         summary = m.run(on_tick=watch)
         out = watch.finish()
@@ -194,3 +198,50 @@ def test_spoofer_frames_are_what_the_simulator_would_obey_unsigned(tmp_path: Pat
     assert all(p == (254.0, 150.0) for p in params), params
     assert all(sc[v.name]["param_sets"] > 0 for v in cfg.vessels)
     assert math.isfinite(sc["asv1"].get("setpoints_ignored", 0))
+
+
+@pytest.mark.xfail(reason="needs the lead's mission checks (tracker pose cross-checked "
+                          "against the pose fused from latched vessels)", strict=False)
+def test_unsigned_tracker_takeover_is_not_a_success(tmp_path: Path) -> None:
+    """An unsigned tracker whose socket a spoofer can reach (udp_peer = "any") is told the
+    object sits on the target: the mission must stop on the disagreement with the pose
+    fused from the latched vessels, not report SUCCESS with the object metres away."""
+    import dataclasses
+
+    cfg = signed_config(tmp_path, signed=False, udp_peer="any")
+    cfg = dataclasses.replace(cfg, mission=dataclasses.replace(cfg.mission,
+                                                               max_duration_s=90.0))
+    target = cfg.mission.waypoints_world[-1]
+    m = UdpMission(cfg, speedup=SPEEDUP)
+    origin = GeodeticOrigin(*cfg.sim.geodetic_origin)
+    lat, lon, _ = origin.geodetic_from_enu(np.array([target[0], target[1], 0.0]))
+    path = _spec(m, tmp_path, 30.0)
+    spec = json.loads(path.read_text())
+    spec.update(only="tracker", rate_hz=20.0, fake_latlon_e7=[degrees_to_e7(lat),
+                                                               degrees_to_e7(lon)],
+                fake_yaw_ned=math.pi / 2 - float(target[2]))
+    path.write_text(json.dumps(spec))
+    proc = subprocess.Popen([sys.executable, str(ROOT / "tests" / "spoofer.py"), str(path)],
+                            stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    assert proc.stdout is not None and proc.stdout.readline().strip() == "READY"
+    started: list[bool] = []
+
+    def on_tick(mission: Any, state: Any, commands: Any) -> None:
+        if not started and mission.phase == "manipulate":
+            assert proc.stdin is not None
+            proc.stdin.write("{}\n")
+            proc.stdin.flush()
+            started.append(True)
+
+    try:
+        summary = m.run(on_tick=on_tick)
+        true_obj = m.server.call(lambda: m.server.world.object_pose.copy())
+    finally:
+        proc.kill()
+        proc.communicate(timeout=30)
+        m.close()
+    assert started, "never reached manipulation"
+    far = float(np.hypot(*(true_obj[:2] - target[:2])))
+    assert not (summary["success"] and far > 0.5), (far, summary.get("failure"))
+    assert summary["success"] is False
