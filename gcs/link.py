@@ -285,19 +285,24 @@ class VesselLink:
         conn = self._conn
         if not isinstance(conn, mavutil.mavudp) or udp_peer == "any":
             return
-        if udp_peer:
-            host, port = split_host_port(udp_peer)
-            self._peer = (socket.gethostbyname(host), port)
-            self._peer_locked = True
-        elif not conn.udp_server:  # udpout: the peer is where we send
-            host, port = conn.destination_addr
-            ip = socket.gethostbyname(host)
-            self._peer = (ip, int(port))
-            self._peer_locked = True
-            with contextlib.suppress(OSError):
-                if is_loopback(ip):
-                    conn.port.bind(("127.0.0.1", 0))
-                conn.port.connect(self._peer)  # the kernel drops datagrams from others
+        try:
+            if udp_peer:
+                host, port = split_host_port(udp_peer)
+                self._peer = (socket.gethostbyname(host), port)
+                self._peer_locked = True
+            elif not conn.udp_server:  # udpout: the peer is where we send
+                host, port = conn.destination_addr
+                ip = socket.gethostbyname(host)
+                self._peer = (ip, int(port))
+                self._peer_locked = True
+                with contextlib.suppress(OSError):
+                    if is_loopback(ip):
+                        conn.port.bind(("127.0.0.1", 0))
+                    conn.port.connect(self._peer)  # the kernel drops datagrams from others
+        except (OSError, ValueError) as exc:  # unresolvable name: lock onto the first peer
+            log.warning("%s: cannot resolve the UDP peer (%s); locking onto the first one",
+                        self.name, exc)
+            self._peer, self._peer_locked = None, False
         conn.recv = self._udp_recv
 
     def _udp_recv(self, n: int | None = None) -> bytes | str:

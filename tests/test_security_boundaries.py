@@ -181,8 +181,7 @@ def transport() -> Any:
                                                 for v in cfg.vessels},
                               tracker_connection="udpout:127.0.0.1:9")
     yield t
-    for ch in t._channels():
-        ch.link.close()
+    t.close()  # links and command workers: no thread outlives the module
 
 
 _ANY = st.one_of(st.floats(allow_nan=True, allow_infinity=True),

@@ -50,8 +50,7 @@ def transport() -> Any:
                                                 for v in cfg.vessels},
                               tracker_connection="udpout:127.0.0.1:9")
     yield t
-    for ch in t._channels():
-        ch.link.close()
+    t.close()  # links and command workers: no thread outlives the module
 
 
 # what the telemetry boundary lets through (gcs/telemetry.py): positions within 50 km of
