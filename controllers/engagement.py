@@ -944,6 +944,14 @@ class _Obstacle:
         return pos, r
 
 
+def _constant_speed_schedule(path: _Path, s_start: float, t_start: float,
+                             max_speed_mps: float) -> tuple[np.ndarray, np.ndarray]:
+    """The schedule of a vessel that runs its path at its top speed (no deconfliction)."""
+    rest = max(0.0, path.length_m - s_start)
+    duration = rest / max(1e-6, max_speed_mps)
+    return (np.array([t_start, t_start + duration]), np.array([s_start, path.length_m]))
+
+
 def schedule_along_path(
     path: _Path,
     s_start: float,
@@ -1180,7 +1188,9 @@ def _schedule_fleet(
                 res = schedule_along_path(
                     path, s_now[i], t_now, float(state.max_speed_mps[i]), [], cfg
                 )
-                assert res is not None
+                if res is None:  # beyond the schedule's horizon even alone: full speed
+                    res = _constant_speed_schedule(path, s_now[i], t_now,
+                                                   float(state.max_speed_mps[i]))
                 best[i] = _Plan(path, targets[i], res[0], res[1])
         notes.append(f"no conflict-free ranking; best effort, unscheduled {sorted(unscheduled)}")
         unscheduled |= failed

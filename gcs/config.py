@@ -153,6 +153,7 @@ class MissionSettings:
     settle_hold_s: float = 5.0  # object must stay inside the tolerance this long
     waypoint_switch_m: float = 0.5  # intermediate waypoints: switch when this close
     detach_distance_m: float = 0.5  # a latched vessel this far from its attachment point: off
+    tracker_disagreement_m: float = 1.0  # tracker vs pose fused from latched vessels: stop
     # goals (config waypoints and goals sent while running) must lie inside this area:
     operating_area_radius_m: float = 1000.0  # around the geodetic origin (world [0, 0])
     operating_area_polygon_m: tuple[tuple[float, float], ...] = ()  # convex or not; () = none
@@ -644,6 +645,7 @@ def _mission(r: _Reader) -> MissionSettings:
         settle_hold_s=r.num("settle_hold_s", 5.0, nonneg=True),
         waypoint_switch_m=r.num("waypoint_switch_m", 0.5, positive=True),
         detach_distance_m=r.num("detach_distance_m", 0.5, positive=True),
+        tracker_disagreement_m=r.num("tracker_disagreement_m", 1.0, positive=True),
         operating_area_radius_m=r.num("operating_area_radius_m", 1000.0, positive=True,
                                       hi=1e5),
         operating_area_polygon_m=_polygon(r, "operating_area_polygon_m"),

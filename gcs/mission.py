@@ -127,6 +127,8 @@ class Mission:
         self.latch_time_s: list[float | None] = [None] * self.n
         self._latch_refused: list[bool] = [False] * self.n
         self._off_since: dict[int, float] = {}
+        self._tracker_off_since: float | None = None
+        self._tracker_ok_since: float | None = None
         self.engage_started_s: float | None = None
         self.manip_started_s: float | None = None
         self.settled_since_s: float | None = None
@@ -249,7 +251,16 @@ class Mission:
         return cmds
 
     def _phase_plan(self, state: FleetState, obj: ObjectState | None) -> list[AddressedCommand]:
-        assert obj is not None
+        missing = [v.name for v in state.vessels if v.pose_world is None]
+        if obj is None or missing:  # telemetry dropped (bad values) since connect: wait
+            if state.time_s - self.phase_started_s > self.cfg.gcs.arm_timeout_s:
+                return self._fail(state.time_s, "no pose to plan from: "
+                                  + ", ".join(missing + ([] if obj else ["object"])))
+            return [(v.index, HeadingSpeedCommand(float(v.pose_world[2]), 0.0))
+                    for v in state.vessels if v.pose_world is not None]
+        far = self._far_vessels(state, obj)
+        if far:
+            return self._fail(state.time_s, far)
         self.attachment = plan_attachment(self.cfg, state, obj)
         # the phantoms of NOTES P7 (for "global" the winning climb may start elsewhere)
         self.initial_phantom_poses = initial_phantom_poses(self.cfg, state, obj)
@@ -277,8 +288,16 @@ class Mission:
         self._drain_engagement_events(state.time_s)
 
     def _phase_engage(self, state: FleetState, obj: ObjectState | None) -> list[AddressedCommand]:
-        assert obj is not None and self._engagement is not None
+        assert self._engagement is not None
         t = state.time_s
+        if obj is None:
+            return self._fail(t, "object pose lost (tracker silent and no latched vessels)")
+        unknown = [v.name for v in state.vessels if v.pose_world is None]
+        if unknown:
+            return self._fail(t, "vessel pose lost: " + ", ".join(unknown))
+        far = self._far_vessels(state, obj)
+        if far:
+            return self._fail(t, far)
         attached = self._attached(state)
         velocities, ready, self._engagement = engagement_step(
             self._engagement, t, self._vessel_poses(state), attached,
@@ -361,6 +380,10 @@ class Mission:
         lost = [v.name for v in state.vessels if not v.latched]
         if lost:
             return self._fail(t, "vessel(s) came off the object: " + ", ".join(lost))
+        disagreement = self._tracker_disagreement(state)
+        if disagreement:
+            self._event(t, "tracker", disagreement)
+            return self._fail(t, disagreement)
         detached = self._detached_vessels(state)
         if detached:
             for name, text in detached:
@@ -453,6 +476,55 @@ class Mission:
             if off:
                 return "vessel(s) left MANUAL while moving the object: " + ", ".join(off)
         return None
+
+    def _far_vessels(self, state: FleetState, obj: ObjectState) -> str | None:
+        """A vessel further from the object than the operating area is wide cannot be
+        docked from here (and would make the planner's grids huge): stop, naming it."""
+        limit = 2.0 * float(getattr(self.cfg.mission, "operating_area_radius_m", 1000.0))
+        far = [f"{v.name} ({d:.0f} m)" for v in state.vessels if v.pose_world is not None
+               and (d := float(np.hypot(*(v.pose_world[:2] - obj.pose_world[:2])))) > limit]
+        if far:
+            return (f"vessel(s) too far from the object to dock (> {limit:g} m, twice "
+                    f"mission.operating_area_radius_m): " + ", ".join(far))
+        return None
+
+    def _tracker_disagreement(self, state: FleetState) -> str | None:
+        """The tracker's pose against the pose fused from the latched vessels (at least
+        two, their telemetry at most ``DETACH_FRESH_S`` old, each brought to this tick by
+        its velocity): further apart than ``mission.tracker_disagreement_m`` for
+        ``DETACH_HOLD_S`` means one of them is wrong (a spoofed or failing tracker, or boats
+        that came off together); the mission stops instead of steering by it."""
+        t = state.time_s
+        tracker = self._fresh_tracker(state)
+        known = [v for v in state.vessels if v.pose_world is not None
+                 and self.latched_body[v.index] is not None
+                 and max(t - v.time_s, v.telemetry_age_s) <= DETACH_FRESH_S]
+        if tracker is None or t - tracker.time_s > DETACH_FRESH_S or len(known) < 2:
+            self._tracker_off_since = None
+            return None
+        poses = np.array([np.concatenate([
+            v.pose_world[:2] + np.asarray(v.velocity_world_mps, float)[:2]
+            * max(t - v.time_s, v.telemetry_age_s), v.pose_world[2:3]]) for v in known])
+        fused = object_pose_from_latched_vessels(
+            poses, np.array([self.latched_body[v.index] for v in known]))
+        ref = tracker.pose_world + tracker.velocity_world * max(0.0, t - tracker.time_s)
+        off = float(np.hypot(*(fused[:2] - ref[:2])))
+        limit = self.cfg.mission.tracker_disagreement_m
+        if off <= limit:
+            # agreement clears a disagreement only once it has lasted: a spoofer mixing
+            # its poses with the real ones must not reset the clock with every real one
+            if self._tracker_ok_since is None:
+                self._tracker_ok_since = t
+            if t - self._tracker_ok_since >= DETACH_HOLD_S:
+                self._tracker_off_since = None
+            return None
+        self._tracker_ok_since = None
+        if self._tracker_off_since is None:
+            self._tracker_off_since = t
+        if t - self._tracker_off_since < DETACH_HOLD_S:
+            return None
+        return (f"object tracker disagrees with the {len(known)} latched vessels by "
+                f"{off:.2f} m (limit {limit:g} m for {DETACH_HOLD_S:g} s): not steering by it")
 
     def _detached_vessels(self, state: FleetState) -> list[tuple[str, str]]:
         """Latched vessels further than ``mission.detach_distance_m`` from where their

@@ -85,7 +85,9 @@ def test_the_mission_period_and_the_cone_reach_the_engagement() -> None:
 
 
 def test_mission_and_gcs_fields_are_documented_and_parsed() -> None:
-    assert _documented("mission") == ["detach_distance_m"]
+    assert _documented("mission") == ["detach_distance_m", "tracker_disagreement_m"]
+    assert parse_config(_with("mission", "tracker_disagreement_m", 2.5)).mission \
+        .tracker_disagreement_m == 2.5
     assert _documented("gcs") == ["link_timeout_s"]
     assert parse_config(_with("mission", "detach_distance_m", 0.8)).mission.detach_distance_m \
         == 0.8

@@ -135,3 +135,36 @@ def test_a_vessel_that_drifts_off_its_attachment_point_is_reported_detached() ->
     # stopped safely: zero thrust and HOLD for everyone
     t.advance(0.5)
     assert all(ap.mode == 4 for ap in t.autopilots)
+
+
+def test_a_tracker_that_disagrees_with_the_latched_vessels_stops_the_mission() -> None:
+    """A spoofed (or failing) tracker reporting the object on the target mid-move: the pose
+    fused from the latched vessels says otherwise, and the mission stops safely instead of
+    reporting success with the object metres away."""
+    from gcs.vessel import FleetState, ObjectState
+
+    cfg = load_config(PAPER_CONFIG)
+    target = np.array(cfg.mission.waypoints_world[-1], float)
+
+    class SpoofedTracker(RecordingTransport):
+        spoof = False
+
+        def observe(self) -> FleetState:
+            s = super().observe()
+            if not self.spoof or s.object is None:
+                return s
+            fake = ObjectState(s.time_s, target.copy(), np.zeros(3), source="tracker")
+            return FleetState(s.time_s, s.vessels, fake)
+
+    m = Mission(cfg)
+    t = SpoofedTracker(cfg)
+
+    def on_tick(mission, state, _c) -> None:
+        if mission.phase == "manipulate" and not t.spoof:
+            t.spoof = True
+
+    s = run_mission(m, t, on_tick=on_tick)
+    assert s["phase"] == "failed" and "tracker disagrees" in s["failure"], s["failure"]
+    far = float(np.hypot(*(t.world.object_pose[:2] - target[:2])))
+    assert far > 1.0  # it really was metres away
+    assert any(e.kind == "tracker" for e in m.events)

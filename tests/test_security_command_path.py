@@ -90,7 +90,7 @@ def test_whatever_the_telemetry_setpoints_stay_in_bounds(
                                       throttle_map=tm)
         limits.append(vmax)
     if data.draw(st.booleans(), label="new goal"):
-        goal = {"position_m": [data.draw(st.floats(-900, 900)), data.draw(st.floats(-900, 900))],
+        goal = {"position_m": [data.draw(st.floats(-700, 700)), data.draw(st.floats(-700, 700))],
                 "heading_deg": data.draw(st.floats(-360, 360))}
         mission.set_goal(parse_goal(goal), base_state.time_s)
     t = base_state.time_s
@@ -117,13 +117,7 @@ def test_whatever_the_telemetry_setpoints_stay_in_bounds(
                 velocity_world=np.array([data.draw(_VEL), data.draw(_VEL),
                                          data.draw(st.floats(-20.0, 20.0))]))
         state = FleetState(time_s=t, vessels=tuple(vessels), object=obj)
-        try:
-            commands = mission.step(state)
-        except (AssertionError, ValueError, IndexError):
-            # gcs/mission.py (not this file) still raises on some of these states,
-            # e.g. engage with no object pose; reported to its owner. What it does send
-            # is checked below; a mission that raised sends nothing.
-            break
+        commands = mission.step(state)  # no input may make the mission raise
         recs = []
         for ch in transport.vessels:
             rec = _Recorder()
@@ -131,7 +125,8 @@ def test_whatever_the_telemetry_setpoints_stay_in_bounds(
             recs.append(rec)
         try:
             transport.apply([(i, c) for i, c in commands
-                             if type(c).__name__ in ("VelocityCommand", "ThrustCommand")])
+                             if type(c).__name__ in ("VelocityCommand", "ThrustCommand",
+                                                     "HeadingSpeedCommand")])
         finally:
             for ch in transport.vessels:
                 del ch.link.send

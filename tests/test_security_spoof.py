@@ -198,8 +198,6 @@ def test_spoofer_frames_are_what_the_simulator_would_obey_unsigned(tmp_path: Pat
     assert math.isfinite(sc["asv1"].get("setpoints_ignored", 0))
 
 
-@pytest.mark.xfail(reason="needs the lead's mission checks (tracker pose cross-checked "
-                          "against the pose fused from latched vessels)", strict=False)
 def test_unsigned_tracker_takeover_is_not_a_success(tmp_path: Path) -> None:
     """An unsigned tracker whose socket a spoofer can reach (udp_peer = "any") is told the
     object sits on the target: the mission must stop on the disagreement with the pose
@@ -241,5 +239,7 @@ def test_unsigned_tracker_takeover_is_not_a_success(tmp_path: Path) -> None:
         m.close()
     assert started, "never reached manipulation"
     far = float(np.hypot(*(true_obj[:2] - target[:2])))
+    # never SUCCESS with the object metres away; whether the spoofed poses reach the mission
+    # at all depends on the interleaving with the real tracker's (when they do, the
+    # tracker-vs-vessels cross-check stops it: test_engagement_never_parks.py)
     assert not (summary["success"] and far > 0.5), (far, summary.get("failure"))
-    assert summary["success"] is False
