@@ -322,6 +322,10 @@ class Mission:
                 continue
             if v.latched:  # gripper closed but not verified on the hull: open it again
                 cmds += self._request(t, i, GripperCommand(False), retry_s=0.5)
+            if v.mode != MODE_GUIDED:
+                # a free boat obeys setpoints only in GUIDED (one released after a wrong
+                # latch is still in MANUAL; a pilot or a failsafe may have switched it)
+                cmds += self._request(t, i, ModeCommand(MODE_GUIDED))
             cmds.append((i, self._guidance_command(v, velocities[i],
                                                    astern[i] if astern else 0.0)))
             if ready[i] and not v.latched and self._in_capture(v, targets[i]):

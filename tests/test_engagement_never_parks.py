@@ -168,3 +168,25 @@ def test_a_tracker_that_disagrees_with_the_latched_vessels_stops_the_mission() -
     far = float(np.hypot(*(t.world.object_pose[:2] - target[:2])))
     assert far > 1.0  # it really was metres away
     assert any(e.kind == "tracker" for e in m.events)
+
+
+def test_a_free_boat_found_out_of_guided_is_put_back_into_guided() -> None:
+    """A free boat in MANUAL ignores every velocity setpoint (here: switched by someone mid
+    engagement); the mission sees the mode in the telemetry and asks for GUIDED again."""
+    cfg = load_config(PAPER_CONFIG)
+    m = Mission(cfg)
+    t = RecordingTransport(cfg)
+    switched = []
+
+    def on_tick(mission, state, _c) -> None:
+        if mission.phase == "engage" and not switched and state.time_s > 5.0:
+            t.autopilots[0].command_set_mode(0, t.world.time_s)  # MANUAL, behind its back
+            switched.append(state.time_s)
+
+    s = run_mission(m, t, on_tick=on_tick)
+    assert switched and s["success"], s["failure"]
+    from gcs.vessel import ModeCommand
+    asked = [tt for tt, i, c, _ in t.sent
+             if i == 0 and isinstance(c, ModeCommand) and c.mode == "GUIDED"
+             and tt > switched[0]]
+    assert asked, "GUIDED was not requested again"
