@@ -24,6 +24,7 @@ RESPONSE_PRESETS: dict[str, dict[str, object]] = {
         "standoff_distances_m": (2.0, 3.5, 6.0),
         "halt_to_replan": False,
         "latency_max_s": 0.6,
+        "prediction_step_s": 0.05,
         "approach_speed_mps": 1.0,
         "stop_margin_m": 0.06,
         "cone_margin_rad": 0.1,
