@@ -134,7 +134,7 @@ class FleetTransport(Protocol):
         ...
 
 
-# ArduPilot Rover custom_mode numbers (../shared/ardupilot-rover-facts.md), shared by both
+# ArduPilot Rover custom_mode numbers (docs/mavlink_gcs.md), shared by both
 # transports: the in-process one drives the same autopilot model the simulator serves.
 ROVER_MODE_NUMBERS: dict[str, int] = {
     "MANUAL": 0, "ACRO": 1, "STEERING": 3, "HOLD": 4, "LOITER": 5, "FOLLOW": 6, "SIMPLE": 7,
