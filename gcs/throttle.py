@@ -4,8 +4,8 @@ ArduPilot Rover reads MANUAL_CONTROL.z (-1000..1000) as RC3 = 1500 + z/2 and tur
 into a throttle fraction with a dead zone around trim (RC3_DZ) and RC3_MIN/MAX ends:
 ``f = (pwm - (trim + dz)) / (max - (trim + dz))`` above the dead zone (and mirrored below).
 The measured SITL pairs (docs/simulator.md) fit RC3_MIN 1000, RC3_MAX 2000, RC3_DZ 30.
-The map below inverts that, so a commanded thrust is not swallowed by the dead zone: thrust -> fraction of the forward/reverse limit (linear, or a configured curve) ->
-the z that produces it.
+The map below inverts that, so a commanded thrust is not swallowed by the dead zone:
+thrust -> fraction of the forward/reverse limit (linear, or a configured curve) ->
 """
 
 from __future__ import annotations
