@@ -6,6 +6,7 @@ into a throttle fraction with a dead zone around trim (RC3_DZ) and RC3_MIN/MAX e
 The measured SITL pairs (docs/simulator.md) fit RC3_MIN 1000, RC3_MAX 2000, RC3_DZ 30.
 The map below inverts that, so a commanded thrust is not swallowed by the dead zone:
 thrust -> fraction of the forward/reverse limit (linear, or a configured curve) ->
+the z that produces it.
 """
 
 from __future__ import annotations
