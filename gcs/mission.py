@@ -492,6 +492,33 @@ class Mission:
                     f"mission.operating_area_radius_m): " + ", ".join(far))
         return None
 
+    @staticmethod
+    def _pose_age_s(v: VesselState, t: float) -> float:
+        return max(t - v.time_s, v.telemetry_age_s)
+
+    def _position_now(self, v: VesselState, t: float) -> np.ndarray:
+        """A vessel's position brought forward to tick ``t`` by its velocity: the vessels'
+        and the tracker's poses are of different ages, and the object may be moving fast."""
+        return (v.pose_world[:2]
+                + np.asarray(v.velocity_world_mps, float)[:2] * self._pose_age_s(v, t))
+
+    def _fresh_latched(self, state: FleetState) -> list[VesselState]:
+        """Latched vessels whose telemetry is recent enough to compare (at most
+        ``DETACH_FRESH_S`` old: on a busy link the object moves on meanwhile)."""
+        t = state.time_s
+        return [v for v in state.vessels if v.pose_world is not None
+                and self.latched_body[v.index] is not None
+                and self._pose_age_s(v, t) <= DETACH_FRESH_S]
+
+    def _tracker_pose_now(self, state: FleetState) -> np.ndarray | None:
+        """The tracker's pose brought forward to this tick, if it is at most
+        ``DETACH_FRESH_S`` old."""
+        t = state.time_s
+        tracker = self._fresh_tracker(state)
+        if tracker is None or t - tracker.time_s > DETACH_FRESH_S:
+            return None
+        return tracker.pose_world + tracker.velocity_world * max(0.0, t - tracker.time_s)
+
     def _tracker_disagreement(self, state: FleetState) -> str | None:
         """The tracker's pose against the pose fused from the latched vessels (at least
         two, their telemetry at most ``DETACH_FRESH_S`` old, each brought to this tick by
@@ -499,19 +526,15 @@ class Mission:
         ``DETACH_HOLD_S`` means one of them is wrong (a spoofed or failing tracker, or boats
         that came off together); the mission stops instead of steering by it."""
         t = state.time_s
-        tracker = self._fresh_tracker(state)
-        known = [v for v in state.vessels if v.pose_world is not None
-                 and self.latched_body[v.index] is not None
-                 and max(t - v.time_s, v.telemetry_age_s) <= DETACH_FRESH_S]
-        if tracker is None or t - tracker.time_s > DETACH_FRESH_S or len(known) < 2:
+        ref = self._tracker_pose_now(state)
+        known = self._fresh_latched(state)
+        if ref is None or len(known) < 2:
             self._tracker_off_since = None
             return None
-        poses = np.array([np.concatenate([
-            v.pose_world[:2] + np.asarray(v.velocity_world_mps, float)[:2]
-            * max(t - v.time_s, v.telemetry_age_s), v.pose_world[2:3]]) for v in known])
+        poses = np.array([np.concatenate([self._position_now(v, t), v.pose_world[2:3]])
+                          for v in known])
         fused = object_pose_from_latched_vessels(
             poses, np.array([self.latched_body[v.index] for v in known]))
-        ref = tracker.pose_world + tracker.velocity_world * max(0.0, t - tracker.time_s)
         off = float(np.hypot(*(fused[:2] - ref[:2])))
         limit = self.cfg.mission.tracker_disagreement_m
         if off <= limit:
@@ -540,18 +563,12 @@ class Mission:
         from counting as a detachment."""
         limit = self.cfg.mission.detach_distance_m
         t = state.time_s
-        tracker = self._fresh_tracker(state)
-        if tracker is not None and t - tracker.time_s > DETACH_FRESH_S:
-            tracker = None
+        tracker_ref = self._tracker_pose_now(state)
         out: list[tuple[str, str]] = []
-        # only poses recent enough to compare: on a busy link the object moves on meanwhile
-        known = [v for v in state.vessels if v.pose_world is not None
-                 and self.latched_body[v.index] is not None
-                 and max(t - v.time_s, v.telemetry_age_s) <= DETACH_FRESH_S]
+        known = self._fresh_latched(state)
         for v in known:
-            if tracker is not None:
-                ref = tracker.pose_world + tracker.velocity_world * max(0.0, t - tracker.time_s)
-                src = "tracker"
+            if tracker_ref is not None:
+                ref, src = tracker_ref, "tracker"
             else:
                 others = [u for u in known if u.index != v.index]
                 if len(others) < 2:
@@ -561,11 +578,8 @@ class Mission:
                     np.array([self.latched_body[u.index] for u in others]))
                 src = "other vessels"
             body = self.latched_body[v.index]
-            # both brought forward to this tick by their own velocities: the vessel's pose
-            # and the tracker's are of different ages, and the object may be moving fast
-            age = max(t - v.time_s, v.telemetry_age_s)
-            here = v.pose_world[:2] + np.asarray(v.velocity_world_mps, float)[:2] * age
-            off = float(np.hypot(*(here - body_to_world_point(ref, body[:2]))))
+            off = float(np.hypot(*(self._position_now(v, t)
+                                   - body_to_world_point(ref, body[:2]))))
             if off <= limit:
                 self._off_since.pop(v.index, None)
                 continue
