@@ -170,6 +170,12 @@ class SimSettings:
     mot_slewrate_pct_per_s: float = 100.0  # ArduPilot MOT_SLEWRATE (0 = no limit)
     vessel_model: str = "ardupilot"  # "ardupilot" (hull + Rover controllers) | "ideal" (1)-(2)
     gripper: str = "servo"  # "servo" (ACCEPTED anywhere) | "sensing" (FAILED out of reach)
+    # fault injection (vehicle_sim/faults.py): "kill:VESSEL@t=S" / "reboot:VESSEL@latched+S"
+    faults: tuple[str, ...] = ()
+    reboot_silence_s: float = 2.0  # a rebooting autopilot is silent this long (sim time)
+    # autopilot parameters every simulated boat boots with (e.g. {RC_OVERRIDE_TIME = -1}),
+    # over the simulator's defaults and the fields above; checked against ArduPilot's ranges
+    params: tuple[tuple[str, float], ...] = ()
 
 
 @dataclass(frozen=True)
@@ -295,6 +301,7 @@ def parse_config(data: dict[str, Any], source: str = "<dict>") -> MissionConfig:
     )
     if cfg.gcs.sysid in sysids:
         raise ConfigError(f"gcs.sysid: {cfg.gcs.sysid} is also a vessel's sysid")
+    _check_faults(cfg.sim, names)
     _check_bound_ports(cfg)
     for k, w in enumerate(cfg.mission.waypoints_world):
         problem = operating_area_problem(cfg.mission, w)
@@ -764,9 +771,53 @@ def _sim(r: _Reader) -> SimSettings:
         mot_slewrate_pct_per_s=r.num("mot_slewrate_pct_per_s", 100.0, nonneg=True),
         vessel_model=r.str("vessel_model", SimSettings.vessel_model, ("ardupilot", "ideal")),
         gripper=r.str("gripper", SimSettings.gripper, ("servo", "sensing")),
+        faults=_string_list(r, "faults"),
+        reboot_silence_s=r.num("reboot_silence_s", 2.0, nonneg=True, hi=600.0),
+        params=_autopilot_params(r, "params"),
     )
     r.check_unknown()
     return s
+
+
+def _check_faults(sim: SimSettings, names: list[str]) -> None:
+    from vehicle_sim.faults import parse_fault, vessel_index
+
+    for k, text in enumerate(sim.faults):
+        try:
+            vessel_index(parse_fault(text), names)
+        except ValueError as exc:
+            raise ConfigError(f"sim.faults[{k}]: {exc}") from None
+
+
+def _string_list(r: _Reader, key: str) -> tuple[str, ...]:
+    v = r._get(key, [], False)
+    if not isinstance(v, list) or not all(isinstance(x, str) for x in v):
+        raise ConfigError(f"{r.name(key)}: must be a list of strings")
+    return tuple(v)
+
+
+def _autopilot_params(r: _Reader, key: str) -> tuple[tuple[str, float], ...]:
+    """``[sim] params``: {NAME = number}; names the simulated autopilot has, values finite
+    and within ArduPilot's documented range."""
+    from vehicle_sim.autopilot import known_param_names
+    from vehicle_sim.param_limits import param_value_problem
+
+    v = r._get(key, {}, False)
+    if not isinstance(v, dict):
+        raise ConfigError(f"{r.name(key)}: must be a table of NAME = number")
+    known = known_param_names()
+    out = []
+    for name, value in v.items():
+        if name not in known:
+            raise ConfigError(f"{r.name(key)}.{name}: not a parameter of the simulated "
+                              "autopilot (docs/simulator.md lists them)")
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ConfigError(f"{r.name(key)}.{name}: must be a number (got {value!r})")
+        problem = param_value_problem(name, float(value))
+        if problem:
+            raise ConfigError(f"{r.name(key)}.{name}: {problem.split(': ', 1)[-1]}")
+        out.append((str(name), float(value)))
+    return tuple(out)
 
 
 def _gcs(r: _Reader) -> GcsSettings:

@@ -10,6 +10,7 @@ is simulation time, advanced deterministically by :meth:`advance`.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import replace
 
 import numpy as np
 
@@ -31,17 +32,25 @@ from gcs.vessel import (
     VesselState,
 )
 from vehicle_sim.autopilot import RoverAutopilot
-from vehicle_sim.scenario import autopilot_params, build_world
+from vehicle_sim.faults import FaultSpec
+from vehicle_sim.scenario import autopilot_params, build_world, fault_schedule
 
 
 class InProcessTransport:
     """FleetTransport over an in-memory world (deterministic, as fast as the CPU allows)."""
 
     def __init__(self, cfg: MissionConfig, *, startup_delay_s: float = 0.0,
-                 command_latency_s: float = 0.0, telemetry_latency_s: float = 0.0) -> None:
+                 command_latency_s: float = 0.0, telemetry_latency_s: float = 0.0,
+                 faults: Sequence[str | FaultSpec] = (),
+                 reboot_silence_s: float | None = None) -> None:
         """``command_latency_s`` / ``telemetry_latency_s`` delay commands and observations by
         that much simulation time (rounded to world steps): a deterministic stand-in for a
-        radio link, for testing that the mission tolerates one."""
+        radio link, for testing that the mission tolerates one.
+
+        ``faults`` (:mod:`vehicle_sim.faults`, on top of ``[sim] faults``): while a vessel's
+        radio is down (killed, or rebooting) its commands and our heartbeats are dropped
+        and the mission sees its last state, ``link_healthy`` False, ageing; its autopilot
+        runs on (override lapse, GCS failsafe) exactly as behind the MAVLink simulator."""
         self.cfg = cfg
         self.command_latency_s = command_latency_s
         self.telemetry_latency_s = telemetry_latency_s
@@ -61,6 +70,9 @@ class InProcessTransport:
         # over MAVLink); the world's latch is the physical truth, which it cannot see
         self._gripper_closed = [False] * len(cfg.vessels)
         self._next_heartbeat_s = 0.0
+        self.faults = fault_schedule(cfg, faults, reboot_silence_s)
+        self._last_heard: list[VesselState | None] = [None] * len(cfg.vessels)
+        self.commands_dropped = 0  # sent to a vessel whose radio was down
         self.closed = False
         self.commands_applied = 0
 
@@ -85,14 +97,24 @@ class InProcessTransport:
         t = w.time_s
         vessels = []
         for i, (v, ap) in enumerate(zip(self.cfg.vessels, self.autopilots, strict=True)):
-            for _severity, text in ap.pop_status_texts():
+            texts = ap.pop_status_texts()
+            last = self._last_heard[i]
+            if not ap.radio_up(t):  # nothing heard: the last state, ageing, link lost
+                if last is None:
+                    last = VesselState(index=i, name=v.name, time_s=t, pose_world=None)
+                vessels.append(replace(last, link_healthy=False,
+                                       telemetry_age_s=t - last.time_s))
+                continue
+            for _severity, text in texts:
                 self._status[i] = text
-            vessels.append(VesselState(
+            state = VesselState(
                 index=i, name=v.name, time_s=t, pose_world=w.vessel_pose(i),
                 velocity_world_mps=w.vessel_velocity(i),
                 mode=ROVER_MODE_NAMES.get(ap.mode, str(ap.mode)), armed=ap.armed,
                 latched=self._gripper_closed[i], link_healthy=True,
-                ready_to_arm=not self._arm_refused[i], status_text=self._status[i]))
+                ready_to_arm=not self._arm_refused[i], status_text=self._status[i])
+            self._last_heard[i] = state
+            vessels.append(state)
         obj = ObjectState(t, w.object_pose.copy(), w.object_velocity.copy(), source="world")
         return FleetState(t, tuple(vessels), obj)
 
@@ -107,6 +129,9 @@ class InProcessTransport:
         for i, cmd in commands:
             ap = self.autopilots[i]
             v = self.cfg.vessels[i]
+            if not ap.radio_up(t):
+                self.commands_dropped += 1
+                continue
             self.commands_applied += 1
             if isinstance(cmd, VelocityCommand):
                 north, east = ned_from_enu(cmd.velocity_world_mps)
@@ -138,9 +163,11 @@ class InProcessTransport:
             t = self.world.time_s
             while self._pending and self._pending[0][0] <= t + 1e-9:
                 self._apply_now(self._pending.pop(0)[1])
+            self.faults.step(t, self.world, self.autopilots)
             if t >= self._next_heartbeat_s:
                 for ap in self.autopilots:
-                    ap.gcs_heartbeat(self.gcs_sysid, t)
+                    if ap.radio_up(t):
+                        ap.gcs_heartbeat(self.gcs_sysid, t)
                 self._next_heartbeat_s = t + 1.0
             for ap in self.autopilots:
                 ap.tick(t)
@@ -155,6 +182,8 @@ class InProcessTransport:
         self._pending.clear()
         t = self.world.time_s
         for i, ap in enumerate(self.autopilots):
+            if not ap.radio_up(t):
+                continue  # unreachable: its own failsafe and override lapse act
             ap.manual_control(0, 0, self.gcs_sysid, t)
             ap.command_set_mode(ROVER_MODE_NUMBERS["HOLD"], t)
             self.world.set_thrust(i, 0.0)

@@ -21,6 +21,7 @@ from types import FrameType
 
 from gcs.config import ConfigError, load_config
 from gcs.endpoints import check_host
+from vehicle_sim.faults import parse_fault, vessel_index
 from vehicle_sim.mavlink_server import SimulatorServer
 
 STATUS_PERIOD_S = 5.0
@@ -49,6 +50,18 @@ def _flag_problem(args: argparse.Namespace) -> str:
             check_host(args.host)
         except ValueError as exc:
             return f"--host: {exc}"
+    if args.reboot_silence is not None and not (math.isfinite(args.reboot_silence)
+                                                and 0 <= args.reboot_silence <= 600):
+        return f"--reboot-silence: must be a number in 0..600 (got {args.reboot_silence:g})"
+    return ""
+
+
+def _fault_problem(args: argparse.Namespace, names: list[str]) -> str:
+    for text in args.fault or []:
+        try:
+            vessel_index(parse_fault(text), names)
+        except ValueError as exc:
+            return f"--fault: {exc}"
     return ""
 
 
@@ -66,6 +79,12 @@ def _parser() -> argparse.ArgumentParser:
                    help="seconds of simulated boot before arming/GUIDED work (default [sim])")
     p.add_argument("--duration", type=float, default=None,
                    help="stop after this many seconds of simulation time")
+    p.add_argument("--fault", action="append", metavar="SPEC",
+                   help="inject a fault (repeatable): kill:VESSEL@t=S | reboot:VESSEL@t=S, "
+                        "or @latched+S (S after every vessel latched); VESSEL = name or index")
+    p.add_argument("--reboot-silence", type=float, default=None, metavar="S",
+                   help="seconds of simulation time a rebooting boat is silent "
+                        "(default [sim].reboot_silence_s, 2)")
     return p
 
 
@@ -76,12 +95,13 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr, flush=True)
         return 2
-    problem = _flag_problem(args)
+    problem = _flag_problem(args) or _fault_problem(args, [v.name for v in cfg.vessels])
     if problem:
         print(f"error: {problem}", file=sys.stderr, flush=True)
         return 2
     server = SimulatorServer(cfg, speedup=args.speedup, base_port=args.base_port,
-                             host=args.host, startup_delay_s=args.startup_delay)
+                             host=args.host, startup_delay_s=args.startup_delay,
+                             faults=args.fault or (), reboot_silence_s=args.reboot_silence)
     try:
         server.start()
     except OSError as exc:
@@ -108,6 +128,7 @@ def main(argv: list[str] | None = None) -> int:
         }
         print("READY " + json.dumps(ready), flush=True)
         next_status = time.monotonic() + STATUS_PERIOD_S
+        faults_reported = 0
         while not done.is_set():
             if args.duration is not None and server.sim_time_s >= args.duration:
                 break
@@ -115,6 +136,10 @@ def main(argv: list[str] | None = None) -> int:
                 print("error: simulation thread stopped", file=sys.stderr, flush=True)
                 return 1
             done.wait(0.05)
+            fired = list(server.faults.fired)
+            for t, spec in fired[faults_reported:]:
+                print(f"fault: {spec} fired at t={t:.2f}s", file=sys.stderr, flush=True)
+            faults_reported = len(fired)
             if time.monotonic() >= next_status:
                 next_status += STATUS_PERIOD_S
                 print(server.status_line(), file=sys.stderr, flush=True)

@@ -119,6 +119,24 @@ GUIDED_TARGET_TIMEOUT_S = 3.0
 HOME_MOVE_THRESHOLD_M = 0.5  # Rover moves home to the boat while disarmed (DISTANCE_HOME_MINCHANGE)
 
 
+#: parameters every simulated boat has besides the Rover controllers' (rover_control)
+BASE_PARAM_NAMES = (
+    "SYSID_THISMAV", "SYSID_MYGCS", "FRAME_CLASS", "FS_GCS_ENABLE", "FS_GCS_TIMEOUT",
+    "FS_ACTION", "RC_OVERRIDE_TIME", "CRUISE_SPEED", "WP_SPEED", "GRIP_ENABLE", "GRIP_TYPE",
+    "RC1_MIN", "RC1_TRIM", "RC1_MAX", "RC1_DZ", "RC3_MIN", "RC3_TRIM", "RC3_MAX", "RC3_DZ",
+    "MOT_SLEWRATE", "SIM_THR_FWD_N", "SIM_THR_REV_N", "CRUISE_THROTTLE",
+)
+
+
+def known_param_names() -> frozenset[str]:
+    """Every parameter name a simulated boat has (PARAM_REQUEST_LIST lists them all).
+
+    >>> {"RC_OVERRIDE_TIME", "ATC_SPEED_P"} <= known_param_names()
+    True
+    """
+    return frozenset(BASE_PARAM_NAMES) | frozenset(rc.ROVER_DEFAULTS)
+
+
 def _clip(v: float, lo: float, hi: float) -> float:
     return float(min(hi, max(lo, v)))
 
@@ -247,6 +265,17 @@ class RoverAutopilot:
             for k, v in params.items():
                 defaults[str(k)] = float(v)
         self.params = ParamStore(defaults)
+        #: radio state (fault injection): silent and deaf until this simulation time
+        #: (inf: killed for good); see :meth:`kill_radio` / :meth:`reboot`
+        self.radio_down_until_s: float | None = None
+        self.boot_count = 0  # reboots since construction (the server resets its link state)
+        self.counters: dict[str, int] = {}
+        self._boot(self.boot_time_s)
+
+    def _boot(self, now_s: float) -> None:
+        """Everything a (re)boot resets; parameters persist (they live in storage)."""
+        spec = self.spec
+        self.boot_time_s = float(now_s)
         # the gripper servo is configured at boot only (facts: enabling later does nothing)
         self._gripper_configured = bool(spec.has_gripper) and self.params["GRIP_ENABLE"] > 0
         self.armed = False
@@ -270,13 +299,53 @@ class RoverAutopilot:
         self._loiter: tuple[float, float, float] | None = None  # ENU x, y; yaw NED
         self.ekf_origin_world: np.ndarray | None = None  # ENU [x, y] of the EKF origin
         self.home_world: np.ndarray | None = None
-        self.counters: dict[str, int] = {
-            "guided_accepted": 0, "guided_ignored": 0, "guided_timeouts": 0,
-            "manual_controls": 0, "manual_controls_ignored": 0,
-            "rc_overrides": 0, "rc_overrides_ignored": 0, "override_lapses": 0,
-            "gcs_heartbeats": 0, "failsafes": 0,
-        }
+        for key in ("guided_accepted", "guided_ignored", "guided_timeouts",
+                    "manual_controls", "manual_controls_ignored", "rc_overrides",
+                    "rc_overrides_ignored", "override_lapses", "gcs_heartbeats", "failsafes",
+                    "reboots", "radio_kills"):
+            self.counters.setdefault(key, 0)
         self._update_startup(self.boot_time_s)
+
+    # --- faults: a dead radio, a reboot ----------------------------------------------------
+    def radio_up(self, now_s: float) -> bool:
+        """False while the radio is silent (killed, or rebooting): nothing goes out and
+        every input is dropped. The MAVLink server and the in-process transport check it."""
+        until = self.radio_down_until_s
+        return until is None or now_s >= until
+
+    @property
+    def radio_killed(self) -> bool:
+        return self.radio_down_until_s == math.inf
+
+    def kill_radio(self, now_s: float) -> None:
+        """The radio dies for good. The autopilot runs on: with no GCS input the RC
+        overrides lapse (RC_OVERRIDE_TIME) and the GCS failsafe fires (FS_GCS_TIMEOUT)."""
+        self.radio_down_until_s = math.inf
+        self.counters["radio_kills"] += 1
+
+    def reboot(self, now_s: float, *, silence_s: float = 2.0) -> None:
+        """Reboot like ArduPilot: silent for ``silence_s``, then a fresh boot: MANUAL after
+        INITIALISING, disarmed, no RC override or GUIDED target, GCS never seen, gripper
+        released (a servo gripper returns to its default, open), a new EKF origin at the
+        GPS fix, ``time_boot_ms`` from 0 at the reboot. Parameters persist."""
+        if not self.radio_killed:
+            self.radio_down_until_s = now_s + max(0.0, float(silence_s))
+        self.world.release(self.index)
+        self.counters["reboots"] += 1
+        self.boot_count += 1
+        self._status.clear()
+        self._boot(now_s)
+        self._last_tick_s = now_s
+
+    def command_reboot(self, param1: float, now_s: float) -> int:
+        """MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN as ArduPilot's handle_preflight_reboot: FAILED
+        while armed, UNSUPPORTED unless param1 is 1 (reboot) or 3 (to the bootloader; here
+        the same), else ACCEPTED (the ACK goes out first; call :meth:`reboot` after)."""
+        if self.armed:
+            return MAV_RESULT_FAILED
+        if param1 not in (1.0, 3.0):
+            return MAV_RESULT_UNSUPPORTED
+        return MAV_RESULT_ACCEPTED
 
     # --- start-up state --------------------------------------------------------------------
     def time_since_boot_s(self, now_s: float) -> float:

@@ -38,7 +38,7 @@ import socket
 import sys
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -66,8 +66,9 @@ from vehicle_sim.autopilot import (
     MODE_MANUAL,
     RoverAutopilot,
 )
+from vehicle_sim.faults import FaultSpec
 from vehicle_sim.param_limits import param_value_problem
-from vehicle_sim.scenario import autopilot_params, build_world
+from vehicle_sim.scenario import autopilot_params, build_world, fault_schedule
 
 M = mavlink2
 COMPONENT_ID = 1
@@ -109,6 +110,7 @@ CMD_GET_HOME_POSITION = 410
 CMD_SET_MESSAGE_INTERVAL = 511
 CMD_REQUEST_MESSAGE = 512
 CMD_REQUEST_AUTOPILOT_CAPABILITIES = 520
+CMD_PREFLIGHT_REBOOT_SHUTDOWN = 246
 
 # MAV_DATA_STREAM ids -> message ids (REQUEST_DATA_STREAM, ArduPilot's stream groups)
 DATA_STREAM_GROUPS: dict[int, tuple[int, ...]] = {
@@ -196,6 +198,7 @@ class _Endpoint:
     text_id: int = 0
     peers: dict[tuple[str, int], float] = field(default_factory=dict)  # addr -> last HB
     replying_to: tuple[str, int] | None = None  # set while handling a request
+    boot_count: int = 0  # the autopilot's boot_count this endpoint's state belongs to
 
     def __post_init__(self) -> None:
         for key in BASE_COUNTERS:
@@ -235,7 +238,11 @@ class SimulatorServer:
         base_port: int | None = None,
         host: str | None = None,
         startup_delay_s: float | None = None,
+        faults: Sequence[str | FaultSpec] = (),
+        reboot_silence_s: float | None = None,
     ) -> None:
+        """``faults`` (``KIND:VESSEL@TRIGGER``, :mod:`vehicle_sim.faults`) come on top of
+        ``[sim] faults``; ``reboot_silence_s`` overrides ``[sim] reboot_silence_s``."""
         if not (speedup > 0 and math.isfinite(speedup)):
             raise ValueError(f"speedup: must be > 0 (got {speedup})")
         self.cfg = cfg
@@ -258,6 +265,7 @@ class SimulatorServer:
             )
             for i, v in enumerate(cfg.vessels)
         ]
+        self.faults = fault_schedule(cfg, faults, reboot_silence_s)
         #: hold this while touching ``world`` / ``autopilots`` from another thread
         self.lock = threading.RLock()
         self._endpoints: list[_Endpoint] = []
@@ -427,16 +435,37 @@ class SimulatorServer:
 
     def _step(self) -> None:
         t = self.world.time_s
+        self.faults.step(t, self.world, self.autopilots)
         for ap in self.autopilots:
             ap.tick(t)
         self.world.step(self.dt_s)
         self._steps += 1
         now = self.world.time_s
         for ep in self._endpoints:
+            if ep.autopilot is not None and ep.autopilot.boot_count != ep.boot_count:
+                self._rebooted(ep)
             self._flush_texts(ep)
         if self._steps % self._tel_every == 0:
             for ep in self._all_endpoints():
                 self._telemetry(ep, now)
+
+    def _rebooted(self, ep: _Endpoint) -> None:
+        """The endpoint's autopilot rebooted: what a fresh ArduPilot link starts with.
+        Sequence numbers from 0, default stream rates (unrequested messages off), a new
+        EKF origin (sent again once the new GPS fix sets it); the peers stay (the radio
+        link's far end has not moved) and the signing key stays (ArduPilot stores it)."""
+        ap = ep.autopilot
+        assert ap is not None
+        ep.boot_count = ap.boot_count
+        ep.encoder.seq = 0
+        ep.ekf_frame = None
+        ep.text_id = 0
+        back = ap.radio_down_until_s
+        due = self.world.time_s if back is None or not math.isfinite(back) else back
+        for st in ep.streams.values():
+            st.interval_s = st.default_interval_s
+            st.next_due_s = due
+        ep.count("reboots")
 
     # --- receive -------------------------------------------------------------------------------
     def _drain(self, ep: _Endpoint) -> None:
@@ -452,6 +481,9 @@ class SimulatorServer:
             self._handle_datagram(ep, data, addr)
 
     def _handle_datagram(self, ep: _Endpoint, data: bytes, addr: tuple[str, int]) -> None:
+        if ep.autopilot is not None and not ep.autopilot.radio_up(self.world.time_s):
+            ep.count("rx_radio_down")  # a dead or rebooting radio hears nothing
+            return
         d = ep.decoder
         d.buf = bytearray()  # one datagram = whole messages; never glue datagrams together
         d.buf_index = 0
@@ -625,6 +657,13 @@ class SimulatorServer:
                 result = MAV_RESULT_FAILED
             else:
                 result, _ = ap.command_gripper(p[1] == 1.0, now)
+        elif cmd == CMD_PREFLIGHT_REBOOT_SHUTDOWN:
+            result = ap.command_reboot(p[0], now)
+            if result == MAV_RESULT_ACCEPTED:  # ACK first, then the reboot (as ArduPilot)
+
+                def after() -> None:
+                    ap.reboot(now, silence_s=self.faults.reboot_silence_s)
+                    self._rebooted(ep)
         elif cmd == CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             result = MAV_RESULT_ACCEPTED
 
@@ -765,6 +804,9 @@ class SimulatorServer:
         return [ep.peer] if ep.peer is not None else []
 
     def _send(self, ep: _Endpoint, msg: Any) -> None:
+        if ep.autopilot is not None and not ep.autopilot.radio_up(self.world.time_s):
+            ep.count("tx_radio_down")
+            return
         dests = self._destinations(ep)
         if not dests:
             ep.count("tx_no_peer")
@@ -793,7 +835,10 @@ class SimulatorServer:
         ap = ep.autopilot
         if ap is None:
             return
-        for severity, text in ap.pop_status_texts():
+        texts = ap.pop_status_texts()
+        if not ap.radio_up(self.world.time_s):
+            return  # said while nobody could hear it
+        for severity, text in texts:
             self._send_text(ep, severity, text)
 
     def _send_text(self, ep: _Endpoint, severity: int, text: str) -> None:
@@ -808,6 +853,8 @@ class SimulatorServer:
 
     def _telemetry(self, ep: _Endpoint, now: float) -> None:
         if ep.peer is None and not ep.peers:
+            return
+        if ep.autopilot is not None and not ep.autopilot.radio_up(now):
             return
         for mid, st in ep.streams.items():
             if st.interval_s is None or now + 1e-9 < st.next_due_s:

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
 from gcs.config import MissionConfig
+from vehicle_sim.faults import FaultSchedule, FaultSpec, parse_fault
 from vehicle_sim.world import LatchRules, ObjectSpec, VesselSpec, World
 
 
@@ -65,17 +68,37 @@ def latch_rules(cfg: MissionConfig) -> LatchRules:
 def autopilot_params(cfg: MissionConfig) -> dict[str, float]:
     """Parameter overrides every simulated autopilot gets from the config, the same for
     both transports (the rest are :class:`~vehicle_sim.autopilot.RoverAutopilot` defaults,
-    some per vessel): FS_GCS_ENABLE, SYSID_MYGCS = [gcs].sysid, MOT_SLEWRATE.
+    some per vessel): FS_GCS_ENABLE, SYSID_MYGCS = [gcs].sysid, MOT_SLEWRATE, then
+    whatever ``[sim] params`` sets (e.g. unsafe values for a pre-flight check test).
 
     >>> from gcs.config import load_config
     >>> sorted(autopilot_params(load_config("configs/paper.toml")))
     ['FS_GCS_ENABLE', 'MOT_SLEWRATE', 'SYSID_MYGCS']
     """
-    return {
+    out = {
         "FS_GCS_ENABLE": float(cfg.sim.fs_gcs_enable),
         "SYSID_MYGCS": float(cfg.gcs.sysid),
         "MOT_SLEWRATE": float(cfg.sim.mot_slewrate_pct_per_s),
     }
+    out.update(dict(cfg.sim.params))
+    return out
+
+
+def fault_schedule(cfg: MissionConfig, extra: Sequence[str | FaultSpec] = (),
+                   reboot_silence_s: float | None = None) -> FaultSchedule:
+    """The faults of ``[sim] faults`` plus ``extra`` (e.g. ``--fault``), on the config's
+    vessels. An empty schedule costs nothing per step.
+
+    >>> from gcs.config import load_config
+    >>> s = fault_schedule(load_config("configs/paper.toml"), ["kill:asv2@t=3"])
+    >>> [(p.spec.kind, p.index) for p in s.pending]
+    [('kill', 1)]
+    """
+    names = [v.name for v in cfg.vessels]
+    specs = [parse_fault(f) for f in cfg.sim.faults]
+    specs += [f if isinstance(f, FaultSpec) else parse_fault(f) for f in extra]
+    silence = cfg.sim.reboot_silence_s if reboot_silence_s is None else reboot_silence_s
+    return FaultSchedule(specs, names, reboot_silence_s=silence)
 
 
 def build_world(cfg: MissionConfig) -> World:
