@@ -297,7 +297,7 @@ def test_fault_spec_kill_over_mavlink_silences_one_vessel() -> None:
 
 
 @pytest.mark.parametrize(("flags", "needle"), [
-    (["--fault", "kill:asv9@t=1"], "--fault: 'kill:asv9@t=1': no vessel 'asv9'"),
+    (["--fault", "kill:asv9@t=1"], "--fault: kill:asv9@t=1: no vessel 'asv9'"),
     (["--fault", "reboot:asv1@whenever"], "--fault: "),
     (["--reboot-silence", "-1"], "--reboot-silence: "),
 ])
