@@ -127,6 +127,9 @@ class OutDirError(ConfigError):
 
 
 def _add_output_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--accept-unsafe-params", action="store_true",
+                   help="go on (with warnings) when the pre-flight check finds boat "
+                        "parameters that leave a boat pushing if the ground station dies")
     p.add_argument("--out", type=Path, default=None,
                    help="output directory (default: runs/<UTC time>-<mission name>/); "
                         "must be empty unless --force")
@@ -276,6 +279,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     out = prepare_out(args.out, cfg, args.force)
     mission = Mission(cfg)
     transport = InProcessTransport(cfg)
+    if not _preflight(args, cfg, transport):
+        return EXIT_USAGE
     progress = _Progress(quiet=args.quiet)
     live = _start_foxglove(args, cfg)
     t0 = time.monotonic()
@@ -351,6 +356,8 @@ def _run_mavlink(args: argparse.Namespace, cfg: MissionConfig, out: Path,
     bus = live = None
     board = StatusBoard(cfg.name)
     try:
+        if not _preflight(args, cfg, transport):
+            return EXIT_USAGE
         view = LiveView()
         stats_fn = getattr(transport, "link_stats", None)
 
@@ -382,6 +389,14 @@ def _run_mavlink(args: argparse.Namespace, cfg: MissionConfig, out: Path,
             live.close()
     code = _finish(args, cfg, mission, summary, out, time.monotonic() - t0)
     return signals.exit_code(code)
+
+
+def _preflight(args: argparse.Namespace, cfg: MissionConfig, transport: Any) -> bool:
+    """The pre-flight parameter check (gcs/preflight.py): False = refused (exit 2)."""
+    from gcs.preflight import run_preflight
+
+    return run_preflight(transport, cfg, accept_unsafe=bool(args.accept_unsafe_params),
+                         out=sys.stderr)
 
 
 class _OperatorSignals:

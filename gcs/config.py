@@ -302,6 +302,12 @@ def parse_config(data: dict[str, Any], source: str = "<dict>") -> MissionConfig:
     if cfg.gcs.sysid in sysids:
         raise ConfigError(f"gcs.sysid: {cfg.gcs.sysid} is also a vessel's sysid")
     _check_faults(cfg.sim, names)
+    sim_fs_timeout = dict(cfg.sim.params).get("FS_GCS_TIMEOUT", 5.0)
+    if cfg.gcs.heartbeat_hz * sim_fs_timeout < 3:
+        raise ConfigError(
+            f"gcs.heartbeat_hz: {cfg.gcs.heartbeat_hz:g} Hz gives fewer than 3 heartbeats per "
+            f"FS_GCS_TIMEOUT ({sim_fs_timeout:g} s): lost heartbeats would trip the boats' GCS "
+            f"failsafe (need >= {3 / sim_fs_timeout:g} Hz)")
     _check_bound_ports(cfg)
     for k, w in enumerate(cfg.mission.waypoints_world):
         problem = operating_area_problem(cfg.mission, w)

@@ -189,5 +189,12 @@ class InProcessTransport:
             self.world.set_thrust(i, 0.0)
         self.closed = True
 
+    def read_safety_params(self, names: Sequence[str]) -> dict[str, dict[str, float | None]]:
+        """Each vessel's parameters ``names`` as its autopilot has them (the pre-flight
+        check, :mod:`gcs.preflight`); None for one it lacks or a vessel out of reach."""
+        t = self.world.time_s
+        return {v.name: {n: (ap.params.get(n) if ap.radio_up(t) else None) for n in names}
+                for v, ap in zip(self.cfg.vessels, self.autopilots, strict=True)}
+
     def vessel_thrusts_n(self) -> np.ndarray:
         return np.array([self.world.vessel_thrust(i) for i in range(self.world.vessel_count)])

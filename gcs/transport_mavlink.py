@@ -647,6 +647,30 @@ class MavlinkFleetTransport:
     def vessel_params(self, name: str) -> VesselParams:
         return self._channel(name).params
 
+    def read_safety_params(self, names: Sequence[str], *, link_timeout_s: float = 30.0
+                           ) -> dict[str, dict[str, float | None]]:
+        """Each vessel's parameters ``names`` read over its link (PARAM_REQUEST_READ with
+        retries, all vessels at once), after waiting up to ``link_timeout_s`` for the links;
+        None for a parameter that never came back (the pre-flight check, gcs/preflight.py)."""
+        self.wait_for_links(link_timeout_s, include_tracker=False)
+
+        def read(ch: _Channel) -> dict[str, float | None]:
+            out: dict[str, float | None] = {}
+            for n in names:
+                pv = ch.params.get(n)
+                out[n] = None if pv is None else pv.value
+            return out
+
+        results: dict[str, dict[str, float | None]] = {}
+        threads = [threading.Thread(target=lambda ch=ch: results.__setitem__(ch.name, read(ch)),
+                                    name=f"gcs-params-{ch.name}", daemon=True)
+                   for ch in self.vessels]
+        for th in threads:
+            th.start()
+        for th in threads:
+            th.join()
+        return {ch.name: results.get(ch.name, dict.fromkeys(names)) for ch in self.vessels}
+
     def last_command_result(self, name: str) -> CommandResult | None:
         return self._channel(name).last_result
 
