@@ -203,6 +203,8 @@ class NetemRelay:
                 rs.bind((self.target_host, 0))
                 for s in (ls, rs):
                     s.setblocking(False)
+                    with contextlib.suppress(OSError):  # room for bursts (capped by the OS)
+                        s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
                 self._ports.append(_Port(k, ls, rs, (self.target_host, tp)))
         except OSError:
             for s in socks:
