@@ -655,9 +655,13 @@ class MavlinkFleetTransport:
         self.wait_for_links(link_timeout_s, include_tracker=False)
 
         def read(ch: _Channel) -> dict[str, float | None]:
+            # a lossy radio: more tries than a command gets (10 tries through 20 % loss
+            # each way fail once in ~25000 reads), still bounded
+            params = VesselParams(ch.link, timeout_s=self.cfg.gcs.command_timeout_s,
+                                  retries=max(9, self.cfg.gcs.command_retries))
             out: dict[str, float | None] = {}
             for n in names:
-                pv = ch.params.get(n)
+                pv = params.get(n)
                 out[n] = None if pv is None else pv.value
             return out
 

@@ -278,9 +278,20 @@ def test_cli_relays_and_reports_counts(echo: Echo) -> None:
 
 
 # --- the ground station through a lossy, slow link ---------------------------------------
-def _config_through(tmp_path: Path, sim_ports: dict, relay_ports: list[int]) -> Path:
-    """paper.toml with every vessel's and the tracker's connection through the relay."""
+# The paper's gains (K_p = K_v = 10) limit-cycle behind a few hundred ms of latency
+# (docs/architecture.md, "Known limitations"); a radio link this bad gets gentler ones.
+PAPER_GAINS = "K_p = 10.0\nK_v = 10.0\nK_ptheta = 10.0\nK_vtheta = 10.0\n"
+GENTLE_GAINS = "K_p = 2.0\nK_v = 4.0\nK_ptheta = 2.0\nK_vtheta = 4.0\n"
+
+
+def _config_through(tmp_path: Path, sim_ports: dict, relay_ports: list[int],
+                    gentle: bool = True) -> Path:
+    """paper.toml with every vessel's and the tracker's connection through the relay
+    (and, by default, gentler manipulation gains)."""
     text = PAPER_CONFIG.read_text()
+    if gentle:
+        assert PAPER_GAINS in text
+        text = text.replace(PAPER_GAINS, GENTLE_GAINS)
     names = list(sim_ports["vessels"])
     for i, name in enumerate(names):
         text = re.sub(rf'(\nname = "{name}"\n)',
