@@ -139,6 +139,8 @@ class ManipulationConfig:
     null_space_gain_K_N: float = 1.0
     redistribution_max_iterations: int = 50
     damping_feedforward: bool = False  # NOTES P14 option
+    # predict the object one link round trip ahead before eq. (7) (a Smith predictor)
+    latency_compensation: bool = True
     literal_max_scale: bool = False  # NOTES P16 option
 
 
@@ -151,6 +153,10 @@ class MissionSettings:
     settle_position_m: float = 0.1
     settle_angle_rad: float = 0.05
     settle_hold_s: float = 5.0  # object must stay inside the tolerance this long
+    settle_speed_mps: float = 0.03  # ... and at rest: slower than this ...
+    settle_yaw_rate_radps: float = 0.03  # ... and turning slower than this
+    degraded_mode: bool = True  # a vessel lost while moving: carry on without it if J allows
+    brake_timeout_s: float = 20.0  # a stop while moving brakes the object at most this long
     waypoint_switch_m: float = 0.5  # intermediate waypoints: switch when this close
     detach_distance_m: float = 0.5  # a latched vessel this far from its attachment point: off
     tracker_disagreement_m: float = 1.0  # tracker vs pose fused from latched vessels: stop
@@ -643,6 +649,10 @@ def _mission(r: _Reader) -> MissionSettings:
         settle_position_m=r.num("settle_position_m", 0.1, positive=True),
         settle_angle_rad=r.angle("settle_angle", 0.05, positive=True),
         settle_hold_s=r.num("settle_hold_s", 5.0, nonneg=True),
+        settle_speed_mps=r.num("settle_speed_mps", 0.03, positive=True),
+        settle_yaw_rate_radps=r.num("settle_yaw_rate_radps", 0.03, positive=True),
+        degraded_mode=r.bool("degraded_mode", True),
+        brake_timeout_s=r.num("brake_timeout_s", 20.0, nonneg=True, hi=600.0),
         waypoint_switch_m=r.num("waypoint_switch_m", 0.5, positive=True),
         detach_distance_m=r.num("detach_distance_m", 0.5, positive=True),
         tracker_disagreement_m=r.num("tracker_disagreement_m", 1.0, positive=True),
@@ -740,6 +750,7 @@ def _manipulation(r: _Reader) -> ManipulationConfig:
         null_space_gain_K_N=r.num("null_space_gain_K_N", 1.0, nonneg=True),
         redistribution_max_iterations=r.int("redistribution_max_iterations", 50, lo=1),
         damping_feedforward=r.bool("damping_feedforward", False),
+        latency_compensation=r.bool("latency_compensation", True),
         literal_max_scale=r.bool("literal_max_scale", False),
     )
     r.check_unknown()

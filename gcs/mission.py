@@ -16,12 +16,28 @@ Phases::
   in capture tolerance (NOTES P13); a latched vessel goes to MANUAL with zero thrust;
 - manipulate: PD demand (eq. 7) -> allocator (eqs. 7-8 or the exact one) -> thrust;
   waypoints in turn; a new goal may be set at any time and keeps vessels latched;
-- hold: the object inside tolerance at the last waypoint; keep controlling until it has
-  stayed there ``settle_hold_s``; then done: zero thrust, HOLD.
+- hold: the object inside tolerance *and at rest* (speed and turn rate within
+  ``settle_speed_mps`` / ``settle_yaw_rate_radps``) at the last waypoint; keep controlling
+  until it has stayed so ``settle_hold_s``; then done: zero thrust, HOLD.
+
+Faults while the object is being moved (manipulate, hold):
+
+- degraded mode (``mission.degraded_mode``): a latched vessel that goes silent (the
+  transport's ``gcs.link_timeout_s`` of mission time), disarms, leaves MANUAL or reboots is
+  dropped from J and the others carry on while their J keeps rank 3 (every thruster pushes
+  both ways, so rank 3 is enough to reach any goal); one that comes back (link healthy,
+  armed, MANUAL, gripper closed, on its attachment point) rejoins. A rebooted vessel's
+  gripper has opened: it never rejoins.
+- braking: any stop while the object moves (a failure, too few vessels left, the operator)
+  first brakes the object (PD on zero velocity, eq. 7 with the pose terms off, through the
+  same allocator and limits) until it is at rest or ``mission.brake_timeout_s`` has passed;
+  then zero thrust and HOLD. The summary says how far it coasted meanwhile.
 """
 
 from __future__ import annotations
 
+import collections
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -51,6 +67,7 @@ from controllers.manipulation import (
     pd_world_acceleration_demand,
     pose_error_world,
 )
+from controllers.object_dynamics import predict_object_state
 from controllers.object_estimate import (
     attachment_pose_from_world,
     object_pose_from_latched_vessels,
@@ -73,8 +90,8 @@ from gcs.vessel import (
     VesselState,
 )
 
-PHASES = ("connect", "prepare", "plan", "engage", "manipulate", "hold", "done", "failed",
-          "aborted")
+PHASES = ("connect", "prepare", "plan", "engage", "manipulate", "hold", "braking", "done",
+          "failed", "aborted")
 REQUEST_RETRY_S = 1.0
 OBJECT_STALE_S = 1.0
 FUSED_VELOCITY_TIME_CONSTANT_S = 0.15
@@ -83,6 +100,10 @@ TELEMETRY_POSITION_RESOLUTION_M = 0.015  # GLOBAL_POSITION_INT: 1e-7 deg ~ 1.1 c
 DETACH_HOLD_S = 2.0  # a latched vessel must be off its attachment point this long ...
 DETACH_FRESH_S = 0.5  # ... judged only on telemetry (and a tracker pose) at most this old
 MIN_SETPOINT_MPS = 1e-3  # a velocity setpoint slower than this is sent as a heading hold
+ACCEL_LOG_LEN = 200  # commands kept for the object predictor (10 s at 20 Hz)
+MAX_PREDICTION_S = 1.0  # a longer round trip is predicted over this much only
+BRAKE_REST_HOLD_S = 1.0  # braking ends once the object has been at rest this long
+MIN_J_SINGULAR_RATIO = 1e-3  # J of the vessels left: sigma_min / sigma_max below this = rank < 3
 
 
 @dataclass
@@ -154,6 +175,21 @@ class Mission:
         m = cfg.manipulation
         self.gains = PdGains(m.K_p, m.K_v, m.K_ptheta, m.K_vtheta)
         self.start_time_s: float | None = None
+        # degraded mode: vessel index -> why it is out of J (silent, disarmed, rebooted ...)
+        self.dropped: dict[int, str] = {}
+        self._boot_seen: list[int] = [0] * self.n
+        self._rebooted: set[int] = set()
+        # braking before a stop: (final phase, reason), when it began, the pose then
+        self._stop_outcome: tuple[str, str] | None = None
+        self._brake_start: tuple[float, np.ndarray | None] | None = None
+        self._rest_since_s: float | None = None
+        self._distrust_tracker = False
+        self.safe_stop: dict[str, Any] | None = None
+        self._tick_object: ObjectState | None = None
+        # (time sent, body acceleration J u) of the last commands, for the predictor
+        self._accel_log: collections.deque[tuple[float, np.ndarray]] = collections.deque(
+            maxlen=ACCEL_LOG_LEN)
+        self._rtt_s = 0.0
 
     # --- public ---------------------------------------------------------------------------
     @property
@@ -190,8 +226,17 @@ class Mission:
     def reject_goal(self, time_s: float, reason: str) -> None:
         self._event(time_s, "goal_rejected", f"goal rejected: {reason}")
 
-    def abort(self, time_s: float, reason: str) -> list[AddressedCommand]:
-        """Operator stop: zero thrust and HOLD for every vessel (grippers stay as they are)."""
+    def abort(self, time_s: float, reason: str, state: FleetState | None = None,
+              ) -> list[AddressedCommand]:
+        """Operator stop: zero thrust and HOLD for every vessel (grippers stay as they are).
+
+        With ``state`` (the runner's loop, still ticking) a moving object is braked first:
+        call again each tick until :attr:`finished`. Without it (an exception, a crash
+        path): stop at once."""
+        if self.phase == "braking" and state is not None:
+            return self.step(state)
+        if state is not None and self.phase in ("manipulate", "hold"):
+            return self._begin_stop(state, "aborted", reason)
         self.failure = reason
         self._set_phase("aborted", time_s)
         return self._safe_commands()
@@ -203,18 +248,27 @@ class Mission:
         if self.phase_started_s is None:
             self.phase_started_s = t
         self._note_status_texts(state)
+        self._note_reboots(state)
         self._note_latches(state)
         obj = self._object(state)
+        self._tick_object = obj
+        rtts = sorted(v.link_rtt_s for v in state.vessels if v.link_rtt_s > 0)
+        self._rtt_s = min(rtts[len(rtts) // 2], MAX_PREDICTION_S) if rtts else 0.0
         self._observe_geometry(state, obj)
         commands: list[AddressedCommand] = []
         if self.finished:
             return commands
+        if self.phase == "braking":
+            commands = self._phase_braking(state, obj)
+            self._log(state, obj)
+            return commands
         if t - self.start_time_s > self.cfg.mission.max_duration_s:
             return self._fail(t, f"mission exceeded max_duration_s = "
-                                 f"{self.cfg.mission.max_duration_s:g} s in phase {self.phase}")
+                                 f"{self.cfg.mission.max_duration_s:g} s in phase {self.phase}",
+                              state)
         lost = self._lost_vessels(state)
         if lost:
-            return self._fail(t, lost)
+            return self._fail(t, lost, state)
         handler = getattr(self, f"_phase_{self.phase}")
         commands = handler(state, obj)
         self._log(state, obj)
@@ -381,18 +435,26 @@ class Mission:
         t = state.time_s
         if obj is None:
             return self._fail(t, "object pose lost (tracker silent and no latched vessels)")
-        lost = [v.name for v in state.vessels if not v.latched]
+        lost = [v.name for v in state.vessels if not v.latched and v.index not in self.dropped]
         if lost:
-            return self._fail(t, "vessel(s) came off the object: " + ", ".join(lost))
+            return self._fail(t, "vessel(s) came off the object: " + ", ".join(lost), state)
         disagreement = self._tracker_disagreement(state)
         if disagreement:
             self._event(t, "tracker", disagreement)
-            return self._fail(t, disagreement)
+            self._distrust_tracker = True
+            return self._fail(t, disagreement, state)
         detached = self._detached_vessels(state)
         if detached:
-            for name, text in detached:
+            for _, name, text in detached:
                 self._event(t, "detached", text, name)
-            return self._fail(t, "vessel(s) detached: " + "; ".join(x for _, x in detached))
+            if not self.cfg.mission.degraded_mode:
+                return self._fail(t, "vessel(s) detached: "
+                                  + "; ".join(x for _, _, x in detached), state)
+            for i, _, _ in detached:
+                self._drop(t, state.vessels[i], "detached from its attachment point")
+            too_few = self._too_few()
+            if too_few:
+                return self._fail(t, too_few, state)
         if self._manip_start_pose is None:
             self._manip_start_pose = obj.pose_world.copy()
             self._manip_start_time_s = t
@@ -404,17 +466,16 @@ class Mission:
             self._event(t, "waypoint", f"waypoint {self.waypoint_index} of "
                         f"{len(self.waypoints) - 1} (0-based)")
             err = pose_error_world(self.target_pose, obj.pose_world)
-        thrust, result = self._allocate(obj)
+        thrust, result = self._allocate(obj, t)
         self.log.manip_times_s.append(t)
         self.log.raw_thrust_n.append(result.raw_thrust_n.copy())
         self.log.applied_thrust_n.append(thrust.copy())
         self.log.scale.append(result.scale)
-        ratio = np.where(thrust >= 0, thrust / self.forward_limit_n,
-                         -thrust / self.reverse_limit_n)
-        self.max_thrust_ratio = max(self.max_thrust_ratio, float(np.max(ratio)))
+        self._note_thrust_ratio(thrust)
         last = self.waypoint_index == len(self.waypoints) - 1
         inside = (float(np.hypot(err[0], err[1])) <= self.cfg.mission.settle_position_m
-                  and abs(float(err[2])) <= self.cfg.mission.settle_angle_rad)
+                  and abs(float(err[2])) <= self.cfg.mission.settle_angle_rad
+                  and self._at_rest(obj))
         if last and inside:
             if self.settled_since_s is None:
                 self.settled_since_s = t
@@ -432,17 +493,225 @@ class Mission:
             self.settle_time_s = None
             if self.phase == "hold":
                 self._set_phase("manipulate", t)
-        return [(i, ThrustCommand(float(thrust[i]))) for i in range(self.n)]
+        return self._thrust_commands(state, thrust)
 
     _phase_hold = _phase_manipulate
 
+    def _thrust_commands(self, state: FleetState, thrust: np.ndarray) -> list[AddressedCommand]:
+        """Thrust for every vessel (zero for dropped ones); a vessel dropped because it went
+        silent that is heard again, armed, is asked back into MANUAL (its GCS failsafe will
+        have put it in HOLD) so that it can rejoin."""
+        cmds: list[AddressedCommand] = [(i, ThrustCommand(float(thrust[i])))
+                                        for i in range(self.n)]
+        for i, why in self.dropped.items():
+            v = state.vessels[i]
+            if (why.startswith("silent") and v.link_healthy and v.armed
+                    and v.mode != MODE_MANUAL and i not in self._rebooted):
+                cmds += self._request(state.time_s, i, ModeCommand(MODE_MANUAL))
+        return cmds
+
+    def _at_rest(self, obj: ObjectState) -> bool:
+        m = self.cfg.mission
+        vel = np.asarray(obj.velocity_world, dtype=float)
+        return (float(np.hypot(vel[0], vel[1])) <= m.settle_speed_mps
+                and abs(float(vel[2])) <= m.settle_yaw_rate_radps)
+
+    # --- faults: degraded mode, reboots, braking ----------------------------------------
+    def _active(self) -> list[int]:
+        """Latched vessels pushing the object (not dropped), by index."""
+        return [i for i in range(self.n)
+                if self.latched_body[i] is not None and i not in self.dropped]
+
+    def _usable(self, v: VesselState) -> str | None:
+        """Why a latched vessel cannot push the object now (None: it can)."""
+        if v.index in self._rebooted:
+            return "rebooted"
+        if not v.link_healthy:
+            return f"silent {v.telemetry_age_s:.1f} s"
+        if not v.armed:
+            return "disarmed"
+        if v.mode != MODE_MANUAL:
+            return f"left MANUAL ({v.mode})"
+        if not v.latched:
+            return "gripper open"
+        return None
+
+    def _drop(self, t: float, v: VesselState, why: str) -> None:
+        if v.index in self.dropped:
+            return
+        self.dropped[v.index] = why
+        self._off_since.pop(v.index, None)
+        left = [self.cfg.vessels[i].name for i in self._active()]
+        self._event(t, "degraded", f"{v.name} dropped from J ({why}); carrying on with "
+                    f"{len(left)}: {', '.join(left) or 'none'}", v.name)
+
+    def _update_dropped(self, state: FleetState) -> str | None:
+        """Degraded mode: drop the vessels that cannot push, let back the ones that can
+        again; a failure reason if the vessels left cannot move the object."""
+        t = state.time_s
+        for v in state.vessels:
+            i = v.index
+            if self.latched_body[i] is None:
+                continue
+            why = self._usable(v)
+            if i not in self.dropped:
+                if why is not None:
+                    self._drop(t, v, why)
+                continue
+            if why is None and i not in self._rebooted:
+                off = self._attachment_offset(state, v, self._fresh_latched(state, v.index))
+                if off is not None and off[0] <= self.cfg.mission.detach_distance_m:
+                    del self.dropped[i]
+                    self._event(t, "rejoined", f"{v.name} rejoined: heard again, armed, MANUAL, "
+                                f"gripper closed and {off[0]:.2f} m from its attachment point "
+                                f"(by the {off[1]})", v.name)
+        return self._too_few()
+
+    def _too_few(self) -> str | None:
+        """A reason to stop if the active vessels' J has lost rank 3 (every thruster pushes
+        both ways, so with rank 3 the allocation can still reach any goal)."""
+        if not self.dropped:
+            return None
+        active = self._active()
+        if active and self._full_rank(active):
+            return None
+        gone = ", ".join(f"{self.cfg.vessels[i].name} ({why})" for i, why in self.dropped.items())
+        return (f"too few vessels left to move the object ({len(active)} of {self.n}; their J "
+                f"has rank < 3): lost {gone}")
+
+    def _full_rank(self, active: list[int]) -> bool:
+        c = self.cfg.object
+        J = thrust_jacobian(np.array([self.latched_body[i] for i in active]), c.mass_kg,
+                            c.inertia_kg_m2)
+        sv = np.linalg.svd(normalised_jacobian(J, c.mass_kg, c.inertia_kg_m2),
+                           compute_uv=False)
+        return len(sv) == 3 and float(sv[-1]) > MIN_J_SINGULAR_RATIO * float(sv[0])
+
+    def _note_reboots(self, state: FleetState) -> None:
+        """A reboot the transport saw (clock back, a new boot after silence): the autopilot
+        is MANUAL, disarmed and its gripper has opened; a latched one is lost for good."""
+        for v in state.vessels:
+            i = v.index
+            if v.boot_count <= self._boot_seen[i]:
+                continue
+            self._boot_seen[i] = v.boot_count
+            was_latched = self.latched_body[i] is not None
+            if was_latched and self.phase in ("manipulate", "hold", "braking"):
+                self._rebooted.add(i)
+            self._event(state.time_s, "rebooted",
+                        f"{v.name} rebooted (boot {v.boot_count}): MANUAL, disarmed, gripper "
+                        f"open{'; it is lost to the mission' if was_latched else ''}", v.name)
+
+    def _fail(self, t: float, reason: str, state: FleetState | None = None,
+              ) -> list[AddressedCommand]:
+        """Stop the mission: at once, or (``state`` given, the object moving) after braking."""
+        if state is not None and self.phase in ("manipulate", "hold"):
+            self._event(t, "failed", reason)
+            return self._begin_stop(state, "failed", reason)
+        self.failure = reason
+        self._event(t, "failed", reason)
+        self._set_phase("failed", t)
+        return self._safe_commands()
+
+    def _begin_stop(self, state: FleetState, final_phase: str, reason: str,
+                    ) -> list[AddressedCommand]:
+        t = state.time_s
+        self.failure = reason
+        obj = self._tick_object
+        if obj is None or not self._active() or self.cfg.mission.brake_timeout_s <= 0:
+            self._set_phase(final_phase, t)
+            return self._safe_commands()
+        self._stop_outcome = (final_phase, reason)
+        self._brake_start = (t, obj.pose_world.copy())
+        self._rest_since_s = None
+        self._event(t, "braking", f"stopping ({reason}): braking the object first")
+        self._set_phase("braking", t)
+        return self._phase_braking(state, obj)
+
+    def _phase_braking(self, state: FleetState, obj: ObjectState | None,
+                       ) -> list[AddressedCommand]:
+        """PD on zero velocity through the allocator until the object is at rest for
+        ``BRAKE_REST_HOLD_S`` (or ``mission.brake_timeout_s``), then zero thrust and HOLD."""
+        assert self._stop_outcome is not None and self._brake_start is not None
+        t = state.time_s
+        for v in state.vessels:  # brake only with the vessels that can push
+            why = self._usable(v) if self.latched_body[v.index] is not None else None
+            if why is not None:
+                self._drop(t, v, why)
+        if self._distrust_tracker:
+            obj = self._fused_object(state)
+        ended = None
+        if obj is None:
+            ended = "object pose lost"
+        elif not self._active():
+            ended = "no vessel left to brake with"
+        elif self._at_rest(obj):
+            self._rest_since_s = t if self._rest_since_s is None else self._rest_since_s
+            if t - self._rest_since_s >= BRAKE_REST_HOLD_S:
+                ended = "at rest"
+        else:
+            self._rest_since_s = None
+        if ended is None and t - self._brake_start[0] >= self.cfg.mission.brake_timeout_s:
+            ended = f"brake_timeout_s = {self.cfg.mission.brake_timeout_s:g} s"
+        if ended is not None:
+            return self._finish_stop(t, obj, ended)
+        thrust, _ = self._allocate(obj, t, brake=True)
+        self._note_thrust_ratio(thrust)
+        return [(i, ThrustCommand(float(thrust[i]))) for i in range(self.n)]
+
+    def _finish_stop(self, t: float, obj: ObjectState | None, ended: str,
+                     ) -> list[AddressedCommand]:
+        assert self._stop_outcome is not None and self._brake_start is not None
+        final, reason = self._stop_outcome
+        t0, p0 = self._brake_start
+        coast_m = coast_rad = speed = None
+        if obj is not None and p0 is not None:
+            coast_m = float(np.hypot(*(obj.pose_world[:2] - p0[:2])))
+            coast_rad = abs(float(wrap_angle_rad(obj.pose_world[2] - p0[2])))
+            speed = float(np.hypot(*np.asarray(obj.velocity_world, float)[:2]))
+        self.safe_stop = {"reason": reason, "braked_s": round(t - t0, 3), "ended": ended,
+                          "coast_m": coast_m, "coast_rad": coast_rad,
+                          "speed_at_end_mps": speed}
+        self._event(t, "stopped", f"object braked for {t - t0:.1f} s ({ended}); coasted "
+                    + (f"{coast_m:.2f} m, {math.degrees(coast_rad or 0.0):.0f} deg"
+                       if coast_m is not None else "an unknown distance"))
+        self.failure = reason
+        self._set_phase(final, t)
+        return self._safe_commands()
+
     # --- pieces ---------------------------------------------------------------------------
-    def _allocate(self, obj: ObjectState) -> tuple[np.ndarray, AllocationResult]:
+    def _predicted_object(self, obj: ObjectState, t: float) -> ObjectState:
+        """The object one link round trip ahead of what was observed, under the
+        accelerations commanded meanwhile (eq. 4; ``manipulation.latency_compensation``):
+        a pose seen a round trip late, acted on by a command arriving later still, makes
+        the PD of eq. (7) chase the past (with 0.2 s and K_v = 10, K_v x delay > pi / 2:
+        a limit cycle that never comes to rest)."""
+        rtt = self._rtt_s
+        if not self.cfg.manipulation.latency_compensation or rtt <= 0 or not self._accel_log:
+            return obj
+        c = self.cfg.object
+        times = np.array([a for a, _ in self._accel_log])
+        accels = np.array([b for _, b in self._accel_log])
+        pose, vel = predict_object_state(
+            obj.pose_world, obj.velocity_world, times, accels, t - rtt, t,
+            c.damping_linear_per_s, c.damping_angular_per_s,
+            step_s=min(0.02, self.cfg.mission.control_period_s),
+            literal_damping=c.literal_damping)
+        return ObjectState(obj.time_s, pose, vel, source=obj.source)
+
+    def _allocate(self, obj: ObjectState, t: float, *, brake: bool = False,
+                  ) -> tuple[np.ndarray, AllocationResult]:
+        """Thrust (n,) for the active vessels (zero for the others): eq. (7) towards the
+        target, or (``brake``) with the pose terms off, i.e. PD on zero velocity; on the
+        object predicted a round trip ahead (:meth:`_predicted_object`)."""
         c = self.cfg
-        poses = np.array(self.latched_body)
+        active = self._active()
+        poses = np.array([self.latched_body[i] for i in active])
         J = thrust_jacobian(poses, c.object.mass_kg, c.object.inertia_kg_m2)
+        obj = self._predicted_object(obj, t)
+        target = obj.pose_world if brake else self.target_pose
         world_demand = pd_world_acceleration_demand(
-            self.target_pose, obj.pose_world, obj.velocity_world, self.gains)
+            target, obj.pose_world, obj.velocity_world, self.gains)
         if c.manipulation.damping_feedforward:
             kf, kft = c.object.damping_linear_per_s, c.object.damping_angular_per_s
             if c.object.literal_damping:  # the world damps with the printed K_f [K_f, K_ftheta]
@@ -452,12 +721,25 @@ class Mission:
                 damping_linear_per_s=kf, damping_angular_per_s=kft)
         else:
             body = body_acceleration_demand(world_demand, obj.pose_world)
-        result = allocate(c.manipulation.allocator, J, body, self.forward_limit_n,
-                          self.reverse_limit_n,
+        allocator = c.manipulation.allocator if self._full_rank(active) else "pinv"
+        result = allocate(allocator, J, body, self.forward_limit_n[active],
+                          self.reverse_limit_n[active],
                           null_space_gain_K_N=c.manipulation.null_space_gain_K_N,
                           max_iterations=c.manipulation.redistribution_max_iterations,
                           literal_max_scale=c.manipulation.literal_max_scale)
-        return result.thrust_n, result
+        thrust = np.zeros(self.n)
+        thrust[active] = result.thrust_n
+        self._accel_log.append((t, J @ result.thrust_n))
+        if len(active) < self.n:  # the log keeps one column per vessel
+            raw = np.zeros(self.n)
+            raw[active] = result.raw_thrust_n
+            result = dataclasses.replace(result, thrust_n=thrust, raw_thrust_n=raw)
+        return thrust, result
+
+    def _note_thrust_ratio(self, thrust: np.ndarray) -> None:
+        ratio = np.where(thrust >= 0, thrust / self.forward_limit_n,
+                         -thrust / self.reverse_limit_n)
+        self.max_thrust_ratio = max(self.max_thrust_ratio, float(np.max(ratio)))
 
     def _lost_vessels(self, state: FleetState) -> str | None:
         """Once vessels are under command: a link the transport reports lost (silent for
@@ -467,6 +749,8 @@ class Mission:
         commanding a vessel that is not doing what the ground station believes."""
         if self.phase not in ("plan", "engage", "manipulate", "hold"):
             return None
+        if self.phase in ("manipulate", "hold") and self.cfg.mission.degraded_mode:
+            return self._update_dropped(state)
         # the transport judges link health with gcs.link_timeout_s of mission time
         silent = [f"{v.name} (silent {v.telemetry_age_s:.1f} s)" for v in state.vessels
                   if not v.link_healthy]
@@ -502,12 +786,13 @@ class Mission:
         return (v.pose_world[:2]
                 + np.asarray(v.velocity_world_mps, float)[:2] * self._pose_age_s(v, t))
 
-    def _fresh_latched(self, state: FleetState) -> list[VesselState]:
-        """Latched vessels whose telemetry is recent enough to compare (at most
-        ``DETACH_FRESH_S`` old: on a busy link the object moves on meanwhile)."""
+    def _fresh_latched(self, state: FleetState, also: int | None = None) -> list[VesselState]:
+        """Latched vessels (not dropped, except ``also``) whose telemetry is recent enough
+        to compare (at most ``DETACH_FRESH_S`` old: on a busy link the object moves on)."""
         t = state.time_s
         return [v for v in state.vessels if v.pose_world is not None
                 and self.latched_body[v.index] is not None
+                and (v.index not in self.dropped or v.index == also)
                 and self._pose_age_s(v, t) <= DETACH_FRESH_S]
 
     def _tracker_pose_now(self, state: FleetState) -> np.ndarray | None:
@@ -553,7 +838,30 @@ class Mission:
         return (f"object tracker disagrees with the {len(known)} latched vessels by "
                 f"{off:.2f} m (limit {limit:g} m for {DETACH_HOLD_S:g} s): not steering by it")
 
-    def _detached_vessels(self, state: FleetState) -> list[tuple[str, str]]:
+    def _attachment_offset(self, state: FleetState, v: VesselState,
+                           known: list[VesselState]) -> tuple[float, str] | None:
+        """How far ``v`` is from where its attachment point is on the object, and by what
+        reference: the tracker's pose (brought forward to the tick) while it is fresh,
+        else the pose fused from at least two *other* fresh latched vessels (else None)."""
+        t = state.time_s
+        ref = self._tracker_pose_now(state)
+        src = "tracker"
+        if ref is None:
+            others = [u for u in known if u.index != v.index]
+            if len(others) < 2:
+                return None
+            ref = object_pose_from_latched_vessels(
+                np.array([u.pose_world for u in others]),
+                np.array([self.latched_body[u.index] for u in others]))
+            src = "other vessels"
+        if v.pose_world is None or self._pose_age_s(v, t) > DETACH_FRESH_S:
+            return None
+        body = self.latched_body[v.index]
+        assert body is not None
+        off = float(np.hypot(*(self._position_now(v, t) - body_to_world_point(ref, body[:2]))))
+        return off, src
+
+    def _detached_vessels(self, state: FleetState) -> list[tuple[int, str, str]]:
         """Latched vessels further than ``mission.detach_distance_m`` from where their
         attachment point is on the object (a gripper ACKs anywhere; a servo can slip) for
         ``DETACH_HOLD_S`` of mission time without a break: compared with the tracker's pose
@@ -563,29 +871,19 @@ class Mission:
         from counting as a detachment."""
         limit = self.cfg.mission.detach_distance_m
         t = state.time_s
-        tracker_ref = self._tracker_pose_now(state)
-        out: list[tuple[str, str]] = []
+        out: list[tuple[int, str, str]] = []
         known = self._fresh_latched(state)
         for v in known:
-            if tracker_ref is not None:
-                ref, src = tracker_ref, "tracker"
-            else:
-                others = [u for u in known if u.index != v.index]
-                if len(others) < 2:
-                    continue
-                ref = object_pose_from_latched_vessels(
-                    np.array([u.pose_world for u in others]),
-                    np.array([self.latched_body[u.index] for u in others]))
-                src = "other vessels"
-            body = self.latched_body[v.index]
-            off = float(np.hypot(*(self._position_now(v, t)
-                                   - body_to_world_point(ref, body[:2]))))
+            measured = self._attachment_offset(state, v, known)
+            if measured is None:
+                continue
+            off, src = measured
             if off <= limit:
                 self._off_since.pop(v.index, None)
                 continue
             since = self._off_since.setdefault(v.index, t)
             if t - since >= DETACH_HOLD_S:
-                out.append((v.name, f"{v.name} is {off:.2f} m from its attachment point "
+                out.append((v.index, v.name, f"{v.name} is {off:.2f} m from its attachment point "
                                     f"(by the {src}; limit {limit:g} m for "
                                     f"{DETACH_HOLD_S:g} s)"))
         return out
@@ -652,7 +950,7 @@ class Mission:
 
     def _fused_object(self, state: FleetState) -> ObjectState | None:
         known = [(v.pose_world, self.latched_body[v.index]) for v in state.vessels
-                 if v.latched and v.pose_world is not None
+                 if v.latched and v.pose_world is not None and v.index not in self.dropped
                  and self.latched_body[v.index] is not None]
         if not known:
             return None
@@ -677,7 +975,9 @@ class Mission:
             return
         hull = self.cfg.object.hull
         for v in state.vessels:
-            if v.pose_world is None or v.latched:
+            # a dropped vessel (silent, rebooted) is no longer steered by the mission: where
+            # it drifts is not a docking intrusion (the summary lists it as dropped)
+            if v.pose_world is None or v.latched or v.index in self.dropped:
                 continue
             depth = -float(hull.signed_distance_m(world_to_body_point(obj.pose_world,
                                                                       v.pose_world[:2])))
@@ -689,7 +989,8 @@ class Mission:
                 # before the ACK marks the boat latched: not an intrusion
                 continue
             self.max_hull_intrusion_m = max(self.max_hull_intrusion_m, depth)
-        known = [v for v in state.vessels if v.pose_world is not None]
+        known = [v for v in state.vessels if v.pose_world is not None
+                 and v.index not in self.dropped]
         contact = self.cfg.engagement.contact_distance_m
         for a in range(len(known)):
             for b in range(a + 1, len(known)):
@@ -728,12 +1029,6 @@ class Mission:
             cmds.append((i, ThrustCommand(0.0)))
             cmds.append((i, ModeCommand(MODE_HOLD)))
         return cmds
-
-    def _fail(self, t: float, reason: str) -> list[AddressedCommand]:
-        self.failure = reason
-        self._event(t, "failed", reason)
-        self._set_phase("failed", t)
-        return self._safe_commands()
 
     def _set_phase(self, phase: str, t: float) -> None:
         if phase != self.phase:
@@ -792,6 +1087,9 @@ class Mission:
         obj_poses = [p for p in self.log.object_poses if np.all(np.isfinite(p))]
         if obj_poses:
             final_error = pose_error_world(self.waypoints[-1], obj_poses[-1])
+        last = self._last_object
+        final_speed = (None if last is None
+                       else float(np.hypot(*np.asarray(last.velocity_world, float)[:2])))
         scales = np.array(self.log.scale)
         manip.update({
             "settle_time_s": None if self.settle_time_s is None else round(self.settle_time_s, 3),
@@ -799,6 +1097,10 @@ class Mission:
             "overshoot_m": self._overshoot_m(),
             "max_thrust_ratio": float(self.max_thrust_ratio),
             "saturated_fraction": float(np.mean(scales < 1 - 1e-9)) if len(scales) else 0.0,
+            # the error above is at rest: "done" needs speed and turn rate within tolerance
+            "final_speed_mps": final_speed,
+            "dropped": {c.vessels[i].name: why for i, why in self.dropped.items()},
+            "safe_stop": self.safe_stop,
         })
         pos_err = (float(np.hypot(final_error[0], final_error[1]))
                    if final_error is not None else math.inf)

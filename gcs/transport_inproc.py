@@ -92,6 +92,7 @@ class InProcessTransport:
                 velocity_world_mps=w.vessel_velocity(i),
                 mode=ROVER_MODE_NAMES.get(ap.mode, str(ap.mode)), armed=ap.armed,
                 latched=self._gripper_closed[i], link_healthy=True,
+                link_rtt_s=self.command_latency_s + self.telemetry_latency_s,
                 ready_to_arm=not self._arm_refused[i], status_text=self._status[i]))
         obj = ObjectState(t, w.object_pose.copy(), w.object_velocity.copy(), source="world")
         return FleetState(t, tuple(vessels), obj)

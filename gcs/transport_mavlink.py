@@ -33,6 +33,7 @@ its clock) still sees them often enough.
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import logging
 import math
@@ -81,6 +82,8 @@ CLOCK_CARRY_S = 0.5  # the simulator's clock is carried forward at most this far
 # wall time: at speedup 10, 1.5 s of simulation is 150 ms, within a busy host's scheduling
 # noise for one receive thread (real boats run at speedup 1, where the timeout is larger)
 LINK_MIN_WALL_S = 0.5
+RTT_SAMPLES = 7  # round trips kept per vessel (median)
+RTT_PROBE_WALL_S = 2.0  # a heartbeat request this often measures the round trip
 _STREAMS = "streams"  # worker job: (re)configure telemetry rates
 _STOP = None
 
@@ -120,10 +123,14 @@ class _Channel:
         self.pending: set[Any] = set()
         self.lock = threading.Lock()
         self.latched = False
+        self.boot_count = 0  # reboots seen (its clock went back)
         self.ready_to_arm = True
         self.note: tuple[float, str] | None = None  # (monotonic time, text)
         self.last_result: CommandResult | None = None
         self._last_origin_request = -1e9
+        # round trips (mission s) of single-try requests answered at once: the link's RTT
+        self.rtt_samples_s: collections.deque[float] = collections.deque(maxlen=RTT_SAMPLES)
+        self._last_rtt_probe = -1e9
         self.worker = threading.Thread(target=self._work, name=f"gcs-cmd-{name}", daemon=True)
         link.add_connect_listener(self._on_connect)
         # the vehicle's own clock: (monotonic reception time, time_boot_ms / 1000) of the
@@ -138,12 +145,26 @@ class _Channel:
             return
         now = time.monotonic()
         t_vehicle = tb / 1000.0
-        if self.vehicle_offset_s is None or (
-                self.vehicle_clock is not None and t_vehicle < self.vehicle_clock[1] - 1.0):
-            # first message, or the clock went back (a reboot): align it with mission time
+        if self.vehicle_offset_s is None:  # first message: align its clock with mission time
             self.vehicle_offset_s = self.transport.align_vehicle_clock(now, t_vehicle)
+        elif self.vehicle_clock is not None and t_vehicle < self.vehicle_clock[1] - 1.0:
+            self._on_reboot(now, t_vehicle)
         self.vehicle_clock = (now, t_vehicle)
         self.transport.note_vehicle_time(now, t_vehicle - self.vehicle_offset_s)
+
+    def _on_reboot(self, now: float, t_vehicle: float) -> None:  # receive thread
+        """Its clock went back: the autopilot rebooted. It comes back MANUAL, disarmed, with
+        its gripper servo at its default (open), a new EKF origin and its default stream
+        rates: count the boot, forget the latch, re-request origin and rates, and map its
+        new clock to mission time on its own (it no longer shares the simulator's)."""
+        with self.lock:
+            self.boot_count += 1
+            self.latched = False
+        self.vehicle_offset_s = t_vehicle - self.transport.mission_time(now)
+        log.warning("%s: rebooted (time_boot_ms went back to %.1f s): re-requesting "
+                    "telemetry", self.name, t_vehicle)
+        self.link.telemetry.clear_origin()
+        self.submit(_STREAMS)
 
     def vehicle_time_s(self) -> float | None:
         """Mission time of this vessel's newest timestamped message (its own clock)."""
@@ -196,7 +217,23 @@ class _Channel:
             except Exception:
                 log.exception("%s: origin request failed", self.name)
 
+    def rtt_s(self) -> float:
+        """Median of the recent round trips (mission s); 0 before the first."""
+        with self.lock:
+            samples = sorted(self.rtt_samples_s)
+        return samples[len(samples) // 2] if samples else 0.0
+
+    def _note_rtt(self, r: CommandResult) -> None:
+        if r.result is not None and r.attempts == 1:
+            with self.lock:
+                self.rtt_samples_s.append(r.elapsed_s * self.transport.speedup)
+
     def _idle(self) -> None:
+        if (self.vcfg is not None and self.link.heard and self.link.healthy()
+                and time.monotonic() - self._last_rtt_probe > RTT_PROBE_WALL_S):
+            # a cheap acknowledged request now and then keeps the RTT estimate current
+            self._last_rtt_probe = time.monotonic()
+            self._request_heartbeat()
         if (self.want_origin and self.link.heard and self.link.healthy()
                 and not self.link.telemetry.has_origin
                 and time.monotonic() - self._last_origin_request > 5.0):
@@ -244,7 +281,8 @@ class _Channel:
 
     def _request_heartbeat(self) -> None:
         """Mode / armed come from heartbeats (1 Hz): ask for one now after a change."""
-        self.commands.request_message(MSG_ID_HEARTBEAT, retries=0, statustext_grace_s=0.0)
+        self._note_rtt(self.commands.request_message(MSG_ID_HEARTBEAT, retries=0,
+                                                     statustext_grace_s=0.0))
 
     def _record(self, r: CommandResult, what: str) -> None:
         prev, self.last_result = self.last_result, r
@@ -437,6 +475,7 @@ class MavlinkFleetTransport:
             snap = ch.link.telemetry.snapshot(now)
             with ch.lock:
                 latched, ready, note = ch.latched, ch.ready_to_arm, ch.note
+                boots = ch.boot_count
             text = ""
             last = snap.last_status_text
             if last is not None:
@@ -452,6 +491,7 @@ class MavlinkFleetTransport:
                 link_healthy=(age_s <= self.cfg.gcs.link_timeout_s
                               or ch.link.seconds_since_last_message(now) <= LINK_MIN_WALL_S),
                 telemetry_age_s=age_s,
+                link_rtt_s=ch.rtt_s(), boot_count=boots,
                 ready_to_arm=ready or snap.armed,
                 status_text=text,
             ))

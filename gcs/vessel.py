@@ -42,6 +42,12 @@ class VesselState:
     ready_to_arm: bool = True
     status_text: str = ""  # the autopilot's latest STATUSTEXT (e.g. why arming is refused)
     telemetry_age_s: float = 0.0  # mission time since the last message from this vessel
+    # reboots the transport has seen (its clock went back, or it came back after silence
+    # with a new boot): a rebooted autopilot is MANUAL, disarmed, its gripper released
+    boot_count: int = 0
+    # the link's round trip (mission s) as the transport measured it (command -> ACK); 0:
+    # unknown or none. The mission predicts the object over it (a Smith predictor)
+    link_rtt_s: float = 0.0
 
 
 @dataclass(frozen=True)

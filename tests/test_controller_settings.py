@@ -85,7 +85,17 @@ def test_the_mission_period_and_the_cone_reach_the_engagement() -> None:
 
 
 def test_mission_and_gcs_fields_are_documented_and_parsed() -> None:
-    assert _documented("mission") == ["detach_distance_m", "tracker_disagreement_m"]
+    # (their effects: tests/test_faults_degraded.py)
+    assert _documented("mission") == ["detach_distance_m", "tracker_disagreement_m",
+                                      "settle_speed_mps", "settle_yaw_rate_radps",
+                                      "degraded_mode", "brake_timeout_s"]
+    changed = {"settle_speed_mps": 0.05, "settle_yaw_rate_radps": 0.07, "degraded_mode": False,
+               "brake_timeout_s": 3.0}
+    for key, value in changed.items():
+        assert getattr(parse_config(_with("mission", key, value)).mission, key) == value
+    assert _documented("manipulation") == ["latency_compensation"]
+    assert not parse_config(_with("manipulation", "latency_compensation", False)) \
+        .manipulation.latency_compensation
     assert parse_config(_with("mission", "tracker_disagreement_m", 2.5)).mission \
         .tracker_disagreement_m == 2.5
     assert _documented("gcs") == ["link_timeout_s"]

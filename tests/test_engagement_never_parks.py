@@ -114,8 +114,14 @@ def test_a_vessel_touching_the_hull_with_no_path_backs_off_and_docks() -> None:
     assert all(s["engagement"]["latched"])
 
 
-def test_a_vessel_that_drifts_off_its_attachment_point_is_reported_detached() -> None:
+@pytest.mark.parametrize("degraded", [False, True])
+def test_a_vessel_that_drifts_off_its_attachment_point_is_reported_detached(
+        degraded: bool) -> None:
+    """Reported by name either way; without degraded mode the mission stops safely, with
+    it (the default) the vessel is dropped from J and the other three carry on."""
     cfg = load_config(PAPER_CONFIG)
+    cfg = dataclasses.replace(cfg, mission=dataclasses.replace(cfg.mission,
+                                                               degraded_mode=degraded))
     m = Mission(cfg)
     t = RecordingTransport(cfg)
     released = []
@@ -127,12 +133,17 @@ def test_a_vessel_that_drifts_off_its_attachment_point_is_reported_detached() ->
             released.append(state.time_s)
 
     s = run_mission(m, t, on_tick=on_tick)
-    assert s["phase"] == "failed" and "detached" in s["failure"] and "asv2" in s["failure"]
     ev = [e for e in m.events if e.kind == "detached"]
     assert ev and ev[0].vessel == "asv2"
     limit = cfg.mission.detach_distance_m
     assert f"limit {limit:g} m" in ev[0].text
-    # stopped safely: zero thrust and HOLD for everyone
+    if degraded:
+        assert s["success"], s["failure"]
+        assert "asv2" in s["manipulation"]["dropped"]
+        assert any(e.kind == "degraded" and e.vessel == "asv2" for e in m.events)
+    else:
+        assert s["phase"] == "failed" and "detached" in s["failure"] and "asv2" in s["failure"]
+    # stopped safely at the end either way: zero thrust and HOLD for everyone
     t.advance(0.5)
     assert all(ap.mode == 4 for ap in t.autopilots)
 

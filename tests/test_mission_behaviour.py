@@ -161,7 +161,11 @@ def test_latch_race_on_the_hull_surface_is_not_an_intrusion(cfg) -> None:
 
 
 def test_a_lost_link_mid_manipulation_stops_the_mission_safely(cfg) -> None:
+    """Without degraded mode (``mission.degraded_mode = false``) a lost link stops the
+    mission (tests/test_faults_degraded.py: with it, the others carry on)."""
     from gcs.vessel import VesselState
+
+    cfg = replace(cfg, mission=replace(cfg.mission, degraded_mode=False))
 
     class FlakyLink(InProcessTransport):
         lose_at: float | None = None
@@ -186,11 +190,14 @@ def test_a_lost_link_mid_manipulation_stops_the_mission_safely(cfg) -> None:
     m = Mission(cfg)
     s = run_mission(m, t, on_tick=on_tick)
     assert s["phase"] == "failed" and "link lost: asv2" in s["failure"]
-    lost_for = m.log.times_s[-1] - t.lose_at
+    failed_at = next(e.time_s for e in m.events if e.kind == "failed")
+    lost_for = failed_at - t.lose_at
     timeout = cfg.gcs.link_timeout_s  # one clock, one timeout: mission time
-    # the failing tick is not logged: the last logged one is a period before it
     period = cfg.mission.control_period_s
-    assert timeout - period - 1e-9 <= lost_for <= timeout + period
+    assert timeout - 1e-9 <= lost_for <= timeout + 2 * period
+    # the object was braked before the stop (PD on zero velocity), and the summary says
+    stop = s["manipulation"]["safe_stop"]
+    assert stop["reason"].startswith("link lost: asv2") and stop["coast_m"] is not None
     t.advance(0.5)
     assert all(ap.mode == 4 for ap in t.autopilots)  # HOLD
     assert all(t.world.vessel_thrust(i) == 0.0 for i in range(4))

@@ -23,7 +23,8 @@ wall deadline, handles what arrived, then steps the world at ``cfg.mission.dt_s`
 time per step, paced to wall time / ``speedup``. Telemetry is scheduled in simulation time
 on a 50 Hz tick (like ArduPilot's 50 Hz GCS loop: 20 Hz requested -> 40/60 ms gaps); all
 timestamps in messages are simulation time since start. If the host cannot keep up, sim
-time slips behind wall time instead of being skipped.
+time slips behind wall time instead of being skipped, and it never bursts more than
+``MAX_LAG_SIM_S`` of sim time to catch up (services the sockets every ``MAX_CATCHUP_SIM_S``).
 
 Anything odd (bad bytes, unknown messages, wrong target, unsupported frames/masks) is
 ignored and counted in :attr:`SimulatorServer.counters`; handling never raises.
@@ -72,7 +73,11 @@ from vehicle_sim.scenario import autopilot_params, build_world
 M = mavlink2
 COMPONENT_ID = 1
 TELEMETRY_TICK_S = 0.02  # 50 Hz stream scheduler (sim time)
-MAX_CATCHUP_STEPS = 50  # world steps per loop pass before I/O is serviced again
+MAX_CATCHUP_SIM_S = 0.05  # sim time stepped per loop pass before I/O is serviced again
+# Behind wall time x speedup by more than this much sim time, the simulation slips (drops the
+# deficit) instead of bursting to catch up: a burst would run the boats on seconds of sim time
+# while the ground station had only a few milliseconds to answer, which no real boat does.
+MAX_LAG_SIM_S = 0.1
 MAX_DATAGRAMS_PER_PASS = 512
 PEER_TIMEOUT_S = 10.0  # a GCS silent this long (sim time) stops getting telemetry
 MAX_PEERS = 8
@@ -158,6 +163,30 @@ BASE_COUNTERS = (
     "setpoints_ignored", "manual_controls", "manual_controls_ignored", "rc_overrides",
     "rc_overrides_ignored", "param_unknown", "tx", "tx_errors",
 )
+
+
+def steps_due(now_s: float, next_wall_s: float, period_s: float, max_steps: int,
+              speedup: float) -> tuple[int, float]:
+    """World steps to run now and the next step's wall deadline (monotonic seconds).
+
+    A step is due every ``period_s`` of wall time (``dt_s / speedup``); at most ``max_steps``
+    run before the sockets are serviced again; behind by more than ``MAX_LAG_SIM_S`` of sim
+    time, the deficit is dropped (sim time slips) instead of being run in a burst.
+
+    >>> n, nxt = steps_due(10.0, 9.995, 0.001, 5, 10.0)  # 0.05 s sim behind at 10x: catch up
+    >>> n, round(nxt, 6)
+    (5, 10.0)
+    >>> n, nxt = steps_due(10.0, 9.5, 0.001, 5, 10.0)  # 5 s sim behind: slip, no burst
+    >>> n, round(nxt, 6)
+    (1, 10.001)
+    """
+    if now_s - next_wall_s > MAX_LAG_SIM_S / speedup:
+        next_wall_s = now_s
+    steps = 0
+    while next_wall_s <= now_s and steps < max_steps:
+        next_wall_s += period_s
+        steps += 1
+    return steps, next_wall_s
 
 
 def _as_int(v: float) -> int:
@@ -395,6 +424,7 @@ class SimulatorServer:
     def _run(self) -> None:
         assert self._selector is not None
         period = self.dt_s / self.speedup
+        self._max_steps_per_pass = max(1, round(MAX_CATCHUP_SIM_S / self.dt_s))
         next_wall = time.monotonic()
         while not self._stop_event.is_set():
             timeout = min(max(0.0, next_wall - time.monotonic()), 0.05)
@@ -407,14 +437,10 @@ class SimulatorServer:
             with self.lock:
                 for key, _mask in events:
                     self._drain(key.data)
-                now = time.monotonic()
-                steps = 0
-                while next_wall <= now and steps < MAX_CATCHUP_STEPS:
+                steps, next_wall = steps_due(time.monotonic(), next_wall, period,
+                                             self._max_steps_per_pass, self.speedup)
+                for _ in range(steps):
                     self._guarded(self._step)
-                    next_wall += period
-                    steps += 1
-                if now - next_wall > 0.25:  # far behind: let sim time slip, do not burst
-                    next_wall = now
 
     def _guarded(self, fn: Callable[[], None]) -> None:
         try:

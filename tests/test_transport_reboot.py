@@ -1,0 +1,57 @@
+"""A rebooted autopilot is noticed from its own clock (time_boot_ms going back) at once:
+boot counted, latch forgotten, telemetry rates and origin requested again; and the link's
+round trip is measured (for the mission's object predictor)."""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+
+from gcs.vessel import GripperCommand
+from tests.test_link_fakes import poll
+from tests.test_transport_mavlink import Fleet, intervals
+
+
+@pytest.fixture
+def fleet():
+    f = Fleet(speedup=1.0)
+    yield f
+    f.close()
+
+
+def _attitude(fake, boot_ms: int) -> None:
+    fake.send(fake.mav.attitude_encode(boot_ms, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+
+
+def test_a_reboot_is_seen_on_the_first_message_after_it(fleet: Fleet) -> None:
+    asv1 = fleet.fakes["asv1"]
+    asv1.wait_for_gcs()
+    poll(lambda: len(intervals(asv1)) == 3, 3.0, "rates requested on connect")
+    fleet.t.apply([(0, GripperCommand(True))])
+    poll(lambda: fleet.t.observe().vessels[0].latched, 3.0, "grab acknowledged")
+    for ms in (50_000, 50_050, 50_100):  # 50 s since boot ...
+        _attitude(asv1, ms)
+    poll(lambda: fleet.t.observe().vessels[0].telemetry_age_s < 0.5, 3.0, "telemetry")
+    assert fleet.t.observe().vessels[0].boot_count == 0
+    asv1.clear()
+    _attitude(asv1, 900)  # ... and then 0.9 s since a new boot
+    v = poll(lambda: s if (s := fleet.t.observe().vessels[0]).boot_count == 1 else None,
+             1.0, "reboot noticed")
+    assert not v.latched  # a rebooted gripper servo is at its default: open
+    # the new boot's default stream rates are replaced by ours again
+    poll(lambda: len(intervals(asv1)) == 3, 3.0, "rates re-requested after the reboot")
+    # and its new clock maps to mission time on its own: not silent, not in the future
+    _attitude(asv1, 1000)
+    time.sleep(0.05)
+    assert fleet.t.observe().vessels[0].telemetry_age_s < 0.5
+    assert fleet.t.observe().vessels[0].boot_count == 1
+    assert fleet.t.observe().vessels[1].boot_count == 0
+
+
+def test_the_round_trip_is_measured(fleet: Fleet) -> None:
+    asv2 = fleet.fakes["asv2"]
+    asv2.wait_for_gcs()
+    rtt = poll(lambda: r if (r := fleet.t.observe().vessels[1].link_rtt_s) > 0 else None,
+               6.0, "a round trip measured")
+    assert 0.0 < rtt < 0.5  # loopback: a few ms (a busy host: more)
