@@ -101,6 +101,23 @@ class VesselCounters:
     reconnects: int
 
 
+def simulator_clock_carry_s(silent_wall_s: float, speedup: float) -> float:
+    """How far (mission s) the mission clock runs on past a sped-up simulator's last
+    timestamp after ``silent_wall_s`` of wall time without one: up to ``CLOCK_CARRY_S`` at
+    once (messages come in bursts), then stopped (a starved simulator: its boats stopped
+    with it), and after ``SIMULATOR_SILENT_WALL_S`` on again at the nominal rate (a dead one:
+    the links time out). Continuous and never decreasing.
+
+    >>> [round(simulator_clock_carry_s(w, 10.0), 2) for w in (0.01, 0.2, 1.9, 2.5)]
+    [0.1, 0.5, 0.5, 5.5]
+    """
+    w = max(0.0, float(silent_wall_s))
+    carry = min(w * speedup, CLOCK_CARRY_S)
+    if w > SIMULATOR_SILENT_WALL_S:
+        carry += (w - SIMULATOR_SILENT_WALL_S) * speedup
+    return carry
+
+
 class _Channel:
     """One link plus its command worker thread and the transport-side vessel state."""
 
@@ -423,8 +440,11 @@ class MavlinkFleetTransport:
         all its systems), carried forward between messages by wall time x speedup but by
         no more than ``CLOCK_CARRY_S``. A busy host makes the simulation slip behind wall
         time x speedup; with its own clock the mission's times, speeds, schedules and
-        timeouts stay those of the boats. (Before the first timestamped message, and
-        after ``SIMULATOR_SILENT_WALL_S`` of silence: wall time x speedup.)
+        timeouts stay those of the boats. (Before the first timestamped message: wall time
+        x speedup. After ``SIMULATOR_SILENT_WALL_S`` of silence the clock runs on from the
+        simulator's last time at the nominal rate, so link timeouts fire for a simulator
+        that died; it never jumps to wall time x speedup, which a slipped simulation is far
+        behind.)
         """
         t = time.monotonic() if monotonic_s is None else monotonic_s
         wall_based = (t - self._t0) * self.speedup
@@ -432,9 +452,7 @@ class MavlinkFleetTransport:
         if self.speedup <= 1.0 or anchor is None:
             return wall_based
         rx, vt = anchor
-        if t - rx > SIMULATOR_SILENT_WALL_S:
-            return max(wall_based, vt)
-        return vt + min((t - rx) * self.speedup, CLOCK_CARRY_S)
+        return vt + simulator_clock_carry_s(t - rx, self.speedup)
 
     def align_vehicle_clock(self, monotonic_s: float, vehicle_time_s: float) -> float:
         """The offset mapping a vehicle's clock to mission time (vehicle - offset). A
