@@ -62,6 +62,11 @@ class VesselConfig:
     max_speed_mps: float = 2.0
     heading_gain_K_u: float = 1.0
     has_gripper: bool = True
+    # the gripper's servo output as SERVO_OUTPUT_RAW shows it (SERVOn_FUNCTION = 28): the
+    # ground station checks it every tick against what it believes; 0 = not checked
+    gripper_servo_channel: int = 9
+    gripper_grab_pwm: int = 1900  # GRIP_GRAB
+    gripper_release_pwm: int = 1100  # GRIP_RELEASE
     connection: str = ""  # GCS-side pymavlink connection string; "" = from [sim]
     throttle_map: ThrottleMap = field(default_factory=ThrottleMap)
     # hull of the simulator's realistic ("ardupilot") model; see docs/simulator.md
@@ -575,6 +580,9 @@ def _vessel(r: _Reader, i: int, base: Path) -> VesselConfig:
         max_speed_mps=r.num("max_speed_mps", 2.0, positive=True),
         heading_gain_K_u=r.num("heading_gain_K_u", 1.0, positive=True),
         has_gripper=r.bool("has_gripper", True),
+        gripper_servo_channel=r.int("gripper_servo_channel", 9, lo=0, hi=16),
+        gripper_grab_pwm=r.int("gripper_grab_pwm", 1900, lo=800, hi=2200),
+        gripper_release_pwm=r.int("gripper_release_pwm", 1100, lo=800, hi=2200),
         connection=_connection(r, "connection"),
         throttle_map=throttle_map,
         signing_key_file=_file(r, "signing_key_file", base, signing_key=True),

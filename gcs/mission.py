@@ -103,6 +103,7 @@ MIN_SETPOINT_MPS = 1e-3  # a velocity setpoint slower than this is sent as a hea
 ACCEL_LOG_LEN = 200  # commands kept for the object predictor (10 s at 20 Hz)
 MAX_PREDICTION_S = 1.0  # a longer round trip is predicted over this much only
 BRAKE_REST_HOLD_S = 1.0  # braking ends once the object has been at rest this long
+SERVO_OPEN_HOLD_S = 1.0  # a latched vessel's gripper servo at release this long: not gripping
 MIN_J_SINGULAR_RATIO = 1e-3  # J of the vessels left: sigma_min / sigma_max below this = rank < 3
 
 
@@ -190,6 +191,7 @@ class Mission:
         self._accel_log: collections.deque[tuple[float, np.ndarray]] = collections.deque(
             maxlen=ACCEL_LOG_LEN)
         self._rtt_s = 0.0
+        self._servo_open_since: dict[int, float] = {}
 
     # --- public ---------------------------------------------------------------------------
     @property
@@ -534,6 +536,12 @@ class Mission:
             return f"left MANUAL ({v.mode})"
         if not v.latched:
             return "gripper open"
+        if v.gripper_servo_closed is False:
+            since = self._servo_open_since.setdefault(v.index, v.time_s)
+            if v.time_s - since >= SERVO_OPEN_HOLD_S:
+                return "gripper servo at release (telemetry)"
+        else:
+            self._servo_open_since.pop(v.index, None)
         return None
 
     def _drop(self, t: float, v: VesselState, why: str) -> None:

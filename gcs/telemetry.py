@@ -304,6 +304,11 @@ class TelemetryCache:
                                     for i in range(1, 17))
         return True
 
+    def clear_servo_outputs(self) -> None:
+        """Forget the servo outputs (after a reboot: the new boot's will come)."""
+        with self._lock:
+            self._servo = ()
+
     def clear_origin(self) -> None:
         """Forget the EKF origin (e.g. after a reconnect: the vehicle may have rebooted)."""
         with self._lock:
@@ -372,3 +377,29 @@ class TelemetryCache:
             # body yaw rate about "down" -> rate about "up" (a level hull: body z ~ down)
             kw.update(yaw_rate_enu_radps=yaw_rate_enu_from_ned(att.yawspeed))
         return TelemetrySnapshot(**kw)
+
+
+def gripper_servo_closed(servo_outputs_us: tuple[int, ...], channel: int, grab_pwm: int,
+                         release_pwm: int) -> bool | None:
+    """The gripper's state as its servo output shows it (SERVO_OUTPUT_RAW, channel 1-16):
+    True nearer GRIP_GRAB, False nearer GRIP_RELEASE, None if unknown (no such channel
+    reported, 0, or halfway: GRIP_NEUTRAL).
+
+    >>> gripper_servo_closed((1500, 0, 1500, 0, 0, 0, 0, 0, 1900), 9, 1900, 1100)
+    True
+    >>> gripper_servo_closed((1500, 0, 1500, 0, 0, 0, 0, 0, 1100), 9, 1900, 1100)
+    False
+    >>> gripper_servo_closed((1500, 0, 1500), 9, 1900, 1100) is None
+    True
+    """
+    if not 1 <= channel <= len(servo_outputs_us):
+        return None
+    pwm = int(servo_outputs_us[channel - 1])
+    if pwm <= 0 or grab_pwm == release_pwm:
+        return None
+    frac = (pwm - release_pwm) / (grab_pwm - release_pwm)  # 0 release .. 1 grab
+    if frac >= 0.75:
+        return True
+    if frac <= 0.25:
+        return False
+    return None

@@ -15,6 +15,7 @@ import numpy as np
 
 from gcs.config import MissionConfig
 from gcs.frames import ned_from_enu, yaw_ned_from_theta_enu
+from gcs.telemetry import gripper_servo_closed
 from gcs.throttle import manual_control_z_from_thrust
 from gcs.vessel import (
     ROVER_MODE_NAMES,
@@ -93,9 +94,21 @@ class InProcessTransport:
                 mode=ROVER_MODE_NAMES.get(ap.mode, str(ap.mode)), armed=ap.armed,
                 latched=self._gripper_closed[i], link_healthy=True,
                 link_rtt_s=self.command_latency_s + self.telemetry_latency_s,
+                gripper_servo_closed=self._servo_closed(i),
                 ready_to_arm=not self._arm_refused[i], status_text=self._status[i]))
         obj = ObjectState(t, w.object_pose.copy(), w.object_velocity.copy(), source="world")
         return FleetState(t, tuple(vessels), obj)
+
+    def _servo_closed(self, i: int) -> bool | None:
+        """The gripper servo as SERVO_OUTPUT_RAW would show it (the same judgement)."""
+        v = self.cfg.vessels[i]
+        grip = self.autopilots[i].gripper_servo()
+        if grip is None or not v.has_gripper or grip[0] != v.gripper_servo_channel:
+            return None
+        outputs = [0] * 16
+        outputs[grip[0] - 1] = grip[1]
+        return gripper_servo_closed(tuple(outputs), v.gripper_servo_channel,
+                                    v.gripper_grab_pwm, v.gripper_release_pwm)
 
     def apply(self, commands: Sequence[AddressedCommand]) -> None:
         if self.command_latency_s > 0:

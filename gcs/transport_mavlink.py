@@ -52,6 +52,7 @@ from gcs.frames import GeodeticOrigin, ned_from_enu, yaw_ned_from_theta_enu
 from gcs.link import LinkStats, VesselLink
 from gcs.params import VesselParams
 from gcs.signing import SigningState, read_key_file
+from gcs.telemetry import gripper_servo_closed
 from gcs.throttle import manual_control_z_from_thrust
 from gcs.vessel import (
     AddressedCommand,
@@ -73,6 +74,8 @@ MSG_ID_ATTITUDE = 30
 MSG_ID_LOCAL_POSITION_NED = 32
 MSG_ID_GLOBAL_POSITION_INT = 33
 MSG_ID_GPS_GLOBAL_ORIGIN = 49
+MSG_ID_SERVO_OUTPUT_RAW = 36
+SERVO_STREAM_HZ = 4.0  # the gripper servo's output, checked against the latch belief
 
 TRACKER_NAME = "tracker"
 SIMULATOR_SILENT_WALL_S = 2.0  # a sped-up simulator silent this long (wall) has gone
@@ -181,6 +184,7 @@ class _Channel:
         log.warning("%s: rebooted (time_boot_ms went back to %.1f s): re-requesting "
                     "telemetry", self.name, t_vehicle)
         self.link.telemetry.clear_origin()
+        self.link.telemetry.clear_servo_outputs()
         self.submit(_STREAMS)
 
     def vehicle_time_s(self) -> float | None:
@@ -315,6 +319,8 @@ class _Channel:
             hz = self.transport.telemetry_request_hz
             if msg_id == MSG_ID_LOCAL_POSITION_NED:
                 hz *= FALLBACK_STREAM_FRACTION
+            elif msg_id == MSG_ID_SERVO_OUTPUT_RAW:
+                hz = min(hz, SERVO_STREAM_HZ)
             r = self.commands.set_message_interval(msg_id, hz, statustext_grace_s=0.0)
             if r.cancelled:
                 return
@@ -327,6 +333,13 @@ class _Channel:
             if not r.accepted and not r.cancelled:
                 log.info("%s: GPS_GLOBAL_ORIGIN not (yet) available: %s", self.name,
                          r.describe())
+
+
+def _servo_closed(servo_us: tuple[int, ...], vcfg: VesselConfig | None) -> bool | None:
+    if vcfg is None or not vcfg.has_gripper or not vcfg.gripper_servo_channel:
+        return None
+    return gripper_servo_closed(servo_us, vcfg.gripper_servo_channel, vcfg.gripper_grab_pwm,
+                                vcfg.gripper_release_pwm)
 
 
 def bounded_thrust(thrust_n: Any, vcfg: VesselConfig) -> float:
@@ -407,7 +420,9 @@ class MavlinkFleetTransport:
                                   **_signing_kwargs(v.signing_key_file))
                 self.vessels.append(_Channel(
                     self, i, v.name, link, v,
-                    (MSG_ID_GLOBAL_POSITION_INT, MSG_ID_ATTITUDE, MSG_ID_LOCAL_POSITION_NED),
+                    (MSG_ID_GLOBAL_POSITION_INT, MSG_ID_ATTITUDE, MSG_ID_LOCAL_POSITION_NED)
+                    + ((MSG_ID_SERVO_OUTPUT_RAW,)
+                       if v.has_gripper and v.gripper_servo_channel else ()),
                     want_origin=True))
             tconn = (tracker_connection or cfg.object.tracker_connection
                      or f"udpout:{cfg.sim.host}:{cfg.sim.base_port + n}")
@@ -510,6 +525,7 @@ class MavlinkFleetTransport:
                               or ch.link.seconds_since_last_message(now) <= LINK_MIN_WALL_S),
                 telemetry_age_s=age_s,
                 link_rtt_s=ch.rtt_s(), boot_count=boots,
+                gripper_servo_closed=_servo_closed(snap.servo_outputs_us, ch.vcfg),
                 ready_to_arm=ready or snap.armed,
                 status_text=text,
             ))

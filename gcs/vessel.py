@@ -48,6 +48,9 @@ class VesselState:
     # the link's round trip (mission s) as the transport measured it (command -> ACK); 0:
     # unknown or none. The mission predicts the object over it (a Smith predictor)
     link_rtt_s: float = 0.0
+    # the gripper servo's output as telemetry shows it: True at GRIP_GRAB, False at
+    # GRIP_RELEASE (e.g. after a reboot), None unknown / not checked
+    gripper_servo_closed: bool | None = None
 
 
 @dataclass(frozen=True)

@@ -215,3 +215,40 @@ def test_without_the_predictor_the_slow_link_never_comes_to_rest() -> None:
     s = run_mission(Mission(cfg), t)
     assert not s["success"] and "max_duration_s" in s["failure"]
     assert s["manipulation"]["safe_stop"] is not None  # braked before the stop
+
+
+def test_a_gripper_servo_that_shows_release_drops_the_vessel_within_a_second() -> None:
+    """The ground station's belief "latched" (from its own ACKed grab) is checked against
+    the gripper servo's output in telemetry every tick: a release it did not send (a
+    stranger's DO_GRIPPER, a pilot, a servo reset) drops the vessel at once, long before it
+    has drifted far enough for the attachment-point check."""
+    cfg = load_config(FIVE_BOATS)
+    t = InProcessTransport(cfg)
+    released: list[float] = []
+
+    def on_tick(m: Mission, state: FleetState, _c) -> None:
+        if m.phase == "manipulate" and not released and state.time_s - m.manip_started_s > 2:
+            t.autopilots[1].command_gripper(False, state.time_s)  # not through the GCS
+            released.append(state.time_s)
+        if released:
+            assert state.vessels[1].latched  # the GCS's ACK belief is unchanged ...
+
+    m = Mission(cfg)
+    s = run_mission(m, t, on_tick=on_tick)
+    ev = [e for e in m.events if e.kind == "degraded" and e.vessel == "asv2"]
+    assert ev and "gripper servo at release" in ev[0].text  # ... the servo tells the truth
+    assert ev[0].time_s - released[0] <= 1.0 + 2 * cfg.mission.control_period_s
+    assert s["success"], s["failure"]
+
+
+def test_the_simulated_gripper_servo_follows_grab_release_and_boot() -> None:
+    cfg = load_config(PAPER_CONFIG)
+    t = InProcessTransport(cfg)
+    ap = t.autopilots[0]
+    assert ap.gripper_servo() == (9, 1100)  # released at boot
+    assert t.observe().vessels[0].gripper_servo_closed is False
+    ap.command_gripper(True, 0.0)
+    assert ap.gripper_servo() == (9, 1900)
+    assert t.observe().vessels[0].gripper_servo_closed is True
+    ap.command_gripper(False, 0.0)
+    assert t.observe().vessels[0].gripper_servo_closed is False

@@ -84,12 +84,18 @@ def test_is_a_fleet_transport(fleet: Fleet) -> None:
 
 def test_telemetry_rates_requested_on_connect_and_after_reconnect(fleet: Fleet) -> None:
     want = 1e6 / fleet.cfg.gcs.telemetry_hz  # in the autopilot's (simulation) clock
-    for f in fleet.fakes.values():
-        got = poll(lambda f=f: iv if len(iv := intervals(f)) == 3 else None, 3.0,
-                   "3 message intervals")
-        # LOCAL_POSITION_NED (32), only the fallback, at a quarter of the rate
-        assert got == {33: pytest.approx(want), 30: pytest.approx(want),
-                       32: pytest.approx(want / 0.25)}
+    for name, f in fleet.fakes.items():
+        gripper = next(v for v in fleet.cfg.vessels if v.name == name).has_gripper
+        n = 4 if gripper else 3
+        got = poll(lambda f=f, n=n: iv if len(iv := intervals(f)) == n else None, 3.0,
+                   f"{n} message intervals")
+        # LOCAL_POSITION_NED (32), only the fallback, at a quarter of the rate; the gripper
+        # servo's SERVO_OUTPUT_RAW (36) at 4 Hz for the latch check
+        expected = {33: pytest.approx(want), 30: pytest.approx(want),
+                    32: pytest.approx(want / 0.25)}
+        if gripper:
+            expected[36] = pytest.approx(1e6 / 4.0)
+        assert got == expected
         poll(lambda f=f: [m for m in f.commands(512) if int(m.param1) == 49], 3.0,
              "GPS_GLOBAL_ORIGIN request")
     got = poll(lambda: iv if len(iv := intervals(fleet.tracker)) == 2 else None, 3.0,
@@ -101,7 +107,7 @@ def test_telemetry_rates_requested_on_connect_and_after_reconnect(fleet: Fleet) 
     time.sleep(0.5)  # the silence under test
     asv1.clear()
     asv1.silent = False
-    poll(lambda: len(intervals(asv1)) == 3, 3.0, "re-requested intervals")
+    poll(lambda: len(intervals(asv1)) == 4, 3.0, "re-requested intervals")
     assert fleet.t.counters()["asv1"].reconnects == 1
 
 
@@ -206,7 +212,7 @@ def test_mode_refusal_without_text(fleet: Fleet) -> None:
 def test_acked_commands_never_block_and_duplicates_are_dropped(fleet: Fleet) -> None:
     asv1 = fleet.fakes["asv1"]
     asv1.wait_for_gcs()
-    poll(lambda: len(intervals(asv1)) == 3, what="stream setup done")
+    poll(lambda: len(intervals(asv1)) == 4, what="stream setup done")
     time.sleep(0.05)
     asv1.handlers[MAV_CMD_DO_SET_MODE] = silent()
     t0 = time.monotonic()

@@ -27,7 +27,7 @@ def _attitude(fake, boot_ms: int) -> None:
 def test_a_reboot_is_seen_on_the_first_message_after_it(fleet: Fleet) -> None:
     asv1 = fleet.fakes["asv1"]
     asv1.wait_for_gcs()
-    poll(lambda: len(intervals(asv1)) == 3, 3.0, "rates requested on connect")
+    poll(lambda: len(intervals(asv1)) == 4, 3.0, "rates requested on connect")
     fleet.t.apply([(0, GripperCommand(True))])
     poll(lambda: fleet.t.observe().vessels[0].latched, 3.0, "grab acknowledged")
     for ms in (50_000, 50_050, 50_100):  # 50 s since boot ...
@@ -40,7 +40,7 @@ def test_a_reboot_is_seen_on_the_first_message_after_it(fleet: Fleet) -> None:
              1.0, "reboot noticed")
     assert not v.latched  # a rebooted gripper servo is at its default: open
     # the new boot's default stream rates are replaced by ours again
-    poll(lambda: len(intervals(asv1)) == 3, 3.0, "rates re-requested after the reboot")
+    poll(lambda: len(intervals(asv1)) == 4, 3.0, "rates re-requested after the reboot")
     # and its new clock maps to mission time on its own: not silent, not in the future
     _attitude(asv1, 1000)
     time.sleep(0.05)
@@ -55,3 +55,19 @@ def test_the_round_trip_is_measured(fleet: Fleet) -> None:
     rtt = poll(lambda: r if (r := fleet.t.observe().vessels[1].link_rtt_s) > 0 else None,
                6.0, "a round trip measured")
     assert 0.0 < rtt < 0.5  # loopback: a few ms (a busy host: more)
+
+
+def test_the_gripper_servo_output_reaches_the_vessel_state(fleet: Fleet) -> None:
+    asv1 = fleet.fakes["asv1"]
+    asv1.wait_for_gcs()
+    # SERVO_OUTPUT_RAW is requested (for the gripper check) with the other streams
+    poll(lambda: 36 in intervals(asv1), 3.0, "SERVO_OUTPUT_RAW requested")
+
+    def servo(pwm: int) -> None:
+        asv1.send(asv1.mav.servo_output_raw_encode(0, 0, 1500, 0, 1500, 0, 0, 0, 0, 0, pwm))
+
+    assert fleet.t.observe().vessels[0].gripper_servo_closed is None  # nothing heard yet
+    servo(1900)
+    poll(lambda: fleet.t.observe().vessels[0].gripper_servo_closed is True, 2.0, "grab PWM")
+    servo(1100)
+    poll(lambda: fleet.t.observe().vessels[0].gripper_servo_closed is False, 2.0, "release")

@@ -87,6 +87,8 @@ MODE_NAMES: dict[int, str] = {
     MODE_GUIDED: "GUIDED", MODE_INITIALISING: "INITIALISING",
 }
 SUPPORTED_MODES = (MODE_MANUAL, MODE_HOLD, MODE_GUIDED)
+SERVO_FUNCTION_GRIPPER = 28  # ArduPilot SERVOn_FUNCTION "Gripper"
+GRIPPER_SERVO_CHANNEL = 9  # where the simulated boats have theirs (AUX 1 on a Pixhawk)
 
 # --- MAVLink enums used here (values from common.xml) ---------------------------------------
 MAV_RESULT_ACCEPTED = 0
@@ -228,6 +230,11 @@ class RoverAutopilot:
             "WP_SPEED": float(spec.max_speed_mps),
             "GRIP_ENABLE": 1.0 if spec.has_gripper else 0.0,
             "GRIP_TYPE": 1.0 if spec.has_gripper else 0.0,
+            "GRIP_GRAB": 1900.0,  # servo gripper PWMs (ArduPilot's defaults)
+            "GRIP_RELEASE": 1100.0,
+            "GRIP_NEUTRAL": 1500.0,
+            f"SERVO{GRIPPER_SERVO_CHANNEL}_FUNCTION": (
+                float(SERVO_FUNCTION_GRIPPER) if spec.has_gripper else 0.0),
             "RC1_MIN": 1000.0,
             "RC1_TRIM": 1500.0,
             "RC1_MAX": 2000.0,
@@ -249,6 +256,8 @@ class RoverAutopilot:
         self.params = ParamStore(defaults)
         # the gripper servo is configured at boot only (facts: enabling later does nothing)
         self._gripper_configured = bool(spec.has_gripper) and self.params["GRIP_ENABLE"] > 0
+        # a servo gripper is driven to its release position at boot
+        self._gripper_pwm = int(self.params["GRIP_RELEASE"]) if self._gripper_configured else 0
         self.armed = False
         self._init_end_s = min(1.0, 0.25 * self.startup_delay_s)
         self._gps_fix_s = 0.25 * self.startup_delay_s
@@ -568,6 +577,16 @@ class RoverAutopilot:
         fwd, rev = float(self.params["SIM_THR_FWD_N"]), float(self.params["SIM_THR_REV_N"])
         return thrust_from_fraction(self._throttle_out, fwd, rev)
 
+    def gripper_servo(self) -> tuple[int, int] | None:
+        """(servo channel, PWM) of the gripper as SERVO_OUTPUT_RAW reports it: GRIP_GRAB
+        after a grab, GRIP_RELEASE after a release and at boot; None without a gripper."""
+        if not self._gripper_configured:
+            return None
+        for ch in range(1, 17):
+            if self.params.get(f"SERVO{ch}_FUNCTION", 0.0) == SERVO_FUNCTION_GRIPPER:
+                return ch, self._gripper_pwm
+        return None
+
     def servo_outputs(self) -> tuple[int, int]:
         """(ch1 steering PWM, ch3 throttle PWM) as SERVO_OUTPUT_RAW reports them."""
         return (
@@ -685,6 +704,7 @@ class RoverAutopilot:
             return MAV_RESULT_FAILED, None
         if not self._gripper_configured:
             return MAV_RESULT_ACCEPTED, None
+        self._gripper_pwm = int(self.params["GRIP_GRAB" if grab else "GRIP_RELEASE"])
         if grab:
             self._text(MAV_SEVERITY_INFO, "Gripper load grabbing")
             ok, reason = self.world.try_latch(self.index)
