@@ -263,9 +263,16 @@ class VesselCommands:
 
         A velocity vector does not depend on the frame's origin, so the vessel's own EKF
         origin does not matter here (position setpoints would be in that frame). What goes
-        out is finite by construction (a non-finite component sends zero velocity) and no
-        faster than ``max_speed_mps`` (the direction is kept).
+        out is finite and no faster than ``max_speed_mps`` (the direction is kept); a
+        non-finite component is not sent at all (False): a zero vector would make Rover
+        steer north (docs/ardupilot_behaviour.md).
         """
+        try:
+            finite = math.isfinite(float(vn_mps)) and math.isfinite(float(ve_mps))
+        except (TypeError, ValueError):
+            finite = False
+        if not finite:
+            return False
         vn_mps, ve_mps = bounded_velocity(vn_mps, ve_mps, max_speed_mps)
         link = self.link
         ok = link.send(link.mav.set_position_target_local_ned_encode(

@@ -625,7 +625,12 @@ class MavlinkFleetTransport:
         for k in range(3):
             for ch in self.vessels:
                 ch.commands.send_manual_control(0)
-                ch.commands.send_velocity_ned(0.0, 0.0)
+                # a boat still in GUIDED: stop on its own heading (a zero velocity vector
+                # would turn it north until HOLD lands)
+                pose = ch.link.telemetry.snapshot(time.monotonic()).pose_world
+                if pose is not None:
+                    ch.commands.send_heading_speed_ned(yaw_ned_from_theta_enu(float(pose[2])),
+                                                       0.0)
             if k < 2:
                 time.sleep(0.03)
         deadline = time.monotonic() + self.close_timeout_s

@@ -71,3 +71,32 @@ def test_the_gripper_servo_output_reaches_the_vessel_state(fleet: Fleet) -> None
     poll(lambda: fleet.t.observe().vessels[0].gripper_servo_closed is True, 2.0, "grab PWM")
     servo(1100)
     poll(lambda: fleet.t.observe().vessels[0].gripper_servo_closed is False, 2.0, "release")
+
+
+def test_the_safe_stop_never_sends_a_zero_velocity_vector() -> None:
+    """Closing the transport stops boats still in GUIDED on their own heading (velocity +
+    yaw, speed 0), then HOLD: a zero velocity vector would turn them north meanwhile."""
+    import math
+
+    import numpy as np
+
+    from gcs.frames import GeodeticOrigin
+
+    f = Fleet(speedup=1.0)
+    try:
+        asv1 = f.fakes["asv1"]
+        asv1.wait_for_gcs()
+        origin = GeodeticOrigin(*f.cfg.sim.geodetic_origin)
+        lat, lon, _ = origin.geodetic_from_enu(np.array([3.0, 4.0, 0.0]))
+        asv1.send_global_position(lat, lon, hdg_cdeg=9000)  # heading east
+        asv1.send_attitude(math.pi / 2)
+        poll(lambda: f.t.observe().vessels[0].pose_world is not None, 3.0, "asv1 pose")
+        asv1.clear()
+        f.t.close()
+        sent = asv1.messages("SET_POSITION_TARGET_LOCAL_NED")
+        assert sent, "a stop setpoint before HOLD"
+        for m in sent:
+            assert m.type_mask == 2503 and m.vx == 0.0  # velocity + yaw, speed 0
+            assert abs(m.yaw - math.pi / 2) < 0.02  # its own heading (east), not north
+    finally:
+        f.close()
