@@ -33,6 +33,7 @@ its clock) still sees them often enough.
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import logging
 import math
@@ -51,6 +52,7 @@ from gcs.frames import GeodeticOrigin, ned_from_enu, yaw_ned_from_theta_enu
 from gcs.link import LinkStats, VesselLink
 from gcs.params import VesselParams
 from gcs.signing import SigningState, read_key_file
+from gcs.telemetry import gripper_servo_closed
 from gcs.throttle import manual_control_z_from_thrust
 from gcs.vessel import (
     AddressedCommand,
@@ -72,6 +74,8 @@ MSG_ID_ATTITUDE = 30
 MSG_ID_LOCAL_POSITION_NED = 32
 MSG_ID_GLOBAL_POSITION_INT = 33
 MSG_ID_GPS_GLOBAL_ORIGIN = 49
+MSG_ID_SERVO_OUTPUT_RAW = 36
+SERVO_STREAM_HZ = 4.0  # the gripper servo's output, checked against the latch belief
 
 TRACKER_NAME = "tracker"
 SIMULATOR_SILENT_WALL_S = 2.0  # a sped-up simulator silent this long (wall) has gone
@@ -81,6 +85,8 @@ CLOCK_CARRY_S = 0.5  # the simulator's clock is carried forward at most this far
 # wall time: at speedup 10, 1.5 s of simulation is 150 ms, within a busy host's scheduling
 # noise for one receive thread (real boats run at speedup 1, where the timeout is larger)
 LINK_MIN_WALL_S = 0.5
+RTT_SAMPLES = 7  # round trips kept per vessel (median)
+RTT_PROBE_WALL_S = 2.0  # a heartbeat request this often measures the round trip
 _STREAMS = "streams"  # worker job: (re)configure telemetry rates
 _STOP = None
 
@@ -96,6 +102,23 @@ class VesselCounters:
     setpoints_sent: int
     manual_controls_sent: int
     reconnects: int
+
+
+def simulator_clock_carry_s(silent_wall_s: float, speedup: float) -> float:
+    """How far (mission s) the mission clock runs on past a sped-up simulator's last
+    timestamp after ``silent_wall_s`` of wall time without one: up to ``CLOCK_CARRY_S`` at
+    once (messages come in bursts), then stopped (a starved simulator: its boats stopped
+    with it), and after ``SIMULATOR_SILENT_WALL_S`` on again at the nominal rate (a dead one:
+    the links time out). Continuous and never decreasing.
+
+    >>> [round(simulator_clock_carry_s(w, 10.0), 2) for w in (0.01, 0.2, 1.9, 2.5)]
+    [0.1, 0.5, 0.5, 5.5]
+    """
+    w = max(0.0, float(silent_wall_s))
+    carry = min(w * speedup, CLOCK_CARRY_S)
+    if w > SIMULATOR_SILENT_WALL_S:
+        carry += (w - SIMULATOR_SILENT_WALL_S) * speedup
+    return carry
 
 
 class _Channel:
@@ -120,10 +143,14 @@ class _Channel:
         self.pending: set[Any] = set()
         self.lock = threading.Lock()
         self.latched = False
+        self.boot_count = 0  # reboots seen (its clock went back)
         self.ready_to_arm = True
         self.note: tuple[float, str] | None = None  # (monotonic time, text)
         self.last_result: CommandResult | None = None
         self._last_origin_request = -1e9
+        # round trips (mission s) of single-try requests answered at once: the link's RTT
+        self.rtt_samples_s: collections.deque[float] = collections.deque(maxlen=RTT_SAMPLES)
+        self._last_rtt_probe = -1e9
         self.worker = threading.Thread(target=self._work, name=f"gcs-cmd-{name}", daemon=True)
         link.add_connect_listener(self._on_connect)
         # the vehicle's own clock: (monotonic reception time, time_boot_ms / 1000) of the
@@ -138,12 +165,27 @@ class _Channel:
             return
         now = time.monotonic()
         t_vehicle = tb / 1000.0
-        if self.vehicle_offset_s is None or (
-                self.vehicle_clock is not None and t_vehicle < self.vehicle_clock[1] - 1.0):
-            # first message, or the clock went back (a reboot): align it with mission time
+        if self.vehicle_offset_s is None:  # first message: align its clock with mission time
             self.vehicle_offset_s = self.transport.align_vehicle_clock(now, t_vehicle)
+        elif self.vehicle_clock is not None and t_vehicle < self.vehicle_clock[1] - 1.0:
+            self._on_reboot(now, t_vehicle)
         self.vehicle_clock = (now, t_vehicle)
         self.transport.note_vehicle_time(now, t_vehicle - self.vehicle_offset_s)
+
+    def _on_reboot(self, now: float, t_vehicle: float) -> None:  # receive thread
+        """Its clock went back: the autopilot rebooted. It comes back MANUAL, disarmed, with
+        its gripper servo at its default (open), a new EKF origin and its default stream
+        rates: count the boot, forget the latch, re-request origin and rates, and map its
+        new clock to mission time on its own (it no longer shares the simulator's)."""
+        with self.lock:
+            self.boot_count += 1
+            self.latched = False
+        self.vehicle_offset_s = t_vehicle - self.transport.mission_time(now)
+        log.warning("%s: rebooted (time_boot_ms went back to %.1f s): re-requesting "
+                    "telemetry", self.name, t_vehicle)
+        self.link.telemetry.clear_origin()
+        self.link.telemetry.clear_servo_outputs()
+        self.submit(_STREAMS)
 
     def vehicle_time_s(self) -> float | None:
         """Mission time of this vessel's newest timestamped message (its own clock)."""
@@ -196,7 +238,23 @@ class _Channel:
             except Exception:
                 log.exception("%s: origin request failed", self.name)
 
+    def rtt_s(self) -> float:
+        """Median of the recent round trips (mission s); 0 before the first."""
+        with self.lock:
+            samples = sorted(self.rtt_samples_s)
+        return samples[len(samples) // 2] if samples else 0.0
+
+    def _note_rtt(self, r: CommandResult) -> None:
+        if r.result is not None and r.attempts == 1:
+            with self.lock:
+                self.rtt_samples_s.append(r.elapsed_s * self.transport.speedup)
+
     def _idle(self) -> None:
+        if (self.vcfg is not None and self.link.heard and self.link.healthy()
+                and time.monotonic() - self._last_rtt_probe > RTT_PROBE_WALL_S):
+            # a cheap acknowledged request now and then keeps the RTT estimate current
+            self._last_rtt_probe = time.monotonic()
+            self._request_heartbeat()
         if (self.want_origin and self.link.heard and self.link.healthy()
                 and not self.link.telemetry.has_origin
                 and time.monotonic() - self._last_origin_request > 5.0):
@@ -244,7 +302,8 @@ class _Channel:
 
     def _request_heartbeat(self) -> None:
         """Mode / armed come from heartbeats (1 Hz): ask for one now after a change."""
-        self.commands.request_message(MSG_ID_HEARTBEAT, retries=0, statustext_grace_s=0.0)
+        self._note_rtt(self.commands.request_message(MSG_ID_HEARTBEAT, retries=0,
+                                                     statustext_grace_s=0.0))
 
     def _record(self, r: CommandResult, what: str) -> None:
         prev, self.last_result = self.last_result, r
@@ -260,6 +319,8 @@ class _Channel:
             hz = self.transport.telemetry_request_hz
             if msg_id == MSG_ID_LOCAL_POSITION_NED:
                 hz *= FALLBACK_STREAM_FRACTION
+            elif msg_id == MSG_ID_SERVO_OUTPUT_RAW:
+                hz = min(hz, SERVO_STREAM_HZ)
             r = self.commands.set_message_interval(msg_id, hz, statustext_grace_s=0.0)
             if r.cancelled:
                 return
@@ -272,6 +333,13 @@ class _Channel:
             if not r.accepted and not r.cancelled:
                 log.info("%s: GPS_GLOBAL_ORIGIN not (yet) available: %s", self.name,
                          r.describe())
+
+
+def _servo_closed(servo_us: tuple[int, ...], vcfg: VesselConfig | None) -> bool | None:
+    if vcfg is None or not vcfg.has_gripper or not vcfg.gripper_servo_channel:
+        return None
+    return gripper_servo_closed(servo_us, vcfg.gripper_servo_channel, vcfg.gripper_grab_pwm,
+                                vcfg.gripper_release_pwm)
 
 
 def bounded_thrust(thrust_n: Any, vcfg: VesselConfig) -> float:
@@ -352,7 +420,9 @@ class MavlinkFleetTransport:
                                   **_signing_kwargs(v.signing_key_file))
                 self.vessels.append(_Channel(
                     self, i, v.name, link, v,
-                    (MSG_ID_GLOBAL_POSITION_INT, MSG_ID_ATTITUDE, MSG_ID_LOCAL_POSITION_NED),
+                    (MSG_ID_GLOBAL_POSITION_INT, MSG_ID_ATTITUDE, MSG_ID_LOCAL_POSITION_NED)
+                    + ((MSG_ID_SERVO_OUTPUT_RAW,)
+                       if v.has_gripper and v.gripper_servo_channel else ()),
                     want_origin=True))
             tconn = (tracker_connection or cfg.object.tracker_connection
                      or f"udpout:{cfg.sim.host}:{cfg.sim.base_port + n}")
@@ -385,8 +455,11 @@ class MavlinkFleetTransport:
         all its systems), carried forward between messages by wall time x speedup but by
         no more than ``CLOCK_CARRY_S``. A busy host makes the simulation slip behind wall
         time x speedup; with its own clock the mission's times, speeds, schedules and
-        timeouts stay those of the boats. (Before the first timestamped message, and
-        after ``SIMULATOR_SILENT_WALL_S`` of silence: wall time x speedup.)
+        timeouts stay those of the boats. (Before the first timestamped message: wall time
+        x speedup. After ``SIMULATOR_SILENT_WALL_S`` of silence the clock runs on from the
+        simulator's last time at the nominal rate, so link timeouts fire for a simulator
+        that died; it never jumps to wall time x speedup, which a slipped simulation is far
+        behind.)
         """
         t = time.monotonic() if monotonic_s is None else monotonic_s
         wall_based = (t - self._t0) * self.speedup
@@ -394,9 +467,7 @@ class MavlinkFleetTransport:
         if self.speedup <= 1.0 or anchor is None:
             return wall_based
         rx, vt = anchor
-        if t - rx > SIMULATOR_SILENT_WALL_S:
-            return max(wall_based, vt)
-        return vt + min((t - rx) * self.speedup, CLOCK_CARRY_S)
+        return vt + simulator_clock_carry_s(t - rx, self.speedup)
 
     def align_vehicle_clock(self, monotonic_s: float, vehicle_time_s: float) -> float:
         """The offset mapping a vehicle's clock to mission time (vehicle - offset). A
@@ -437,6 +508,7 @@ class MavlinkFleetTransport:
             snap = ch.link.telemetry.snapshot(now)
             with ch.lock:
                 latched, ready, note = ch.latched, ch.ready_to_arm, ch.note
+                boots = ch.boot_count
             text = ""
             last = snap.last_status_text
             if last is not None:
@@ -452,6 +524,8 @@ class MavlinkFleetTransport:
                 link_healthy=(age_s <= self.cfg.gcs.link_timeout_s
                               or ch.link.seconds_since_last_message(now) <= LINK_MIN_WALL_S),
                 telemetry_age_s=age_s,
+                link_rtt_s=ch.rtt_s(), boot_count=boots,
+                gripper_servo_closed=_servo_closed(snap.servo_outputs_us, ch.vcfg),
                 ready_to_arm=ready or snap.armed,
                 status_text=text,
             ))
@@ -551,7 +625,12 @@ class MavlinkFleetTransport:
         for k in range(3):
             for ch in self.vessels:
                 ch.commands.send_manual_control(0)
-                ch.commands.send_velocity_ned(0.0, 0.0)
+                # a boat still in GUIDED: stop on its own heading (a zero velocity vector
+                # would turn it north until HOLD lands)
+                pose = ch.link.telemetry.snapshot(time.monotonic()).pose_world
+                if pose is not None:
+                    ch.commands.send_heading_speed_ned(yaw_ned_from_theta_enu(float(pose[2])),
+                                                       0.0)
             if k < 2:
                 time.sleep(0.03)
         deadline = time.monotonic() + self.close_timeout_s

@@ -85,10 +85,28 @@ def test_the_mission_period_and_the_cone_reach_the_engagement() -> None:
 
 
 def test_mission_and_gcs_fields_are_documented_and_parsed() -> None:
-    assert _documented("mission") == ["detach_distance_m", "tracker_disagreement_m"]
+    # (their effects: tests/test_faults_degraded.py)
+    assert _documented("mission") == ["detach_distance_m", "tracker_disagreement_m",
+                                      "settle_speed_mps", "settle_yaw_rate_radps",
+                                      "degraded_mode", "brake_timeout_s"]
+    changed = {"settle_speed_mps": 0.05, "settle_yaw_rate_radps": 0.07, "degraded_mode": False,
+               "brake_timeout_s": 3.0}
+    for key, value in changed.items():
+        assert getattr(parse_config(_with("mission", key, value)).mission, key) == value
+    assert _documented("manipulation") == ["latency_compensation"]
+    assert not parse_config(_with("manipulation", "latency_compensation", False)) \
+        .manipulation.latency_compensation
     assert parse_config(_with("mission", "tracker_disagreement_m", 2.5)).mission \
         .tracker_disagreement_m == 2.5
-    assert _documented("gcs") == ["link_timeout_s"]
+    assert _documented("gcs") == ["link_timeout_s", "heartbeat_hz"]
+    assert parse_config(_with("gcs", "heartbeat_hz", 2.0)).gcs.heartbeat_hz == 2.0
+    assert _documented("sim") == ["faults", "reboot_silence_s", "params"]
+    sim = parse_config(_with("sim", "reboot_silence_s", 0.5)).sim
+    assert sim.reboot_silence_s == 0.5
+    assert parse_config(_with("sim", "faults", ["kill:asv1@t=1"])).sim.faults == (
+        "kill:asv1@t=1",)
+    assert dict(parse_config(_with("sim", "params", {"RC3_DZ": 40})).sim.params) == {
+        "RC3_DZ": 40.0}
     assert parse_config(_with("mission", "detach_distance_m", 0.8)).mission.detach_distance_m \
         == 0.8
     assert parse_config(_with("gcs", "link_timeout_s", 3.0)).gcs.link_timeout_s == 3.0

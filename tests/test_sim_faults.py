@@ -73,6 +73,13 @@ def test_bad_fault_specs_say_why(text: str, needle: str) -> None:
         parse_faults([text], ["asv1", "asv2", "asv3", "asv4"])
 
 
+def test_known_param_names_are_the_autopilots() -> None:
+    from vehicle_sim.autopilot import known_param_names
+
+    f = Fleet()
+    assert set(f.aps[0].params.names()) == known_param_names()
+
+
 def test_config_faults_and_params_validated() -> None:
     cfg = modified_config(lambda raw: raw["sim"].update(
         faults=["kill:asv2@latched+5", "reboot:0@t=3"], reboot_silence_s=1.5,
@@ -191,6 +198,7 @@ def test_reboot_comes_back_fresh() -> None:
     np.testing.assert_allclose(ap.ekf_origin_world, f.world.vessel_pose(0)[:2], atol=0.5)
     assert ap.time_boot_ms(f.t) == pytest.approx(2000, abs=20)
     assert f.world.vessel_thrust(0) == 0.0
+    assert ap.gripper_servo() == (9, 1100)  # a servo gripper boots at GRIP_RELEASE
     # the GCS is not seen after the reboot: no failsafe until a heartbeat arrives
     f.run(6.0)
     assert ap.mode == MODE_MANUAL and not ap.failsafe_active
@@ -209,7 +217,7 @@ def test_preflight_reboot_command_only_when_disarmed() -> None:
 def test_inprocess_transport_kill_after_latch_ends_safe() -> None:
     """The mission over the in-process transport with asv2's radio killed 2 s into the
     manipulation: whatever the mission does about it, the boat itself ends at zero thrust
-    (override lapse) and in HOLD (GCS failsafe), and the others are stopped by the GCS."""
+    (override lapse) and in HOLD (GCS failsafe)."""
     cfg = paper_config()
     transport = InProcessTransport(cfg, faults=["kill:asv2@latched+2"])
     summary = run_mission(Mission(cfg), transport)
@@ -217,7 +225,8 @@ def test_inprocess_transport_kill_after_latch_ends_safe() -> None:
     assert [str(s) for _t, s in fired] == ["kill:asv2@latched+2"]
     t_kill = fired[0][0]
     assert transport.faults.all_latched_at_s == pytest.approx(t_kill - 2.0, abs=0.011)
-    assert summary["success"] is False  # a boat lost mid-move: never a success
+    # (with [mission] degraded_mode the other three may finish the move: not asserted here)
+    assert "success" in summary
     ap = transport.autopilots[1]
     # let the world run on with nobody talking to asv2 until its own timers have acted
     while transport.world.time_s < t_kill + 5.5:
@@ -228,6 +237,28 @@ def test_inprocess_transport_kill_after_latch_ends_safe() -> None:
     assert state.vessels[1].link_healthy is False
     assert state.vessels[1].telemetry_age_s >= 5.0
     assert all(v.link_healthy for k, v in enumerate(state.vessels) if k != 1)
+
+
+def test_inprocess_transport_reboot_is_seen_and_the_latch_forgotten() -> None:
+    cfg = paper_config()
+    transport = InProcessTransport(cfg, faults=["reboot:asv3@latched+1"],
+                                   reboot_silence_s=1.5)
+    mission = Mission(cfg)
+    seen: list[tuple[float, bool, bool, int]] = []
+
+    def watch(_m: Mission, state, _c) -> None:  # noqa: ANN001
+        v = state.vessels[2]
+        seen.append((state.time_s, v.link_healthy, v.latched, v.boot_count))
+
+    run_mission(mission, transport, on_tick=watch)
+    t_reboot = transport.faults.fired[0][0]
+    silent = [s for s in seen if not s[1]]
+    assert silent and silent[0][0] >= t_reboot and silent[-1][0] < t_reboot + 1.5 + 0.06
+    back = [s for s in seen if s[0] >= t_reboot + 1.5]
+    if back:  # the mission may have ended before it came back
+        assert back[0][1] and back[0][3] == 1 and not back[0][2]  # boot seen, latch forgotten
+    assert not transport.world.is_latched(2)
+    assert transport.autopilots[2].counters["reboots"] == 1
 
 
 # --- faults over MAVLink --------------------------------------------------------------------
