@@ -107,10 +107,11 @@ def judge_safety_params(values: ParamTable, boats: Sequence[BoatExpectation], *,
                            f"({_fmt(control_period_s)} s): the override lapses between our "
                            "ticks", unsafe=False)
             elif param == "FS_GCS_TIMEOUT" and v < MIN_HEARTBEATS_PER_TIMEOUT * period_s:
+                fix = (f"raise gcs.heartbeat_hz to >= {_fmt(MIN_HEARTBEATS_PER_TIMEOUT / v)}"
+                       if v > 0 else "set FS_GCS_TIMEOUT (ArduPilot: 2..120 s)")
                 bad(param, f"= {_fmt(v)} s: fewer than {MIN_HEARTBEATS_PER_TIMEOUT} of our "
                            f"heartbeats (gcs.heartbeat_hz = {_fmt(heartbeat_hz)}) per timeout: "
-                           "lost heartbeats would trip the failsafe; raise gcs.heartbeat_hz "
-                           f"to >= {_fmt(MIN_HEARTBEATS_PER_TIMEOUT / v)}")
+                           f"lost heartbeats would trip the failsafe; {fix}")
             elif param == "GRIP_ENABLE" and v <= 0 and boat.has_gripper:
                 bad(param, "= 0 but the config says the boat has a gripper: its grabs will "
                            "fail", unsafe=False)

@@ -726,14 +726,19 @@ class MavlinkFleetTransport:
     def vessel_params(self, name: str) -> VesselParams:
         return self._channel(name).params
 
-    def read_safety_params(self, names: Sequence[str], *, link_timeout_s: float = 30.0
+    def read_safety_params(self, names: Sequence[str], *, link_timeout_s: float | None = None
                            ) -> dict[str, dict[str, float | None]]:
         """Each vessel's parameters ``names`` read over its link (PARAM_REQUEST_READ with
-        retries, all vessels at once), after waiting up to ``link_timeout_s`` for the links;
-        None for a parameter that never came back (the pre-flight check, gcs/preflight.py)."""
-        self.wait_for_links(link_timeout_s, include_tracker=False)
+        retries, all vessels at once), after waiting up to ``link_timeout_s`` (default
+        ``gcs.arm_timeout_s``) for the links; None for a parameter that never came back,
+        and for every parameter of a vessel never heard (the pre-flight check,
+        gcs/preflight.py)."""
+        wait = self.cfg.gcs.arm_timeout_s if link_timeout_s is None else link_timeout_s
+        self.wait_for_links(wait, include_tracker=False)
 
         def read(ch: _Channel) -> dict[str, float | None]:
+            if not ch.link.heard:
+                return dict.fromkeys(names)
             # a lossy radio: more tries than a command gets (10 tries through 20 % loss
             # each way fail once in ~25000 reads), still bounded
             params = VesselParams(ch.link, timeout_s=self.cfg.gcs.command_timeout_s,

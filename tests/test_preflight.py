@@ -10,6 +10,8 @@ import sys
 from pathlib import Path
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from gcs.config import ConfigError, load_config
 from gcs.preflight import (
@@ -171,3 +173,24 @@ def test_gcs_run_refuses_unsafe_params_and_goes_on_when_accepted(tmp_path: Path)
             gcs.kill()
             gcs.wait()
         server.stop()
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.dictionaries(st.sampled_from(SAFETY_PARAMS),
+                       st.one_of(st.none(), st.floats(allow_nan=True, allow_infinity=True)),
+                       max_size=len(SAFETY_PARAMS)),
+       st.floats(min_value=0.01, max_value=100.0))
+def test_judge_never_raises_and_always_flags_the_dangerous_values(values: dict,
+                                                                  hb_hz: float) -> None:
+    found = judge_safety_params({"b": values}, [BoatExpectation("b")], gcs_sysid=255,
+                                heartbeat_hz=hb_hz)
+    flagged = {f.param for f in found if f.unsafe}
+    for p in SAFETY_PARAMS:
+        v = values.get(p)
+        if v is None or v != v or v in (float("inf"), float("-inf")):
+            assert p in flagged  # unreadable (or not a number)
+    rc = values.get("RC_OVERRIDE_TIME")
+    if rc is not None and rc == rc and rc <= 0:
+        assert "RC_OVERRIDE_TIME" in flagged
+    if values.get("FS_GCS_ENABLE") == 0:
+        assert "FS_GCS_ENABLE" in flagged

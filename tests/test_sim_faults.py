@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from gcs.config import ConfigError
 from gcs.mission import Mission
@@ -340,3 +342,14 @@ def test_cli_bad_fault_flags_one_line_exit_2(flags: list[str], needle: str,
     assert main(["--config", str(PAPER_CONFIG), *flags]) == 2
     err = capsys.readouterr().err
     assert err.startswith("error: " + needle) and err.count("\n") == 1, err
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.sampled_from(["kill", "reboot"]), st.integers(0, 3),
+       st.floats(min_value=0, max_value=1e6, allow_nan=False), st.booleans())
+def test_fault_spec_round_trips(kind: str, vessel: int, seconds: float, latched: bool) -> None:
+    text = f"{kind}:{vessel}@{'latched+' if latched else 't='}{seconds!r}"
+    spec = parse_fault(text)
+    assert (spec.kind, spec.vessel, spec.seconds) == (kind, str(vessel), seconds)
+    assert spec.trigger == ("latched" if latched else "t")
+    assert parse_fault(str(spec)).trigger == spec.trigger
