@@ -14,8 +14,9 @@ A fault is ``KIND:VESSEL@TRIGGER`` (``--fault`` of ``python -m vehicle_sim``, th
 
 ``VESSEL`` is the vessel's config name or its index. ``TRIGGER`` is ``t=SECONDS``
 (simulation time) or ``latched+SECONDS`` (that long after every vessel's gripper first
-held the object in the world: during manipulation). Both are simulation time, so a
-fault lands at the same point of a mission however loaded the host is.
+held the object in the world: during manipulation; boats without a gripper are not
+waited for). Both are simulation time, so a fault lands at the same point of a mission
+however loaded the host is.
 
 Pure logic, no I/O: :class:`FaultSchedule` is stepped by whoever steps the world (the
 MAVLink server and the in-process transport).
@@ -132,9 +133,12 @@ class FaultSchedule:
         """Call once per world step before the autopilots' tick; returns the faults fired."""
         if not self.pending:
             return []
-        if self.all_latched_at_s is None and all(
-                world.is_latched(i) for i in range(world.vessel_count)):
-            self.all_latched_at_s = now_s
+        if self.all_latched_at_s is None:
+            # boats without a gripper hold on by thrust: the world never latches them
+            gripping = [i for i in range(world.vessel_count)
+                        if world.vessel_spec(i).has_gripper] or range(world.vessel_count)
+            if all(world.is_latched(i) for i in gripping):
+                self.all_latched_at_s = now_s
         fired = []
         for p in self.pending:
             if p.fired_at_s is not None:
