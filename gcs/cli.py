@@ -31,6 +31,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from gcs import LOG_LEVELS, configure_logging, package_version
 from gcs.config import ConfigError, MissionConfig, load_config
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_SIGINT, EXIT_SIGTERM = 0, 1, 2, 130, 143
@@ -40,6 +41,7 @@ DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "configs" / "paper.tom
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    configure_logging(args.log_level)
     if not getattr(args, "command", None):
         parser.print_help()
         return EXIT_USAGE
@@ -58,7 +60,11 @@ class OneLineParser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = OneLineParser(prog="python -m gcs", description=__doc__.split("\n\n")[0])
+    prog = "swarm-gcs" if Path(sys.argv[0]).name == "swarm-gcs" else "python -m gcs"
+    p = OneLineParser(prog=prog, description=__doc__.split("\n\n")[0])
+    p.add_argument("--version", action="version", version=f"%(prog)s {package_version()}")
+    p.add_argument("--log-level", choices=LOG_LEVELS, default="warning",
+                   help="diagnostics on stderr from this level up (default: warning)")
     sub = p.add_subparsers(dest="command")
 
     s = sub.add_parser("simulate", help="run the mission in-process (deterministic)")

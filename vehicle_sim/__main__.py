@@ -17,8 +17,10 @@ import socket
 import sys
 import threading
 import time
+from pathlib import Path
 from types import FrameType
 
+from gcs import LOG_LEVELS, configure_logging, package_version
 from gcs.config import ConfigError, load_config
 from gcs.endpoints import check_host
 from vehicle_sim.mavlink_server import SimulatorServer
@@ -54,9 +56,13 @@ def _flag_problem(args: argparse.Namespace) -> str:
 
 def _parser() -> argparse.ArgumentParser:
     p = _OneLineParser(
-        prog="python -m vehicle_sim",
+        prog=("swarm-vehicle-sim" if Path(sys.argv[0]).name == "swarm-vehicle-sim"
+              else "python -m vehicle_sim"),
         description="Simulated ArduPilot Rover boats (and an object tracker) over MAVLink/UDP.",
     )
+    p.add_argument("--version", action="version", version=f"%(prog)s {package_version()}")
+    p.add_argument("--log-level", choices=LOG_LEVELS, default="warning",
+                   help="diagnostics on stderr from this level up (default: warning)")
     p.add_argument("--config", required=True, help="mission TOML (e.g. configs/paper.toml)")
     p.add_argument("--speedup", type=float, default=1.0, help="run K times faster than wall time")
     p.add_argument("--base-port", type=int, default=None,
@@ -71,6 +77,7 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
+    configure_logging(args.log_level)
     try:
         cfg = load_config(args.config)
     except ConfigError as exc:

@@ -1,0 +1,38 @@
+"""Both command lines say their version and configure logging (issue 13)."""
+
+from __future__ import annotations
+
+import logging
+import subprocess
+import sys
+
+import pytest
+
+from gcs import configure_logging, package_version
+from tests.conftest import ROOT
+
+
+@pytest.mark.parametrize("module", ["gcs", "vehicle_sim"])
+def test_version(module: str) -> None:
+    out = subprocess.run([sys.executable, "-m", module, "--version"], cwd=ROOT,
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0
+    assert out.stdout.strip() == f"python -m {module} {package_version()}"
+
+
+def test_bad_log_level_is_a_usage_error() -> None:
+    out = subprocess.run([sys.executable, "-m", "gcs", "--log-level", "loud", "summary", "x"],
+                         cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2 and "--log-level" in out.stderr and "Traceback" not in out.stderr
+
+
+def test_configured_logging_reaches_stderr_from_the_level_up(capsys) -> None:
+    configure_logging("info")
+    try:
+        logging.getLogger("gcs.transport_mavlink").info("asv1: link back after silence")
+        logging.getLogger("gcs.transport_mavlink").debug("not shown")
+        err = capsys.readouterr().err
+        assert "INFO gcs.transport_mavlink: asv1: link back after silence" in err
+        assert "not shown" not in err
+    finally:
+        configure_logging("warning")
