@@ -357,6 +357,9 @@ def _parser() -> argparse.ArgumentParser:
     p = _OneLineParser(prog="python -m vehicle_sim.netem",
                        description="UDP impairment relay (loss, delay, jitter, duplication, "
                                    "blackholes) between a ground station and MAVLink boats.")
+    from gcs import package_version
+
+    p.add_argument("--version", action="version", version=f"%(prog)s {package_version()}")
     p.add_argument("--listen-base", type=int, required=True,
                    help="listen on LISTEN_BASE + k (0: ephemeral ports, see the READY line)")
     p.add_argument("--target-base", type=int, default=None,
