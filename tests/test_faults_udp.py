@@ -57,3 +57,15 @@ def test_a_boat_rebooting_mid_move_is_noticed_and_left_out(tmp_path: Path) -> No
     assert re.search(r"asv2:? rebooted", proc.stderr), proc.stderr[-3000:]  # clock went back
     assert proc.returncode == 0 and s["success"], (s.get("failure"), proc.stderr[-3000:])
     assert "asv2" in s["manipulation"]["dropped"]
+    # noticed within 1 s (mission time = the simulator's clock) of its first message after
+    # the reboot: the first tick on which its telemetry is fresh again after the silence
+    from gcs.replay import read_mission
+
+    rec = read_mission(tmp_path / "run" / "mission.mcap")
+    reboot = [e for e in rec.events if e.get("kind") == "rebooted" and e.get("vessel") == "asv2"]
+    assert reboot, [e.get("text") for e in rec.events][-30:]
+    t_reboot = float(reboot[0]["time_s"])
+    ages = [(st.time_s, st.vessels[1].telemetry_age_s) for st, _c, _p, _x in rec.ticks]
+    silent_from = next(t for t, age in ages if age > 1.0 and t < t_reboot)
+    back = next(t for t, age in ages if t > silent_from and age < 0.5)
+    assert back - 1e-6 <= t_reboot <= back + 1.0, (silent_from, back, t_reboot)

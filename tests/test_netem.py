@@ -278,8 +278,8 @@ def test_cli_relays_and_reports_counts(echo: Echo) -> None:
 
 
 # --- the ground station through a lossy, slow link ---------------------------------------
-# The paper's gains (K_p = K_v = 10) limit-cycle behind a few hundred ms of latency
-# (docs/architecture.md, "Known limitations"); a radio link this bad gets gentler ones.
+# The paper's gains (K_p = K_v = 10) limit-cycle behind a few hundred ms of latency unless
+# the object is predicted over the round trip (manipulation.latency_compensation, default).
 PAPER_GAINS = "K_p = 10.0\nK_v = 10.0\nK_ptheta = 10.0\nK_vtheta = 10.0\n"
 GENTLE_GAINS = "K_p = 2.0\nK_v = 4.0\nK_ptheta = 2.0\nK_vtheta = 4.0\n"
 
@@ -306,20 +306,19 @@ def _config_through(tmp_path: Path, sim_ports: dict, relay_ports: list[int],
 
 @pytest.mark.slow
 def test_mission_completes_through_20_percent_loss_and_100ms_delay(tmp_path: Path) -> None:
-    """Simulator process + relay (20 % loss and 100 ms delay each way) + ``gcs run``: the
-    mission runs to its end, every boat latched and the object settled at the goal.
+    """Simulator process + relay (20 % loss and 100 ms delay each way) + ``gcs run`` with the
+    paper's gains: the mission succeeds, every boat latched and the object at rest at the
+    goal.
 
     At speedup 1, so 100 ms is 100 ms of the boats' time too (at speedup 2 it would be
-    200 ms each way). The docking's verdict on hull contact is not asserted: behind this
-    much latency a boat creeping onto the hull while its grab is acknowledged can touch it
-    by a millimetre, which the mission counts as a failure (hull intrusion)."""
+    200 ms each way)."""
     from gcs.sim_process import SimulatorProcess
 
     speedup = 1.0
     with SimulatorProcess(PAPER_CONFIG, speedup=speedup, startup_delay_s=2.0) as sim:
         targets = [*sim.ports["vessels"].values(), sim.ports["tracker"]]
         with NetemRelay(targets, loss=0.2, delay_ms=100, jitter_ms=10, seed=11) as relay:
-            conf = _config_through(tmp_path, sim.ports, relay.listen_ports())
+            conf = _config_through(tmp_path, sim.ports, relay.listen_ports(), gentle=False)
             out = tmp_path / "run"
             proc = subprocess.run(
                 [sys.executable, "-m", "gcs", "run", "--config", str(conf), "--speedup",
@@ -335,7 +334,10 @@ def test_mission_completes_through_20_percent_loss_and_100ms_delay(tmp_path: Pat
     assert m["settle_time_s"] is not None, (summary.get("failure"), proc.stderr[-2000:])
     assert abs(m["final_error"][0]) <= 0.1 and abs(m["final_error"][1]) <= 0.1
     assert abs(m["final_error"][2]) <= 0.05
-    assert summary["success"] or "intrusion" in str(summary.get("failure")), summary
+    assert summary["success"], summary.get("failure")
+    # at rest, with the paper's gains: the mission predicts the object over the measured
+    # round trip (manipulation.latency_compensation); without, it limit-cycles
+    assert m["final_speed_mps"] <= 0.03
     for d in ("up", "down"):  # the link really was that bad
         c = counts[d]
         assert 0.17 <= c["dropped"] / c["received"] <= 0.23, (d, c)
