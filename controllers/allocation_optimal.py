@@ -59,6 +59,8 @@ _RANGE_TOL = 1e-9  # demand component outside range(J) (relative) that makes s =
 _ON_LINE_TOL = 1e-11  # |cos(y, g_i)| below this: vessel i lies on the facet
 _SLOPE_TOL = 1e-12  # relative directional-derivative tolerance at a vertex
 _KKT_TOL = 1e-12  # relative residual of M q = s a accepted as exact
+_ALL_PAIRS_MAX = 12  # up to this many vessels every vertex of the LP is evaluated at once
+_CANDIDATE_LINES = 10  # otherwise the vertices of this many lines near the guess are
 
 
 def allocate_optimal(
@@ -89,21 +91,26 @@ def allocate_optimal(
     lo = -np.asarray(reverse_limit_n, dtype=float).reshape(-1)
     if J.ndim != 2 or A.shape[0] != J.shape[0] or hi.shape != lo.shape or hi.shape[0] != J.shape[1]:
         raise ValueError("J must be (k, n), demand (k,), limits (n,)")
-    n = J.shape[1]
-    zeros = np.zeros(n)
-    total = float(J.sum()) + float(A.sum()) + float(hi.sum()) + float(lo.sum())
-    if not math.isfinite(total):
-        return AllocationResult(zeros, 0.0, zeros, 0, "optimal", {"path": "non-finite input"})
-    if not A.any():
-        return AllocationResult(zeros, 1.0, zeros, 0, "optimal", {"path": "zero demand"})
-    if (hi < 0.0).any() or (lo > 0.0).any():
-        hi = np.maximum(hi, 0.0)
-        lo = np.minimum(lo, 0.0)
+    span = hi - lo
+    # The fast path: 3 rows, a well-conditioned J, finite inputs, limits that contain 0.
+    white = None
+    if (
+        J.shape[0] == 3
+        and math.isfinite(float(span.sum()))
+        and float(hi.min()) >= 0.0
+        and float(lo.max()) <= 0.0
+    ):
+        white = _whiten3(J, A)
+    if white is None or not any(white[1]):
+        return _allocate_checked(J, A, lo, hi)
+    return _fast3(white[0], white[1], lo, hi, span)
 
-    white = _whiten3(J, A) if J.shape[0] == 3 else None
-    if white is None:
-        return _allocate_general(J, A, lo, hi)
-    M, a = white
+
+def _fast3(
+    M: np.ndarray, a: list[float], lo: np.ndarray, hi: np.ndarray, span: np.ndarray
+) -> AllocationResult:
+    """3 rows, whitened (M orthonormal rows, a = the whitened demand, not 0), 0 in the box."""
+    n = M.shape[1]
     a_np = np.array(a)
     raw = a_np @ M  # = J+ A (row scaling does not change the least-norm solution)
 
@@ -111,10 +118,22 @@ def allocate_optimal(
     if (raw <= hi).all() and (raw >= lo).all():
         return AllocationResult(raw.copy(), 1.0, raw, 0, "optimal", {"path": "pinv"})
 
-    span = hi - lo
-    y0, s_ell, along = _ellipsoid_guess3(M, a, lo, hi, span)
     iters = 0
     lam = a_np
+    if n <= _ALL_PAIRS_MAX:
+        # Few vessels: every vertex of the LP at once gives s_free and its basis directly.
+        best = _best_vertex(M, a_np, M, hi + lo, span)
+        if best is not None:
+            cn2 = np.einsum("ij,ij->j", M, M)
+            if best[2] >= 1.0:
+                q, it, ok, lam = _least_norm(M, a_np, lo, hi, a_np.copy())
+                if ok:
+                    return _result(q, 1.0, raw, it, best[2], "inside", True, lo, hi)
+                walk = _walk3_from(M, a, lo, hi, span, cn2, best[0], best[1])
+                return _inside(M, a_np, lo, hi, raw, walk, it, lam)
+            walk = _walk3_from(M, a, lo, hi, span, cn2, best[0], best[1])
+            return _from_walk(M, a_np, lo, hi, raw, walk, 0, lam)
+    y0, s_ell, along = _ellipsoid_guess3(M, a, lo, hi, span)
     if s_ell >= 1.0:
         # Probably reachable: a few Newton steps for the least-norm thrust with M q = a
         # settle it without the LP (if A is outside they cannot converge).
@@ -124,6 +143,20 @@ def allocate_optimal(
             return _result(q, 1.0, raw, iters, math.inf, "inside", True, lo, hi)
 
     walk = _walk3(M, a, lo, hi, span, y0, along)
+    return _from_walk(M, a_np, lo, hi, raw, walk, iters, lam)
+
+
+def _from_walk(
+    M: np.ndarray,
+    a_np: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    raw: np.ndarray,
+    walk: _Walk,
+    iters: int,
+    lam: np.ndarray,
+) -> AllocationResult:
+    """The answer once the LP walk has found s_free (facet if < 1, else least norm)."""
     iters += walk.steps
     if walk.s_free < 1.0 and not walk.degenerate:
         return _result(walk.q, walk.s_free, raw, iters, walk.s_free, "facet", True, lo, hi)
@@ -180,6 +213,27 @@ def _inside(
     return _result(q, 1.0, raw, iters + it, walk.s_free, "inside (active set)", ok and ok_f, lo, hi)
 
 
+def _allocate_checked(
+    J: np.ndarray, A: np.ndarray, lo: np.ndarray, hi: np.ndarray
+) -> AllocationResult:
+    """Inputs the fast path does not take: non-finite values, zero demand, limits that
+    exclude 0, rank-deficient or ill-conditioned J, other than 3 rows."""
+    n = J.shape[1]
+    zeros = np.zeros(n)
+    total = float(J.sum()) + float(A.sum()) + float(hi.sum()) + float(lo.sum())
+    if not math.isfinite(total):
+        return AllocationResult(zeros, 0.0, zeros, 0, "optimal", {"path": "non-finite input"})
+    if not A.any():
+        return AllocationResult(zeros, 1.0, zeros, 0, "optimal", {"path": "zero demand"})
+    if (hi < 0.0).any() or (lo > 0.0).any():
+        hi = np.maximum(hi, 0.0)
+        lo = np.minimum(lo, 0.0)
+    white = _whiten3(J, A) if J.shape[0] == 3 else None
+    if white is None or not any(white[1]):
+        return _allocate_general(J, A, lo, hi)
+    return _fast3(white[0], white[1], lo, hi, hi - lo)
+
+
 def _allocate_general(
     J: np.ndarray, A: np.ndarray, lo: np.ndarray, hi: np.ndarray
 ) -> AllocationResult:
@@ -228,34 +282,35 @@ def _whiten3(J: np.ndarray, A: np.ndarray) -> tuple[np.ndarray, list[float]] | N
     would cost accuracy),
     which the SVD path handles.
     """
-    r0, r1, r2 = np.einsum("ij,ij->i", J, J).tolist()
-    if not (r0 > 0.0 and r1 > 0.0 and r2 > 0.0):
+    (r0, g01, g02), (_, r1, g12), (_, _, r2) = (J @ J.T).tolist()
+    if not (r0 > 0.0 and r1 > 0.0 and r2 > 0.0 and math.isfinite(r0 + r1 + r2)):
         return None
     s0, s1, s2 = 1.0 / math.sqrt(r0), 1.0 / math.sqrt(r1), 1.0 / math.sqrt(r2)
-    Jr = J * np.array([[s0], [s1], [s2]])
-    (g00, g01, g02), (_, g11, g12), (_, _, g22) = (Jr @ Jr.T).tolist()
-    l00 = math.sqrt(g00)
-    l10 = g01 / l00
-    l20 = g02 / l00
-    d1 = g11 - l10 * l10
-    if d1 <= 1e-4:
+    g01, g02, g12 = g01 * s0 * s1, g02 * s0 * s2, g12 * s1 * s2  # Gram of D J (unit diagonal)
+    l10 = g01
+    l20 = g02
+    d1 = 1.0 - l10 * l10
+    if not d1 > 1e-4:
         return None
     l11 = math.sqrt(d1)
     l21 = (g12 - l20 * l10) / l11
-    d2 = g22 - l20 * l20 - l21 * l21
-    if d2 <= 1e-4:
+    d2 = 1.0 - l20 * l20 - l21 * l21
+    if not d2 > 1e-4:
         return None
     l22 = math.sqrt(d2)
-    i00 = 1.0 / l00
     i11 = 1.0 / l11
     i22 = 1.0 / l22
-    i10 = -l10 * i00 / l11
+    i10 = -l10 / l11
     i21 = -l21 * i11 / l22
-    i20 = -(l20 * i00 + l21 * i10) / l22
-    M = np.array([[i00, 0.0, 0.0], [i10, i11, 0.0], [i20, i21, i22]]) @ Jr
+    i20 = -(l20 + l21 * i10) / l22
+    # W = L^-1 D, M = W J
+    w10, w11 = i10 * s0, i11 * s1
+    w20, w21, w22 = i20 * s0, i21 * s1, i22 * s2
+    M = np.array([[s0, 0.0, 0.0], [w10, w11, 0.0], [w20, w21, w22]]) @ J
     A0, A1, A2 = A.tolist()
-    b0, b1, b2 = A0 * s0, A1 * s1, A2 * s2
-    a = [i00 * b0, i10 * b0 + i11 * b1, i20 * b0 + i21 * b1 + i22 * b2]
+    a = [s0 * A0, w10 * A0 + w11 * A1, w20 * A0 + w21 * A1 + w22 * A2]
+    if not math.isfinite(a[0] + a[1] + a[2]):
+        return None
     return M, a
 
 
@@ -356,6 +411,14 @@ def _walk3(
     beta = np.array(y0) @ M
     ip2 = np.maximum(cn2 - along * along, 1e-300)
     dist2 = beta * beta / ip2
+    if n > _CANDIDATE_LINES:
+        # The pair of lines with the lowest h among the vertices made by the lines nearest
+        # to the guess: one vectorised evaluation that usually lands on the optimum.
+        near = np.argpartition(dist2, _CANDIDATE_LINES - 1)[:_CANDIDATE_LINES]
+        best = _best_vertex(M[:, near], np.array(a), M, hi + lo, span)
+        if best is not None:
+            i, j = int(near[best[0]]), int(near[best[1]])
+            return _walk3_from(M, a, lo, hi, span, cn2, i, j)
     i, j = (int(v) for v in np.argpartition(dist2, 1)[:2])
     gi, gj = M[:, i].tolist(), M[:, j].tolist()
     if not _good_vertex(gi, gj, a):
@@ -368,6 +431,64 @@ def _walk3(
                 break
         else:
             return _walk_general(M, a, lo, hi, None, 0)
+    return _walk3_from(M, a, lo, hi, span, cn2, i, j)
+
+
+def _pairs(k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """All index pairs i < j below k and the flat indices that gather, from a C-ordered
+    (3, k) matrix G, the four factors of the cross products g_i x g_j (cached)."""
+    p = _PAIRS.get(k)
+    if p is None:
+        I, Jp = np.triu_indices(k, 1)
+        r = np.arange(3)[:, None]
+        r1, r2 = (r + 1) % 3, (r + 2) % 3
+        take = np.stack([r1 * k + I, r2 * k + Jp, r2 * k + I, r1 * k + Jp])
+        p = _PAIRS[k] = (I, Jp, take)
+    return p
+
+
+_PAIRS: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+
+
+def _best_vertex(
+    G: np.ndarray, a: np.ndarray, M: np.ndarray, hl: np.ndarray, span: np.ndarray
+) -> tuple[int, int, float] | None:
+    """Of the vertices {y.g_i = y.g_j = 0, y.a = 1} for every pair of columns of G (a C-ordered
+    subset of M's columns), the one with the lowest h(y), vectorised: returns (i, j, h)
+    with i, j indices into G's columns, or None if no pair makes a vertex. ``hl`` = hi + lo.
+
+    Over all of M's columns this is the LP optimum itself (h is convex and piecewise linear,
+    so its minimum over the plane y.a = 1 is at a vertex of the line arrangement). h uses
+    max(hi b, lo b) = ((hi + lo) b + (hi - lo) |b|) / 2, two matrix products.
+    """
+    I, Jp, take = _pairs(G.shape[1])
+    X = G.take(take)
+    C = X[0] * X[1] - X[2] * X[3]  # g_i x g_j, (3, pairs)
+    ca = a @ C
+    ok = ca * ca > (1e-24 * float(a @ a)) * np.einsum("ij,ij->j", C, C)  # as _good_vertex
+    if not ok.all():
+        if not ok.any():
+            return None
+        C, ca, I, Jp = C[:, ok], ca[ok], I[ok], Jp[ok]
+    B = (C / ca).T @ M
+    H = B @ hl + np.abs(B) @ span
+    k = int(H.argmin())
+    return int(I[k]), int(Jp[k]), 0.5 * float(H[k])
+
+
+def _walk3_from(
+    M: np.ndarray,
+    a: list[float],
+    lo: np.ndarray,
+    hi: np.ndarray,
+    span: np.ndarray,
+    cn2: np.ndarray,
+    i: int,
+    j: int,
+) -> _Walk:
+    """The vertex walk of :func:`_walk3` from the vertex of lines i and j."""
+    n = M.shape[1]
+    gi, gj = M[:, i].tolist(), M[:, j].tolist()
     s_prev = math.inf
     stalls = 0
     steps = 0
