@@ -3,7 +3,9 @@
 Methods: ``pinv`` (J+ A, then the uniform scale of eq. 8, NOTES P16), ``paper`` (the
 null-space redistribution of ref. [19], NOTES P15, then eq. 8), ``optimal``
 (controllers/allocation_optimal.py: the exact largest s, then least norm) and the HiGHS LP
-reference (``scipy.optimize.linprog(method="highs")`` on a row- and column-scaled LP).
+reference (``scipy.optimize.linprog(method="highs")`` on a row- and column-scaled LP); the
+same LP through ``highspy`` (HiGHS's own Python API, one reused ``Highs`` object, no scipy
+layer) when it is installed.
 
 Each case: n = 3..64 vessels, attached around a random convex hull (thrust within +-60 deg
 of the inward normal) or at random body points (any thrust angle); lumped mass 200-5000 kg;
@@ -11,16 +13,25 @@ asymmetric limits (forward 50-2000 N, reverse 5-100 % of it); a demand direction
 the (m, m, I_z)-weighted space (10 % pure surge, sway or yaw), with a magnitude from 0.1x to
 100x what the plain pseudo-inverse reaches along it. s is the achieved fraction of the demand
 along its direction (for ``paper`` and ``pinv``: the component of J q along A). A method
-"matches" when |s - s_LP| <= 1e-6 s_LP. Times are per call (time.perf_counter), each method
-run over all cases in its own pass. A closed-form section checks cases with a known optimum.
+"matches" when |s - s_LP| <= 1e-6 s_LP.
 
-Usage: ``python bench/bench_allocation.py [--cases N] [--seed S] [--quick]``.
+Times (bench/timing.py): per case, every method runs in turn, the order alternating between
+``--rounds`` rounds (default 3); each call is timed in CPU time of the process
+(time.process_time_ns) and a method's time on a case is its minimum over the rounds. Speed
+ratios are per case (t_HiGHS / t_optimal on the same case) and reported as a distribution.
+A second section times ``optimal`` against both HiGHS interfaces at n = 4, 8, 16, 64
+vessels, split by regime: saturated (LP s < 1: eq. 8's territory), reachable with J+ A over
+a limit, and J+ A within the limits. A closed-form section checks cases with a known optimum.
+
+Usage: ``python bench/bench_allocation.py [--cases N] [--grid-cases N] [--rounds R]
+[--seed S] [--quick]``.
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 import time
 from collections import Counter
@@ -43,13 +54,29 @@ from controllers.allocation import (  # noqa: E402
 from controllers.allocation_optimal import allocate_optimal  # noqa: E402
 from controllers.capability import thrust_jacobian  # noqa: E402
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from timing import HOW_MEASURED, format_ratio, ratio_stats, time_interleaved  # noqa: E402
+
+try:  # HiGHS's own Python API (the dev extra installs it); the bench runs without it
+    import highspy
+except ImportError:  # pragma: no cover
+    highspy = None
+
 MATCH_RTOL = 1e-6
-METHODS = ("pinv", "paper", "optimal", "highs")
+METHODS = ("pinv", "paper", "optimal", "highs") + (("highspy",) if highspy else ())
 LABELS = {
     "pinv": "pinv + scale (eq. 8)",
     "paper": "paper redistribution (P15 + eq. 8)",
     "optimal": "optimal (exact)",
-    "highs": "HiGHS LP reference",
+    "highs": "HiGHS LP reference (scipy linprog)",
+    "highspy": "HiGHS via highspy",
+}
+GRID_N = (4, 8, 16, 64)
+REGIMES = ("saturated", "reachable", "pinv fits")
+REGIME_LABELS = {
+    "saturated": "saturated (LP s < 1)",
+    "reachable": "reachable, J+ A over a limit",
+    "pinv fits": "J+ A within the limits",
 }
 
 
@@ -92,6 +119,70 @@ def highs_scale(J: np.ndarray, A: np.ndarray, fwd: np.ndarray, rev: np.ndarray) 
     return float(res.x[-1] / sigma)
 
 
+def _scaled_lp(J: np.ndarray, A: np.ndarray, fwd: np.ndarray, rev: np.ndarray):
+    """The LP of :func:`highs_scale` as arrays: (A_eq, lower, upper, sigma)."""
+    span = fwd + rev
+    Jc = J * span
+    rn = np.sqrt(np.einsum("ij,ij->i", Jc, Jc))
+    As = A / rn
+    sigma = float(np.sqrt(As @ As))
+    A_eq = np.hstack([Jc / rn[:, None], -(As / sigma)[:, None]])
+    return A_eq, np.append(-rev / span, 0.0), np.append(fwd / span, sigma), sigma
+
+
+_HIGHS = None
+
+
+def _highs_instance():
+    """One reused ``highspy.Highs`` (its banner, printed on construction, goes to /dev/null)."""
+    global _HIGHS
+    if _HIGHS is None:
+        sys.stdout.flush()
+        saved, devnull = os.dup(1), os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, 1)
+        try:
+            h = highspy.Highs()
+        finally:
+            os.dup2(saved, 1)
+            os.close(saved)
+            os.close(devnull)
+        h.setOptionValue("output_flag", False)
+        h.setOptionValue("primal_feasibility_tolerance", 1e-10)
+        h.setOptionValue("dual_feasibility_tolerance", 1e-10)
+        _HIGHS = h
+    return _HIGHS
+
+
+def highspy_scale(J: np.ndarray, A: np.ndarray, fwd: np.ndarray, rev: np.ndarray) -> float:
+    """The same LP as :func:`highs_scale`, passed to HiGHS through highspy directly (column-
+    wise dense matrix, one ``Highs`` object reused across calls: what a caller who wanted
+    HiGHS in a control loop would write). Raises if HiGHS does not report an optimum."""
+    n = J.shape[1]
+    A_eq, lower, upper, sigma = _scaled_lp(J, A, fwd, rev)
+    if sigma == 0.0:
+        return 1.0
+    h = _highs_instance()
+    lp = highspy.HighsLp()
+    lp.num_col_ = n + 1
+    lp.num_row_ = 3
+    cost = np.zeros(n + 1)
+    cost[-1] = -1.0
+    lp.col_cost_ = cost
+    lp.col_lower_ = lower
+    lp.col_upper_ = upper
+    lp.row_lower_ = np.zeros(3)
+    lp.row_upper_ = np.zeros(3)
+    lp.a_matrix_.format_ = highspy.MatrixFormat.kColwise
+    lp.a_matrix_.start_ = np.arange(0, 3 * (n + 2), 3, dtype=np.int32)
+    lp.a_matrix_.index_ = np.tile(np.arange(3, dtype=np.int32), n + 1)
+    lp.a_matrix_.value_ = A_eq.T.ravel()
+    h.passModel(lp)
+    h.run()
+    if h.getModelStatus() != highspy.HighsModelStatus.kOptimal:
+        raise RuntimeError(f"highspy reference failed: {h.modelStatusToString(h.getModelStatus())}")
+    return float(h.getSolution().col_value[n] / sigma)
+
+
 # --- random cases -------------------------------------------------------------------------
 
 
@@ -108,10 +199,11 @@ def _convex_polygon(rng: np.random.Generator) -> np.ndarray:
     return pts @ np.array([[c, s], [-s, c]])
 
 
-def make_case(rng: np.random.Generator) -> dict:
-    """One random swarm and demand (see the module docstring); J is well conditioned."""
+def make_case(rng: np.random.Generator, n_vessels: int | None = None) -> dict:
+    """One random swarm and demand (see the module docstring); J is well conditioned.
+    ``n_vessels`` fixes n (default: uniform in 3..64)."""
     while True:
-        n = int(rng.integers(3, 65))
+        n = int(rng.integers(3, 65)) if n_vessels is None else n_vessels
         mass = float(rng.uniform(200.0, 5000.0))
         hull = rng.random() < 0.5
         if hull:
@@ -314,26 +406,90 @@ def _call(method: str, c: dict) -> float:
         r = allocate_optimal(J, A, fwd, rev)
         c["optimal_result"] = r
         return r.scale
+    if method == "highspy":
+        return highspy_scale(J, A, fwd, rev)
     return highs_scale(J, A, fwd, rev)
 
 
-def run(cases: int = 10_000, seed: int = 0, progress: bool = False) -> dict:
-    """Generate ``cases`` random cases, run every method, return the statistics."""
+def _time_methods(
+    methods: tuple[str, ...], data: list[dict], rounds: int, progress: str | None
+) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """Interleaved CPU times (bench/timing.py) and each method's answer s on every case."""
+    s = {m: np.empty(len(data)) for m in methods}
+
+    def keep(name: str, k: int, value: object) -> None:
+        s[name][k] = value
+
+    step = max(len(data) // 10, 1)
+
+    def show(done: int, total: int) -> None:
+        if progress and (done % step == 0 or done == total):
+            print(f"[{progress}] {done}/{total}", file=sys.stderr, flush=True)
+
+    t = time_interleaved(
+        {m: (lambda c, m=m: _call(m, c)) for m in methods},
+        data,
+        rounds=rounds,
+        warmup=min(20, len(data)),
+        on_result=keep,
+        progress=show,
+    )
+    return t, s
+
+
+def _regime(s_lp: float, pinv_scale: float) -> str:
+    if s_lp < 1.0 - 1e-9:
+        return "saturated"
+    return "pinv fits" if pinv_scale >= 1.0 else "reachable"
+
+
+def run_grid(
+    cases_per_n: int = 300, seed: int = 0, rounds: int = 3, progress: bool = False
+) -> dict:
+    """``optimal`` against scipy's HiGHS and highspy at n = 4, 8, 16, 64 vessels, by regime."""
+    methods = ("optimal", "highs") + (("highspy",) if highspy else ())
+    out: dict = {}
+    for n in GRID_N:
+        rng = np.random.default_rng([seed, n])
+        data = [make_case(rng, n) for _ in range(cases_per_n)]
+        t, s = _time_methods(methods, data, rounds, f"grid n={n}" if progress else None)
+        pinv = np.array([allocate_pinv_scaled(c["J"], c["A"], c["fwd"], c["rev"]).scale
+                         for c in data])
+        regime = np.array([_regime(a, b) for a, b in zip(s["highs"], pinv, strict=True)])
+        rel = np.abs(s["optimal"] - s["highs"]) / np.maximum(s["highs"], 1e-300)
+        for c in data:
+            c.pop("optimal_result", None)
+        for reg in REGIMES:
+            sel = regime == reg
+            if not sel.any():
+                continue
+            row = {
+                "cases": int(sel.sum()),
+                "all_match": bool(np.all(rel[sel] <= MATCH_RTOL)),
+                "median_us": {m: float(np.median(t[m][sel]) * 1e6) for m in methods},
+                "vs_highs": ratio_stats(t["highs"][sel], t["optimal"][sel]),
+            }
+            if "highspy" in methods:
+                row["vs_highspy"] = ratio_stats(t["highspy"][sel], t["optimal"][sel])
+                row["highspy_match"] = bool(
+                    np.all(np.abs(s["highspy"][sel] - s["highs"][sel])
+                           <= MATCH_RTOL * np.maximum(s["highs"][sel], 1e-300)))
+            out[f"{n}/{reg}"] = row
+    return out
+
+
+def run(
+    cases: int = 10_000,
+    seed: int = 0,
+    progress: bool = False,
+    rounds: int = 3,
+    grid_cases: int = 300,
+) -> dict:
+    """Generate ``cases`` random cases, time every method interleaved (``rounds`` rounds per
+    case), return the statistics; ``grid_cases`` per n for the n = 4..64 grid (0: none)."""
     rng = np.random.default_rng(seed)
     data = [make_case(rng) for _ in range(cases)]
-    s = {m: np.empty(cases) for m in METHODS}
-    t = {m: np.empty(cases) for m in METHODS}
-    order = ("highs", "optimal", "pinv", "paper")
-    for mi, m in enumerate(order):
-        for c in data[:20]:  # warm up
-            _call(m, c)
-        step = max(cases // 10, 1)
-        for k, c in enumerate(data):
-            t0 = time.perf_counter()
-            s[m][k] = _call(m, c)
-            t[m][k] = time.perf_counter() - t0
-            if progress and (k + 1) % step == 0:
-                print(f"[{mi + 1}/4 {m}] {k + 1}/{cases}", file=sys.stderr, flush=True)
+    t, s = _time_methods(METHODS, data, rounds, "random cases" if progress else None)
     s_lp = s["highs"]
     reach = s_lp >= 1.0 - 1e-12
     methods = {}
@@ -367,13 +523,25 @@ def run(cases: int = 10_000, seed: int = 0, progress: bool = False) -> dict:
         paths[r.extra.get("path", "?")] += 1
     ns = np.array([c["n"] for c in data])
     rel_opt = np.abs(s["optimal"] - s_lp) / np.maximum(s_lp, 1e-300)
+    sat = s_lp < 1.0 - 1e-9
+    ratios = {"all": ratio_stats(t["highs"], t["optimal"])}
+    if sat.any():
+        ratios["saturated"] = ratio_stats(t["highs"][sat], t["optimal"][sat])
+    if (~sat).any():
+        ratios["reachable"] = ratio_stats(t["highs"][~sat], t["optimal"][~sat])
+    if highspy:
+        ratios["highspy all"] = ratio_stats(t["highspy"], t["optimal"])
+        if sat.any():
+            ratios["highspy saturated"] = ratio_stats(t["highspy"][sat], t["optimal"][sat])
     closed = check_closed_form(seed)
     return {
         "cases": cases,
         "seed": seed,
+        "rounds": rounds,
+        "how_measured": HOW_MEASURED.format(stat="minimum", rounds=rounds),
         "methods": methods,
-        "speed_ratio_highs_over_optimal": methods["highs"]["median_us"]
-        / methods["optimal"]["median_us"],
+        "ratios": ratios,
+        "speed_ratio_highs_over_optimal": ratios["all"]["p50"],
         "all_optimal_match": bool(np.all(rel_opt <= MATCH_RTOL)),
         "mismatch_indices": np.flatnonzero(rel_opt > MATCH_RTOL).tolist(),
         "optimal_max_limit_violation_n": worst_viol,
@@ -388,14 +556,26 @@ def run(cases: int = 10_000, seed: int = 0, progress: bool = False) -> dict:
             for lo, hi in ((3, 16), (17, 40), (41, 64))
             if np.any((ns >= lo) & (ns <= hi))
         },
+        "grid": run_grid(grid_cases, seed, rounds, progress) if grid_cases > 0 else {},
         "closed_form": closed,
         "closed_form_ok": all(row["ok"] for row in closed),
     }
 
 
+RATIO_LABELS = {
+    "all": "optimal vs scipy HiGHS, all cases",
+    "saturated": "optimal vs scipy HiGHS, saturated (LP s < 1)",
+    "reachable": "optimal vs scipy HiGHS, LP s = 1",
+    "highspy all": "optimal vs highspy, all cases",
+    "highspy saturated": "optimal vs highspy, saturated",
+}
+
+
 def format_report(res: dict) -> str:
     lines = [
         f"## Thrust allocation benchmark ({res['cases']} random cases, seed {res['seed']})",
+        "",
+        f"Times: {res['how_measured']}.",
         "",
         "| method | mean s | matches LP s (1e-6 rel) | below LP s | short when LP s = 1 "
         "| median s/s_LP when short | max rel s error | median us | p99 us |",
@@ -409,10 +589,11 @@ def format_report(res: dict) -> str:
             f"| {st['median_ratio_when_short']:.3f} | {st['max_rel_err']:.2e} "
             f"| {st['median_us']:.0f} | {st['p99_us']:.0f} |"
         )
+    lines += ["", "Speed ratios, per case (t_reference / t_optimal on the same case):", ""]
+    for key, st in res["ratios"].items():
+        lines.append(f"- {RATIO_LABELS[key]}: **{format_ratio(st)}**")
     lines += [
         "",
-        f"- speed: HiGHS median / optimal median = "
-        f"**{res['speed_ratio_highs_over_optimal']:.1f}x** (same run)",
         f"- optimal matches the LP on every case: **{res['all_optimal_match']}**"
         + (f" (mismatches: {res['mismatch_indices'][:10]})" if res["mismatch_indices"] else ""),
         f"- optimal: worst limit violation {res['optimal_max_limit_violation_n']:.1e} N, "
@@ -429,6 +610,33 @@ def format_report(res: dict) -> str:
     ]
     for band, row in res["median_us_by_n"].items():
         lines.append(f"| {band} | " + " | ".join(f"{row[m]:.0f}" for m in METHODS) + " |")
+    if res["grid"]:
+        has_py = any("vs_highspy" in row for row in res["grid"].values())
+        lines += [
+            "",
+            "### optimal against HiGHS by swarm size and regime",
+            "",
+            "Ratios per case (t_HiGHS / t_optimal), p10 / p50 / p90; median CPU us per call.",
+            "",
+            "| n | regime | cases | matches LP | optimal us | scipy HiGHS us | "
+            "ratio vs scipy p10 / p50 / p90 |"
+            + (" highspy us | ratio vs highspy p10 / p50 / p90 |" if has_py else ""),
+            "|---|---|---:|:-:|---:|---:|---|" + ("---:|---|" if has_py else ""),
+        ]
+        for key, row in res["grid"].items():
+            n, reg = key.split("/")
+            v = row["vs_highs"]
+            line = (
+                f"| {n} | {REGIME_LABELS[reg]} | {row['cases']} | "
+                f"{'yes' if row['all_match'] else 'NO'} | {row['median_us']['optimal']:.0f} | "
+                f"{row['median_us']['highs']:.0f} | "
+                f"{v['p10']:.1f} / {v['p50']:.1f} / {v['p90']:.1f} |"
+            )
+            if has_py:
+                w = row["vs_highspy"]
+                line += (f" {row['median_us']['highspy']:.0f} | "
+                         f"{w['p10']:.1f} / {w['p50']:.1f} / {w['p90']:.1f} |")
+            lines.append(line)
     lines += [
         "",
         "### Closed-form cases (optimal)",
@@ -447,15 +655,19 @@ def format_report(res: dict) -> str:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--cases", type=int, default=10_000)
+    ap.add_argument("--grid-cases", type=int, default=300, help="cases per n in the n grid")
+    ap.add_argument("--rounds", type=int, default=3, help="timing rounds per case")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--quick", action="store_true", help="1000 cases")
+    ap.add_argument("--quick", action="store_true", help="1000 cases, 100 per n in the grid")
     args = ap.parse_args(argv)
     cases = min(args.cases, 1000) if args.quick else args.cases
+    grid = min(args.grid_cases, 100) if args.quick else args.grid_cases
     t0 = time.perf_counter()
-    res = run(cases, args.seed, progress=True)
+    res = run(cases, args.seed, progress=True, rounds=args.rounds, grid_cases=grid)
     print(format_report(res))
     print(f"\n(total {time.perf_counter() - t0:.0f} s)", file=sys.stderr)
-    return 0 if res["all_optimal_match"] and res["closed_form_ok"] else 1
+    ok = res["all_optimal_match"] and res["closed_form_ok"]
+    return 0 if ok and all(row["all_match"] for row in res["grid"].values()) else 1
 
 
 if __name__ == "__main__":

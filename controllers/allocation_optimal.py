@@ -59,8 +59,8 @@ _RANGE_TOL = 1e-9  # demand component outside range(J) (relative) that makes s =
 _ON_LINE_TOL = 1e-11  # |cos(y, g_i)| below this: vessel i lies on the facet
 _SLOPE_TOL = 1e-12  # relative directional-derivative tolerance at a vertex
 _KKT_TOL = 1e-12  # relative residual of M q = s a accepted as exact
-_ALL_PAIRS_MAX = 12  # up to this many vessels every vertex of the LP is evaluated at once
-_CANDIDATE_LINES = 10  # otherwise the vertices of this many lines near the guess are
+_ALL_PAIRS_MAX = 14  # up to this many vessels every vertex of the LP is evaluated at once
+_CANDIDATE_LINES = 14  # otherwise the vertices of this many lines near the guess are
 
 
 def allocate_optimal(
@@ -118,32 +118,38 @@ def _fast3(
     if (raw <= hi).all() and (raw >= lo).all():
         return AllocationResult(raw.copy(), 1.0, raw, 0, "optimal", {"path": "pinv"})
 
-    iters = 0
-    lam = a_np
+    hl = hi + lo
     if n <= _ALL_PAIRS_MAX:
         # Few vessels: every vertex of the LP at once gives s_free and its basis directly.
-        best = _best_vertex(M, a_np, M, hi + lo, span)
+        best = _best_vertex(M, a_np, M, hl, span)
+    else:
+        # The vertices of the lines nearest to y = a / |a|^2 (beta there is J+ A / |a|^2):
+        # their lowest h bounds s_free from above and usually is it.
+        aa = float(a_np @ a_np)
+        cn2 = np.einsum("ij,ij->j", M, M)
+        r2 = raw * raw
+        dist2 = r2 / np.maximum(cn2 * aa - r2, 1e-300 * aa)
+        near = np.argpartition(dist2, _CANDIDATE_LINES - 1)[:_CANDIDATE_LINES]
+        best = _best_vertex(M[:, near], a_np, M, hl, span)
         if best is not None:
-            cn2 = np.einsum("ij,ij->j", M, M)
-            if best[2] >= 1.0:
-                q, it, ok, lam = _least_norm(M, a_np, lo, hi, a_np.copy())
-                if ok:
-                    return _result(q, 1.0, raw, it, best[2], "inside", True, lo, hi)
-                walk = _walk3_from(M, a, lo, hi, span, cn2, best[0], best[1])
-                return _inside(M, a_np, lo, hi, raw, walk, it, lam)
-            walk = _walk3_from(M, a, lo, hi, span, cn2, best[0], best[1])
-            return _from_walk(M, a_np, lo, hi, raw, walk, 0, lam)
-    y0, s_ell, along = _ellipsoid_guess3(M, a, lo, hi, span)
-    if s_ell >= 1.0:
-        # Probably reachable: a few Newton steps for the least-norm thrust with M q = a
-        # settle it without the LP (if A is outside they cannot converge).
-        q, it, ok, lam = _least_norm(M, a_np, lo, hi, a_np.copy(), max_iter=5)
-        iters += it
+            best = (int(near[best[0]]), int(near[best[1]]), best[2])
+    if best is None:  # no two lines make a vertex (cannot happen at rank 3): the old way
+        y0, _, along = _ellipsoid_guess3(M, a, lo, hi, span)
+        return _from_walk(M, a_np, lo, hi, raw, _walk3(M, a, lo, hi, span, y0, along), 0, a_np)
+    cn2 = np.einsum("ij,ij->j", M, M)
+    it = 0
+    lam = a_np
+    if best[2] >= 1.0:
+        # (Probably) reachable: the least-norm thrust with M q = a, by Newton, settles it
+        # without the LP. With every vertex seen it is certain; otherwise a few steps only
+        # (if A is outside they cannot converge).
+        q, it, ok, lam = _least_norm(
+            M, a_np, lo, hi, a_np.copy(), max_iter=40 if n <= _ALL_PAIRS_MAX else 8
+        )
         if ok:
-            return _result(q, 1.0, raw, iters, math.inf, "inside", True, lo, hi)
-
-    walk = _walk3(M, a, lo, hi, span, y0, along)
-    return _from_walk(M, a_np, lo, hi, raw, walk, iters, lam)
+            return _result(q, 1.0, raw, it, best[2], "inside", True, lo, hi)
+    walk = _walk3_from(M, a, lo, hi, span, cn2, best[0], best[1])
+    return _from_walk(M, a_np, lo, hi, raw, walk, it, lam)
 
 
 def _from_walk(
@@ -515,7 +521,8 @@ def _walk3_from(
         if vi * (hi_i - lo_i) <= tol_i and vj * (hi_j - lo_j) <= tol_j:
             q[i] = min(max(qi, lo_i), hi_i)
             q[j] = min(max(qj, lo_j), hi_j)
-            on = _on_lines(beta, np.array(y), np.sqrt(cn2))
+            # |beta_k| <= tol |y| |g_k|, squared (the same test as _on_lines)
+            on = beta * beta <= (_ON_LINE_TOL * _ON_LINE_TOL * _dot(y, y)) * cn2
             on[i] = on[j] = True
             degenerate = int(np.count_nonzero(on)) > 2
             return _Walk(q, s, np.array(y), beta, on, degenerate, steps, True)
