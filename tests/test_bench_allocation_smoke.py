@@ -20,8 +20,15 @@ def _load_bench():
 
 def test_bench_run_small_matches_lp() -> None:
     bench = _load_bench()
-    res = bench.run(cases=200, seed=1)
+    res = bench.run(cases=200, seed=1, rounds=2, grid_cases=12)
     assert res["cases"] == 200
+    assert res["rounds"] == 2 and "interleaved" in res["how_measured"]
+    for key in ("all", "saturated", "reachable"):
+        st = res["ratios"][key]
+        assert st["p10"] <= st["p50"] <= st["p90"] and st["n"] > 0
+    assert set(res["grid"]) >= {"4/saturated", "64/saturated"}
+    assert all(row["all_match"] for row in res["grid"].values()), res["grid"]
+    assert all(row.get("highspy_match", True) for row in res["grid"].values())
     opt = res["methods"]["optimal"]
     assert res["all_optimal_match"], res["mismatch_indices"]
     assert opt["frac_match"] == 1.0
@@ -32,4 +39,6 @@ def test_bench_run_small_matches_lp() -> None:
     # never below the paper's allocators (they are feasible, the LP is the maximum)
     for m in ("pinv", "paper"):
         assert res["methods"][m]["mean_s"] <= opt["mean_s"] + 1e-12
-    assert "| optimal (exact) |" in bench.format_report(res)
+    report = bench.format_report(res)
+    assert "| optimal (exact) |" in report and "optimal vs scipy HiGHS, saturated" in report
+    assert "| 64 | saturated (LP s < 1) |" in report

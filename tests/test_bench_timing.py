@@ -1,0 +1,77 @@
+"""bench/timing.py: the interleaved CPU timing every method-comparing benchmark uses."""
+
+from __future__ import annotations
+
+import doctest
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+_PATH = Path(__file__).resolve().parents[1] / "bench" / "timing.py"
+
+
+def _load():
+    spec = importlib.util.spec_from_file_location("bench_timing", _PATH)
+    module = importlib.util.module_from_spec(spec)
+    assert spec.loader is not None
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_doctests() -> None:
+    result = doctest.testmod(_load())
+    assert result.attempted > 0 and result.failed == 0
+
+
+def test_order_alternates_and_answers_come_from_the_first_round() -> None:
+    timing = _load()
+    calls: list[tuple[str, int]] = []
+    seen: dict[tuple[str, int], object] = {}
+
+    def method(name: str):
+        def run(case: int) -> int:
+            calls.append((name, case))
+            return case * 10
+
+        return run
+
+    out = timing.time_interleaved(
+        {"x": method("x"), "y": method("y"), "z": method("z")},
+        [0, 1],
+        rounds=3,
+        stat="median",
+        warmup=1,
+        on_result=lambda name, k, value: seen.setdefault((name, k), value),
+    )
+    warm = [("x", 0), ("y", 0), ("z", 0)]
+    per_case = lambda c: [("x", c), ("y", c), ("z", c), ("z", c), ("y", c), ("x", c),  # noqa: E731
+                          ("x", c), ("y", c), ("z", c)]
+    assert calls == warm + per_case(0) + per_case(1)
+    assert seen == {(m, k): k * 10 for m in "xyz" for k in (0, 1)}
+    assert all(v.shape == (2,) and np.all(v >= 0.0) for v in out.values())
+
+
+def test_cpu_time_not_wall_time() -> None:
+    """A method that sleeps costs (almost) no CPU time; one that spins does."""
+    import time
+
+    timing = _load()
+
+    def spin(_: object) -> None:
+        t0 = time.process_time()
+        while time.process_time() - t0 < 0.005:
+            pass
+
+    out = timing.time_interleaved({"sleep": lambda _: time.sleep(0.01), "spin": spin}, [0],
+                                  rounds=1)
+    assert out["sleep"][0] < 0.004 <= out["spin"][0]
+
+
+def test_ratio_stats_rejects_bad_input() -> None:
+    timing = _load()
+    with pytest.raises(ValueError):
+        timing.ratio_stats(np.array([]), np.array([]))
+    with pytest.raises(ValueError):
+        timing.time_interleaved({"a": lambda c: c}, [1], rounds=0)
