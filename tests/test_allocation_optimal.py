@@ -485,3 +485,132 @@ def test_property_limits_and_dominance(n: int, seed: int, log_mag: float, rect: 
     for other in (pinv.scale, achieved_scale(J, paper.thrust_n, A, w),
                   achieved_scale(J, pinv.thrust_n, A, w)):
         assert r.scale >= other * (1 - 1e-6) - 1e-12
+
+
+# --- saturated demands (s < 1), every n the bench times, both vertex searches -------------
+
+
+def highspy_least_norm(J: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndarray):
+    """min |q|^2 s.t. J q = b, lo <= q <= hi by HiGHS's QP solver (highspy): an oracle for
+    the least-norm thrust at any n (rows of J normalised, as for the LP)."""
+    import highspy
+
+    n = J.shape[1]
+    W = np.linalg.norm(J, axis=1)
+    Jw, bw = J / W[:, None], b / W
+    model = highspy.HighsModel()
+    lp = model.lp_
+    lp.num_col_, lp.num_row_ = n, J.shape[0]
+    lp.col_cost_ = np.zeros(n)
+    lp.col_lower_, lp.col_upper_ = lo, hi
+    lp.row_lower_, lp.row_upper_ = bw, bw
+    lp.a_matrix_.format_ = highspy.MatrixFormat.kColwise
+    lp.a_matrix_.start_ = np.arange(0, J.shape[0] * (n + 1), J.shape[0], dtype=np.int32)
+    lp.a_matrix_.index_ = np.tile(np.arange(J.shape[0], dtype=np.int32), n)
+    lp.a_matrix_.value_ = Jw.T.ravel()
+    hess = model.hessian_
+    hess.dim_ = n
+    hess.format_ = highspy.HessianFormat.kTriangular
+    hess.start_ = np.arange(n + 1, dtype=np.int32)
+    hess.index_ = np.arange(n, dtype=np.int32)
+    hess.value_ = np.ones(n)
+    h = _qp_highs()
+    h.passModel(model)
+    h.run()
+    assert h.getModelStatus() == highspy.HighsModelStatus.kOptimal
+    return np.array(h.getSolution().col_value)
+
+
+_HIGHS: list = []
+
+
+def _qp_highs():
+    """One highspy.Highs for the module, default tolerances (its banner goes to pytest's
+    captured stdout)."""
+    if not _HIGHS:
+        import highspy
+
+        h = highspy.Highs()
+        h.setOptionValue("output_flag", False)
+        _HIGHS.append(h)
+    return _HIGHS[0]
+
+
+def saturated_case(rng: np.random.Generator, n: int, over: float):
+    """A random_case-like swarm of exactly n vessels whose demand is ``over`` (> 1) times
+    what the thrusters can deliver along its direction: the LP's s is 1 / over."""
+    while True:
+        J, _, fwd, rev, w = random_case(rng, n_max=n)
+        if J.shape[1] == n:
+            break
+        # random_case draws n in 3..n_max: redraw the poses at exactly n
+        poses = np.column_stack(
+            [rng.uniform(-2, 2, n), rng.uniform(-1, 1, n), rng.uniform(-np.pi, np.pi, n)]
+        )
+        J = thrust_jacobian(poses, w[0], w[2])
+        fwd = rng.uniform(50.0, 2000.0, n)
+        rev = fwd * rng.uniform(0.05, 1.0, n)
+        if np.linalg.cond(w[:, None] * J) < 1e6:
+            break
+    u = rng.normal(size=3)
+    direction = (u / np.linalg.norm(u)) / w
+    reach = highs_scale(J, direction * 1e9, fwd, rev) * 1e9
+    return J, direction * reach * over, fwd, rev, w
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    n=st.sampled_from([4, 8, 16, 64]),
+    seed=st.integers(0, 2**32 - 1),
+    log_over=st.floats(1e-6, 2.0),
+)
+def test_property_saturated_matches_lp_and_qp(n: int, seed: int, log_over: float) -> None:
+    """Demands the swarm cannot meet: s equals HiGHS's LP optimum, and q the least-norm
+    thrust at that s by HiGHS's QP solver (an oracle independent of our vertex walk)."""
+    rng = np.random.default_rng(seed)
+    J, A, fwd, rev, w = saturated_case(rng, n, 10.0**log_over)
+    r = allocate_optimal(J, A, fwd, rev)
+    s_ref = highs_scale(J, A, fwd, rev)
+    assert s_ref < 1.0
+    assert abs(r.scale - s_ref) <= 1e-6 * s_ref, (r.scale, s_ref, r.extra)
+    check_feasible(r, J, A, fwd, rev, w)
+    # At s itself the feasible set is a face of the box's image (a thin, exact-boundary QP
+    # that the QP solver could call infeasible); if so, 1e-12 inside it the least-norm
+    # thrust moves by ~1e-8 of the limits at most in these cases.
+    try:
+        q_ref = highspy_least_norm(J, r.scale * A, -rev, fwd)
+    except AssertionError:
+        q_ref = highspy_least_norm(J, r.scale * (1 - 1e-12) * A, -rev, fwd)
+    scale = float(np.max(np.maximum(fwd, rev)))
+    assert np.max(np.abs(r.thrust_n - q_ref)) <= 1e-6 * scale, r.extra
+
+
+@pytest.mark.parametrize("n", [4, 8, 16, 64])
+def test_saturated_and_reachable_at_each_bench_size(n: int) -> None:
+    """The bench's grid sizes, on both sides of s = 1 (including within 1e-9 of it)."""
+    rng = np.random.default_rng(100 + n)
+    for over in (1e-9 + 1.0, 1.05, 3.0, 100.0, 1.0 - 1e-9, 0.9, 0.5):
+        for _ in range(6):
+            J, A, fwd, rev, w = saturated_case(rng, n, over)
+            r = allocate_optimal(J, A, fwd, rev)
+            s_ref = highs_scale(J, A, fwd, rev)
+            assert abs(r.scale - s_ref) <= 1e-6 * s_ref, (over, r.scale, s_ref, r.extra)
+            check_feasible(r, J, A, fwd, rev, w)
+            assert r.extra.get("converged", True), r.extra
+
+
+def test_both_vertex_searches_agree(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Every vertex at once (n <= 14) and the candidate vertices near the guess, then the
+    walk (forced for every n here) give the same s and q."""
+    import controllers.allocation_optimal as ao
+
+    rng = np.random.default_rng(77)
+    cases = [saturated_case(rng, int(rng.integers(4, 15)), float(rng.choice([0.7, 1.3, 8.0])))
+             for _ in range(60)]
+    exact = [allocate_optimal(J, A, f, rv) for J, A, f, rv, _ in cases]
+    monkeypatch.setattr(ao, "_ALL_PAIRS_MAX", 2)
+    monkeypatch.setattr(ao, "_CANDIDATE_LINES", 3)
+    for (J, A, f, rv, _), r0 in zip(cases, exact, strict=True):
+        r1 = allocate_optimal(J, A, f, rv)
+        assert r1.scale == pytest.approx(r0.scale, rel=1e-9, abs=1e-12)
+        np.testing.assert_allclose(r1.thrust_n, r0.thrust_n, atol=1e-7 * f.max())
