@@ -24,7 +24,7 @@ from controllers.allocation import (
     allocate_pinv_scaled,
     pseudo_inverse,
 )
-from controllers.allocation_optimal import allocate_optimal
+from controllers.allocation_optimal import allocate_optimal, allocate_optimal_batch
 from controllers.capability import thrust_jacobian
 
 # --- references -------------------------------------------------------------------------
@@ -614,3 +614,82 @@ def test_both_vertex_searches_agree(monkeypatch: pytest.MonkeyPatch) -> None:
         r1 = allocate_optimal(J, A, f, rv)
         assert r1.scale == pytest.approx(r0.scale, rel=1e-9, abs=1e-12)
         np.testing.assert_allclose(r1.thrust_n, r0.thrust_n, atol=1e-7 * f.max())
+
+
+# --- the batched path ---------------------------------------------------------------------
+
+
+def batch_demands(rng: np.random.Generator, J, fwd, rev, w, m: int) -> np.ndarray:
+    """m demands: random weighted directions, 0.1x-100x of what the swarm reaches along
+    the first one, a few pure surge / yaw and an all-zero row."""
+    u = rng.normal(size=(m, 3))
+    u[: m // 10, :] = 0.0
+    u[: m // 10, rng.integers(0, 3, m // 10)] = 1.0
+    u /= np.maximum(np.linalg.norm(u, axis=1), 1e-300)[:, None]
+    reach = highs_scale(J, (u[-1] / w) * 1e9, fwd, rev) * 1e9
+    D = (u / w) * reach * (10.0 ** rng.uniform(-1.0, 2.0, m))[:, None]
+    D[m // 2] = 0.0
+    return D
+
+
+def assert_batch_equals_single(J, D, fwd, rev) -> list[str]:
+    b = allocate_optimal_batch(J, D, fwd, rev)
+    assert b.thrust_n.shape == (D.shape[0], J.shape[1]) and b.scale.shape == (D.shape[0],)
+    lim = float(np.max(np.maximum(fwd, rev)))
+    for k, d in enumerate(D):
+        r = allocate_optimal(J, d, fwd, rev)
+        assert b.scale[k] == pytest.approx(r.scale, rel=1e-9, abs=1e-12), (k, b.path[k])
+        np.testing.assert_allclose(b.thrust_n[k], r.thrust_n, atol=1e-7 * lim, err_msg=b.path[k])
+        np.testing.assert_allclose(b.raw_thrust_n[k], r.raw_thrust_n, atol=1e-9 * lim)
+        assert np.all(b.thrust_n[k] <= np.maximum(fwd, 0.0))
+        assert np.all(b.thrust_n[k] >= np.minimum(-rev, 0.0))
+    return b.path
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(n=st.sampled_from([3, 4, 8, 16, 64]), seed=st.integers(0, 2**32 - 1))
+def test_property_batch_equals_single_and_lp(n: int, seed: int) -> None:
+    """allocate_optimal_batch row by row equals allocate_optimal (which the tests above tie
+    to HiGHS), and on saturated rows the LP itself."""
+    rng = np.random.default_rng(seed)
+    J, _, fwd, rev, w = saturated_case(rng, n, 1.0)
+    D = batch_demands(rng, J, fwd, rev, w, 40)
+    paths = assert_batch_equals_single(J, D, fwd, rev)
+    b = allocate_optimal_batch(J, D, fwd, rev)
+    for k in np.flatnonzero(np.array(paths) == "facet")[:5]:
+        s_ref = highs_scale(J, D[k], fwd, rev)
+        assert abs(b.scale[k] - s_ref) <= 1e-6 * s_ref
+
+
+def test_batch_takes_most_demands_vectorised() -> None:
+    rng = np.random.default_rng(5)
+    J, _, fwd, rev, w = saturated_case(rng, 16, 1.0)
+    D = batch_demands(rng, J, fwd, rev, w, 300)
+    paths = assert_batch_equals_single(J, D, fwd, rev)
+    assert {"pinv", "facet", "inside"} <= set(paths)
+    assert paths.count("single") <= 0.05 * len(paths)  # the zero row, degenerate vertices
+
+
+def test_batch_hands_other_inputs_to_the_single_path() -> None:
+    """Rank-deficient J, limits that exclude 0, degenerate (duplicated) vessels, a
+    non-finite demand: the same answers as one by one."""
+    n = 5
+    J1 = thrust_jacobian(
+        np.column_stack([np.linspace(-2, 2, n), np.zeros(n), np.zeros(n)]), 1000.0, 1200.0
+    )
+    f1 = np.array([100.0, 200.0, 300.0, 400.0, 500.0])
+    D1 = np.array([[3.0, 0.0, 0.0], [-0.5, 0.0, 0.0], [1.0, 0.1, 0.0]])
+    assert set(assert_batch_equals_single(J1, D1, f1, f1 / 2)) == {"single"}
+    rng = np.random.default_rng(8)
+    J, _, fwd, rev, w = saturated_case(rng, 6, 1.0)
+    D = batch_demands(rng, J, fwd, rev, w, 20)
+    assert set(assert_batch_equals_single(J, D, fwd, -0.1 * rev)) == {"single"}
+    Jd = np.repeat(J, 2, axis=1)
+    assert_batch_equals_single(Jd, D, np.repeat(fwd, 2), np.repeat(rev, 2))
+    Dn = D.copy()
+    Dn[3, 1] = np.nan
+    b = allocate_optimal_batch(J, Dn, fwd, rev)
+    assert b.scale[3] == 0.0 and not b.thrust_n[3].any()
+    with pytest.raises(ValueError):
+        allocate_optimal_batch(J, D[:, :2], fwd, rev)
+    assert allocate_optimal_batch(J, np.zeros((0, 3)), fwd, rev).thrust_n.shape == (0, 6)
