@@ -21,7 +21,9 @@ Times (bench/timing.py): per case, every method runs in turn, the order alternat
 ratios are per case (t_HiGHS / t_optimal on the same case) and reported as a distribution.
 A second section times ``optimal`` against both HiGHS interfaces at n = 4, 8, 16, 64
 vessels, split by regime: saturated (LP s < 1: eq. 8's territory), reachable with J+ A over
-a limit, and J+ A within the limits. A closed-form section checks cases with a known optimum.
+a limit, and J+ A within the limits. A third section times ``allocate_optimal_batch`` (one
+swarm, many demands) against single calls and HiGHS. A closed-form section checks cases with
+a known optimum.
 
 Usage: ``python bench/bench_allocation.py [--cases N] [--grid-cases N] [--rounds R]
 [--seed S] [--quick]``.
@@ -51,7 +53,7 @@ from controllers.allocation import (  # noqa: E402
     pseudo_inverse,
     uniform_thrust_scale,
 )
-from controllers.allocation_optimal import allocate_optimal  # noqa: E402
+from controllers.allocation_optimal import allocate_optimal, allocate_optimal_batch  # noqa: E402
 from controllers.capability import thrust_jacobian  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -478,12 +480,65 @@ def run_grid(
     return out
 
 
+_BATCH_METHODS = {
+    "batch": lambda c: allocate_optimal_batch(c[0], c[1], c[2], c[3]),
+    "single": lambda c: [allocate_optimal(c[0], x, c[2], c[3]) for x in c[1]],
+    "highs": lambda c: [highs_scale(c[0], x, c[2], c[3]) for x in c[4]],
+}
+
+
+def run_batch(
+    demands: int = 1000, seed: int = 0, rounds: int = 3, highs_demands: int = 100
+) -> dict:
+    """Per n = 4..64: one random swarm, ``demands`` random demands (make_case's magnitudes);
+    ``allocate_optimal_batch`` on all of them, ``allocate_optimal`` on each, and scipy's
+    HiGHS on the first ``highs_demands``, interleaved over ``rounds`` rounds (alternating
+    order); CPU us per demand (minimum over the rounds) and whether batch == single."""
+    out: dict = {}
+    answers: dict = {}
+    for n in GRID_N:
+        rng = np.random.default_rng([seed, n, 7])
+        base = make_case(rng, n)
+        J, fwd, rev, w = base["J"], base["fwd"], base["rev"], base["w"]
+        d = np.empty((demands, 3))
+        for k in range(demands):
+            u = rng.normal(size=3)
+            u /= np.linalg.norm(u)
+            q1 = pseudo_inverse(J) @ (u / w)
+            reach = uniform_thrust_scale(q1 * 1e12, fwd, rev) * 1e12
+            d[k] = u / w * reach * 10.0 ** rng.uniform(-1.0, 2.0)
+        sub = d[:highs_demands]
+        t = time_interleaved(_BATCH_METHODS, [(J, d, fwd, rev, sub)], rounds=rounds,
+                             on_result=lambda name, k, v: answers.__setitem__(name, v))
+        b, single = answers["batch"], answers["single"]
+        s_single = np.array([r.scale for r in single])
+        q_single = np.array([r.thrust_n for r in single])
+        lim = float(np.max(np.maximum(fwd, rev)))
+        s_lp = np.array(answers["highs"])
+        out[n] = {
+            "demands": demands,
+            "us_batch": float(t["batch"][0] / demands * 1e6),
+            "us_single": float(t["single"][0] / demands * 1e6),
+            "us_highs": float(t["highs"][0] / len(sub) * 1e6),
+            "saturated": float(np.mean(s_single < 1.0 - 1e-9)),
+            "vectorised": float(np.mean([p != "single" for p in b.path])),
+            "equal_single": bool(
+                np.all(np.abs(b.scale - s_single) <= 1e-9 * np.maximum(s_single, 1e-3))
+                and np.max(np.abs(b.thrust_n - q_single)) <= 1e-7 * lim
+            ),
+            "matches_lp": bool(np.all(np.abs(b.scale[: len(sub)] - s_lp)
+                                      <= MATCH_RTOL * np.maximum(s_lp, 1e-300))),
+        }
+    return out
+
+
 def run(
     cases: int = 10_000,
     seed: int = 0,
     progress: bool = False,
     rounds: int = 3,
     grid_cases: int = 300,
+    batch_demands: int = 1000,
 ) -> dict:
     """Generate ``cases`` random cases, time every method interleaved (``rounds`` rounds per
     case), return the statistics; ``grid_cases`` per n for the n = 4..64 grid (0: none)."""
@@ -557,6 +612,9 @@ def run(
             if np.any((ns >= lo) & (ns <= hi))
         },
         "grid": run_grid(grid_cases, seed, rounds, progress) if grid_cases > 0 else {},
+        "batch": run_batch(batch_demands, seed, rounds, min(100, batch_demands))
+        if batch_demands > 0
+        else {},
         "closed_form": closed,
         "closed_form_ok": all(row["ok"] for row in closed),
     }
@@ -637,6 +695,29 @@ def format_report(res: dict) -> str:
                 line += (f" {row['median_us']['highspy']:.0f} | "
                          f"{w['p10']:.1f} / {w['p50']:.1f} / {w['p90']:.1f} |")
             lines.append(line)
+    if res["batch"]:
+        lines += [
+            "",
+            "### Many demands for one swarm (allocate_optimal_batch)",
+            "",
+            "CPU us per demand, each method's whole set timed as one call, interleaved "
+            "(alternating order, minimum of the rounds); scipy HiGHS on the first 100 demands.",
+            "",
+            "| n | demands | saturated | vectorised | batch us | single-call us | "
+            "scipy HiGHS us | single / batch | HiGHS / batch | batch == single | "
+            "batch == LP |",
+            "|---|---:|---:|---:|---:|---:|---:|---:|---:|:-:|:-:|",
+        ]
+        for n, row in res["batch"].items():
+            lines.append(
+                f"| {n} | {row['demands']} | {100 * row['saturated']:.0f} % | "
+                f"{100 * row['vectorised']:.1f} % | {row['us_batch']:.1f} | "
+                f"{row['us_single']:.0f} | {row['us_highs']:.0f} | "
+                f"{row['us_single'] / row['us_batch']:.1f}x | "
+                f"{row['us_highs'] / row['us_batch']:.0f}x | "
+                f"{'yes' if row['equal_single'] else 'NO'} | "
+                f"{'yes' if row['matches_lp'] else 'NO'} |"
+            )
     lines += [
         "",
         "### Closed-form cases (optimal)",
@@ -657,17 +738,23 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--cases", type=int, default=10_000)
     ap.add_argument("--grid-cases", type=int, default=300, help="cases per n in the n grid")
     ap.add_argument("--rounds", type=int, default=3, help="timing rounds per case")
+    ap.add_argument("--batch-demands", type=int, default=1000,
+                    help="demands per swarm in the batched section (0: skip it)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--quick", action="store_true", help="1000 cases, 100 per n in the grid")
     args = ap.parse_args(argv)
     cases = min(args.cases, 1000) if args.quick else args.cases
     grid = min(args.grid_cases, 100) if args.quick else args.grid_cases
+    batch = min(args.batch_demands, 200) if args.quick else args.batch_demands
     t0 = time.perf_counter()
-    res = run(cases, args.seed, progress=True, rounds=args.rounds, grid_cases=grid)
+    res = run(cases, args.seed, progress=True, rounds=args.rounds, grid_cases=grid,
+              batch_demands=batch)
     print(format_report(res))
     print(f"\n(total {time.perf_counter() - t0:.0f} s)", file=sys.stderr)
     ok = res["all_optimal_match"] and res["closed_form_ok"]
-    return 0 if ok and all(row["all_match"] for row in res["grid"].values()) else 1
+    ok = ok and all(row["all_match"] for row in res["grid"].values())
+    ok = ok and all(row["equal_single"] and row["matches_lp"] for row in res["batch"].values())
+    return 0 if ok else 1
 
 
 if __name__ == "__main__":

@@ -20,7 +20,7 @@ def _load_bench():
 
 def test_bench_run_small_matches_lp() -> None:
     bench = _load_bench()
-    res = bench.run(cases=200, seed=1, rounds=2, grid_cases=12)
+    res = bench.run(cases=200, seed=1, rounds=2, grid_cases=12, batch_demands=30)
     assert res["cases"] == 200
     assert res["rounds"] == 2 and "interleaved" in res["how_measured"]
     for key in ("all", "saturated", "reachable"):
@@ -29,6 +29,8 @@ def test_bench_run_small_matches_lp() -> None:
     assert set(res["grid"]) >= {"4/saturated", "64/saturated"}
     assert all(row["all_match"] for row in res["grid"].values()), res["grid"]
     assert all(row.get("highspy_match", True) for row in res["grid"].values())
+    assert set(res["batch"]) == {4, 8, 16, 64}
+    assert all(row["equal_single"] and row["matches_lp"] for row in res["batch"].values())
     opt = res["methods"]["optimal"]
     assert res["all_optimal_match"], res["mismatch_indices"]
     assert opt["frac_match"] == 1.0
