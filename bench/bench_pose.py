@@ -16,12 +16,16 @@ Cases: the paper's (3 m x 2 m, m = 1000 kg, I_z = 1083 kg m^2, four vessels at (
 random convex hulls: 3..10 points at random angles on an ellipse (semi-axes 1-3 m and
 0.35-1 of that), centred on the centroid, a uniform 1000 kg/6 m^2 plate (I_z from the
 polygon), 3..12 vessels approaching from a random sector 5-15 m out, cone 30-90 deg,
-sigma = min(0.5, 0.25 perimeter / n). Times are per call (time.perf_counter); the brute
-force is timed as a whole.
+sigma = min(0.5, 0.25 perimeter / n). Times are per call, in CPU time of the worker process
+(bench/timing.py ``cpu_timed``, time.process_time_ns), the methods of one case back to back
+in one process; the brute force is timed as a whole. The printed ratios are of V (quality),
+not of times.
 
-Cases run in ``--jobs`` worker processes (default 2), so the times are those of a loaded
-core. Usage: ``python bench/bench_pose.py [--cases N] [--seed S] [--brute-starts B]
-[--jobs J] [--quick]``.
+Cases run in ``--jobs`` worker processes (default 2); CPU time does not count the time a
+worker waits for a core, so the times hold on a loaded machine too.
+
+Usage: ``python bench/bench_pose.py [--cases N] [--seed S] [--brute-starts B] [--jobs J]
+[--quick]``.
 """
 
 from __future__ import annotations
@@ -49,6 +53,9 @@ from controllers.attachment import (  # noqa: E402
     initial_phantoms,
 )
 from controllers.hull import ConvexHull  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from timing import cpu_timed  # noqa: E402
 
 GLOBAL_STARTS = 64
 BRUTE_STARTS = 2000
@@ -132,9 +139,7 @@ def brute_force(case: dict, starts: int = BRUTE_STARTS, seed: int = 12345) -> fl
 
 
 def _timed(fn, *args, **kwargs):
-    t0 = time.perf_counter()
-    out = fn(*args, **kwargs)
-    return out, time.perf_counter() - t0
+    return cpu_timed(fn, *args, **kwargs)
 
 
 def run_case(case: dict, brute_starts: int = BRUTE_STARTS,

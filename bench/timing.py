@@ -37,7 +37,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["HOW_MEASURED", "format_ratio", "ratio_stats", "time_interleaved"]
+__all__ = ["HOW_MEASURED", "cpu_timed", "format_ratio", "ratio_stats", "time_interleaved"]
 
 HOW_MEASURED = (
     "interleaved per case (alternating order), CPU time of the process "
@@ -89,6 +89,19 @@ def time_interleaved(
         if progress is not None:
             progress(k + 1, len(cases))
     return out
+
+
+def cpu_timed(fn: Callable[..., Any], *args: Any, **kwargs: Any) -> tuple[Any, float]:
+    """``(fn(*args, **kwargs), CPU seconds of the process it took)``: for benchmarks whose
+    methods run once per case (seconds each), where only wall time would follow the load.
+
+    >>> out, t = cpu_timed(sum, [1, 2, 3])
+    >>> out, t >= 0.0
+    (6, True)
+    """
+    t0 = time.process_time_ns()
+    out = fn(*args, **kwargs)
+    return out, (time.process_time_ns() - t0) * 1e-9
 
 
 def ratio_stats(t_baseline: np.ndarray, t_method: np.ndarray) -> dict[str, float]:
