@@ -29,8 +29,9 @@ How (pure numpy, nothing from scipy in the control path):
   ((hi + lo) b + (hi - lo) |b|) / 2, two matrix products), which *is* the optimum, so the
   walk only confirms it; with more, at the 91 vertices of the 14 lines nearest to
   y = a / |a|^2 (where beta = J+ A / |a|^2, already computed), whose best is the optimum
-  in most cases and otherwise 1-2 steps from it. That lowest h also tells saturated
-  (< 1: certainly) from probably reachable.
+  in most cases and otherwise 1-2 steps from it. Before that (more than 14 vessels),
+  h(a / |a|^2) < 1 (three numpy calls) shows most saturated demands to be saturated; the
+  others are tried as reachable first (a few Newton steps of the least-norm solve below).
 * Thrusts whose line misses the optimal vertex sit at the bound given by sign(y . g_i) in
   every solution reaching s*; at a non-degenerate vertex the other two are then fixed
   too, otherwise they solve a small least-norm problem on the facet. If s* >= 1 (or the
@@ -128,13 +129,26 @@ def _fast3(
         return AllocationResult(raw.copy(), 1.0, raw, 0, "optimal", {"path": "pinv"})
 
     hl = hi + lo
+    aa = float(a_np @ a_np)
+    it = 0
+    lam = a_np
+    tried = False
+    # Many vessels: h(a / |a|^2) (beta there is J+ A / |a|^2) bounds s_free from above:
+    # below 1 the demand is certainly saturated (most saturated demands show it); otherwise
+    # it is probably reachable, and a few Newton steps for the least-norm thrust with
+    # M q = a settle it without the LP (if A is outside they cannot converge). Few vessels:
+    # all the vertices below decide it exactly, for less than those Newton steps.
+    if n > _ALL_PAIRS_MAX and 0.5 * (float(raw @ hl) + float(np.abs(raw) @ span)) >= aa:
+        tried = True
+        q, it, ok, lam = _least_norm(M, a_np, lo, hi, a_np.copy(), max_iter=8)
+        if ok:
+            return _result(q, 1.0, raw, it, math.inf, "inside", True, lo, hi)
     if n <= _ALL_PAIRS_MAX:
         # Few vessels: every vertex of the LP at once gives s_free and its basis directly.
         best = _best_vertex(M, a_np, M, hl, span)
     else:
-        # The vertices of the lines nearest to y = a / |a|^2 (beta there is J+ A / |a|^2):
-        # their lowest h bounds s_free from above and usually is it.
-        aa = float(a_np @ a_np)
+        # The vertices of the lines nearest to y = a / |a|^2: their lowest h bounds s_free
+        # from above and usually is it.
         cn2 = np.einsum("ij,ij->j", M, M)
         r2 = raw * raw
         dist2 = r2 / np.maximum(cn2 * aa - r2, 1e-300 * aa)
@@ -144,19 +158,13 @@ def _fast3(
             best = (int(near[best[0]]), int(near[best[1]]), best[2])
     if best is None:  # no two lines make a vertex (cannot happen at rank 3): the old way
         y0, _, along = _ellipsoid_guess3(M, a, lo, hi, span)
-        return _from_walk(M, a_np, lo, hi, raw, _walk3(M, a, lo, hi, span, y0, along), 0, a_np)
-    cn2 = np.einsum("ij,ij->j", M, M)
-    it = 0
-    lam = a_np
-    if best[2] >= 1.0:
-        # (Probably) reachable: the least-norm thrust with M q = a, by Newton, settles it
-        # without the LP. With every vertex seen it is certain; otherwise a few steps only
-        # (if A is outside they cannot converge).
-        q, it, ok, lam = _least_norm(
-            M, a_np, lo, hi, a_np.copy(), max_iter=40 if n <= _ALL_PAIRS_MAX else 8
-        )
+        walk = _walk3(M, a, lo, hi, span, y0, along)
+        return _from_walk(M, a_np, lo, hi, raw, walk, it, lam)
+    if best[2] >= 1.0 and not tried:
+        q, it, ok, lam = _least_norm(M, a_np, lo, hi, a_np.copy())
         if ok:
             return _result(q, 1.0, raw, it, best[2], "inside", True, lo, hi)
+    cn2 = np.einsum("ij,ij->j", M, M)
     walk = _walk3_from(M, a, lo, hi, span, cn2, best[0], best[1])
     return _from_walk(M, a_np, lo, hi, raw, walk, it, lam)
 
