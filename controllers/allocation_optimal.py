@@ -24,12 +24,12 @@ How (pure numpy, nothing from scipy in the control path):
   it (a long step: every breakpoint crossed flips a thrust to its other bound). Every step
   strictly lowers h, so the walk stops, exactly, at the optimum; degenerate vertices (more
   than two lines through them, e.g. identical vessels) switch to a walk that tests every
-  line through the vertex. Where it starts: with up to 14 vessels h is evaluated at every
+  line through the vertex. Where it starts: with up to 18 vessels h is evaluated at every
   vertex of the arrangement at once (one vectorised pass, max(hi b, lo b) as
   ((hi + lo) b + (hi - lo) |b|) / 2, two matrix products), which *is* the optimum, so the
-  walk only confirms it; with more, at the 91 vertices of the 14 lines nearest to
+  walk only confirms it; with more, at the 153 vertices of the 18 lines nearest to
   y = a / |a|^2 (where beta = J+ A / |a|^2, already computed), whose best is the optimum
-  in most cases and otherwise 1-2 steps from it. Before that (more than 14 vessels),
+  in most cases and otherwise 1-2 steps from it. Before that (more than 18 vessels),
   h(a / |a|^2) < 1 (three numpy calls) shows most saturated demands to be saturated; the
   others are tried as reachable first (a few Newton steps of the least-norm solve below).
 * Thrusts whose line misses the optimal vertex sit at the bound given by sign(y . g_i) in
@@ -69,8 +69,8 @@ _RANGE_TOL = 1e-9  # demand component outside range(J) (relative) that makes s =
 _ON_LINE_TOL = 1e-11  # |cos(y, g_i)| below this: vessel i lies on the facet
 _SLOPE_TOL = 1e-12  # relative directional-derivative tolerance at a vertex
 _KKT_TOL = 1e-12  # relative residual of M q = s a accepted as exact
-_ALL_PAIRS_MAX = 14  # up to this many vessels every vertex of the LP is evaluated at once
-_CANDIDATE_LINES = 14  # otherwise the vertices of this many lines near the guess are
+_ALL_PAIRS_MAX = 18  # up to this many vessels every vertex of the LP is evaluated at once
+_CANDIDATE_LINES = 18  # otherwise the vertices of this many lines near the guess are
 
 
 def allocate_optimal(

@@ -600,12 +600,12 @@ def test_saturated_and_reachable_at_each_bench_size(n: int) -> None:
 
 
 def test_both_vertex_searches_agree(monkeypatch: pytest.MonkeyPatch) -> None:
-    """Every vertex at once (n <= 14) and the candidate vertices near the guess, then the
+    """Every vertex at once (n <= 18) and the candidate vertices near the guess, then the
     walk (forced for every n here) give the same s and q."""
     import controllers.allocation_optimal as ao
 
     rng = np.random.default_rng(77)
-    cases = [saturated_case(rng, int(rng.integers(4, 15)), float(rng.choice([0.7, 1.3, 8.0])))
+    cases = [saturated_case(rng, int(rng.integers(4, 19)), float(rng.choice([0.7, 1.3, 8.0])))
              for _ in range(60)]
     exact = [allocate_optimal(J, A, f, rv) for J, A, f, rv, _ in cases]
     monkeypatch.setattr(ao, "_ALL_PAIRS_MAX", 2)
