@@ -24,15 +24,25 @@ How (pure numpy, nothing from scipy in the control path):
   it (a long step: every breakpoint crossed flips a thrust to its other bound). Every step
   strictly lowers h, so the walk stops, exactly, at the optimum; degenerate vertices (more
   than two lines through them, e.g. identical vessels) switch to a walk that tests every
-  line through the vertex. The walk starts next to where the ray leaves an ellipsoid
-  fitted to Z, typically 0-2 steps from the optimum.
+  line through the vertex. Where it starts: with up to 18 vessels h is evaluated at every
+  vertex of the arrangement at once (one vectorised pass, max(hi b, lo b) as
+  ((hi + lo) b + (hi - lo) |b|) / 2, two matrix products), which *is* the optimum, so the
+  walk only confirms it; with more, at the 153 vertices of the 18 lines nearest to
+  y = a / |a|^2 (where beta = J+ A / |a|^2, already computed), whose best is the optimum
+  in most cases and otherwise 1-2 steps from it. Before that (more than 18 vessels),
+  h(a / |a|^2) < 1 (three numpy calls) shows most saturated demands to be saturated; the
+  others are tried as reachable first (a few Newton steps of the least-norm solve below).
 * Thrusts whose line misses the optimal vertex sit at the bound given by sign(y . g_i) in
   every solution reaching s*; at a non-degenerate vertex the other two are then fixed
   too, otherwise they solve a small least-norm problem on the facet. If s* >= 1 (or the
-  ellipsoid says the demand is probably reachable, tried first) the least-norm problem
+  candidate vertices say the demand is probably reachable, tried first) the least-norm problem
   min |q|^2, M q = a, box is solved: a semismooth Newton method on its dual
   (q = clip(M^T lambda), lambda in 3 dimensions) with an exact line search, checked to the
   KKT conditions, and an exact primal active-set method as the fallback.
+* Many demands for one swarm: :func:`allocate_optimal_batch` computes Z's facets once
+  (one per pair of vessels and sign) and every demand's s_free as the gauge of Z, then the
+  facet thrusts and a batched Newton solve for the reachable ones (demands it cannot
+  settle that way go through :func:`allocate_optimal`).
 
 >>> J = np.array([[1.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, -1.0, 0.0]]) / 100.0
 >>> r = allocate_optimal(J, np.array([10.0, 0.0, 0.0]), np.full(3, 400.0), np.full(3, 400.0))
@@ -52,13 +62,15 @@ import numpy as np
 
 from controllers.allocation import AllocationResult
 
-__all__ = ["allocate_optimal"]
+__all__ = ["BatchAllocation", "allocate_optimal", "allocate_optimal_batch"]
 
 _RANK_TOL = 1e-10  # singular values of the row-normalised J below this (relative) are zero
 _RANGE_TOL = 1e-9  # demand component outside range(J) (relative) that makes s = 0
 _ON_LINE_TOL = 1e-11  # |cos(y, g_i)| below this: vessel i lies on the facet
 _SLOPE_TOL = 1e-12  # relative directional-derivative tolerance at a vertex
 _KKT_TOL = 1e-12  # relative residual of M q = s a accepted as exact
+_ALL_PAIRS_MAX = 18  # up to this many vessels every vertex of the LP is evaluated at once
+_CANDIDATE_LINES = 18  # otherwise the vertices of this many lines near the guess are
 
 
 def allocate_optimal(
@@ -89,21 +101,26 @@ def allocate_optimal(
     lo = -np.asarray(reverse_limit_n, dtype=float).reshape(-1)
     if J.ndim != 2 or A.shape[0] != J.shape[0] or hi.shape != lo.shape or hi.shape[0] != J.shape[1]:
         raise ValueError("J must be (k, n), demand (k,), limits (n,)")
-    n = J.shape[1]
-    zeros = np.zeros(n)
-    total = float(J.sum()) + float(A.sum()) + float(hi.sum()) + float(lo.sum())
-    if not math.isfinite(total):
-        return AllocationResult(zeros, 0.0, zeros, 0, "optimal", {"path": "non-finite input"})
-    if not A.any():
-        return AllocationResult(zeros, 1.0, zeros, 0, "optimal", {"path": "zero demand"})
-    if (hi < 0.0).any() or (lo > 0.0).any():
-        hi = np.maximum(hi, 0.0)
-        lo = np.minimum(lo, 0.0)
+    span = hi - lo
+    # The fast path: 3 rows, a well-conditioned J, finite inputs, limits that contain 0.
+    white = None
+    if (
+        J.shape[0] == 3
+        and math.isfinite(float(span.sum()))
+        and float(hi.min()) >= 0.0
+        and float(lo.max()) <= 0.0
+    ):
+        white = _whiten3(J, A)
+    if white is None or not any(white[1]):
+        return _allocate_checked(J, A, lo, hi)
+    return _fast3(white[0], white[1], lo, hi, span)
 
-    white = _whiten3(J, A) if J.shape[0] == 3 else None
-    if white is None:
-        return _allocate_general(J, A, lo, hi)
-    M, a = white
+
+def _fast3(
+    M: np.ndarray, a: list[float], lo: np.ndarray, hi: np.ndarray, span: np.ndarray
+) -> AllocationResult:
+    """3 rows, whitened (M orthonormal rows, a = the whitened demand, not 0), 0 in the box."""
+    n = M.shape[1]
     a_np = np.array(a)
     raw = a_np @ M  # = J+ A (row scaling does not change the least-norm solution)
 
@@ -111,19 +128,58 @@ def allocate_optimal(
     if (raw <= hi).all() and (raw >= lo).all():
         return AllocationResult(raw.copy(), 1.0, raw, 0, "optimal", {"path": "pinv"})
 
-    span = hi - lo
-    y0, s_ell, along = _ellipsoid_guess3(M, a, lo, hi, span)
-    iters = 0
+    hl = hi + lo
+    aa = float(a_np @ a_np)
+    it = 0
     lam = a_np
-    if s_ell >= 1.0:
-        # Probably reachable: a few Newton steps for the least-norm thrust with M q = a
-        # settle it without the LP (if A is outside they cannot converge).
-        q, it, ok, lam = _least_norm(M, a_np, lo, hi, a_np.copy(), max_iter=5)
-        iters += it
+    tried = False
+    # Many vessels: h(a / |a|^2) (beta there is J+ A / |a|^2) bounds s_free from above:
+    # below 1 the demand is certainly saturated (most saturated demands show it); otherwise
+    # it is probably reachable, and a few Newton steps for the least-norm thrust with
+    # M q = a settle it without the LP (if A is outside they cannot converge). Few vessels:
+    # all the vertices below decide it exactly, for less than those Newton steps.
+    if n > _ALL_PAIRS_MAX and 0.5 * (float(raw @ hl) + float(np.abs(raw) @ span)) >= aa:
+        tried = True
+        q, it, ok, lam = _least_norm(M, a_np, lo, hi, a_np.copy(), max_iter=8)
         if ok:
-            return _result(q, 1.0, raw, iters, math.inf, "inside", True, lo, hi)
+            return _result(q, 1.0, raw, it, math.inf, "inside", True, lo, hi)
+    if n <= _ALL_PAIRS_MAX:
+        # Few vessels: every vertex of the LP at once gives s_free and its basis directly.
+        best = _best_vertex(M, a_np, M, hl, span)
+    else:
+        # The vertices of the lines nearest to y = a / |a|^2: their lowest h bounds s_free
+        # from above and usually is it.
+        cn2 = np.einsum("ij,ij->j", M, M)
+        r2 = raw * raw
+        dist2 = r2 / np.maximum(cn2 * aa - r2, 1e-300 * aa)
+        near = np.argpartition(dist2, _CANDIDATE_LINES - 1)[:_CANDIDATE_LINES]
+        best = _best_vertex(M[:, near], a_np, M, hl, span)
+        if best is not None:
+            best = (int(near[best[0]]), int(near[best[1]]), best[2])
+    if best is None:  # no two lines make a vertex (cannot happen at rank 3): the old way
+        y0, _, along = _ellipsoid_guess3(M, a, lo, hi, span)
+        walk = _walk3(M, a, lo, hi, span, y0, along)
+        return _from_walk(M, a_np, lo, hi, raw, walk, it, lam)
+    if best[2] >= 1.0 and not tried:
+        q, it, ok, lam = _least_norm(M, a_np, lo, hi, a_np.copy())
+        if ok:
+            return _result(q, 1.0, raw, it, best[2], "inside", True, lo, hi)
+    cn2 = np.einsum("ij,ij->j", M, M)
+    walk = _walk3_from(M, a, lo, hi, span, cn2, best[0], best[1])
+    return _from_walk(M, a_np, lo, hi, raw, walk, it, lam)
 
-    walk = _walk3(M, a, lo, hi, span, y0, along)
+
+def _from_walk(
+    M: np.ndarray,
+    a_np: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    raw: np.ndarray,
+    walk: _Walk,
+    iters: int,
+    lam: np.ndarray,
+) -> AllocationResult:
+    """The answer once the LP walk has found s_free (facet if < 1, else least norm)."""
     iters += walk.steps
     if walk.s_free < 1.0 and not walk.degenerate:
         return _result(walk.q, walk.s_free, raw, iters, walk.s_free, "facet", True, lo, hi)
@@ -180,6 +236,27 @@ def _inside(
     return _result(q, 1.0, raw, iters + it, walk.s_free, "inside (active set)", ok and ok_f, lo, hi)
 
 
+def _allocate_checked(
+    J: np.ndarray, A: np.ndarray, lo: np.ndarray, hi: np.ndarray
+) -> AllocationResult:
+    """Inputs the fast path does not take: non-finite values, zero demand, limits that
+    exclude 0, rank-deficient or ill-conditioned J, other than 3 rows."""
+    n = J.shape[1]
+    zeros = np.zeros(n)
+    total = float(J.sum()) + float(A.sum()) + float(hi.sum()) + float(lo.sum())
+    if not math.isfinite(total):
+        return AllocationResult(zeros, 0.0, zeros, 0, "optimal", {"path": "non-finite input"})
+    if not A.any():
+        return AllocationResult(zeros, 1.0, zeros, 0, "optimal", {"path": "zero demand"})
+    if (hi < 0.0).any() or (lo > 0.0).any():
+        hi = np.maximum(hi, 0.0)
+        lo = np.minimum(lo, 0.0)
+    white = _whiten3(J, A) if J.shape[0] == 3 else None
+    if white is None or not any(white[1]):
+        return _allocate_general(J, A, lo, hi)
+    return _fast3(white[0], white[1], lo, hi, hi - lo)
+
+
 def _allocate_general(
     J: np.ndarray, A: np.ndarray, lo: np.ndarray, hi: np.ndarray
 ) -> AllocationResult:
@@ -228,34 +305,35 @@ def _whiten3(J: np.ndarray, A: np.ndarray) -> tuple[np.ndarray, list[float]] | N
     would cost accuracy),
     which the SVD path handles.
     """
-    r0, r1, r2 = np.einsum("ij,ij->i", J, J).tolist()
-    if not (r0 > 0.0 and r1 > 0.0 and r2 > 0.0):
+    (r0, g01, g02), (_, r1, g12), (_, _, r2) = (J @ J.T).tolist()
+    if not (r0 > 0.0 and r1 > 0.0 and r2 > 0.0 and math.isfinite(r0 + r1 + r2)):
         return None
     s0, s1, s2 = 1.0 / math.sqrt(r0), 1.0 / math.sqrt(r1), 1.0 / math.sqrt(r2)
-    Jr = J * np.array([[s0], [s1], [s2]])
-    (g00, g01, g02), (_, g11, g12), (_, _, g22) = (Jr @ Jr.T).tolist()
-    l00 = math.sqrt(g00)
-    l10 = g01 / l00
-    l20 = g02 / l00
-    d1 = g11 - l10 * l10
-    if d1 <= 1e-4:
+    g01, g02, g12 = g01 * s0 * s1, g02 * s0 * s2, g12 * s1 * s2  # Gram of D J (unit diagonal)
+    l10 = g01
+    l20 = g02
+    d1 = 1.0 - l10 * l10
+    if not d1 > 1e-4:
         return None
     l11 = math.sqrt(d1)
     l21 = (g12 - l20 * l10) / l11
-    d2 = g22 - l20 * l20 - l21 * l21
-    if d2 <= 1e-4:
+    d2 = 1.0 - l20 * l20 - l21 * l21
+    if not d2 > 1e-4:
         return None
     l22 = math.sqrt(d2)
-    i00 = 1.0 / l00
     i11 = 1.0 / l11
     i22 = 1.0 / l22
-    i10 = -l10 * i00 / l11
+    i10 = -l10 / l11
     i21 = -l21 * i11 / l22
-    i20 = -(l20 * i00 + l21 * i10) / l22
-    M = np.array([[i00, 0.0, 0.0], [i10, i11, 0.0], [i20, i21, i22]]) @ Jr
+    i20 = -(l20 + l21 * i10) / l22
+    # W = L^-1 D, M = W J
+    w10, w11 = i10 * s0, i11 * s1
+    w20, w21, w22 = i20 * s0, i21 * s1, i22 * s2
+    M = np.array([[s0, 0.0, 0.0], [w10, w11, 0.0], [w20, w21, w22]]) @ J
     A0, A1, A2 = A.tolist()
-    b0, b1, b2 = A0 * s0, A1 * s1, A2 * s2
-    a = [i00 * b0, i10 * b0 + i11 * b1, i20 * b0 + i21 * b1 + i22 * b2]
+    a = [s0 * A0, w10 * A0 + w11 * A1, w20 * A0 + w21 * A1 + w22 * A2]
+    if not math.isfinite(a[0] + a[1] + a[2]):
+        return None
     return M, a
 
 
@@ -356,6 +434,14 @@ def _walk3(
     beta = np.array(y0) @ M
     ip2 = np.maximum(cn2 - along * along, 1e-300)
     dist2 = beta * beta / ip2
+    if n > _CANDIDATE_LINES:
+        # The pair of lines with the lowest h among the vertices made by the lines nearest
+        # to the guess: one vectorised evaluation that usually lands on the optimum.
+        near = np.argpartition(dist2, _CANDIDATE_LINES - 1)[:_CANDIDATE_LINES]
+        best = _best_vertex(M[:, near], np.array(a), M, hi + lo, span)
+        if best is not None:
+            i, j = int(near[best[0]]), int(near[best[1]])
+            return _walk3_from(M, a, lo, hi, span, cn2, i, j)
     i, j = (int(v) for v in np.argpartition(dist2, 1)[:2])
     gi, gj = M[:, i].tolist(), M[:, j].tolist()
     if not _good_vertex(gi, gj, a):
@@ -368,6 +454,64 @@ def _walk3(
                 break
         else:
             return _walk_general(M, a, lo, hi, None, 0)
+    return _walk3_from(M, a, lo, hi, span, cn2, i, j)
+
+
+def _pairs(k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """All index pairs i < j below k and the flat indices that gather, from a C-ordered
+    (3, k) matrix G, the four factors of the cross products g_i x g_j (cached)."""
+    p = _PAIRS.get(k)
+    if p is None:
+        I, Jp = np.triu_indices(k, 1)
+        r = np.arange(3)[:, None]
+        r1, r2 = (r + 1) % 3, (r + 2) % 3
+        take = np.stack([r1 * k + I, r2 * k + Jp, r2 * k + I, r1 * k + Jp])
+        p = _PAIRS[k] = (I, Jp, take)
+    return p
+
+
+_PAIRS: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+
+
+def _best_vertex(
+    G: np.ndarray, a: np.ndarray, M: np.ndarray, hl: np.ndarray, span: np.ndarray
+) -> tuple[int, int, float] | None:
+    """Of the vertices {y.g_i = y.g_j = 0, y.a = 1} for every pair of columns of G (a C-ordered
+    subset of M's columns), the one with the lowest h(y), vectorised: returns (i, j, h)
+    with i, j indices into G's columns, or None if no pair makes a vertex. ``hl`` = hi + lo.
+
+    Over all of M's columns this is the LP optimum itself (h is convex and piecewise linear,
+    so its minimum over the plane y.a = 1 is at a vertex of the line arrangement). h uses
+    max(hi b, lo b) = ((hi + lo) b + (hi - lo) |b|) / 2, two matrix products.
+    """
+    I, Jp, take = _pairs(G.shape[1])
+    X = G.take(take)
+    C = X[0] * X[1] - X[2] * X[3]  # g_i x g_j, (3, pairs)
+    ca = a @ C
+    ok = ca * ca > (1e-24 * float(a @ a)) * np.einsum("ij,ij->j", C, C)  # as _good_vertex
+    if not ok.all():
+        if not ok.any():
+            return None
+        C, ca, I, Jp = C[:, ok], ca[ok], I[ok], Jp[ok]
+    B = (C / ca).T @ M
+    H = B @ hl + np.abs(B) @ span
+    k = int(H.argmin())
+    return int(I[k]), int(Jp[k]), 0.5 * float(H[k])
+
+
+def _walk3_from(
+    M: np.ndarray,
+    a: list[float],
+    lo: np.ndarray,
+    hi: np.ndarray,
+    span: np.ndarray,
+    cn2: np.ndarray,
+    i: int,
+    j: int,
+) -> _Walk:
+    """The vertex walk of :func:`_walk3` from the vertex of lines i and j."""
+    n = M.shape[1]
+    gi, gj = M[:, i].tolist(), M[:, j].tolist()
     s_prev = math.inf
     stalls = 0
     steps = 0
@@ -394,7 +538,8 @@ def _walk3(
         if vi * (hi_i - lo_i) <= tol_i and vj * (hi_j - lo_j) <= tol_j:
             q[i] = min(max(qi, lo_i), hi_i)
             q[j] = min(max(qj, lo_j), hi_j)
-            on = _on_lines(beta, np.array(y), np.sqrt(cn2))
+            # |beta_k| <= tol |y| |g_k|, squared (the same test as _on_lines)
+            on = beta * beta <= (_ON_LINE_TOL * _ON_LINE_TOL * _dot(y, y)) * cn2
             on[i] = on[j] = True
             degenerate = int(np.count_nonzero(on)) > 2
             return _Walk(q, s, np.array(y), beta, on, degenerate, steps, True)
@@ -853,3 +998,262 @@ def _primal_active_set(
             x[jj] = hi[jj] if step[jf] > 0 else lo[jj]
             work[jj] = True
     return np.minimum(np.maximum(x, lo), hi), it, False
+
+
+# --------------------------------------------------------------------------------------
+# Many demands for one swarm at once (vectorised)
+# --------------------------------------------------------------------------------------
+
+
+@dataclass
+class BatchAllocation:
+    """:func:`allocate_optimal_batch`'s answer for m demands: row k is what
+    ``allocate_optimal`` returns for demand k (``thrust_n``, ``scale``, ``raw_thrust_n``);
+    ``path[k]`` is ``"pinv"``, ``"facet"``, ``"inside"`` (solved in the vectorised path) or
+    ``"single"`` (handed to :func:`allocate_optimal`: a degenerate vertex, a Newton solve
+    that did not settle, or inputs the vectorised path does not take)."""
+
+    thrust_n: np.ndarray  # (m, n)
+    scale: np.ndarray  # (m,)
+    raw_thrust_n: np.ndarray  # (m, n)
+    path: list[str]
+
+
+_BATCH_CHUNK = 128  # demands per block: bounds the (block, facets) work arrays
+_BATCH_NEWTON = 12  # vectorised Newton steps before the remaining demands go one by one
+
+
+def allocate_optimal_batch(
+    J: np.ndarray,
+    demands_body: np.ndarray,
+    forward_limit_n: np.ndarray,
+    reverse_limit_n: np.ndarray,
+) -> BatchAllocation:
+    """:func:`allocate_optimal` for m demands (rows of ``demands_body``) and one swarm,
+    vectorised: the same s and, to rounding, the same least-norm thrusts.
+
+    Exact allocator (beyond the paper; compare eq. 8). With one J and one set of limits the
+    reachable set Z is fixed: its facets (one per pair of vessels, both signs, normal
+    c = g_i x g_j in the whitened frame) and their support values h(c) are computed once,
+    and a demand a reaches s_free = 1 / max_c (c.a / h(c)) (the gauge of Z), one matrix
+    product for the whole batch. Saturated demands then take the facet's bang-bang thrusts
+    and the two basic ones from three dot products; reachable demands take the least-norm
+    thrust from a semismooth Newton method run on all of them at once. A demand whose
+    vertex is degenerate, or whose Newton solve does not settle in a few steps, is solved by
+    :func:`allocate_optimal` alone (``path = "single"``).
+
+    >>> J = np.array([[1.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, -1.0, 0.0]]) / 100.0
+    >>> A = np.array([[10.0, 0.0, 0.0], [4.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
+    >>> b = allocate_optimal_batch(J, A, np.full(3, 400.0), np.full(3, 400.0))
+    >>> b.scale.round(12).tolist(), b.path
+    ([0.8, 1.0, 1.0], ['facet', 'pinv', 'single'])
+    >>> (b.thrust_n[0].round(6) + 0.0).tolist()
+    [400.0, 400.0, 0.0]
+    """
+    J = np.asarray(J, dtype=float)
+    D = np.asarray(demands_body, dtype=float)
+    hi = np.asarray(forward_limit_n, dtype=float).reshape(-1)
+    lo = -np.asarray(reverse_limit_n, dtype=float).reshape(-1)
+    if D.ndim != 2 or J.ndim != 2 or D.shape[1] != J.shape[0]:
+        raise ValueError("J must be (k, n), demands (m, k), limits (n,)")
+    if hi.shape != lo.shape or hi.shape[0] != J.shape[1]:
+        raise ValueError("J must be (k, n), demands (m, k), limits (n,)")
+    m, n = D.shape[0], J.shape[1]
+    out = BatchAllocation(np.zeros((m, n)), np.ones(m), np.zeros((m, n)), ["single"] * m)
+    span = hi - lo
+    white = None
+    if (
+        J.shape[0] == 3
+        and n >= 2
+        and m > 0
+        and math.isfinite(float(span.sum()) + float(D.sum()))
+        and float(hi.min()) >= 0.0
+        and float(lo.max()) <= 0.0
+    ):
+        white = _whiten3(J, np.zeros(3))
+    if white is None:
+        for k in range(m):
+            _store(out, k, allocate_optimal(J, D[k], hi, -lo), "single")
+        return out
+    M = white[0]
+    W = M @ np.linalg.pinv(J)  # the whitening: a = W A (M = W J, J full row rank here)
+    facets = _facets(M, lo, hi, span)
+    for start in range(0, m, _BATCH_CHUNK):
+        _batch_block(out, J, D, start, min(start + _BATCH_CHUNK, m), M, W, lo, hi, span, facets)
+    return out
+
+
+def _store(out: BatchAllocation, k: int, r: AllocationResult, path: str) -> None:
+    out.thrust_n[k] = r.thrust_n
+    out.scale[k] = r.scale
+    out.raw_thrust_n[k] = r.raw_thrust_n
+    out.path[k] = path
+
+
+def _facets(
+    M: np.ndarray, lo: np.ndarray, hi: np.ndarray, span: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Facet normals of Z = {M q : q in box} (both signs of g_i x g_j, parallel pairs
+    dropped) as (C (3, 2P), C / h(C) (3, 2P), i (2P,), j (2P,))."""
+    I, Jp, take = _pairs(M.shape[1])
+    X = np.ascontiguousarray(M).take(take)
+    C = X[0] * X[1] - X[2] * X[3]
+    cn2 = np.einsum("ij,ij->j", M, M)
+    ok = np.einsum("ij,ij->j", C, C) > 1e-24 * cn2[I] * cn2[Jp]
+    C, I, Jp = C[:, ok], I[ok], Jp[ok]
+    B = C.T @ M
+    hl = B @ (hi + lo)
+    ha = np.abs(B) @ span
+    h = 0.5 * np.concatenate([ha + hl, ha - hl])  # h(c), h(-c)
+    C2 = np.hstack([C, -C])
+    # c / h(c); a facet through the origin (h = 0: some limit is 0) gets a huge factor, so a
+    # demand pointing out of it has a huge gauge (s ~ 0) and goes to the single path.
+    Ch = C2 * np.where(h > 0.0, 1.0 / np.maximum(h, 1e-300), 1e300)
+    return C2, Ch, np.concatenate([I, I]), np.concatenate([Jp, Jp])
+
+
+def _batch_block(
+    out: BatchAllocation,
+    J: np.ndarray,
+    D: np.ndarray,
+    k0: int,
+    k1: int,
+    M: np.ndarray,
+    W: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    span: np.ndarray,
+    facets: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+) -> None:
+    a = D[k0:k1] @ W.T  # whitened demands (b, 3)
+    raw = a @ M  # J+ A
+    out.raw_thrust_n[k0:k1] = raw
+    nonzero = np.any(D[k0:k1] != 0.0, axis=1)
+    fits = nonzero & np.all((raw <= hi) & (raw >= lo), axis=1)
+    out.thrust_n[k0:k1][fits] = raw[fits]
+    for k in np.flatnonzero(fits):
+        out.path[k0 + int(k)] = "pinv"
+    rest = np.flatnonzero(nonzero & ~fits)
+    zero = np.flatnonzero(~nonzero)
+    for k in zero:  # A = 0: allocate_optimal's answer (q = 0, s = 1)
+        _store(out, k0 + int(k), allocate_optimal(J, D[k0 + int(k)], hi, -lo), "single")
+    if rest.size == 0:
+        return
+    Ch = facets[1]
+    ar = a[rest]
+    # c.a / h(c) for every facet: the gauge of a is the largest. einsum, not matmul: an inner
+    # dimension of 3 gains nothing from BLAS, whose threads only contend on a busy machine.
+    ratio = np.einsum("ki,ip->kp", ar, Ch)
+    f = ratio.argmax(axis=1)
+    g = ratio[np.arange(rest.size), f]
+    good = np.isfinite(g) & (g > 0.0) & (g < 1e200)
+    s_free = np.where(good, 1.0 / np.where(good, g, 1.0), 0.0)
+    sat = good & (s_free < 1.0)
+    inside = good & ~sat
+    single = list(rest[~good])
+    if sat.any():
+        single += _batch_facet(out, k0, rest[sat], ar[sat], f[sat], M, lo, hi, span, facets)
+    if inside.any():
+        single += _batch_inside(out, k0, rest[inside], ar[inside], M, lo, hi)
+    for k in single:
+        _store(out, k0 + int(k), allocate_optimal(J, D[k0 + int(k)], hi, -lo), "single")
+
+
+def _batch_facet(
+    out: BatchAllocation,
+    k0: int,
+    idx: np.ndarray,
+    a: np.ndarray,
+    f: np.ndarray,
+    M: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    span: np.ndarray,
+    facets: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+) -> list[int]:
+    """Saturated demands: the thrusts at the optimal vertex (basis {i, j}, y = c / c.a);
+    returns the rows (of idx) left to the single-demand path."""
+    C, _, fi, fj = facets
+    b = idx.size
+    rows = np.arange(b)
+    c = C[:, f].T  # (b, 3)
+    y = c / np.einsum("ij,ij->i", c, a)[:, None]
+    beta = y @ M
+    i, j = fi[f], fj[f]
+    cn2 = np.einsum("ij,ij->j", M, M)
+    on = beta * beta <= (_ON_LINE_TOL * _ON_LINE_TOL) * np.einsum("ij,ij->i", y, y)[:, None] * cn2
+    on[rows, i] = True
+    on[rows, j] = True
+    degenerate = on.sum(axis=1) > 2
+    q = np.where(beta > 0.0, hi, lo)
+    q[rows, i] = 0.0
+    q[rows, j] = 0.0
+    rhs = q @ M.T  # (b, 3)
+    s = np.einsum("ij,ij->i", y, rhs)
+    gi, gj = M[:, i].T, M[:, j].T
+    cja, cia = np.cross(gj, a), np.cross(gi, a)
+    qi = -np.einsum("ij,ij->i", rhs, cja) / np.einsum("ij,ij->i", gi, cja)
+    qj = -np.einsum("ij,ij->i", rhs, cia) / np.einsum("ij,ij->i", gj, cia)
+    lo_i, hi_i, lo_j, hi_j = lo[i], hi[i], lo[j], hi[j]
+    ok = (
+        ~degenerate
+        & (qi <= hi_i + 1e-12 * span[i])
+        & (qi >= lo_i - 1e-12 * span[i])
+        & (qj <= hi_j + 1e-12 * span[j])
+        & (qj >= lo_j - 1e-12 * span[j])
+    )
+    q[rows, i] = np.minimum(np.maximum(qi, lo_i), hi_i)
+    q[rows, j] = np.minimum(np.maximum(qj, lo_j), hi_j)
+    keep = idx[ok]
+    out.thrust_n[k0 + keep] = np.minimum(np.maximum(q[ok], lo), hi)
+    out.scale[k0 + keep] = np.minimum(np.maximum(s[ok], 0.0), 1.0)
+    for k in keep:
+        out.path[k0 + int(k)] = "facet"
+    return list(idx[~ok])
+
+
+def _batch_inside(
+    out: BatchAllocation,
+    k0: int,
+    idx: np.ndarray,
+    a: np.ndarray,
+    M: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+) -> list[int]:
+    """Reachable demands (s = 1), J+ A outside the box: least norm q with M q = a by
+    semismooth Newton on the dual for all rows at once, the single-demand test of
+    :func:`_least_norm` (|M q - a| <= 1e-12 |a| + 1e-14 max limit) as its stop; returns
+    the rows left to the single-demand path."""
+    b = idx.size
+    tol = _KKT_TOL * np.sqrt(np.einsum("ij,ij->i", a, a)) + 1e-14 * max(
+        float(hi.max()), float(-lo.min())
+    )
+    lam = a.copy()
+    done = np.zeros(b, dtype=bool)
+    q_done = np.zeros((b, M.shape[1]))
+    eye = 1e-12 * np.eye(3)
+    for _ in range(_BATCH_NEWTON + 1):
+        act = np.flatnonzero(~done)
+        if act.size == 0:
+            break
+        t = lam[act] @ M
+        x = np.minimum(np.maximum(t, lo), hi)
+        g = a[act] - x @ M.T
+        gn = np.sqrt(np.einsum("ij,ij->i", g, g))
+        conv = gn <= tol[act]
+        if conv.any():
+            q_done[act[conv]] = x[conv]
+            done[act[conv]] = True
+        more = ~conv
+        if not more.any():
+            break
+        act, t, x, g = act[more], t[more], x[more], g[more]
+        free = (x == t).astype(float)  # E^T lam inside the box
+        H = np.einsum("kn,in,jn->kij", free, M, M) + eye
+        lam[act] = lam[act] + np.linalg.solve(H, g[:, :, None])[:, :, 0]
+    out.thrust_n[k0 + idx[done]] = q_done[done]
+    out.scale[k0 + idx[done]] = 1.0
+    for k in idx[done]:
+        out.path[k0 + int(k)] = "inside"
+    return list(idx[~done])

@@ -24,7 +24,7 @@ from controllers.allocation import (
     allocate_pinv_scaled,
     pseudo_inverse,
 )
-from controllers.allocation_optimal import allocate_optimal
+from controllers.allocation_optimal import allocate_optimal, allocate_optimal_batch
 from controllers.capability import thrust_jacobian
 
 # --- references -------------------------------------------------------------------------
@@ -485,3 +485,211 @@ def test_property_limits_and_dominance(n: int, seed: int, log_mag: float, rect: 
     for other in (pinv.scale, achieved_scale(J, paper.thrust_n, A, w),
                   achieved_scale(J, pinv.thrust_n, A, w)):
         assert r.scale >= other * (1 - 1e-6) - 1e-12
+
+
+# --- saturated demands (s < 1), every n the bench times, both vertex searches -------------
+
+
+def highspy_least_norm(J: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndarray):
+    """min |q|^2 s.t. J q = b, lo <= q <= hi by HiGHS's QP solver (highspy): an oracle for
+    the least-norm thrust at any n (rows of J normalised, as for the LP)."""
+    import highspy
+
+    n = J.shape[1]
+    W = np.linalg.norm(J, axis=1)
+    Jw, bw = J / W[:, None], b / W
+    model = highspy.HighsModel()
+    lp = model.lp_
+    lp.num_col_, lp.num_row_ = n, J.shape[0]
+    lp.col_cost_ = np.zeros(n)
+    lp.col_lower_, lp.col_upper_ = lo, hi
+    lp.row_lower_, lp.row_upper_ = bw, bw
+    lp.a_matrix_.format_ = highspy.MatrixFormat.kColwise
+    lp.a_matrix_.start_ = np.arange(0, J.shape[0] * (n + 1), J.shape[0], dtype=np.int32)
+    lp.a_matrix_.index_ = np.tile(np.arange(J.shape[0], dtype=np.int32), n)
+    lp.a_matrix_.value_ = Jw.T.ravel()
+    hess = model.hessian_
+    hess.dim_ = n
+    hess.format_ = highspy.HessianFormat.kTriangular
+    hess.start_ = np.arange(n + 1, dtype=np.int32)
+    hess.index_ = np.arange(n, dtype=np.int32)
+    hess.value_ = np.ones(n)
+    h = _qp_highs()
+    h.passModel(model)
+    h.run()
+    assert h.getModelStatus() == highspy.HighsModelStatus.kOptimal
+    return np.array(h.getSolution().col_value)
+
+
+_HIGHS: list = []
+
+
+def _qp_highs():
+    """One highspy.Highs for the module, default tolerances (its banner goes to pytest's
+    captured stdout)."""
+    if not _HIGHS:
+        import highspy
+
+        h = highspy.Highs()
+        h.setOptionValue("output_flag", False)
+        _HIGHS.append(h)
+    return _HIGHS[0]
+
+
+def saturated_case(rng: np.random.Generator, n: int, over: float):
+    """A random_case-like swarm of exactly n vessels whose demand is ``over`` (> 1) times
+    what the thrusters can deliver along its direction: the LP's s is 1 / over."""
+    while True:
+        J, _, fwd, rev, w = random_case(rng, n_max=n)
+        if J.shape[1] == n:
+            break
+        # random_case draws n in 3..n_max: redraw the poses at exactly n
+        poses = np.column_stack(
+            [rng.uniform(-2, 2, n), rng.uniform(-1, 1, n), rng.uniform(-np.pi, np.pi, n)]
+        )
+        J = thrust_jacobian(poses, w[0], w[2])
+        fwd = rng.uniform(50.0, 2000.0, n)
+        rev = fwd * rng.uniform(0.05, 1.0, n)
+        if np.linalg.cond(w[:, None] * J) < 1e6:
+            break
+    u = rng.normal(size=3)
+    direction = (u / np.linalg.norm(u)) / w
+    reach = highs_scale(J, direction * 1e9, fwd, rev) * 1e9
+    return J, direction * reach * over, fwd, rev, w
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    n=st.sampled_from([4, 8, 16, 64]),
+    seed=st.integers(0, 2**32 - 1),
+    log_over=st.floats(1e-6, 2.0),
+)
+def test_property_saturated_matches_lp_and_qp(n: int, seed: int, log_over: float) -> None:
+    """Demands the swarm cannot meet: s equals HiGHS's LP optimum, and q the least-norm
+    thrust at that s by HiGHS's QP solver (an oracle independent of our vertex walk)."""
+    rng = np.random.default_rng(seed)
+    J, A, fwd, rev, w = saturated_case(rng, n, 10.0**log_over)
+    r = allocate_optimal(J, A, fwd, rev)
+    s_ref = highs_scale(J, A, fwd, rev)
+    assert s_ref < 1.0
+    assert abs(r.scale - s_ref) <= 1e-6 * s_ref, (r.scale, s_ref, r.extra)
+    check_feasible(r, J, A, fwd, rev, w)
+    # At s itself the feasible set is a face of the box's image (a thin, exact-boundary QP
+    # that the QP solver could call infeasible); if so, 1e-12 inside it the least-norm
+    # thrust moves by ~1e-8 of the limits at most in these cases.
+    try:
+        q_ref = highspy_least_norm(J, r.scale * A, -rev, fwd)
+    except AssertionError:
+        q_ref = highspy_least_norm(J, r.scale * (1 - 1e-12) * A, -rev, fwd)
+    scale = float(np.max(np.maximum(fwd, rev)))
+    assert np.max(np.abs(r.thrust_n - q_ref)) <= 1e-6 * scale, r.extra
+
+
+@pytest.mark.parametrize("n", [4, 8, 16, 64])
+def test_saturated_and_reachable_at_each_bench_size(n: int) -> None:
+    """The bench's grid sizes, on both sides of s = 1 (including within 1e-9 of it)."""
+    rng = np.random.default_rng(100 + n)
+    for over in (1e-9 + 1.0, 1.05, 3.0, 100.0, 1.0 - 1e-9, 0.9, 0.5):
+        for _ in range(6):
+            J, A, fwd, rev, w = saturated_case(rng, n, over)
+            r = allocate_optimal(J, A, fwd, rev)
+            s_ref = highs_scale(J, A, fwd, rev)
+            assert abs(r.scale - s_ref) <= 1e-6 * s_ref, (over, r.scale, s_ref, r.extra)
+            check_feasible(r, J, A, fwd, rev, w)
+            assert r.extra.get("converged", True), r.extra
+
+
+def test_both_vertex_searches_agree(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Every vertex at once (n <= 18) and the candidate vertices near the guess, then the
+    walk (forced for every n here) give the same s and q."""
+    import controllers.allocation_optimal as ao
+
+    rng = np.random.default_rng(77)
+    cases = [saturated_case(rng, int(rng.integers(4, 19)), float(rng.choice([0.7, 1.3, 8.0])))
+             for _ in range(60)]
+    exact = [allocate_optimal(J, A, f, rv) for J, A, f, rv, _ in cases]
+    monkeypatch.setattr(ao, "_ALL_PAIRS_MAX", 2)
+    monkeypatch.setattr(ao, "_CANDIDATE_LINES", 3)
+    for (J, A, f, rv, _), r0 in zip(cases, exact, strict=True):
+        r1 = allocate_optimal(J, A, f, rv)
+        assert r1.scale == pytest.approx(r0.scale, rel=1e-9, abs=1e-12)
+        np.testing.assert_allclose(r1.thrust_n, r0.thrust_n, atol=1e-7 * f.max())
+
+
+# --- the batched path ---------------------------------------------------------------------
+
+
+def batch_demands(rng: np.random.Generator, J, fwd, rev, w, m: int) -> np.ndarray:
+    """m demands: random weighted directions, 0.1x-100x of what the swarm reaches along
+    the first one, a few pure surge / yaw and an all-zero row."""
+    u = rng.normal(size=(m, 3))
+    u[: m // 10, :] = 0.0
+    u[: m // 10, rng.integers(0, 3, m // 10)] = 1.0
+    u /= np.maximum(np.linalg.norm(u, axis=1), 1e-300)[:, None]
+    reach = highs_scale(J, (u[-1] / w) * 1e9, fwd, rev) * 1e9
+    D = (u / w) * reach * (10.0 ** rng.uniform(-1.0, 2.0, m))[:, None]
+    D[m // 2] = 0.0
+    return D
+
+
+def assert_batch_equals_single(J, D, fwd, rev) -> list[str]:
+    b = allocate_optimal_batch(J, D, fwd, rev)
+    assert b.thrust_n.shape == (D.shape[0], J.shape[1]) and b.scale.shape == (D.shape[0],)
+    lim = float(np.max(np.maximum(fwd, rev)))
+    for k, d in enumerate(D):
+        r = allocate_optimal(J, d, fwd, rev)
+        assert b.scale[k] == pytest.approx(r.scale, rel=1e-9, abs=1e-12), (k, b.path[k])
+        np.testing.assert_allclose(b.thrust_n[k], r.thrust_n, atol=1e-7 * lim, err_msg=b.path[k])
+        np.testing.assert_allclose(b.raw_thrust_n[k], r.raw_thrust_n, atol=1e-9 * lim)
+        assert np.all(b.thrust_n[k] <= np.maximum(fwd, 0.0))
+        assert np.all(b.thrust_n[k] >= np.minimum(-rev, 0.0))
+    return b.path
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(n=st.sampled_from([3, 4, 8, 16, 64]), seed=st.integers(0, 2**32 - 1))
+def test_property_batch_equals_single_and_lp(n: int, seed: int) -> None:
+    """allocate_optimal_batch row by row equals allocate_optimal (which the tests above tie
+    to HiGHS), and on saturated rows the LP itself."""
+    rng = np.random.default_rng(seed)
+    J, _, fwd, rev, w = saturated_case(rng, n, 1.0)
+    D = batch_demands(rng, J, fwd, rev, w, 40)
+    paths = assert_batch_equals_single(J, D, fwd, rev)
+    b = allocate_optimal_batch(J, D, fwd, rev)
+    for k in np.flatnonzero(np.array(paths) == "facet")[:5]:
+        s_ref = highs_scale(J, D[k], fwd, rev)
+        assert abs(b.scale[k] - s_ref) <= 1e-6 * s_ref
+
+
+def test_batch_takes_most_demands_vectorised() -> None:
+    rng = np.random.default_rng(5)
+    J, _, fwd, rev, w = saturated_case(rng, 16, 1.0)
+    D = batch_demands(rng, J, fwd, rev, w, 300)
+    paths = assert_batch_equals_single(J, D, fwd, rev)
+    assert {"pinv", "facet", "inside"} <= set(paths)
+    assert paths.count("single") <= 0.05 * len(paths)  # the zero row, degenerate vertices
+
+
+def test_batch_hands_other_inputs_to_the_single_path() -> None:
+    """Rank-deficient J, limits that exclude 0, degenerate (duplicated) vessels, a
+    non-finite demand: the same answers as one by one."""
+    n = 5
+    J1 = thrust_jacobian(
+        np.column_stack([np.linspace(-2, 2, n), np.zeros(n), np.zeros(n)]), 1000.0, 1200.0
+    )
+    f1 = np.array([100.0, 200.0, 300.0, 400.0, 500.0])
+    D1 = np.array([[3.0, 0.0, 0.0], [-0.5, 0.0, 0.0], [1.0, 0.1, 0.0]])
+    assert set(assert_batch_equals_single(J1, D1, f1, f1 / 2)) == {"single"}
+    rng = np.random.default_rng(8)
+    J, _, fwd, rev, w = saturated_case(rng, 6, 1.0)
+    D = batch_demands(rng, J, fwd, rev, w, 20)
+    assert set(assert_batch_equals_single(J, D, fwd, -0.1 * rev)) == {"single"}
+    Jd = np.repeat(J, 2, axis=1)
+    assert_batch_equals_single(Jd, D, np.repeat(fwd, 2), np.repeat(rev, 2))
+    Dn = D.copy()
+    Dn[3, 1] = np.nan
+    b = allocate_optimal_batch(J, Dn, fwd, rev)
+    assert b.scale[3] == 0.0 and not b.thrust_n[3].any()
+    with pytest.raises(ValueError):
+        allocate_optimal_batch(J, D[:, :2], fwd, rev)
+    assert allocate_optimal_batch(J, np.zeros((0, 3)), fwd, rev).thrust_n.shape == (0, 6)
