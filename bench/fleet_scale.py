@@ -1,0 +1,481 @@
+"""Fleet-scale benchmark (issue 12): the ground station against the bundled simulator over
+MAVLink/UDP on 127.0.0.1 with N vessels, at the mission's 20 Hz control rate.
+
+Scenario per N: the issue's barge (60 m x 40 m, 50 t, I_z of a uniform plate) at the
+origin, N vessels on two rings 12 m and 24 m outside its sides (evenly spread along each
+ring, bows toward the centre with a small deterministic twist so J is never singular),
+ArduPilot-model boats (500 / 300 N), sysids 1..N, the tracker on sysid 254.
+
+Per N the benchmark
+
+1. plans in-process (each step in a child process with a time limit, so a planner that does
+   not finish is reported, not waited for): the pose generator's ``paper`` climb, its
+   ``global`` search, and the docking plan (``start_engagement``) from the paper plan;
+2. starts the simulator (``python -m vehicle_sim --base-port 0``), connects a
+   :class:`gcs.transport_mavlink.MavlinkFleetTransport` and, once every link has a pose,
+   runs the ground station's control loop at 20 Hz (wall, speedup 1) for ``--seconds`` of
+   *engagement* (each tick: ``observe`` -> the mission's own ``_phase_engage`` tick with
+   its geometry monitor -> ``apply``; the boats are not armed, so they stay put while every
+   setpoint still crosses the wire) and ``--seconds`` of *manipulation* (each tick:
+   ``observe`` -> geometry monitor -> PD demand (eq. 7) -> the configured allocator ->
+   one MANUAL_CONTROL per vessel -> ``apply``). When the docking plan did not finish in
+   time the engagement ticks use the paper's eq. (6) instead (marked ``eq6``).
+
+Printed per N: achieved control rate, p50 / p99 tick time (observe to apply, wall), missed
+deadlines (a tick that ends after the next tick was due), messages in / out per second,
+telemetry delivered / requested (GLOBAL_POSITION_INT + ATTITUDE at ``gcs.telemetry_hz``),
+GCS CPU per message (process CPU of this process, all threads, over messages in + out) and,
+measured in the same run, the floor: raw pymavlink encode + UDP send + recv + decode of one
+GLOBAL_POSITION_INT over a loopback socket pair, CPU per message. Planning times are CPU
+seconds of the child process.
+
+Usage: ``python bench/fleet_scale.py [--sizes 4,16,64,128,240] [--seconds 60]
+[--plan-timeout 120] [--quick]``; ``--quick``: N = 4, 2 s each, for the smoke test.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import multiprocessing
+import socket
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+_ROOT = Path(__file__).resolve().parents[1]
+if str(_ROOT) not in sys.path:
+    sys.path.insert(0, str(_ROOT))
+
+from controllers.hull import ConvexHull  # noqa: E402
+
+BARGE_LENGTH_M = 60.0
+BARGE_WIDTH_M = 40.0
+BARGE_MASS_KG = 50_000.0
+RING_OFFSETS_M = (12.0, 24.0)
+TRACKER_SYSID = 254
+CONTROL_PERIOD_S = 0.05
+DEFAULT_SIZES = (4, 16, 64, 128, 240)
+
+
+# --- scenario ------------------------------------------------------------------------------
+def barge_hull() -> ConvexHull:
+    return ConvexHull.rectangle(BARGE_LENGTH_M, BARGE_WIDTH_M)
+
+
+def start_poses(n: int) -> np.ndarray:
+    """(n, 3) start poses on two rings around the barge, bows toward its centre.
+
+    >>> p = start_poses(240)
+    >>> p.shape, bool(np.min(barge_hull().signed_distance_m(p[:, :2])) > 11.0)
+    ((240, 3), True)
+    >>> d = np.linalg.norm(p[:, None, :2] - p[None, :, :2], axis=2) + np.eye(240) * 1e9
+    >>> bool(d.min() > 2.0)
+    True
+    """
+    rings = [n - n // 2, n // 2] if n >= 8 else [n, 0]
+    out = []
+    for ring, (count, off) in enumerate(zip(rings, RING_OFFSETS_M, strict=True)):
+        if count == 0:
+            continue
+        a, b = BARGE_LENGTH_M / 2 + off, BARGE_WIDTH_M / 2 + off
+        corners = np.array([[a, -b], [a, b], [-a, b], [-a, -b]])
+        ring_hull = ConvexHull(corners)
+        shift = 0.5 * ring  # the outer ring half a slot along: no boat behind another
+        for k in range(count):
+            s = (k + shift) / count * ring_hull.perimeter_m
+            p = ring_hull.point_at(s)
+            heading = math.atan2(-p[1], -p[0]) + 0.05 * math.sin(1.7 * k + ring)
+            out.append([p[0], p[1], heading])
+    return np.array(out)
+
+
+def config_toml(n: int) -> str:
+    """The mission TOML of the N-vessel scenario (validated by gcs.config on load)."""
+    a, b = BARGE_LENGTH_M / 2, BARGE_WIDTH_M / 2
+    iz = BARGE_MASS_KG * (BARGE_LENGTH_M**2 + BARGE_WIDTH_M**2) / 12.0
+    lines = [
+        f'name = "fleet-scale-{n}"',
+        "[mission]",
+        'waypoints = [{ position_m = [-5.0, -10.0], heading_deg = 10.0 }]',
+        f"control_period_s = {CONTROL_PERIOD_S}",
+        "max_duration_s = 3600.0",
+        "[object]",
+        f"hull_vertices_m = [[{a}, {-b}], [{a}, {b}], [{-a}, {b}], [{-a}, {-b}]]",
+        f"mass_kg = {BARGE_MASS_KG}",
+        f"inertia_kg_m2 = {iz}",
+        "damping_linear_per_s = 0.25",
+        "damping_angular_per_s = 0.25",
+        "start_position_m = [0.0, 0.0]",
+        "start_heading_deg = 0.0",
+        f"tracker_sysid = {TRACKER_SYSID}",
+        "[attachment]",
+        'method = "paper"',
+        "achievable_cone_deg = 60.0",
+        "min_separation_m = 0.5",
+        "[engagement]",
+        'method = "docking"',
+        "timeout_s = 3000.0",
+        "[manipulation]",
+        'allocator = "paper"',
+        "K_p = 1.0", "K_v = 2.0", "K_ptheta = 1.0", "K_vtheta = 2.0",
+        "[sim]",
+        "geodetic_origin = [38.9786, -76.4800, 0.0]",
+        'host = "127.0.0.1"',
+        "base_port = 0",
+        "startup_delay_s = 0.0",
+        'vessel_model = "ardupilot"',
+        "[gcs]",
+        "sysid = 255",
+        "compid = 190",
+        "[bus]",
+        "enabled = false",
+    ]
+    for i, (x, y, th) in enumerate(start_poses(n)):
+        lines += [
+            "[[vessels]]",
+            f'name = "asv{i + 1}"',
+            f"sysid = {i + 1}",
+            f"start_position_m = [{x:.4f}, {y:.4f}]",
+            f"start_heading_rad = {th:.6f}",
+            "forward_thrust_limit_n = 500.0",
+            "reverse_thrust_limit_n = 300.0",
+            "length_L_m = 0.5",
+            "max_rudder_deg = 45.0",
+            "max_speed_mps = 2.0",
+            "heading_gain_K_u = 1.0",
+        ]
+    return "\n".join(lines) + "\n"
+
+
+def load_scenario(n: int, directory: Path) -> tuple[Path, Any]:
+    from gcs.config import load_config
+
+    path = directory / f"fleet_{n}.toml"
+    path.write_text(config_toml(n))
+    return path, load_config(path)
+
+
+def _fleet_state(cfg: Any) -> Any:
+    """The FleetState at the start poses (for planning without the simulator)."""
+    from gcs.vessel import FleetState, ObjectState, VesselState
+
+    vs = tuple(
+        VesselState(index=i, name=v.name, time_s=0.0, pose_world=np.array(v.start_pose_world,
+                                                                           float),
+                    velocity_world_mps=np.zeros(2), mode="HOLD", armed=False, latched=False,
+                    link_healthy=True)
+        for i, v in enumerate(cfg.vessels))
+    obj = ObjectState(0.0, np.zeros(3), np.zeros(3), source="tracker")
+    return FleetState(time_s=0.0, vessels=vs, object=obj)
+
+
+# --- planning, each step in a child process with a time limit -----------------------------
+def _plan_job(kind: str, config_path: str, conn: Any) -> None:
+    from gcs.config import load_config
+    from gcs.mission import Mission, plan_attachment
+
+    cfg = load_config(config_path)
+    if kind == "global":
+        from dataclasses import replace
+
+        cfg = replace(cfg, attachment=replace(cfg.attachment, method="global"))
+    state = _fleet_state(cfg)
+    c0 = time.process_time()
+    att = plan_attachment(cfg, state, state.object)
+    out: dict[str, Any] = {"pose_cpu_s": time.process_time() - c0,
+                           "iterations": att.iterations, "V": float(att.measure_final),
+                           "poses_body": att.poses_body}
+    if kind == "paper":
+        m = Mission(cfg)
+        m.attachment_body = att.poses_body
+        c0 = time.process_time()
+        m._start_engagement(state, state.object)
+        out["dock_cpu_s"] = time.process_time() - c0
+        out["engagement"] = m._engagement
+    conn.send(out)
+    conn.close()
+
+
+def timed_plan(kind: str, config_path: Path, timeout_s: float) -> dict[str, Any] | None:
+    """Run one planning job in a child process; None if it did not finish in time."""
+    ctx = multiprocessing.get_context("fork" if sys.platform != "win32" else "spawn")
+    rx, tx = ctx.Pipe(duplex=False)
+    p = ctx.Process(target=_plan_job, args=(kind, str(config_path), tx), daemon=True)
+    p.start()
+    tx.close()
+    result = None
+    if rx.poll(timeout_s):
+        try:
+            result = rx.recv()
+        except EOFError:
+            result = None
+    p.join(1.0)
+    if p.is_alive():
+        p.kill()
+        p.join()
+    rx.close()
+    return result
+
+
+# --- the pymavlink floor ---------------------------------------------------------------------
+def pymavlink_floor_us(messages: int = 4000) -> float:
+    """CPU us per message of raw pymavlink: encode + sendto + recv + decode over loopback."""
+    from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+    a = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    b = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        a.bind(("127.0.0.1", 0))
+        b.bind(("127.0.0.1", 0))
+        a.connect(b.getsockname())
+        tx = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+        rx = mavlink2.MAVLink(None, srcSystem=255, srcComponent=190)
+        got = 0
+        c0 = time.process_time()
+        for k in range(messages):
+            msg = tx.global_position_int_encode(k, 389786000, -764800000, 0, 0, 10, -5, 0,
+                                                 9000)
+            a.send(msg.pack(tx))
+            data = b.recv(512)
+            got += len(rx.parse_buffer(data) or ())
+        cpu = time.process_time() - c0
+    finally:
+        a.close()
+        b.close()
+    return 1e6 * cpu / max(1, got)
+
+
+# --- the control loop over MAVLink -----------------------------------------------------------
+class _Counter:
+    __slots__ = ("n",)
+
+    def __init__(self) -> None:
+        self.n = 0
+
+
+def _stream_counter(link: Any) -> _Counter:
+    c = _Counter()
+    wanted = ("GLOBAL_POSITION_INT", "ATTITUDE")
+
+    def on_msg(msg: Any) -> None:
+        if msg.get_type() in wanted:
+            c.n += 1
+    link.add_listener(on_msg)
+    return c
+
+
+def _messages(transport: Any) -> tuple[int, int]:
+    rx = tx = 0
+    for ch in transport._channels():
+        s = ch.link.stats()
+        rx += s.messages_rx
+        tx += s.messages_tx
+    return rx, tx
+
+
+def _loop(transport: Any, tick: Any, seconds: float, counters: list[_Counter]) -> dict:
+    """Tick at CONTROL_PERIOD_S wall for ``seconds``; timing and traffic of the window."""
+    period = CONTROL_PERIOD_S
+    rx0, tx0 = _messages(transport)
+    s0 = sum(c.n for c in counters)
+    cpu0 = time.process_time()
+    start = time.perf_counter()
+    due = start
+    ticks: list[float] = []
+    missed = 0
+    while True:
+        now = time.perf_counter()
+        if now - start >= seconds:
+            break
+        if due > now:
+            time.sleep(due - now)
+        t0 = time.perf_counter()
+        state = transport.observe()
+        transport.apply(tick(state))
+        t1 = time.perf_counter()
+        ticks.append(t1 - t0)
+        due += period
+        if t1 > due:
+            missed += 1
+            if t1 > due + period:  # drop the debt, as MavlinkFleetTransport.advance does
+                due = t1
+    wall = time.perf_counter() - start
+    cpu = time.process_time() - cpu0
+    rx1, tx1 = _messages(transport)
+    streamed = sum(c.n for c in counters) - s0
+    n_msgs = (rx1 - rx0) + (tx1 - tx0)
+    arr = np.array(ticks) * 1e3
+    return {
+        "ticks": len(ticks), "rate_hz": len(ticks) / wall, "p50_ms": float(np.median(arr)),
+        "p99_ms": float(np.percentile(arr, 99)), "max_ms": float(arr.max()),
+        "missed": missed, "rx_per_s": (rx1 - rx0) / wall, "tx_per_s": (tx1 - tx0) / wall,
+        "cpu_us_per_msg": 1e6 * cpu / max(1, n_msgs), "cpu_frac": cpu / wall,
+        "streamed_per_s": streamed / wall,
+    }
+
+
+def run_size(n: int, seconds: float, plan_timeout_s: float, directory: Path,
+             log: Any = None) -> dict[str, Any]:
+    from gcs.mission import Mission
+    from gcs.sim_process import SimulatorProcess
+    from gcs.transport_mavlink import MavlinkFleetTransport
+    from gcs.vessel import ThrustCommand
+
+    def say(text: str) -> None:
+        if log is not None:
+            print(f"  [n={n}] {text}", file=log, flush=True)
+
+    path, cfg = load_scenario(n, directory)
+    row: dict[str, Any] = {"n": n}
+    say("planning (paper + docking)")
+    paper = timed_plan("paper", path, plan_timeout_s)
+    row["pose_paper_s"] = paper["pose_cpu_s"] if paper else None
+    row["dock_s"] = paper.get("dock_cpu_s") if paper else None
+    row["pose_paper_iterations"] = paper["iterations"] if paper else None
+    say("planning (global)")
+    glob = timed_plan("global", path, plan_timeout_s)
+    row["pose_global_s"] = glob["pose_cpu_s"] if glob else None
+    row["plan_timeout_s"] = plan_timeout_s
+
+    mission = Mission(cfg)
+    if paper is not None:
+        body = paper["poses_body"]
+    else:  # the pose generator did not finish: the initial phantoms (NOTES P7) as the plan
+        from gcs.mission import initial_phantom_poses
+
+        st = _fleet_state(cfg)
+        body = initial_phantom_poses(cfg, st, st.object)
+    mission.attachment_body = body
+    mission.latched_body = [p.copy() for p in body]
+    if paper is not None and paper.get("engagement") is not None:
+        mission._engagement = paper["engagement"]
+        row["engage_law"] = "docking"
+    else:
+        from dataclasses import replace
+
+        from controllers.engagement import start_engagement
+        from gcs.controller_settings import engagement_config
+
+        ecfg = replace(engagement_config(cfg), method="paper")
+        mission._engagement = start_engagement(
+            ecfg, np.array([v.start_pose_world for v in cfg.vessels], float),
+            mission._targets_world(_fleet_state(cfg).object),
+            cfg.object.hull.vertices_m, 2.0, 1.0, 1.0)
+        row["engage_law"] = "eq6"
+    mission.phase = "engage"
+
+    say("simulator")
+    row["floor_us"] = pymavlink_floor_us()
+    with SimulatorProcess(path, speedup=1.0, startup_delay_s=0.0,
+                          ready_timeout_s=60.0 + n) as sim:
+        transport = MavlinkFleetTransport(cfg, speedup=1.0, connections=sim.connections(),
+                                          tracker_connection=sim.tracker_connection())
+        try:
+            counters = [_stream_counter(ch.link) for ch in transport.vessels]
+            t0 = time.perf_counter()
+            missing = transport.wait_for_links(30.0 + n / 4, require_pose=True)
+            row["connect_s"] = time.perf_counter() - t0
+            row["missing_links"] = len(missing)
+            time.sleep(1.0)  # the telemetry rates have been requested; let them start
+            mission.start_time_s = mission.phase_started_s = mission.engage_started_s = None
+
+            def engage_tick(state: Any) -> list:
+                obj = state.object
+                mission._observe_geometry(state, obj)
+                if obj is None:
+                    return []
+                return mission._phase_engage(state, obj)
+
+            say(f"engagement {seconds:g} s")
+            row["engage"] = _loop(transport, engage_tick, seconds, counters)
+            row["engage_failure"] = mission.failure
+
+            def manipulate_tick(state: Any) -> list:
+                obj = state.object
+                mission._observe_geometry(state, obj)
+                if obj is None:
+                    return []
+                thrust, _ = mission._allocate(obj)
+                return [(i, ThrustCommand(float(thrust[i]))) for i in range(n)]
+
+            say(f"manipulation {seconds:g} s")
+            row["manipulate"] = _loop(transport, manipulate_tick, seconds, counters)
+            row["streams_requested_per_s"] = 2 * cfg.gcs.telemetry_hz * n
+        finally:
+            transport.close()
+    return row
+
+
+# --- report ----------------------------------------------------------------------------------
+def _fmt_s(v: float | None, timeout: float) -> str:
+    return f"> {timeout:g} (not finished)" if v is None else f"{v:.2f}"
+
+
+def markdown(rows: list[dict[str, Any]], seconds: float) -> str:
+    head = ("| N | phase | rate (Hz) | p50 tick (ms) | p99 tick (ms) | max (ms) | missed "
+            "| msgs in/s | msgs out/s | telemetry delivered | GCS CPU us/msg | floor us/msg "
+            "| ratio | GCS CPU (cores) |")
+    lines = [head, "|" + "---:|" * 14]
+    for r in rows:
+        for ph in ("engage", "manipulate"):
+            m = r.get(ph)
+            if not m:
+                continue
+            label = ph if ph == "manipulate" else f"engage ({r['engage_law']})"
+            delivered = m["streamed_per_s"] / r["streams_requested_per_s"]
+            lines.append(
+                f"| {r['n']} | {label} | {m['rate_hz']:.1f} | {m['p50_ms']:.1f} "
+                f"| {m['p99_ms']:.1f} | {m['max_ms']:.0f} | {m['missed']}/{m['ticks']} "
+                f"| {m['rx_per_s']:.0f} | {m['tx_per_s']:.0f} | {100 * delivered:.0f} % "
+                f"| {m['cpu_us_per_msg']:.0f} | {r['floor_us']:.0f} "
+                f"| {m['cpu_us_per_msg'] / r['floor_us']:.1f}x | {m['cpu_frac']:.2f} |")
+    lines += ["", "| N | pose paper (CPU s) | paper iterations | pose global (CPU s) "
+              "| docking plan (CPU s) |", "|---:|---:|---:|---:|---:|"]
+    for r in rows:
+        t = r["plan_timeout_s"]
+        lines.append(f"| {r['n']} | {_fmt_s(r['pose_paper_s'], t)} "
+                     f"| {r['pose_paper_iterations'] or '-'} "
+                     f"| {_fmt_s(r['pose_global_s'], t)} | {_fmt_s(r['dock_s'], t)} |")
+    lines.append("")
+    lines.append(f"{seconds:g} s of each phase at {1 / CONTROL_PERIOD_S:g} Hz; telemetry "
+                 "delivered = GLOBAL_POSITION_INT + ATTITUDE received / requested.")
+    return "\n".join(lines)
+
+
+def run(sizes: list[int], seconds: float, plan_timeout_s: float,
+        log: Any = None) -> list[dict[str, Any]]:
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="fleet_scale_") as tmp:
+        for n in sizes:
+            rows.append(run_size(n, seconds, plan_timeout_s, Path(tmp), log))
+    return rows
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sizes", default=",".join(map(str, DEFAULT_SIZES)))
+    ap.add_argument("--seconds", type=float, default=60.0,
+                    help="wall seconds of each phase (engagement, manipulation)")
+    ap.add_argument("--plan-timeout", type=float, default=120.0,
+                    help="wall seconds allowed to each planning step")
+    ap.add_argument("--quick", action="store_true", help="N = 4, 2 s per phase")
+    a = ap.parse_args(argv)
+    sizes = [int(s) for s in a.sizes.split(",") if s.strip()]
+    seconds, timeout = a.seconds, a.plan_timeout
+    if a.quick:
+        sizes, seconds, timeout = [4], 2.0, 60.0
+    if any(not 1 <= n <= 253 for n in sizes):
+        print("error: --sizes: each N must be 1..253 (MAVLink sysids)", file=sys.stderr)
+        return 2
+    rows = run(sizes, seconds, timeout, log=sys.stderr)
+    print(markdown(rows, seconds))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
