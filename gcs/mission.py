@@ -57,6 +57,7 @@ from controllers.object_estimate import (
 )
 from gcs.config import MissionConfig
 from gcs.controller_settings import engagement_config
+from gcs.geometry_monitor import observe_fleet_geometry
 from gcs.vessel import (
     MODE_GUIDED,
     MODE_HOLD,
@@ -672,37 +673,35 @@ class Mission:
         return ObjectState(state.time_s, pose, vel, source="fused")
 
     def _observe_geometry(self, state: FleetState, obj: ObjectState | None) -> None:
-        """Hull intrusion and vessel spacing as the ground station sees them."""
+        """Hull intrusion and vessel spacing as the ground station sees them (the whole
+        fleet at once: :func:`gcs.geometry_monitor.observe_fleet_geometry`). A boat seen on
+        the hull surface within MAVLink's ~1.1 cm position grid just after its grab was
+        sent is the closing gripper snapping it on before the ACK marks it latched: not an
+        intrusion."""
         if obj is None:
             return
-        hull = self.cfg.object.hull
-        for v in state.vessels:
-            if v.pose_world is None or v.latched:
-                continue
-            depth = -float(hull.signed_distance_m(world_to_body_point(obj.pose_world,
-                                                                      v.pose_world[:2])))
+        t = state.time_s
+        poses = self._vessel_poses(state)
+        latched = np.array([v.latched for v in state.vessels], bool)
+        race = np.zeros(len(state.vessels), bool)
+        for k, v in enumerate(state.vessels):
             grab = self._last_request.get((v.index, "GripperCommand"))
-            if (grab is not None and state.time_s - grab <= LATCH_RACE_WINDOW_S
-                    and depth <= TELEMETRY_POSITION_RESOLUTION_M):
-                # a gripper that has just closed snaps the boat onto the hull; telemetry can
-                # show that pose (on the surface, within MAVLink's ~1.1 cm position grid)
-                # before the ACK marks the boat latched: not an intrusion
-                continue
-            self.max_hull_intrusion_m = max(self.max_hull_intrusion_m, depth)
-        known = [v for v in state.vessels if v.pose_world is not None]
-        contact = self.cfg.engagement.contact_distance_m
-        for a in range(len(known)):
-            for b in range(a + 1, len(known)):
-                if known[a].latched and known[b].latched:
-                    continue
-                d = float(np.linalg.norm(known[a].pose_world[:2] - known[b].pose_world[:2]))
-                self.min_vessel_distance_m = min(self.min_vessel_distance_m, d)
-                pair = (known[a].index, known[b].index)
-                if d < contact and pair not in self._in_contact:
-                    self._in_contact.add(pair)
-                    self.contact_events += 1
-                elif d >= contact:
-                    self._in_contact.discard(pair)
+            race[k] = grab is not None and t - grab <= LATCH_RACE_WINDOW_S
+        index = [v.index for v in state.vessels]
+        by_position = index != list(range(len(index)))  # both transports: k is index k
+        pairs = self._in_contact
+        if by_position:
+            where = {i: k for k, i in enumerate(index)}
+            pairs = {tuple(sorted((where[a], where[b]))) for a, b in pairs
+                     if a in where and b in where}
+        g = observe_fleet_geometry(self.cfg.object.hull, obj.pose_world, poses, latched, race,
+                                   self.cfg.engagement.contact_distance_m,
+                                   TELEMETRY_POSITION_RESOLUTION_M, pairs)
+        if by_position:
+            self._in_contact = {tuple(sorted((index[a], index[b]))) for a, b in pairs}
+        self.max_hull_intrusion_m = max(self.max_hull_intrusion_m, g.max_intrusion_m)
+        self.min_vessel_distance_m = min(self.min_vessel_distance_m, g.min_distance_m)
+        self.contact_events += g.new_contacts
 
     def _targets_world(self, obj: ObjectState) -> np.ndarray:
         assert self.attachment_body is not None
