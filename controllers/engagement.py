@@ -120,6 +120,7 @@ from __future__ import annotations
 
 import bisect
 import dataclasses
+import functools
 import itertools
 import math
 from dataclasses import dataclass, field
@@ -280,6 +281,11 @@ class _Path:
     @property
     def length_m(self) -> float:
         return float(self.s[-1])
+
+    @functools.cached_property
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """The bounding box ``(min_xy, max_xy)`` of the path (every point of it)."""
+        return self.xy.min(axis=0), self.xy.max(axis=0)
 
     def at(self, s_m: float | np.ndarray) -> np.ndarray:
         s = np.clip(s_m, 0.0, self.length_m)
@@ -885,11 +891,34 @@ def plan_docking_path(
     standoffs = [np.array([*(tgt[:2] + o * out), tgt[2]]) for o in offs]
     vias = _via_poses(hull, clearance, config.via_offsets_m)
 
+    cache: dict[int, bool] = {}
+
+    def clear(parts: tuple[DubinsPath, ...]) -> bool:
+        for j, part in enumerate(parts):
+            key = id(part)
+            if key not in cache:
+                cache[key] = _path_clear(
+                    part, hull, first_clearance if j == 0 else clearance, avoid, avoid_radius_m
+                )
+            if not cache[key]:
+                return False
+        return True
+
     cand: list[tuple[float, tuple[DubinsPath, ...], float]] = []
     first_parts = [dubins_all(pose, so, radius_m)[:4] for so in standoffs]
     for o, parts in zip(offs, first_parts, strict=True):
         cand.extend((p.length_m + o, (p,), o) for p in parts)
+    cand.sort(key=lambda c: c[0])
+    # the shortest clear direct candidate bounds the rest: a path via a pose is at least as
+    # long as the straight lines through it, so a via whose straight-line bound is not
+    # shorter cannot win (ties go to direct candidates, listed first) and is not solved
+    best_direct = next((c[0] for c in cand if clear(c[1])), math.inf)
     for via in vias:
+        bound = math.hypot(via[0] - pose[0], via[1] - pose[1]) + min(
+            math.hypot(so[0] - via[0], so[1] - via[1]) + o
+            for o, so in zip(offs, standoffs, strict=True))
+        if bound >= best_direct:
+            continue
         a_parts = dubins_all(pose, via, radius_m)[:3]
         if not a_parts:
             continue
@@ -899,19 +928,8 @@ def plan_docking_path(
                 for pb in b_parts:
                     cand.append((pa.length_m + pb.length_m + o, (pa, pb), o))
     cand.sort(key=lambda c: c[0])
-    cache: dict[int, bool] = {}
     for _, parts, o in cand:
-        good = True
-        for j, part in enumerate(parts):
-            key = id(part)
-            if key not in cache:
-                cache[key] = _path_clear(
-                    part, hull, first_clearance if j == 0 else clearance, avoid, avoid_radius_m
-                )
-            if not cache[key]:
-                good = False
-                break
-        if good:
+        if clear(parts):
             segs = [sg for part in parts for sg in part.segments] + [(0.0, o)]
             s, xy, psi, kap = sample_segments(pose, segs, config.path_spacing_m)
             xy[-1] = tgt[:2]  # exact end (round-off)
@@ -935,6 +953,17 @@ class _Obstacle:
     point: np.ndarray | None
     d_moving: float
     d_static: float
+
+    def may_reach(self, lo: np.ndarray, hi: np.ndarray) -> bool:
+        """Whether this obstacle may come within its radius of the box ``[lo, hi]`` (a
+        plan's positions lie on its path, inside the path's bounding box)."""
+        r = max(self.d_moving, self.d_static)
+        if self.plan is None:
+            a = b = self.point
+        else:
+            a, b = self.plan.path.bounds
+        return bool(a[0] - r <= hi[0] and b[0] + r >= lo[0]
+                    and a[1] - r <= hi[1] and b[1] + r >= lo[1])
 
     def positions_and_radii(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         if self.plan is None:
@@ -981,6 +1010,11 @@ def schedule_along_path(
     ds = max_speed_mps * dt / m
     length = path.length_m
     end_xy = path.xy[-1]
+    # only obstacles that ever come within their radius of this path's bounding box can
+    # forbid a cell or hold the arrival back: the others are dropped unseen (the result is
+    # the same; the cost no longer grows with every vessel of a large fleet)
+    lo, hi = path.bounds
+    obstacles = [ob for ob in obstacles if ob.may_reach(lo, hi)]
     # when may this vessel be static at its attachment point?
     t_clear = -math.inf
     for ob in obstacles:
