@@ -841,9 +841,13 @@ def _path_clear(
     if sd.min() < clearance:
         return False
     if avoid_points is not None and len(avoid_points):
-        d = np.linalg.norm(xy[:, None, :] - avoid_points[None, :, :], axis=2)
-        if d.min() < avoid_radius_m:
-            return False
+        # only points within the radius of the samples' bounding box can be near a sample
+        lo, hi = xy.min(axis=0) - avoid_radius_m, xy.max(axis=0) + avoid_radius_m
+        near = avoid_points[np.all((avoid_points >= lo) & (avoid_points <= hi), axis=1)]
+        if len(near):
+            d = np.linalg.norm(xy[:, None, :] - near[None, :, :], axis=2)
+            if d.min() < avoid_radius_m:
+                return False
     return True
 
 
@@ -1110,8 +1114,12 @@ def _initial_ranking(
     nominal = {i: paths_only[i].length_m / speeds[i] for i in idx}  # type: ignore[union-attr]
     before: dict[int, set[int]] = {i: set() for i in idx}  # j in before[i]: j must precede i
     for i in idx:
+        lo, hi = paths_only[i].bounds  # type: ignore[union-attr]
         for j in idx:
-            if i != j and _blocks(paths_only[i], targets[j, :2], radius):  # type: ignore[arg-type]
+            # a target outside the path's bounding box (+ radius) cannot block it
+            if i != j and bool(np.all(targets[j, :2] >= lo - radius)
+                               and np.all(targets[j, :2] <= hi + radius)) and _blocks(
+                    paths_only[i], targets[j, :2], radius):  # type: ignore[arg-type]
                 before[j].add(i)
     order: list[int] = []
     remaining = set(idx)
@@ -1136,6 +1144,7 @@ def _schedule_fleet(
     ranking: list[int],
     *,
     try_permutations: bool = True,
+    memo: dict | None = None,
 ) -> tuple[list[_Plan | None], list[int], list[str], set[int]]:
     """Schedule every free vessel with a path, in ranking order; repair infeasible rankings
     (promote the vessel that failed; then other rankings). Returns plans, the ranking used,
@@ -1144,24 +1153,43 @@ def _schedule_fleet(
     n = len(paths)
     notes: list[str] = []
     fixed: list[_Obstacle] = []
+    fixed_at: list[int] = []
     for i in range(n):
         if latched[i]:
             fixed.append(_Obstacle(None, poses[i, :2].copy(), 0.0, cfg.separation_static_m))
+            fixed_at.append(i)
         elif paths[i] is None:
             fixed.append(_Obstacle(None, poses[i, :2].copy(), 0.0, cfg.separation_moving_m))
+            fixed_at.append(i)
     active = [i for i in ranking if paths[i] is not None and not latched[i]]
     failed: set[int] = set()
+    # which vessels can meet at all: bounding boxes of the paths (of the points, for fixed
+    # obstacles) closer than the largest separation. A pair that cannot is never handed to
+    # schedule_along_path (which would drop it unseen): a vessel is scheduled against its
+    # neighbours only, not against the whole fleet.
+    reach = max(cfg.separation_moving_m, cfg.separation_static_m)
+    lo = np.full((n, 2), np.nan)
+    hi = np.full((n, 2), np.nan)
+    active_set = set(active)
+    for i in range(n):
+        if i in active_set:
+            lo[i], hi[i] = paths[i].bounds  # type: ignore[union-attr]
+        elif latched[i] or paths[i] is None:
+            lo[i] = hi[i] = poses[i, :2]
+    near = np.all((lo[:, None, :] - reach <= hi[None, :, :])
+                  & (hi[:, None, :] + reach >= lo[None, :, :]), axis=2)
+    near |= np.isnan(lo).any(axis=1)[:, None] | np.isnan(lo).any(axis=1)[None, :]
+    fixed_near = [[k for k, j in enumerate(fixed_at) if near[i, j]] for i in range(n)]
 
     def pair_radius(i: int, j: int, base: float) -> float:
         # two vessels already closer than the margin: do not demand what cannot be had
-        d_now = float(np.linalg.norm(poses[i, :2] - poses[j, :2]))
+        d_now = math.hypot(poses[i, 0] - poses[j, 0], poses[i, 1] - poses[j, 1])
         return min(base, max(cfg.contact_distance_m + 0.02, d_now - 0.05))
 
-    def attempt(order: list[int]) -> tuple[dict[int, _Plan], int | None]:
-        done: dict[int, _Plan] = {}
-        for i in order:
-            obs = list(fixed)
-            for j, pj in done.items():
+    def schedule_one(i: int, done: dict[int, _Plan]) -> _Plan | None:
+        obs = [fixed[k] for k in fixed_near[i]]
+        for j, pj in done.items():
+            if near[i, j]:
                 obs.append(
                     _Obstacle(
                         pj,
@@ -1170,16 +1198,43 @@ def _schedule_fleet(
                         pair_radius(i, j, cfg.separation_static_m),
                     )
                 )
-            path = paths[i]
-            assert path is not None
-            res = schedule_along_path(
-                path, s_now[i], t_now, float(state.max_speed_mps[i]), obs, cfg
-            )
-            if res is None:
+        path = paths[i]
+        assert path is not None
+        res = schedule_along_path(path, s_now[i], t_now, float(state.max_speed_mps[i]), obs, cfg)
+        return None if res is None else _Plan(path, targets[i], res[0], res[1])
+
+    # A vessel's schedule depends only on the vessels ranked before it (their paths and
+    # progress) and on what is fixed for this call: rankings tried in turn share long
+    # prefixes, and so do the re-schedules of _replan with one alternative path. ``memo``
+    # maps (prefix id, vessel, its path, its progress) -> (id of the longer prefix, plan);
+    # the caller passes one memo only to calls with the same time, poses, latches, targets.
+    if memo is None:
+        memo = {}
+
+    def attempt(order: list[int]) -> tuple[dict[int, _Plan], int | None]:
+        done: dict[int, _Plan] = {}
+        key = 0
+        for i in order:
+            mk = (key, i, paths[i], s_now[i])
+            hit = memo.get(mk)
+            if hit is None:
+                hit = (len(memo) + 1, schedule_one(i, done))
+                memo[mk] = hit
+            key, plan = hit
+            if plan is None:
                 failed.add(i)
                 return done, i
-            done[i] = _Plan(path, targets[i], res[0], res[1])
+            done[i] = plan
         return done, None
+
+    def alone(i: int) -> tuple[np.ndarray, np.ndarray] | None:
+        mk = ("alone", i, paths[i], s_now[i])
+        if mk not in memo:
+            path = paths[i]
+            assert path is not None
+            memo[mk] = schedule_along_path(path, s_now[i], t_now,
+                                           float(state.max_speed_mps[i]), [], cfg)
+        return memo[mk]
 
     order = list(active)
     tried: set[tuple[int, ...]] = set()
@@ -1209,23 +1264,19 @@ def _schedule_fleet(
     unscheduled: set[int] = set()
     if best is None:
         # last resort: schedule in ranking order, unschedulable vessels run at full speed
+        # (once a vessel fails here, every later one is scheduled alone: the vessels
+        # before it would be scheduled again with it first, and it would fail again)
         order = list(active)
-        best = {}
-        for i in order:
-            done, fail = attempt([j for j in order if j in best] + [i])
-            if fail is None:
-                best[i] = done[i]
-            else:
-                unscheduled.add(i)
-                path = paths[i]
-                assert path is not None
-                res = schedule_along_path(
-                    path, s_now[i], t_now, float(state.max_speed_mps[i]), [], cfg
-                )
-                if res is None:  # beyond the schedule's horizon even alone: full speed
-                    res = _constant_speed_schedule(path, s_now[i], t_now,
-                                                   float(state.max_speed_mps[i]))
-                best[i] = _Plan(path, targets[i], res[0], res[1])
+        best = dict(attempt(order)[0])
+        for i in order[len(best):]:
+            unscheduled.add(i)
+            path = paths[i]
+            assert path is not None
+            res = alone(i)
+            if res is None:  # beyond the schedule's horizon even alone: full speed
+                res = _constant_speed_schedule(path, s_now[i], t_now,
+                                               float(state.max_speed_mps[i]))
+            best[i] = _Plan(path, targets[i], res[0], res[1])
         notes.append(f"no conflict-free ranking; best effort, unscheduled {sorted(unscheduled)}")
         unscheduled |= failed
     plans: list[_Plan | None] = [best.get(i) for i in range(n)]
@@ -1669,8 +1720,9 @@ def _replan(
         ranking += [i for i in range(n) if i not in ranking]
     else:
         ranking = keep + [i for i in which if i not in keep]
+    memo: dict = {}  # one time, one set of poses, latches and targets: schedules are shared
     plans, ranking, more, bad = _schedule_fleet(
-        state, paths, tg, s_now, t_plan, poses, latched, ranking
+        state, paths, tg, s_now, t_plan, poses, latched, ranking, memo=memo
     )
     notes.extend(f"t={t_plan:.2f}: {m}" for m in more)
     if bad:
@@ -1696,7 +1748,8 @@ def _replan(
             s2 = list(s_now)
             s2[f] = 0.0
             plans2, ranking2, more2, bad2 = _schedule_fleet(
-                state, paths2, tg, s2, t_plan, poses, latched, ranking, try_permutations=False
+                state, paths2, tg, s2, t_plan, poses, latched, ranking, try_permutations=False,
+                memo=memo,
             )
             if not bad2:
                 notes.append(f"t={t_plan:.2f}: vessel {f}: alternative path {alt.description}")

@@ -59,13 +59,16 @@ class ConvexHull:
         return ConvexHull(np.array([[hx, -hy], [hx, hy], [-hx, hy], [-hx, -hy]]))
 
     # --- geometry -----------------------------------------------------------------
-    @property
+    # the edge tables are computed once per hull (read-only: callers share them); the
+    # docking planner and the geometry monitor evaluate distances to a hull thousands of
+    # times per plan
+    @cached_property
     def edge_vectors_m(self) -> np.ndarray:
-        return np.roll(self.vertices_m, -1, axis=0) - self.vertices_m
+        return _frozen(np.roll(self.vertices_m, -1, axis=0) - self.vertices_m)
 
-    @property
+    @cached_property
     def edge_lengths_m(self) -> np.ndarray:
-        return np.linalg.norm(self.edge_vectors_m, axis=1)
+        return _frozen(np.linalg.norm(self.edge_vectors_m, axis=1))
 
     @property
     def cumulative_s_m(self) -> np.ndarray:
@@ -76,11 +79,11 @@ class ConvexHull:
     def perimeter_m(self) -> float:
         return float(np.sum(self.edge_lengths_m))
 
-    @property
+    @cached_property
     def edge_inward_normals(self) -> np.ndarray:
         """Unit inward normal of each edge (left of a CCW edge)."""
         e = self.edge_vectors_m / self.edge_lengths_m[:, None]
-        return np.stack([-e[:, 1], e[:, 0]], axis=1)
+        return _frozen(np.stack([-e[:, 1], e[:, 0]], axis=1))
 
     def wrap_s(self, s_m: float) -> float:
         """Arc length wrapped into [0, perimeter).
@@ -274,6 +277,11 @@ class ConvexHull:
         if np.ndim(points_m) == 1:
             return float(out[0])
         return out
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    a.setflags(write=False)
+    return a
 
 
 def _signed_area2(pts: np.ndarray) -> float:
