@@ -1468,6 +1468,7 @@ def _track_fleet(
             events.append((i, new, why))
         status[i] = new
 
+    d_hulls = np.atleast_1d(hull.signed_distance_m(poses[:, :2])) if n else np.zeros(0)
     for i in range(n):
         if latched[i]:
             status[i] = "latched"
@@ -1475,7 +1476,7 @@ def _track_fleet(
         if status[i] == "failed":
             continue
         plan = state.plans[i]
-        d_hull = float(hull.signed_distance_m(poses[i, :2]))
+        d_hull = float(d_hulls[i])
         if status[i] == "backing_off":
             if d_hull >= cfg.backoff_distance_m:
                 move(i, "retrying", f"{d_hull:.1f} m off the hull: new pass")
