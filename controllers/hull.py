@@ -59,8 +59,9 @@ class ConvexHull:
         return ConvexHull(np.array([[hx, -hy], [hx, hy], [-hx, hy], [-hx, -hy]]))
 
     # --- geometry -----------------------------------------------------------------
-    # (computed once per hull: the mission asks these of the same hull many times a tick;
-    # read-only so that no caller can change a cached table under another)
+    # the edge tables are computed once per hull (read-only: callers share them); the
+    # docking planner and the geometry monitor evaluate distances to a hull thousands of
+    # times per plan
     @cached_property
     def edge_vectors_m(self) -> np.ndarray:
         return _frozen(np.roll(self.vertices_m, -1, axis=0) - self.vertices_m)
@@ -69,12 +70,12 @@ class ConvexHull:
     def edge_lengths_m(self) -> np.ndarray:
         return _frozen(np.linalg.norm(self.edge_vectors_m, axis=1))
 
-    @cached_property
+    @property
     def cumulative_s_m(self) -> np.ndarray:
         """Arc length at each vertex, starting with 0."""
-        return _frozen(np.concatenate([[0.0], np.cumsum(self.edge_lengths_m)[:-1]]))
+        return np.concatenate([[0.0], np.cumsum(self.edge_lengths_m)[:-1]])
 
-    @cached_property
+    @property
     def perimeter_m(self) -> float:
         return float(np.sum(self.edge_lengths_m))
 
@@ -279,7 +280,7 @@ class ConvexHull:
 
 
 def _frozen(a: np.ndarray) -> np.ndarray:
-    a.flags.writeable = False
+    a.setflags(write=False)
     return a
 
 
