@@ -23,8 +23,9 @@ Phases::
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
-from typing import Any
+from collections import deque
+from dataclasses import dataclass
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -57,6 +58,7 @@ from controllers.object_estimate import (
 )
 from gcs.config import MissionConfig
 from gcs.controller_settings import engagement_config
+from gcs.history import HISTORY_CAP, DecimatedHistory, EventLog
 from gcs.vessel import (
     MODE_GUIDED,
     MODE_HOLD,
@@ -93,19 +95,70 @@ class MissionEvent:
     vessel: str | None = None
 
 
-@dataclass
-class MissionLog:
-    """Compact per-tick history kept for the summary and the figures."""
+class LogRow(NamedTuple):
+    time_s: float
+    phase: str
+    object_pose: np.ndarray  # nan if unknown
+    vessel_poses: np.ndarray  # (n, 3), nan if unknown
+    target_pose: np.ndarray
 
-    times_s: list[float] = field(default_factory=list)
-    object_poses: list[np.ndarray] = field(default_factory=list)
-    vessel_poses: list[np.ndarray] = field(default_factory=list)  # (n, 3), nan if unknown
-    phases: list[str] = field(default_factory=list)
-    manip_times_s: list[float] = field(default_factory=list)
-    raw_thrust_n: list[np.ndarray] = field(default_factory=list)
-    applied_thrust_n: list[np.ndarray] = field(default_factory=list)
-    scale: list[float] = field(default_factory=list)
-    target_poses: list[np.ndarray] = field(default_factory=list)
+
+class ManipRow(NamedTuple):
+    time_s: float
+    raw_thrust_n: np.ndarray
+    applied_thrust_n: np.ndarray
+    scale: float
+
+
+class MissionLog:
+    """Per-tick history for the summary and the figures, bounded in memory.
+
+    Every tick is recorded in full in the MCAP (the figures are drawn from it); here the
+    rows are a :class:`~gcs.history.DecimatedHistory` (exact up to ``cap`` rows, evenly
+    thinned beyond, always ending with the newest), the newest ``recent`` rows for the
+    recorder, and running values for the summary (last object pose, overshoot, the
+    allocator's saturated ticks). The list attributes (``times_s`` ...) are views of the
+    kept rows."""
+
+    def __init__(self, cap: int = HISTORY_CAP, recent: int = 64) -> None:
+        self.ticks: DecimatedHistory[LogRow] = DecimatedHistory(cap)
+        self.manip: DecimatedHistory[ManipRow] = DecimatedHistory(cap)
+        self.recent_ticks: deque[tuple[int, LogRow]] = deque(maxlen=recent)
+        self.recent_manip: deque[tuple[int, ManipRow]] = deque(maxlen=recent)
+        self.last_object_pose: np.ndarray | None = None  # the newest finite one
+        self.saturated_ticks = 0
+        self.overshoot_m: float | None = None  # running, since the manipulation started
+
+    def add_tick(self, row: LogRow) -> None:
+        self.recent_ticks.append((self.ticks.count, row))
+        self.ticks.append(row)
+        if np.all(np.isfinite(row.object_pose)):
+            self.last_object_pose = row.object_pose
+
+    def add_manip(self, row: ManipRow) -> None:
+        self.recent_manip.append((self.manip.count, row))
+        self.manip.append(row)
+        self.saturated_ticks += bool(row.scale < 1 - 1e-9)
+
+    def note_overshoot(self, past_m: float) -> None:
+        self.overshoot_m = past_m if self.overshoot_m is None else max(self.overshoot_m,
+                                                                      past_m)
+
+    @property
+    def last_time_s(self) -> float | None:
+        last = self.ticks.last
+        return None if last is None else last.time_s
+
+    # views of the kept rows (oldest first, ending with the newest row)
+    times_s = property(lambda self: [r.time_s for r in self.ticks])
+    phases = property(lambda self: [r.phase for r in self.ticks])
+    object_poses = property(lambda self: [r.object_pose for r in self.ticks])
+    vessel_poses = property(lambda self: [r.vessel_poses for r in self.ticks])
+    target_poses = property(lambda self: [r.target_pose for r in self.ticks])
+    manip_times_s = property(lambda self: [r.time_s for r in self.manip])
+    raw_thrust_n = property(lambda self: [r.raw_thrust_n for r in self.manip])
+    applied_thrust_n = property(lambda self: [r.applied_thrust_n for r in self.manip])
+    scale = property(lambda self: [r.scale for r in self.manip])
 
 
 class Mission:
@@ -116,7 +169,7 @@ class Mission:
         self.n = len(cfg.vessels)
         self.phase = "connect"
         self.phase_started_s: float | None = None
-        self.events: list[MissionEvent] = []
+        self.events: EventLog[MissionEvent] = EventLog()  # bounded; all in the MCAP
         self.log = MissionLog()
         self.waypoints: list[np.ndarray] = [np.array(w, float) for w in cfg.mission.waypoints_world]
         self.waypoint_index = 0
@@ -172,7 +225,7 @@ class Mission:
         self.waypoint_index = 0
         self.settled_since_s = None
         self.settle_time_s = None
-        t = time_s if time_s is not None else (self.log.times_s[-1] if self.log.times_s else 0.0)
+        t = time_s if time_s is not None else (self.log.last_time_s or 0.0)
         self._event(t, "goal", f"new goal: {len(self.waypoints)} waypoint(s), last "
                     f"{np.round(self.waypoints[-1], 3).tolist()}")
         if self.phase in ("manipulate", "hold"):
@@ -180,6 +233,7 @@ class Mission:
             self._set_phase("manipulate", t)
             self.manip_started_s = t
             self._manip_start_pose = None
+            self.log.overshoot_m = None
 
     def engagement_stages(self) -> dict[int, str]:
         """Each vessel's engagement state while engaging ("approaching", "backing_off" ...)."""
@@ -405,10 +459,8 @@ class Mission:
                         f"{len(self.waypoints) - 1} (0-based)")
             err = pose_error_world(self.target_pose, obj.pose_world)
         thrust, result = self._allocate(obj)
-        self.log.manip_times_s.append(t)
-        self.log.raw_thrust_n.append(result.raw_thrust_n.copy())
-        self.log.applied_thrust_n.append(thrust.copy())
-        self.log.scale.append(result.scale)
+        self.log.add_manip(ManipRow(t, result.raw_thrust_n.copy(), thrust.copy(),
+                                    float(result.scale)))
         ratio = np.where(thrust >= 0, thrust / self.forward_limit_n,
                          -thrust / self.reverse_limit_n)
         self.max_thrust_ratio = max(self.max_thrust_ratio, float(np.max(ratio)))
@@ -751,12 +803,19 @@ class Mission:
                 self._event(state.time_s, "statustext", v.status_text, v.name)
 
     def _log(self, state: FleetState, obj: ObjectState | None) -> None:
-        self.log.times_s.append(state.time_s)
-        self.log.phases.append(self.phase)
-        self.log.object_poses.append(obj.pose_world.copy() if obj is not None
-                                     else np.full(3, np.nan))
-        self.log.vessel_poses.append(self._vessel_poses(state))
-        self.log.target_poses.append(self.target_pose.copy())
+        pose = obj.pose_world.copy() if obj is not None else np.full(3, np.nan)
+        self.log.add_tick(LogRow(state.time_s, self.phase, pose, self._vessel_poses(state),
+                                 self.target_pose.copy()))
+        start = self._manip_start_pose
+        if (start is not None and np.all(np.isfinite(pose))
+                and state.time_s >= (self._manip_start_time_s or -math.inf)):
+            # the summary's overshoot, as a running value: past the target along the
+            # manipulation's start -> final waypoint line
+            axis = self.waypoints[-1][:2] - start[:2]
+            norm = float(np.linalg.norm(axis))
+            if norm >= 1e-9:
+                self.log.note_overshoot(float((pose[:2] - self.waypoints[-1][:2]) @ axis)
+                                        / norm)
 
     # --- results --------------------------------------------------------------------------
     def summary(self) -> dict[str, Any]:
@@ -789,16 +848,16 @@ class Mission:
         }
         manip: dict[str, Any] = {"allocator": c.manipulation.allocator}
         final_error = None
-        obj_poses = [p for p in self.log.object_poses if np.all(np.isfinite(p))]
-        if obj_poses:
-            final_error = pose_error_world(self.waypoints[-1], obj_poses[-1])
-        scales = np.array(self.log.scale)
+        if self.log.last_object_pose is not None:
+            final_error = pose_error_world(self.waypoints[-1], self.log.last_object_pose)
+        manip_ticks = self.log.manip.count
         manip.update({
             "settle_time_s": None if self.settle_time_s is None else round(self.settle_time_s, 3),
             "final_error": None if final_error is None else [float(x) for x in final_error],
             "overshoot_m": self._overshoot_m(),
             "max_thrust_ratio": float(self.max_thrust_ratio),
-            "saturated_fraction": float(np.mean(scales < 1 - 1e-9)) if len(scales) else 0.0,
+            "saturated_fraction": (self.log.saturated_ticks / manip_ticks) if manip_ticks
+            else 0.0,
         })
         pos_err = (float(np.hypot(final_error[0], final_error[1]))
                    if final_error is not None else math.inf)
@@ -828,21 +887,11 @@ class Mission:
         }
 
     def _overshoot_m(self) -> float:
-        """Largest excursion past the target along the manipulation's start->target line."""
-        if self._manip_start_pose is None or not self.log.manip_times_s:
+        """Largest excursion past the target along the manipulation's start->target line
+        (a running value, see :meth:`_log`)."""
+        if self._manip_start_pose is None or not self.log.manip.count:
             return 0.0
-        target = self.waypoints[-1][:2]
-        axis = target - self._manip_start_pose[:2]
-        norm = float(np.linalg.norm(axis))
-        if norm < 1e-9:
-            return 0.0
-        axis /= norm
-        t0 = (self._manip_start_time_s if self._manip_start_time_s is not None
-              else self.log.manip_times_s[0])
-        past = [float((p[:2] - target) @ axis) for t, p in
-                zip(self.log.times_s, self.log.object_poses, strict=True)
-                if t >= t0 and np.all(np.isfinite(p))]
-        return max(0.0, max(past)) if past else 0.0
+        return max(0.0, self.log.overshoot_m) if self.log.overshoot_m is not None else 0.0
 
 
 # --- module-level helpers (pure) ------------------------------------------------------------

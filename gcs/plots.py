@@ -127,26 +127,26 @@ def _none_to_nan(v: Any) -> Any:
     return v
 
 
-def log_row(mission: Any, k: int) -> dict[str, Any]:
-    """Row ``k`` of the mission's per-tick log (JSON-able; unknown poses are null)."""
-    log = mission.log
+def log_row(row: Any) -> dict[str, Any]:
+    """One row of the mission's per-tick log (a :class:`gcs.mission.LogRow`) as JSON-able
+    dict (unknown poses are null)."""
     return {
-        "time_s": float(log.times_s[k]),
-        "phase": str(log.phases[k]),
-        "object_pose": _nan_to_none(log.object_poses[k]),
-        "vessel_poses": _nan_to_none(log.vessel_poses[k]),
-        "target_pose": _nan_to_none(log.target_poses[k]),
+        "time_s": float(row.time_s),
+        "phase": str(row.phase),
+        "object_pose": _nan_to_none(row.object_pose),
+        "vessel_poses": _nan_to_none(row.vessel_poses),
+        "target_pose": _nan_to_none(row.target_pose),
     }
 
 
-def manip_row(mission: Any, k: int) -> dict[str, Any]:
-    """Row ``k`` of the mission's manipulation log (thrust before / after allocation)."""
-    log = mission.log
+def manip_row(row: Any) -> dict[str, Any]:
+    """One row of the mission's manipulation log (a :class:`gcs.mission.ManipRow`: thrust
+    before / after allocation) as a JSON-able dict."""
     return {
-        "time_s": float(log.manip_times_s[k]),
-        "raw_thrust_n": np.asarray(log.raw_thrust_n[k], float).tolist(),
-        "applied_thrust_n": np.asarray(log.applied_thrust_n[k], float).tolist(),
-        "scale": float(log.scale[k]),
+        "time_s": float(row.time_s),
+        "raw_thrust_n": np.asarray(row.raw_thrust_n, float).tolist(),
+        "applied_thrust_n": np.asarray(row.applied_thrust_n, float).tolist(),
+        "scale": float(row.scale),
     }
 
 
@@ -186,9 +186,11 @@ def figure_data_from_parts(context: Mapping[str, Any], plan: Mapping[str, Any] |
 
 
 def figure_data_from_mission(mission: Any) -> FigureData:
-    """The figures' data from a mission in memory."""
-    rows = [log_row(mission, k) for k in range(len(mission.log.times_s))]
-    manip = [manip_row(mission, k) for k in range(len(mission.log.manip_times_s))]
+    """The figures' data from a mission in memory (its bounded history: every tick of a run
+    shorter than :data:`gcs.history.HISTORY_CAP` ticks, evenly thinned beyond; a run draws
+    its figures from its recording, which has every tick)."""
+    rows = [log_row(r) for r in mission.log.ticks.rows()]
+    manip = [manip_row(r) for r in mission.log.manip.rows()]
     return figure_data_from_parts(figure_context(mission.cfg), attachment_plan(mission), rows,
                                   manip)
 

@@ -139,12 +139,16 @@ class RunRecorder:
                 rec.write_json(TOPIC_PLAN, PLAN_SCHEMA,
                                {"context": self._context, "plan": attachment_plan(m)}, wall)
                 self._plan_written = True
-            for k in range(self._rows, len(m.log.times_s)):
-                rec.write_json(TOPIC_ANALYSIS, ANALYSIS_SCHEMA, log_row(m, k), wall, plain=True)
-            self._rows = len(m.log.times_s)
-            for k in range(self._manip, len(m.log.manip_times_s)):
-                rec.write_json(TOPIC_MANIP, MANIP_SCHEMA, manip_row(m, k), wall, plain=True)
-            self._manip = len(m.log.manip_times_s)
+            # the mission keeps its newest rows (numbered): write those not yet written
+            for k, row in m.log.recent_ticks:
+                if k >= self._rows:
+                    rec.write_json(TOPIC_ANALYSIS, ANALYSIS_SCHEMA, log_row(row), wall,
+                                   plain=True)
+            self._rows = m.log.ticks.count
+            for k, row in m.log.recent_manip:
+                if k >= self._manip:
+                    rec.write_json(TOPIC_MANIP, MANIP_SCHEMA, manip_row(row), wall, plain=True)
+            self._manip = m.log.manip.count
             for topic, msg in self.scene.tick(m, state, commands, wall):
                 self._foxglove(topic, msg, wall)
             if self.live is not None:

@@ -103,13 +103,13 @@ def _best_effort(what: str, fn: Callable[[], Any]) -> None:
 def _flush_events(mission: Mission, recorder: Any | None, bus: Any | None,
                   start: int) -> tuple[int, Any | None]:
     """Record and publish the mission's new events; returns (count, the bus or None)."""
-    for ev in mission.events[start:]:
+    for ev in mission.events.since(start):  # bounded in memory: serial numbers, not indices
         if recorder is not None:
             recorder.event(ev.time_s, ev.kind, text=ev.text, vessel=ev.vessel)
         if bus is not None:
             bus = _publish(bus, lambda b, ev=ev: b.publish_event(
                 ev.time_s, ev.kind, text=ev.text, vessel=ev.vessel))
-    return len(mission.events), bus
+    return mission.events.total, bus
 
 
 def _publish(bus: Any, send: Callable[[Any], None]) -> Any | None:
