@@ -22,6 +22,7 @@ Exit codes: 0 success, 1 mission failed, 2 bad input (config, arguments), 130 Ct
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import signal
@@ -35,6 +36,7 @@ from gcs.config import ConfigError, MissionConfig, load_config
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_SIGINT, EXIT_SIGTERM = 0, 1, 2, 130, 143
 DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "configs" / "paper.toml"
+_LATEST = "<latest>"  # --resume without a directory
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -88,6 +90,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="only for a simulator started with --speedup K")
     r.add_argument("--no-figures", action="store_true")
     r.add_argument("--no-zenoh", action="store_true")
+    r.add_argument("--resume", nargs="?", const=_LATEST, default=None, metavar="RUN_DIR",
+                   help="continue a run that stopped mid-move (e.g. the ground station was "
+                        "killed): re-attach to the latched fleet and finish the remaining "
+                        "waypoints (default: the most recent run of this mission under runs/)")
     r.set_defaults(func=cmd_run)
 
     g = sub.add_parser("goal", help="send a new goal to a running mission (over Zenoh)")
@@ -333,23 +339,55 @@ def cmd_run(args: argparse.Namespace) -> int:
     if problem:
         print(f"error: {problem}", file=sys.stderr)
         return EXIT_USAGE
+    mission = None
+    if getattr(args, "resume", None) is not None:
+        from gcs.resume import ResumedMission, find_last_run, read_resume_point
+
+        run_dir = (find_last_run(cfg, RUNS_DIR) if args.resume == _LATEST
+                   else Path(args.resume))
+        point = read_resume_point(run_dir, cfg)
+        if args.out is not None and args.out.resolve() == point.run_dir.resolve():
+            raise OutDirError(f"--out {args.out}: that is the run being resumed; a resumed "
+                              "run writes a new directory")
+        mission = ResumedMission(cfg, point)
+        print(f"resuming {point.run_dir} (stopped in phase {point.phase} at t = "
+              f"{point.time_s:.1f} s, {len(point.waypoints)} waypoint(s) to go)",
+              file=sys.stderr)
     out = prepare_out(args.out, cfg, args.force)
-    return _run_mavlink(args, cfg, out, connections=None, tracker_connection=None)
+    return _run_mavlink(args, cfg, out, connections=None, tracker_connection=None,
+                        mission=mission, refuse_latched=mission is None)
 
 
 def _run_mavlink(args: argparse.Namespace, cfg: MissionConfig, out: Path,
-                 connections: dict[str, str] | None, tracker_connection: str | None) -> int:
+                 connections: dict[str, str] | None, tracker_connection: str | None,
+                 mission: Any = None, refuse_latched: bool = False) -> int:
     from gcs.mission import Mission
     from gcs.run_outputs import RunBus
     from gcs.runner import run_mission
     from gcs.status_view import LiveView, StatusBoard, render_status
     from gcs.transport_mavlink import MavlinkFleetTransport
 
-    mission = Mission(cfg)
+    mission = mission if mission is not None else Mission(cfg)
     transport = MavlinkFleetTransport(cfg, speedup=args.speedup, connections=connections,
                                       tracker_connection=tracker_connection)
     bus = live = None
     board = StatusBoard(cfg.name)
+    if refuse_latched:
+        from gcs.resume import latched_vessels, wait_for_fleet
+
+        try:
+            held = latched_vessels(*wait_for_fleet(transport, cfg))
+        except BaseException:
+            transport.close()
+            raise
+        if held:
+            transport.close()
+            _remove_if_empty(out)
+            print(f"error: the fleet is armed and latched ({', '.join(held)}: gripper "
+                  "closed): a plain run would plan anew over it; continue the last run with "
+                  "gcs run --resume [RUN_DIR] (or release the grippers first)",
+                  file=sys.stderr)
+            return EXIT_USAGE
     try:
         view = LiveView()
         stats_fn = getattr(transport, "link_stats", None)
@@ -478,6 +516,12 @@ def _load(path: Path, allocator: str | None = None) -> MissionConfig:
     return cfg
 
 
+def _remove_if_empty(out: Path) -> None:
+    """A run refused before it started leaves no empty run directory behind."""
+    with contextlib.suppress(OSError):
+        out.rmdir()
+
+
 def _prepare_out(out: Path) -> Path:
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -530,6 +574,8 @@ def _finish(args: argparse.Namespace, cfg: MissionConfig, mission: Any, summary:
           f"{e['max_hull_intrusion_m']:.3f} m; settle time {m['settle_time_s']} s, final error "
           f"{[round(x, 4) for x in (m['final_error'] or [])]}, max thrust ratio "
           f"{m['max_thrust_ratio']:.3f}  ({wall_s:.1f} s wall)", file=sys.stderr)
+    if summary.get("resumed_from"):
+        print(f"  resumed from {summary['resumed_from']}", file=sys.stderr)
     print(f"  files: {out / 'summary.json'}, {out / 'mission.mcap'}"
           + (f", {len(figures)} figures in {out}/" if figures else ""), file=sys.stderr)
     print(json.dumps(summary))

@@ -7,7 +7,8 @@ the plain recorder and bus and add what needs the mission object:
 * :class:`RunRecorder` writes, besides the project's own channels (:mod:`gcs.recorder`),
   the figures' data (``/mission/plan``: the config values the figures use and the
   attachment plan; ``/mission/analysis``: the mission's per-tick log; ``/mission/manip``:
-  thrust before and after allocation), the Foxglove channels (:mod:`gcs.foxglove_scene`)
+  thrust before and after allocation; ``/mission/checkpoint``: what ``gcs run --resume``
+  needs, :mod:`gcs.resume`), the Foxglove channels (:mod:`gcs.foxglove_scene`)
   and the raw MAVLink traffic per vessel (``/mavlink/<vessel>``); the Foxglove messages go
   to the live server too when there is one (:mod:`gcs.foxglove_live`).
 * :class:`RunBus` publishes the status table's data (``<prefix>/mission/status``) and keeps
@@ -37,6 +38,7 @@ from gcs.recorder import (
     vessel_topic,
 )
 from gcs.records import object_to_dict, safe_name, to_jsonable, vessel_to_dict
+from gcs.resume import CHECKPOINT_SCHEMA, TOPIC_CHECKPOINT, CheckpointWriter, checkpoint
 from gcs.status_view import StatusBoard
 from gcs.vessel import AddressedCommand, FleetState
 
@@ -109,6 +111,7 @@ class RunRecorder:
         self._rows = 0
         self._manip = 0
         self._plan_written = False
+        self._checkpoints = CheckpointWriter()
         self._lock = threading.RLock()
         self._context = figure_context(mission.cfg)
         recorder.write_json(TOPIC_PLAN, PLAN_SCHEMA, {"context": self._context, "plan": None})
@@ -149,6 +152,9 @@ class RunRecorder:
                 if k >= self._manip:
                     rec.write_json(TOPIC_MANIP, MANIP_SCHEMA, manip_row(row), wall, plain=True)
             self._manip = m.log.manip.count
+            if self._checkpoints.due(m, state.time_s):  # what gcs run --resume starts from
+                rec.write_json(TOPIC_CHECKPOINT, CHECKPOINT_SCHEMA, checkpoint(m), wall,
+                               plain=True)
             for topic, msg in self.scene.tick(m, state, commands, wall):
                 self._foxglove(topic, msg, wall)
             if self.live is not None:

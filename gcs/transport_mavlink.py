@@ -81,6 +81,12 @@ CLOCK_CARRY_S = 0.5  # the simulator's clock is carried forward at most this far
 # wall time: at speedup 10, 1.5 s of simulation is 150 ms, within a busy host's scheduling
 # noise for one receive thread (real boats run at speedup 1, where the timeout is larger)
 LINK_MIN_WALL_S = 0.5
+# the gripper servo as ArduPilot reports it (SERVO_OUTPUT_RAW): SERVO9_FUNCTION = 28
+# (gripper), GRIP_GRAB 1900 us / GRIP_RELEASE 1100 us; above the midpoint = closed. Read
+# only until this ground station has commanded the gripper itself (a ground station started
+# over a latched fleet, e.g. ``gcs run --resume``, learns the grippers' state from it).
+GRIPPER_SERVO_CHANNEL = 9
+GRIPPER_CLOSED_ABOVE_US = 1500
 _STREAMS = "streams"  # worker job: (re)configure telemetry rates
 _STOP = None
 
@@ -120,6 +126,7 @@ class _Channel:
         self.pending: set[Any] = set()
         self.lock = threading.Lock()
         self.latched = False
+        self.gripper_commanded = False  # a grab / release of ours was ACCEPTED
         self.ready_to_arm = True
         self.note: tuple[float, str] | None = None  # (monotonic time, text)
         self.last_result: CommandResult | None = None
@@ -237,6 +244,7 @@ class _Channel:
             if r.accepted:
                 with self.lock:
                     self.latched = job.grab
+                    self.gripper_commanded = True
             else:
                 self.set_note(r.status_text or _refusal("grab" if job.grab else "release", r))
         else:
@@ -437,6 +445,10 @@ class MavlinkFleetTransport:
             snap = ch.link.telemetry.snapshot(now)
             with ch.lock:
                 latched, ready, note = ch.latched, ch.ready_to_arm, ch.note
+                commanded = ch.gripper_commanded
+            if not commanded:
+                servo = gripper_servo_closed(snap.servo_outputs_us, ch.vcfg)
+                latched = latched if servo is None else servo
             text = ""
             last = snap.last_status_text
             if last is not None:
@@ -456,6 +468,19 @@ class MavlinkFleetTransport:
                 status_text=text,
             ))
         return FleetState(time_s=t, vessels=tuple(states), object=self._object_state(now))
+
+    def gripper_states(self) -> list[bool | None]:
+        """Each vessel's gripper as this ground station knows it: from its own ACCEPTED
+        grab / release, else from the gripper servo's output; None: not known yet."""
+        out: list[bool | None] = []
+        for ch in self.vessels:
+            with ch.lock:
+                if ch.gripper_commanded or (ch.vcfg is not None and not ch.vcfg.has_gripper):
+                    out.append(ch.latched)
+                    continue
+            out.append(gripper_servo_closed(ch.link.telemetry.snapshot(time.monotonic())
+                                            .servo_outputs_us, ch.vcfg))
+        return out
 
     def _telemetry_ages_s(self, now: float, t: float) -> list[float]:
         """How long each vessel has been silent, in mission time (the one clock).
@@ -661,3 +686,19 @@ class MavlinkFleetTransport:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def gripper_servo_closed(servo_outputs_us: tuple[int, ...], vcfg: VesselConfig | None,
+                         ) -> bool | None:
+    """The gripper servo's position from SERVO_OUTPUT_RAW (None: not reported, or no
+    gripper).
+
+    >>> gripper_servo_closed((1500,) * 8 + (1900,), None), gripper_servo_closed((), None)
+    (True, None)
+    """
+    if vcfg is not None and not vcfg.has_gripper:
+        return None
+    k = GRIPPER_SERVO_CHANNEL - 1
+    if len(servo_outputs_us) <= k or servo_outputs_us[k] <= 0:
+        return None
+    return servo_outputs_us[k] > GRIPPER_CLOSED_ABOVE_US

@@ -228,6 +228,9 @@ class RoverAutopilot:
             "WP_SPEED": float(spec.max_speed_mps),
             "GRIP_ENABLE": 1.0 if spec.has_gripper else 0.0,
             "GRIP_TYPE": 1.0 if spec.has_gripper else 0.0,
+            "GRIP_GRAB": 1900.0,  # ArduPilot's servo gripper PWMs (AP_Gripper defaults)
+            "GRIP_RELEASE": 1100.0,
+            "SERVO9_FUNCTION": 28.0 if spec.has_gripper else 0.0,  # 28 = gripper
             "RC1_MIN": 1000.0,
             "RC1_TRIM": 1500.0,
             "RC1_MAX": 2000.0,
@@ -257,6 +260,7 @@ class RoverAutopilot:
         self._overrides: dict[int, _Override] = {}
         self._throttle_out = 0.0  # after dead zone and slew, -1..1
         self._steering_out = 0.0  # -1..1, > 0 = right
+        self._gripper_grab = False  # the servo's position: ArduPilot releases it at boot
         self._target: GuidedTarget | None = None
         self._gcs_last_seen_s: float | None = None
         self._failsafe_on = False  # the GCS-lost condition holds
@@ -575,6 +579,15 @@ class RoverAutopilot:
             int(round(RC_TRIM_PWM + 500.0 * self._throttle_out)),
         )
 
+    def gripper_servo_pwm(self) -> int:
+        """The gripper servo's output (SERVO9 = function 28 when configured), as
+        SERVO_OUTPUT_RAW reports it: GRIP_GRAB after a grab, GRIP_RELEASE after a release
+        and at boot; 0 without a configured gripper. A servo gripper's position is what it
+        was told, not whether it holds anything (``world.is_latched`` is the truth)."""
+        if not self._gripper_configured:
+            return 0
+        return int(self.params["GRIP_GRAB" if self._gripper_grab else "GRIP_RELEASE"])
+
     def _set_override(self, channel: int, pwm: int, now_s: float) -> None:
         if pwm == 0:
             self._overrides.pop(channel, None)
@@ -685,6 +698,7 @@ class RoverAutopilot:
             return MAV_RESULT_FAILED, None
         if not self._gripper_configured:
             return MAV_RESULT_ACCEPTED, None
+        self._gripper_grab = bool(grab)
         if grab:
             self._text(MAV_SEVERITY_INFO, "Gripper load grabbing")
             ok, reason = self.world.try_latch(self.index)

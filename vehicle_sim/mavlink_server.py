@@ -887,7 +887,7 @@ class SimulatorServer:
         if mid == M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW:
             ch1, ch3 = ap.servo_outputs()
             return enc.servo_output_raw_encode(boot_us & 0xFFFFFFFF, 0, ch1, 0, ch3,
-                                               0, 0, 0, 0, 0)
+                                               0, 0, 0, 0, 0, ap.gripper_servo_pwm())
         if mid == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
             return enc.autopilot_version_encode(
                 CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0,

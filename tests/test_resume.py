@@ -1,0 +1,218 @@
+"""``gcs run --resume`` (issue 11): a mission stopped mid-move continues from its log.
+
+In process: a run is stopped in manipulation (its vessels left in HOLD, latched), the
+world goes on, and a :class:`gcs.resume.ResumedMission` read from the run's recording
+finishes the move over the same world. Over MAVLink with real processes: the simulator
+runs, ``gcs run`` is SIGKILLed in manipulation, ``gcs run --resume`` finishes it.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import threading
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gcs.config import load_config
+from gcs.mission import Mission
+from gcs.recorder import McapRecorder
+from gcs.replay import read_mission
+from gcs.resume import ResumedMission, ResumeError, find_last_run, read_resume_point
+from gcs.run_outputs import RunRecorder
+from gcs.runner import run_mission
+from gcs.transport_inproc import InProcessTransport
+from tests.conftest import PAPER_CONFIG, ROOT
+
+MOVE_S = 4.0  # mission s of manipulation before the first run is stopped
+
+
+def _run(mission: Mission, transport: InProcessTransport, out: Path,
+         stop_when=None) -> dict:  # noqa: ANN001
+    out.mkdir(parents=True, exist_ok=True)
+    stop = threading.Event()
+
+    def on_tick(m: Mission, state, _commands) -> None:  # noqa: ANN001
+        if stop_when is not None and stop_when(m, state):
+            stop.set()
+
+    cfg = mission.cfg
+    with RunRecorder(McapRecorder(out / "mission.mcap", metadata={"config": cfg.raw}),
+                     mission) as rec:
+        return run_mission(mission, transport, recorder=rec, on_tick=on_tick, stop_event=stop)
+
+
+def _moving(m: Mission, state) -> bool:  # noqa: ANN001
+    return m.phase == "manipulate" and state.time_s - (m.manip_started_s or 1e9) >= MOVE_S
+
+
+@pytest.fixture(scope="module")
+def stopped(tmp_path_factory: pytest.TempPathFactory):
+    """A run of the paper's mission stopped after MOVE_S s of manipulation."""
+    cfg = load_config(PAPER_CONFIG)
+    tmp = tmp_path_factory.mktemp("resume")
+    transport = InProcessTransport(cfg)
+    first = Mission(cfg)
+    s = _run(first, transport, tmp / "runs" / "20260101T000000Z-paper-section-iv", _moving)
+    assert s["phase"] == "aborted" and not s["success"]
+    return cfg, tmp, transport, first
+
+
+def test_resume_point_from_the_stopped_run(stopped) -> None:
+    cfg, tmp, _transport, first = stopped
+    run_dir = find_last_run(cfg, tmp / "runs")
+    point = read_resume_point(run_dir, cfg)
+    assert point.phase == "aborted" and point.log_complete
+    assert np.allclose(point.attachment_body, first.attachment_body)
+    assert np.allclose(point.latched_body, np.array(first.latched_body))
+    assert len(point.waypoints) == 1 and np.allclose(point.waypoints[0], first.waypoints[-1])
+    assert point.plan is not None and point.object_pose is not None
+
+
+def test_resumed_mission_finishes_the_move(stopped, tmp_path: Path) -> None:
+    cfg, tmp, transport, first = stopped
+    # the boats sit in HOLD for a while (the ground station is gone), latched
+    transport.closed = False
+    transport.advance(10.0)
+    assert all(ap.mode_name == "HOLD" for ap in transport.autopilots)
+    point = read_resume_point(tmp / "runs" / "20260101T000000Z-paper-section-iv", cfg)
+    resumed = ResumedMission(cfg, point)
+    s = _run(resumed, transport, tmp_path / "second")
+    assert s["success"] is True, s["failure"]
+    assert s["resumed_from"] == str(point.run_dir)
+    kinds = [e.kind for e in resumed.events]
+    assert "resume" in kinds and "plan" not in kinds  # no re-planning over a latched fleet
+    phases = [e.text for e in resumed.events if e.kind == "phase"]
+    assert phases[:3] == ["connect -> resume", "resume -> manipulate", "manipulate -> hold"]
+    err = s["manipulation"]["final_error"]
+    assert np.hypot(err[0], err[1]) <= cfg.mission.settle_position_m
+    # the attachment plan is the first run's, and the second run's log has it for figures
+    assert np.allclose(s["pose_generation"]["poses"], first.summary()["pose_generation"]["poses"],
+                       atol=1e-6)
+    rec = read_mission(tmp_path / "second" / "mission.mcap")
+    assert rec.plan is not None and rec.summary is not None and rec.summary["success"]
+    # a finished run leaves nothing to resume
+    with pytest.raises(ResumeError, match="nothing to resume"):
+        read_resume_point(tmp_path / "second", cfg)
+
+
+def test_resume_refuses_a_fleet_that_is_not_as_left(stopped, tmp_path: Path) -> None:
+    cfg, tmp, _transport, _first = stopped
+    point = read_resume_point(tmp / "runs" / "20260101T000000Z-paper-section-iv", cfg)
+    fresh = InProcessTransport(cfg)  # a new world: boats at their start, unlatched
+    resumed = ResumedMission(cfg, point)
+    s = run_mission(resumed, fresh)
+    assert s["phase"] == "failed"
+    assert "cannot resume" in s["failure"] and "gripper not closed" in s["failure"]
+    assert "from its attachment point" in s["failure"]
+
+
+def test_a_run_stopped_before_latching_is_not_resumable(tmp_path: Path) -> None:
+    cfg = load_config(PAPER_CONFIG)
+    out = tmp_path / "early"
+    _run(Mission(cfg), InProcessTransport(cfg), out, lambda m, _s: m.phase == "engage")
+    with pytest.raises(ResumeError, match="before every vessel was latched"):
+        read_resume_point(out, cfg)
+    with pytest.raises(ResumeError, match="no run of mission"):
+        find_last_run(cfg, tmp_path / "nothing")
+
+
+# --- real processes -----------------------------------------------------------------------
+def _env() -> dict[str, str]:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
+    return env
+
+
+def _config_for(ports: dict[str, int], tmp_path: Path) -> Path:
+    cfg = load_config(PAPER_CONFIG)
+    text = PAPER_CONFIG.read_text()
+    for v in cfg.vessels:
+        text = re.sub(rf"(\nsysid = {v.sysid}\n)",
+                      rf'\1connection = "udpout:127.0.0.1:{ports[v.name]}"\n', text, count=1)
+    text = text.replace("tracker_sysid = 100",
+                        f'tracker_sysid = 100\ntracker_connection = "udpout:127.0.0.1:'
+                        f'{ports["tracker"]}"')
+    p = tmp_path / "wire.toml"
+    p.write_text(text)
+    return p
+
+
+def _read_until(stream, pattern: str, proc: subprocess.Popen, timeout_s: float) -> str:  # noqa: ANN001
+    """Lines of ``stream`` until one matches ``pattern`` (a reader thread: no blind sleep)."""
+    found: list[str] = []
+    done = threading.Event()
+
+    def reader() -> None:
+        for line in stream:
+            found.append(line)
+            if re.search(pattern, line):
+                done.set()
+                return
+        done.set()
+
+    threading.Thread(target=reader, daemon=True).start()
+    assert done.wait(timeout_s), f"timed out waiting for {pattern!r}: {''.join(found)[-3000:]}"
+    assert found and re.search(pattern, found[-1]), (proc.poll(), "".join(found)[-3000:])
+    return found[-1]
+
+
+@pytest.mark.slow
+def test_sigkilled_run_resumes_over_mavlink(tmp_path: Path) -> None:
+    speedup = 5.0
+    sim = subprocess.Popen(
+        [sys.executable, "-m", "vehicle_sim", "--config", str(PAPER_CONFIG), "--speedup",
+         str(speedup), "--base-port", "0", "--startup-delay", "2"],
+        stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, cwd=ROOT, env=_env())
+    gcs = resumed = None
+    try:
+        assert sim.stdout is not None
+        ready = _read_until(sim.stdout, r"^READY ", sim, 60)
+        info = json.loads(ready.split(" ", 1)[1])
+        ports = {**info["vessels"], "tracker": info["tracker"]}
+        conf = _config_for(ports, tmp_path)
+        args = [sys.executable, "-m", "gcs", "run", "--config", str(conf), "--speedup",
+                str(speedup), "--no-figures", "--no-zenoh"]
+        gcs = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                               text=True, cwd=tmp_path, env=_env())
+        assert gcs.stderr is not None
+        # the live table's phase column, or the failure line: manipulation has begun
+        _read_until(gcs.stderr, r"manipulate|FAILED", gcs, 240)
+        assert gcs.poll() is None, "the first run ended before manipulation"
+        gcs.send_signal(signal.SIGKILL)
+        gcs.wait(timeout=30)
+        crashed = find_last_run(load_config(conf), tmp_path / "runs")
+
+        # a plain run over the latched fleet is refused: exit 2, one line, use --resume
+        plain = subprocess.run(args, capture_output=True, text=True, cwd=tmp_path,
+                               env=_env(), timeout=120)
+        assert plain.returncode == 2, plain.stderr[-3000:]
+        assert "--resume" in plain.stderr and "latched" in plain.stderr
+        assert "Traceback" not in plain.stderr
+
+        resumed = subprocess.run([*args, "--resume"], capture_output=True, text=True,
+                                 cwd=tmp_path, env=_env(), timeout=400)
+        assert resumed.returncode == 0, resumed.stderr[-4000:]
+        s = json.loads(resumed.stdout.strip().splitlines()[-1])
+        assert s["success"] is True and s["resumed_from"] == str(crashed)
+        err = s["manipulation"]["final_error"]
+        assert np.hypot(err[0], err[1]) <= 0.1
+        runs = sorted(p for p in (tmp_path / "runs").iterdir())
+        assert len(runs) == 2 and crashed in runs  # a new directory; the crashed one kept
+        assert read_mission(crashed / "mission.mcap").summary is None  # untouched
+    finally:
+        for p in (gcs, sim):
+            if p is not None and p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+                try:
+                    p.wait(timeout=20)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+                    p.wait()
+
