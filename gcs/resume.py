@@ -162,6 +162,7 @@ def read_resume_point(run_dir: Path, cfg: MissionConfig) -> ResumePoint:
     path = run_dir / "mission.mcap" if run_dir.is_dir() else run_dir
     if path.name == "mission.mcap":
         run_dir = path.parent
+    run_dir = run_dir.resolve()
     last: dict[str, Any] | None = None
     plan: dict[str, Any] | None = None
     summary: dict[str, Any] | None = None
@@ -300,7 +301,10 @@ class ResumedMission(Mission):
                 return self._fail(t, f"cannot resume from {self.resumed_from.run_dir}: "
                                      + "; ".join(problems))
             return []
-        # contact present at the start is the state we resume from, not a new contact
+        # contact and hull intrusion present at the start are the state we resume from
+        # (seen, e.g., before the gripper servo's state arrived), not new ones: baseline
+        self.max_hull_intrusion_m = 0.0
+        self.contact_events = 0
         known = [v for v in state.vessels if v.pose_world is not None]
         contact = self.cfg.engagement.contact_distance_m
         self._in_contact = {(a.index, b.index) for k, a in enumerate(known)

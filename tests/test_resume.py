@@ -15,6 +15,7 @@ import signal
 import subprocess
 import sys
 import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -130,7 +131,12 @@ def _env() -> dict[str, str]:
     return env
 
 
+SECOND_WAYPOINT = "{ position_m = [-12.0, -16.0], heading_deg = 180.0 }"
+
+
 def _config_for(ports: dict[str, int], tmp_path: Path) -> Path:
+    """The paper's mission against the simulator's ports, with a second waypoint (a longer
+    move: time to kill the ground station in it, and a waypoint left to resume)."""
     cfg = load_config(PAPER_CONFIG)
     text = PAPER_CONFIG.read_text()
     for v in cfg.vessels:
@@ -139,9 +145,37 @@ def _config_for(ports: dict[str, int], tmp_path: Path) -> Path:
     text = text.replace("tracker_sysid = 100",
                         f'tracker_sysid = 100\ntracker_connection = "udpout:127.0.0.1:'
                         f'{ports["tracker"]}"')
+    text = text.replace("heading_deg = 180.0 }]", f"heading_deg = 180.0 }}, {SECOND_WAYPOINT}]",
+                        1)
+    assert SECOND_WAYPOINT in text
     p = tmp_path / "wire.toml"
     p.write_text(text)
     return p
+
+
+def _poll(predicate, timeout_s: float, what: str, proc: subprocess.Popen):  # noqa: ANN001
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        assert proc.poll() is None, f"the ground station ended early waiting for {what}"
+        got = predicate()
+        if got:
+            return got
+        time.sleep(0.05)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def _manipulating(root: Path, cfg):  # noqa: ANN001
+    """The run directory once its log's checkpoint says the object is being moved."""
+    def check():  # noqa: ANN202
+        for run in root.glob("*/mission.mcap") if root.exists() else []:
+            try:
+                point = read_resume_point(run.parent, cfg)
+            except ResumeError:
+                return None
+            if point.phase == "manipulate":
+                return run.parent
+        return None
+    return check
 
 
 def _read_until(stream, pattern: str, proc: subprocess.Popen, timeout_s: float) -> str:  # noqa: ANN001
@@ -149,18 +183,19 @@ def _read_until(stream, pattern: str, proc: subprocess.Popen, timeout_s: float) 
     found: list[str] = []
     done = threading.Event()
 
-    def reader() -> None:
+    def reader() -> None:  # reads on to the end: a full pipe would block the child
         for line in stream:
-            found.append(line)
-            if re.search(pattern, line):
-                done.set()
-                return
+            if not done.is_set():
+                found.append(line)
+                if re.search(pattern, line):
+                    done.set()
         done.set()
 
     threading.Thread(target=reader, daemon=True).start()
     assert done.wait(timeout_s), f"timed out waiting for {pattern!r}: {''.join(found)[-3000:]}"
-    assert found and re.search(pattern, found[-1]), (proc.poll(), "".join(found)[-3000:])
-    return found[-1]
+    match = [line for line in found if re.search(pattern, line)]
+    assert match, (proc.poll(), "".join(found)[-3000:])
+    return match[0]
 
 
 @pytest.mark.slow
@@ -179,15 +214,13 @@ def test_sigkilled_run_resumes_over_mavlink(tmp_path: Path) -> None:
         conf = _config_for(ports, tmp_path)
         args = [sys.executable, "-m", "gcs", "run", "--config", str(conf), "--speedup",
                 str(speedup), "--no-figures", "--no-zenoh"]
-        gcs = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                               text=True, cwd=tmp_path, env=_env())
-        assert gcs.stderr is not None
-        # the live table's phase column, or the failure line: manipulation has begun
-        _read_until(gcs.stderr, r"manipulate|FAILED", gcs, 240)
-        assert gcs.poll() is None, "the first run ended before manipulation"
+        gcs = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                               cwd=tmp_path, env=_env())
+        cfg = load_config(conf)
+        crashed = _poll(_manipulating(tmp_path / "runs", cfg), 240, "manipulation", gcs)
         gcs.send_signal(signal.SIGKILL)
         gcs.wait(timeout=30)
-        crashed = find_last_run(load_config(conf), tmp_path / "runs")
+        assert find_last_run(cfg, tmp_path / "runs") == crashed
 
         # a plain run over the latched fleet is refused: exit 2, one line, use --resume
         plain = subprocess.run(args, capture_output=True, text=True, cwd=tmp_path,
@@ -200,11 +233,11 @@ def test_sigkilled_run_resumes_over_mavlink(tmp_path: Path) -> None:
                                  cwd=tmp_path, env=_env(), timeout=400)
         assert resumed.returncode == 0, resumed.stderr[-4000:]
         s = json.loads(resumed.stdout.strip().splitlines()[-1])
-        assert s["success"] is True and s["resumed_from"] == str(crashed)
+        assert s["success"] is True and s["resumed_from"] == str(crashed.resolve())
         err = s["manipulation"]["final_error"]
-        assert np.hypot(err[0], err[1]) <= 0.1
+        assert np.hypot(err[0], err[1]) <= 0.1  # at the last waypoint, the one left to go
         runs = sorted(p for p in (tmp_path / "runs").iterdir())
-        assert len(runs) == 2 and crashed in runs  # a new directory; the crashed one kept
+        assert len(runs) == 2 and crashed.resolve() in [r.resolve() for r in runs]  # a new directory; the crashed one kept
         assert read_mission(crashed / "mission.mcap").summary is None  # untouched
     finally:
         for p in (gcs, sim):
