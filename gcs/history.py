@@ -131,7 +131,10 @@ class EventLog(Generic[T]):
     def __len__(self) -> int:
         return len(self._events)
 
-    def __getitem__(self, index: int) -> T:
+    def __getitem__(self, index: int | slice) -> Any:
+        """Indexing and slicing over the events still held (not serial numbers)."""
+        if isinstance(index, slice):
+            return list(self._events)[index]
         return self._events[index]
 
     def __bool__(self) -> bool:

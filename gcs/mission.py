@@ -814,8 +814,8 @@ class Mission:
             axis = self.waypoints[-1][:2] - start[:2]
             norm = float(np.linalg.norm(axis))
             if norm >= 1e-9:
-                self.log.note_overshoot(float((pose[:2] - self.waypoints[-1][:2]) @ axis)
-                                        / norm)
+                axis /= norm
+                self.log.note_overshoot(float((pose[:2] - self.waypoints[-1][:2]) @ axis))
 
     # --- results --------------------------------------------------------------------------
     def summary(self) -> dict[str, Any]:

@@ -23,6 +23,7 @@ import pytest
 
 from gcs.config import load_config
 from gcs.mission import Mission
+from gcs.plots import figure_data_from_recording, write_figures
 from gcs.recorder import McapRecorder
 from gcs.replay import read_mission
 from gcs.resume import ResumedMission, ResumeError, find_last_run, read_resume_point
@@ -98,6 +99,9 @@ def test_resumed_mission_finishes_the_move(stopped, tmp_path: Path) -> None:
                        atol=1e-6)
     rec = read_mission(tmp_path / "second" / "mission.mcap")
     assert rec.plan is not None and rec.summary is not None and rec.summary["success"]
+    figures = write_figures(figure_data_from_recording(rec), tmp_path / "figs")
+    assert {p.name for p in figures} >= {"fig4_attachment.png", "fig8_object_motion.png",
+                                         "fig9_thrust.png"}
     # a finished run leaves nothing to resume
     with pytest.raises(ResumeError, match="nothing to resume"):
         read_resume_point(tmp_path / "second", cfg)
@@ -237,7 +241,8 @@ def test_sigkilled_run_resumes_over_mavlink(tmp_path: Path) -> None:
         err = s["manipulation"]["final_error"]
         assert np.hypot(err[0], err[1]) <= 0.1  # at the last waypoint, the one left to go
         runs = sorted(p for p in (tmp_path / "runs").iterdir())
-        assert len(runs) == 2 and crashed.resolve() in [r.resolve() for r in runs]  # a new directory; the crashed one kept
+        # a new directory; the crashed one kept as it was
+        assert len(runs) == 2 and crashed.resolve() in [r.resolve() for r in runs]
         assert read_mission(crashed / "mission.mcap").summary is None  # untouched
     finally:
         for p in (gcs, sim):
