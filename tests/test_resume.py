@@ -254,3 +254,18 @@ def test_sigkilled_run_resumes_over_mavlink(tmp_path: Path) -> None:
                     p.kill()
                     p.wait()
 
+
+
+def test_resume_errors_are_one_line_exit_2(stopped, tmp_path: Path, capsys,
+                                            monkeypatch) -> None:
+    from gcs import cli
+
+    cfg, tmp, _transport, _first = stopped
+    crashed = tmp / "runs" / "20260101T000000Z-paper-section-iv"
+    monkeypatch.chdir(tmp_path)  # no runs/ here
+    for args in (["--resume"], ["--resume", str(tmp_path / "nope")],
+                 ["--resume", str(crashed), "--out", str(crashed)]):
+        assert cli.main(["run", "--config", str(PAPER_CONFIG), "--no-zenoh", *args]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith("error: --"), err
+    assert not (tmp_path / "runs").exists()
