@@ -39,7 +39,7 @@ from types import TracebackType
 from typing import IO, Any
 
 from mcap.well_known import MessageEncoding, SchemaEncoding
-from mcap.writer import CompressionType, Writer
+from mcap.writer import CompressionType, IndexType, Writer
 
 from gcs.records import (
     commands_to_list,
@@ -223,7 +223,13 @@ class McapRecorder:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._stream: IO[bytes] = open(self.path, "wb")  # noqa: SIM115 (closed in close())
         try:
-            self._writer = Writer(self._stream, compression=comp, chunk_size=int(chunk_size))
+            # no per-chunk message indexes: the writer keeps every chunk's index in memory
+            # for the summary section, and with a chunk closed every flush_interval_s the
+            # message-index offsets (a dict per chunk, one entry per channel: ~2.5 kB) grew
+            # memory by ~5 kB per wall second (~18 MB/h); the chunk indexes alone are ~0.3 kB
+            # each, and readers scan a chunk without message indexes (MCAP spec: optional)
+            self._writer = Writer(self._stream, compression=comp, chunk_size=int(chunk_size),
+                                  index_types=IndexType.ALL & ~IndexType.MESSAGE)
             self._writer.start(profile=PROFILE, library=LIBRARY)
             config = to_jsonable(dict(metadata or {}))
             self._writer.add_metadata(
