@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -147,9 +148,10 @@ def find_last_run(cfg: MissionConfig, root: Path) -> Path:
     """The most recent run directory of this mission under ``root`` (runs/)."""
     from gcs.records import safe_name
 
-    name = safe_name(cfg.name)
-    runs = [p for p in root.glob(f"*-{name}*") if p.is_dir() and (p / "mission.mcap").exists()
-            and (p.name.endswith(f"-{name}") or p.name.rsplit("-", 1)[0].endswith(f"-{name}"))]
+    # runs/<UTC time>-<mission name>[-k]/ (gcs.cli.default_run_dir)
+    pattern = re.compile(rf"\d{{8}}T\d{{6}}Z-{re.escape(safe_name(cfg.name))}(-\d+)?")
+    runs = [p for p in root.glob("*") if pattern.fullmatch(p.name) and p.is_dir()
+            and (p / "mission.mcap").exists()]
     if not runs:
         raise ResumeError(f"--resume: no run of mission {cfg.name!r} under {root}/ "
                           "(give the run directory: --resume RUN_DIR)")
