@@ -62,6 +62,9 @@ class VesselConfig:
     max_speed_mps: float = 2.0
     heading_gain_K_u: float = 1.0
     has_gripper: bool = True
+    # the SERVO_OUTPUT_RAW output whose SERVOn_FUNCTION is 28 (gripper), read for the
+    # gripper's state until this ground station commands it (gcs run --resume); 0 = none
+    gripper_servo: int = 9
     connection: str = ""  # GCS-side pymavlink connection string; "" = from [sim]
     throttle_map: ThrottleMap = field(default_factory=ThrottleMap)
     # hull of the simulator's realistic ("ardupilot") model; see docs/simulator.md
@@ -569,6 +572,7 @@ def _vessel(r: _Reader, i: int, base: Path) -> VesselConfig:
         max_speed_mps=r.num("max_speed_mps", 2.0, positive=True),
         heading_gain_K_u=r.num("heading_gain_K_u", 1.0, positive=True),
         has_gripper=r.bool("has_gripper", True),
+        gripper_servo=r.int("gripper_servo", 9, lo=0, hi=16),
         connection=_connection(r, "connection"),
         throttle_map=throttle_map,
         signing_key_file=_file(r, "signing_key_file", base, signing_key=True),

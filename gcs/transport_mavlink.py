@@ -81,8 +81,9 @@ CLOCK_CARRY_S = 0.5  # the simulator's clock is carried forward at most this far
 # wall time: at speedup 10, 1.5 s of simulation is 150 ms, within a busy host's scheduling
 # noise for one receive thread (real boats run at speedup 1, where the timeout is larger)
 LINK_MIN_WALL_S = 0.5
-# the gripper servo as ArduPilot reports it (SERVO_OUTPUT_RAW): SERVO9_FUNCTION = 28
-# (gripper), GRIP_GRAB 1900 us / GRIP_RELEASE 1100 us; above the midpoint = closed. Read
+# the gripper servo as ArduPilot reports it (SERVO_OUTPUT_RAW): SERVOn_FUNCTION = 28
+# (gripper; n = vessels[i].gripper_servo, 9 by default as in the bundled simulator),
+# GRIP_GRAB 1900 us / GRIP_RELEASE 1100 us; above the midpoint = closed. Read
 # only until this ground station has commanded the gripper itself (a ground station started
 # over a latched fleet, e.g. ``gcs run --resume``, learns the grippers' state from it).
 GRIPPER_SERVO_CHANNEL = 9
@@ -696,9 +697,9 @@ def gripper_servo_closed(servo_outputs_us: tuple[int, ...], vcfg: VesselConfig |
     >>> gripper_servo_closed((1500,) * 8 + (1900,), None), gripper_servo_closed((), None)
     (True, None)
     """
-    if vcfg is not None and not vcfg.has_gripper:
+    if vcfg is not None and not (vcfg.has_gripper and vcfg.gripper_servo > 0):
         return None
-    k = GRIPPER_SERVO_CHANNEL - 1
+    k = (GRIPPER_SERVO_CHANNEL if vcfg is None else vcfg.gripper_servo) - 1
     if len(servo_outputs_us) <= k or servo_outputs_us[k] <= 0:
         return None
     return servo_outputs_us[k] > GRIPPER_CLOSED_ABOVE_US

@@ -269,3 +269,22 @@ def test_resume_errors_are_one_line_exit_2(stopped, tmp_path: Path, capsys,
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and err[0].startswith("error: --"), err
     assert not (tmp_path / "runs").exists()
+
+
+def test_gripper_servo_is_validated_and_read_from_its_output(tmp_path: Path) -> None:
+    import dataclasses
+
+    from gcs.config import ConfigError
+    from gcs.transport_mavlink import gripper_servo_closed
+
+    bad = tmp_path / "bad.toml"
+    bad.write_text(PAPER_CONFIG.read_text().replace("sysid = 1\n",
+                                                    "sysid = 1\ngripper_servo = 17\n", 1))
+    with pytest.raises(ConfigError, match=r"gripper_servo.*<= 16"):
+        load_config(bad)
+    v = load_config(PAPER_CONFIG).vessels[0]
+    outputs = (1500,) * 8 + (1900, 1100)
+    assert gripper_servo_closed(outputs, v) is True
+    assert gripper_servo_closed(outputs, dataclasses.replace(v, gripper_servo=10)) is False
+    assert gripper_servo_closed(outputs, dataclasses.replace(v, gripper_servo=0)) is None
+    assert gripper_servo_closed(outputs[:8], v) is None  # not reported
