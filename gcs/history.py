@@ -11,7 +11,7 @@ what stays in memory is bounded however long a mission runs:
   and the bus) can ask for everything since the last one it saw.
 
 The summary's own numbers (last object pose, overshoot, saturated fraction) are running
-values in :class:`gcs.mission.MissionLog`, not reductions over a history.
+values in :class:`MissionLog`, not reductions over a history.
 """
 
 from __future__ import annotations
@@ -19,7 +19,9 @@ from __future__ import annotations
 from collections import Counter, deque
 from collections.abc import Iterator
 from itertools import islice
-from typing import Any, Generic, TypeVar
+from typing import Any, Generic, NamedTuple, TypeVar
+
+import numpy as np
 
 T = TypeVar("T")
 
@@ -142,3 +144,69 @@ class EventLog(Generic[T]):
 
     def summary(self) -> dict[str, Any]:
         return {"total": self.total, "held": len(self._events), "by_kind": dict(self.counts)}
+
+
+class LogRow(NamedTuple):
+    time_s: float
+    phase: str
+    object_pose: np.ndarray  # nan if unknown
+    vessel_poses: np.ndarray  # (n, 3), nan if unknown
+    target_pose: np.ndarray
+
+
+class ManipRow(NamedTuple):
+    time_s: float
+    raw_thrust_n: np.ndarray
+    applied_thrust_n: np.ndarray
+    scale: float
+
+
+class MissionLog:
+    """Per-tick history for the summary and the figures, bounded in memory.
+
+    Every tick is recorded in full in the MCAP (the figures are drawn from it); here the
+    rows are a :class:`~gcs.history.DecimatedHistory` (exact up to ``cap`` rows, evenly
+    thinned beyond, always ending with the newest), the newest ``recent`` rows for the
+    recorder, and running values for the summary (last object pose, overshoot, the
+    allocator's saturated ticks). The list attributes (``times_s`` ...) are views of the
+    kept rows."""
+
+    def __init__(self, cap: int = HISTORY_CAP, recent: int = 64) -> None:
+        self.ticks: DecimatedHistory[LogRow] = DecimatedHistory(cap)
+        self.manip: DecimatedHistory[ManipRow] = DecimatedHistory(cap)
+        self.recent_ticks: deque[tuple[int, LogRow]] = deque(maxlen=recent)
+        self.recent_manip: deque[tuple[int, ManipRow]] = deque(maxlen=recent)
+        self.last_object_pose: np.ndarray | None = None  # the newest finite one
+        self.saturated_ticks = 0
+        self.overshoot_m: float | None = None  # running, since the manipulation started
+
+    def add_tick(self, row: LogRow) -> None:
+        self.recent_ticks.append((self.ticks.count, row))
+        self.ticks.append(row)
+        if np.all(np.isfinite(row.object_pose)):
+            self.last_object_pose = row.object_pose
+
+    def add_manip(self, row: ManipRow) -> None:
+        self.recent_manip.append((self.manip.count, row))
+        self.manip.append(row)
+        self.saturated_ticks += bool(row.scale < 1 - 1e-9)
+
+    def note_overshoot(self, past_m: float) -> None:
+        self.overshoot_m = past_m if self.overshoot_m is None else max(self.overshoot_m,
+                                                                      past_m)
+
+    @property
+    def last_time_s(self) -> float | None:
+        last = self.ticks.last
+        return None if last is None else last.time_s
+
+    # views of the kept rows (oldest first, ending with the newest row)
+    times_s = property(lambda self: [r.time_s for r in self.ticks])
+    phases = property(lambda self: [r.phase for r in self.ticks])
+    object_poses = property(lambda self: [r.object_pose for r in self.ticks])
+    vessel_poses = property(lambda self: [r.vessel_poses for r in self.ticks])
+    target_poses = property(lambda self: [r.target_pose for r in self.ticks])
+    manip_times_s = property(lambda self: [r.time_s for r in self.manip])
+    raw_thrust_n = property(lambda self: [r.raw_thrust_n for r in self.manip])
+    applied_thrust_n = property(lambda self: [r.applied_thrust_n for r in self.manip])
+    scale = property(lambda self: [r.scale for r in self.manip])

@@ -128,7 +128,7 @@ def _none_to_nan(v: Any) -> Any:
 
 
 def log_row(row: Any) -> dict[str, Any]:
-    """One row of the mission's per-tick log (a :class:`gcs.mission.LogRow`) as JSON-able
+    """One row of the mission's per-tick log (a :class:`gcs.history.LogRow`) as JSON-able
     dict (unknown poses are null)."""
     return {
         "time_s": float(row.time_s),
@@ -140,7 +140,7 @@ def log_row(row: Any) -> dict[str, Any]:
 
 
 def manip_row(row: Any) -> dict[str, Any]:
-    """One row of the mission's manipulation log (a :class:`gcs.mission.ManipRow`: thrust
+    """One row of the mission's manipulation log (a :class:`gcs.history.ManipRow`: thrust
     before / after allocation) as a JSON-able dict."""
     return {
         "time_s": float(row.time_s),
