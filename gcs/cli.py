@@ -4,7 +4,9 @@
   (deterministic, fast); writes summary.json, mission.mcap and the Fig. 4-9 analogues.
 - ``demo``: starts the bundled MAVLink simulator as a child process and runs the same
   mission over UDP with a live status table.
-- ``run --config FILE``: the mission against whatever the config's connections point at.
+- ``run --config FILE``: the mission against whatever the config's connections point at
+  (refused, exit 2, over a fleet found armed and latched); ``--resume [RUN_DIR]``
+  continues a run that stopped mid-move (:mod:`gcs.resume`).
 - ``replay FILE``: what a recorded mission did, re-published on Zenoh at the recorded pace.
 - ``summary FILE``: the summary JSON of a recording (also of a truncated one).
 - ``plot FILE --out DIR``: the Fig. 4-9 analogues from a recording alone.
