@@ -39,7 +39,7 @@ from __future__ import annotations
 import collections
 import dataclasses
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -75,6 +75,7 @@ from controllers.object_estimate import (
 from gcs.config import MissionConfig
 from gcs.controller_settings import engagement_config
 from gcs.geometry_monitor import observe_fleet_geometry
+from gcs.history import EventLog, LogRow, ManipRow, MissionLog  # noqa: F401 (re-exported)
 from gcs.vessel import (
     MODE_GUIDED,
     MODE_HOLD,
@@ -116,21 +117,6 @@ class MissionEvent:
     vessel: str | None = None
 
 
-@dataclass
-class MissionLog:
-    """Compact per-tick history kept for the summary and the figures."""
-
-    times_s: list[float] = field(default_factory=list)
-    object_poses: list[np.ndarray] = field(default_factory=list)
-    vessel_poses: list[np.ndarray] = field(default_factory=list)  # (n, 3), nan if unknown
-    phases: list[str] = field(default_factory=list)
-    manip_times_s: list[float] = field(default_factory=list)
-    raw_thrust_n: list[np.ndarray] = field(default_factory=list)
-    applied_thrust_n: list[np.ndarray] = field(default_factory=list)
-    scale: list[float] = field(default_factory=list)
-    target_poses: list[np.ndarray] = field(default_factory=list)
-
-
 class Mission:
     """The ground station's mission logic (pure: no I/O, no clock of its own)."""
 
@@ -139,7 +125,7 @@ class Mission:
         self.n = len(cfg.vessels)
         self.phase = "connect"
         self.phase_started_s: float | None = None
-        self.events: list[MissionEvent] = []
+        self.events: EventLog[MissionEvent] = EventLog()  # bounded; all in the MCAP
         self.log = MissionLog()
         self.waypoints: list[np.ndarray] = [np.array(w, float) for w in cfg.mission.waypoints_world]
         self.waypoint_index = 0
@@ -211,7 +197,7 @@ class Mission:
         self.waypoint_index = 0
         self.settled_since_s = None
         self.settle_time_s = None
-        t = time_s if time_s is not None else (self.log.times_s[-1] if self.log.times_s else 0.0)
+        t = time_s if time_s is not None else (self.log.last_time_s or 0.0)
         self._event(t, "goal", f"new goal: {len(self.waypoints)} waypoint(s), last "
                     f"{np.round(self.waypoints[-1], 3).tolist()}")
         if self.phase in ("manipulate", "hold"):
@@ -219,6 +205,7 @@ class Mission:
             self._set_phase("manipulate", t)
             self.manip_started_s = t
             self._manip_start_pose = None
+            self.log.overshoot_m = None
 
     def engagement_stages(self) -> dict[int, str]:
         """Each vessel's engagement state while engaging ("approaching", "backing_off" ...)."""
@@ -470,10 +457,8 @@ class Mission:
                         f"{len(self.waypoints) - 1} (0-based)")
             err = pose_error_world(self.target_pose, obj.pose_world)
         thrust, result = self._allocate(obj, t)
-        self.log.manip_times_s.append(t)
-        self.log.raw_thrust_n.append(result.raw_thrust_n.copy())
-        self.log.applied_thrust_n.append(thrust.copy())
-        self.log.scale.append(result.scale)
+        self.log.add_manip(ManipRow(t, result.raw_thrust_n.copy(), thrust.copy(),
+                                    float(result.scale)))
         self._note_thrust_ratio(thrust)
         last = self.waypoint_index == len(self.waypoints) - 1
         inside = (float(np.hypot(err[0], err[1])) <= self.cfg.mission.settle_position_m
@@ -1055,12 +1040,19 @@ class Mission:
                 self._event(state.time_s, "statustext", v.status_text, v.name)
 
     def _log(self, state: FleetState, obj: ObjectState | None) -> None:
-        self.log.times_s.append(state.time_s)
-        self.log.phases.append(self.phase)
-        self.log.object_poses.append(obj.pose_world.copy() if obj is not None
-                                     else np.full(3, np.nan))
-        self.log.vessel_poses.append(self._vessel_poses(state))
-        self.log.target_poses.append(self.target_pose.copy())
+        pose = obj.pose_world.copy() if obj is not None else np.full(3, np.nan)
+        self.log.add_tick(LogRow(state.time_s, self.phase, pose, self._vessel_poses(state),
+                                 self.target_pose.copy()))
+        start = self._manip_start_pose
+        if (start is not None and np.all(np.isfinite(pose))
+                and state.time_s >= (self._manip_start_time_s or -math.inf)):
+            # the summary's overshoot, as a running value: past the target along the
+            # manipulation's start -> final waypoint line
+            axis = self.waypoints[-1][:2] - start[:2]
+            norm = float(np.linalg.norm(axis))
+            if norm >= 1e-9:
+                axis /= norm
+                self.log.note_overshoot(float((pose[:2] - self.waypoints[-1][:2]) @ axis))
 
     # --- results --------------------------------------------------------------------------
     def summary(self) -> dict[str, Any]:
@@ -1093,19 +1085,19 @@ class Mission:
         }
         manip: dict[str, Any] = {"allocator": c.manipulation.allocator}
         final_error = None
-        obj_poses = [p for p in self.log.object_poses if np.all(np.isfinite(p))]
-        if obj_poses:
-            final_error = pose_error_world(self.waypoints[-1], obj_poses[-1])
+        if self.log.last_object_pose is not None:
+            final_error = pose_error_world(self.waypoints[-1], self.log.last_object_pose)
+        manip_ticks = self.log.manip.count
         last = self._last_object
         final_speed = (None if last is None
                        else float(np.hypot(*np.asarray(last.velocity_world, float)[:2])))
-        scales = np.array(self.log.scale)
         manip.update({
             "settle_time_s": None if self.settle_time_s is None else round(self.settle_time_s, 3),
             "final_error": None if final_error is None else [float(x) for x in final_error],
             "overshoot_m": self._overshoot_m(),
             "max_thrust_ratio": float(self.max_thrust_ratio),
-            "saturated_fraction": float(np.mean(scales < 1 - 1e-9)) if len(scales) else 0.0,
+            "saturated_fraction": (self.log.saturated_ticks / manip_ticks) if manip_ticks
+            else 0.0,
             # the error above is at rest: "done" needs speed and turn rate within tolerance
             "final_speed_mps": final_speed,
             "dropped": {c.vessels[i].name: why for i, why in self.dropped.items()},
@@ -1139,21 +1131,11 @@ class Mission:
         }
 
     def _overshoot_m(self) -> float:
-        """Largest excursion past the target along the manipulation's start->target line."""
-        if self._manip_start_pose is None or not self.log.manip_times_s:
+        """Largest excursion past the target along the manipulation's start->target line
+        (a running value, see :meth:`_log`)."""
+        if self._manip_start_pose is None or not self.log.manip.count:
             return 0.0
-        target = self.waypoints[-1][:2]
-        axis = target - self._manip_start_pose[:2]
-        norm = float(np.linalg.norm(axis))
-        if norm < 1e-9:
-            return 0.0
-        axis /= norm
-        t0 = (self._manip_start_time_s if self._manip_start_time_s is not None
-              else self.log.manip_times_s[0])
-        past = [float((p[:2] - target) @ axis) for t, p in
-                zip(self.log.times_s, self.log.object_poses, strict=True)
-                if t >= t0 and np.all(np.isfinite(p))]
-        return max(0.0, max(past)) if past else 0.0
+        return max(0.0, self.log.overshoot_m) if self.log.overshoot_m is not None else 0.0
 
 
 # --- module-level helpers (pure) ------------------------------------------------------------

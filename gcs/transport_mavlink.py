@@ -144,6 +144,7 @@ class _Channel:
         self.lock = threading.Lock()
         self.latched = False
         self.boot_count = 0  # reboots seen (its clock went back)
+        self.gripper_commanded = False  # a grab / release of ours was ACCEPTED
         self.ready_to_arm = True
         self.note: tuple[float, str] | None = None  # (monotonic time, text)
         self.last_result: CommandResult | None = None
@@ -295,6 +296,7 @@ class _Channel:
             if r.accepted:
                 with self.lock:
                     self.latched = job.grab
+                    self.gripper_commanded = True
             else:
                 self.set_note(r.status_text or _refusal("grab" if job.grab else "release", r))
         else:
@@ -509,6 +511,12 @@ class MavlinkFleetTransport:
             with ch.lock:
                 latched, ready, note = ch.latched, ch.ready_to_arm, ch.note
                 boots = ch.boot_count
+                commanded = ch.gripper_commanded
+            servo = _servo_closed(snap.servo_outputs_us, ch.vcfg)
+            if not commanded:
+                # a ground station started over a latched fleet (gcs run --resume) learns
+                # the grippers' state from their servos until it commands them itself
+                latched = latched if servo is None else servo
             text = ""
             last = snap.last_status_text
             if last is not None:
@@ -525,11 +533,24 @@ class MavlinkFleetTransport:
                               or ch.link.seconds_since_last_message(now) <= LINK_MIN_WALL_S),
                 telemetry_age_s=age_s,
                 link_rtt_s=ch.rtt_s(), boot_count=boots,
-                gripper_servo_closed=_servo_closed(snap.servo_outputs_us, ch.vcfg),
+                gripper_servo_closed=servo,
                 ready_to_arm=ready or snap.armed,
                 status_text=text,
             ))
         return FleetState(time_s=t, vessels=tuple(states), object=self._object_state(now))
+
+    def gripper_states(self) -> list[bool | None]:
+        """Each vessel's gripper as this ground station knows it: from its own ACCEPTED
+        grab / release, else from the gripper servo's output; None: not known yet."""
+        out: list[bool | None] = []
+        for ch in self.vessels:
+            with ch.lock:
+                if ch.gripper_commanded or (ch.vcfg is not None and not ch.vcfg.has_gripper):
+                    out.append(ch.latched)
+                    continue
+            out.append(_servo_closed(ch.link.telemetry.snapshot(time.monotonic())
+                                     .servo_outputs_us, ch.vcfg))
+        return out
 
     def _telemetry_ages_s(self, now: float, t: float) -> list[float]:
         """How long each vessel has been silent, in mission time (the one clock).
@@ -773,3 +794,4 @@ class MavlinkFleetTransport:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
