@@ -210,9 +210,14 @@ def test_setpoints_leave_finite_and_inside_the_vessels_limits(
         ch.link.send = real_send  # type: ignore[method-assign]
     sp = [m for m in rec.msgs if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED"]
     mc = [m for m in rec.msgs if m.get_type() == "MANUAL_CONTROL"]
-    assert len(sp) == 1 and len(mc) == 1
-    assert math.isfinite(sp[0].vx) and math.isfinite(sp[0].vy)
-    assert math.hypot(sp[0].vx, sp[0].vy) <= max_speed * (1 + 1e-9)
+    assert len(mc) == 1
+    if not (math.isfinite(vx) and math.isfinite(vy)):
+        # not sent at all: a zero vector instead would make Rover steer north
+        assert sp == []
+    else:
+        assert len(sp) == 1
+        assert math.isfinite(sp[0].vx) and math.isfinite(sp[0].vy)
+        assert math.hypot(sp[0].vx, sp[0].vy) <= max_speed * (1 + 1e-9)
     assert -1000 <= mc[0].z <= 1000 and isinstance(mc[0].z, int)
     if not math.isfinite(thrust):
         assert mc[0].z == 0
