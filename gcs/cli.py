@@ -38,7 +38,9 @@ from gcs import LOG_LEVELS, configure_logging, package_version
 from gcs.config import ConfigError, MissionConfig, load_config
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_SIGINT, EXIT_SIGTERM = 0, 1, 2, 130, 143
-DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "configs" / "paper.toml"
+# configs/ ships inside the package (gcs/_configs links to it; pyproject package-data), so a
+# non-editable install runs `swarm-gcs demo` / `simulate` from any directory
+DEFAULT_CONFIG = (Path(__file__).resolve().parent / "_configs" / "paper.toml").resolve()
 _LATEST = "<latest>"  # --resume without a directory
 
 
