@@ -202,7 +202,9 @@ def test_dubins_against_independent_construction(xs, ys, ts, xe, ye, te, r):
             assert ours[w] == pytest.approx(length, rel=1e-6, abs=1e-6)
     best = paths[0].length_m
     assert best <= min((length for length, _ in geo.values()), default=math.inf) + 1e-6
-    assert best >= math.hypot(xe - xs, ye - ys) - 1e-9
+    # no shorter than the straight line, to the accuracy the end pose is held to above
+    # (hypothesis found start and end 3e-9 m apart: a zero-length path, within 1e-5 of it)
+    assert best >= math.hypot(xe - xs, ye - ys) - 1e-6
 
 
 def test_dubins_shortest_is_not_beaten_by_brute_force():
