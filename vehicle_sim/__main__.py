@@ -12,19 +12,17 @@ import argparse
 import errno
 import json
 import math
-import signal
 import socket
 import sys
-import threading
 import time
 from pathlib import Path
-from types import FrameType
 
 from gcs import LOG_LEVELS, configure_logging, package_version
 from gcs.config import ConfigError, load_config
 from gcs.endpoints import check_host
 from vehicle_sim.faults import parse_fault, vessel_index
 from vehicle_sim.mavlink_server import SimulatorServer
+from vehicle_sim.stop_signals import stop_on_signals
 
 STATUS_PERIOD_S = 5.0
 
@@ -120,40 +118,33 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {field}: cannot bind {host}:{server.base_port} "
               f"({exc.strerror or exc})", file=sys.stderr, flush=True)
         return 2
-    done = threading.Event()
-
-    def _on_signal(signum: int, frame: FrameType | None) -> None:
-        done.set()
-
-    old = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        ports = server.ports()
-        ready = {
-            "vessels": {v.name: ports[v.name] for v in cfg.vessels},
-            "tracker": ports["tracker"],
-            "host": server.host,
-        }
-        print("READY " + json.dumps(ready), flush=True)
-        next_status = time.monotonic() + STATUS_PERIOD_S
-        faults_reported = 0
-        while not done.is_set():
-            if args.duration is not None and server.sim_time_s >= args.duration:
-                break
-            if not server.running:
-                print("error: simulation thread stopped", file=sys.stderr, flush=True)
-                return 1
-            done.wait(0.05)
-            fired = list(server.faults.fired)
-            for t, spec in fired[faults_reported:]:
-                print(f"fault: {spec} fired at t={t:.2f}s", file=sys.stderr, flush=True)
-            faults_reported = len(fired)
-            if time.monotonic() >= next_status:
-                next_status += STATUS_PERIOD_S
-                print(server.status_line(), file=sys.stderr, flush=True)
-    finally:
-        server.stop()
-        for s, h in old.items():
-            signal.signal(s, h)
+    with stop_on_signals() as done:
+        try:
+            ports = server.ports()
+            ready = {
+                "vessels": {v.name: ports[v.name] for v in cfg.vessels},
+                "tracker": ports["tracker"],
+                "host": server.host,
+            }
+            print("READY " + json.dumps(ready), flush=True)
+            next_status = time.monotonic() + STATUS_PERIOD_S
+            faults_reported = 0
+            while not done.is_set():
+                if args.duration is not None and server.sim_time_s >= args.duration:
+                    break
+                if not server.running:
+                    print("error: simulation thread stopped", file=sys.stderr, flush=True)
+                    return 1
+                done.wait(0.05)
+                fired = list(server.faults.fired)
+                for t, spec in fired[faults_reported:]:
+                    print(f"fault: {spec} fired at t={t:.2f}s", file=sys.stderr, flush=True)
+                faults_reported = len(fired)
+                if time.monotonic() >= next_status:
+                    next_status += STATUS_PERIOD_S
+                    print(server.status_line(), file=sys.stderr, flush=True)
+        finally:
+            server.stop()
     return 0
 
 

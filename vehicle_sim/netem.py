@@ -40,14 +40,14 @@ import math
 import random
 import re
 import selectors
-import signal
 import socket
 import sys
 import threading
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from types import FrameType
+
+from vehicle_sim.stop_signals import stop_on_signals
 
 DIRECTIONS = ("up", "down")
 COUNTERS = ("received", "forwarded", "dropped", "duplicated", "blackholed", "no_peer",
@@ -476,23 +476,16 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: --listen-base: cannot bind {args.host}:{args.listen_base} "
               f"({exc.strerror or exc})", file=sys.stderr, flush=True)
         return 2
-    done = threading.Event()
-
-    def _on_signal(signum: int, frame: FrameType | None) -> None:
-        done.set()
-
-    old = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        print("READY " + json.dumps({"listen": relay.listen_ports(), "target": targets,
-                                     "host": args.host}), flush=True)
-        end = None if args.duration is None else time.monotonic() + args.duration
-        while not done.is_set() and (end is None or time.monotonic() < end):
-            done.wait(0.1)
-    finally:
-        relay.close()
-        for s, h in old.items():
-            signal.signal(s, h)
-        print("COUNTS " + json.dumps(relay.counts()), file=sys.stderr, flush=True)
+    with stop_on_signals() as done:
+        try:
+            print("READY " + json.dumps({"listen": relay.listen_ports(), "target": targets,
+                                         "host": args.host}), flush=True)
+            end = None if args.duration is None else time.monotonic() + args.duration
+            while not done.is_set() and (end is None or time.monotonic() < end):
+                done.wait(0.1)
+        finally:
+            relay.close()
+            print("COUNTS " + json.dumps(relay.counts()), file=sys.stderr, flush=True)
     return 0
 
 
