@@ -543,16 +543,12 @@ class Mission:
         """Degraded mode: drop the vessels that cannot push, let back the ones that can
         again; a failure reason if the vessels left cannot move the object."""
         t = state.time_s
+        self._drop_unusable(state)
         for v in state.vessels:
             i = v.index
-            if self.latched_body[i] is None:
+            if i not in self.dropped or self.latched_body[i] is None:
                 continue
-            why = self._usable(v)
-            if i not in self.dropped:
-                if why is not None:
-                    self._drop(t, v, why)
-                continue
-            if why is None and i not in self._rebooted:
+            if self._usable(v) is None and i not in self._rebooted:
                 off = self._attachment_offset(state, v, self._fresh_latched(state, v.index))
                 if off is not None and off[0] <= self.cfg.mission.detach_distance_m:
                     del self.dropped[i]
@@ -560,6 +556,14 @@ class Mission:
                                 f"gripper closed and {off[0]:.2f} m from its attachment point "
                                 f"(by the {off[1]})", v.name)
         return self._too_few()
+
+    def _drop_unusable(self, state: FleetState) -> None:
+        """Drop every active latched vessel that cannot push now (:meth:`_usable`)."""
+        for v in state.vessels:
+            if self.latched_body[v.index] is not None and v.index not in self.dropped:
+                why = self._usable(v)
+                if why is not None:
+                    self._drop(state.time_s, v, why)
 
     def _too_few(self) -> str | None:
         """A reason to stop if the active vessels' J has lost rank 3 (every thruster pushes
@@ -628,10 +632,7 @@ class Mission:
         ``BRAKE_REST_HOLD_S`` (or ``mission.brake_timeout_s``), then zero thrust and HOLD."""
         assert self._stop_outcome is not None and self._brake_start is not None
         t = state.time_s
-        for v in state.vessels:  # brake only with the vessels that can push
-            why = self._usable(v) if self.latched_body[v.index] is not None else None
-            if why is not None:
-                self._drop(t, v, why)
+        self._drop_unusable(state)  # brake only with the vessels that can push
         if self._distrust_tracker:
             obj = self._fused_object(state)
         ended = None
