@@ -135,3 +135,34 @@ def test_bad_engagement_values_name_the_field(key: str, value: object, why: str)
 
     with pytest.raises(ConfigError, match=f"engagement.{key}: {why}"):
         parse_config(_with("engagement", key, value))
+
+
+@pytest.mark.parametrize("section,key,value", [
+    ("mission", "settle_speed_mps", 0.0),
+    ("mission", "settle_speed_mps", "slow"),
+    ("mission", "settle_yaw_rate_radps", -0.1),
+    ("mission", "degraded_mode", "yes"),
+    ("mission", "brake_timeout_s", -1.0),
+    ("mission", "brake_timeout_s", 1e9),
+    ("manipulation", "latency_compensation", 1),
+])
+def test_bad_fault_handling_values_name_the_field(section: str, key: str, value: object) -> None:
+    from gcs.config import ConfigError
+
+    with pytest.raises(ConfigError, match=rf"^{section}\.{key}: "):
+        parse_config(_with(section, key, value))
+
+
+@pytest.mark.parametrize("key,value", [("gripper_servo_channel", 17),
+                                       ("gripper_servo_channel", -1),
+                                       ("gripper_grab_pwm", 5000),
+                                       ("gripper_release_pwm", "low")])
+def test_bad_gripper_servo_values_name_the_field(key: str, value: object) -> None:
+    import copy
+
+    from gcs.config import ConfigError
+
+    raw = copy.deepcopy(_raw())
+    raw["vessels"][0][key] = value
+    with pytest.raises(ConfigError, match=rf"vessels\[0\]\.{key}: "):
+        parse_config(raw)
