@@ -29,12 +29,23 @@ class AllocationResult:
 
 
 def pseudo_inverse(J: np.ndarray) -> np.ndarray:
-    """J+ = J^T (J J^T)^-1 (eq. 7).
+    """J+ = J^T (J J^T)^-1 (eq. 7); for a J without full row rank (J J^T singular: e.g. the
+    vessels left after a loss all push along one line) the Moore-Penrose pseudo-inverse,
+    which eq. 7's formula equals at full rank: the least-squares thrust, never a crash.
 
     >>> (pseudo_inverse(np.array([[1.0, 1.0]])) * 2).tolist()
     [[1.0], [1.0]]
+    >>> pseudo_inverse(np.array([[1.0], [0.0], [0.0]])).tolist()  # one thruster, rank 1
+    [[1.0, 0.0, 0.0]]
     """
-    return J.T @ np.linalg.inv(J @ J.T)
+    try:
+        Jp = J.T @ np.linalg.inv(J @ J.T)
+    except np.linalg.LinAlgError:
+        return np.linalg.pinv(J)
+    # nearly singular J J^T inverts to garbage instead of raising: J J+ is then not I
+    if not np.allclose(J @ Jp, np.eye(J.shape[0]), atol=1e-6):
+        return np.linalg.pinv(J)
+    return Jp
 
 
 def null_space_projector(J: np.ndarray) -> np.ndarray:

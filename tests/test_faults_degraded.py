@@ -252,3 +252,21 @@ def test_the_simulated_gripper_servo_follows_grab_release_and_boot() -> None:
     assert t.observe().vessels[0].gripper_servo_closed is True
     ap.command_gripper(False, 0.0)
     assert t.observe().vessels[0].gripper_servo_closed is False
+
+
+@pytest.mark.parametrize("poses", [
+    [[1.5, 0.0, np.pi]],  # one vessel left: rank 1, J J^T exactly singular
+    [[1.5, -1.0, 2.4], [-1.5, 1.0, -2.44]],  # two: rank 2, J J^T nearly singular
+])
+def test_braking_with_a_rank_deficient_j_is_least_squares_not_a_crash(poses) -> None:
+    """Found by the command-path property test: braking with the vessels left after losses
+    went through J^T (J J^T)^-1 with J J^T singular (LinAlgError) or nearly so (garbage)."""
+    from controllers.allocation import allocate_pinv_scaled, pseudo_inverse
+    from controllers.capability import thrust_jacobian
+
+    J = thrust_jacobian(np.array(poses), 1000.0, 1083.0)
+    np.testing.assert_allclose(pseudo_inverse(J), np.linalg.pinv(J), atol=1e-12)
+    demand = np.array([-0.2, 0.1, 0.05])
+    r = allocate_pinv_scaled(J, demand, np.full(len(poses), 500.0), np.full(len(poses), 300.0))
+    assert np.all(np.isfinite(r.thrust_n))
+    assert np.all(r.thrust_n <= 500.0 + 1e-9) and np.all(r.thrust_n >= -300.0 - 1e-9)
