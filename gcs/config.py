@@ -160,6 +160,7 @@ class MissionSettings:
     settle_hold_s: float = 5.0  # object must stay inside the tolerance this long
     settle_speed_mps: float = 0.03  # ... and at rest: slower than this ...
     settle_yaw_rate_radps: float = 0.03  # ... and turning slower than this
+    settle_speed_window_s: float = 1.0  # speeds averaged over this long (0: one reading)
     degraded_mode: bool = True  # a vessel lost while moving: carry on without it if J allows
     brake_timeout_s: float = 20.0  # a stop while moving brakes the object at most this long
     waypoint_switch_m: float = 0.5  # intermediate waypoints: switch when this close
@@ -672,6 +673,7 @@ def _mission(r: _Reader) -> MissionSettings:
         settle_hold_s=r.num("settle_hold_s", 5.0, nonneg=True),
         settle_speed_mps=r.num("settle_speed_mps", 0.03, positive=True),
         settle_yaw_rate_radps=r.num("settle_yaw_rate_radps", 0.03, positive=True),
+        settle_speed_window_s=r.num("settle_speed_window_s", 1.0, nonneg=True, hi=30.0),
         degraded_mode=r.bool("degraded_mode", True),
         brake_timeout_s=r.num("brake_timeout_s", 20.0, nonneg=True, hi=600.0),
         waypoint_switch_m=r.num("waypoint_switch_m", 0.5, positive=True),

@@ -72,7 +72,7 @@ from controllers.object_estimate import (
     attachment_pose_from_world,
     object_pose_from_latched_vessels,
 )
-from gcs.config import MissionConfig
+from gcs.config import MissionConfig, MissionSettings
 from gcs.controller_settings import engagement_config
 from gcs.geometry_monitor import observe_fleet_geometry
 from gcs.history import EventLog, LogRow, ManipRow, MissionLog  # noqa: F401 (re-exported)
@@ -171,6 +171,9 @@ class Mission:
         self._stop_outcome: tuple[str, str] | None = None
         self._brake_start: tuple[float, np.ndarray | None] | None = None
         self._rest_since_s: float | None = None
+        # (mission time, object velocity [vx, vy, w]) over the last settle_speed_window_s
+        self._velocity_window: collections.deque[tuple[float, np.ndarray]] = \
+            collections.deque()
         self._distrust_tracker = False
         self.safe_stop: dict[str, Any] | None = None
         self._tick_object: ObjectState | None = None
@@ -463,14 +466,15 @@ class Mission:
         last = self.waypoint_index == len(self.waypoints) - 1
         inside = (float(np.hypot(err[0], err[1])) <= self.cfg.mission.settle_position_m
                   and abs(float(err[2])) <= self.cfg.mission.settle_angle_rad
-                  and self._at_rest(obj))
+                  and self._at_rest(obj, t))
         if last and inside:
             if self.settled_since_s is None:
                 self.settled_since_s = t
                 self.settle_time_s = t - (self.manip_started_s or t)
                 if self.phase == "manipulate":
                     self._set_phase("hold", t)
-            if t - self.settled_since_s >= self.cfg.mission.settle_hold_s:
+            if (t - self.settled_since_s >= self.cfg.mission.settle_hold_s
+                    and self._at_rest_now(obj)):
                 self._event(t, "done", "object settled at the target")
                 self._set_phase("done", t)
                 return self._safe_commands()
@@ -498,11 +502,24 @@ class Mission:
                 cmds += self._request(state.time_s, i, ModeCommand(MODE_MANUAL))
         return cmds
 
-    def _at_rest(self, obj: ObjectState) -> bool:
-        m = self.cfg.mission
+    def _at_rest(self, obj: ObjectState, t: float) -> bool:
+        """The object at rest: its velocity averaged over the last
+        ``mission.settle_speed_window_s`` within the settle speed and turn rate. A tracker's
+        position comes in ~1 cm steps (1e-7 degree), and the PD answers each step with a
+        push, so single readings of a resting object jitter around the threshold; the
+        windowed mean does not, while a steady drift still shows in it."""
         vel = np.asarray(obj.velocity_world, dtype=float)
-        return (float(np.hypot(vel[0], vel[1])) <= m.settle_speed_mps
-                and abs(float(vel[2])) <= m.settle_yaw_rate_radps)
+        window = self._velocity_window
+        if window and window[-1][0] >= t:
+            window.pop()
+        window.append((t, vel.copy()))
+        while window and window[0][0] < t - self.cfg.mission.settle_speed_window_s:
+            window.popleft()
+        return _within_rest(self.cfg.mission, np.mean([v for _, v in window], axis=0))
+
+    def _at_rest_now(self, obj: ObjectState) -> bool:
+        """This reading alone within the settle speed and turn rate ("done" needs both)."""
+        return _within_rest(self.cfg.mission, np.asarray(obj.velocity_world, dtype=float))
 
     # --- faults: degraded mode, reboots, braking ----------------------------------------
     def _active(self) -> list[int]:
@@ -640,7 +657,7 @@ class Mission:
             ended = "object pose lost"
         elif not self._active():
             ended = "no vessel left to brake with"
-        elif self._at_rest(obj):
+        elif self._at_rest(obj, t):
             self._rest_since_s = t if self._rest_since_s is None else self._rest_since_s
             if t - self._rest_since_s >= BRAKE_REST_HOLD_S:
                 ended = "at rest"
@@ -1195,3 +1212,10 @@ def plan_attachment(cfg: MissionConfig, state: FleetState, obj: ObjectState) -> 
                                                 **kwargs)
     return generate_attachment_poses(hull, s0, th0, cfg.object.mass_kg,
                                      cfg.object.inertia_kg_m2, **kwargs)
+
+
+def _within_rest(m: MissionSettings, velocity_world: np.ndarray) -> bool:
+    """``velocity_world`` [vx, vy, w] within ``m.settle_speed_mps`` and
+    ``m.settle_yaw_rate_radps``."""
+    return (float(np.hypot(velocity_world[0], velocity_world[1])) <= m.settle_speed_mps
+            and abs(float(velocity_world[2])) <= m.settle_yaw_rate_radps)

@@ -88,8 +88,10 @@ def test_mission_and_gcs_fields_are_documented_and_parsed() -> None:
     # (their effects: tests/test_faults_degraded.py)
     assert _documented("mission") == ["detach_distance_m", "tracker_disagreement_m",
                                       "settle_speed_mps", "settle_yaw_rate_radps",
-                                      "degraded_mode", "brake_timeout_s"]
-    changed = {"settle_speed_mps": 0.05, "settle_yaw_rate_radps": 0.07, "degraded_mode": False,
+                                      "settle_speed_window_s", "degraded_mode",
+                                      "brake_timeout_s"]
+    changed = {"settle_speed_mps": 0.05, "settle_yaw_rate_radps": 0.07,
+               "settle_speed_window_s": 2.0, "degraded_mode": False,
                "brake_timeout_s": 3.0}
     for key, value in changed.items():
         assert getattr(parse_config(_with("mission", key, value)).mission, key) == value
@@ -140,6 +142,8 @@ def test_bad_engagement_values_name_the_field(key: str, value: object, why: str)
 @pytest.mark.parametrize("section,key,value", [
     ("mission", "settle_speed_mps", 0.0),
     ("mission", "settle_speed_mps", "slow"),
+    ("mission", "settle_speed_window_s", -1.0),
+    ("mission", "settle_speed_window_s", 60.0),
     ("mission", "settle_yaw_rate_radps", -0.1),
     ("mission", "degraded_mode", "yes"),
     ("mission", "brake_timeout_s", -1.0),

@@ -229,3 +229,26 @@ def test_simulate_ctrl_c_exits_130_with_a_summary(tmp_path) -> None:
             proc.wait()
     s = json.loads((tmp_path / "summary.json").read_text())
     assert s["phase"] == "aborted" and s["failure"] == "stopped by the operator"
+
+
+@pytest.mark.parametrize("window_s,settles", [(1.0, True), (0.0, False)])
+def test_at_rest_is_judged_on_the_windowed_mean_speed(cfg, window_s: float, settles: bool,
+                                                      ) -> None:
+    """A resting object read through a tracker whose ~1 cm position steps make the PD nudge
+    it: single readings jitter +-0.04 m/s (over the 0.03 m/s threshold), the mean over the
+    window is ~0. With the window it is at rest; judged on single readings (window 0) it
+    flips in and out, as the demo did under load (settle time 14 s one run, 31 s the next)."""
+    from gcs.vessel import ObjectState
+
+    m = Mission(replace(cfg, mission=replace(cfg.mission, settle_speed_window_s=window_s)))
+    verdicts = []
+    for k in range(40):  # 2 s at 20 Hz
+        vy = 0.04 if (k // 3) % 2 else -0.04
+        obj = ObjectState(k * 0.05, np.zeros(3), np.array([0.0, vy, 0.0]))
+        verdicts.append(m._at_rest(obj, k * 0.05))
+    assert all(verdicts[20:]) is settles
+    # a steady drift at the same speed is never at rest, with or without the window
+    m = Mission(cfg)
+    drift = [m._at_rest(ObjectState(k * 0.05, np.zeros(3), np.array([0.0, 0.04, 0.0])),
+                        k * 0.05) for k in range(40)]
+    assert not any(drift)

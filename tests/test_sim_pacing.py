@@ -42,3 +42,35 @@ def test_a_small_deficit_is_caught_up_and_a_large_one_slips() -> None:
     assert 5 <= steps <= 6 and nxt > 10.0  # 0.05 s of sim behind: run, on time again
     steps, nxt = steps_due(10.0, 9.0, 0.001, 100, 10.0)
     assert steps == 1 and abs(nxt - 10.001) < 1e-9  # 10 s of sim behind: drop it
+
+
+def test_a_sped_up_simulator_runs_at_real_time_while_the_gcs_lags() -> None:
+    """At 10x a starved ground station would meet ten times its wall-clock latency in sim
+    time; while its setpoint stream lags, the world runs at real time instead."""
+    from vehicle_sim.mavlink_server import GCS_LAG_SIM_S, GCS_STREAMING_SIM_S, effective_speedup
+
+    assert effective_speedup(10.0, 100.0, 100.0 - GCS_LAG_SIM_S / 2) == 10.0
+    assert effective_speedup(10.0, 100.0, 100.0 - 2 * GCS_LAG_SIM_S) == 1.0
+    assert effective_speedup(10.0, 100.0, 100.0 - 2 * GCS_STREAMING_SIM_S) == 10.0
+    assert effective_speedup(10.0, 100.0, None) == 10.0
+    assert effective_speedup(0.5, 100.0, 99.0) == 0.5  # slowed down: never touched
+
+
+def test_the_server_runs_real_time_steps_only_while_a_setpoint_stream_lags() -> None:
+    """One MANUAL_CONTROL at 10x, then silence: the world runs at real time from
+    GCS_LAG_SIM_S to GCS_STREAMING_SIM_S after it (a step count fixed by sim time), then at
+    full speed again (a GCS that stopped streaming meets the boats' own timeouts)."""
+    from tests.test_sim_support import Link, running_server, wait_sim_time
+    from vehicle_sim.mavlink_server import GCS_LAG_SIM_S, GCS_STREAMING_SIM_S
+
+    with running_server(speedup=10.0) as srv:
+        link = Link(srv.ports()["asv1"], target=1)
+        try:
+            wait_sim_time(srv, 1.0, link)
+            assert srv.real_time_steps == 0  # heartbeats are no setpoint stream
+            link.mav.manual_control_send(1, 0, 0, 0, 0, 0)
+            wait_sim_time(srv, srv.sim_time_s + GCS_STREAMING_SIM_S + 0.5, link)
+            expected = (GCS_STREAMING_SIM_S - GCS_LAG_SIM_S) / srv.dt_s
+            assert abs(srv.real_time_steps - expected) <= 12, (srv.real_time_steps, expected)
+        finally:
+            link.close()

@@ -25,6 +25,11 @@ on a 50 Hz tick (like ArduPilot's 50 Hz GCS loop: 20 Hz requested -> 40/60 ms ga
 timestamps in messages are simulation time since start. If the host cannot keep up, sim
 time slips behind wall time instead of being skipped, and it never bursts more than
 ``MAX_LAG_SIM_S`` of sim time to catch up (services the sockets every ``MAX_CATCHUP_SIM_S``).
+Sped up (``speedup`` > 1), the simulation also never outruns the ground station: while the
+GCS is streaming setpoints and its newest one is older than ``GCS_LAG_SIM_S`` of sim time,
+the world runs at real time (speedup 1) until the GCS catches up (:func:`effective_speedup`).
+A real boat meets the GCS's wall-clock latency; at 10x a starved GCS would otherwise meet
+ten times that in sim time.
 
 Anything odd (bad bytes, unknown messages, wrong target, unsupported frames/masks) is
 ignored and counted in :attr:`SimulatorServer.counters`; handling never raises.
@@ -79,6 +84,10 @@ MAX_CATCHUP_SIM_S = 0.05  # sim time stepped per loop pass before I/O is service
 # deficit) instead of bursting to catch up: a burst would run the boats on seconds of sim time
 # while the ground station had only a few milliseconds to answer, which no real boat does.
 MAX_LAG_SIM_S = 0.1
+# Sped up: the GCS's newest setpoint older than this (sim time, 2 ticks at 20 Hz) while it
+# streams (a setpoint within the last GCS_STREAMING_SIM_S) -> the world runs at real time.
+GCS_LAG_SIM_S = 0.1
+GCS_STREAMING_SIM_S = 1.0
 MAX_DATAGRAMS_PER_PASS = 512
 PEER_TIMEOUT_S = 10.0  # a GCS silent this long (sim time) stops getting telemetry
 MAX_PEERS = 8
@@ -189,6 +198,28 @@ def steps_due(now_s: float, next_wall_s: float, period_s: float, max_steps: int,
         next_wall_s += period_s
         steps += 1
     return steps, next_wall_s
+
+
+def effective_speedup(speedup: float, sim_time_s: float,
+                      last_setpoint_sim_s: float | None) -> float:
+    """The speedup to run at now: ``speedup``, or 1 (real time) while a streaming ground
+    station lags (its newest setpoint older than ``GCS_LAG_SIM_S``, younger than
+    ``GCS_STREAMING_SIM_S``). Never slower than real time, so a GCS that stops streaming
+    meets the boats' own timeouts as on the water.
+
+    >>> effective_speedup(10.0, 5.0, 4.98)  # setpoints keep coming: full speed
+    10.0
+    >>> effective_speedup(10.0, 5.0, 4.7)   # 0.3 s of sim time without one: real time
+    1.0
+    >>> effective_speedup(10.0, 5.0, 2.0)   # not streaming (e.g. planning): full speed
+    10.0
+    >>> effective_speedup(1.0, 5.0, 4.7)
+    1.0
+    """
+    if speedup <= 1.0 or last_setpoint_sim_s is None:
+        return speedup
+    age_s = sim_time_s - last_setpoint_sim_s
+    return 1.0 if GCS_LAG_SIM_S < age_s < GCS_STREAMING_SIM_S else speedup
 
 
 def _as_int(v: float) -> int:
@@ -305,6 +336,8 @@ class SimulatorServer:
         self._started = False
         self._stopped = False
         self._steps = 0
+        self._last_setpoint_sim_s: float | None = None  # newest GCS setpoint (effective_speedup)
+        self.real_time_steps = 0  # world steps run at real time because a sped-up GCS lagged
         self._tel_every = max(1, int(round(TELEMETRY_TICK_S / self.dt_s)))
         self.errors: list[str] = []  # unexpected exceptions caught in the loop (should stay empty)
 
@@ -431,10 +464,12 @@ class SimulatorServer:
     # --- the loop ------------------------------------------------------------------------------
     def _run(self) -> None:
         assert self._selector is not None
-        period = self.dt_s / self.speedup
         self._max_steps_per_pass = max(1, round(MAX_CATCHUP_SIM_S / self.dt_s))
         next_wall = time.monotonic()
         while not self._stop_event.is_set():
+            speedup = effective_speedup(self.speedup, self.world.time_s,
+                                        self._last_setpoint_sim_s)
+            period = self.dt_s / speedup
             timeout = min(max(0.0, next_wall - time.monotonic()), 0.05)
             try:
                 events = self._selector.select(timeout)
@@ -446,9 +481,11 @@ class SimulatorServer:
                 for key, _mask in events:
                     self._drain(key.data)
                 steps, next_wall = steps_due(time.monotonic(), next_wall, period,
-                                             self._max_steps_per_pass, self.speedup)
+                                             self._max_steps_per_pass, speedup)
                 for _ in range(steps):
                     self._guarded(self._step)
+                if speedup < self.speedup:
+                    self.real_time_steps += steps
 
     def _guarded(self, fn: Callable[[], None]) -> None:
         try:
@@ -601,6 +638,7 @@ class SimulatorServer:
             if not self._addressed(ep, msg.target_system, msg.target_component):
                 return
             ep.count("setpoints")
+            self._last_setpoint_sim_s = now
             if self._setpoint(ep, ap, msg, now):
                 ep.count("setpoints_accepted")
             else:
@@ -610,12 +648,14 @@ class SimulatorServer:
                 ep.count("rx_wrong_target")
                 return
             ep.count("manual_controls")
+            self._last_setpoint_sim_s = now
             if not ap.manual_control(int(msg.z), int(msg.y), src, now):
                 ep.count("manual_controls_ignored")
         elif mtype == "RC_CHANNELS_OVERRIDE":
             if not self._addressed(ep, msg.target_system, msg.target_component):
                 return
             ep.count("rc_overrides")
+            self._last_setpoint_sim_s = now
             if not ap.rc_override(int(msg.chan1_raw), int(msg.chan3_raw), src, now):
                 ep.count("rc_overrides_ignored")
         else:
