@@ -21,7 +21,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from gcs.config import load_config  # noqa: E402
+from asv_interface.config import load_config  # noqa: E402
 from gcs.mission import Mission  # noqa: E402
 from gcs.runner import run_mission  # noqa: E402
 from gcs.transport_inproc import InProcessTransport  # noqa: E402

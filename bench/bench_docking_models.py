@@ -32,10 +32,10 @@ _ROOT = Path(__file__).resolve().parents[1]
 if str(_ROOT) not in sys.path:
     sys.path.insert(0, str(_ROOT))
 
+from asv_interface.config import MissionConfig, load_config  # noqa: E402
 from bench.bench_engagement import LENGTH_L, MAX_RUDDER, MAX_SPEED, make_trials  # noqa: E402
 from controllers.dubins import dubins_length_m  # noqa: E402
 from controllers.kinematics import min_turn_radius_m  # noqa: E402
-from gcs.config import MissionConfig, load_config  # noqa: E402
 from gcs.mission import Mission  # noqa: E402
 from gcs.transport_inproc import InProcessTransport  # noqa: E402
 

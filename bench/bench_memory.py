@@ -32,7 +32,7 @@ _ROOT = Path(__file__).resolve().parents[1]
 if str(_ROOT) not in sys.path:
     sys.path.insert(0, str(_ROOT))
 
-from gcs.config import MissionConfig, load_config  # noqa: E402
+from asv_interface.config import MissionConfig, load_config  # noqa: E402
 from gcs.mission import Mission  # noqa: E402
 from gcs.recorder import McapRecorder  # noqa: E402
 from gcs.run_outputs import RunRecorder  # noqa: E402

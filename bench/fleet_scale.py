@@ -95,7 +95,7 @@ def start_poses(n: int) -> np.ndarray:
 
 
 def config_toml(n: int) -> str:
-    """The mission TOML of the N-vessel scenario (validated by gcs.config on load)."""
+    """The mission TOML of the N-vessel scenario (validated by asv_interface.config on load)."""
     a, b = BARGE_LENGTH_M / 2, BARGE_WIDTH_M / 2
     iz = BARGE_MASS_KG * (BARGE_LENGTH_M**2 + BARGE_WIDTH_M**2) / 12.0
     lines = [
@@ -153,7 +153,7 @@ def config_toml(n: int) -> str:
 
 
 def load_scenario(n: int, directory: Path) -> tuple[Path, Any]:
-    from gcs.config import load_config
+    from asv_interface.config import load_config
 
     path = directory / f"fleet_{n}.toml"
     path.write_text(config_toml(n))
@@ -176,7 +176,7 @@ def _fleet_state(cfg: Any) -> Any:
 
 # --- planning, each step in a child process with a time limit -----------------------------
 def _plan_job(kind: str, config_path: str, conn: Any) -> None:
-    from gcs.config import load_config
+    from asv_interface.config import load_config
     from gcs.mission import Mission, plan_attachment
 
     cfg = load_config(config_path)

@@ -25,8 +25,8 @@ import numpy as np  # noqa: E402
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from asv_interface.config import load_config  # noqa: E402
 from controllers.hull import ConvexHull  # noqa: E402
-from gcs.config import load_config  # noqa: E402
 from vehicle_sim.autopilot import MODE_GUIDED, RoverAutopilot  # noqa: E402
 from vehicle_sim.scenario import vessel_specs  # noqa: E402
 from vehicle_sim.sitl_replay import (  # noqa: E402

@@ -23,7 +23,7 @@ endpoints actually bound are in :attr:`TelemetryBus.locators` (read from the ses
 own admin space, which is therefore enabled read-only).
 
 Beyond loopback, Zenoh's own authentication (``security``, a
-:class:`gcs.config.BusSettings`): TLS (``tls/`` endpoints; certificates and keys by path;
+:class:`asv_interface.config.BusSettings`): TLS (``tls/`` endpoints; certificates and keys by path;
 ``tls_enable_mtls`` makes peers prove themselves with a certificate of the same CA) and
 user/password (``auth_user`` + ``auth_password_file`` to present, ``auth_dictionary_file``
 of ``user:password`` lines to check peers against). The password is read from its file

@@ -34,8 +34,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-from gcs import LOG_LEVELS, configure_logging, package_version
-from gcs.config import ConfigError, MissionConfig, load_config
+from asv_interface.cli_common import LOG_LEVELS, configure_logging, package_version
+from asv_interface.config import ConfigError, MissionConfig, load_config
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_SIGINT, EXIT_SIGTERM = 0, 1, 2, 130, 143
 # configs/ ships inside the package (gcs/_configs links to it; pyproject package-data), so a
@@ -495,8 +495,8 @@ def _remote_goals(cfg: MissionConfig, bus: Any) -> Any:
 
 
 def cmd_goal(args: argparse.Namespace) -> int:
+    from asv_interface.endpoints import check_zenoh_endpoint
     from gcs.bus import BusError, open_session
-    from gcs.endpoints import check_zenoh_endpoint
     from gcs.goals import parse_goal
 
     if len(args.position) != len(args.heading_deg):

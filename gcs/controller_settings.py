@@ -1,4 +1,4 @@
-"""The one adapter from a :class:`~gcs.config.MissionConfig` to the controllers' settings.
+"""The one adapter from a :class:`~asv_interface.config.MissionConfig` to the controllers' settings.
 
 Every value a mission file sets reaches the controller that uses it through here, and every
 default is written once: in the controllers' own dataclasses (``controllers/``), which the
@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import dataclasses
 
+from asv_interface.config import MissionConfig
 from controllers.engagement import EngagementConfig
-from gcs.config import MissionConfig
 
 #: Presets of the docking planner per vessel response. ArduPilot boats lag and overshoot
 #: (speed t63 0.5-1.7 s, speed steps overshoot 7-42 %, heading steps take 1-2 s): plan wider
@@ -51,7 +51,7 @@ def vessel_response(cfg: MissionConfig) -> str:
 def engagement_config(cfg: MissionConfig) -> EngagementConfig:
     """The engagement controller's settings for this mission.
 
-    >>> from gcs.config import load_config
+    >>> from asv_interface.config import load_config
     >>> e = engagement_config(load_config("configs/paper.toml"))
     >>> e.method, e.control_period_s, round(e.capture_distance_m, 2)
     ('docking', 0.05, 0.2)

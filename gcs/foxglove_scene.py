@@ -30,8 +30,8 @@ from typing import Any
 import foxglove.messages as fm
 import numpy as np
 
+from asv_interface.frames import GeodeticOrigin
 from controllers.angles import body_to_world_point
-from gcs.frames import GeodeticOrigin
 from gcs.records import safe_name
 from gcs.vessel import AddressedCommand, FleetState, ThrustCommand, VelocityCommand
 

@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from gcs.config import MissionSettings, operating_area_problem
+from asv_interface.config import MissionSettings, operating_area_problem
 
 _DEFAULT_LIMITS = MissionSettings(waypoints_world=())
 _GOAL_KEYS = {"waypoints"}

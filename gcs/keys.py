@@ -22,8 +22,8 @@ import sys
 import time
 from pathlib import Path
 
-from gcs.endpoints import check_mavlink_connection
-from gcs.signing import (
+from asv_interface.endpoints import check_mavlink_connection
+from asv_interface.signing import (
     KeyFileError,
     SigningState,
     generate_key,

@@ -14,7 +14,7 @@ always speaks MAVLink 2 as ``gcs_sysid``/``gcs_compid`` (255/190), and runs two 
 Security (see README "Security"):
 
 - signing: with ``signing_key`` every frame we send is MAVLink 2 signed and every frame
-  received must carry a valid signature with a newer timestamp (:mod:`gcs.signing`);
+  received must carry a valid signature with a newer timestamp (:mod:`asv_interface.signing`);
   unsigned, wrong-key and replayed frames are dropped and counted (``signing`` in
   :meth:`VesselLink.stats`). The timestamps are saved next to the key file.
 - source address: a ``udpout:`` link takes datagrams only from the address it sends to
@@ -48,9 +48,9 @@ from typing import Any
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from gcs.endpoints import is_loopback, split_host_port
-from gcs.frames import GeodeticOrigin
-from gcs.signing import SecureMAVLink, SigningState
+from asv_interface.endpoints import is_loopback, split_host_port
+from asv_interface.frames import GeodeticOrigin
+from asv_interface.signing import SecureMAVLink, SigningState
 from gcs.telemetry import TelemetryCache
 
 log = logging.getLogger(__name__)

@@ -44,6 +44,7 @@ from typing import Any
 
 import numpy as np
 
+from asv_interface.config import MissionConfig
 from controllers.allocation import (
     AllocationResult,
     allocate_null_space_redistribution,
@@ -72,7 +73,6 @@ from controllers.object_estimate import (
     attachment_pose_from_world,
     object_pose_from_latched_vessels,
 )
-from gcs.config import MissionConfig
 from gcs.controller_settings import engagement_config
 from gcs.geometry_monitor import observe_fleet_geometry
 from gcs.history import EventLog, LogRow, ManipRow, MissionLog  # noqa: F401 (re-exported)

@@ -81,7 +81,7 @@ class FigureData:
 
 # --- context, plan and per-tick rows: what the recorder writes -----------------------------
 def figure_context(cfg: Any) -> dict[str, Any]:
-    """The config values the figures need (from a :class:`gcs.config.MissionConfig`)."""
+    """The config values the figures need (from a :class:`asv_interface.config.MissionConfig`)."""
     return {
         "hull_vertices_m": np.asarray(cfg.object.hull.vertices_m, float).tolist(),
         "vessel_names": [v.name for v in cfg.vessels],

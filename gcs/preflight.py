@@ -123,7 +123,7 @@ def judge_safety_params(values: ParamTable, boats: Sequence[BoatExpectation], *,
 
 
 def boat_expectations(cfg: Any) -> list[BoatExpectation]:
-    """The checks' view of a :class:`gcs.config.MissionConfig`'s vessels."""
+    """The checks' view of a :class:`asv_interface.config.MissionConfig`'s vessels."""
     return [BoatExpectation(v.name, bool(v.has_gripper), float(v.throttle_map.deadzone_us))
             for v in cfg.vessels]
 

@@ -281,7 +281,7 @@ class _ReplayStatus:
 
     @classmethod
     def of(cls, rec: Recording) -> _ReplayStatus | None:
-        from gcs.config import ConfigError, parse_config
+        from asv_interface.config import ConfigError, parse_config
 
         raw = rec.config.get("config") if isinstance(rec.config, dict) else None
         if not isinstance(raw, dict):

@@ -37,10 +37,10 @@ from mcap.exceptions import InvalidMagic
 from mcap.records import Channel, Message
 from mcap.stream_reader import StreamReader
 
+from asv_interface.config import ConfigError, MissionConfig
 from controllers.angles import body_to_world_point
 from controllers.attachment import AttachmentResult
 from controllers.object_estimate import object_pose_from_latched_vessels
-from gcs.config import ConfigError, MissionConfig
 from gcs.mission import Mission
 from gcs.recorder import TOPIC_PLAN, TOPIC_SUMMARY
 from gcs.vessel import (

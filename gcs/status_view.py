@@ -19,7 +19,7 @@ from typing import Any, TextIO
 
 import numpy as np
 
-from gcs.frames import heading_cdeg_from_theta_enu
+from asv_interface.frames import heading_cdeg_from_theta_enu
 from gcs.vessel import (
     AddressedCommand,
     FleetState,
@@ -178,7 +178,7 @@ def render_status_table(mission: Any, state: FleetState, commands: list[Addresse
                         link_stats: dict[str, dict] | None = None) -> str:
     """One-off table for a mission state (a fresh :class:`StatusBoard`).
 
-    >>> from gcs.config import load_config
+    >>> from asv_interface.config import load_config
     >>> from gcs.mission import Mission
     >>> from gcs.vessel import VesselState
     >>> cfg = load_config("configs/paper.toml")

@@ -3,7 +3,7 @@
 The link's receive thread calls :meth:`TelemetryCache.update` with every message from its
 vehicle; any thread takes a consistent :meth:`TelemetryCache.snapshot`. Raw MAVLink values
 are kept as received and turned into the paper (world ENU) frame in the snapshot, through
-:mod:`gcs.frames` only:
+:mod:`asv_interface.frames` only:
 
 - position: GLOBAL_POSITION_INT lat/lon -> world ENU via the world's ``GeodeticOrigin``;
   when that is missing (or older than ``fallback_after_s`` while LOCAL_POSITION_NED keeps
@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from gcs.frames import (
+from asv_interface.frames import (
     GeodeticOrigin,
     LocalNedFrame,
     e7_to_degrees,

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from gcs.config import ThrottleMap
+from asv_interface.config import ThrottleMap
 
 RC_TRIM_US = 1500.0
 RC_MIN_US = 1000.0

@@ -14,8 +14,9 @@ from dataclasses import replace
 
 import numpy as np
 
-from gcs.config import MissionConfig
-from gcs.frames import ned_from_enu, yaw_ned_from_theta_enu
+from asv_interface.config import MissionConfig
+from asv_interface.fault_specs import FaultSpec
+from asv_interface.frames import ned_from_enu, yaw_ned_from_theta_enu
 from gcs.telemetry import gripper_servo_closed
 from gcs.throttle import manual_control_z_from_thrust
 from gcs.vessel import (
@@ -33,7 +34,6 @@ from gcs.vessel import (
     VesselState,
 )
 from vehicle_sim.autopilot import RoverAutopilot
-from vehicle_sim.faults import FaultSpec
 from vehicle_sim.scenario import autopilot_params, build_world, fault_schedule
 
 
@@ -48,7 +48,7 @@ class InProcessTransport:
         that much simulation time (rounded to world steps): a deterministic stand-in for a
         radio link, for testing that the mission tolerates one.
 
-        ``faults`` (:mod:`vehicle_sim.faults`, on top of ``[sim] faults``): while a vessel's
+        ``faults`` (:mod:`asv_interface.fault_specs`, on top of ``[sim] faults``): while a vessel's
         radio is down (killed, or rebooting) its commands and our heartbeats are dropped
         and the mission sees its last state, ``link_healthy`` False, ageing; its autopilot
         runs on (override lapse, GCS failsafe) exactly as behind the MAVLink simulator."""

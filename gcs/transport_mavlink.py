@@ -3,7 +3,7 @@
 Implements :class:`gcs.vessel.FleetTransport` for the mission runner:
 
 - :meth:`MavlinkFleetTransport.observe` turns each link's telemetry cache into
-  :class:`gcs.vessel.VesselState` (paper frame, via :mod:`gcs.frames` in the cache) and the
+  :class:`gcs.vessel.VesselState` (paper frame, via :mod:`asv_interface.frames`) and the
   tracker's GLOBAL_POSITION_INT + ATTITUDE into an :class:`gcs.vessel.ObjectState`
   (``None`` if the tracker was never heard or is silent > ``object_timeout_s``).
 - :meth:`MavlinkFleetTransport.apply`: velocity setpoints and MANUAL_CONTROL throttle are
@@ -46,12 +46,12 @@ from typing import Any
 
 import numpy as np
 
+from asv_interface.config import MissionConfig, VesselConfig
+from asv_interface.frames import GeodeticOrigin, ned_from_enu, yaw_ned_from_theta_enu
+from asv_interface.signing import SigningState, read_key_file
 from gcs.commands import CommandResult, VesselCommands
-from gcs.config import MissionConfig, VesselConfig
-from gcs.frames import GeodeticOrigin, ned_from_enu, yaw_ned_from_theta_enu
 from gcs.link import LinkStats, VesselLink
 from gcs.params import VesselParams
-from gcs.signing import SigningState, read_key_file
 from gcs.telemetry import gripper_servo_closed
 from gcs.throttle import manual_control_z_from_thrust
 from gcs.vessel import (

@@ -4,7 +4,7 @@ The mission reads a :class:`FleetState` and returns a list of ``(vessel_index, c
 pairs. A *transport* turns those into actions: :mod:`gcs.transport_inproc` on the
 simulated world directly, :mod:`gcs.transport_mavlink` over MAVLink links. Everything in
 these types is in the paper frame (local ENU, NOTES P1): conversion to NED / WGS84 is the
-job of :mod:`gcs.frames`, called by the MAVLink transport only.
+job of :mod:`asv_interface.frames`, called by the MAVLink transport only.
 
 Requests that an autopilot acknowledges (latch, mode, arm) are fire-and-forget here: their
 outcome shows up in later states (``latched``, ``mode``, ``armed``, ``status_text``), so the

@@ -32,7 +32,7 @@ if str(ROOT) not in sys.path:
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2  # noqa: E402
 
-from gcs.signing import SecureMAVLink  # noqa: E402
+from asv_interface.signing import SecureMAVLink  # noqa: E402
 
 _INT_RANGES = {"int8_t": (-128, 127), "uint8_t": (0, 255), "int16_t": (-32768, 32767),
                "uint16_t": (0, 65535), "int32_t": (-2**31, 2**31 - 1),

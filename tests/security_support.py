@@ -11,10 +11,10 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from gcs.config import MissionConfig, load_config
+from asv_interface.config import MissionConfig, load_config
+from asv_interface.signing import generate_key, write_key_file
 from gcs.mission import Mission
 from gcs.runner import run_mission
-from gcs.signing import generate_key, write_key_file
 from gcs.transport_mavlink import MavlinkFleetTransport
 from tests.conftest import PAPER_CONFIG
 from vehicle_sim.mavlink_server import SimulatorServer

@@ -29,7 +29,7 @@ ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from gcs.signing import SecureMAVLink  # noqa: E402
+from asv_interface.signing import SecureMAVLink  # noqa: E402
 
 ARM_DISARM, DO_SET_MODE, DO_GRIPPER = 400, 176, 211
 FORCE = 21196

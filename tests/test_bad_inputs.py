@@ -15,8 +15,8 @@ from pathlib import Path
 
 import pytest
 
+from asv_interface.config import ConfigError, load_config
 from gcs import cli
-from gcs.config import ConfigError, load_config
 from tests.conftest import PAPER_CONFIG, ROOT
 from vehicle_sim import __main__ as sim_main
 

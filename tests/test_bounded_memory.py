@@ -12,7 +12,7 @@ import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
-from gcs.config import load_config
+from asv_interface.config import load_config
 from gcs.history import DecimatedHistory, EventLog
 from gcs.mission import Mission, MissionEvent, MissionLog
 from gcs.recorder import McapRecorder

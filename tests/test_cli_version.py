@@ -8,7 +8,7 @@ import sys
 
 import pytest
 
-from gcs import configure_logging, package_version
+from asv_interface.cli_common import configure_logging, package_version
 from tests.conftest import ROOT
 
 

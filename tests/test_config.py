@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from gcs.config import ConfigError, load_config
+from asv_interface.config import ConfigError, load_config
 from tests.conftest import PAPER_CONFIG, ROOT
 
 BASE = PAPER_CONFIG.read_text()

@@ -8,7 +8,7 @@ import tomllib
 
 import pytest
 
-from gcs.config import parse_config
+from asv_interface.config import parse_config
 from gcs.controller_settings import engagement_config, vessel_response
 from tests.conftest import ROOT
 
@@ -131,7 +131,7 @@ def test_the_engagement_timeout_ends_the_mission() -> None:
     ("standoff_m", "far", "must be a finite number"),
 ])
 def test_bad_engagement_values_name_the_field(key: str, value: object, why: str) -> None:
-    from gcs.config import ConfigError
+    from asv_interface.config import ConfigError
 
     with pytest.raises(ConfigError, match=f"engagement.{key}: {why}"):
         parse_config(_with("engagement", key, value))
@@ -147,7 +147,7 @@ def test_bad_engagement_values_name_the_field(key: str, value: object, why: str)
     ("manipulation", "latency_compensation", 1),
 ])
 def test_bad_fault_handling_values_name_the_field(section: str, key: str, value: object) -> None:
-    from gcs.config import ConfigError
+    from asv_interface.config import ConfigError
 
     with pytest.raises(ConfigError, match=rf"^{section}\.{key}: "):
         parse_config(_with(section, key, value))
@@ -160,7 +160,7 @@ def test_bad_fault_handling_values_name_the_field(section: str, key: str, value:
 def test_bad_gripper_servo_values_name_the_field(key: str, value: object) -> None:
     import copy
 
-    from gcs.config import ConfigError
+    from asv_interface.config import ConfigError
 
     raw = copy.deepcopy(_raw())
     raw["vessels"][0][key] = value

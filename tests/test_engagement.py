@@ -737,7 +737,7 @@ def _mission_summary(cmd_lat, tel_lat, *, quantise=False, stop_after_engage=Fals
     import dataclasses
     import threading
 
-    from gcs.config import load_config
+    from asv_interface.config import load_config
     from gcs.mission import Mission
     from gcs.runner import run_mission
     from gcs.transport_inproc import InProcessTransport

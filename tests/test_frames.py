@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gcs.frames import (
+from asv_interface.frames import (
     GeodeticOrigin,
     LocalNedFrame,
     enu_from_ned,
@@ -72,7 +72,7 @@ def test_each_vessel_has_its_own_ekf_origin(ox: float, oy: float, px: float, py:
 
 
 def test_body_frd_to_ned_both_ways() -> None:
-    from gcs.frames import ned_from_body_frd
+    from asv_interface.frames import ned_from_body_frd
 
     # a boat heading east (yaw 90 deg): forward is east, right is south
     assert ned_from_body_frd(np.array([1.0, 0.0]), math.pi / 2) == pytest.approx([0.0, 1.0])

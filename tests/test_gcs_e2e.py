@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gcs.config import load_config
+from asv_interface.config import load_config
 from gcs.mission import Mission
 from gcs.replay import read_mission
 from gcs.runner import run_mission

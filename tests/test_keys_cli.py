@@ -13,9 +13,9 @@ from pathlib import Path
 
 import pytest
 
+from asv_interface.config import load_config
+from asv_interface.signing import generate_key, key_id, read_key_file, write_key_file
 from gcs import cli
-from gcs.config import load_config
-from gcs.signing import generate_key, key_id, read_key_file, write_key_file
 from tests.conftest import PAPER_CONFIG, ROOT
 from tests.test_link_fakes import poll
 from vehicle_sim.mavlink_server import SimulatorServer

@@ -10,7 +10,7 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 
-from gcs.frames import GeodeticOrigin, LocalNedFrame
+from asv_interface.frames import GeodeticOrigin, LocalNedFrame
 from gcs.link import VesselLink, parse_connection
 from tests.test_link_fakes import FakeAutopilot, poll
 

@@ -12,7 +12,7 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from gcs.frames import degrees_to_e7
+from asv_interface.frames import degrees_to_e7
 from gcs.link import open_mavlink2
 
 MAV_RESULT_ACCEPTED = 0

@@ -20,8 +20,8 @@ from mcap.reader import make_reader
 from mcap.records import Message
 from mcap.stream_reader import StreamReader
 
+from asv_interface.config import load_config
 from gcs import cli
-from gcs.config import load_config
 from gcs.mission import Mission
 from gcs.plots import figure_data_from_mission, figure_data_from_recording
 from gcs.recorder import CHUNK_SIZE, McapRecorder

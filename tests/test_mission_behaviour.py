@@ -8,7 +8,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from gcs.config import load_config
+from asv_interface.config import load_config
 from gcs.goals import GoalInbox, parse_goal, subscribe_goals
 from gcs.mission import Mission
 from gcs.runner import run_mission

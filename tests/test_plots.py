@@ -9,8 +9,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from asv_interface.config import load_config
 from gcs import plots
-from gcs.config import load_config
 from gcs.mission import Mission
 from gcs.runner import run_mission
 from gcs.transport_inproc import InProcessTransport
@@ -70,7 +70,7 @@ def test_fig6_units_on_every_axis_fig5_unit_and_legends(goal_change_data) -> Non
 
 
 def test_foxglove_config_section(tmp_path) -> None:
-    from gcs.config import ConfigError, load_config
+    from asv_interface.config import ConfigError, load_config
 
     base = PAPER_CONFIG.read_text()
     assert load_config(PAPER_CONFIG).foxglove.enabled is False

@@ -13,7 +13,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gcs.config import ConfigError, load_config
+from asv_interface.config import ConfigError, load_config
 from gcs.preflight import (
     SAFETY_PARAMS,
     BoatExpectation,

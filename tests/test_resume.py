@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gcs.config import load_config
+from asv_interface.config import load_config
 from gcs.mission import Mission
 from gcs.plots import figure_data_from_recording, write_figures
 from gcs.recorder import McapRecorder
@@ -274,7 +274,7 @@ def test_resume_errors_are_one_line_exit_2(stopped, tmp_path: Path, capsys,
 def test_gripper_servo_is_validated_and_read_from_its_output(tmp_path: Path) -> None:
     import dataclasses
 
-    from gcs.config import ConfigError
+    from asv_interface.config import ConfigError
     from gcs.transport_mavlink import _servo_closed as gripper_servo_closed
 
     bad = tmp_path / "bad.toml"

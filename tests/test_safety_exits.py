@@ -6,7 +6,7 @@ from dataclasses import replace
 
 import pytest
 
-from gcs.config import load_config
+from asv_interface.config import load_config
 from gcs.mission import Mission
 from gcs.runner import run_mission
 from gcs.transport_inproc import InProcessTransport

@@ -15,10 +15,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from gcs.config import ConfigError, ThrottleMap, load_config, parse_config
+from asv_interface.config import ConfigError, ThrottleMap, load_config, parse_config
+from asv_interface.signing import SecureMAVLink, generate_key
 from gcs.goals import GoalInbox, parse_goal
 from gcs.link import VesselLink, open_mavlink2
-from gcs.signing import SecureMAVLink, generate_key
 from gcs.telemetry import TelemetryCache
 from gcs.transport_mavlink import MavlinkFleetTransport
 from gcs.vessel import ThrustCommand, VelocityCommand
@@ -47,7 +47,7 @@ def test_attitude_yaw_nan_is_dropped_and_counted_not_a_crash() -> None:
 
 
 def test_out_of_range_positions_are_dropped() -> None:
-    from gcs.frames import GeodeticOrigin
+    from asv_interface.frames import GeodeticOrigin
 
     cache = TelemetryCache(GeodeticOrigin(38.9786, -76.48, 0.0))
     bad = [
@@ -76,7 +76,7 @@ _I32 = st.integers(-2**31, 2**31 - 1)
                                                 max_size=2))
 def test_random_telemetry_never_raises_and_never_gives_a_non_finite_pose(
         kind: str, f: list[float], i: list[int], hdg: int, v: list[int]) -> None:
-    from gcs.frames import GeodeticOrigin
+    from asv_interface.frames import GeodeticOrigin
 
     cache = TelemetryCache(GeodeticOrigin(38.9786, -76.48, 0.0))
     base = [ENC.attitude_encode(0, 0, 0, 0.3, 0, 0, 0),

@@ -15,7 +15,7 @@ import pytest
 from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 
-from gcs.config import ThrottleMap, load_config
+from asv_interface.config import ThrottleMap, load_config
 from gcs.goals import parse_goal
 from gcs.mission import Mission
 from gcs.transport_inproc import InProcessTransport

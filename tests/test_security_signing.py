@@ -1,4 +1,4 @@
-"""MAVLink 2 signing pieces (gcs/signing.py) and the link's use of them, over real UDP."""
+"""MAVLink 2 signing pieces (asv_interface/signing.py) and the link's use of them, over real UDP."""
 
 from __future__ import annotations
 
@@ -12,8 +12,7 @@ from pathlib import Path
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from gcs.link import VesselLink
-from gcs.signing import (
+from asv_interface.signing import (
     KeyFileError,
     SecureMAVLink,
     SigningState,
@@ -25,6 +24,7 @@ from gcs.signing import (
     timestamps_path,
     write_key_file,
 )
+from gcs.link import VesselLink
 from tests.test_link_fakes import FakeAutopilot, poll
 
 

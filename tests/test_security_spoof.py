@@ -20,8 +20,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from gcs.frames import GeodeticOrigin, degrees_to_e7
-from gcs.signing import generate_key, read_key_file
+from asv_interface.frames import GeodeticOrigin, degrees_to_e7
+from asv_interface.signing import generate_key, read_key_file
 from tests.conftest import ROOT
 from tests.security_support import UdpMission, signed_config
 

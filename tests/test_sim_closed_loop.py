@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as M  # noqa: N812
 
+from asv_interface.frames import GeodeticOrigin, theta_enu_from_yaw_ned
 from controllers.angles import body_to_world_point, wrap_angle_rad
 from controllers.engagement import EngagementConfig, engagement_step, start_engagement
 from controllers.kinematics import min_turn_radius_m
-from gcs.frames import GeodeticOrigin, theta_enu_from_yaw_ned
 
 try:
     from tests.test_sim_support import (

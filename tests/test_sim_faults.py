@@ -10,7 +10,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gcs.config import ConfigError
+from asv_interface.config import ConfigError
+from asv_interface.fault_specs import parse_fault, parse_faults
 from gcs.mission import Mission
 from gcs.runner import run_mission
 from gcs.transport_inproc import InProcessTransport
@@ -22,7 +23,7 @@ from vehicle_sim.autopilot import (
     MODE_INITIALISING,
     MODE_MANUAL,
 )
-from vehicle_sim.faults import FaultSchedule, parse_fault, parse_faults
+from vehicle_sim.faults import FaultSchedule
 
 try:
     from tests.test_sim_autopilot import Fleet, place_object_for_latch
@@ -76,10 +77,13 @@ def test_bad_fault_specs_say_why(text: str, needle: str) -> None:
 
 
 def test_known_param_names_are_the_autopilots() -> None:
+    from asv_interface.ardupilot_params import SIMULATED_PARAM_NAMES
     from vehicle_sim.autopilot import known_param_names
 
     f = Fleet()
     assert set(f.aps[0].params.names()) == known_param_names()
+    # the config loader checks [sim] params against the neutral layer's list of names
+    assert known_param_names() == SIMULATED_PARAM_NAMES
 
 
 def test_config_faults_and_params_validated() -> None:

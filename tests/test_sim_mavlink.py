@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as M  # noqa: N812
 
-from gcs.frames import GeodeticOrigin, LocalNedFrame, e7_to_degrees
+from asv_interface.frames import GeodeticOrigin, LocalNedFrame, e7_to_degrees
 from vehicle_sim.mavlink_server import SimulatorServer
 
 try:

@@ -10,8 +10,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from asv_interface.config import ConfigError, load_config
 from controllers.hull import ConvexHull
-from gcs.config import ConfigError, load_config
 from vehicle_sim import rover_control as rc
 from vehicle_sim.autopilot import (
     MAV_RESULT_ACCEPTED,

@@ -14,8 +14,8 @@ from typing import Any
 import numpy as np
 from pymavlink import mavutil
 
-from gcs.config import MissionConfig, load_config, parse_config
-from gcs.frames import GeodeticOrigin, e7_to_degrees
+from asv_interface.config import MissionConfig, load_config, parse_config
+from asv_interface.frames import GeodeticOrigin, e7_to_degrees
 from vehicle_sim.mavlink_server import SimulatorServer
 
 REPO = Path(__file__).resolve().parents[1]

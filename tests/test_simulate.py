@@ -63,7 +63,7 @@ def test_simulate_shows_progress(paper_run) -> None:
 
 
 def test_simulate_is_deterministic(tmp_path: Path, paper_run) -> None:
-    from gcs.config import load_config
+    from asv_interface.config import load_config
     from gcs.mission import Mission
     from gcs.runner import run_mission
     from gcs.transport_inproc import InProcessTransport
@@ -81,7 +81,7 @@ def test_simulate_is_deterministic(tmp_path: Path, paper_run) -> None:
 def test_every_allocator_completes_the_mission(allocator: str) -> None:
     from dataclasses import replace
 
-    from gcs.config import load_config
+    from asv_interface.config import load_config
     from gcs.mission import Mission
     from gcs.runner import run_mission
     from gcs.transport_inproc import InProcessTransport
@@ -98,7 +98,7 @@ def test_every_allocator_completes_the_mission(allocator: str) -> None:
 def test_attachment_options_complete_the_mission(method: str, measure: str) -> None:
     from dataclasses import replace
 
-    from gcs.config import load_config
+    from asv_interface.config import load_config
     from gcs.mission import Mission
     from gcs.runner import run_mission
     from gcs.transport_inproc import InProcessTransport
@@ -119,7 +119,7 @@ def test_attachment_options_complete_the_mission(method: str, measure: str) -> N
 def test_the_other_shipped_configs_complete_their_missions(name: str) -> None:
     """The paper's ideal vessels and the example fleet of ArduPilot boats (realistic model,
     servo grippers) each dock every vessel and complete the mission in process."""
-    from gcs.config import load_config
+    from asv_interface.config import load_config
     from gcs.mission import Mission
     from gcs.runner import run_mission
     from gcs.transport_inproc import InProcessTransport

@@ -19,7 +19,7 @@ import math
 
 import pytest
 
-from gcs.config import load_config
+from asv_interface.config import load_config
 from vehicle_sim.scenario import vessel_specs
 from vehicle_sim.sitl_replay import (
     DATA_DIR,

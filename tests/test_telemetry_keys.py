@@ -16,9 +16,9 @@ from typing import Any
 import numpy as np
 import pytest
 
+from asv_interface.config import load_config
 from gcs.bus import TelemetryBus, open_session
 from gcs.cli import _end_of_run
-from gcs.config import load_config
 from gcs.mission import Mission
 from gcs.run_outputs import RunBus
 from gcs.runner import run_mission

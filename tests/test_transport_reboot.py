@@ -80,7 +80,7 @@ def test_the_safe_stop_never_sends_a_zero_velocity_vector() -> None:
 
     import numpy as np
 
-    from gcs.frames import GeodeticOrigin
+    from asv_interface.frames import GeodeticOrigin
 
     f = Fleet(speedup=1.0)
     try:

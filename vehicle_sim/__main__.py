@@ -17,10 +17,10 @@ import sys
 import time
 from pathlib import Path
 
-from gcs import LOG_LEVELS, configure_logging, package_version
-from gcs.config import ConfigError, load_config
-from gcs.endpoints import check_host
-from vehicle_sim.faults import parse_fault, vessel_index
+from asv_interface.cli_common import LOG_LEVELS, configure_logging, package_version
+from asv_interface.config import ConfigError, load_config
+from asv_interface.endpoints import check_host
+from asv_interface.fault_specs import parse_fault, vessel_index
 from vehicle_sim.mavlink_server import SimulatorServer
 from vehicle_sim.stop_signals import stop_on_signals
 

@@ -58,8 +58,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from asv_interface.frames import enu_from_ned, theta_enu_from_yaw_ned
 from controllers.angles import wrap_angle_rad
-from gcs.frames import enu_from_ned, theta_enu_from_yaw_ned
 from gcs.throttle import fraction_from_pwm, thrust_from_fraction
 from vehicle_sim import rover_control as rc
 from vehicle_sim.world import World

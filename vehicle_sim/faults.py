@@ -18,93 +18,19 @@ held the object in the world: during manipulation; boats without a gripper are n
 waited for). Both are simulation time, so a fault lands at the same point of a mission
 however loaded the host is.
 
+The grammar (:func:`~asv_interface.fault_specs.parse_fault`, :class:`FaultSpec`) is
+:mod:`asv_interface.fault_specs`, so the config loader checks specs without this module.
 Pure logic, no I/O: :class:`FaultSchedule` is stepped by whoever steps the world (the
 MAVLink server and the in-process transport).
 """
 
 from __future__ import annotations
 
-import math
-import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
-KINDS = ("kill", "reboot")
-DEFAULT_REBOOT_SILENCE_S = 2.0
-
-_SPEC = re.compile(r"^\s*(?P<kind>[a-z]+)\s*:\s*(?P<vessel>[^@]+?)\s*@\s*(?P<trigger>.+?)\s*$")
-
-
-@dataclass(frozen=True)
-class FaultSpec:
-    """One fault: ``kind`` on ``vessel`` (name or index string) at ``trigger`` + ``seconds``
-    (``trigger``: "t" = absolute simulation time, "latched" = after everyone latched)."""
-
-    kind: str
-    vessel: str
-    trigger: str
-    seconds: float
-
-    def __str__(self) -> str:
-        when = f"t={self.seconds:g}" if self.trigger == "t" else f"latched+{self.seconds:g}"
-        return f"{self.kind}:{self.vessel}@{when}"
-
-
-def parse_fault(text: str) -> FaultSpec:
-    """Parse ``KIND:VESSEL@t=S`` or ``KIND:VESSEL@latched+S``; ValueError says what is wrong.
-
-    >>> parse_fault("kill:asv2@latched+5")
-    FaultSpec(kind='kill', vessel='asv2', trigger='latched', seconds=5.0)
-    >>> str(parse_fault("reboot:1@t=12.5"))
-    'reboot:1@t=12.5'
-    >>> parse_fault("explode:asv1@t=1")
-    Traceback (most recent call last):
-    ...
-    ValueError: 'explode:asv1@t=1': unknown fault kind 'explode' (expected kill or reboot)
-    """
-    m = _SPEC.match(str(text))
-    if m is None:
-        raise ValueError(f"{text!r}: expected KIND:VESSEL@t=SECONDS or KIND:VESSEL@latched+SECONDS")
-    kind, vessel, trigger = m.group("kind"), m.group("vessel"), m.group("trigger")
-    if kind not in KINDS:
-        raise ValueError(f"{text!r}: unknown fault kind {kind!r} (expected kill or reboot)")
-    tm = re.fullmatch(r"(t\s*=|latched\s*\+)\s*([-+0-9.eE]+)", trigger)
-    if tm is None:
-        raise ValueError(f"{text!r}: trigger must be t=SECONDS or latched+SECONDS "
-                         f"(got {trigger!r})")
-    try:
-        seconds = float(tm.group(2))
-    except ValueError:
-        raise ValueError(f"{text!r}: {tm.group(2)!r} is not a number of seconds") from None
-    if not (math.isfinite(seconds) and seconds >= 0):
-        raise ValueError(f"{text!r}: seconds must be a finite number >= 0")
-    return FaultSpec(kind, vessel, "t" if tm.group(1).startswith("t") else "latched", seconds)
-
-
-def vessel_index(spec: FaultSpec, names: Sequence[str]) -> int:
-    """The index of the fault's vessel among ``names`` (by name, else as an index).
-
-    >>> vessel_index(parse_fault("kill:b@t=1"), ["a", "b"]), vessel_index(
-    ...     parse_fault("kill:0@t=1"), ["a", "b"])
-    (1, 0)
-    """
-    if spec.vessel in names:
-        return list(names).index(spec.vessel)
-    if re.fullmatch(r"\d+", spec.vessel) and int(spec.vessel) < len(names):
-        return int(spec.vessel)
-    raise ValueError(f"{spec}: no vessel {spec.vessel!r} (vessels: {', '.join(names)}, "
-                     f"or an index 0..{len(names) - 1})")
-
-
-def parse_faults(texts: Sequence[str], names: Sequence[str]) -> list[FaultSpec]:
-    """Parse and check every spec against the vessel names (ValueError on the first bad)."""
-    out = []
-    for text in texts:
-        spec = parse_fault(text)
-        vessel_index(spec, names)
-        out.append(spec)
-    return out
+from asv_interface.fault_specs import DEFAULT_REBOOT_SILENCE_S, FaultSpec, vessel_index
 
 
 @dataclass
@@ -117,6 +43,7 @@ class _Pending:
 class FaultSchedule:
     """Fires each fault once, when its trigger comes, on the autopilots given to :meth:`step`.
 
+    >>> from asv_interface.fault_specs import parse_fault
     >>> s = FaultSchedule([parse_fault("kill:a@t=1")], ["a", "b"])
     >>> [f.spec.kind for f in s.pending]
     ['kill']
@@ -162,5 +89,4 @@ class FaultSchedule:
         return fired
 
 
-__all__ = ["DEFAULT_REBOOT_SILENCE_S", "KINDS", "FaultSchedule", "FaultSpec", "parse_fault",
-           "parse_faults", "vessel_index"]
+__all__ = ["FaultSchedule"]

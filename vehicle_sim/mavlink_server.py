@@ -16,7 +16,7 @@ file signs everything it sends and ignores every frame not signed with that key 
 RADIO_STATUS / RADIO); SETUP_SIGNING installs a key at run time (refused while armed; an
 all-zero key and timestamp turn signing off). Once a key is set, SETUP_SIGNING itself must
 be signed with it. PARAM_SET values outside ArduPilot's documented range
-(:mod:`vehicle_sim.param_limits`) are refused.
+(:mod:`asv_interface.ardupilot_params`) are refused.
 
 One thread does everything: it waits on the sockets (selectors) until the next step's
 wall deadline, handles what arrived, then steps the world at ``cfg.mission.dt_s`` of sim
@@ -46,8 +46,10 @@ from typing import Any
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from gcs.config import MissionConfig
-from gcs.frames import (
+from asv_interface.ardupilot_params import param_value_problem
+from asv_interface.config import MissionConfig
+from asv_interface.fault_specs import FaultSpec
+from asv_interface.frames import (
     GeodeticOrigin,
     LocalNedFrame,
     degrees_to_e7,
@@ -56,7 +58,7 @@ from gcs.frames import (
     ned_from_enu,
     yaw_ned_from_theta_enu,
 )
-from gcs.signing import SecureMAVLink, SigningState, key_id, read_key_file
+from asv_interface.signing import SecureMAVLink, SigningState, key_id, read_key_file
 from vehicle_sim.autopilot import (
     ARM_FORCE_MAGIC,
     MAV_RESULT_ACCEPTED,
@@ -67,8 +69,6 @@ from vehicle_sim.autopilot import (
     MODE_MANUAL,
     RoverAutopilot,
 )
-from vehicle_sim.faults import FaultSpec
-from vehicle_sim.param_limits import param_value_problem
 from vehicle_sim.scenario import autopilot_params, build_world, fault_schedule
 
 M = mavlink2
@@ -270,7 +270,7 @@ class SimulatorServer:
         faults: Sequence[str | FaultSpec] = (),
         reboot_silence_s: float | None = None,
     ) -> None:
-        """``faults`` (``KIND:VESSEL@TRIGGER``, :mod:`vehicle_sim.faults`) come on top of
+        """``faults`` (``KIND:VESSEL@TRIGGER``, :mod:`asv_interface.fault_specs`) come on top of
         ``[sim] faults``; ``reboot_silence_s`` overrides ``[sim] reboot_silence_s``."""
         if not (speedup > 0 and math.isfinite(speedup)):
             raise ValueError(f"speedup: must be > 0 (got {speedup})")

@@ -357,7 +357,7 @@ def _parser() -> argparse.ArgumentParser:
     p = _OneLineParser(prog="python -m vehicle_sim.netem",
                        description="UDP impairment relay (loss, delay, jitter, duplication, "
                                    "blackholes) between a ground station and MAVLink boats.")
-    from gcs import package_version
+    from asv_interface.cli_common import package_version
 
     p.add_argument("--version", action="version", version=f"%(prog)s {package_version()}")
     p.add_argument("--listen-base", type=int, required=True,
@@ -437,7 +437,7 @@ def _ports_from_args(args: argparse.Namespace) -> tuple[list[int], list[int]]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from gcs.endpoints import check_host
+    from asv_interface.endpoints import check_host
 
     args = _parser().parse_args(argv)
     try:

@@ -6,8 +6,9 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from gcs.config import MissionConfig
-from vehicle_sim.faults import FaultSchedule, FaultSpec, parse_fault
+from asv_interface.config import MissionConfig
+from asv_interface.fault_specs import FaultSpec, parse_fault
+from vehicle_sim.faults import FaultSchedule
 from vehicle_sim.world import LatchRules, ObjectSpec, VesselSpec, World
 
 
@@ -71,7 +72,7 @@ def autopilot_params(cfg: MissionConfig) -> dict[str, float]:
     some per vessel): FS_GCS_ENABLE, SYSID_MYGCS = [gcs].sysid, MOT_SLEWRATE, then
     whatever ``[sim] params`` sets (e.g. unsafe values for a pre-flight check test).
 
-    >>> from gcs.config import load_config
+    >>> from asv_interface.config import load_config
     >>> sorted(autopilot_params(load_config("configs/paper.toml")))
     ['FS_GCS_ENABLE', 'MOT_SLEWRATE', 'SYSID_MYGCS']
     """
@@ -89,7 +90,7 @@ def fault_schedule(cfg: MissionConfig, extra: Sequence[str | FaultSpec] = (),
     """The faults of ``[sim] faults`` plus ``extra`` (e.g. ``--fault``), on the config's
     vessels. An empty schedule costs nothing per step.
 
-    >>> from gcs.config import load_config
+    >>> from asv_interface.config import load_config
     >>> s = fault_schedule(load_config("configs/paper.toml"), ["kill:asv2@t=3"])
     >>> [(p.spec.kind, p.index) for p in s.pending]
     [('kill', 1)]
@@ -104,7 +105,7 @@ def fault_schedule(cfg: MissionConfig, extra: Sequence[str | FaultSpec] = (),
 def build_world(cfg: MissionConfig) -> World:
     """The world at t = 0: vessels at their start poses, the object at its start pose.
 
-    >>> from gcs.config import load_config
+    >>> from asv_interface.config import load_config
     >>> w = build_world(load_config("configs/paper.toml"))
     >>> w.vessel_count, w.vessel_pose(0).round(3).tolist()
     (4, [10.0, -0.1, 3.142])

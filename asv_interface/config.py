@@ -16,9 +16,8 @@ from typing import Any
 
 import numpy as np
 
-from controllers.engagement import EngagementConfig
-from controllers.hull import ConvexHull
-from gcs.endpoints import (
+from asv_interface.ardupilot_params import SIMULATED_PARAM_NAMES, param_value_problem
+from asv_interface.endpoints import (
     check_host,
     check_mavlink_connection,
     check_zenoh_endpoint,
@@ -26,6 +25,9 @@ from gcs.endpoints import (
     split_host_port,
     udpin_address,
 )
+from asv_interface.fault_specs import parse_fault, vessel_index
+from controllers.engagement import EngagementConfig
+from controllers.hull import ConvexHull
 
 _ENG = EngagementConfig()  # the engagement's defaults, written once (in controllers/)
 
@@ -181,7 +183,7 @@ class SimSettings:
     mot_slewrate_pct_per_s: float = 100.0  # ArduPilot MOT_SLEWRATE (0 = no limit)
     vessel_model: str = "ardupilot"  # "ardupilot" (hull + Rover controllers) | "ideal" (1)-(2)
     gripper: str = "servo"  # "servo" (ACCEPTED anywhere) | "sensing" (FAILED out of reach)
-    # fault injection (vehicle_sim/faults.py): "kill:VESSEL@t=S" / "reboot:VESSEL@latched+S"
+    # fault injection (asv_interface/fault_specs.py): "kill:VESSEL@t=S" / "reboot:VESSEL@latched+S"
     faults: tuple[str, ...] = ()
     reboot_silence_s: float = 2.0  # a rebooting autopilot is silent this long (sim time)
     # autopilot parameters every simulated boat boots with (e.g. {RC_OVERRIDE_TIME = -1}),
@@ -540,7 +542,7 @@ def _file(r: _Reader, key: str, base: Path, *, signing_key: bool = False) -> str
     if not p.is_file():
         raise ConfigError(f"{r.name(key)}: no such file {str(p)!r}")
     if signing_key:
-        from gcs.signing import KeyFileError, read_key_file
+        from asv_interface.signing import KeyFileError, read_key_file
 
         try:
             read_key_file(p)
@@ -805,8 +807,6 @@ def _sim(r: _Reader) -> SimSettings:
 
 
 def _check_faults(sim: SimSettings, names: list[str]) -> None:
-    from vehicle_sim.faults import parse_fault, vessel_index
-
     for k, text in enumerate(sim.faults):
         try:
             vessel_index(parse_fault(text), names)
@@ -824,13 +824,10 @@ def _string_list(r: _Reader, key: str) -> tuple[str, ...]:
 def _autopilot_params(r: _Reader, key: str) -> tuple[tuple[str, float], ...]:
     """``[sim] params``: {NAME = number}; names the simulated autopilot has, values finite
     and within ArduPilot's documented range."""
-    from vehicle_sim.autopilot import known_param_names
-    from vehicle_sim.param_limits import param_value_problem
-
     v = r._get(key, {}, False)
     if not isinstance(v, dict):
         raise ConfigError(f"{r.name(key)}: must be a table of NAME = number")
-    known = known_param_names()
+    known = SIMULATED_PARAM_NAMES
     out = []
     for name, value in v.items():
         if name not in known:

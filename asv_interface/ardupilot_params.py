@@ -1,4 +1,10 @@
-"""Documented ranges of the parameters the simulated autopilot has (ArduPilot Rover 4.5).
+"""ArduPilot Rover parameters both sides agree on: the names a simulated boat has, and
+ArduPilot's documented ranges (Rover 4.5).
+
+Both live in the neutral layer so the mission config can check ``[sim] params`` (name and
+value) without importing the simulator; the simulator's own parameter table
+(:func:`vehicle_sim.autopilot.known_param_names`) must list exactly
+:data:`SIMULATED_PARAM_NAMES` (tests/test_sim_faults.py checks it).
 
 The simulator's PARAM_SET handler refuses a value outside its parameter's range (it
 answers with the unchanged PARAM_VALUE and a STATUSTEXT saying why), so a stray or forged
@@ -22,6 +28,23 @@ class ParamLimit:
 
 
 _RC_PWM = ParamLimit(800, 2200, integer=True)
+
+#: every parameter a simulated boat has (PARAM_REQUEST_LIST lists them all; docs/simulator.md):
+#: the autopilot's own and the Rover speed/steering controllers' (vehicle_sim/rover_control.py)
+SIMULATED_PARAM_NAMES: frozenset[str] = frozenset({
+    "SYSID_THISMAV", "SYSID_MYGCS", "FRAME_CLASS", "FS_GCS_ENABLE", "FS_GCS_TIMEOUT",
+    "FS_ACTION", "RC_OVERRIDE_TIME", "CRUISE_SPEED", "WP_SPEED", "GRIP_ENABLE", "GRIP_TYPE",
+    "RC1_MIN", "RC1_TRIM", "RC1_MAX", "RC1_DZ", "RC3_MIN", "RC3_TRIM", "RC3_MAX", "RC3_DZ",
+    "MOT_SLEWRATE", "SIM_THR_FWD_N", "SIM_THR_REV_N", "CRUISE_THROTTLE",
+    "GRIP_GRAB", "GRIP_RELEASE", "GRIP_NEUTRAL", "SERVO9_FUNCTION",
+    # the Rover controllers' (ArduPilot Rover 4.5.5 boat defaults in rover_control)
+    "SCHED_LOOP_RATE", "ATC_SPEED_P", "ATC_SPEED_I", "ATC_SPEED_D", "ATC_SPEED_FF",
+    "ATC_SPEED_IMAX", "ATC_SPEED_FLTE", "ATC_ACCEL_MAX", "ATC_DECEL_MAX", "ATC_BRAKE",
+    "ATC_STOP_SPEED", "ATC_STR_ANG_P", "ATC_STR_RAT_P", "ATC_STR_RAT_I", "ATC_STR_RAT_D",
+    "ATC_STR_RAT_FF", "ATC_STR_RAT_IMAX", "ATC_STR_RAT_FLTE", "ATC_STR_RAT_MAX",
+    "ATC_STR_ACC_MAX", "ATC_TURN_MAX_G", "MOT_SPD_SCA_BASE", "MOT_THR_MAX", "LOIT_TYPE",
+    "LOIT_RADIUS", "LOIT_SPEED_GAIN",
+})
 
 LIMITS: dict[str, ParamLimit] = {
     "SYSID_THISMAV": ParamLimit(1, 255, integer=True),
