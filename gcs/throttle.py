@@ -6,7 +6,10 @@ into a throttle fraction with a dead zone around trim (RC3_DZ) and RC3_MIN/MAX e
 The measured SITL pairs (docs/simulator.md) fit RC3_MIN 1000, RC3_MAX 2000, RC3_DZ 30.
 The map below inverts that, so a commanded thrust is not swallowed by the dead zone:
 thrust -> fraction of the forward/reverse limit (linear, or a configured curve) ->
-the z that produces it.
+the z that produces it. This is the ground station's only RC / MANUAL_CONTROL mapping; the
+autopilot's side (z -> PWM -> throttle -> thrust) is the simulator's own model
+(:mod:`vehicle_sim.throttle_model`), and tests/test_throttle_against_sim.py checks the
+round trip.
 """
 
 from __future__ import annotations
@@ -16,8 +19,9 @@ import numpy as np
 from asv_interface.config import ThrottleMap
 
 RC_TRIM_US = 1500.0
-RC_MIN_US = 1000.0
 RC_MAX_US = 2000.0
+Z_PER_US = 2.0  # MANUAL_CONTROL.z units per RC microsecond (z -1000..1000 = RC 1000..2000)
+Z_LIMIT = 1000.0
 
 
 def throttle_fraction_from_thrust(
@@ -40,8 +44,20 @@ def throttle_fraction_from_thrust(
     return float(max(thrust_n / reverse_limit_n, -1.0))
 
 
+def manual_control_z_from_rc_offset(offset_us: float) -> int:
+    """MANUAL_CONTROL.z for an RC3 offset from trim (us): Rover reads RC3 = trim + z / 2.
+
+    The one place the ground station maps z to RC microseconds.
+
+    >>> manual_control_z_from_rc_offset(265.0), manual_control_z_from_rc_offset(-600.0)
+    (530, -1000)
+    """
+    return int(round(max(-Z_LIMIT, min(Z_PER_US * float(offset_us), Z_LIMIT))))
+
+
 def manual_control_z_from_fraction(fraction: float, deadzone_us: float = 30.0) -> int:
-    """MANUAL_CONTROL.z that makes the autopilot output this throttle fraction.
+    """MANUAL_CONTROL.z that makes the autopilot output this throttle fraction: the RC3
+    offset just past the dead zone plus the fraction of the rest of the half-range.
 
     >>> manual_control_z_from_fraction(0.0), manual_control_z_from_fraction(1.0)
     (0, 1000)
@@ -53,30 +69,7 @@ def manual_control_z_from_fraction(fraction: float, deadzone_us: float = 30.0) -
         return 0
     span = (RC_MAX_US - RC_TRIM_US) - deadzone_us
     pwm_offset = deadzone_us + abs(f) * span
-    return int(round(np.sign(f) * min(2.0 * pwm_offset, 1000.0)))
-
-
-def fraction_from_manual_control_z(z: int, deadzone_us: float = 30.0) -> float:
-    """The autopilot's side: z -> RC3 -> throttle fraction (inverse of the map above).
-
-    >>> round(fraction_from_manual_control_z(530), 6)
-    0.5
-    >>> fraction_from_manual_control_z(40)  # inside the dead zone
-    0.0
-    """
-    pwm = RC_TRIM_US + float(z) / 2.0
-    return fraction_from_pwm(pwm, deadzone_us)
-
-
-def fraction_from_pwm(pwm_us: float, deadzone_us: float = 30.0) -> float:
-    """RC3 PWM -> throttle fraction with ArduPilot's dead zone around trim."""
-    pwm = float(np.clip(pwm_us, RC_MIN_US, RC_MAX_US))
-    hi, lo = RC_TRIM_US + deadzone_us, RC_TRIM_US - deadzone_us
-    if pwm > hi:
-        return (pwm - hi) / (RC_MAX_US - hi)
-    if pwm < lo:
-        return -(lo - pwm) / (lo - RC_MIN_US)
-    return 0.0
+    return manual_control_z_from_rc_offset(float(np.sign(f)) * pwm_offset)
 
 
 def manual_control_z_from_thrust(
@@ -89,8 +82,3 @@ def manual_control_z_from_thrust(
     """
     f = throttle_fraction_from_thrust(thrust_n, forward_limit_n, reverse_limit_n, tmap)
     return manual_control_z_from_fraction(f, tmap.deadzone_us)
-
-
-def thrust_from_fraction(fraction: float, forward_limit_n: float, reverse_limit_n: float) -> float:
-    """Linear autopilot-side map: throttle fraction -> thrust (N)."""
-    return fraction * (forward_limit_n if fraction >= 0 else reverse_limit_n)

@@ -60,8 +60,8 @@ import numpy as np
 
 from asv_interface.frames import enu_from_ned, theta_enu_from_yaw_ned
 from controllers.angles import wrap_angle_rad
-from gcs.throttle import fraction_from_pwm, thrust_from_fraction
 from vehicle_sim import rover_control as rc
+from vehicle_sim.throttle_model import fraction_from_pwm, thrust_from_fraction
 from vehicle_sim.world import World
 
 # --- ArduPilot Rover custom_mode numbers ---------------------------------------------------
