@@ -19,34 +19,23 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
+from asv_interface.mavlink_vocab import (
+    ARM_FORCE_MAGIC,
+    MAV_CMD_COMPONENT_ARM_DISARM,
+    MAV_CMD_DO_GRIPPER,
+    MAV_CMD_DO_SET_MODE,
+    MAV_CMD_REQUEST_MESSAGE,
+    MAV_CMD_SET_MESSAGE_INTERVAL,
+    MAV_FRAME_LOCAL_NED,
+    MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+    MAV_RESULT_ACCEPTED,
+    MAV_RESULT_IN_PROGRESS,
+    MAV_RESULT_NAMES,
+    TYPE_MASK_VELOCITY_ONLY,
+    TYPE_MASK_VELOCITY_YAW,
+)
 from gcs.link import MAVLinkMessage, VesselLink
 from gcs.telemetry import merge_statustexts, rover_mode_number
-
-MAV_RESULT_NAMES: dict[int, str] = {
-    0: "ACCEPTED",
-    1: "TEMPORARILY_REJECTED",
-    2: "DENIED",
-    3: "UNSUPPORTED",
-    4: "FAILED",
-    5: "IN_PROGRESS",
-    6: "CANCELLED",
-}
-MAV_RESULT_ACCEPTED = 0
-MAV_RESULT_IN_PROGRESS = 5
-
-MAV_CMD_DO_SET_MODE = 176
-MAV_CMD_DO_GRIPPER = 211
-MAV_CMD_COMPONENT_ARM_DISARM = 400
-MAV_CMD_SET_MESSAGE_INTERVAL = 511
-MAV_CMD_REQUEST_MESSAGE = 512
-MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
-ARM_FORCE_MAGIC = 21196
-
-MAV_FRAME_LOCAL_NED = 1
-# SET_POSITION_TARGET type_mask: ignore position (1|2|4), acceleration (64|128|256),
-# yaw (1024), yaw rate (2048): velocity only. Rover steers to atan2(vy, vx) at |v|.
-TYPE_MASK_VELOCITY_ONLY = 3527
-TYPE_MASK_VELOCITY_YAW = 2503  # velocity + yaw: Rover's heading + signed speed
 
 COMMAND_NAMES: dict[int, str] = {
     MAV_CMD_DO_SET_MODE: "set mode",
@@ -359,14 +348,4 @@ def bounded_velocity(vn: Any, ve: Any, max_speed_mps: float | None) -> tuple[flo
     return a, b
 
 
-__all__ = [
-    "CommandResult",
-    "VesselCommands",
-    "MAV_CMD_DO_SET_MODE",
-    "MAV_CMD_DO_GRIPPER",
-    "MAV_CMD_COMPONENT_ARM_DISARM",
-    "MAV_CMD_SET_MESSAGE_INTERVAL",
-    "MAV_CMD_REQUEST_MESSAGE",
-    "TYPE_MASK_VELOCITY_ONLY",
-    "TYPE_MASK_VELOCITY_YAW",
-]
+__all__ = ["CommandResult", "VesselCommands"]

@@ -16,9 +16,8 @@ import threading
 import time
 from dataclasses import dataclass
 
+from asv_interface.mavlink_vocab import MAV_PARAM_TYPE_REAL32
 from gcs.link import MAVLinkMessage, VesselLink
-
-MAV_PARAM_TYPE_REAL32 = 9
 
 
 @dataclass(frozen=True)

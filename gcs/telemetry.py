@@ -41,13 +41,13 @@ from asv_interface.frames import (
     theta_enu_from_yaw_ned,
     yaw_rate_enu_from_ned,
 )
-from gcs.vessel import ROVER_MODE_NAMES, ROVER_MODE_NUMBERS
+from asv_interface.mavlink_vocab import (
+    MAV_MODE_FLAG_SAFETY_ARMED,
+    MAV_TYPE_GCS,
+    ROVER_MODE_NAMES,
+    ROVER_MODE_NUMBERS,
+)
 
-# ArduPilot Rover custom_mode numbers: one table, in gcs.vessel, for both transports.
-ROVER_MODES = ROVER_MODE_NAMES
-
-MAV_MODE_FLAG_SAFETY_ARMED = 128
-MAV_TYPE_GCS = 6
 HDG_UNKNOWN = 65535
 MAX_SPEED_MPS = 50.0  # no surface vessel here is faster; beyond: a corrupt or forged value
 MAX_YAW_RATE_RADPS = 20.0
@@ -113,7 +113,7 @@ def rover_mode_name(custom_mode: int) -> str:
     >>> rover_mode_name(15), rover_mode_name(2)
     ('GUIDED', 'MODE_2')
     """
-    return ROVER_MODES.get(int(custom_mode), f"MODE_{int(custom_mode)}")
+    return ROVER_MODE_NAMES.get(int(custom_mode), f"MODE_{int(custom_mode)}")
 
 
 def rover_mode_number(mode_name: str) -> int:

@@ -17,11 +17,10 @@ import numpy as np
 from asv_interface.config import MissionConfig
 from asv_interface.fault_specs import FaultSpec
 from asv_interface.frames import ned_from_enu, yaw_ned_from_theta_enu
+from asv_interface.mavlink_vocab import ROVER_MODE_NAMES, ROVER_MODE_NUMBERS
 from gcs.telemetry import gripper_servo_closed
 from gcs.throttle import manual_control_z_from_thrust
 from gcs.vessel import (
-    ROVER_MODE_NAMES,
-    ROVER_MODE_NUMBERS,
     AddressedCommand,
     ArmCommand,
     FleetState,

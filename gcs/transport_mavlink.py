@@ -48,6 +48,14 @@ import numpy as np
 
 from asv_interface.config import MissionConfig, VesselConfig
 from asv_interface.frames import GeodeticOrigin, ned_from_enu, yaw_ned_from_theta_enu
+from asv_interface.mavlink_vocab import (
+    MSG_ID_ATTITUDE,
+    MSG_ID_GLOBAL_POSITION_INT,
+    MSG_ID_GPS_GLOBAL_ORIGIN,
+    MSG_ID_HEARTBEAT,
+    MSG_ID_LOCAL_POSITION_NED,
+    MSG_ID_SERVO_OUTPUT_RAW,
+)
 from asv_interface.signing import SigningState, read_key_file
 from gcs.commands import CommandResult, VesselCommands
 from gcs.link import LinkStats, VesselLink
@@ -69,12 +77,6 @@ from gcs.vessel import (
 
 log = logging.getLogger(__name__)
 
-MSG_ID_HEARTBEAT = 0
-MSG_ID_ATTITUDE = 30
-MSG_ID_LOCAL_POSITION_NED = 32
-MSG_ID_GLOBAL_POSITION_INT = 33
-MSG_ID_GPS_GLOBAL_ORIGIN = 49
-MSG_ID_SERVO_OUTPUT_RAW = 36
 SERVO_STREAM_HZ = 4.0  # the gripper servo's output, checked against the latch belief
 
 TRACKER_NAME = "tracker"

@@ -141,13 +141,3 @@ class FleetTransport(Protocol):
     def close(self) -> None:
         """Leave every vessel safe (zero thrust, HOLD) and release resources."""
         ...
-
-
-# ArduPilot Rover custom_mode numbers (docs/mavlink_gcs.md), shared by both
-# transports: the in-process one drives the same autopilot model the simulator serves.
-ROVER_MODE_NUMBERS: dict[str, int] = {
-    "MANUAL": 0, "ACRO": 1, "STEERING": 3, "HOLD": 4, "LOITER": 5, "FOLLOW": 6, "SIMPLE": 7,
-    "DOCK": 8, "CIRCLE": 9, "AUTO": 10, "RTL": 11, "SMART_RTL": 12, "GUIDED": 15,
-    "INITIALISING": 16,
-}
-ROVER_MODE_NAMES: dict[int, str] = {v: k for k, v in ROVER_MODE_NUMBERS.items()}

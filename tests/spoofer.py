@@ -29,10 +29,17 @@ ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
+from asv_interface.mavlink_vocab import (  # noqa: E402
+    ARM_FORCE_MAGIC,
+    MAV_CMD_COMPONENT_ARM_DISARM,
+    MAV_CMD_DO_GRIPPER,
+    MAV_CMD_DO_SET_MODE,
+)
 from asv_interface.signing import SecureMAVLink  # noqa: E402
 
-ARM_DISARM, DO_SET_MODE, DO_GRIPPER = 400, 176, 211
-FORCE = 21196
+ARM_DISARM, DO_SET_MODE, DO_GRIPPER = (MAV_CMD_COMPONENT_ARM_DISARM, MAV_CMD_DO_SET_MODE,
+                                       MAV_CMD_DO_GRIPPER)
+FORCE = ARM_FORCE_MAGIC
 
 
 def _codecs(sysid: int, compid: int, wrong_key: bytes) -> list[SecureMAVLink]:

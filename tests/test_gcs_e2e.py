@@ -24,12 +24,12 @@ import numpy as np
 import pytest
 
 from asv_interface.config import load_config
+from asv_interface.mavlink_vocab import ROVER_MODE_NUMBERS
 from gcs.mission import Mission
 from gcs.replay import read_mission
 from gcs.runner import run_mission
 from gcs.throttle import manual_control_z_from_thrust
 from gcs.transport_inproc import InProcessTransport
-from gcs.vessel import ROVER_MODE_NUMBERS
 from tests.conftest import PAPER_CONFIG, ROOT
 from vehicle_sim.mavlink_server import SimulatorServer
 

@@ -9,19 +9,19 @@ from typing import Any
 
 import pytest
 
-from gcs.commands import (
+from asv_interface.mavlink_vocab import (
     MAV_CMD_COMPONENT_ARM_DISARM,
     MAV_CMD_DO_GRIPPER,
     MAV_CMD_DO_SET_MODE,
     MAV_CMD_REQUEST_MESSAGE,
     MAV_CMD_SET_MESSAGE_INTERVAL,
-    VesselCommands,
+    MAV_RESULT_ACCEPTED,
+    MAV_RESULT_IN_PROGRESS,
 )
+from gcs.commands import VesselCommands
 from gcs.link import VesselLink
 from gcs.params import VesselParams
 from tests.test_link_fakes import (
-    MAV_RESULT_ACCEPTED,
-    MAV_RESULT_IN_PROGRESS,
     FakeAutopilot,
     poll,
     refuse,

@@ -13,11 +13,16 @@ from collections.abc import Callable
 from typing import Any
 
 from asv_interface.frames import degrees_to_e7
+from asv_interface.mavlink_vocab import (
+    MAV_CMD_COMPONENT_ARM_DISARM,
+    MAV_CMD_DO_SET_MODE,
+    MAV_CMD_REQUEST_MESSAGE,
+    MAV_PARAM_TYPE_REAL32,
+    MAV_RESULT_ACCEPTED,
+    MAV_RESULT_FAILED,
+    MSG_ID_GPS_GLOBAL_ORIGIN,
+)
 from gcs.link import open_mavlink2
-
-MAV_RESULT_ACCEPTED = 0
-MAV_RESULT_FAILED = 4
-MAV_RESULT_IN_PROGRESS = 5
 
 Handler = Callable[["FakeAutopilot", Any], None]
 
@@ -198,16 +203,17 @@ class FakeAutopilot:
 
     def _send_param(self, name: str) -> None:
         names = list(self.param_table)
-        self.send(self.mav.param_value_encode(name.encode(), self.param_table[name], 9,
+        self.send(self.mav.param_value_encode(name.encode(), self.param_table[name],
+                                              MAV_PARAM_TYPE_REAL32,
                                               len(names), names.index(name)))
 
     def _default_command(self, m: Any) -> None:
         cmd = int(m.command)
-        if cmd == 176:
+        if cmd == MAV_CMD_DO_SET_MODE:
             self.custom_mode = int(m.param2)
-        elif cmd == 400:
+        elif cmd == MAV_CMD_COMPONENT_ARM_DISARM:
             self.armed = m.param1 > 0.5
-        elif cmd == 512 and int(m.param1) == 49:
+        elif cmd == MAV_CMD_REQUEST_MESSAGE and int(m.param1) == MSG_ID_GPS_GLOBAL_ORIGIN:
             if self.origin is None:
                 self.ack(m, MAV_RESULT_FAILED)
                 return

@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 
 from asv_interface.config import ConfigError
 from asv_interface.fault_specs import parse_fault, parse_faults
+from asv_interface.mavlink_vocab import MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN
 from gcs.mission import Mission
 from gcs.runner import run_mission
 from gcs.transport_inproc import InProcessTransport
@@ -44,7 +45,7 @@ except ImportError:  # pragma: no cover
         wait_sim_time,
     )
 
-CMD_PREFLIGHT_REBOOT = 246
+CMD_PREFLIGHT_REBOOT = MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN
 
 
 # --- parsing --------------------------------------------------------------------------------

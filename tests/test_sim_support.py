@@ -14,8 +14,10 @@ from typing import Any
 import numpy as np
 from pymavlink import mavutil
 
+from asv_interface import mavlink_vocab as vocab
 from asv_interface.config import MissionConfig, load_config, parse_config
 from asv_interface.frames import GeodeticOrigin, e7_to_degrees
+from asv_interface.mavlink_vocab import ROVER_MODE_NUMBERS
 from vehicle_sim.mavlink_server import SimulatorServer
 
 REPO = Path(__file__).resolve().parents[1]
@@ -26,18 +28,18 @@ PAPER_TOML = REPO / "configs" / "paper_ideal.toml"
 GCS_SYSID = 255
 GCS_COMPID = 190
 
-MODE_MANUAL = 0
-MODE_HOLD = 4
-MODE_GUIDED = 15
-MODE_INITIALISING = 16
-CMD_DO_SET_MODE = 176
-CMD_DO_GRIPPER = 211
-CMD_ARM = 400
-CMD_SET_MESSAGE_INTERVAL = 511
-CMD_REQUEST_MESSAGE = 512
-MASK_VELOCITY_ONLY = 3527
-MASK_VELOCITY_YAW = 2503
-MASK_VELOCITY_YAW_RATE = 1479
+MODE_MANUAL = ROVER_MODE_NUMBERS["MANUAL"]
+MODE_HOLD = ROVER_MODE_NUMBERS["HOLD"]
+MODE_GUIDED = ROVER_MODE_NUMBERS["GUIDED"]
+MODE_INITIALISING = ROVER_MODE_NUMBERS["INITIALISING"]
+CMD_DO_SET_MODE = vocab.MAV_CMD_DO_SET_MODE
+CMD_DO_GRIPPER = vocab.MAV_CMD_DO_GRIPPER
+CMD_ARM = vocab.MAV_CMD_COMPONENT_ARM_DISARM
+CMD_SET_MESSAGE_INTERVAL = vocab.MAV_CMD_SET_MESSAGE_INTERVAL
+CMD_REQUEST_MESSAGE = vocab.MAV_CMD_REQUEST_MESSAGE
+MASK_VELOCITY_ONLY = vocab.TYPE_MASK_VELOCITY_ONLY
+MASK_VELOCITY_YAW = vocab.TYPE_MASK_VELOCITY_YAW
+MASK_VELOCITY_YAW_RATE = vocab.TYPE_MASK_VELOCITY_YAW_RATE
 
 
 def paper_config() -> MissionConfig:

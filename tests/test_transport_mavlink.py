@@ -16,7 +16,11 @@ import pytest
 
 from asv_interface.config import MissionConfig, load_config
 from asv_interface.frames import GeodeticOrigin
-from gcs.commands import MAV_CMD_COMPONENT_ARM_DISARM, MAV_CMD_DO_GRIPPER, MAV_CMD_DO_SET_MODE
+from asv_interface.mavlink_vocab import (
+    MAV_CMD_COMPONENT_ARM_DISARM,
+    MAV_CMD_DO_GRIPPER,
+    MAV_CMD_DO_SET_MODE,
+)
 from gcs.throttle import manual_control_z_from_thrust
 from gcs.transport_mavlink import MavlinkFleetTransport
 from gcs.vessel import (

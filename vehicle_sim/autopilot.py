@@ -59,56 +59,46 @@ from dataclasses import dataclass
 import numpy as np
 
 from asv_interface.frames import enu_from_ned, theta_enu_from_yaw_ned
+from asv_interface.mavlink_vocab import (  # the MAVLink enums used here, from pymavlink
+    MAV_RESULT_ACCEPTED,
+    MAV_RESULT_FAILED,
+    MAV_RESULT_UNSUPPORTED,
+    MAV_SEVERITY_CRITICAL,
+    MAV_SEVERITY_INFO,
+    MAV_SEVERITY_WARNING,
+    MAV_STATE_ACTIVE,
+    MAV_STATE_BOOT,
+    MAV_STATE_CRITICAL,
+    MAV_STATE_STANDBY,
+    ROVER_MODE_NAMES,
+    ROVER_MODE_NUMBERS,
+)
 from controllers.angles import wrap_angle_rad
 from vehicle_sim import rover_control as rc
 from vehicle_sim.throttle_model import fraction_from_pwm, thrust_from_fraction
 from vehicle_sim.world import World
 
-# --- ArduPilot Rover custom_mode numbers ---------------------------------------------------
-MODE_MANUAL = 0
-MODE_ACRO = 1
-MODE_STEERING = 3
-MODE_HOLD = 4
-MODE_LOITER = 5
-MODE_FOLLOW = 6
-MODE_SIMPLE = 7
-MODE_DOCK = 8
-MODE_CIRCLE = 9
-MODE_AUTO = 10
-MODE_RTL = 11
-MODE_SMART_RTL = 12
-MODE_GUIDED = 15
-MODE_INITIALISING = 16
+# --- ArduPilot Rover custom_mode numbers (pymavlink's table: asv_interface.mavlink_vocab) ---
+MODE_MANUAL = ROVER_MODE_NUMBERS["MANUAL"]
+MODE_ACRO = ROVER_MODE_NUMBERS["ACRO"]
+MODE_STEERING = ROVER_MODE_NUMBERS["STEERING"]
+MODE_HOLD = ROVER_MODE_NUMBERS["HOLD"]
+MODE_LOITER = ROVER_MODE_NUMBERS["LOITER"]
+MODE_FOLLOW = ROVER_MODE_NUMBERS["FOLLOW"]
+MODE_SIMPLE = ROVER_MODE_NUMBERS["SIMPLE"]
+MODE_DOCK = ROVER_MODE_NUMBERS["DOCK"]
+MODE_CIRCLE = ROVER_MODE_NUMBERS["CIRCLE"]
+MODE_AUTO = ROVER_MODE_NUMBERS["AUTO"]
+MODE_RTL = ROVER_MODE_NUMBERS["RTL"]
+MODE_SMART_RTL = ROVER_MODE_NUMBERS["SMART_RTL"]
+MODE_GUIDED = ROVER_MODE_NUMBERS["GUIDED"]
+MODE_INITIALISING = ROVER_MODE_NUMBERS["INITIALISING"]
 
-MODE_NAMES: dict[int, str] = {
-    MODE_MANUAL: "MANUAL", MODE_ACRO: "ACRO", MODE_STEERING: "STEERING", MODE_HOLD: "HOLD",
-    MODE_LOITER: "LOITER", MODE_FOLLOW: "FOLLOW", MODE_SIMPLE: "SIMPLE", MODE_DOCK: "DOCK",
-    MODE_CIRCLE: "CIRCLE", MODE_AUTO: "AUTO", MODE_RTL: "RTL", MODE_SMART_RTL: "SMART_RTL",
-    MODE_GUIDED: "GUIDED", MODE_INITIALISING: "INITIALISING",
-}
+MODE_NAMES: dict[int, str] = ROVER_MODE_NAMES
 SUPPORTED_MODES = (MODE_MANUAL, MODE_HOLD, MODE_GUIDED)
 SERVO_FUNCTION_GRIPPER = 28  # ArduPilot SERVOn_FUNCTION "Gripper"
 GRIPPER_SERVO_CHANNEL = 9  # where the simulated boats have theirs (AUX 1 on a Pixhawk)
 
-# --- MAVLink enums used here (values from common.xml) ---------------------------------------
-MAV_RESULT_ACCEPTED = 0
-MAV_RESULT_TEMPORARILY_REJECTED = 1
-MAV_RESULT_DENIED = 2
-MAV_RESULT_UNSUPPORTED = 3
-MAV_RESULT_FAILED = 4
-
-MAV_SEVERITY_CRITICAL = 2
-MAV_SEVERITY_ERROR = 3
-MAV_SEVERITY_WARNING = 4
-MAV_SEVERITY_NOTICE = 5
-MAV_SEVERITY_INFO = 6
-
-MAV_STATE_BOOT = 1
-MAV_STATE_STANDBY = 3
-MAV_STATE_ACTIVE = 4
-MAV_STATE_CRITICAL = 5
-
-ARM_FORCE_MAGIC = 21196
 RC_TRIM_PWM = 1500
 RC_NO_CHANGE = 65535  # RC_CHANNELS_OVERRIDE: leave this channel as it is
 MANUAL_CONTROL_UNSET = 32767  # INT16_MAX: axis not provided -> override released

@@ -58,12 +58,42 @@ from asv_interface.frames import (
     ned_from_enu,
     yaw_ned_from_theta_enu,
 )
-from asv_interface.signing import SecureMAVLink, SigningState, key_id, read_key_file
-from vehicle_sim.autopilot import (
+from asv_interface.mavlink_vocab import (  # the MAVLink enums used here, from pymavlink
     ARM_FORCE_MAGIC,
+    MAV_AUTOPILOT_ARDUPILOTMEGA,
+    MAV_AUTOPILOT_INVALID,
+    MAV_CMD_COMPONENT_ARM_DISARM,
+    MAV_CMD_DO_GRIPPER,
+    MAV_CMD_DO_SET_MODE,
+    MAV_CMD_GET_HOME_POSITION,
+    MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN,
+    MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
+    MAV_CMD_REQUEST_MESSAGE,
+    MAV_CMD_SET_MESSAGE_INTERVAL,
+    MAV_FRAME_BODY_NED,
+    MAV_FRAME_BODY_OFFSET_NED,
+    MAV_FRAME_LOCAL_NED,
+    MAV_FRAME_LOCAL_OFFSET_NED,
+    MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+    MAV_MODE_FLAG_GUIDED_ENABLED,
+    MAV_MODE_FLAG_MANUAL_INPUT_ENABLED,
+    MAV_MODE_FLAG_SAFETY_ARMED,
+    MAV_MODE_FLAG_STABILIZE_ENABLED,
+    MAV_PARAM_TYPE_REAL32,
     MAV_RESULT_ACCEPTED,
     MAV_RESULT_FAILED,
     MAV_RESULT_UNSUPPORTED,
+    MAV_STATE_ACTIVE,
+    MAV_TYPE_GENERIC,
+    MAV_TYPE_SURFACE_BOAT,
+    TYPEMASK_ACCELERATION_IGNORE,
+    TYPEMASK_POSITION_IGNORE,
+    TYPEMASK_VELOCITY_IGNORE,
+    TYPEMASK_YAW_IGNORE,
+    TYPEMASK_YAW_RATE_IGNORE,
+)
+from asv_interface.signing import SecureMAVLink, SigningState, key_id, read_key_file
+from vehicle_sim.autopilot import (
     MODE_GUIDED,
     MODE_HOLD,
     MODE_MANUAL,
@@ -83,39 +113,9 @@ MAX_DATAGRAMS_PER_PASS = 512
 PEER_TIMEOUT_S = 10.0  # a GCS silent this long (sim time) stops getting telemetry
 MAX_PEERS = 8
 
-MAV_TYPE_SURFACE_BOAT = 11
-MAV_TYPE_GENERIC = 0
-MAV_AUTOPILOT_ARDUPILOTMEGA = 3
-MAV_AUTOPILOT_INVALID = 8
-MAV_PARAM_TYPE_REAL32 = 9
-MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
-MAV_MODE_FLAG_GUIDED_ENABLED = 8
-MAV_MODE_FLAG_STABILIZE_ENABLED = 16
-MAV_MODE_FLAG_MANUAL_INPUT_ENABLED = 64
-MAV_MODE_FLAG_SAFETY_ARMED = 128
-MAV_STATE_ACTIVE = 4
-
-MAV_FRAME_LOCAL_NED = 1
-MAV_FRAME_LOCAL_OFFSET_NED = 7
-MAV_FRAME_BODY_NED = 8
-MAV_FRAME_BODY_OFFSET_NED = 9
 SUPPORTED_SETPOINT_FRAMES = (
     MAV_FRAME_LOCAL_NED, MAV_FRAME_LOCAL_OFFSET_NED, MAV_FRAME_BODY_NED, MAV_FRAME_BODY_OFFSET_NED
 )
-POS_IGNORE = 0x007
-VEL_IGNORE = 0x038
-ACC_IGNORE = 0x1C0
-YAW_IGNORE = 0x400
-YAW_RATE_IGNORE = 0x800
-
-CMD_DO_SET_MODE = 176
-CMD_DO_GRIPPER = 211
-CMD_COMPONENT_ARM_DISARM = 400
-CMD_GET_HOME_POSITION = 410
-CMD_SET_MESSAGE_INTERVAL = 511
-CMD_REQUEST_MESSAGE = 512
-CMD_REQUEST_AUTOPILOT_CAPABILITIES = 520
-CMD_PREFLIGHT_REBOOT_SHUTDOWN = 246
 
 # MAV_DATA_STREAM ids -> message ids (REQUEST_DATA_STREAM, ArduPilot's stream groups)
 DATA_STREAM_GROUPS: dict[int, tuple[int, ...]] = {
@@ -655,9 +655,9 @@ class SimulatorServer:
         ap = ep.autopilot
         result = MAV_RESULT_UNSUPPORTED
         after: Callable[[], None] | None = None
-        if cmd == CMD_SET_MESSAGE_INTERVAL:
+        if cmd == MAV_CMD_SET_MESSAGE_INTERVAL:
             result = self._set_interval(ep, _as_int(p[0]), p[1], now)
-        elif cmd == CMD_REQUEST_MESSAGE:
+        elif cmd == MAV_CMD_REQUEST_MESSAGE:
             mid = _as_int(p[0])
             if mid in ep.requestable:
                 result = MAV_RESULT_ACCEPTED
@@ -668,34 +668,34 @@ class SimulatorServer:
                 result = MAV_RESULT_FAILED
         elif ap is None:
             result = MAV_RESULT_UNSUPPORTED
-        elif cmd == CMD_DO_SET_MODE:
+        elif cmd == MAV_CMD_DO_SET_MODE:
             if _as_int(p[0]) > 0 and _as_int(p[0]) & MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
                 result, _ = ap.command_set_mode(_as_int(p[1]), now)
             else:
                 result = MAV_RESULT_FAILED
-        elif cmd == CMD_COMPONENT_ARM_DISARM:
+        elif cmd == MAV_CMD_COMPONENT_ARM_DISARM:
             if p[0] in (0.0, 1.0):
                 result, _ = ap.command_arm(p[0] == 1.0, _as_int(p[1]) == ARM_FORCE_MAGIC, now)
             else:
                 result = MAV_RESULT_UNSUPPORTED
-        elif cmd == CMD_DO_GRIPPER:
+        elif cmd == MAV_CMD_DO_GRIPPER:
             if ap.params["GRIP_ENABLE"] <= 0 or p[1] not in (0.0, 1.0):
                 result = MAV_RESULT_FAILED
             else:
                 result, _ = ap.command_gripper(p[1] == 1.0, now)
-        elif cmd == CMD_PREFLIGHT_REBOOT_SHUTDOWN:
+        elif cmd == MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN:
             result = ap.command_reboot(p[0], now)
             if result == MAV_RESULT_ACCEPTED:  # ACK first, then the reboot (as ArduPilot)
 
                 def after() -> None:
                     ap.reboot(now, silence_s=self.faults.reboot_silence_s)
                     self._rebooted(ep)
-        elif cmd == CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+        elif cmd == MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             result = MAV_RESULT_ACCEPTED
 
             def after() -> None:
                 self._send_by_id(ep, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION, now)
-        elif cmd == CMD_GET_HOME_POSITION:
+        elif cmd == MAV_CMD_GET_HOME_POSITION:
             result = MAV_RESULT_ACCEPTED
 
             def after() -> None:
@@ -791,11 +791,11 @@ class SimulatorServer:
         if frame not in SUPPORTED_SETPOINT_FRAMES:
             ep.count("setpoints_bad_frame")
             return False
-        pos_ignore = bool(mask & POS_IGNORE)
-        vel_ignore = bool(mask & VEL_IGNORE)
-        acc_ignore = bool(mask & ACC_IGNORE)
-        yaw_ignore = bool(mask & YAW_IGNORE)
-        rate_ignore = bool(mask & YAW_RATE_IGNORE)
+        pos_ignore = bool(mask & TYPEMASK_POSITION_IGNORE)
+        vel_ignore = bool(mask & TYPEMASK_VELOCITY_IGNORE)
+        acc_ignore = bool(mask & TYPEMASK_ACCELERATION_IGNORE)
+        yaw_ignore = bool(mask & TYPEMASK_YAW_IGNORE)
+        rate_ignore = bool(mask & TYPEMASK_YAW_RATE_IGNORE)
         if not (pos_ignore and not vel_ignore and acc_ignore and (yaw_ignore or rate_ignore)):
             ep.count("setpoints_bad_mask")  # position / heading-only targets: not simulated
             return False
