@@ -23,6 +23,7 @@ import time
 from pathlib import Path
 
 from asv_interface.endpoints import check_mavlink_connection
+from asv_interface.mavlink_vocab import MSG_ID_HEARTBEAT
 from asv_interface.signing import (
     KeyFileError,
     SigningState,
@@ -33,8 +34,6 @@ from asv_interface.signing import (
     read_key_file,
     write_key_file,
 )
-
-MSG_ID_HEARTBEAT = 0
 
 
 def add_keys_arguments(sub: argparse._SubParsersAction) -> None:

@@ -1,4 +1,4 @@
-"""Thrust (N) <-> MAVLink throttle for a latched vessel in MANUAL.
+"""Thrust (N) -> MAVLink throttle (MANUAL_CONTROL.z) for a latched vessel in MANUAL.
 
 ArduPilot Rover reads MANUAL_CONTROL.z (-1000..1000) as RC3 = 1500 + z/2 and turns RC3
 into a throttle fraction with a dead zone around trim (RC3_DZ) and RC3_MIN/MAX ends:
