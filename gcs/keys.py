@@ -22,8 +22,9 @@ import sys
 import time
 from pathlib import Path
 
-from gcs.endpoints import check_mavlink_connection
-from gcs.signing import (
+from asv_interface.endpoints import check_mavlink_connection
+from asv_interface.mavlink_vocab import MSG_ID_HEARTBEAT
+from asv_interface.signing import (
     KeyFileError,
     SigningState,
     generate_key,
@@ -33,8 +34,6 @@ from gcs.signing import (
     read_key_file,
     write_key_file,
 )
-
-MSG_ID_HEARTBEAT = 0
 
 
 def add_keys_arguments(sub: argparse._SubParsersAction) -> None:

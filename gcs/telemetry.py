@@ -3,7 +3,7 @@
 The link's receive thread calls :meth:`TelemetryCache.update` with every message from its
 vehicle; any thread takes a consistent :meth:`TelemetryCache.snapshot`. Raw MAVLink values
 are kept as received and turned into the paper (world ENU) frame in the snapshot, through
-:mod:`gcs.frames` only:
+:mod:`asv_interface.frames` only:
 
 - position: GLOBAL_POSITION_INT lat/lon -> world ENU via the world's ``GeodeticOrigin``;
   when that is missing (or older than ``fallback_after_s`` while LOCAL_POSITION_NED keeps
@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from gcs.frames import (
+from asv_interface.frames import (
     GeodeticOrigin,
     LocalNedFrame,
     e7_to_degrees,
@@ -41,13 +41,13 @@ from gcs.frames import (
     theta_enu_from_yaw_ned,
     yaw_rate_enu_from_ned,
 )
-from gcs.vessel import ROVER_MODE_NAMES, ROVER_MODE_NUMBERS
+from asv_interface.mavlink_vocab import (
+    MAV_MODE_FLAG_SAFETY_ARMED,
+    MAV_TYPE_GCS,
+    ROVER_MODE_NAMES,
+    ROVER_MODE_NUMBERS,
+)
 
-# ArduPilot Rover custom_mode numbers: one table, in gcs.vessel, for both transports.
-ROVER_MODES = ROVER_MODE_NAMES
-
-MAV_MODE_FLAG_SAFETY_ARMED = 128
-MAV_TYPE_GCS = 6
 HDG_UNKNOWN = 65535
 MAX_SPEED_MPS = 50.0  # no surface vessel here is faster; beyond: a corrupt or forged value
 MAX_YAW_RATE_RADPS = 20.0
@@ -113,7 +113,7 @@ def rover_mode_name(custom_mode: int) -> str:
     >>> rover_mode_name(15), rover_mode_name(2)
     ('GUIDED', 'MODE_2')
     """
-    return ROVER_MODES.get(int(custom_mode), f"MODE_{int(custom_mode)}")
+    return ROVER_MODE_NAMES.get(int(custom_mode), f"MODE_{int(custom_mode)}")
 
 
 def rover_mode_number(mode_name: str) -> int:

@@ -3,7 +3,7 @@
 Implements :class:`gcs.vessel.FleetTransport` for the mission runner:
 
 - :meth:`MavlinkFleetTransport.observe` turns each link's telemetry cache into
-  :class:`gcs.vessel.VesselState` (paper frame, via :mod:`gcs.frames` in the cache) and the
+  :class:`gcs.vessel.VesselState` (paper frame, via :mod:`asv_interface.frames`) and the
   tracker's GLOBAL_POSITION_INT + ATTITUDE into an :class:`gcs.vessel.ObjectState`
   (``None`` if the tracker was never heard or is silent > ``object_timeout_s``).
 - :meth:`MavlinkFleetTransport.apply`: velocity setpoints and MANUAL_CONTROL throttle are
@@ -46,12 +46,20 @@ from typing import Any
 
 import numpy as np
 
+from asv_interface.config import MissionConfig, VesselConfig
+from asv_interface.frames import GeodeticOrigin, ned_from_enu, yaw_ned_from_theta_enu
+from asv_interface.mavlink_vocab import (
+    MSG_ID_ATTITUDE,
+    MSG_ID_GLOBAL_POSITION_INT,
+    MSG_ID_GPS_GLOBAL_ORIGIN,
+    MSG_ID_HEARTBEAT,
+    MSG_ID_LOCAL_POSITION_NED,
+    MSG_ID_SERVO_OUTPUT_RAW,
+)
+from asv_interface.signing import SigningState, read_key_file
 from gcs.commands import CommandResult, VesselCommands
-from gcs.config import MissionConfig, VesselConfig
-from gcs.frames import GeodeticOrigin, ned_from_enu, yaw_ned_from_theta_enu
 from gcs.link import LinkStats, VesselLink
 from gcs.params import VesselParams
-from gcs.signing import SigningState, read_key_file
 from gcs.telemetry import gripper_servo_closed
 from gcs.throttle import manual_control_z_from_thrust
 from gcs.vessel import (
@@ -69,12 +77,6 @@ from gcs.vessel import (
 
 log = logging.getLogger(__name__)
 
-MSG_ID_HEARTBEAT = 0
-MSG_ID_ATTITUDE = 30
-MSG_ID_LOCAL_POSITION_NED = 32
-MSG_ID_GLOBAL_POSITION_INT = 33
-MSG_ID_GPS_GLOBAL_ORIGIN = 49
-MSG_ID_SERVO_OUTPUT_RAW = 36
 SERVO_STREAM_HZ = 4.0  # the gripper servo's output, checked against the latch belief
 
 TRACKER_NAME = "tracker"

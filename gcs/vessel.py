@@ -4,7 +4,7 @@ The mission reads a :class:`FleetState` and returns a list of ``(vessel_index, c
 pairs. A *transport* turns those into actions: :mod:`gcs.transport_inproc` on the
 simulated world directly, :mod:`gcs.transport_mavlink` over MAVLink links. Everything in
 these types is in the paper frame (local ENU, NOTES P1): conversion to NED / WGS84 is the
-job of :mod:`gcs.frames`, called by the MAVLink transport only.
+job of :mod:`asv_interface.frames`, called by the MAVLink transport only.
 
 Requests that an autopilot acknowledges (latch, mode, arm) are fire-and-forget here: their
 outcome shows up in later states (``latched``, ``mode``, ``armed``, ``status_text``), so the
@@ -141,13 +141,3 @@ class FleetTransport(Protocol):
     def close(self) -> None:
         """Leave every vessel safe (zero thrust, HOLD) and release resources."""
         ...
-
-
-# ArduPilot Rover custom_mode numbers (docs/mavlink_gcs.md), shared by both
-# transports: the in-process one drives the same autopilot model the simulator serves.
-ROVER_MODE_NUMBERS: dict[str, int] = {
-    "MANUAL": 0, "ACRO": 1, "STEERING": 3, "HOLD": 4, "LOITER": 5, "FOLLOW": 6, "SIMPLE": 7,
-    "DOCK": 8, "CIRCLE": 9, "AUTO": 10, "RTL": 11, "SMART_RTL": 12, "GUIDED": 15,
-    "INITIALISING": 16,
-}
-ROVER_MODE_NAMES: dict[int, str] = {v: k for k, v in ROVER_MODE_NUMBERS.items()}
