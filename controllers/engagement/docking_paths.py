@@ -1,0 +1,199 @@
+"""Docking paths: Dubins to a standoff pose (optionally via a pose beside the hull), then a
+straight terminal run to the attachment point ("Path." in :mod:`controllers.engagement`).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from controllers.dubins import DubinsPath, dubins_all, sample_segments
+from controllers.engagement.config import EngagementConfig
+from controllers.engagement.geometry import _unit, stop_back_m
+from controllers.hull import ConvexHull
+
+
+@dataclass(frozen=True, eq=False)
+class _Path:
+    """A planned path, sampled: arc length, points, unwrapped heading, curvature."""
+
+    s: np.ndarray
+    xy: np.ndarray
+    psi: np.ndarray
+    kappa: np.ndarray
+    s_terminal: float  # where the straight terminal run starts
+    description: str
+    stop_back_m: float = 0.0  # the vessel stops this far before the end (stop_margin_m)
+
+    @property
+    def length_m(self) -> float:
+        return float(self.s[-1])
+
+    @functools.cached_property
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """The bounding box ``(min_xy, max_xy)`` of the path (every point of it)."""
+        return self.xy.min(axis=0), self.xy.max(axis=0)
+
+    def at(self, s_m: float | np.ndarray) -> np.ndarray:
+        s = np.clip(s_m, 0.0, self.length_m)
+        return np.stack(
+            [np.interp(s, self.s, self.xy[:, 0]), np.interp(s, self.s, self.xy[:, 1])], -1
+        )
+
+    def heading_at(self, s_m: float) -> float:
+        return float(np.interp(min(max(s_m, 0.0), self.length_m), self.s, self.psi))
+
+
+@dataclass(frozen=True, eq=False)
+class _Plan:
+    path: _Path
+    target: np.ndarray  # (3,) the target the path was planned for
+    sched_t: np.ndarray  # plan-time stamps (s); the vessel is at sched_s[k] at sched_t[k]
+    sched_s: np.ndarray
+
+    @property
+    def arrival_t(self) -> float:
+        return float(self.sched_t[-1])
+
+    def s_ref(self, t: float | np.ndarray) -> np.ndarray:
+        return np.interp(t, self.sched_t, self.sched_s, right=self.path.length_m)
+
+    def position(self, t: np.ndarray) -> np.ndarray:
+        return self.path.at(self.s_ref(t))
+
+
+def _via_poses(hull: ConvexHull, clearance: float, offsets: tuple[float, ...]) -> list[np.ndarray]:
+    """Poses beside the hull (off corners along the bisector, off edge midpoints), heading
+    tangentially both ways: the places a path may pass to go round the object."""
+    v = hull.vertices_m
+    n_out = -hull.edge_inward_normals  # outward normal of edge i (v_i -> v_{i+1})
+    k = len(v)
+    poses: list[np.ndarray] = []
+    for i in range(k):
+        b = n_out[i] + n_out[(i - 1) % k]
+        b = b / np.linalg.norm(b)
+        mid = v[i] + 0.5 * hull.edge_vectors_m[i]
+        for off in offsets:
+            for base, out in ((v[i], b), (mid, n_out[i])):
+                p = base + out * (clearance + off)
+                tang = math.atan2(out[1], out[0]) + math.pi / 2.0  # CCW round the hull
+                poses.append(np.array([p[0], p[1], tang]))
+                poses.append(np.array([p[0], p[1], tang + math.pi]))
+    return poses
+
+
+def _path_clear(
+    path: DubinsPath,
+    hull: ConvexHull,
+    clearance: float,
+    avoid_points: np.ndarray | None = None,
+    avoid_radius_m: float = 0.0,
+) -> bool:
+    _, xy, _, _ = sample_segments(np.asarray(path.start_pose), path.segments, 0.1)
+    sd = np.atleast_1d(hull.signed_distance_m(xy))
+    if sd.min() < clearance:
+        return False
+    if avoid_points is not None and len(avoid_points):
+        # only points within the radius of the samples' bounding box can be near a sample
+        lo, hi = xy.min(axis=0) - avoid_radius_m, xy.max(axis=0) + avoid_radius_m
+        near = avoid_points[np.all((avoid_points >= lo) & (avoid_points <= hi), axis=1)]
+        if len(near):
+            d = np.linalg.norm(xy[:, None, :] - near[None, :, :], axis=2)
+            if d.min() < avoid_radius_m:
+                return False
+    return True
+
+
+def plan_docking_path(
+    pose_world: np.ndarray,
+    target_world: np.ndarray,
+    hull: ConvexHull,
+    radius_m: float,
+    config: EngagementConfig,
+    avoid_points: np.ndarray | None = None,
+    avoid_radius_m: float = 0.0,
+) -> _Path | None:
+    """Shortest candidate path (Dubins to a standoff pose, optionally via one pose beside the
+    hull, then a straight terminal run) whose Dubins part keeps the hull clearance (and, if
+    given, ``avoid_radius_m`` from ``avoid_points``: other vessels, for an alternative path
+    when the fleet schedule is infeasible).
+
+    >>> h = ConvexHull.rectangle(3.0, 2.0)
+    >>> p = plan_docking_path(np.array([10.0, 0.0, np.pi]), np.array([1.5, 0.0, np.pi]), h,
+    ...                       1.6, EngagementConfig())
+    >>> round(p.length_m, 3), p.xy[-1].round(6).tolist()  # straight in
+    (8.5, [1.5, 0.0])
+    """
+    pose = np.asarray(pose_world, float)
+    tgt = np.asarray(target_world, float)
+    clearance = config.hull_clearance_m
+    if avoid_points is not None and len(avoid_points):
+        avoid = np.asarray(avoid_points, float).reshape(-1, 2)
+        avoid = avoid[np.linalg.norm(avoid - pose[:2], axis=1) > avoid_radius_m]
+    else:
+        avoid = None
+    sd0 = float(hull.signed_distance_m(pose[:2]))
+    first_clearance = min(clearance, sd0 - 0.02)  # a new pass may start inside the margin
+    if first_clearance < 0.0:
+        return None
+    out = -_unit(float(tgt[2]))
+    # standoff distances: the standoff pose itself must be clear of the hull margin
+    d = np.arange(0.0, 20.0, 0.02)
+    sd_line = np.atleast_1d(hull.signed_distance_m(tgt[:2] + d[:, None] * out))
+    ok = np.nonzero(sd_line >= clearance + 0.02)[0]
+    if len(ok) == 0:
+        return None
+    d_min = float(d[ok[0]])
+    offs = sorted({round(max(d_min, x), 6) for x in config.standoff_distances_m})
+    standoffs = [np.array([*(tgt[:2] + o * out), tgt[2]]) for o in offs]
+    vias = _via_poses(hull, clearance, config.via_offsets_m)
+
+    cache: dict[int, bool] = {}
+
+    def clear(parts: tuple[DubinsPath, ...]) -> bool:
+        for j, part in enumerate(parts):
+            key = id(part)
+            if key not in cache:
+                cache[key] = _path_clear(
+                    part, hull, first_clearance if j == 0 else clearance, avoid, avoid_radius_m
+                )
+            if not cache[key]:
+                return False
+        return True
+
+    cand: list[tuple[float, tuple[DubinsPath, ...], float]] = []
+    first_parts = [dubins_all(pose, so, radius_m)[:4] for so in standoffs]
+    for o, parts in zip(offs, first_parts, strict=True):
+        cand.extend((p.length_m + o, (p,), o) for p in parts)
+    cand.sort(key=lambda c: c[0])
+    # the shortest clear direct candidate bounds the rest: a path via a pose is at least as
+    # long as the straight lines through it, so a via whose straight-line bound is not
+    # shorter cannot win (ties go to direct candidates, listed first) and is not solved
+    best_direct = next((c[0] for c in cand if clear(c[1])), math.inf)
+    for via in vias:
+        bound = math.hypot(via[0] - pose[0], via[1] - pose[1]) + min(
+            math.hypot(so[0] - via[0], so[1] - via[1]) + o
+            for o, so in zip(offs, standoffs, strict=True))
+        if bound >= best_direct:
+            continue
+        a_parts = dubins_all(pose, via, radius_m)[:3]
+        if not a_parts:
+            continue
+        for o, so in zip(offs, standoffs, strict=True):
+            b_parts = dubins_all(via, so, radius_m)[:3]
+            for pa in a_parts:
+                for pb in b_parts:
+                    cand.append((pa.length_m + pb.length_m + o, (pa, pb), o))
+    cand.sort(key=lambda c: c[0])
+    for _, parts, o in cand:
+        if clear(parts):
+            segs = [sg for part in parts for sg in part.segments] + [(0.0, o)]
+            s, xy, psi, kap = sample_segments(pose, segs, config.path_spacing_m)
+            xy[-1] = tgt[:2]  # exact end (round-off)
+            desc = " + ".join(p.word for p in parts) + f" + S{o:.2f}"
+            back = min(stop_back_m(tgt, hull, config), 0.5 * o) if o > 0 else 0.0
+            return _Path(s, xy, np.unwrap(psi), kap, float(s[-1] - o), desc, back)
+    return None

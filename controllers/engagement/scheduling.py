@@ -1,0 +1,193 @@
+"""Space-time speed scheduling of one vessel along its fixed path ("Fleet schedule." in
+:mod:`controllers.engagement`), and the initial docking order.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from controllers.engagement.config import EngagementConfig
+from controllers.engagement.docking_paths import _Path, _Plan
+
+
+@dataclass(frozen=True, eq=False)
+class _Obstacle:
+    """Another vessel as seen by the scheduler: a plan (moving, then static on arrival) or
+    a fixed point."""
+
+    plan: _Plan | None
+    point: np.ndarray | None
+    d_moving: float
+    d_static: float
+
+    def may_reach(self, lo: np.ndarray, hi: np.ndarray) -> bool:
+        """Whether this obstacle may come within its radius of the box ``[lo, hi]`` (a
+        plan's positions lie on its path, inside the path's bounding box)."""
+        r = max(self.d_moving, self.d_static)
+        if self.plan is None:
+            a = b = self.point
+        else:
+            a, b = self.plan.path.bounds
+        return bool(a[0] - r <= hi[0] and b[0] + r >= lo[0]
+                    and a[1] - r <= hi[1] and b[1] + r >= lo[1])
+
+    def positions_and_radii(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        if self.plan is None:
+            return np.broadcast_to(self.point, (len(t), 2)), np.full(len(t), self.d_static)
+        pos = self.plan.position(t)
+        r = np.where(t >= self.plan.arrival_t, self.d_static, self.d_moving)
+        return pos, r
+
+
+def _constant_speed_schedule(path: _Path, s_start: float, t_start: float,
+                             max_speed_mps: float) -> tuple[np.ndarray, np.ndarray]:
+    """The schedule of a vessel that runs its path at its top speed (no deconfliction)."""
+    rest = max(0.0, path.length_m - s_start)
+    duration = rest / max(1e-6, max_speed_mps)
+    return (np.array([t_start, t_start + duration]), np.array([s_start, path.length_m]))
+
+
+def schedule_along_path(
+    path: _Path,
+    s_start: float,
+    t_start: float,
+    max_speed_mps: float,
+    obstacles: list[_Obstacle],
+    config: EngagementConfig,
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """Earliest-arrival speed profile along a fixed path avoiding the obstacles in space-time.
+
+    Dynamic program over cells of arc length ``ds = v_max dt / m`` and steps ``dt``: a cell is
+    reachable at step k+1 if one of the m+1 cells behind it (speed 0..v_max) was reachable at
+    k and no obstacle is within its radius there and then. Inside the capture zone at the end
+    of the path the vessel may not wait (it would latch there), and it may only arrive once no
+    higher-ranked vessel will pass within ``separation_static_m`` of its attachment point
+    any more (it is static from then on). Backtracking from the first step that reaches the
+    goal gives ``(t, s)``; the last sample is the path end. None if infeasible.
+
+    >>> p = _Path(np.array([0.0, 10.0]), np.array([[0.0, 0.0], [10.0, 0.0]]), np.zeros(2),
+    ...           np.zeros(2), 0.0, "S")
+    >>> t, s = schedule_along_path(p, 0.0, 0.0, 2.0, [], EngagementConfig())
+    >>> round(float(t[-1]), 3), round(float(s[-1]), 3)  # free run: 10 m at 2 m/s
+    (5.0, 10.0)
+    """
+    dt = config.schedule_dt_s
+    m = max(1, int(config.schedule_cells_per_step))
+    ds = max_speed_mps * dt / m
+    length = path.length_m
+    end_xy = path.xy[-1]
+    # only obstacles that ever come within their radius of this path's bounding box can
+    # forbid a cell or hold the arrival back: the others are dropped unseen (the result is
+    # the same; the cost no longer grows with every vessel of a large fleet)
+    lo, hi = path.bounds
+    obstacles = [ob for ob in obstacles if ob.may_reach(lo, hi)]
+    # when may this vessel be static at its attachment point?
+    t_clear = -math.inf
+    for ob in obstacles:
+        if ob.plan is None:
+            if float(np.linalg.norm(ob.point - end_xy)) < ob.d_static:
+                return None
+            continue
+        tt = np.arange(t_start, max(t_start, ob.plan.arrival_t) + dt, dt)
+        pos, _ = ob.positions_and_radii(tt)
+        near = np.linalg.norm(pos - end_xy, axis=1) < ob.d_static
+        if near[-1] and float(np.linalg.norm(ob.plan.path.xy[-1] - end_xy)) < ob.d_static:
+            return None  # its attachment point is too close to ours
+        if near.any():
+            t_clear = max(t_clear, float(tt[np.nonzero(near)[0][-1]]) + 2.0 * dt)
+    goal = max(s_start, length - 0.05)
+    n_goal = max(0, int(math.ceil((goal - s_start) / ds - 1e-9)))
+    if n_goal == 0 and t_start >= t_clear:
+        return np.array([t_start]), np.array([length])
+    n_cells = n_goal + m + 1
+    cell_s = s_start + ds * np.arange(n_cells)
+    cell_xy = path.at(cell_s)
+    no_wait = cell_s >= length - config.capture_distance_m - 0.1
+    no_wait[0] = False  # already there (a new schedule from inside the zone)
+    reach = np.zeros(n_cells, dtype=bool)
+    reach[0] = True
+    history = [reach]
+    k_max = int(config.schedule_horizon_s / dt)
+    chunk = 100
+    k = 0
+    found = -1
+    while k < k_max and found < 0:
+        ks = np.arange(k + 1, min(k + 1 + chunk, k_max + 1))
+        times = t_start + ks * dt
+        forb = np.zeros((len(ks), n_cells), dtype=bool)
+        for ob in obstacles:
+            pos, rad = ob.positions_and_radii(times)
+            d2 = (cell_xy[None, :, 0] - pos[:, None, 0]) ** 2 + (
+                cell_xy[None, :, 1] - pos[:, None, 1]
+            ) ** 2
+            forb |= d2 < (rad**2)[:, None]
+        for j in range(len(ks)):
+            new = reach & ~no_wait
+            for sh in range(1, m + 1):
+                new[sh:] |= reach[:-sh]
+            new &= ~forb[j]
+            if not new.any():
+                return None
+            reach = new
+            history.append(reach)
+            k += 1
+            if times[j] >= t_clear and reach[n_goal:].any():
+                found = k
+                break
+    if found < 0:
+        return None
+    c = n_goal + int(np.argmax(history[found][n_goal:]))
+    cells = [c]
+    for kk in range(found - 1, -1, -1):
+        lo = max(0, c - m)
+        window = history[kk][lo : c + 1].copy()
+        if no_wait[c]:
+            window[-1] = False  # did not wait in a no-wait cell
+        idx = np.nonzero(window)[0]
+        c = lo + int(idx[-1])
+        cells.append(c)
+    cells.reverse()
+    s = np.minimum(cell_s[np.array(cells)], length)
+    s[-1] = length
+    t = t_start + dt * np.arange(len(cells))
+    return t, s
+
+
+def _blocks(path: _Path, point: np.ndarray, radius: float) -> bool:
+    """True if ``path`` passes within ``radius`` of ``point`` (a latched vessel there would
+    block it)."""
+    d = np.linalg.norm(path.xy[:-1] - point, axis=1)
+    return bool(np.any(d < radius))
+
+
+def _initial_ranking(
+    paths_only: list[_Path | None],
+    targets: np.ndarray,
+    speeds: np.ndarray,
+    radius: float,
+) -> list[int]:
+    """Earliest nominal arrival first, subject to: if target j blocks i's path, i goes first."""
+    idx = [i for i, p in enumerate(paths_only) if p is not None]
+    nominal = {i: paths_only[i].length_m / speeds[i] for i in idx}  # type: ignore[union-attr]
+    before: dict[int, set[int]] = {i: set() for i in idx}  # j in before[i]: j must precede i
+    for i in idx:
+        lo, hi = paths_only[i].bounds  # type: ignore[union-attr]
+        for j in idx:
+            # a target outside the path's bounding box (+ radius) cannot block it
+            if i != j and bool(np.all(targets[j, :2] >= lo - radius)
+                               and np.all(targets[j, :2] <= hi + radius)) and _blocks(
+                    paths_only[i], targets[j, :2], radius):  # type: ignore[arg-type]
+                before[j].add(i)
+    order: list[int] = []
+    remaining = set(idx)
+    while remaining:
+        free = [i for i in remaining if not (before[i] & remaining)]
+        if not free:  # cycle: cannot be honoured, fall back to nominal order
+            free = list(remaining)
+        nxt = min(free, key=lambda i: (nominal[i], i))
+        order.append(nxt)
+        remaining.remove(nxt)
+    return order
