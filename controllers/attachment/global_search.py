@@ -1,0 +1,209 @@
+"""Issue 5: the global search built on eq. (5)'s climb (many starts, coordinate sweeps, kicks).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from controllers.attachment.boundary import _Boundary
+from controllers.attachment.climb import _Climber
+from controllers.attachment.generator import _check_corner_rule, generate_attachment_poses
+from controllers.attachment.measure import CapabilityMeasure
+from controllers.attachment.phantoms import (
+    _pairwise,
+    _spread_many,
+    attachment_starts,
+)
+from controllers.attachment.results import AttachmentResult, _ClimbStack
+from controllers.hull import ConvexHull
+
+
+def generate_attachment_poses_global(
+    hull: ConvexHull,
+    initial_s_m: np.ndarray,
+    initial_theta_rad: np.ndarray,
+    mass_kg: float,
+    inertia_kg_m2: float,
+    *,
+    measure: CapabilityMeasure | None = None,
+    cone_half_angle_rad: float = math.radians(60.0),
+    min_separation_m: float = 0.5,
+    starts: int = 64,
+    seed: int = 0,
+    max_iterations: int = 2000,
+    initial_step: float = 0.05,
+    tolerance: float = 1e-9,
+    corner_rule: str = "transfer",
+    refine: int = 8,
+    rounds: int = 12,
+    grid_points: int = 96,
+    grid_thetas: int = 9,
+    kicks: int = 2,
+    kick_starts: int = 24,
+) -> AttachmentResult:
+    """Issue 5: a global search built on eq. (5)'s climb (NOTES: "nothing stops us from
+    doing better"). Deterministic for a ``seed``; never below the paper climb.
+
+    1. the paper climb from the given start (NOTES P7), and the climb from ``starts``
+       stratified starts (:func:`attachment_starts`), all kept in a pool;
+    2. up to ``rounds`` times, the ``refine`` best distinct pool entries not yet refined
+       get *coordinate sweeps*: each phantom in turn jumps to the candidate pose that
+       raises the measure most with the others fixed and sigma kept (P10) -- a boundary
+       grid (every corner with both faces' cones, ``grid_points`` points along the edges,
+       ``grid_thetas`` angles across each cone; NOTES P9) and the points sigma either side
+       of every other phantom; a swept state that changed is climbed again and joins the
+       pool. Sweeps and climbs never lower the measure.
+    3. when the best entries are all refined, up to ``kicks`` times: ``kick_starts``
+       perturbed copies of the two best (every phantom jiggled, or one moved anywhere)
+       are climbed and join the pool, whose new best entries step 2 refines in turn.
+
+    The pool's best wins. Phantoms are interchangeable for V and alpha (both depend on
+    J J^T only), so a winner other than the paper climb has its poses assigned to the
+    vessels by least total distance from their initial phantoms (vessel i gets row i).
+
+    >>> from controllers.attachment.phantoms import initial_phantoms
+    >>> hull = ConvexHull.rectangle(3.0, 2.0)
+    >>> s0, th0 = initial_phantoms(hull, np.array([[10, -0.1], [15, 0], [13, 0.1], [7, 0.5]]),
+    ...                            np.array([np.pi, np.pi, np.pi, np.pi + 0.1]), np.radians(60))
+    >>> g = generate_attachment_poses_global(hull, s0, th0, 1000.0, 1083.0, starts=16)
+    >>> g.monotone, round(g.measure_final * 1e9, 2), g.method
+    (True, 6.56, 'global')
+    """
+    _check_corner_rule(corner_rule)
+    measure = measure or CapabilityMeasure()
+    paper = generate_attachment_poses(
+        hull, initial_s_m, initial_theta_rad, mass_kg, inertia_kg_m2, measure=measure,
+        cone_half_angle_rad=cone_half_angle_rad, min_separation_m=min_separation_m,
+        max_iterations=max_iterations, initial_step=initial_step, tolerance=tolerance,
+        corner_rule=corner_rule)
+    n = len(paper.poses_body)
+    rng = np.random.default_rng(seed)
+    climber = _Climber(hull, mass_kg, inertia_kg_m2, measure, cone_half_angle_rad,
+                       min_separation_m, max_iterations, initial_step, tolerance, corner_rule)
+    # the pool: end states and where their climb is (None = the paper climb)
+    values = [paper.measure_final]
+    arcs = [paper.arc_positions_m]
+    thetas = [paper.poses_body[:, 2]]
+    source: list[tuple[_ClimbStack, int] | None] = [None]
+
+    def add(stack: _ClimbStack) -> None:
+        fv = stack.final_values
+        for r in range(len(fv)):
+            values.append(float(fv[r]))
+            arcs.append(stack.s[r])
+            thetas.append(stack.poses[r, :, 2])
+            source.append((stack, r))
+
+    S, TH = attachment_starts(hull, n, starts, cone_half_angle_rad, min_separation_m, rng)
+    if len(S):
+        add(climber.climb(S, TH))
+    grid = climber.boundary.grid(grid_points, grid_thetas)
+    refined: set[int] = set()
+    for _ in range(rounds if refine > 0 else 0):
+        tops: list[int] = []
+        for q in np.argsort(-np.array(values), kind="stable"):
+            if all(abs(values[q] - values[p]) > 1e-9 * abs(values[p]) for p in tops):
+                tops.append(int(q))
+            if len(tops) == refine:
+                break
+        todo = [q for q in tops if q not in refined]
+        if not todo:
+            if kicks <= 0 or kick_starts <= 0:
+                break
+            kicks -= 1
+            kicked = _kicked_starts(climber.boundary, [arcs[q] for q in tops[:2]],
+                                    [thetas[q] for q in tops[:2]], kick_starts, rng)
+            S_k, ok = _spread_many(hull, kicked[0], min_separation_m)
+            if ok.any():
+                s_k, e_k, v_k = climber.boundary.locate(S_k[ok])
+                add(climber.climb(s_k, climber.boundary.project(e_k, v_k, kicked[1][ok])))
+            continue
+        refined.update(todo)
+        s_sw, th_sw, changed = climber.sweep(np.array([arcs[q] for q in todo]),
+                                             np.array([thetas[q] for q in todo]), grid,
+                                             grid_thetas)
+        if changed.any():
+            add(climber.climb(s_sw[changed], th_sw[changed]))
+    final_measures = np.array(values)
+    best = int(np.argmax(final_measures))
+    meta = dict(method="global", starts=len(final_measures), best_start=best,
+                final_measures=final_measures)
+    if source[best] is None:
+        return AttachmentResult(paper.poses_body, paper.arc_positions_m, paper.measure_history,
+                                paper.iterations, paper.converged, paper.restarted_spread,
+                                paper.initial_poses_body, **meta)
+    stack, r = source[best]
+    start_pts = paper.initial_poses_body[:, :2]
+    cost = _pairwise(np.concatenate([start_pts, stack.poses[r, :, :2]]))[:n, n:]
+    res = stack.result(r, _assignment(cost))
+    return AttachmentResult(res.poses_body, res.arc_positions_m, res.measure_history,
+                            res.iterations, res.converged, False, res.initial_poses_body,
+                            **meta)
+
+
+def _kicked_starts(b: _Boundary, arcs: list[np.ndarray], thetas: list[np.ndarray],
+                   count: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Perturbed copies of end states (global method, step 3): alternately every phantom
+    jiggled (arc ~ N(0, 0.1 P/n), angle ~ N(0, 0.3 cone)) or one phantom moved anywhere
+    with any angle in its cone."""
+    n = len(arcs[0])
+    S = np.empty((count, n))
+    TH = np.empty((count, n))
+    for r in range(count):
+        q = r % len(arcs)
+        s, th = arcs[q].copy(), thetas[q].copy()
+        if (r // len(arcs)) % 2 == 0:
+            s += rng.normal(0.0, 0.1 * b.perimeter / n, n)
+            th += rng.normal(0.0, 0.3 * b.cone, n)
+        else:
+            j = int(rng.integers(n))
+            s[j] = rng.random() * b.perimeter
+            _, e_j, _ = b.locate(s[j:j + 1])
+            th[j] = b.phi[e_j[0]] + b.cone * (2.0 * rng.random() - 1.0)
+        S[r], TH[r] = s, th
+    return S, TH
+
+
+def _assignment(cost: np.ndarray) -> np.ndarray:
+    """Least-total-cost assignment of rows to columns (Hungarian method, O(n^3)); returns
+    the column of each row.
+
+    >>> _assignment(np.array([[4.0, 1.0, 3.0], [2.0, 0.0, 5.0], [3.0, 2.0, 2.0]])).tolist()
+    [1, 0, 2]
+    """
+    n = len(cost)
+    INF = math.inf
+    u, v = [0.0] * (n + 1), [0.0] * (n + 1)
+    p, way = [0] * (n + 1), [0] * (n + 1)  # p[j]: row (1-based) assigned to column j
+    for i in range(1, n + 1):
+        p[0], j0 = i, 0
+        minv, used = [INF] * (n + 1), [False] * (n + 1)
+        while True:
+            used[j0] = True
+            i0, delta, j1 = p[j0], INF, 0
+            for j in range(1, n + 1):
+                if not used[j]:
+                    cur = float(cost[i0 - 1, j - 1]) - u[i0] - v[j]
+                    if cur < minv[j]:
+                        minv[j], way[j] = cur, j0
+                    if minv[j] < delta:
+                        delta, j1 = minv[j], j
+            for j in range(n + 1):
+                if used[j]:
+                    u[p[j]] += delta
+                    v[j] -= delta
+                else:
+                    minv[j] -= delta
+            j0 = j1
+            if p[j0] == 0:
+                break
+        while j0:
+            j1 = way[j0]
+            p[j0] = p[j1]
+            j0 = j1
+    col = np.zeros(n, dtype=int)
+    for j in range(1, n + 1):
+        col[p[j] - 1] = j - 1
+    return col
