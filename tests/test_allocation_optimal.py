@@ -257,7 +257,7 @@ def test_demand_on_the_boundary_of_the_reachable_set() -> None:
 
 def test_internal_least_norm_solvers_agree_with_brute_force() -> None:
     """The Newton (dual) solver and the primal active-set fallback, on their own."""
-    from controllers.allocation_optimal import _least_norm, _primal_active_set
+    from controllers.allocation_optimal.least_norm import _least_norm, _primal_active_set
 
     rng = np.random.default_rng(31)
     for _ in range(40):
@@ -602,14 +602,15 @@ def test_saturated_and_reachable_at_each_bench_size(n: int) -> None:
 def test_both_vertex_searches_agree(monkeypatch: pytest.MonkeyPatch) -> None:
     """Every vertex at once (n <= 18) and the candidate vertices near the guess, then the
     walk (forced for every n here) give the same s and q."""
-    import controllers.allocation_optimal as ao
+    from controllers.allocation_optimal import solve, vertex_walk
 
     rng = np.random.default_rng(77)
     cases = [saturated_case(rng, int(rng.integers(4, 19)), float(rng.choice([0.7, 1.3, 8.0])))
              for _ in range(60)]
     exact = [allocate_optimal(J, A, f, rv) for J, A, f, rv, _ in cases]
-    monkeypatch.setattr(ao, "_ALL_PAIRS_MAX", 2)
-    monkeypatch.setattr(ao, "_CANDIDATE_LINES", 3)
+    monkeypatch.setattr(solve, "_ALL_PAIRS_MAX", 2)  # every module that reads them
+    monkeypatch.setattr(solve, "_CANDIDATE_LINES", 3)
+    monkeypatch.setattr(vertex_walk, "_CANDIDATE_LINES", 3)
     for (J, A, f, rv, _), r0 in zip(cases, exact, strict=True):
         r1 = allocate_optimal(J, A, f, rv)
         assert r1.scale == pytest.approx(r0.scale, rel=1e-9, abs=1e-12)
