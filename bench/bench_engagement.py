@@ -51,7 +51,12 @@ from controllers.engagement import (  # noqa: E402
     start_engagement,
 )
 from controllers.hull import ConvexHull  # noqa: E402
-from controllers.kinematics import min_turn_radius_m  # noqa: E402
+from controllers.kinematics import (  # noqa: E402
+    advance_vessel_poses,
+    min_turn_radius_m,
+    track_velocities,
+    vessel_turn_rates_radps,
+)
 
 N_VESSELS = 4
 MAX_SPEED = 2.0
@@ -153,14 +158,11 @@ def make_trials(trials: int, seed: int) -> list[tuple[np.ndarray, np.ndarray]]:
 # --------------------------------------------------------------------------------------
 
 
-def _wrap(a: np.ndarray) -> np.ndarray:
-    return np.pi - np.mod(np.pi - a, 2.0 * np.pi)  # controllers.angles.wrap_angle_rad
-
-
 class BatchWorld:
     """``World`` for B trials x n free vessels around a static object at the origin.
 
-    Same arithmetic as ``World.step`` (eq. 2 tracker, exact eq. 1 arc, wrap), ``try_latch``
+    Same arithmetic as ``World.step`` (eq. 2 tracker, exact eq. 1 arc, wrap: the vectorised
+    ``controllers.kinematics`` functions), ``try_latch``
     (capture distance to the hull, cone of the face normal) and the scoring (hull intrusion of
     free vessels, contact events between pairs with at least one free vessel).
     """
@@ -201,33 +203,14 @@ class BatchWorld:
 
     def step(self, dt: float, active: np.ndarray) -> None:
         free = (~self.latched) & active[:, None]
-        vx, vy = self.setpoint[..., 0], self.setpoint[..., 1]
-        dem = np.hypot(vx, vy)
-        moving = dem > 1e-12
-        speed = np.where(moving, np.minimum(dem, MAX_SPEED), 0.0)
-        err = _wrap(np.arctan2(vy, vx) - self.pose[..., 2])
-        with np.errstate(divide="ignore", invalid="ignore"):
-            ratio = 2.0 * LENGTH_L * K_U * err / np.where(moving, speed, 1.0)
-        rud = np.where(
-            np.abs(ratio) > math.sin(MAX_RUDDER),
-            np.copysign(MAX_RUDDER, ratio),
-            np.arcsin(np.clip(ratio, -1.0, 1.0)),
-        )
-        rud = np.where(moving, rud, 0.0)
+        speed, rud = track_velocities(self.setpoint, self.pose[..., 2], heading_gain_K_u=K_U,
+                                      length_L_m=LENGTH_L, max_speed_mps=MAX_SPEED,
+                                      max_rudder_rad=MAX_RUDDER)
         self.speed = np.where(free, speed, self.speed)
         self.rudder = np.where(free, rud, self.rudder)
-        u, d = self.speed, self.rudder
-        x, y, th = self.pose[..., 0], self.pose[..., 1], self.pose[..., 2]
-        omega = u * np.sin(d) / (2.0 * LENGTH_L)
-        dth = omega * dt
-        straight = np.abs(dth) < 1e-9
-        with np.errstate(divide="ignore", invalid="ignore"):
-            r = np.where(straight, 0.0, u / np.where(straight, 1.0, omega))
-        nth = th + dth
-        nx = np.where(straight, x + u * dt * np.cos(th), x + r * (np.sin(nth) - np.sin(th)))
-        ny = np.where(straight, y + u * dt * np.sin(th), y - r * (np.cos(nth) - np.cos(th)))
-        nth = np.where(straight, th, _wrap(nth))
-        self.pose = np.where(free[..., None], np.stack([nx, ny, nth], -1), self.pose)
+        rate = vessel_turn_rates_radps(self.speed, self.rudder, LENGTH_L)
+        moved = advance_vessel_poses(self.pose, self.speed, rate, dt)
+        self.pose = np.where(free[..., None], moved, self.pose)
         self._score(active)
 
     def _score(self, active: np.ndarray) -> None:

@@ -6,10 +6,12 @@ from __future__ import annotations
 import bisect
 import itertools
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
 from controllers.angles import wrap_angle_rad
+from controllers.kinematics import advance_vessel_states, heading_rates_toward_radps
 
 
 def predict_vessel_poses(
@@ -45,91 +47,85 @@ def predict_vessel_poses(
     lat = np.broadcast_to(np.asarray(latency_s, float), (len(out),))
     if len(command_times_s) == 0 or float(np.max(lat)) <= 1e-9:
         return out
-    hi_t = float(time_s)
-    tol = 1e-6
     times = [float(t) for t in command_times_s]
-    vmax = np.broadcast_to(np.asarray(max_speed_mps, float), (len(out),))
-    rmin = np.broadcast_to(np.asarray(min_turn_radius_m, float), (len(out),))
-    ku = np.broadcast_to(np.asarray(heading_gain_K_u, float), (len(out),))
+    vessels = _VesselLimits(
+        np.broadcast_to(np.asarray(max_speed_mps, float), (len(out),)),
+        np.broadcast_to(np.asarray(min_turn_radius_m, float), (len(out),)),
+        np.broadcast_to(np.asarray(heading_gain_K_u, float), (len(out),)),
+    )
     vel = np.asarray(command_velocities, float)
-    two_pi = 2.0 * math.pi
-    # plain floats: a few vessels, tens of steps (numpy's per-call overhead would dominate)
-    for i in range(len(out)):
-        if lat[i] <= 1e-9:
-            continue
-        lo_t = hi_t - float(lat[i])
-        bounds = [lo_t, *(t for t in times if lo_t + tol < t < hi_t - tol), hi_t]
-        x, y, th = (float(c) for c in out[i])
-        v_lim, r_i, k_i = float(vmax[i]), float(rmin[i]), float(ku[i])
-        for lo, hi in itertools.pairwise(bounds):
-            span = hi - lo
-            if span <= tol:
-                continue
-            j = bisect.bisect_right(times, lo + tol) - 1
+    # vessels seen equally long ago share their command intervals: integrated together
+    groups: dict[float, list[int]] = {}
+    for i, lat_i in enumerate(lat.tolist()):
+        if lat_i > 1e-9:
+            groups.setdefault(lat_i, []).append(i)
+    for lat_g, idx in groups.items():
+        pose = out[idx].copy()
+        for lo, hi in _command_intervals(float(time_s) - lat_g, float(time_s), times):
+            j = bisect.bisect_right(times, lo + _TIME_TOL_S) - 1
             if j < 0:
                 continue  # before the first command: at rest
-            vx, vy = float(vel[j, i, 0]), float(vel[j, i, 1])
-            demand = math.hypot(vx, vy)
-            if demand <= 1e-12:
-                continue
-            u = min(demand, v_lim)
-            phi = math.atan2(vy, vx)
-            w_max = u / r_i
-            n_sub = max(1, int(round(span / step_s)))
-            h = span / n_sub
-            c, sn = math.cos(th), math.sin(th)
-            for _ in range(n_sub):
-                err = math.pi - (math.pi - (phi - th)) % two_pi
-                w = min(max(k_i * err, -w_max), w_max)
-                dth = w * h
-                if abs(dth) < 1e-9:
-                    x += u * h * c
-                    y += u * h * sn
-                    continue
-                r = u / w
-                th += dth
-                c2, s2 = math.cos(th), math.sin(th)
-                x += r * (s2 - sn)
-                y -= r * (c2 - c)
-                c, sn = c2, s2
-        out[i] = (x, y, float(wrap_angle_rad(th)))
+            pose = _follow_command(pose, [vel[j, i] for i in idx], vessels, idx, hi - lo,
+                                   step_s)
+        out[idx, :2] = pose[:, :2]
+        out[idx, 2] = np.asarray(wrap_angle_rad(pose[:, 2]))
     return out
-    lo_t, hi_t = float(time_s) - float(latency_s), float(time_s)
-    tol = 1e-6
-    inner = [float(t) for t in command_times_s if lo_t + tol < t < hi_t - tol]
-    bounds = [lo_t, *inner, hi_t]
-    x, y, th = out[:, 0].copy(), out[:, 1].copy(), out[:, 2].copy()
-    vmax = np.asarray(max_speed_mps, float)
-    rmin = np.asarray(min_turn_radius_m, float)
-    ku = np.asarray(heading_gain_K_u, float)
-    for lo, hi in itertools.pairwise(bounds):
-        span = hi - lo
-        if span <= tol:
+
+
+_TIME_TOL_S = 1e-6  # command times this close to an interval's ends do not split it
+
+
+@dataclass(frozen=True)
+class _VesselLimits:
+    max_speed_mps: np.ndarray
+    min_turn_radius_m: np.ndarray
+    heading_gain_K_u: np.ndarray
+
+
+def _command_intervals(lo_t: float, hi_t: float, times: list[float]) -> list[tuple[float, float]]:
+    """The intervals of [lo_t, hi_t] over which one command is in force (the command times
+    inside split it); intervals shorter than the tolerance are left out.
+
+    >>> _command_intervals(0.0, 1.0, [0.0, 0.5, 2.0])
+    [(0.0, 0.5), (0.5, 1.0)]
+    """
+    bounds = [lo_t, *(t for t in times if lo_t + _TIME_TOL_S < t < hi_t - _TIME_TOL_S), hi_t]
+    return [(lo, hi) for lo, hi in itertools.pairwise(bounds) if hi - lo > _TIME_TOL_S]
+
+
+def _follow_command(
+    pose: np.ndarray,
+    commands: list[np.ndarray],
+    vessels: _VesselLimits,
+    idx: list[int],
+    span_s: float,
+    step_s: float,
+) -> np.ndarray:
+    """Eqs. (1)-(2) for ``span_s`` under one held velocity command per vessel (rows of
+    ``pose``, vessels ``idx``): speed ``min(|v_d|, max_speed)`` at once, the heading rate of
+    eq. (2) clipped at ``u / R_min``, exact arcs over ``step_s`` sub-steps
+    (:func:`controllers.kinematics.advance_vessel_states`; the heading is wrapped once, at the
+    end, by the caller). A zero command leaves a vessel where it is."""
+    rows, speed, direction, rate_max, gain = [], [], [], [], []
+    for row, (i, (vx, vy)) in enumerate(zip(idx, commands, strict=True)):
+        demand = math.hypot(float(vx), float(vy))
+        if demand <= 1e-12:
             continue
-        j = int(np.searchsorted(command_times_s, lo + tol, side="right")) - 1
-        if j < 0:
-            continue  # before the first command: at rest
-        v = command_velocities[j]
-        demand = np.hypot(v[:, 0], v[:, 1])
-        moving = demand > 1e-12
-        if not moving.any():
-            continue
-        u = np.where(moving, np.minimum(demand, vmax), 0.0)
-        phi = np.arctan2(v[:, 1], v[:, 0])
-        w_max = u / rmin
-        n_sub = max(1, int(round(span / step_s)))
-        h = span / n_sub
-        for _ in range(n_sub):
-            err = np.pi - np.mod(np.pi - (phi - th), 2.0 * np.pi)
-            w = np.clip(ku * err, -w_max, w_max)
-            dth = w * h
-            straight = np.abs(dth) < 1e-9
-            nth = th + dth
-            with np.errstate(divide="ignore", invalid="ignore"):
-                r = np.where(straight, 0.0, u / np.where(straight, 1.0, w))
-            x = np.where(straight, x + u * h * np.cos(th), x + r * (np.sin(nth) - np.sin(th)))
-            y = np.where(straight, y + u * h * np.sin(th), y - r * (np.cos(nth) - np.cos(th)))
-            th = np.where(straight, th, nth)
-    out[:, 0], out[:, 1] = x, y
-    out[:, 2] = np.asarray(wrap_angle_rad(th))
-    return out
+        u = min(demand, float(vessels.max_speed_mps[i]))
+        rows.append(row)
+        speed.append(u)
+        direction.append(math.atan2(float(vy), float(vx)))
+        rate_max.append(u / float(vessels.min_turn_radius_m[i]))
+        gain.append(float(vessels.heading_gain_K_u[i]))
+    if not rows:
+        return pose
+    u_a, phi, w_max, k_u = (np.array(a) for a in (speed, direction, rate_max, gain))
+    n_sub = max(1, int(round(span_s / step_s)))
+    h = span_s / n_sub
+    x, y, th = pose[rows, 0], pose[rows, 1], pose[rows, 2]
+    for _ in range(n_sub):
+        rate = heading_rates_toward_radps(phi, th, k_u, w_max)
+        x, y, th = advance_vessel_states(x, y, th, u_a, rate, h, wrap_heading=False)
+    pose = pose.copy()
+    pose[rows, 0], pose[rows, 1], pose[rows, 2] = x, y, th
+    return pose
