@@ -44,6 +44,7 @@ if str(_ROOT) not in sys.path:
     sys.path.insert(0, str(_ROOT))
 
 from controllers.angles import wrap_angle_rad  # noqa: E402
+from controllers.attachment import DEFAULT_ACHIEVABLE_CONE_RAD  # noqa: E402
 from controllers.dubins import dubins_length_m  # noqa: E402
 from controllers.engagement import (  # noqa: E402
     EngagementConfig,
@@ -67,7 +68,7 @@ WORLD_DT = 0.01
 CONTROL_DT = 0.05
 TIME_LIMIT_S = 60.0
 CAPTURE_M = 0.2
-CONE_RAD = math.radians(60.0)
+CONE_RAD = DEFAULT_ACHIEVABLE_CONE_RAD
 CONTACT_M = 0.3
 FIXED_TARGETS = np.array(
     [

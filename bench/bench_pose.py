@@ -45,6 +45,7 @@ if str(_ROOT) not in sys.path:
     sys.path.insert(0, str(_ROOT))
 
 from controllers.attachment import (  # noqa: E402
+    DEFAULT_ACHIEVABLE_CONE_RAD,
     CapabilityMeasure,
     attachment_starts,
     generate_attachment_poses,
@@ -65,7 +66,7 @@ BRUTE_STARTS = 2000
 def paper_case() -> dict:
     """Section IV's scenario (NOTES P4, P7)."""
     hull = ConvexHull.rectangle(3.0, 2.0)
-    cone = math.radians(60.0)
+    cone = DEFAULT_ACHIEVABLE_CONE_RAD
     s0, th0 = initial_phantoms(hull, np.array([[10, -0.1], [15, 0], [13, 0.1], [7, 0.5]]),
                                np.array([np.pi, np.pi, np.pi, np.pi + 0.1]), cone)
     return dict(name="paper", hull=hull, s0=s0, th0=th0, mass=1000.0, inertia=1083.0,

@@ -197,7 +197,7 @@ def dubins_all(start_pose: np.ndarray, end_pose: np.ndarray, radius_m: float) ->
         x, y, th = path.start_pose
         for k, ln in path.segments:
             x, y, th = _advance_fast(x, y, th, k, ln)
-        dth = (th - float(e[2]) + math.pi) % _TWO_PI - math.pi
+        dth = float(wrap_angle_rad(th - float(e[2])))
         err = max(abs(x - float(e[0])), abs(y - float(e[1])), abs(dth))
         if err <= _ENDPOINT_TOL * max(1.0, radius_m):
             out.append(path)

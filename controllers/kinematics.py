@@ -130,7 +130,7 @@ def heading_rates_toward_radps(
     >>> heading_rates_toward_radps(np.array([np.pi / 2, 0.1]), 0.0, 1.0, 1.0).round(6)
     array([1. , 0.1])
     """
-    err = np.pi - np.mod(np.pi - (np.asarray(direction_rad) - heading_rad), 2.0 * np.pi)
+    err = wrap_angle_rad(np.asarray(direction_rad) - heading_rad)
     rate_max = np.asarray(max_turn_rate_radps)
     return np.minimum(np.maximum(heading_gain_K_u * err, -rate_max), rate_max)  # np.clip
 
@@ -164,7 +164,7 @@ def advance_vessel_states(
     straight = np.abs(dth) < 1e-9
     nth = th_arc = theta_rad + dth
     if wrap_heading:
-        th_arc = np.pi - np.mod(np.pi - nth, 2.0 * np.pi)  # wrap_angle_rad, without checks
+        th_arc = wrap_angle_rad(nth)
     sin_th, cos_th = np.sin(theta_rad), np.cos(theta_rad)
     if not straight.any():  # every vessel on an arc: the same arithmetic, no selections
         r = u / w
@@ -228,7 +228,7 @@ def track_velocities(
     demand = np.hypot(vx, vy)
     moving = demand > 1e-12
     speed = np.where(moving, np.minimum(demand, max_speed_mps), 0.0)
-    err = np.pi - np.mod(np.pi - (np.arctan2(vy, vx) - heading_rad), 2.0 * np.pi)
+    err = wrap_angle_rad(np.arctan2(vy, vx) - heading_rad)
     with np.errstate(divide="ignore", invalid="ignore"):
         ratio = 2.0 * np.asarray(length_L_m) * (heading_gain_K_u * err) / np.where(
             moving, speed, 1.0)

@@ -25,6 +25,7 @@ from controllers.allocation import (
     pseudo_inverse,
 )
 from controllers.allocation_optimal import allocate_optimal, allocate_optimal_batch
+from controllers.attachment import DEFAULT_ACHIEVABLE_CONE_RAD
 from controllers.capability import thrust_jacobian
 
 # --- references -------------------------------------------------------------------------
@@ -120,7 +121,7 @@ def random_case(rng: np.random.Generator, n_max: int = 20):
             [side == 0, side == 1, side == 2], [u * ly, ly / 2 + 0 * u, u * ly], -ly / 2 + 0 * u
         )
         inward = np.select([side == 0, side == 1, side == 2], [np.pi, -np.pi / 2, 0.0], np.pi / 2)
-        th = inward + rng.uniform(-np.pi / 3, np.pi / 3, n)
+        th = inward + rng.uniform(-DEFAULT_ACHIEVABLE_CONE_RAD, DEFAULT_ACHIEVABLE_CONE_RAD, n)
     else:
         x = rng.uniform(-lx / 2, lx / 2, n)
         y = rng.uniform(-ly / 2, ly / 2, n)

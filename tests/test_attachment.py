@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 
 from controllers.angles import wrap_angle_rad
 from controllers.attachment import (
+    DEFAULT_ACHIEVABLE_CONE_RAD,
     CapabilityMeasure,
     achievable_thrust_angle,
     attachment_starts,
@@ -32,7 +33,7 @@ from controllers.capability import (
 from controllers.hull import ConvexHull
 
 M, IZ = 1000.0, 1083.0
-CONE = math.radians(60.0)
+CONE = DEFAULT_ACHIEVABLE_CONE_RAD
 SIGMA = 0.5
 
 

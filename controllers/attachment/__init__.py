@@ -65,6 +65,7 @@ now counts as on it for its tangents and faces too (it took the previous edge's)
 """
 
 from controllers.attachment.boundary import (
+    DEFAULT_ACHIEVABLE_CONE_RAD,
     achievable_thrust_angle,
     thrust_angle_is_achievable,
 )
@@ -87,6 +88,7 @@ from controllers.attachment.results import AttachmentResult
 
 __all__ = [
     "CORNER_RULES",
+    "DEFAULT_ACHIEVABLE_CONE_RAD",
     "AttachmentResult",
     "CapabilityMeasure",
     "achievable_thrust_angle",

@@ -11,24 +11,16 @@ import numpy as np
 from controllers.angles import wrap_angle_rad
 from controllers.hull import ConvexHull
 
-_TWO_PI = 2.0 * math.pi
-
+DEFAULT_ACHIEVABLE_CONE_RAD = math.radians(60.0)
+"""NOTES P9: a latched vessel's thrust may point at most this far from the inward normal of
+its face (the half-angle of the achievable cone; on a corner, of either face's cone)."""
 
 _VERTEX_TOL_M = 1e-7  # an arc length this close to a vertex is on the corner (as ConvexHull)
-
-
 _CONE_TOL = 1e-12  # projection: an angle this close to a cone counts as inside
-
-
 _CHECK_TOL = 1e-9  # "is theta in this face's cone" for the corner rule
 
 
 # --- the boundary, vectorised over any stack of phantoms -----------------------------------
-def _wrap(x: np.ndarray) -> np.ndarray:
-    """Angle into [-pi, pi] (cheap; the exact (-pi, pi] wrap is applied to outputs)."""
-    return x - _TWO_PI * np.rint(x * (1.0 / _TWO_PI))
-
-
 class _Boundary:
     """Per-hull constants and the vectorised boundary walk of the climb (NOTES P8, P9)."""
 
@@ -86,13 +78,13 @@ class _Boundary:
         of both faces' cones (the nearer cone's edge when outside both)."""
         cone = self.cone
         phi1 = self.phi[e]
-        err1 = _wrap(th - phi1)
+        err1 = wrap_angle_rad(th - phi1)
         a1 = np.abs(err1)
         corner = v >= 0
         if not corner.any():
             return np.where(a1 <= cone + _CONE_TOL, th, phi1 + np.copysign(cone, err1))
         phi2 = self.phi_prev[e]
-        err2 = _wrap(th - phi2)
+        err2 = wrap_angle_rad(th - phi2)
         a2 = np.where(corner, np.abs(err2), np.inf)
         inside = np.minimum(a1, a2) <= cone + _CONE_TOL
         clipped = np.where(a1 <= a2, phi1 + np.copysign(cone, err1),
@@ -117,11 +109,11 @@ class _Boundary:
         return s, e, v, th, self.points(s, e)
 
     def in_cone(self, phi: np.ndarray, th: np.ndarray) -> np.ndarray:
-        return np.abs(_wrap(th - phi)) <= self.cone + _CHECK_TOL
+        return np.abs(wrap_angle_rad(th - phi)) <= self.cone + _CHECK_TOL
 
     def into_cone(self, phi: np.ndarray, th: np.ndarray) -> np.ndarray:
         """The angle of the cone around ``phi`` nearest to ``th``."""
-        return phi + np.clip(_wrap(th - phi), -self.cone, self.cone)
+        return phi + np.clip(wrap_angle_rad(th - phi), -self.cone, self.cone)
 
 
 # --- constraints -------------------------------------------------------------------------
@@ -132,9 +124,10 @@ def achievable_thrust_angle(
     ``s`` (at a corner the nearer of the two faces' cones).
 
     >>> h = ConvexHull.rectangle(3.0, 2.0)   # s = 1 is on the +x face, inward normal = pi
-    >>> round(achievable_thrust_angle(h, 1.0, 0.3, math.radians(60)), 6)  # pointing out
+    >>> cone = DEFAULT_ACHIEVABLE_CONE_RAD  # 60 deg
+    >>> round(achievable_thrust_angle(h, 1.0, 0.3, cone), 6)  # pointing out: to the cone's edge
     2.094395
-    >>> round(achievable_thrust_angle(h, 2.0, -1.7, math.radians(60)), 6)  # corner: +y face
+    >>> round(achievable_thrust_angle(h, 2.0, -1.7, cone), 6)  # corner: inside the +y face's
     -1.7
     """
     b = _Boundary(hull, cone_half_angle_rad)
@@ -148,7 +141,7 @@ def thrust_angle_is_achievable(
     """NOTES P9: is ``theta`` within the cone of a face at ``s`` (either face on a corner)?
 
     >>> h = ConvexHull.rectangle(3.0, 2.0)
-    >>> thrust_angle_is_achievable(h, 1.0, 0.3, math.radians(60))
+    >>> thrust_angle_is_achievable(h, 1.0, 0.3, DEFAULT_ACHIEVABLE_CONE_RAD)
     False
     """
     for normal in hull.inward_normals_at(s_m):

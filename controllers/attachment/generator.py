@@ -4,10 +4,9 @@ restart), or a stack of climbs from many starts.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
+from controllers.attachment.boundary import DEFAULT_ACHIEVABLE_CONE_RAD
 from controllers.attachment.climb import _Climber
 from controllers.attachment.measure import CapabilityMeasure
 from controllers.attachment.phantoms import (
@@ -34,7 +33,7 @@ def generate_attachment_poses(
     inertia_kg_m2: float,
     *,
     measure: CapabilityMeasure | None = None,
-    cone_half_angle_rad: float = math.radians(60.0),
+    cone_half_angle_rad: float = DEFAULT_ACHIEVABLE_CONE_RAD,
     min_separation_m: float = 0.5,
     max_iterations: int = 2000,
     initial_step: float = 0.05,
@@ -47,7 +46,8 @@ def generate_attachment_poses(
     >>> from controllers.attachment.phantoms import initial_phantoms
     >>> hull = ConvexHull.rectangle(3.0, 2.0)
     >>> s0, th0 = initial_phantoms(hull, np.array([[10, -0.1], [15, 0], [13, 0.1], [7, 0.5]]),
-    ...                            np.array([np.pi, np.pi, np.pi, np.pi + 0.1]), np.radians(60))
+    ...                            np.array([np.pi, np.pi, np.pi, np.pi + 0.1]),
+    ...                            DEFAULT_ACHIEVABLE_CONE_RAD)
     >>> r = generate_attachment_poses(hull, s0, th0, 1000.0, 1083.0)
     >>> r.monotone, r.measure_final > 1000 * r.measure_initial
     (True, True)
@@ -92,7 +92,7 @@ def generate_attachment_poses_many(
     inertia_kg_m2: float,
     *,
     measure: CapabilityMeasure | None = None,
-    cone_half_angle_rad: float = math.radians(60.0),
+    cone_half_angle_rad: float = DEFAULT_ACHIEVABLE_CONE_RAD,
     min_separation_m: float = 0.5,
     max_iterations: int = 2000,
     initial_step: float = 0.05,
@@ -105,8 +105,8 @@ def generate_attachment_poses_many(
     starts should already be sigma apart, as :func:`attachment_starts` makes them).
 
     >>> from controllers.attachment.phantoms import attachment_starts
-    >>> S, TH = attachment_starts(ConvexHull.rectangle(3.0, 2.0), 4, 4, math.radians(60),
-    ...                           0.5, np.random.default_rng(0))
+    >>> S, TH = attachment_starts(ConvexHull.rectangle(3.0, 2.0), 4, 4,
+    ...                           DEFAULT_ACHIEVABLE_CONE_RAD, 0.5, np.random.default_rng(0))
     >>> rs = generate_attachment_poses_many(ConvexHull.rectangle(3.0, 2.0), S, TH, 1e3, 1083.0)
     >>> len(rs), all(r.monotone for r in rs)
     (4, True)

@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 
-from controllers.attachment.boundary import _Boundary
+from controllers.attachment.boundary import DEFAULT_ACHIEVABLE_CONE_RAD, _Boundary
 from controllers.attachment.climb import _Climber
 from controllers.attachment.generator import _check_corner_rule, generate_attachment_poses
 from controllers.attachment.measure import CapabilityMeasure
@@ -28,7 +28,7 @@ def generate_attachment_poses_global(
     inertia_kg_m2: float,
     *,
     measure: CapabilityMeasure | None = None,
-    cone_half_angle_rad: float = math.radians(60.0),
+    cone_half_angle_rad: float = DEFAULT_ACHIEVABLE_CONE_RAD,
     min_separation_m: float = 0.5,
     starts: int = 64,
     seed: int = 0,
@@ -66,7 +66,8 @@ def generate_attachment_poses_global(
     >>> from controllers.attachment.phantoms import initial_phantoms
     >>> hull = ConvexHull.rectangle(3.0, 2.0)
     >>> s0, th0 = initial_phantoms(hull, np.array([[10, -0.1], [15, 0], [13, 0.1], [7, 0.5]]),
-    ...                            np.array([np.pi, np.pi, np.pi, np.pi + 0.1]), np.radians(60))
+    ...                            np.array([np.pi, np.pi, np.pi, np.pi + 0.1]),
+    ...                            DEFAULT_ACHIEVABLE_CONE_RAD)
     >>> g = generate_attachment_poses_global(hull, s0, th0, 1000.0, 1083.0, starts=16)
     >>> g.monotone, round(g.measure_final * 1e9, 2), g.method
     (True, 6.56, 'global')

@@ -47,8 +47,9 @@ def initial_phantoms(
     """NOTES P7: phantom arc positions where the centre->vessel rays meet the hull; thrust
     angles start at the vessels' headings (projected into the achievable cone, NOTES P9).
 
+    >>> from controllers.attachment import DEFAULT_ACHIEVABLE_CONE_RAD as CONE
     >>> s, th = initial_phantoms(ConvexHull.rectangle(3.0, 2.0), np.array([[10.0, 0.0]]),
-    ...                          np.array([0.3]), math.radians(60))
+    ...                          np.array([0.3]), CONE)
     >>> s.tolist(), th.round(6).tolist()
     ([1.0], [2.094395])
     """
@@ -152,8 +153,9 @@ def attachment_starts(
     (NOTES P10) and projected into the achievable cones (NOTES P9); a start that cannot be
     separated is dropped.
 
-    >>> S, TH = attachment_starts(ConvexHull.rectangle(3.0, 2.0), 4, 8, math.radians(60),
-    ...                           0.5, np.random.default_rng(0))
+    >>> from controllers.attachment import DEFAULT_ACHIEVABLE_CONE_RAD as CONE
+    >>> S, TH = attachment_starts(ConvexHull.rectangle(3.0, 2.0), 4, 8, CONE, 0.5,
+    ...                           np.random.default_rng(0))
     >>> S.shape, TH.shape
     ((8, 4), (8, 4))
     """

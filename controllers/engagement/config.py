@@ -6,6 +6,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from controllers.attachment.boundary import DEFAULT_ACHIEVABLE_CONE_RAD
+
 
 @dataclass(frozen=True)
 class EngagementConfig:
@@ -20,7 +22,7 @@ class EngagementConfig:
     capture_distance_m: float = 0.2  # NOTES P13
     heading_tolerance_rad: float = math.radians(10)  # NOTES P13
     contact_distance_m: float = 0.3  # vessel centres closer than this = contact
-    achievable_cone_rad: float = math.radians(60)  # NOTES P9: the latch's cone round a normal
+    achievable_cone_rad: float = DEFAULT_ACHIEVABLE_CONE_RAD  # NOTES P9: the latch's cone
     cone_margin_rad: float = math.radians(3.0)  # docking aims this far inside the cone
     # --- paper method
     literal_gamma: bool = False  # NOTES P11

@@ -60,7 +60,8 @@ def stop_back_m(target_world: np.ndarray, hull: ConvexHull, config: EngagementCo
     >>> h = ConvexHull.rectangle(3.0, 2.0)
     >>> round(stop_back_m(np.array([1.5, 0.0, np.pi]), h, EngagementConfig()), 6)
     0.04
-    >>> round(stop_back_m(np.array([1.5, 0.0, np.pi + np.pi / 3]), h, EngagementConfig()), 6)
+    >>> edge = np.pi + EngagementConfig().achievable_cone_rad  # on the cone's edge (60 deg)
+    >>> round(stop_back_m(np.array([1.5, 0.0, edge]), h, EngagementConfig()), 6)
     0.08
     """
     s = hull.closest_param(np.asarray(target_world[:2], float))
@@ -79,7 +80,7 @@ def aim_heading_rad(target_world: np.ndarray, hull: ConvexHull, config: Engageme
     >>> cfg = EngagementConfig()
     >>> round(math.degrees(aim_heading_rad(np.array([1.5, 0.0, np.pi]), h, cfg)), 6)
     180.0
-    >>> edge = np.pi + math.radians(60)  # on the cone's edge of the +x face
+    >>> edge = np.pi + cfg.achievable_cone_rad  # on the cone's edge of the +x face (60 deg)
     >>> round(math.degrees(aim_heading_rad(np.array([1.5, 0.0, edge]), h, cfg)), 6)
     -123.0
     """
