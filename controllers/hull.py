@@ -6,7 +6,6 @@ parametrised here by arc length ``s`` (metres, counter-clockwise from vertex 0).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -226,25 +225,53 @@ class ConvexHull:
                       s + t.perimeter_m - t.cumulative_s_m[-1])
         return ccw, cw
 
+    def ray_hit(
+        self, point_m: np.ndarray, direction: np.ndarray, *, strictly_ahead: bool = False
+    ) -> tuple[float, int, float] | None:
+        """Where the ray ``point + t direction`` (t >= 0; t > 0 if ``strictly_ahead``) first
+        meets the boundary: ``(t, edge index, u)`` with the hit at ``v_i + u e_i``
+        (``t`` is a distance if ``direction`` is a unit vector); None if it misses. The one
+        ray/hull intersection of the controllers (NOTES P7's start rays, the engagement's
+        stop along the heading).
+
+        >>> h = ConvexHull.rectangle(3.0, 2.0)
+        >>> h.ray_hit(np.array([5.0, 0.0]), np.array([-1.0, 0.0]))  # the +x face, halfway
+        (3.5, 0, 0.5)
+        >>> h.ray_hit(np.array([5.0, 0.0]), np.array([1.0, 0.0])) is None
+        True
+        """
+        p = np.asarray(point_m, float)
+        d = np.asarray(direction, float)
+        e = self.edge_vectors_m
+        ap = self.vertices_m - p
+        den = d[0] * e[:, 1] - d[1] * e[:, 0]
+        ok = np.abs(den) > 1e-12
+        den = np.where(ok, den, 1.0)
+        t = (ap[:, 0] * e[:, 1] - ap[:, 1] * e[:, 0]) / den
+        u = (ap[:, 0] * d[1] - ap[:, 1] * d[0]) / den
+        ahead = t > 0.0 if strictly_ahead else t >= 0.0
+        valid = ok & ahead & (u >= -1e-9) & (u <= 1.0 + 1e-9)
+        if not np.any(valid):
+            return None
+        j = int(np.argmin(np.where(valid, t, np.inf)))
+        return float(t[j]), j, float(u[j])
+
     def ray_from_centre_param(self, point_m: np.ndarray) -> float:
-        """Arc length where the ray from the body origin toward ``point`` meets the hull (P7)."""
+        """Arc length where the ray from the body origin toward ``point`` meets the hull (P7).
+
+        >>> ConvexHull.rectangle(3.0, 2.0).ray_from_centre_param(np.array([10.0, 0.0]))
+        1.0
+        """
         d = np.asarray(point_m, dtype=float)
         norm = float(np.linalg.norm(d))
         if norm < _EPS:
             d, norm = np.array([1.0, 0.0]), 1.0
-        d = d / norm
-        best_t, best_s = math.inf, 0.0
-        for i, (a, e) in enumerate(zip(self.vertices_m, self.edge_vectors_m, strict=True)):
-            # solve t d = a + u e, t > 0, u in [0, 1]
-            m = np.array([[d[0], -e[0]], [d[1], -e[1]]])
-            det = float(np.linalg.det(m))
-            if abs(det) < 1e-12:
-                continue
-            t, u = np.linalg.solve(m, a)
-            if t > 0 and -1e-9 <= u <= 1 + 1e-9 and t < best_t:
-                best_t = float(t)
-                best_s = float(self.cumulative_s_m[i] + np.clip(u, 0, 1) * self.edge_lengths_m[i])
-        return self.wrap_s(best_s)
+        hit = self.ray_hit(np.zeros(2), d / norm, strictly_ahead=True)
+        if hit is None:
+            return self.wrap_s(0.0)
+        _, i, u = hit
+        s = self.cumulative_s_m[i] + np.clip(u, 0, 1) * self.edge_lengths_m[i]
+        return self.wrap_s(float(s))
 
     def closest_param(self, point_m: np.ndarray) -> float:
         """Arc length of the boundary point closest to ``point``."""

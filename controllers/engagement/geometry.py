@@ -32,21 +32,11 @@ def _ray_hull_hit(
 ) -> tuple[float, float]:
     """(distance along the unit ``direction`` to the hull boundary, cosine between the
     direction and the inward normal of the edge hit); ``(inf, 1)`` if the ray misses."""
-    p = np.asarray(point, float)
-    d = np.asarray(direction, float)
-    a = hull.vertices_m
-    e = hull.edge_vectors_m
-    ap = a - p
-    den = d[0] * e[:, 1] - d[1] * e[:, 0]
-    ok = np.abs(den) > 1e-12
-    den = np.where(ok, den, 1.0)
-    t = (ap[:, 0] * e[:, 1] - ap[:, 1] * e[:, 0]) / den
-    u = (ap[:, 0] * d[1] - ap[:, 1] * d[0]) / den
-    valid = ok & (t >= 0.0) & (u >= -1e-9) & (u <= 1.0 + 1e-9)
-    if not np.any(valid):
+    hit = hull.ray_hit(point, direction)
+    if hit is None:
         return math.inf, 1.0
-    j = int(np.argmin(np.where(valid, t, np.inf)))
-    return float(t[j]), float(d @ hull.edge_inward_normals[j])
+    t, j, _ = hit
+    return t, float(np.asarray(direction, float) @ hull.edge_inward_normals[j])
 
 
 def stop_back_m(target_world: np.ndarray, hull: ConvexHull, config: EngagementConfig) -> float:
