@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -107,6 +108,65 @@ def _path_clear(
     return True
 
 
+def _standoff_offsets_m(
+    tgt: np.ndarray, hull: ConvexHull, clearance: float, distances_m: tuple[float, ...]
+) -> list[float]:
+    """The terminal run lengths to try: ``distances_m``, each at least the shortest run
+    whose standoff pose (on the approach line, behind the attachment point) keeps the hull
+    clearance + 2 cm; empty if no point within 20 m of the line does.
+
+    >>> _standoff_offsets_m(np.array([1.5, 0.0, np.pi]), ConvexHull.rectangle(3.0, 2.0), 0.5,
+    ...                     (0.3, 1.0))
+    [0.52, 1.0]
+    """
+    out = -_unit(float(tgt[2]))
+    d = np.arange(0.0, 20.0, 0.02)
+    sd_line = np.atleast_1d(hull.signed_distance_m(tgt[:2] + d[:, None] * out))
+    ok = np.nonzero(sd_line >= clearance + 0.02)[0]
+    if len(ok) == 0:
+        return []
+    d_min = float(d[ok[0]])
+    return sorted({round(max(d_min, x), 6) for x in distances_m})
+
+
+def _candidates(
+    pose: np.ndarray,
+    offs: list[float],
+    standoffs: list[np.ndarray],
+    vias: list[np.ndarray],
+    radius_m: float,
+    clear: Callable[[tuple[DubinsPath, ...]], bool],
+) -> list[tuple[float, tuple[DubinsPath, ...], float]]:
+    """Candidate paths ``(length, Dubins parts, terminal run)``, shortest first: Dubins to
+    each standoff pose, and via each via pose that could still beat the shortest clear
+    direct one."""
+    cand: list[tuple[float, tuple[DubinsPath, ...], float]] = []
+    first_parts = [dubins_all(pose, so, radius_m)[:4] for so in standoffs]
+    for o, parts in zip(offs, first_parts, strict=True):
+        cand.extend((p.length_m + o, (p,), o) for p in parts)
+    cand.sort(key=lambda c: c[0])
+    # the shortest clear direct candidate bounds the rest: a path via a pose is at least as
+    # long as the straight lines through it, so a via whose straight-line bound is not
+    # shorter cannot win (ties go to direct candidates, listed first) and is not solved
+    best_direct = next((c[0] for c in cand if clear(c[1])), math.inf)
+    for via in vias:
+        bound = math.hypot(via[0] - pose[0], via[1] - pose[1]) + min(
+            math.hypot(so[0] - via[0], so[1] - via[1]) + o
+            for o, so in zip(offs, standoffs, strict=True))
+        if bound >= best_direct:
+            continue
+        a_parts = dubins_all(pose, via, radius_m)[:3]
+        if not a_parts:
+            continue
+        for o, so in zip(offs, standoffs, strict=True):
+            b_parts = dubins_all(via, so, radius_m)[:3]
+            for pa in a_parts:
+                for pb in b_parts:
+                    cand.append((pa.length_m + pb.length_m + o, (pa, pb), o))
+    cand.sort(key=lambda c: c[0])
+    return cand
+
+
 def plan_docking_path(
     pose_world: np.ndarray,
     target_world: np.ndarray,
@@ -139,15 +199,10 @@ def plan_docking_path(
     first_clearance = min(clearance, sd0 - 0.02)  # a new pass may start inside the margin
     if first_clearance < 0.0:
         return None
-    out = -_unit(float(tgt[2]))
-    # standoff distances: the standoff pose itself must be clear of the hull margin
-    d = np.arange(0.0, 20.0, 0.02)
-    sd_line = np.atleast_1d(hull.signed_distance_m(tgt[:2] + d[:, None] * out))
-    ok = np.nonzero(sd_line >= clearance + 0.02)[0]
-    if len(ok) == 0:
+    offs = _standoff_offsets_m(tgt, hull, clearance, config.standoff_distances_m)
+    if not offs:
         return None
-    d_min = float(d[ok[0]])
-    offs = sorted({round(max(d_min, x), 6) for x in config.standoff_distances_m})
+    out = -_unit(float(tgt[2]))
     standoffs = [np.array([*(tgt[:2] + o * out), tgt[2]]) for o in offs]
     vias = _via_poses(hull, clearance, config.via_offsets_m)
 
@@ -164,30 +219,7 @@ def plan_docking_path(
                 return False
         return True
 
-    cand: list[tuple[float, tuple[DubinsPath, ...], float]] = []
-    first_parts = [dubins_all(pose, so, radius_m)[:4] for so in standoffs]
-    for o, parts in zip(offs, first_parts, strict=True):
-        cand.extend((p.length_m + o, (p,), o) for p in parts)
-    cand.sort(key=lambda c: c[0])
-    # the shortest clear direct candidate bounds the rest: a path via a pose is at least as
-    # long as the straight lines through it, so a via whose straight-line bound is not
-    # shorter cannot win (ties go to direct candidates, listed first) and is not solved
-    best_direct = next((c[0] for c in cand if clear(c[1])), math.inf)
-    for via in vias:
-        bound = math.hypot(via[0] - pose[0], via[1] - pose[1]) + min(
-            math.hypot(so[0] - via[0], so[1] - via[1]) + o
-            for o, so in zip(offs, standoffs, strict=True))
-        if bound >= best_direct:
-            continue
-        a_parts = dubins_all(pose, via, radius_m)[:3]
-        if not a_parts:
-            continue
-        for o, so in zip(offs, standoffs, strict=True):
-            b_parts = dubins_all(via, so, radius_m)[:3]
-            for pa in a_parts:
-                for pb in b_parts:
-                    cand.append((pa.length_m + pb.length_m + o, (pa, pb), o))
-    cand.sort(key=lambda c: c[0])
+    cand = _candidates(pose, offs, standoffs, vias, radius_m, clear)
     for _, parts, o in cand:
         if clear(parts):
             segs = [sg for part in parts for sg in part.segments] + [(0.0, o)]

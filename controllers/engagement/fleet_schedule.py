@@ -9,6 +9,7 @@ import math
 
 import numpy as np
 
+from controllers.engagement.config import EngagementConfig
 from controllers.engagement.docking_paths import _Path, _Plan
 from controllers.engagement.scheduling import (
     _constant_speed_schedule,
@@ -37,96 +38,15 @@ def _schedule_fleet(
     cfg = state.config
     n = len(paths)
     notes: list[str] = []
-    fixed: list[_Obstacle] = []
-    fixed_at: list[int] = []
-    for i in range(n):
-        if latched[i]:
-            fixed.append(_Obstacle(None, poses[i, :2].copy(), 0.0, cfg.separation_static_m))
-            fixed_at.append(i)
-        elif paths[i] is None:
-            fixed.append(_Obstacle(None, poses[i, :2].copy(), 0.0, cfg.separation_moving_m))
-            fixed_at.append(i)
     active = [i for i in ranking if paths[i] is not None and not latched[i]]
-    failed: set[int] = set()
-    # which vessels can meet at all: bounding boxes of the paths (of the points, for fixed
-    # obstacles) closer than the largest separation. A pair that cannot is never handed to
-    # schedule_along_path (which would drop it unseen): a vessel is scheduled against its
-    # neighbours only, not against the whole fleet.
-    reach = max(cfg.separation_moving_m, cfg.separation_static_m)
-    lo = np.full((n, 2), np.nan)
-    hi = np.full((n, 2), np.nan)
-    active_set = set(active)
-    for i in range(n):
-        if i in active_set:
-            lo[i], hi[i] = paths[i].bounds  # type: ignore[union-attr]
-        elif latched[i] or paths[i] is None:
-            lo[i] = hi[i] = poses[i, :2]
-    near = np.all((lo[:, None, :] - reach <= hi[None, :, :])
-                  & (hi[:, None, :] + reach >= lo[None, :, :]), axis=2)
-    near |= np.isnan(lo).any(axis=1)[:, None] | np.isnan(lo).any(axis=1)[None, :]
-    fixed_near = [[k for k, j in enumerate(fixed_at) if near[i, j]] for i in range(n)]
-
-    def pair_radius(i: int, j: int, base: float) -> float:
-        # two vessels already closer than the margin: do not demand what cannot be had
-        d_now = math.hypot(poses[i, 0] - poses[j, 0], poses[i, 1] - poses[j, 1])
-        return min(base, max(cfg.contact_distance_m + 0.02, d_now - 0.05))
-
-    def schedule_one(i: int, done: dict[int, _Plan]) -> _Plan | None:
-        obs = [fixed[k] for k in fixed_near[i]]
-        for j, pj in done.items():
-            if near[i, j]:
-                obs.append(
-                    _Obstacle(
-                        pj,
-                        None,
-                        pair_radius(i, j, cfg.separation_moving_m),
-                        pair_radius(i, j, cfg.separation_static_m),
-                    )
-                )
-        path = paths[i]
-        assert path is not None
-        res = schedule_along_path(path, s_now[i], t_now, float(state.max_speed_mps[i]), obs, cfg)
-        return None if res is None else _Plan(path, targets[i], res[0], res[1])
-
-    # A vessel's schedule depends only on the vessels ranked before it (their paths and
-    # progress) and on what is fixed for this call: rankings tried in turn share long
-    # prefixes, and so do the re-schedules of _replan with one alternative path. ``memo``
-    # maps (prefix id, vessel, its path, its progress) -> (id of the longer prefix, plan);
-    # the caller passes one memo only to calls with the same time, poses, latches, targets.
-    if memo is None:
-        memo = {}
-
-    def attempt(order: list[int]) -> tuple[dict[int, _Plan], int | None]:
-        done: dict[int, _Plan] = {}
-        key = 0
-        for i in order:
-            mk = (key, i, paths[i], s_now[i])
-            hit = memo.get(mk)
-            if hit is None:
-                hit = (len(memo) + 1, schedule_one(i, done))
-                memo[mk] = hit
-            key, plan = hit
-            if plan is None:
-                failed.add(i)
-                return done, i
-            done[i] = plan
-        return done, None
-
-    def alone(i: int) -> tuple[np.ndarray, np.ndarray] | None:
-        mk = ("alone", i, paths[i], s_now[i])
-        if mk not in memo:
-            path = paths[i]
-            assert path is not None
-            memo[mk] = schedule_along_path(path, s_now[i], t_now,
-                                           float(state.max_speed_mps[i]), [], cfg)
-        return memo[mk]
-
+    fleet = _FleetScheduler(state, paths, targets, s_now, t_now, poses, latched, active,
+                            {} if memo is None else memo)
     order = list(active)
     tried: set[tuple[int, ...]] = set()
     best: dict[int, _Plan] | None = None
     for _ in range(len(order) + 1):
         tried.add(tuple(order))
-        done, fail = attempt(order)
+        done, fail = fleet.attempt(order)
         if fail is None:
             best = done
             break
@@ -141,29 +61,151 @@ def _schedule_fleet(
                 break
             if perm in tried:
                 continue
-            done, fail = attempt(list(perm))
+            done, fail = fleet.attempt(list(perm))
             if fail is None:
                 cost = sum(p.arrival_t for p in done.values())
                 if cost < best_cost:
                     best, best_cost, order = done, cost, list(perm)
     unscheduled: set[int] = set()
     if best is None:
-        # last resort: schedule in ranking order, unschedulable vessels run at full speed
-        # (once a vessel fails here, every later one is scheduled alone: the vessels
-        # before it would be scheduled again with it first, and it would fail again)
         order = list(active)
-        best = dict(attempt(order)[0])
-        for i in order[len(best):]:
-            unscheduled.add(i)
-            path = paths[i]
-            assert path is not None
-            res = alone(i)
-            if res is None:  # beyond the schedule's horizon even alone: full speed
-                res = _constant_speed_schedule(path, s_now[i], t_now,
-                                               float(state.max_speed_mps[i]))
-            best[i] = _Plan(path, targets[i], res[0], res[1])
+        best, unscheduled = fleet.best_effort(order)
         notes.append(f"no conflict-free ranking; best effort, unscheduled {sorted(unscheduled)}")
-        unscheduled |= failed
+        unscheduled |= fleet.failed
     plans: list[_Plan | None] = [best.get(i) for i in range(n)]
     full_order = order + [i for i in ranking if i not in order]
     return plans, full_order, notes, unscheduled
+
+
+class _FleetScheduler:
+    """One scheduling problem (a time, poses, latches and targets): the obstacles every
+    vessel sees, which vessels can meet at all, and the schedules of rankings tried.
+
+    A vessel's schedule depends only on the vessels ranked before it (their paths and
+    progress) and on what is fixed for this call: rankings tried in turn share long
+    prefixes, and so do the re-schedules of _replan with one alternative path. ``memo``
+    maps (prefix id, vessel, its path, its progress) -> (id of the longer prefix, plan);
+    the caller passes one memo only to calls with the same time, poses, latches, targets.
+    """
+
+    def __init__(self, state: EngagementState, paths: list[_Path | None],
+                 targets: list[np.ndarray], s_now: list[float], t_now: float,
+                 poses: np.ndarray, latched: np.ndarray, active: list[int], memo: dict):
+        self.cfg: EngagementConfig = state.config
+        self.max_speed_mps = state.max_speed_mps
+        self.paths, self.targets, self.s_now, self.t_now = paths, targets, s_now, t_now
+        self.poses = poses
+        self.memo = memo
+        self.failed: set[int] = set()
+        self.fixed, fixed_at = _fixed_obstacles(self.cfg, paths, poses, latched)
+        self.near = _may_meet(self.cfg, paths, poses, latched, set(active))
+        self.fixed_near = [[k for k, j in enumerate(fixed_at) if self.near[i, j]]
+                           for i in range(len(paths))]
+
+    def pair_radius(self, i: int, j: int, base: float) -> float:
+        """Two vessels already closer than the margin: do not demand what cannot be had."""
+        p = self.poses
+        d_now = math.hypot(p[i, 0] - p[j, 0], p[i, 1] - p[j, 1])
+        return min(base, max(self.cfg.contact_distance_m + 0.02, d_now - 0.05))
+
+    def schedule_one(self, i: int, done: dict[int, _Plan]) -> _Plan | None:
+        """Vessel i's schedule against the fixed obstacles and the vessels in ``done``."""
+        cfg = self.cfg
+        obs = [self.fixed[k] for k in self.fixed_near[i]]
+        for j, pj in done.items():
+            if self.near[i, j]:
+                obs.append(_Obstacle(pj, None, self.pair_radius(i, j, cfg.separation_moving_m),
+                                     self.pair_radius(i, j, cfg.separation_static_m)))
+        path = self.paths[i]
+        assert path is not None
+        res = schedule_along_path(path, self.s_now[i], self.t_now,
+                                  float(self.max_speed_mps[i]), obs, cfg)
+        return None if res is None else _Plan(path, self.targets[i], res[0], res[1])
+
+    def attempt(self, order: list[int]) -> tuple[dict[int, _Plan], int | None]:
+        """Schedule in ``order``: the plans, and the first vessel that failed (or None)."""
+        done: dict[int, _Plan] = {}
+        key = 0
+        for i in order:
+            mk = (key, i, self.paths[i], self.s_now[i])
+            hit = self.memo.get(mk)
+            if hit is None:
+                hit = (len(self.memo) + 1, self.schedule_one(i, done))
+                self.memo[mk] = hit
+            key, plan = hit
+            if plan is None:
+                self.failed.add(i)
+                return done, i
+            done[i] = plan
+        return done, None
+
+    def alone(self, i: int) -> tuple[np.ndarray, np.ndarray] | None:
+        """Vessel i's schedule with no other vessel about."""
+        mk = ("alone", i, self.paths[i], self.s_now[i])
+        if mk not in self.memo:
+            path = self.paths[i]
+            assert path is not None
+            self.memo[mk] = schedule_along_path(path, self.s_now[i], self.t_now,
+                                                float(self.max_speed_mps[i]), [], self.cfg)
+        return self.memo[mk]
+
+    def best_effort(self, order: list[int]) -> tuple[dict[int, _Plan], set[int]]:
+        """Last resort: schedule in ranking order, unschedulable vessels at full speed (once
+        a vessel fails here, every later one is scheduled alone: the vessels before it would
+        be scheduled again with it first, and it would fail again). Returns the plans and
+        the vessels scheduled alone."""
+        best = dict(self.attempt(order)[0])
+        alone: set[int] = set()
+        for i in order[len(best):]:
+            alone.add(i)
+            path = self.paths[i]
+            assert path is not None
+            res = self.alone(i)
+            if res is None:  # beyond the schedule's horizon even alone: full speed
+                res = _constant_speed_schedule(path, self.s_now[i], self.t_now,
+                                               float(self.max_speed_mps[i]))
+            best[i] = _Plan(path, self.targets[i], res[0], res[1])
+        return best, alone
+
+
+def _fixed_obstacles(
+    cfg: EngagementConfig, paths: list[_Path | None], poses: np.ndarray, latched: np.ndarray
+) -> tuple[list[_Obstacle], list[int]]:
+    """Latched vessels (``separation_static_m``) and free ones without a path
+    (``separation_moving_m``) as fixed points, and the vessel each belongs to."""
+    fixed: list[_Obstacle] = []
+    fixed_at: list[int] = []
+    for i in range(len(paths)):
+        if latched[i]:
+            fixed.append(_Obstacle(None, poses[i, :2].copy(), 0.0, cfg.separation_static_m))
+            fixed_at.append(i)
+        elif paths[i] is None:
+            fixed.append(_Obstacle(None, poses[i, :2].copy(), 0.0, cfg.separation_moving_m))
+            fixed_at.append(i)
+    return fixed, fixed_at
+
+
+def _may_meet(
+    cfg: EngagementConfig,
+    paths: list[_Path | None],
+    poses: np.ndarray,
+    latched: np.ndarray,
+    active: set[int],
+) -> np.ndarray:
+    """(n, n) which vessels can meet at all: bounding boxes of the paths (of the points, for
+    fixed obstacles) closer than the largest separation. A pair that cannot is never handed
+    to schedule_along_path (which would drop it unseen): a vessel is scheduled against its
+    neighbours only, not against the whole fleet."""
+    n = len(paths)
+    reach = max(cfg.separation_moving_m, cfg.separation_static_m)
+    lo = np.full((n, 2), np.nan)
+    hi = np.full((n, 2), np.nan)
+    for i in range(n):
+        if i in active:
+            lo[i], hi[i] = paths[i].bounds  # type: ignore[union-attr]
+        elif latched[i] or paths[i] is None:
+            lo[i] = hi[i] = poses[i, :2]
+    near = np.all((lo[:, None, :] - reach <= hi[None, :, :])
+                  & (hi[:, None, :] + reach >= lo[None, :, :]), axis=2)
+    near |= np.isnan(lo).any(axis=1)[:, None] | np.isnan(lo).any(axis=1)[None, :]
+    return near

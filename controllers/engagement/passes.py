@@ -6,9 +6,12 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
+from controllers.engagement.config import EngagementConfig
+from controllers.engagement.docking_paths import _Plan
 from controllers.engagement.geometry import _in_cone, _p13
 from controllers.engagement.link import LinkHistory
 from controllers.engagement.state import EngagementState
@@ -47,142 +50,205 @@ def _track_fleet(
     stops and waits are heading holds (the mission sends them as such).
     """
     cfg = state.config
-    n = len(poses)
-    v_cmd = np.zeros((n, 2))
-    ready = np.zeros(n, bool)
-    progress = list(state.progress_s)
-    status = list(state.status)
-    astern = [0.0] * n
-    next_try = list(state.next_try_s) if len(state.next_try_s) == n else [-math.inf] * n
-    events = list(state.events)
-    misses = list(state.misses) if len(state.misses) == n else [0] * n
-    ready_since = (list(state.ready_since_s) if len(state.ready_since_s) == n
-                   else [math.nan] * n)
+    fs = _FleetStep.start(state, len(poses))
     run_on = link.run_on_s(cfg)
     prev = _previous_speeds(state)
     step_s = float(link.tick_t[-1] - link.tick_t[-2]) if len(link.tick_t) >= 2 else None
-    new_pass: list[int] = []
-
-    def move(i: int, new: str, why: str) -> None:
-        if status[i] != new:
-            events.append((i, new, why))
-        status[i] = new
-
-    d_hulls = np.atleast_1d(hull.signed_distance_m(poses[:, :2])) if n else np.zeros(0)
-    for i in range(n):
+    d_hulls = np.atleast_1d(hull.signed_distance_m(poses[:, :2])) if len(poses) else np.zeros(0)
+    for i in range(len(poses)):
         if latched[i]:
-            status[i] = "latched"
+            fs.status[i] = "latched"
             continue
-        if status[i] == "failed":
+        if fs.status[i] == "failed":
             continue
         plan = state.plans[i]
         d_hull = float(d_hulls[i])
-        if status[i] == "backing_off":
-            if d_hull >= cfg.backoff_distance_m:
-                move(i, "retrying", f"{d_hull:.1f} m off the hull: new pass")
-                new_pass.append(i)
-            else:
-                astern[i] = cfg.backoff_speed_mps
-            continue
-        if plan is None:
-            ok, _ = _p13(poses[i], state.targets_world[i], cfg)
-            ready[i] = ok and _in_cone(poses[i], hull, cfg)
-            if ready[i]:
-                continue
-            if d_hull < cfg.backoff_distance_m:
-                if status[i] != "backing_off":
-                    misses[i] += 1
-                move(i, "backing_off", f"no collision-free path {d_hull:.2f} m from the hull")
-                astern[i] = cfg.backoff_speed_mps
-            elif t_plan >= next_try[i]:
-                misses[i] += 1
-                next_try[i] = t_plan + cfg.retry_interval_s
-                move(i, "retrying", "no collision-free path yet: planning again")
-                new_pass.append(i)
-            continue
-        v, s, cross, herr, u, to_stop = _track(
-            plan, poses[i], progress[i], t_plan, float(state.max_speed_mps[i]),
-            float(state.min_turn_radius_m[i]), float(state.heading_gain_K_u[i]), hull, cfg,
-            run_on, float(prev[i]), step_s)
-        progress[i] = s
-        ok, dist = _p13(poses[i], plan.target, cfg)
-        ok = ok and _in_cone(poses[i], hull, cfg)
-        near = plan.path.stop_back_m + cfg.latch_distance_m
-        if cfg.vessel_response == "ardupilot":  # the boat cannot stop on the spot: grab early
-            near = max(near, cfg.terminal_speed_mps * (state.latency_estimate_s
-                                                       + 3.0 * cfg.control_period_s))
-        arrived = float(plan.s_ref(t_plan)) >= plan.path.length_m - near
-        if ok and (dist <= near or to_stop <= cfg.latch_distance_m or (u <= 1e-9 and arrived)):
-            if math.isnan(ready_since[i]):
-                ready_since[i] = t_plan
-            if t_plan - ready_since[i] <= cfg.grab_timeout_s:
-                ready[i] = True
-                move(i, "ready", f"{dist:.2f} m from the attachment point")
-                if cfg.vessel_response == "ardupilot":
-                    # a boat told to stop brakes and drifts back: it keeps creeping onto
-                    # the hull until the grab closes (its run ends short of the hull) ...
-                    v_cmd[i] = v
-                    if u <= 1e-9 and to_stop <= cfg.brake_zone_m:
-                        # ... and at its stop point it is held off the hull: below
-                        # ATC_STOP_SPEED (0.1 m/s) a zero speed target stops controlling
-                        # and the hull coasts on (quadratic drag barely slows it)
-                        astern[i] = cfg.brake_astern_mps
-                # ideal vessels stop at once: the grab reaches them where predicted
-                continue
-            ready_since[i] = math.nan
-            events.append((i, "missed", f"not latched {cfg.grab_timeout_s:g} s after it was "
-                                        "ready (the grab failed or did not hold)"))
-            status[i] = "missed"
-            misses[i] += 1
-            move(i, "backing_off", f"astern to {cfg.backoff_distance_m:g} m off the hull")
-            astern[i] = cfg.backoff_speed_mps
-            continue
-        ready_since[i] = math.nan
-        remaining = plan.path.length_m - s
-        r_commit = cfg.turn_radius_margin * float(state.min_turn_radius_m[i]) + 0.3
-        off_path = abs(cross) > cfg.replan_cross_track_m or abs(herr) > cfg.replan_heading_rad
-        misaligned = (
-            s >= plan.path.s_terminal
-            and remaining > r_commit
-            and (abs(cross) > cfg.abort_cross_track_m or abs(herr) > cfg.abort_heading_rad)
-        )
-        # ArduPilot boats cannot stop on the spot: one that is still well off its final line
-        # close to the hull will not make the latch; it backs off before it gets there
-        path_left = remaining - plan.path.stop_back_m
-        # (what can still be corrected shrinks with the distance left)
-        late_off = (cfg.vessel_response == "ardupilot" and s >= plan.path.s_terminal
-                    and cfg.latch_distance_m < to_stop and path_left <= cfg.late_abort_m
-                    and (abs(herr) > 3.0 * cfg.heading_tolerance_rad
-                         or abs(cross) > cfg.capture_distance_m + 0.5 * path_left))
-        if to_stop <= cfg.latch_distance_m or late_off:
-            # at the end of its run but not ready (e.g. a heading the latch would refuse):
-            # back off and go round again
-            where = "close to the hull, " if late_off else ""
-            events.append((i, "missed", f"{where}{dist:.2f} m from the attachment point, "
-                                        f"heading {math.degrees(abs(herr)):.0f} deg and "
-                                        f"{abs(cross):.2f} m off the path"))
-            status[i] = "missed"
-            misses[i] += 1
-            move(i, "backing_off", f"astern to {cfg.backoff_distance_m:g} m off the hull")
-            astern[i] = cfg.backoff_speed_mps
-            continue
-        if (off_path or misaligned) and remaining > r_commit:
-            why = (f"{abs(cross):.2f} m off its path" if abs(cross) > cfg.abort_cross_track_m
-                   else f"heading {math.degrees(abs(herr)):.0f} deg off its path")
-            move(i, "retrying", why + ": new pass")
-            new_pass.append(i)
-            continue
-        if cfg.vessel_response == "ardupilot" and u <= 1e-9 and to_stop <= cfg.brake_zone_m:
-            astern[i] = cfg.brake_astern_mps  # held off the hull, as above
-        move(i, "approaching" if u > 1e-9 or arrived else "holding",
-             f"pass {state.passes[i]}: {plan.path.description}" if u > 1e-9 or arrived
-             else "waiting for the vessels ahead")
-        v_cmd[i] = v
-    state = dataclasses.replace(state, progress_s=tuple(progress), status=tuple(status),
-                                astern_speed_mps=tuple(astern), next_try_s=tuple(next_try),
-                                events=tuple(events), misses=tuple(misses),
-                                ready_since_s=tuple(ready_since))
-    return state, v_cmd, ready, new_pass
+        if fs.status[i] == "backing_off":
+            _step_backing_off(fs, i, d_hull, cfg)
+        elif plan is None:
+            _step_without_path(fs, i, poses[i], state.targets_world[i], d_hull, t_plan, hull,
+                               cfg)
+        else:
+            tracked = _track(
+                plan, poses[i], fs.progress[i], t_plan, float(state.max_speed_mps[i]),
+                float(state.min_turn_radius_m[i]), float(state.heading_gain_K_u[i]), hull, cfg,
+                run_on, float(prev[i]), step_s)
+            _step_on_plan(fs, state, i, plan, poses[i], t_plan, hull, tracked)
+    state = dataclasses.replace(state, progress_s=tuple(fs.progress), status=tuple(fs.status),
+                                astern_speed_mps=tuple(fs.astern),
+                                next_try_s=tuple(fs.next_try), events=tuple(fs.events),
+                                misses=tuple(fs.misses), ready_since_s=tuple(fs.ready_since))
+    return state, fs.v_cmd, fs.ready, fs.new_pass
+
+
+@dataclass
+class _FleetStep:
+    """What one tracking step decides per vessel (filled in place, vessel by vessel)."""
+
+    v_cmd: np.ndarray  # (n, 2) world m/s
+    ready: np.ndarray  # (n,) ready to latch
+    progress: list[float]
+    status: list[str]
+    astern: list[float]
+    next_try: list[float]
+    events: list[tuple[int, str, str]]
+    misses: list[int]
+    ready_since: list[float]
+    new_pass: list[int]
+
+    @staticmethod
+    def start(state: EngagementState, n: int) -> _FleetStep:
+        def per_vessel(values: tuple, default: float | int) -> list:
+            return list(values) if len(values) == n else [default] * n
+
+        return _FleetStep(
+            np.zeros((n, 2)), np.zeros(n, bool), list(state.progress_s), list(state.status),
+            [0.0] * n, per_vessel(state.next_try_s, -math.inf), list(state.events),
+            per_vessel(state.misses, 0), per_vessel(state.ready_since_s, math.nan), [])
+
+    def move(self, i: int, new: str, why: str) -> None:
+        """Vessel ``i`` goes to status ``new`` (an event if that is a change)."""
+        if self.status[i] != new:
+            self.events.append((i, new, why))
+        self.status[i] = new
+
+    def missed(self, i: int, why: str, cfg: EngagementConfig) -> None:
+        """A missed pass: counted, and the vessel backs off astern."""
+        self.events.append((i, "missed", why))
+        self.status[i] = "missed"
+        self.misses[i] += 1
+        self.move(i, "backing_off", f"astern to {cfg.backoff_distance_m:g} m off the hull")
+        self.astern[i] = cfg.backoff_speed_mps
+
+
+def _step_backing_off(fs: _FleetStep, i: int, d_hull: float, cfg: EngagementConfig) -> None:
+    """Astern until ``backoff_distance_m`` off the hull, then a new pass."""
+    if d_hull >= cfg.backoff_distance_m:
+        fs.move(i, "retrying", f"{d_hull:.1f} m off the hull: new pass")
+        fs.new_pass.append(i)
+    else:
+        fs.astern[i] = cfg.backoff_speed_mps
+
+
+def _step_without_path(
+    fs: _FleetStep,
+    i: int,
+    pose: np.ndarray,
+    target: np.ndarray,
+    d_hull: float,
+    t_plan: float,
+    hull: ConvexHull,
+    cfg: EngagementConfig,
+) -> None:
+    """A vessel with no collision-free path: ready if it happens to be, else it backs off
+    when near the hull, or plans again every ``retry_interval_s``."""
+    ok, _ = _p13(pose, target, cfg)
+    fs.ready[i] = ok and _in_cone(pose, hull, cfg)
+    if fs.ready[i]:
+        return
+    if d_hull < cfg.backoff_distance_m:
+        if fs.status[i] != "backing_off":
+            fs.misses[i] += 1
+        fs.move(i, "backing_off", f"no collision-free path {d_hull:.2f} m from the hull")
+        fs.astern[i] = cfg.backoff_speed_mps
+    elif t_plan >= fs.next_try[i]:
+        fs.misses[i] += 1
+        fs.next_try[i] = t_plan + cfg.retry_interval_s
+        fs.move(i, "retrying", "no collision-free path yet: planning again")
+        fs.new_pass.append(i)
+
+
+def _step_on_plan(
+    fs: _FleetStep,
+    state: EngagementState,
+    i: int,
+    plan: _Plan,
+    pose: np.ndarray,
+    t_plan: float,
+    hull: ConvexHull,
+    tracked: tuple[np.ndarray, float, float, float, float, float],
+) -> None:
+    """A vessel on its path: ready (or a missed grab), a missed run, a new pass after a
+    deviation, or on its way (``approaching``; ``holding`` while its schedule waits)."""
+    cfg = state.config
+    v, s, cross, herr, u, to_stop = tracked
+    fs.progress[i] = s
+    ok, dist = _p13(pose, plan.target, cfg)
+    ok = ok and _in_cone(pose, hull, cfg)
+    near = plan.path.stop_back_m + cfg.latch_distance_m
+    if cfg.vessel_response == "ardupilot":  # the boat cannot stop on the spot: grab early
+        near = max(near, cfg.terminal_speed_mps * (state.latency_estimate_s
+                                                   + 3.0 * cfg.control_period_s))
+    arrived = float(plan.s_ref(t_plan)) >= plan.path.length_m - near
+    if ok and (dist <= near or to_stop <= cfg.latch_distance_m or (u <= 1e-9 and arrived)):
+        _step_ready(fs, i, t_plan, v, u, to_stop, dist, cfg)
+        return
+    fs.ready_since[i] = math.nan
+    remaining = plan.path.length_m - s
+    r_commit = cfg.turn_radius_margin * float(state.min_turn_radius_m[i]) + 0.3
+    off_path = abs(cross) > cfg.replan_cross_track_m or abs(herr) > cfg.replan_heading_rad
+    misaligned = (
+        s >= plan.path.s_terminal
+        and remaining > r_commit
+        and (abs(cross) > cfg.abort_cross_track_m or abs(herr) > cfg.abort_heading_rad)
+    )
+    late_off = _late_off_line(plan, s, cross, herr, to_stop, cfg)
+    if to_stop <= cfg.latch_distance_m or late_off:
+        # at the end of its run but not ready (e.g. a heading the latch would refuse):
+        # back off and go round again
+        where = "close to the hull, " if late_off else ""
+        fs.missed(i, f"{where}{dist:.2f} m from the attachment point, heading "
+                     f"{math.degrees(abs(herr)):.0f} deg and {abs(cross):.2f} m off the path",
+                  cfg)
+        return
+    if (off_path or misaligned) and remaining > r_commit:
+        why = (f"{abs(cross):.2f} m off its path" if abs(cross) > cfg.abort_cross_track_m
+               else f"heading {math.degrees(abs(herr)):.0f} deg off its path")
+        fs.move(i, "retrying", why + ": new pass")
+        fs.new_pass.append(i)
+        return
+    if cfg.vessel_response == "ardupilot" and u <= 1e-9 and to_stop <= cfg.brake_zone_m:
+        fs.astern[i] = cfg.brake_astern_mps  # held off the hull, as in _step_ready
+    fs.move(i, "approaching" if u > 1e-9 or arrived else "holding",
+            f"pass {state.passes[i]}: {plan.path.description}" if u > 1e-9 or arrived
+            else "waiting for the vessels ahead")
+    fs.v_cmd[i] = v
+
+
+def _late_off_line(plan: _Plan, s: float, cross: float, herr: float, to_stop: float,
+                   cfg: EngagementConfig) -> bool:
+    """ArduPilot boats cannot stop on the spot: one still well off its final line close to
+    the hull will not make the latch; it backs off before it gets there (what can still be
+    corrected shrinks with the distance left)."""
+    path_left = plan.path.length_m - s - plan.path.stop_back_m
+    return (cfg.vessel_response == "ardupilot" and s >= plan.path.s_terminal
+            and cfg.latch_distance_m < to_stop and path_left <= cfg.late_abort_m
+            and (abs(herr) > 3.0 * cfg.heading_tolerance_rad
+                 or abs(cross) > cfg.capture_distance_m + 0.5 * path_left))
+
+
+def _step_ready(fs: _FleetStep, i: int, t_plan: float, v: np.ndarray, u: float,
+                to_stop: float, dist: float, cfg: EngagementConfig) -> None:
+    """Ready to latch (NOTES P13), until ``grab_timeout_s`` without a latch: a missed pass."""
+    if math.isnan(fs.ready_since[i]):
+        fs.ready_since[i] = t_plan
+    if t_plan - fs.ready_since[i] <= cfg.grab_timeout_s:
+        fs.ready[i] = True
+        fs.move(i, "ready", f"{dist:.2f} m from the attachment point")
+        if cfg.vessel_response == "ardupilot":
+            # a boat told to stop brakes and drifts back: it keeps creeping onto the hull
+            # until the grab closes (its run ends short of the hull) ...
+            fs.v_cmd[i] = v
+            if u <= 1e-9 and to_stop <= cfg.brake_zone_m:
+                # ... and at its stop point it is held off the hull: below ATC_STOP_SPEED
+                # (0.1 m/s) a zero speed target stops controlling and the hull coasts on
+                # (quadratic drag barely slows it)
+                fs.astern[i] = cfg.brake_astern_mps
+        # ideal vessels stop at once: the grab reaches them where predicted
+        return
+    fs.ready_since[i] = math.nan
+    fs.missed(i, f"not latched {cfg.grab_timeout_s:g} s after it was ready (the grab failed "
+                 "or did not hold)", cfg)
 
 
 def _bound_passes(state: EngagementState) -> EngagementState:

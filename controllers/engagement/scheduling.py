@@ -78,13 +78,39 @@ def schedule_along_path(
     m = max(1, int(config.schedule_cells_per_step))
     ds = max_speed_mps * dt / m
     length = path.length_m
-    end_xy = path.xy[-1]
     # only obstacles that ever come within their radius of this path's bounding box can
     # forbid a cell or hold the arrival back: the others are dropped unseen (the result is
     # the same; the cost no longer grows with every vessel of a large fleet)
     lo, hi = path.bounds
     obstacles = [ob for ob in obstacles if ob.may_reach(lo, hi)]
-    # when may this vessel be static at its attachment point?
+    t_clear = _arrival_clear_s(path.xy[-1], obstacles, t_start, dt)
+    if t_clear is None:
+        return None
+    goal = max(s_start, length - 0.05)
+    n_goal = max(0, int(math.ceil((goal - s_start) / ds - 1e-9)))
+    if n_goal == 0 and t_start >= t_clear:
+        return np.array([t_start]), np.array([length])
+    n_cells = n_goal + m + 1
+    cell_s = s_start + ds * np.arange(n_cells)
+    no_wait = cell_s >= length - config.capture_distance_m - 0.1
+    no_wait[0] = False  # already there (a new schedule from inside the zone)
+    history = _reachable_cells(path.at(cell_s), no_wait, obstacles, t_start, t_clear, n_goal,
+                               m, dt, int(config.schedule_horizon_s / dt))
+    if history is None:
+        return None
+    cells = _backtrack(history, no_wait, n_goal, m)
+    s = np.minimum(cell_s[np.array(cells)], length)
+    s[-1] = length
+    t = t_start + dt * np.arange(len(cells))
+    return t, s
+
+
+def _arrival_clear_s(
+    end_xy: np.ndarray, obstacles: list[_Obstacle], t_start: float, dt: float
+) -> float | None:
+    """When a vessel may be static at its attachment point ``end_xy``: two steps after the
+    last time a higher-ranked vessel passes within ``d_static`` of it (-inf if none does);
+    None if an obstacle ends (or sits) that close to it for good."""
     t_clear = -math.inf
     for ob in obstacles:
         if ob.plan is None:
@@ -98,23 +124,30 @@ def schedule_along_path(
             return None  # its attachment point is too close to ours
         if near.any():
             t_clear = max(t_clear, float(tt[np.nonzero(near)[0][-1]]) + 2.0 * dt)
-    goal = max(s_start, length - 0.05)
-    n_goal = max(0, int(math.ceil((goal - s_start) / ds - 1e-9)))
-    if n_goal == 0 and t_start >= t_clear:
-        return np.array([t_start]), np.array([length])
-    n_cells = n_goal + m + 1
-    cell_s = s_start + ds * np.arange(n_cells)
-    cell_xy = path.at(cell_s)
-    no_wait = cell_s >= length - config.capture_distance_m - 0.1
-    no_wait[0] = False  # already there (a new schedule from inside the zone)
+    return t_clear
+
+
+def _reachable_cells(
+    cell_xy: np.ndarray,
+    no_wait: np.ndarray,
+    obstacles: list[_Obstacle],
+    t_start: float,
+    t_clear: float,
+    n_goal: int,
+    m: int,
+    dt: float,
+    k_max: int,
+) -> list[np.ndarray] | None:
+    """The forward pass of the dynamic program: the reachable cells at each step, up to the
+    first step (at or after ``t_clear``) that reaches a goal cell; None if none does within
+    ``k_max`` steps or no cell stays reachable."""
+    n_cells = len(cell_xy)
     reach = np.zeros(n_cells, dtype=bool)
     reach[0] = True
     history = [reach]
-    k_max = int(config.schedule_horizon_s / dt)
     chunk = 100
     k = 0
-    found = -1
-    while k < k_max and found < 0:
+    while k < k_max:
         ks = np.arange(k + 1, min(k + 1 + chunk, k_max + 1))
         times = t_start + ks * dt
         forb = np.zeros((len(ks), n_cells), dtype=bool)
@@ -135,10 +168,15 @@ def schedule_along_path(
             history.append(reach)
             k += 1
             if times[j] >= t_clear and reach[n_goal:].any():
-                found = k
-                break
-    if found < 0:
-        return None
+                return history
+    return None
+
+
+def _backtrack(history: list[np.ndarray], no_wait: np.ndarray, n_goal: int, m: int) -> list[int]:
+    """The cells of the fastest feasible profile, from the first goal cell reached back to
+    the start: at each step the furthest reachable cell at most ``m`` behind (not the same
+    one in a no-wait cell)."""
+    found = len(history) - 1
     c = n_goal + int(np.argmax(history[found][n_goal:]))
     cells = [c]
     for kk in range(found - 1, -1, -1):
@@ -150,10 +188,7 @@ def schedule_along_path(
         c = lo + int(idx[-1])
         cells.append(c)
     cells.reverse()
-    s = np.minimum(cell_s[np.array(cells)], length)
-    s[-1] = length
-    t = t_start + dt * np.arange(len(cells))
-    return t, s
+    return cells
 
 
 def _blocks(path: _Path, point: np.ndarray, radius: float) -> bool:

@@ -10,7 +10,7 @@ import numpy as np
 
 from controllers.angles import wrap_angle_rad
 from controllers.engagement.config import EngagementConfig
-from controllers.engagement.docking_paths import _Plan
+from controllers.engagement.docking_paths import _Path, _Plan
 from controllers.engagement.geometry import _ray_hull_hit, _unit
 from controllers.hull import ConvexHull
 
@@ -85,22 +85,7 @@ def _track(
     T = cfg.control_period_s
     pos = pose[:2]
     theta = float(pose[2])
-    # project on the path near the last arc length
-    i0 = int(np.searchsorted(path.s, s_hint - 0.5))
-    i1 = int(np.searchsorted(path.s, s_hint + max(1.0, 3.0 * v_max * T))) + 1
-    i0 = min(max(0, i0), len(path.s) - 2)
-    i1 = min(len(path.s), max(i1, i0 + 2))
-    seg_a = path.xy[i0 : i1 - 1]
-    seg_b = path.xy[i0 + 1 : i1]
-    ab = seg_b - seg_a
-    ab2 = np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-18)
-    u_par = np.clip(np.einsum("ij,ij->i", pos - seg_a, ab) / ab2, 0.0, 1.0)
-    proj = seg_a + u_par[:, None] * ab
-    j = int(np.argmin(np.einsum("ij,ij->i", proj - pos, proj - pos)))
-    s = float(path.s[i0 + j] + u_par[j] * (path.s[i0 + j + 1] - path.s[i0 + j]))
-    psi = path.heading_at(s)
-    rel = pos - proj[j]
-    cross = float(-math.sin(psi) * rel[0] + math.cos(psi) * rel[1])  # left of path positive
+    s, psi, cross = _project_on_path(path, pos, s_hint, s_hint + max(1.0, 3.0 * v_max * T))
     heading_err = float(wrap_angle_rad(theta - psi))
     # speed: the schedule's own speed plus a share of the schedule error (1 = deadbeat)
     s_ref_now = float(plan.s_ref(t_plan))
@@ -118,17 +103,8 @@ def _track(
     if u <= 1e-9:
         return np.zeros(2), s, cross, heading_err, 0.0, to_stop
     if cfg.vessel_response == "ardupilot":
-        # the autopilot steers to the direction it is sent with its own heading controller
-        # (lag ~1 s): pure pursuit of a point ahead on the path, further ahead at speed
-        ahead = max(cfg.pursuit_lookahead_m, cfg.pursuit_lookahead_s * u)
-        if s >= path.s_terminal:
-            ahead = min(ahead, max(cfg.terminal_lookahead_m, path.length_m - s))
-        p_ahead = path.at(s + ahead)
-        if s + ahead > path.length_m:  # past the end: keep on the final line
-            p_ahead = path.at(path.length_m) + (s + ahead - path.length_m) * _unit(
-                path.heading_at(path.length_m))
-        d = p_ahead - pos
-        return u * d / max(1e-9, float(np.hypot(d[0], d[1]))), s, cross, heading_err, u, to_stop
+        v = _pursuit_velocity(path, pos, s, u, cfg)
+        return v, s, cross, heading_err, u, to_stop
     # heading: the path's own turn over the period (curvature feed-forward) plus a share of
     # the heading / line-of-sight error, realised through eq. (2)'s lag
     psi_ahead = path.heading_at(s + u * T)
@@ -143,6 +119,51 @@ def _track(
     off = heading_offset_for_turn(want, u, r_min, k_u, T)
     ang = theta + off
     return u * _unit(ang), s, cross, heading_err, u, to_stop
+
+
+def _project_on_path(
+    path: _Path, pos: np.ndarray, s_from: float, s_to: float
+) -> tuple[float, float, float]:
+    """Project ``pos`` on the path between about ``s_from - 0.5`` and ``s_to`` (near the last
+    arc length): ``(s, heading there, cross-track offset, left of the path positive)``.
+
+    >>> p = _Path(np.array([0.0, 10.0]), np.array([[0.0, 0.0], [10.0, 0.0]]), np.zeros(2),
+    ...           np.zeros(2), 0.0, "S")
+    >>> [round(v, 6) for v in _project_on_path(p, np.array([4.0, 0.5]), 3.0, 6.0)]
+    [4.0, 0.0, 0.5]
+    """
+    i0 = int(np.searchsorted(path.s, s_from - 0.5))
+    i1 = int(np.searchsorted(path.s, s_to)) + 1
+    i0 = min(max(0, i0), len(path.s) - 2)
+    i1 = min(len(path.s), max(i1, i0 + 2))
+    seg_a = path.xy[i0 : i1 - 1]
+    seg_b = path.xy[i0 + 1 : i1]
+    ab = seg_b - seg_a
+    ab2 = np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-18)
+    u_par = np.clip(np.einsum("ij,ij->i", pos - seg_a, ab) / ab2, 0.0, 1.0)
+    proj = seg_a + u_par[:, None] * ab
+    j = int(np.argmin(np.einsum("ij,ij->i", proj - pos, proj - pos)))
+    s = float(path.s[i0 + j] + u_par[j] * (path.s[i0 + j + 1] - path.s[i0 + j]))
+    psi = path.heading_at(s)
+    rel = pos - proj[j]
+    return s, psi, float(-math.sin(psi) * rel[0] + math.cos(psi) * rel[1])
+
+
+def _pursuit_velocity(
+    path: _Path, pos: np.ndarray, s: float, u: float, cfg: EngagementConfig
+) -> np.ndarray:
+    """ArduPilot response: the autopilot steers to the direction it is sent with its own
+    heading controller (lag ~1 s), so the command is pure pursuit of a point ahead on the
+    path, further ahead at speed (past the end: on the final line), at speed ``u``."""
+    ahead = max(cfg.pursuit_lookahead_m, cfg.pursuit_lookahead_s * u)
+    if s >= path.s_terminal:
+        ahead = min(ahead, max(cfg.terminal_lookahead_m, path.length_m - s))
+    p_ahead = path.at(s + ahead)
+    if s + ahead > path.length_m:  # past the end: keep on the final line
+        p_ahead = path.at(path.length_m) + (s + ahead - path.length_m) * _unit(
+            path.heading_at(path.length_m))
+    d = p_ahead - pos
+    return u * d / max(1e-9, float(np.hypot(d[0], d[1])))
 
 
 def _ardupilot_speed(u: float, to_stop_m: float, v_max: float, u_prev_mps: float,
