@@ -4,6 +4,8 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from controllers.angles import wrap_angle_rad
@@ -14,21 +16,29 @@ from controllers.attachment.results import _ClimbStack, _State
 from controllers.hull import ConvexHull
 
 _STEP_FLOOR = 1e-10  # backtracking gives up below this step size
-
-
 _MAX_STEP = 10.0
-
-
 _STALL_ITERATIONS = 10  # consecutive gains below the tolerance that end a climb
-
-
 _EARLY_PROBE_STALLS = 3  # ... that make the "transfer" rule try corner transfers
-
-
 _WINDOW, _WINDOW_GAIN = 100, 1e-4  # a climb also ends if 100 steps raised V < 0.01 %
-
-
 _TRANSFER_FRACTIONS = 2.0 ** -np.arange(6)  # transfer trial arc lengths / the face's length
+
+
+@dataclass
+class _Rows:
+    """The rows of a stacked climb still climbing (kept compact) and their own state."""
+
+    st: _State
+    ids: np.ndarray  # output rows of the rows still climbing
+    h: np.ndarray  # step sizes
+    stalls: np.ndarray  # consecutive gains below the tolerance
+    probe: np.ndarray  # this iteration tries corner transfers
+    final: np.ndarray  # ... and stops if none raises the measure
+    done: np.ndarray
+    converged: np.ndarray
+
+    def take(self, keep: np.ndarray) -> _Rows:
+        return _Rows(self.st.take(keep), self.ids[keep], self.h[keep], self.stalls[keep],
+                     self.probe[keep], self.final[keep], self.done[keep], self.converged[keep])
 
 
 class _Climber:
@@ -51,172 +61,138 @@ class _Climber:
         The rows still climbing are kept compact; per iteration each takes at most one
         accepted step (an ordinary step found by backtracking, or a corner transfer).
         """
+        st, out = self._start(S0, TH0)
+        B, n = st.s.shape
+        rows = _Rows(st, np.arange(B), np.full(B, self.initial_step), np.zeros(B, dtype=int),
+                     np.zeros(B, dtype=bool), np.zeros(B, dtype=bool),
+                     ~(st.value > 0),  # a degenerate start (V = 0) has no gradient to follow
+                     np.zeros(B, dtype=bool))
+        sigma_on = self.sigma > 0 and n > 1
+        for k in range(1, self.max_iterations + 1):
+            if rows.done.any():  # retire finished rows, keep the rest compact
+                self._retire(out, rows.st, rows.ids, rows.done, rows.converged)
+                rows = rows.take(np.flatnonzero(~rows.done))
+            if rows.ids.size == 0:
+                break
+            out.iterations[rows.ids] = k
+            old_value = rows.st.value.copy()
+            moved = np.zeros(rows.ids.size, dtype=bool)
+            stop = np.zeros(rows.ids.size, dtype=bool)  # no ordinary step raises the measure
+            regular = ~rows.probe
+            if rows.probe.any():
+                self._transfer_step(rows, moved, regular)
+            if regular.any():
+                self._ordinary_step(rows, regular, moved, stop, sigma_on)
+            if moved.any():
+                self._record(out, rows, moved, stop, old_value)
+            if stop.any():
+                if self.transfer:
+                    rows.probe |= stop
+                    rows.final |= stop
+                else:
+                    rows.done |= stop
+                    rows.converged |= stop
+        rows.converged |= rows.probe  # out of iterations while about to try transfers
+        self._retire(out, rows.st, rows.ids, np.ones(rows.ids.size, dtype=bool), rows.converged)
+        return out
+
+    def _start(self, S0: np.ndarray, TH0: np.ndarray) -> tuple[_State, _ClimbStack]:
+        """The feasible start states (snapped, projected, evaluated) and the output stack."""
         bd, ev = self.boundary, self.evaluator
         s, e, v = bd.locate(np.asarray(S0, dtype=float))
         th = bd.project(e, v, np.asarray(TH0, dtype=float))
-        B, n = s.shape
+        B = s.shape[0]
         pts = bd.points(s, e)
         value, cache = ev.evaluate(pts[..., 0], pts[..., 1], th)
-        st = _State(s, e, v, th, pts, value, cache)
         out = _ClimbStack(s.copy(), np.concatenate([pts, th[..., None]], axis=-1),
                           np.empty((B, self.max_iterations + 1)), np.ones(B, dtype=int),
                           np.ones(B, dtype=int), np.zeros(B, dtype=bool),
                           np.concatenate([pts, th[..., None]], axis=-1))
         out.history[:, 0] = value
-        ids = np.arange(B)  # output rows of the rows still climbing
-        h = np.full(B, self.initial_step)
-        stalls = np.zeros(B, dtype=int)
-        probe = np.zeros(B, dtype=bool)  # this iteration tries corner transfers
-        final = np.zeros(B, dtype=bool)  # ... and stops if none raises the measure
-        done = ~(value > 0)  # a degenerate start (V = 0) has no gradient to follow
-        converged = np.zeros(B, dtype=bool)
-        sigma_on = self.sigma > 0 and n > 1
+        return _State(s, e, v, th, pts, value, cache), out
 
-        for k in range(1, self.max_iterations + 1):
-            if done.any():  # retire finished rows, keep the rest compact
-                self._retire(out, st, ids, done, converged)
-                keep = np.flatnonzero(~done)
-                st, ids, h = st.take(keep), ids[keep], h[keep]
-                stalls, probe, final = stalls[keep], probe[keep], final[keep]
-                done, converged = done[keep], converged[keep]
-            if ids.size == 0:
+    def _transfer_step(self, rows: _Rows, moved: np.ndarray, regular: np.ndarray) -> None:
+        """The rows probing corner transfers: the winners move (step size and stall count
+        reset); a losing final probe ends its climb, a losing early one climbs on."""
+        pi = np.flatnonzero(rows.probe)
+        got, cand = self._transfers(rows.st.take(pi))
+        won = pi[got]
+        rows.st.put(won, cand)
+        moved[won] = True
+        rows.h[won] = self.initial_step
+        rows.stalls[won] = 0
+        lost = pi[~got]
+        ends = lost[rows.final[lost]]
+        rows.done[ends] = True
+        rows.converged[ends] = True
+        regular[lost[~rows.final[lost]]] = True  # an early probe failed: climb on
+        rows.probe[:] = False
+        rows.final[:] = False
+
+    def _ordinary_step(self, rows: _Rows, regular: np.ndarray, moved: np.ndarray,
+                       stop: np.ndarray, sigma_on: bool) -> None:
+        """Eq. (5)'s step for the ``regular`` rows, by backtracking (NOTES P6): halve h on a
+        decrease, x1.5 after a success; ``stop`` where the gradient vanishes or h fails."""
+        st = rows.st
+        gx, gy, gth = self.evaluator.log_gradient(st.pts[..., 0], st.pts[..., 1], st.cache)
+        rate = self._rates(st, gx, gy)
+        d_old = _pairwise(st.pts) if sigma_on else None
+        if sigma_on:
+            rate = self._pin(st, rate, d_old)
+        frozen = (np.abs(rate).max(axis=1) < 1e-12) & (np.abs(gth).max(axis=1) < 1e-12)
+        stop |= regular & frozen
+        pend = regular & ~frozen
+        h = rows.h
+        while pend.any():
+            tiny = pend & (h <= _STEP_FLOOR)
+            stop |= tiny
+            pend &= ~tiny
+            if not pend.any():
                 break
-            out.iterations[ids] = k
-            old_value = st.value.copy()
-            moved = np.zeros(ids.size, dtype=bool)
-            stop = np.zeros(ids.size, dtype=bool)  # no ordinary step raises the measure
-            regular = ~probe
-            if probe.any():
-                pi = np.flatnonzero(probe)
-                got, cand = self._transfers(st.take(pi))
-                won = pi[got]
-                st.put(won, cand)
-                moved[won] = True
-                h[won] = self.initial_step
-                stalls[won] = 0
-                lost = pi[~got]
-                ends = lost[final[lost]]
-                done[ends] = True
-                converged[ends] = True
-                regular[lost[~final[lost]]] = True  # an early probe failed: climb on
-                probe[:] = False
-                final[:] = False
-            if regular.any():
-                gx, gy, gth = ev.log_gradient(st.pts[..., 0], st.pts[..., 1], st.cache)
-                rate = self._rates(st, gx, gy)
-                d_old = _pairwise(st.pts) if sigma_on else None
-                if sigma_on:
-                    rate = self._pin(st, rate, d_old)
-                frozen = (np.abs(rate).max(axis=1) < 1e-12) & (np.abs(gth).max(axis=1) < 1e-12)
-                stop |= regular & frozen
-                pend = regular & ~frozen
-                while pend.any():
-                    tiny = pend & (h <= _STEP_FLOOR)
-                    stop |= tiny
-                    pend &= ~tiny
-                    if not pend.any():
-                        break
-                    if pend.all():
-                        sub, idx = st, slice(None)
-                    else:
-                        idx = np.flatnonzero(pend)
-                        sub = st.take(idx)
-                    cand = self._trial(sub, rate[idx], gth[idx], h[idx],
-                                       None if d_old is None else d_old[idx])
-                    changed = (np.any(np.abs(cand.pts - sub.pts) > 1e-13, axis=(1, 2))
-                               | np.any(np.abs(cand.th - sub.th) > 1e-13, axis=1))
-                    ok = (cand.value >= sub.value) & changed
-                    if isinstance(idx, slice):
-                        rows_ok = ok
-                        rows_bad = ~ok
-                    else:
-                        rows_ok = np.zeros(ids.size, dtype=bool)
-                        rows_ok[idx[ok]] = True
-                        rows_bad = pend & ~rows_ok
-                    st.put_mask(rows_ok, cand, ok)
-                    moved |= rows_ok
-                    h = np.where(rows_ok, np.minimum(h * 1.5, _MAX_STEP),
-                                 np.where(rows_bad, h * 0.5, h))
-                    pend = rows_bad
-            if moved.any():
-                r = ids[moved]
-                out.history[r, out.count[r]] = st.value[moved]
-                out.count[r] += 1
-                gain = (st.value - old_value) / old_value
-                stalls = np.where(moved, np.where(gain < self.tolerance, stalls + 1, 0), stalls)
-                stop |= moved & (stalls >= _STALL_ITERATIONS)
-                back = out.count[r] - 1 - _WINDOW  # ... or creeps (a zigzag)
-                if np.any(back >= 0):
-                    past = out.history[r, np.maximum(back, 0)]
-                    slow = np.zeros(ids.size, dtype=bool)
-                    slow[moved] = (back >= 0) & (st.value[moved] < past * (1.0 + _WINDOW_GAIN))
-                    stop |= slow
-                if self.transfer:  # try transfers early on a plateau, again before stopping
-                    probe |= moved & (stalls == _EARLY_PROBE_STALLS)
-            if stop.any():
-                if self.transfer:
-                    probe |= stop
-                    final |= stop
-                else:
-                    done |= stop
-                    converged |= stop
-        converged |= probe  # out of iterations while about to try transfers
-        self._retire(out, st, ids, np.ones(ids.size, dtype=bool), converged)
-        return out
+            if pend.all():
+                sub, idx = st, slice(None)
+            else:
+                idx = np.flatnonzero(pend)
+                sub = st.take(idx)
+            cand = self._trial(sub, rate[idx], gth[idx], h[idx],
+                               None if d_old is None else d_old[idx])
+            changed = (np.any(np.abs(cand.pts - sub.pts) > 1e-13, axis=(1, 2))
+                       | np.any(np.abs(cand.th - sub.th) > 1e-13, axis=1))
+            ok = (cand.value >= sub.value) & changed
+            if isinstance(idx, slice):
+                rows_ok = ok
+                rows_bad = ~ok
+            else:
+                rows_ok = np.zeros(rows.ids.size, dtype=bool)
+                rows_ok[idx[ok]] = True
+                rows_bad = pend & ~rows_ok
+            st.put_mask(rows_ok, cand, ok)
+            moved |= rows_ok
+            h = np.where(rows_ok, np.minimum(h * 1.5, _MAX_STEP),
+                         np.where(rows_bad, h * 0.5, h))
+            pend = rows_bad
+        rows.h = h
 
-    def sweep(self, S: np.ndarray, TH: np.ndarray, grid: tuple[np.ndarray, ...],
-              thetas: int = 9) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Coordinate sweeps of the global method: for each row of (S, TH) and each phantom
-        in turn, move it to the candidate pose that raises the measure most with the others
-        fixed, keeping every pair sigma apart (NOTES P9, P10). Candidates: the grid, and the
-        points sigma (along the boundary) either side of every other phantom, with
-        ``thetas`` angles across the cone there. Returns (s, theta, changed)."""
-        bd, ev = self.boundary, self.evaluator
-        gs, _, _, gth, gpts = grid
-        s, e, v = bd.locate(np.asarray(S, dtype=float))
-        th = bd.project(e, v, np.asarray(TH, dtype=float))
-        pts = bd.points(s, e)
-        value, _ = ev.evaluate(pts[..., 0], pts[..., 1], th)
-        R, n = s.shape
-        u = np.linspace(-1.0, 1.0, thetas) if thetas > 1 else np.zeros(1)
-        changed = np.zeros(R, dtype=bool)
-        for j in range(n):
-            cs, cth, cpts = gs[None, :], gth[None, :], gpts[None, :, :]
-            if n > 1 and self.sigma > 0:  # packed against a neighbour, at sigma
-                nb = np.delete(s, j, axis=1)
-                ns = np.concatenate([nb - self.sigma * (1 + 1e-6), nb + self.sigma * (1 + 1e-6)],
-                                    axis=1)
-                ns, ne, nv = bd.locate(np.repeat(ns, len(u), axis=1))
-                nth = bd.project(ne, nv, bd.phi[ne] + bd.cone * np.tile(u, ns.shape[1] // len(u)))
-                cs = np.concatenate([np.broadcast_to(cs, (R, len(gs))), ns], axis=1)
-                cth = np.concatenate([np.broadcast_to(cth, (R, len(gs))), nth], axis=1)
-                cpts = np.concatenate([np.broadcast_to(cpts, (R, len(gs), 2)),
-                                       bd.points(ns, ne)], axis=1)
-            G = cs.shape[1]
-            X = np.repeat(pts[:, None, :, 0], G, axis=1)
-            Y = np.repeat(pts[:, None, :, 1], G, axis=1)
-            T = np.repeat(th[:, None, :], G, axis=1)
-            X[:, :, j], Y[:, :, j], T[:, :, j] = cpts[..., 0], cpts[..., 1], cth
-            vals, _ = ev.evaluate(X, Y, T)  # (R, G)
-            if self.sigma > 0 and n > 1:
-                others = np.delete(pts, j, axis=1)  # (R, n-1, 2)
-                d = cpts[:, :, None, :] - others[:, None, :, :]
-                ok = np.all(d[..., 0] ** 2 + d[..., 1] ** 2 >= self.sigma**2, axis=-1)
-                vals = np.where(ok, vals, -np.inf)
-            g = np.argmax(vals, axis=1)
-            rows = np.arange(R)
-            best = vals[rows, g]
-            better = best > value * (1.0 + 1e-9)
-            if better.any():
-                cs_b = np.broadcast_to(cs, (R, G))
-                cth_b = np.broadcast_to(cth, (R, G))
-                cp_b = np.broadcast_to(cpts, (R, G, 2))
-                s[better, j] = cs_b[rows, g][better]
-                th[better, j] = cth_b[rows, g][better]
-                pts[better, j] = cp_b[rows, g][better]
-                value = np.where(better, best, value)
-                changed |= better
-        return s, th, changed
+    def _record(self, out: _ClimbStack, rows: _Rows, moved: np.ndarray, stop: np.ndarray,
+                old_value: np.ndarray) -> None:
+        """Record the accepted steps; ``stop`` a row that stalls (10 small gains) or creeps
+        (100 steps < 0.01 %), and have the "transfer" rule probe on a plateau."""
+        st = rows.st
+        r = rows.ids[moved]
+        out.history[r, out.count[r]] = st.value[moved]
+        out.count[r] += 1
+        gain = (st.value - old_value) / old_value
+        rows.stalls = np.where(moved, np.where(gain < self.tolerance, rows.stalls + 1, 0),
+                               rows.stalls)
+        stop |= moved & (rows.stalls >= _STALL_ITERATIONS)
+        back = out.count[r] - 1 - _WINDOW  # ... or creeps (a zigzag)
+        if np.any(back >= 0):
+            past = out.history[r, np.maximum(back, 0)]
+            slow = np.zeros(rows.ids.size, dtype=bool)
+            slow[moved] = (back >= 0) & (st.value[moved] < past * (1.0 + _WINDOW_GAIN))
+            stop |= slow
+        if self.transfer:  # try transfers early on a plateau, again before stopping
+            rows.probe |= moved & (rows.stalls == _EARLY_PROBE_STALLS)
 
     def _retire(self, out: _ClimbStack, st: _State, ids: np.ndarray, mask: np.ndarray,
                 converged: np.ndarray) -> None:

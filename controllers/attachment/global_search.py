@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -83,59 +84,87 @@ def generate_attachment_poses_global(
     rng = np.random.default_rng(seed)
     climber = _Climber(hull, mass_kg, inertia_kg_m2, measure, cone_half_angle_rad,
                        min_separation_m, max_iterations, initial_step, tolerance, corner_rule)
-    # the pool: end states and where their climb is (None = the paper climb)
-    values = [paper.measure_final]
-    arcs = [paper.arc_positions_m]
-    thetas = [paper.poses_body[:, 2]]
-    source: list[tuple[_ClimbStack, int] | None] = [None]
-
-    def add(stack: _ClimbStack) -> None:
-        fv = stack.final_values
-        for r in range(len(fv)):
-            values.append(float(fv[r]))
-            arcs.append(stack.s[r])
-            thetas.append(stack.poses[r, :, 2])
-            source.append((stack, r))
-
+    pool = _Pool([paper.measure_final], [paper.arc_positions_m], [paper.poses_body[:, 2]],
+                 [None])
     S, TH = attachment_starts(hull, n, starts, cone_half_angle_rad, min_separation_m, rng)
     if len(S):
-        add(climber.climb(S, TH))
+        pool.add(climber.climb(S, TH))
     grid = climber.boundary.grid(grid_points, grid_thetas)
     refined: set[int] = set()
     for _ in range(rounds if refine > 0 else 0):
-        tops: list[int] = []
-        for q in np.argsort(-np.array(values), kind="stable"):
-            if all(abs(values[q] - values[p]) > 1e-9 * abs(values[p]) for p in tops):
-                tops.append(int(q))
-            if len(tops) == refine:
-                break
+        tops = pool.tops(refine)
         todo = [q for q in tops if q not in refined]
         if not todo:
             if kicks <= 0 or kick_starts <= 0:
                 break
             kicks -= 1
-            kicked = _kicked_starts(climber.boundary, [arcs[q] for q in tops[:2]],
-                                    [thetas[q] for q in tops[:2]], kick_starts, rng)
-            S_k, ok = _spread_many(hull, kicked[0], min_separation_m)
-            if ok.any():
-                s_k, e_k, v_k = climber.boundary.locate(S_k[ok])
-                add(climber.climb(s_k, climber.boundary.project(e_k, v_k, kicked[1][ok])))
+            _kick(climber, pool, tops[:2], kick_starts, min_separation_m, rng)
             continue
         refined.update(todo)
-        s_sw, th_sw, changed = climber.sweep(np.array([arcs[q] for q in todo]),
-                                             np.array([thetas[q] for q in todo]), grid,
-                                             grid_thetas)
+        s_sw, th_sw, changed = _sweep(climber, np.array([pool.arcs[q] for q in todo]),
+                                      np.array([pool.thetas[q] for q in todo]), grid,
+                                      grid_thetas)
         if changed.any():
-            add(climber.climb(s_sw[changed], th_sw[changed]))
-    final_measures = np.array(values)
+            pool.add(climber.climb(s_sw[changed], th_sw[changed]))
+    return _pool_result(pool, paper)
+
+
+@dataclass
+class _Pool:
+    """The global search's end states: measure, arc lengths, thrust angles, and where each
+    climb is (None = the paper climb, entry 0)."""
+
+    values: list[float]
+    arcs: list[np.ndarray]
+    thetas: list[np.ndarray]
+    source: list[tuple[_ClimbStack, int] | None]
+
+    def add(self, stack: _ClimbStack) -> None:
+        fv = stack.final_values
+        for r in range(len(fv)):
+            self.values.append(float(fv[r]))
+            self.arcs.append(stack.s[r])
+            self.thetas.append(stack.poses[r, :, 2])
+            self.source.append((stack, r))
+
+    def tops(self, count: int) -> list[int]:
+        """The ``count`` best entries with distinct measures (relative 1e-9), best first."""
+        tops: list[int] = []
+        values = self.values
+        for q in np.argsort(-np.array(values), kind="stable"):
+            if all(abs(values[q] - values[p]) > 1e-9 * abs(values[p]) for p in tops):
+                tops.append(int(q))
+            if len(tops) == count:
+                break
+        return tops
+
+
+def _kick(climber: _Climber, pool: _Pool, best: list[int], count: int, sigma: float,
+          rng: np.random.Generator) -> None:
+    """Step 3: climb ``count`` perturbed copies of the ``best`` entries into the pool."""
+    bd = climber.boundary
+    kicked = _kicked_starts(bd, [pool.arcs[q] for q in best], [pool.thetas[q] for q in best],
+                            count, rng)
+    S_k, ok = _spread_many(bd.hull, kicked[0], sigma)
+    if ok.any():
+        s_k, e_k, v_k = bd.locate(S_k[ok])
+        pool.add(climber.climb(s_k, bd.project(e_k, v_k, kicked[1][ok])))
+
+
+def _pool_result(pool: _Pool, paper: AttachmentResult) -> AttachmentResult:
+    """The pool's best as the global result; a winner other than the paper climb has its
+    poses assigned to the vessels by least total distance from their initial phantoms."""
+    final_measures = np.array(pool.values)
     best = int(np.argmax(final_measures))
     meta = dict(method="global", starts=len(final_measures), best_start=best,
                 final_measures=final_measures)
-    if source[best] is None:
+    source = pool.source[best]
+    if source is None:
         return AttachmentResult(paper.poses_body, paper.arc_positions_m, paper.measure_history,
                                 paper.iterations, paper.converged, paper.restarted_spread,
                                 paper.initial_poses_body, **meta)
-    stack, r = source[best]
+    stack, r = source
+    n = len(paper.poses_body)
     start_pts = paper.initial_poses_body[:, :2]
     cost = _pairwise(np.concatenate([start_pts, stack.poses[r, :, :2]]))[:n, n:]
     res = stack.result(r, _assignment(cost))
@@ -208,3 +237,58 @@ def _assignment(cost: np.ndarray) -> np.ndarray:
     for j in range(1, n + 1):
         col[p[j] - 1] = j - 1
     return col
+
+
+def _sweep(climber: _Climber, S: np.ndarray, TH: np.ndarray,
+       grid: tuple[np.ndarray, ...], thetas: int = 9) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Coordinate sweeps of the global method: for each row of (S, TH) and each phantom
+    in turn, move it to the candidate pose that raises the measure most with the others
+    fixed, keeping every pair sigma apart (NOTES P9, P10). Candidates: the grid, and the
+    points sigma (along the boundary) either side of every other phantom, with
+    ``thetas`` angles across the cone there. Returns (s, theta, changed)."""
+    bd, ev = climber.boundary, climber.evaluator
+    gs, _, _, gth, gpts = grid
+    s, e, v = bd.locate(np.asarray(S, dtype=float))
+    th = bd.project(e, v, np.asarray(TH, dtype=float))
+    pts = bd.points(s, e)
+    value, _ = ev.evaluate(pts[..., 0], pts[..., 1], th)
+    R, n = s.shape
+    u = np.linspace(-1.0, 1.0, thetas) if thetas > 1 else np.zeros(1)
+    changed = np.zeros(R, dtype=bool)
+    for j in range(n):
+        cs, cth, cpts = gs[None, :], gth[None, :], gpts[None, :, :]
+        if n > 1 and climber.sigma > 0:  # packed against a neighbour, at sigma
+            nb = np.delete(s, j, axis=1)
+            ns = np.concatenate([nb - climber.sigma * (1 + 1e-6), nb + climber.sigma * (1 + 1e-6)],
+                                axis=1)
+            ns, ne, nv = bd.locate(np.repeat(ns, len(u), axis=1))
+            nth = bd.project(ne, nv, bd.phi[ne] + bd.cone * np.tile(u, ns.shape[1] // len(u)))
+            cs = np.concatenate([np.broadcast_to(cs, (R, len(gs))), ns], axis=1)
+            cth = np.concatenate([np.broadcast_to(cth, (R, len(gs))), nth], axis=1)
+            cpts = np.concatenate([np.broadcast_to(cpts, (R, len(gs), 2)),
+                                   bd.points(ns, ne)], axis=1)
+        G = cs.shape[1]
+        X = np.repeat(pts[:, None, :, 0], G, axis=1)
+        Y = np.repeat(pts[:, None, :, 1], G, axis=1)
+        T = np.repeat(th[:, None, :], G, axis=1)
+        X[:, :, j], Y[:, :, j], T[:, :, j] = cpts[..., 0], cpts[..., 1], cth
+        vals, _ = ev.evaluate(X, Y, T)  # (R, G)
+        if climber.sigma > 0 and n > 1:
+            others = np.delete(pts, j, axis=1)  # (R, n-1, 2)
+            d = cpts[:, :, None, :] - others[:, None, :, :]
+            ok = np.all(d[..., 0] ** 2 + d[..., 1] ** 2 >= climber.sigma**2, axis=-1)
+            vals = np.where(ok, vals, -np.inf)
+        g = np.argmax(vals, axis=1)
+        rows = np.arange(R)
+        best = vals[rows, g]
+        better = best > value * (1.0 + 1e-9)
+        if better.any():
+            cs_b = np.broadcast_to(cs, (R, G))
+            cth_b = np.broadcast_to(cth, (R, G))
+            cp_b = np.broadcast_to(cpts, (R, G, 2))
+            s[better, j] = cs_b[rows, g][better]
+            th[better, j] = cth_b[rows, g][better]
+            pts[better, j] = cp_b[rows, g][better]
+            value = np.where(better, best, value)
+            changed |= better
+    return s, th, changed
