@@ -180,30 +180,50 @@ def _walk3_from(
         else:
             qp, gp, o, go, d = qj, gj, i, gi, cia
             bound = hi_j if qj > hi_j else lo_j
-        gam_p = _dot(d, gp)
-        if (gam_p > 0.0) != (qp > bound):
-            d = [-d[0], -d[1], -d[2]]
-            gam_p = -gam_p
-        slope0 = (bound - qp) * gam_p  # < 0: h decreases along d
-        gamma = np.array(d) @ M
-        gamma[o] = 0.0
-        bg = beta * gamma
-        idx = np.flatnonzero(bg < 0.0)
-        if idx.size == 0:
+        enter = _entering_line(M, beta, span, qp, gp, bound, o, d)
+        if enter is None:
             return _walk_general(M, a, lo, hi, None, steps)
-        gk = gamma[idx]
-        t = beta[idx] / gk  # minus the crossing points: sort descending
-        order = np.argsort(-t)
-        cum = np.cumsum((span[idx] * np.abs(gk))[order])
-        m = int(cum.searchsorted(-slope0))
-        if m >= idx.size:
-            return _walk_general(M, a, lo, hi, None, steps)
-        enter = int(idx[order[m]])
         steps += 1
         i, gi = o, go
         j, gj = enter, M[:, enter].tolist()
         if not _good_vertex(gi, gj, a):
             return _walk_general(M, a, lo, hi, None, steps)
+
+
+def _entering_line(
+    M: np.ndarray,
+    beta: np.ndarray,
+    span: np.ndarray,
+    qp: float,
+    gp: list[float],
+    bound: float,
+    o: int,
+    d: list[float],
+) -> int | None:
+    """One long step of the vertex walk: thrust p (at ``qp``, outside its box, ``bound``
+    the bound it violates) leaves the basis; moving along the line of ``o`` (direction
+    ``+-d``, the one that lowers h), the exact minimiser of h on that line is the
+    breakpoint where the accumulated slope changes sign: the line entering there (None if
+    there is none: the careful walk takes over)."""
+    gam_p = _dot(d, gp)
+    if (gam_p > 0.0) != (qp > bound):
+        d = [-d[0], -d[1], -d[2]]
+        gam_p = -gam_p
+    slope0 = (bound - qp) * gam_p  # < 0: h decreases along d
+    gamma = np.array(d) @ M
+    gamma[o] = 0.0
+    bg = beta * gamma
+    idx = np.flatnonzero(bg < 0.0)
+    if idx.size == 0:
+        return None
+    gk = gamma[idx]
+    t = beta[idx] / gk  # minus the crossing points: sort descending
+    order = np.argsort(-t)
+    cum = np.cumsum((span[idx] * np.abs(gk))[order])
+    m = int(cum.searchsorted(-slope0))
+    if m >= idx.size:
+        return None
+    return int(idx[order[m]])
 
 
 def _good_vertex(g1: list[float], g2: list[float], a: list[float]) -> bool:
@@ -241,34 +261,13 @@ def _max_scale(
     r, n = M.shape
     span = hi - lo
     col_norm = np.sqrt(np.einsum("ij,ij->j", M, M))
-    aa = float(a @ a)
     if r == 1:
-        y = a / aa
+        y = a / float(a @ a)
         beta = y @ M
         on = np.abs(beta) <= _ON_LINE_TOL * abs(y[0]) * col_norm
         return y, beta, on, _support(beta, on, lo, hi), 0
-
-    steps = 0
     if r == 2:
-        # The plane y.a = 1 is a line: one exact line search (both directions) is enough.
-        y = a / aa
-        beta = y @ M
-        d = np.array([-a[1], a[0]]) / math.sqrt(aa)
-        res = None
-        for sign in (1.0, -1.0):
-            res = _line_search(beta, sign * (d @ M), lo, hi, span, np.zeros(n, dtype=bool))
-            if res is not None:
-                t, enter = res
-                y = y + sign * t * d
-                beta = y @ M
-                steps += 1
-                break
-        on = _on_lines(beta, y, col_norm)
-        if res is not None:
-            on[enter] = True
-            beta[on] = 0.0
-        return y, beta, on, _support(beta, on, lo, hi), steps
-
+        return _max_scale_plane(M, a, lo, hi, col_norm)
     if start is None:
         y0, _, along = _ellipsoid_guess3(M, a.tolist(), lo, hi, span)
         y = np.array(y0)
@@ -277,45 +276,92 @@ def _max_scale(
         y, beta, on = start
         beta = beta.copy()
         beta[on] = 0.0
+    steps = 0
     max_steps = 4 * n + 20
     while steps < max_steps:
-        Z = np.flatnonzero(on)
-        GZ = M[:, Z]
-        # Directions along each line through the vertex: +-(g_k x a), unit, inside y.a = 0.
-        D = np.empty((Z.size, 3))
-        D[:, 0] = GZ[1] * a[2] - GZ[2] * a[1]
-        D[:, 1] = GZ[2] * a[0] - GZ[0] * a[2]
-        D[:, 2] = GZ[0] * a[1] - GZ[1] * a[0]
-        dn = np.sqrt(np.einsum("ij,ij->i", D, D))
-        keep = dn > 1e-300
-        D = D[keep] / dn[keep, None]
-        Zk = Z[keep]
-        D = np.vstack([D, -D])
-        Zk = np.concatenate([Zk, Zk])
-        Gam = D @ M  # (2|Z|, n): d(beta)/dt along each direction
-        # Directional derivative of h: off-facet thrusts stay at their bang-bang bound,
-        # on-facet thrusts take the bound that the direction pushes them to.
-        qbang = np.where(beta > 0.0, hi, lo)
-        Qp = np.where(on[None, :], np.where(Gam > 0.0, hi, lo), qbang[None, :])
-        slope = np.einsum("ij,ij->i", Qp, Gam)
-        scale = np.abs(Gam) @ span
-        rel = slope / np.maximum(scale, 1e-300)
-        k = int(np.argmin(rel))
-        if rel[k] >= -_SLOPE_TOL:
+        step = _descent_step(M, a, lo, hi, span, beta, on)
+        if step is None:
             break  # no descent direction along any line: optimal vertex
-        res = _line_search(beta, Gam[k], lo, hi, span, on)
-        if res is None:  # cannot happen for a bounded problem; stop with what we have
-            break
-        _, enter = res
+        t, d, line, enter = step
         steps += 1
-        y_new = _vertex(M[:, Zk[k]], M[:, enter], a)
-        y = y + res[0] * D[k] if y_new is None else y_new
+        y_new = _vertex(M[:, line], M[:, enter], a)
+        y = y + t * d if y_new is None else y_new
         beta = y @ M
         on = _on_lines(beta, y, col_norm)
-        on[Zk[k]] = True
+        on[line] = True
         on[enter] = True
         beta[on] = 0.0
     return y, beta, on, _support(beta, on, lo, hi), steps
+
+
+def _max_scale_plane(
+    M: np.ndarray, a: np.ndarray, lo: np.ndarray, hi: np.ndarray, col_norm: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, int]:
+    """:func:`_max_scale` for two rows: the plane y.a = 1 is a line, one exact line search
+    (both directions) is enough."""
+    n = M.shape[1]
+    span = hi - lo
+    aa = float(a @ a)
+    steps = 0
+    y = a / aa
+    beta = y @ M
+    d = np.array([-a[1], a[0]]) / math.sqrt(aa)
+    res = None
+    for sign in (1.0, -1.0):
+        res = _line_search(beta, sign * (d @ M), lo, hi, span, np.zeros(n, dtype=bool))
+        if res is not None:
+            t, enter = res
+            y = y + sign * t * d
+            beta = y @ M
+            steps += 1
+            break
+    on = _on_lines(beta, y, col_norm)
+    if res is not None:
+        on[enter] = True
+        beta[on] = 0.0
+    return y, beta, on, _support(beta, on, lo, hi), steps
+
+
+def _descent_step(
+    M: np.ndarray,
+    a: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    span: np.ndarray,
+    beta: np.ndarray,
+    on: np.ndarray,
+) -> tuple[float, np.ndarray, int, int] | None:
+    """The steepest descent of h along a line through the vertex (3 rows): ``(t, unit
+    direction, the line followed, the line entering at the exact minimiser)``, or None at
+    the optimal vertex (no descent direction) or for an unbounded line search."""
+    Z = np.flatnonzero(on)
+    GZ = M[:, Z]
+    # Directions along each line through the vertex: +-(g_k x a), unit, inside y.a = 0.
+    D = np.empty((Z.size, 3))
+    D[:, 0] = GZ[1] * a[2] - GZ[2] * a[1]
+    D[:, 1] = GZ[2] * a[0] - GZ[0] * a[2]
+    D[:, 2] = GZ[0] * a[1] - GZ[1] * a[0]
+    dn = np.sqrt(np.einsum("ij,ij->i", D, D))
+    keep = dn > 1e-300
+    D = D[keep] / dn[keep, None]
+    Zk = Z[keep]
+    D = np.vstack([D, -D])
+    Zk = np.concatenate([Zk, Zk])
+    Gam = D @ M  # (2|Z|, n): d(beta)/dt along each direction
+    # Directional derivative of h: off-facet thrusts stay at their bang-bang bound,
+    # on-facet thrusts take the bound that the direction pushes them to.
+    qbang = np.where(beta > 0.0, hi, lo)
+    Qp = np.where(on[None, :], np.where(Gam > 0.0, hi, lo), qbang[None, :])
+    slope = np.einsum("ij,ij->i", Qp, Gam)
+    scale = np.abs(Gam) @ span
+    rel = slope / np.maximum(scale, 1e-300)
+    k = int(np.argmin(rel))
+    if rel[k] >= -_SLOPE_TOL:
+        return None
+    res = _line_search(beta, Gam[k], lo, hi, span, on)
+    if res is None:  # cannot happen for a bounded problem; stop with what we have
+        return None
+    return res[0], D[k], int(Zk[k]), res[1]
 
 
 def _support(beta: np.ndarray, on: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> float:
