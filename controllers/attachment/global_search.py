@@ -1,4 +1,22 @@
-"""Issue 5: the global search built on eq. (5)'s climb (many starts, coordinate sweeps, kicks).
+"""Issue 5: the global search built on eq. (5)'s climb (NOTES: "nothing stops us from doing
+better"). Deterministic for a ``seed``; never below the paper climb.
+
+1. the paper climb from the given start (NOTES P7), and the climb from ``starts``
+   stratified starts (:func:`attachment_starts`), all kept in a pool;
+2. up to ``rounds`` times, the ``refine`` best distinct pool entries not yet refined get
+   *coordinate sweeps*: each phantom in turn jumps to the candidate pose that raises the
+   measure most with the others fixed and sigma kept (P10) -- a boundary grid (every
+   corner with both faces' cones, ``grid_points`` points along the edges, ``grid_thetas``
+   angles across each cone; NOTES P9) and the points sigma either side of every other
+   phantom; a swept state that changed is climbed again and joins the pool. Sweeps and
+   climbs never lower the measure.
+3. when the best entries are all refined, up to ``kicks`` times: ``kick_starts`` perturbed
+   copies of the two best (every phantom jiggled, or one moved anywhere) are climbed and
+   join the pool, whose new best entries step 2 refines in turn.
+
+The pool's best wins. Phantoms are interchangeable for V and alpha (both depend on J J^T
+only), so a winner other than the paper climb has its poses assigned to the vessels by
+least total distance from their initial phantoms (vessel i gets row i).
 """
 
 from __future__ import annotations
@@ -44,25 +62,8 @@ def generate_attachment_poses_global(
     kicks: int = 2,
     kick_starts: int = 24,
 ) -> AttachmentResult:
-    """Issue 5: a global search built on eq. (5)'s climb (NOTES: "nothing stops us from
-    doing better"). Deterministic for a ``seed``; never below the paper climb.
-
-    1. the paper climb from the given start (NOTES P7), and the climb from ``starts``
-       stratified starts (:func:`attachment_starts`), all kept in a pool;
-    2. up to ``rounds`` times, the ``refine`` best distinct pool entries not yet refined
-       get *coordinate sweeps*: each phantom in turn jumps to the candidate pose that
-       raises the measure most with the others fixed and sigma kept (P10) -- a boundary
-       grid (every corner with both faces' cones, ``grid_points`` points along the edges,
-       ``grid_thetas`` angles across each cone; NOTES P9) and the points sigma either side
-       of every other phantom; a swept state that changed is climbed again and joins the
-       pool. Sweeps and climbs never lower the measure.
-    3. when the best entries are all refined, up to ``kicks`` times: ``kick_starts``
-       perturbed copies of the two best (every phantom jiggled, or one moved anywhere)
-       are climbed and join the pool, whose new best entries step 2 refines in turn.
-
-    The pool's best wins. Phantoms are interchangeable for V and alpha (both depend on
-    J J^T only), so a winner other than the paper climb has its poses assigned to the
-    vessels by least total distance from their initial phantoms (vessel i gets row i).
+    """Issue 5: the global search on eq. (5)'s climb (the steps are in the module
+    docstring): the best pose set found, ``method="global"``, with the pool's measures.
 
     >>> from controllers.attachment.phantoms import initial_phantoms
     >>> hull = ConvexHull.rectangle(3.0, 2.0)
