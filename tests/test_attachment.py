@@ -16,6 +16,7 @@ from controllers.attachment import (
     DEFAULT_ACHIEVABLE_CONE_RAD,
     CapabilityMeasure,
     achievable_thrust_angle,
+    attachment_gradient_step,
     attachment_starts,
     generate_attachment_poses,
     generate_attachment_poses_global,
@@ -268,3 +269,17 @@ def test_property_vectorised_hull_walk(case: dict, s_list: list[float]) -> None:
 def test_spread_phantoms_raises_when_impossible() -> None:
     with pytest.raises(ValueError, match="too small"):
         spread_phantoms(ConvexHull.rectangle(1.0, 1.0), np.zeros(6), 0.9)
+
+
+def test_gradient_step_is_the_climbs_first_accepted_step() -> None:
+    """attachment_gradient_step (eq. 5's update rule) is exactly the step the climb takes
+    first when it raises the measure."""
+    hull = ConvexHull.rectangle(3.0, 2.0)
+    s0, th0 = np.array([1.0, 3.5, 6.0]), np.array([np.pi, -np.pi / 2 + 0.3, 0.2])
+    for h in (0.002, 0.01, 0.05):
+        s1, th1, v1 = attachment_gradient_step(hull, s0, th0, M, IZ, h)
+        r = generate_attachment_poses(hull, s0, th0, M, IZ, max_iterations=1, initial_step=h)
+        assert v1 > r.measure_initial
+        assert r.measure_final == v1
+        np.testing.assert_array_equal(r.arc_positions_m, s1)
+        np.testing.assert_array_equal(r.poses_body[:, 2], th1)

@@ -69,6 +69,7 @@ from controllers.attachment.boundary import (
     achievable_thrust_angle,
     thrust_angle_is_achievable,
 )
+from controllers.attachment.climb import attachment_gradient_step
 from controllers.attachment.generator import (
     CORNER_RULES,
     generate_attachment_poses,
@@ -92,6 +93,7 @@ __all__ = [
     "AttachmentResult",
     "CapabilityMeasure",
     "achievable_thrust_angle",
+    "attachment_gradient_step",
     "attachment_starts",
     "generate_attachment_poses",
     "generate_attachment_poses_global",

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from controllers.angles import wrap_angle_rad
-from controllers.attachment.boundary import _Boundary
+from controllers.attachment.boundary import DEFAULT_ACHIEVABLE_CONE_RAD, _Boundary
 from controllers.attachment.measure import CapabilityMeasure, _Evaluator
 from controllers.attachment.phantoms import _pairwise
 from controllers.attachment.results import _ClimbStack, _State
@@ -400,3 +400,55 @@ class _Climber:
         got = nothing.copy()
         got[rr_m[pick]] = True
         return got, cand
+
+
+def attachment_gradient_step(
+    hull: ConvexHull,
+    s_m: np.ndarray,
+    theta_rad: np.ndarray,
+    mass_kg: float,
+    inertia_kg_m2: float,
+    step: float,
+    *,
+    measure: CapabilityMeasure | None = None,
+    cone_half_angle_rad: float = DEFAULT_ACHIEVABLE_CONE_RAD,
+    min_separation_m: float = 0.5,
+    corner_rule: str = "transfer",
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """Eq. (5)'s update rule, one sampled step of size ``step`` (no backtracking).
+
+    With ``G`` the gradient of log(measure) (the climb's scale-free form of V or alpha) at
+    the phantoms ``(s_m, theta_rad)``, each phantom moves along the better boundary tangent
+    by ``step * D``, ``D = max(G_xy . s+, G_xy . s-)``, only if D > 0 and never past a
+    corner (NOTES P8); ``theta_i`` moves by ``step * dG/dtheta_i`` and is projected into the
+    achievable cone (NOTES P9); sigma is kept (NOTES P10). Returns the new arc lengths, the
+    thrust angles wrapped to (-pi, pi], and the measure there. The climb of
+    :func:`generate_attachment_poses` repeats this with the step size chosen by
+    backtracking so the measure never decreases (NOTES P6).
+
+    Three phantoms at the middles of the +x, +y and -x faces of the paper's 3 m x 2 m
+    object (s = 1, 3.5, 6 m), thrust angles near the inward normals:
+
+    >>> hull = ConvexHull.rectangle(3.0, 2.0)
+    >>> s0, th0 = np.array([1.0, 3.5, 6.0]), np.array([np.pi, -np.pi / 2 + 0.3, 0.2])
+    >>> s1, th1, v1 = attachment_gradient_step(hull, s0, th0, 1000.0, 1083.0, 0.01)
+    >>> s1.round(4).tolist(), th1.round(4).tolist()  # all three move clockwise
+    ([0.971, 3.4945, 5.9727], [-3.104, -1.2678, 0.2493])
+    >>> from controllers.attachment import poses_from_phantoms
+    >>> v0 = CapabilityMeasure().value(poses_from_phantoms(hull, s0, th0), 1000.0, 1083.0)
+    >>> round(v0 * 1e10, 3), round(v1 * 1e10, 3)  # V of eq. (3) rises by half
+    (3.171, 4.909)
+    """
+    climber = _Climber(hull, mass_kg, inertia_kg_m2, measure or CapabilityMeasure(),
+                       cone_half_angle_rad, min_separation_m, 1, step, 0.0, corner_rule)
+    st, _ = climber._start(np.atleast_2d(np.asarray(s_m, float)),
+                           np.atleast_2d(np.asarray(theta_rad, float)))
+    gx, gy, gth = climber.evaluator.log_gradient(st.pts[..., 0], st.pts[..., 1], st.cache)
+    rate = climber._rates(st, gx, gy)
+    d_old = None
+    if climber.sigma > 0 and st.s.shape[1] > 1:
+        d_old = _pairwise(st.pts)
+        rate = climber._pin(st, rate, d_old)
+    new = climber._trial(st, rate, gth, np.array([float(step)]), d_old)
+    theta = np.asarray(wrap_angle_rad(new.th[0]), dtype=float).reshape(new.th[0].shape)
+    return new.s[0].copy(), theta, float(new.value[0])
