@@ -49,14 +49,25 @@ def pseudo_inverse(J: np.ndarray) -> np.ndarray:
 
 
 def null_space_projector(J: np.ndarray) -> np.ndarray:
-    """I - J+ J: thrust changes that leave the body acceleration unchanged (eq. 7)."""
+    """I - J+ J: thrust changes that leave the body acceleration unchanged (eq. 7).
+
+    Four vessels, two pairs: only opposite changes within the second pair are invisible.
+
+    >>> J = np.array([[1.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 1.0], [1.0, -1.0, 0.0, 0.0]]) / 100
+    >>> (null_space_projector(J).round(6) + 0.0).tolist()
+    [[0.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.5, -0.5], [0.0, 0.0, -0.5, 0.5]]
+    """
     return np.eye(J.shape[1]) - pseudo_inverse(J) @ J
 
 
 def clip_thrust(
     thrust_n: np.ndarray, forward_limit_n: np.ndarray, reverse_limit_n: np.ndarray
 ) -> np.ndarray:
-    """Each thrust clipped into its own [-reverse, +forward] interval."""
+    """Each thrust clipped into its own [-reverse, +forward] interval.
+
+    >>> clip_thrust(np.array([600.0, -500.0, 100.0]), np.full(3, 500.0), np.full(3, 300.0))
+    array([ 500., -300.,  100.])
+    """
     return np.clip(thrust_n, -np.asarray(reverse_limit_n), np.asarray(forward_limit_n))
 
 
@@ -125,6 +136,16 @@ def allocate_null_space_redistribution(
     Iterates q_k = J+ A + K_N (I - J+ J) v_k, v_{k+1} = v_k + (clip(q_k) - q_k), starting
     from v_0 = 0, until every thrust is within limits or ``max_iterations`` is reached;
     then applies the uniform scale S. With K_N = 1, J q_k = A at every iteration.
+
+    The pseudo-inverse asks 200 N of vessel 2 (limit 150 N); the null space moves the
+    excess to vessel 3, the demand is met in full:
+
+    >>> J = np.array([[1.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 1.0], [1.0, -1.0, 0.0, 0.0]]) / 100
+    >>> r = allocate_null_space_redistribution(J, np.array([8.0, 4.0, 0.0]),
+    ...                                        np.array([400.0, 400.0, 150.0, 400.0]),
+    ...                                        np.full(4, 400.0))
+    >>> r.raw_thrust_n.round(3).tolist(), r.thrust_n.round(3).tolist(), round(r.scale, 6)
+    ([400.0, 400.0, 200.0, 200.0], [400.0, 400.0, 150.0, 250.0], 1.0)
     """
     A = np.asarray(demand_body, dtype=float)
     Jp = pseudo_inverse(J)

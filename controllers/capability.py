@@ -31,7 +31,11 @@ def thrust_jacobian(
 def jacobian_partials(
     attachment_poses_body: np.ndarray, mass_kg: float, inertia_kg_m2: float
 ) -> np.ndarray:
-    """d J[:, i] / d(x_i, y_i, theta_i): shape (n, 3 pose coords, 3 rows of J)."""
+    """d J[:, i] / d(x_i, y_i, theta_i) of eq. (3): shape (n, 3 pose coords, 3 rows of J).
+
+    >>> (jacobian_partials(np.array([[1.5, 0.0, np.pi]]), 1.0, 1.0).round(6) + 0.0).tolist()
+    [[[0.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, -1.5]]]
+    """
     poses = np.asarray(attachment_poses_body, dtype=float)
     x, y, th = poses[:, 0], poses[:, 1], poses[:, 2]
     c, s = np.cos(th), np.sin(th)
@@ -46,7 +50,12 @@ def jacobian_partials(
 
 
 def normalised_jacobian(J: np.ndarray, mass_kg: float, inertia_kg_m2: float) -> np.ndarray:
-    """diag(m, m, I_z) J: J with rows in consistent units (NOTES P5 option)."""
+    """diag(m, m, I_z) J: J with rows in consistent units (NOTES P5 option).
+
+    >>> J = thrust_jacobian(np.array([[1.5, 0.5, np.pi]]), 1000.0, 1083.0)
+    >>> (normalised_jacobian(J, 1000.0, 1083.0).round(6) + 0.0).tolist()
+    [[-1.0], [0.0], [0.5]]
+    """
     return np.diag([mass_kg, mass_kg, inertia_kg_m2]) @ J
 
 
@@ -111,7 +120,15 @@ def task_compatibility_gradient(
     *,
     literal: bool = False,
 ) -> np.ndarray:
-    """d alpha / d(x_i, y_i, theta_i), shape (n, 3), for the consistent or literal alpha."""
+    """d alpha / d(x_i, y_i, theta_i), shape (n, 3), for the consistent or literal alpha
+    (NOTES P5). Four vessels round the paper's object, the third turned by 0.3 rad:
+
+    >>> P = np.array([[1.5, 0.5, np.pi], [1.5, -0.5, np.pi], [0.0, 1.0, -np.pi / 2 + 0.3],
+    ...               [0.0, -1.0, np.pi / 2]])
+    >>> g = task_compatibility_gradient(P, 1000.0, 1083.0, np.array([1.0, 0.0, 0.0]))
+    >>> (g[2:] * 1e3).round(4).tolist()  # per m, m and rad, x 1e-3
+    [[-0.0079, -0.0025, 0.0907], [0.0079, -0.0, -0.1026]]
+    """
     J = thrust_jacobian(attachment_poses_body, mass_kg, inertia_kg_m2)
     u = _unit(direction_body)
     if literal:

@@ -53,11 +53,21 @@ class DubinsPath:
 
     @property
     def segments(self) -> tuple[tuple[float, float], ...]:
-        """``(curvature_per_m, length_m)`` per segment (left turns positive)."""
+        """``(curvature_per_m, length_m)`` per segment (left turns positive).
+
+        >>> p = dubins_shortest(np.zeros(3), np.array([0.0, 2.0, np.pi]), 1.0)  # a U-turn
+        >>> p.word, [(k, round(ln, 6)) for k, ln in p.segments]
+        ('LSL', [(1.0, 3.141593), (0.0, 0.0), (1.0, 0.0)])
+        """
         k = {"L": 1.0 / self.radius_m, "S": 0.0, "R": -1.0 / self.radius_m}
         return tuple((k[c], ln) for c, ln in zip(self.word, self.segment_lengths_m, strict=True))
 
     def end_pose(self) -> np.ndarray:
+        """Where the path ends (its segments driven from the start pose).
+
+        >>> dubins_shortest(np.zeros(3), np.array([0.0, 2.0, np.pi]), 1.0).end_pose().round(6)
+        array([0.      , 2.      , 3.141593])
+        """
         return advance_segments(np.asarray(self.start_pose, float), self.segments)
 
 

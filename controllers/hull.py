@@ -29,7 +29,11 @@ class ConvexHull:
 
     @staticmethod
     def from_vertices(vertices_m: np.ndarray | list[list[float]]) -> ConvexHull:
-        """Validate and orient (CCW) a convex polygon; raise ValueError if it is not one."""
+        """Validate and orient (CCW) a convex polygon; raise ValueError if it is not one.
+
+        >>> ConvexHull.from_vertices([[0.0, 0.0], [0.0, 1.0], [1.0, 0.0]]).vertices_m.tolist()
+        [[1.0, 0.0], [0.0, 1.0], [0.0, 0.0]]
+        """
         pts = np.asarray(vertices_m, dtype=float)
         if pts.ndim != 2 or pts.shape[1] != 2 or pts.shape[0] < 3:
             raise ValueError("hull needs at least 3 vertices given as [x, y] pairs")
@@ -53,7 +57,12 @@ class ConvexHull:
 
     @staticmethod
     def rectangle(length_x_m: float, width_y_m: float) -> ConvexHull:
-        """A length x width rectangle centred on the body origin (the paper's 3 m x 2 m)."""
+        """A length x width rectangle centred on the body origin (the paper's 3 m x 2 m);
+        arc length 0 at the (+x, -y) corner, the +x face first.
+
+        >>> ConvexHull.rectangle(3.0, 2.0).vertices_m.tolist()
+        [[1.5, -1.0], [1.5, 1.0], [-1.5, 1.0], [-1.5, -1.0]]
+        """
         hx, hy = length_x_m / 2.0, width_y_m / 2.0
         return ConvexHull(np.array([[hx, -hy], [hx, hy], [-hx, hy], [-hx, -hy]]))
 
@@ -94,13 +103,23 @@ class ConvexHull:
         return 0.0 if w >= self.perimeter_m else w
 
     def edge_index(self, s_m: float) -> int:
-        """The edge that ``s`` lies on (at a vertex, the edge that starts there)."""
+        """The edge that ``s`` lies on (at a vertex, the edge that starts there).
+
+        >>> h = ConvexHull.rectangle(3.0, 2.0)
+        >>> h.edge_index(1.0), h.edge_index(2.0)
+        (0, 1)
+        """
         s = self.wrap_s(s_m)
         idx = int(np.searchsorted(self.cumulative_s_m, s + _EPS, side="right") - 1)
         return max(0, min(idx, len(self.vertices_m) - 1))
 
     def vertex_at(self, s_m: float, tol_m: float = 1e-7) -> int | None:
-        """Index of the vertex at ``s`` if ``s`` is (within tol) on a corner, else None."""
+        """Index of the vertex at ``s`` if ``s`` is (within tol) on a corner, else None.
+
+        >>> h = ConvexHull.rectangle(3.0, 2.0)
+        >>> h.vertex_at(2.0), h.vertex_at(1.0)
+        (1, None)
+        """
         s = self.wrap_s(s_m)
         cum = np.concatenate([self.cumulative_s_m, [self.perimeter_m]])
         d = np.abs(cum - s)
@@ -110,7 +129,11 @@ class ConvexHull:
         return None
 
     def point_at(self, s_m: float) -> np.ndarray:
-        """The boundary point at arc length ``s``."""
+        """The boundary point at arc length ``s``.
+
+        >>> ConvexHull.rectangle(3.0, 2.0).point_at(3.5).tolist()  # the middle of the +y face
+        [0.0, 1.0]
+        """
         s = self.wrap_s(s_m)
         i = self.edge_index(s)
         t = (s - self.cumulative_s_m[i]) / self.edge_lengths_m[i]
@@ -120,6 +143,12 @@ class ConvexHull:
         """Unit tangents (s+, s-) of eq. (5): CCW and CW directions of motion at ``s``.
 
         On a corner they belong to the two different edges meeting there (NOTES P8).
+
+        >>> h = ConvexHull.rectangle(3.0, 2.0)
+        >>> [(t + 0.0).tolist() for t in h.tangents_at(1.0)]  # on the +x face
+        [[0.0, 1.0], [0.0, -1.0]]
+        >>> [(t + 0.0).tolist() for t in h.tangents_at(2.0)]  # its corner with the +y face
+        [[-1.0, 0.0], [0.0, -1.0]]
         """
         i = self.edge_index(s_m)
         e = self.edge_vectors_m / self.edge_lengths_m[:, None]
@@ -129,7 +158,12 @@ class ConvexHull:
         return s_plus, s_minus
 
     def inward_normals_at(self, s_m: float) -> list[np.ndarray]:
-        """Inward normal(s) of the face(s) at ``s``: one on an edge, two on a corner (P9)."""
+        """Inward normal(s) of the face(s) at ``s``: one on an edge, two on a corner (P9).
+
+        >>> h = ConvexHull.rectangle(3.0, 2.0)
+        >>> [(n + 0.0).tolist() for n in h.inward_normals_at(2.0)]
+        [[0.0, -1.0], [-1.0, 0.0]]
+        """
         i = self.edge_index(s_m)
         n = self.edge_inward_normals
         if self.vertex_at(s_m) is not None:
@@ -137,7 +171,12 @@ class ConvexHull:
         return [n[i]]
 
     def distance_to_corner_m(self, s_m: float, direction: int) -> float:
-        """Arc length from ``s`` to the next corner CCW (direction +1) or CW (-1)."""
+        """Arc length from ``s`` to the next corner CCW (direction +1) or CW (-1).
+
+        >>> h = ConvexHull.rectangle(3.0, 2.0)
+        >>> h.distance_to_corner_m(0.5, 1), h.distance_to_corner_m(0.5, -1)
+        (1.5, 0.5)
+        """
         s = self.wrap_s(s_m)
         cum = np.concatenate([self.cumulative_s_m, [self.perimeter_m]])
         if direction > 0:
@@ -163,13 +202,21 @@ class ConvexHull:
 
     def wrap_s_array(self, s_m: np.ndarray) -> np.ndarray:
         """``wrap_s`` for an array of arc lengths, always in [0, perimeter) (the scalar
-        ``np.mod`` can round a tiny negative up to the perimeter itself)."""
+        ``np.mod`` can round a tiny negative up to the perimeter itself).
+
+        >>> ConvexHull.rectangle(3.0, 2.0).wrap_s_array(np.array([-1.0, 10.5])).tolist()
+        [9.0, 0.5]
+        """
         t = self.boundary_tables
         s = np.mod(np.asarray(s_m, dtype=float), t.perimeter_m)
         return np.where(s >= t.perimeter_m, 0.0, s)
 
     def edge_indices(self, s_m: np.ndarray) -> np.ndarray:
-        """``edge_index`` for an array of arc lengths (at a vertex, the edge starting there)."""
+        """``edge_index`` for an array of arc lengths (at a vertex, the edge starting there).
+
+        >>> ConvexHull.rectangle(3.0, 2.0).edge_indices(np.array([0.5, 2.0, 9.0])).tolist()
+        [0, 1, 3]
+        """
         t = self.boundary_tables
         s = self.wrap_s_array(s_m)
         idx = np.searchsorted(t.cumulative_s_m, s + _EPS, side="right") - 1
@@ -274,7 +321,11 @@ class ConvexHull:
         return self.wrap_s(float(s))
 
     def closest_param(self, point_m: np.ndarray) -> float:
-        """Arc length of the boundary point closest to ``point``."""
+        """Arc length of the boundary point closest to ``point``.
+
+        >>> round(ConvexHull.rectangle(3.0, 2.0).closest_param(np.array([5.0, 0.2])), 6)
+        1.2
+        """
         p = np.asarray(point_m, dtype=float)
         a = self.vertices_m
         e = self.edge_vectors_m

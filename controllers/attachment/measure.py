@@ -40,6 +40,13 @@ class CapabilityMeasure:
     normalised_jacobian: bool = False
 
     def value(self, poses: np.ndarray, mass_kg: float, inertia_kg_m2: float) -> float:
+        """V = sqrt(det J J^T) of eq. (3)'s J, or the task compatibility alpha (NOTES P5).
+
+        >>> P = np.array([[1.5, 0.5, np.pi], [1.5, -0.5, np.pi], [0.0, 1.0, -np.pi / 2],
+        ...               [0.0, -1.0, np.pi / 2]])
+        >>> round(CapabilityMeasure().value(P, 1000.0, 1083.0) * 1e9, 6)
+        1.30583
+        """
         J = thrust_jacobian(poses, mass_kg, inertia_kg_m2)
         if self.normalised_jacobian:
             J = normalised_jacobian(J, mass_kg, inertia_kg_m2)
@@ -53,7 +60,13 @@ class CapabilityMeasure:
         return task_compatibility(J, u)
 
     def gradient(self, poses: np.ndarray, mass_kg: float, inertia_kg_m2: float) -> np.ndarray:
-        """d measure / d(x_i, y_i, theta_i), shape (n, 3)."""
+        """d measure / d(x_i, y_i, theta_i), shape (n, 3).
+
+        >>> P = np.array([[1.5, 0.5, np.pi], [1.5, -0.5, np.pi], [0.0, 1.0, -np.pi / 2],
+        ...               [0.0, -1.0, np.pi / 2]])
+        >>> (CapabilityMeasure().gradient(P, 1000.0, 1083.0)[0] * 1e9).round(3) + 0.0
+        array([ 0.   ,  1.306, -1.959])
+        """
         m_eff, i_eff = self._scales(mass_kg, inertia_kg_m2)
         if self.kind == "volume":
             return ellipsoid_volume_gradient(poses, m_eff, i_eff)

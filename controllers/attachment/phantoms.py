@@ -21,7 +21,11 @@ def _pairwise(points: np.ndarray) -> np.ndarray:
 
 
 def pairwise_distances_m(points_m: np.ndarray) -> np.ndarray:
-    """Distances between all pairs of points (any leading stack shape): (..., n, n)."""
+    """Distances between all pairs of points (any leading stack shape): (..., n, n).
+
+    >>> pairwise_distances_m(np.array([[0.0, 0.0], [3.0, 4.0]])).tolist()
+    [[0.0, 5.0], [5.0, 0.0]]
+    """
     return _pairwise(np.asarray(points_m, dtype=float))
 
 
@@ -61,7 +65,12 @@ def initial_phantoms(
 
 
 def poses_from_phantoms(hull: ConvexHull, s_m: np.ndarray, theta_rad: np.ndarray) -> np.ndarray:
-    """Body-frame poses [x_i, y_i, theta_i] of phantoms at arc lengths ``s`` (any stack)."""
+    """Body-frame poses [x_i, y_i, theta_i] of phantoms at arc lengths ``s`` (any stack).
+
+    >>> poses_from_phantoms(ConvexHull.rectangle(3.0, 2.0), np.array([1.0, 3.5]),
+    ...                     np.array([np.pi, -np.pi / 2])).round(6).tolist()
+    [[1.5, 0.0, 3.141593], [0.0, 1.0, -1.570796]]
+    """
     return np.concatenate([hull.points_at(s_m), np.asarray(theta_rad, float)[..., None]], axis=-1)
 
 

@@ -166,6 +166,19 @@ def update_latency_estimate(
     as the time since is exact, so the estimate is that lower bound; once it moves, the
     onset pins it. Constant speed leaves every candidate equally good (no information), so
     a sluggish clock or a steady speed error does not bias it.
+
+    A vessel sent 2 m/s from t = 0 that is seen to start moving 0.2 s later:
+
+    >>> cfg = EngagementConfig()
+    >>> link = LinkHistory.empty(1, cfg)
+    >>> for k in range(30):
+    ...     t = 0.05 * k
+    ...     seen = np.array([[2.0 * max(0.0, t - 0.2), 0.0, 0.0]])
+    ...     link = link.observed(t, seen, np.array([True]), cfg)
+    ...     link = update_latency_estimate(link, cfg, np.array([2.0]))
+    ...     link = link.commanded(t, np.array([[2.0, 0.0]]), cfg)
+    >>> link.latency_s, link.sent, round(link.run_on_s(cfg), 6)
+    (0.2, 30, 0.05)
     """
     m_obs = len(link.obs_t)
     if m_obs < 2 or len(link.cmd_t) == 0:
