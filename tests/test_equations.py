@@ -24,10 +24,15 @@ from controllers.capability import (
     thrust_jacobian,
 )
 from controllers.kinematics import (
+    advance_vessel_poses,
+    heading_rates_toward_radps,
     integrate_vessel_pose,
     min_turn_radius_m,
     open_water_velocity_tracker,
+    step_vessels,
+    track_velocities,
     vessel_pose_rates,
+    vessel_turn_rates_radps,
 )
 from controllers.manipulation import PdGains, body_acceleration_demand, pd_world_acceleration_demand
 from controllers.object_dynamics import object_world_acceleration
@@ -71,6 +76,33 @@ def test_eq2_tracker_saturates_rudder_and_caps_speed() -> None:
                                        math.radians(-179), heading_gain_K_u=1.0,
                                        length_L_m=0.5, max_speed_mps=2.0)
     assert d == pytest.approx(math.asin(0.5 * 2 * math.radians(-2) / 1.0))
+
+
+def test_eqs1_2_vectorised_match_the_scalar_forms() -> None:
+    """The N-vessel kinematics (one implementation, used by the planner's predictor and the
+    benchmark's batch world) agree with the one-vessel functions the simulator steps."""
+    rng = np.random.default_rng(12)
+    n = 200
+    poses = np.c_[rng.normal(size=(n, 2)) * 5.0, rng.uniform(-math.pi, math.pi, n)]
+    setpoints = rng.normal(size=(n, 2)) * rng.choice([0.0, 0.3, 3.0], (n, 1))
+    kw = dict(heading_gain_K_u=1.3, length_L_m=0.5, max_speed_mps=2.0, max_rudder_rad=0.7)
+    new, speed, rudder = step_vessels(poses, setpoints, 0.05, **kw)
+    u2, d2 = track_velocities(setpoints, poses[:, 2], **kw)
+    np.testing.assert_array_equal(speed, u2)
+    np.testing.assert_array_equal(rudder, d2)
+    for i in range(n):
+        u, d = open_water_velocity_tracker(setpoints[i], float(poses[i, 2]), **kw)
+        assert (speed[i], rudder[i]) == pytest.approx((u, d), abs=1e-12)
+        one = integrate_vessel_pose(poses[i], u, d, 0.5, 0.05)
+        assert new[i] == pytest.approx(one, abs=1e-12)
+        assert advance_vessel_poses(poses[i], u, float(vessel_turn_rates_radps(u, d, 0.5)),
+                                    0.05) == pytest.approx(one, abs=1e-12)  # one vessel
+    # eq. (2)'s heading response in turn-rate form: K_u times the wrapped error, clipped at
+    # u / R_min = u sin(delta_max) / 2L, is the rate the rudder of eq. (2) gives
+    r_min = min_turn_radius_m(0.5, 0.7)
+    rate = heading_rates_toward_radps(np.arctan2(setpoints[:, 1], setpoints[:, 0]),
+                                      poses[:, 2], 1.3, speed / r_min)
+    np.testing.assert_allclose(rate, vessel_turn_rates_radps(speed, rudder, 0.5), atol=1e-12)
 
 
 # --- eq. (3) --------------------------------------------------------------------------------
