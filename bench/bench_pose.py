@@ -1,7 +1,7 @@
 """Benchmark of the attachment pose generator, eq. (5): how much capability V each method
 reaches, and how fast.
 
-Methods: ``paper`` (controllers/attachment.py ``generate_attachment_poses``: the gradient
+Methods: ``paper`` (controllers/attachment/ ``generate_attachment_poses``: the gradient
 climb from the paper's start, NOTES P6-P10, with the default ``"transfer"`` corner rule),
 ``strict`` (the same climb with ``corner_rule="strict"``, paper case only), ``global``
 (``generate_attachment_poses_global``: the paper climb plus 64 stratified starts, then

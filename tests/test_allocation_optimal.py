@@ -1,4 +1,4 @@
-"""The exact allocator (controllers/allocation_optimal.py) against independent references.
+"""The exact allocator (controllers/allocation_optimal/) against independent references.
 
 * the largest scale s: scipy's HiGHS LP on a row- and column-scaled problem;
 * the least norm: brute force over every active set (small n, exact) and a local search

@@ -1,4 +1,4 @@
-"""Attachment pose generator, eq. (5) (controllers/attachment.py): the paper case, the corner
+"""Attachment pose generator, eq. (5) (controllers/attachment/): the paper case, the corner
 rule (NOTES P8/P9), sigma (P10), monotone V (P6), the global method (issue 5) and the
 vectorised hull walk."""
 
