@@ -1,4 +1,4 @@
-"""The exact allocator (controllers/allocation_optimal.py) against independent references.
+"""The exact allocator (controllers/allocation_optimal/) against independent references.
 
 * the largest scale s: scipy's HiGHS LP on a row- and column-scaled problem;
 * the least norm: brute force over every active set (small n, exact) and a local search
@@ -25,6 +25,7 @@ from controllers.allocation import (
     pseudo_inverse,
 )
 from controllers.allocation_optimal import allocate_optimal, allocate_optimal_batch
+from controllers.attachment import DEFAULT_ACHIEVABLE_CONE_RAD
 from controllers.capability import thrust_jacobian
 
 # --- references -------------------------------------------------------------------------
@@ -120,7 +121,7 @@ def random_case(rng: np.random.Generator, n_max: int = 20):
             [side == 0, side == 1, side == 2], [u * ly, ly / 2 + 0 * u, u * ly], -ly / 2 + 0 * u
         )
         inward = np.select([side == 0, side == 1, side == 2], [np.pi, -np.pi / 2, 0.0], np.pi / 2)
-        th = inward + rng.uniform(-np.pi / 3, np.pi / 3, n)
+        th = inward + rng.uniform(-DEFAULT_ACHIEVABLE_CONE_RAD, DEFAULT_ACHIEVABLE_CONE_RAD, n)
     else:
         x = rng.uniform(-lx / 2, lx / 2, n)
         y = rng.uniform(-ly / 2, ly / 2, n)
@@ -257,7 +258,7 @@ def test_demand_on_the_boundary_of_the_reachable_set() -> None:
 
 def test_internal_least_norm_solvers_agree_with_brute_force() -> None:
     """The Newton (dual) solver and the primal active-set fallback, on their own."""
-    from controllers.allocation_optimal import _least_norm, _primal_active_set
+    from controllers.allocation_optimal.least_norm import _least_norm, _primal_active_set
 
     rng = np.random.default_rng(31)
     for _ in range(40):
@@ -602,14 +603,15 @@ def test_saturated_and_reachable_at_each_bench_size(n: int) -> None:
 def test_both_vertex_searches_agree(monkeypatch: pytest.MonkeyPatch) -> None:
     """Every vertex at once (n <= 18) and the candidate vertices near the guess, then the
     walk (forced for every n here) give the same s and q."""
-    import controllers.allocation_optimal as ao
+    from controllers.allocation_optimal import solve, vertex_walk
 
     rng = np.random.default_rng(77)
     cases = [saturated_case(rng, int(rng.integers(4, 19)), float(rng.choice([0.7, 1.3, 8.0])))
              for _ in range(60)]
     exact = [allocate_optimal(J, A, f, rv) for J, A, f, rv, _ in cases]
-    monkeypatch.setattr(ao, "_ALL_PAIRS_MAX", 2)
-    monkeypatch.setattr(ao, "_CANDIDATE_LINES", 3)
+    monkeypatch.setattr(solve, "_ALL_PAIRS_MAX", 2)  # every module that reads them
+    monkeypatch.setattr(solve, "_CANDIDATE_LINES", 3)
+    monkeypatch.setattr(vertex_walk, "_CANDIDATE_LINES", 3)
     for (J, A, f, rv, _), r0 in zip(cases, exact, strict=True):
         r1 = allocate_optimal(J, A, f, rv)
         assert r1.scale == pytest.approx(r0.scale, rel=1e-9, abs=1e-12)

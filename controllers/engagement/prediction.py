@@ -1,0 +1,131 @@
+"""Where free vessels are when a command reaches them: eqs. (1)-(2) over the round trip.
+"""
+
+from __future__ import annotations
+
+import bisect
+import itertools
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from controllers.angles import wrap_angle_rad
+from controllers.kinematics import advance_vessel_states, heading_rates_toward_radps
+
+
+def predict_vessel_poses(
+    poses_world: np.ndarray,
+    latency_s: float | np.ndarray,
+    time_s: float,
+    command_times_s: np.ndarray,
+    command_velocities: np.ndarray,
+    max_speed_mps: np.ndarray,
+    min_turn_radius_m: np.ndarray,
+    heading_gain_K_u: np.ndarray,
+    step_s: float = 0.01,
+) -> np.ndarray:
+    """Where free vessels are when a command sent at ``time_s`` reaches them.
+
+    A pose observed at ``time_s`` left the vessel one telemetry latency ago; a command sent
+    now acts one command latency from now. Measured in the time of the commands (each acts
+    from when it was sent, shifted by the command latency), the observation is the state at
+    ``time_s - latency_s`` (the round trip) and the new command starts acting at ``time_s``.
+    This integrates eqs. (1)-(2) over that interval under the commands already sent (held
+    between sends; zero before the first): speed ``min(|v_d|, max_speed)``, heading rate
+    ``K_u * wrap(atan2(v_d) - theta)`` clipped by the rudder at ``u / R_min`` (NOTES P3),
+    exact arcs over ``step_s`` steps, as ``vehicle_sim.world.World`` does. ``latency_s`` may
+    differ per vessel (an observation that repeats an older sample is older still).
+
+    >>> p = predict_vessel_poses(np.array([[0.0, 0.0, 0.0]]), 0.5, 1.0, np.array([0.0]),
+    ...                          np.array([[[2.0, 0.0]]]), np.array([2.0]), np.array([1.4]),
+    ...                          np.array([1.0]))
+    >>> p.round(6).tolist()  # observed at rest at t = 0.5 - 0.5: 0.5 s at 2 m/s since
+    [[1.0, 0.0, 0.0]]
+    """
+    out = np.array(poses_world, float).reshape(-1, 3).copy()
+    lat = np.broadcast_to(np.asarray(latency_s, float), (len(out),))
+    if len(command_times_s) == 0 or float(np.max(lat)) <= 1e-9:
+        return out
+    times = [float(t) for t in command_times_s]
+    vessels = _VesselLimits(
+        np.broadcast_to(np.asarray(max_speed_mps, float), (len(out),)),
+        np.broadcast_to(np.asarray(min_turn_radius_m, float), (len(out),)),
+        np.broadcast_to(np.asarray(heading_gain_K_u, float), (len(out),)),
+    )
+    vel = np.asarray(command_velocities, float)
+    # vessels seen equally long ago share their command intervals: integrated together
+    groups: dict[float, list[int]] = {}
+    for i, lat_i in enumerate(lat.tolist()):
+        if lat_i > 1e-9:
+            groups.setdefault(lat_i, []).append(i)
+    for lat_g, idx in groups.items():
+        pose = out[idx].copy()
+        for lo, hi in _command_intervals(float(time_s) - lat_g, float(time_s), times):
+            j = bisect.bisect_right(times, lo + _TIME_TOL_S) - 1
+            if j < 0:
+                continue  # before the first command: at rest
+            pose = _follow_command(pose, [vel[j, i] for i in idx], vessels, idx, hi - lo,
+                                   step_s)
+        out[idx, :2] = pose[:, :2]
+        out[idx, 2] = np.asarray(wrap_angle_rad(pose[:, 2]))
+    return out
+
+
+_TIME_TOL_S = 1e-6  # command times this close to an interval's ends do not split it
+
+
+@dataclass(frozen=True)
+class _VesselLimits:
+    max_speed_mps: np.ndarray
+    min_turn_radius_m: np.ndarray
+    heading_gain_K_u: np.ndarray
+
+
+def _command_intervals(lo_t: float, hi_t: float, times: list[float]) -> list[tuple[float, float]]:
+    """The intervals of [lo_t, hi_t] over which one command is in force (the command times
+    inside split it); intervals shorter than the tolerance are left out.
+
+    >>> _command_intervals(0.0, 1.0, [0.0, 0.5, 2.0])
+    [(0.0, 0.5), (0.5, 1.0)]
+    """
+    bounds = [lo_t, *(t for t in times if lo_t + _TIME_TOL_S < t < hi_t - _TIME_TOL_S), hi_t]
+    return [(lo, hi) for lo, hi in itertools.pairwise(bounds) if hi - lo > _TIME_TOL_S]
+
+
+def _follow_command(
+    pose: np.ndarray,
+    commands: list[np.ndarray],
+    vessels: _VesselLimits,
+    idx: list[int],
+    span_s: float,
+    step_s: float,
+) -> np.ndarray:
+    """Eqs. (1)-(2) for ``span_s`` under one held velocity command per vessel (rows of
+    ``pose``, vessels ``idx``): speed ``min(|v_d|, max_speed)`` at once, the heading rate of
+    eq. (2) clipped at ``u / R_min``, exact arcs over ``step_s`` sub-steps
+    (:func:`controllers.kinematics.advance_vessel_states`; the heading is wrapped once, at the
+    end, by the caller). A zero command leaves a vessel where it is."""
+    rows, speed, direction, rate_max, gain = [], [], [], [], []
+    for row, (i, (vx, vy)) in enumerate(zip(idx, commands, strict=True)):
+        demand = math.hypot(float(vx), float(vy))
+        if demand <= 1e-12:
+            continue
+        u = min(demand, float(vessels.max_speed_mps[i]))
+        rows.append(row)
+        speed.append(u)
+        direction.append(math.atan2(float(vy), float(vx)))
+        rate_max.append(u / float(vessels.min_turn_radius_m[i]))
+        gain.append(float(vessels.heading_gain_K_u[i]))
+    if not rows:
+        return pose
+    u_a, phi, w_max, k_u = (np.array(a) for a in (speed, direction, rate_max, gain))
+    n_sub = max(1, int(round(span_s / step_s)))
+    h = span_s / n_sub
+    x, y, th = pose[rows, 0], pose[rows, 1], pose[rows, 2]
+    for _ in range(n_sub):
+        rate = heading_rates_toward_radps(phi, th, k_u, w_max)
+        x, y, th = advance_vessel_states(x, y, th, u_a, rate, h, wrap_heading=False)
+    pose = pose.copy()
+    pose[rows, 0], pose[rows, 1], pose[rows, 2] = x, y, th
+    return pose
