@@ -5,6 +5,7 @@ from __future__ import annotations
 import logging
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -18,6 +19,22 @@ def test_version(module: str) -> None:
                          capture_output=True, text=True, timeout=60)
     assert out.returncode == 0
     assert out.stdout.strip() == f"python -m {module} {package_version()}"
+
+
+@pytest.mark.parametrize("script", ["swarm-gcs", "swarm-vehicle-sim"])
+def test_installed_scripts_name_themselves(script: str) -> None:
+    """The console scripts (pyproject [project.scripts]) say their own name, not
+    ``python -m ...``, in --version and --help."""
+    exe = Path(sys.executable).parent / script
+    if not exe.exists():
+        pytest.skip(f"{script} is not installed next to {sys.executable}")
+    version = subprocess.run([str(exe), "--version"], cwd=ROOT, capture_output=True,
+                             text=True, timeout=60)
+    assert version.returncode == 0
+    assert version.stdout.strip() == f"{script} {package_version()}"
+    helped = subprocess.run([str(exe), "--help"], cwd=ROOT, capture_output=True, text=True,
+                            timeout=60)
+    assert helped.returncode == 0 and helped.stdout.startswith(f"usage: {script} ")
 
 
 def test_bad_log_level_is_a_usage_error() -> None:

@@ -262,7 +262,7 @@ def test_operating_area_polygon_and_radius_from_the_config() -> None:
 
 
 def test_remote_goals_are_off_unless_the_config_enables_them() -> None:
-    from gcs.cli import _remote_goals
+    from gcs.cli_mission import remote_goals
 
     cfg = load_config(PAPER_CONFIG)
     assert cfg.bus.remote_goals is False
@@ -283,9 +283,9 @@ def test_remote_goals_are_off_unless_the_config_enables_them() -> None:
                     bus.subscribed.append(key)
             return _S()
 
-    assert _remote_goals(cfg, _Bus()) is None and _Bus.subscribed == []
+    assert remote_goals(cfg, _Bus()) is None and _Bus.subscribed == []
     on = dataclasses.replace(cfg, bus=dataclasses.replace(cfg.bus, remote_goals=True))
-    inbox = _remote_goals(on, _Bus())
+    inbox = remote_goals(on, _Bus())
     assert isinstance(inbox, GoalInbox) and _Bus.subscribed == ["swarm/mission/goal"]
     assert inbox.limits is on.mission
 

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from gcs.bus import TelemetryBus, open_session
-from gcs.cli import _end_of_run
+from gcs.cli_runs import end_of_run
 from gcs.config import load_config
 from gcs.mission import Mission
 from gcs.run_outputs import RunBus
@@ -74,7 +74,7 @@ def test_second_process_receives_every_documented_key() -> None:
         transport = InProcessTransport(cfg)
         board = StatusBoard(cfg.name)
         summary = run_mission(mission, transport, bus=RunBus(bus, mission, board))
-        _end_of_run(transport, mission, board, bus, summary)
+        end_of_run(transport, mission, board, bus, summary)
         stdout, _ = watcher.communicate(timeout=60)
         screen, _ = table.communicate(timeout=60)
     finally:
