@@ -9,6 +9,7 @@ config parser reads its defaults from. ``docs/configuration.md`` lists the field
 from __future__ import annotations
 
 import dataclasses
+from typing import Any
 
 from controllers.engagement import EngagementConfig
 from gcs.config import MissionConfig
@@ -16,7 +17,7 @@ from gcs.config import MissionConfig
 #: Presets of the docking planner per vessel response. ArduPilot boats lag and overshoot
 #: (speed t63 0.5-1.7 s, speed steps overshoot 7-42 %, heading steps take 1-2 s): plan wider
 #: turns and keep moving vessels further apart than ideal eq. (1)-(2) vessels need.
-RESPONSE_PRESETS: dict[str, dict[str, object]] = {
+RESPONSE_PRESETS: dict[str, dict[str, Any]] = {
     "ideal": {},
     "ardupilot": {
         "turn_radius_margin": 1.6,
@@ -63,7 +64,7 @@ def engagement_config(cfg: MissionConfig) -> EngagementConfig:
     if e.standoff_m is not None:
         s0 = e.standoff_m
         standoffs = tuple(sorted({s0, *[x for x in standoffs if x > s0]}))
-    changes: dict[str, object] = {
+    changes: dict[str, Any] = {
         "method": e.method,
         "gain_K_e": e.gain_K_e,
         "capture_distance_m": e.capture_distance_m,

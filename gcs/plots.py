@@ -235,7 +235,7 @@ def _arrow_handle(color: str, label: str) -> Line2D:
 
 
 def _fig4(d: FigureData):
-    if d.poses_body is None:
+    if d.poses_body is None or d.initial_poses_body is None:
         return None
     fig, ax = plt.subplots(figsize=(6.5, 5))
     h = _hull_xy(d)
@@ -280,7 +280,7 @@ def _ellipse(M2: np.ndarray) -> np.ndarray:
 
 
 def _fig6(d: FigureData):
-    if d.poses_body is None:
+    if d.poses_body is None or d.initial_poses_body is None:
         return None
     fig, axes = plt.subplots(1, 3, figsize=(14, 4.6), layout="constrained")
     # J's rows in readable units: 1e-3 (m/s^2 per N), 1e-3 (rad/s^2 per N)
@@ -403,8 +403,10 @@ def _fig9(d: FigureData):
     t = d.manip_times_s - d.manip_times_s[0]
     raw, app = d.raw_thrust_n, d.applied_thrust_n
     n = raw.shape[1]
-    fig, axes = plt.subplots(n, 1, figsize=(8, 2.0 * n), sharex=True, layout="constrained")
-    for i, ax in enumerate(np.atleast_1d(axes)):
+    fig, grid = plt.subplots(n, 1, figsize=(8, 2.0 * n), sharex=True, layout="constrained",
+                             squeeze=False)
+    axes = grid[:, 0]
+    for i, ax in enumerate(axes):
         ax.plot(t, raw[:, i], "--", label="J+ A (raw)")
         ax.plot(t, app[:, i], "-", label=f"applied ({d.allocator})")
         ax.axhline(d.forward_limit_n[i], color="r", lw=0.8, label="thrust limits")
@@ -413,7 +415,7 @@ def _fig9(d: FigureData):
         ax.grid(alpha=0.3)
         ymax = 1.3 * max(d.forward_limit_n[i], d.reverse_limit_n[i])
         ax.set_ylim(-ymax, ymax)
-    np.atleast_1d(axes)[0].legend(fontsize=7, loc="upper right", ncols=3)
-    np.atleast_1d(axes)[-1].set_xlabel("time since manipulation start (s)")
+    axes[0].legend(fontsize=7, loc="upper right", ncols=3)
+    axes[-1].set_xlabel("time since manipulation start (s)")
     fig.suptitle("Fig. 9 analogue: raw desired thrust vs thrust after allocation")
     return fig

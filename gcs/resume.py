@@ -148,7 +148,7 @@ def find_last_run(cfg: MissionConfig, root: Path) -> Path:
     """The most recent run directory of this mission under ``root`` (runs/)."""
     from gcs.records import safe_name
 
-    # runs/<UTC time>-<mission name>[-k]/ (gcs.cli.default_run_dir)
+    # runs/<UTC time>-<mission name>[-k]/ (gcs.cli_runs.default_run_dir)
     pattern = re.compile(rf"\d{{8}}T\d{{6}}Z-{re.escape(safe_name(cfg.name))}(-\d+)?")
     runs = [p for p in root.glob("*") if pattern.fullmatch(p.name) and p.is_dir()
             and (p / "mission.mcap").exists()]
@@ -257,7 +257,9 @@ def check_fleet(cfg: MissionConfig, point: ResumePoint, state: FleetState,
     limit = cfg.mission.detach_distance_m
     for v in known:
         at = body_to_world_point(obj, point.latched_body[v.index][:2])
-        off = float(np.hypot(*(v.pose_world[:2] - at)))
+        pose = v.pose_world
+        assert pose is not None  # known: the vessels with a pose
+        off = float(np.hypot(*(pose[:2] - at)))
         if off > limit:
             problems.append(f"{v.name}: {off:.2f} m from its attachment point "
                             f"(limit mission.detach_distance_m = {limit:g} m)")
@@ -292,13 +294,18 @@ class ResumedMission(Mission):
             self.initial_phantom_poses = self.attachment.initial_poses_body
         self._checked = False
 
+    def _phase_start_s(self) -> float:
+        """When the current phase began (Mission.step sets it before any phase runs)."""
+        assert self.phase_started_s is not None
+        return self.phase_started_s
+
     def _phase_connect(self, state: FleetState, obj: ObjectState | None,
                        ) -> list[AddressedCommand]:
         t = state.time_s
         problems, judged = check_fleet(self.cfg, self.resumed_from, state,
                                        self._fresh_tracker(state))
         if problems:
-            if t - self.phase_started_s > RESUME_SETTLE_S + (
+            if t - self._phase_start_s() > RESUME_SETTLE_S + (
                     0.0 if all(v.link_healthy and v.pose_world is not None
                                for v in state.vessels) else self.cfg.gcs.arm_timeout_s):
                 return self._fail(t, f"cannot resume from {self.resumed_from.run_dir}: "
@@ -308,12 +315,11 @@ class ResumedMission(Mission):
         # (seen, e.g., before the gripper servo's state arrived), not new ones: baseline
         self.max_hull_intrusion_m = 0.0
         self.contact_events = 0
-        known = [v for v in state.vessels if v.pose_world is not None]
+        known = [(v.index, v.pose_world) for v in state.vessels if v.pose_world is not None]
         contact = self.cfg.engagement.contact_distance_m
-        self._in_contact = {(a.index, b.index) for k, a in enumerate(known)
-                            for b in known[k + 1:]
-                            if float(np.hypot(*(a.pose_world[:2] - b.pose_world[:2])))
-                            < contact}
+        self._in_contact = {(a, b) for k, (a, pa) in enumerate(known)
+                            for b, pb in known[k + 1:]
+                            if float(np.hypot(*(pa[:2] - pb[:2]))) < contact}
         moved = ""
         last = self.resumed_from.object_pose
         if last is not None and judged is not None:
@@ -340,7 +346,7 @@ class ResumedMission(Mission):
         if all(v.mode == MODE_MANUAL for v in state.vessels):
             self._set_phase("manipulate", t)
             self.manip_started_s = t
-        elif t - self.phase_started_s > self.cfg.gcs.arm_timeout_s:
+        elif t - self._phase_start_s() > self.cfg.gcs.arm_timeout_s:
             modes = ", ".join(f"{v.name} {v.mode}" for v in state.vessels
                               if v.mode != MODE_MANUAL)
             return self._fail(t, f"vessels did not switch to MANUAL: {modes}")

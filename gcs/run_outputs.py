@@ -158,7 +158,7 @@ class RunRecorder:
             for topic, msg in self.scene.tick(m, state, commands, wall):
                 self._foxglove(topic, msg, wall)
             if self.live is not None:
-                self._live_states(state, wall)
+                self._live_states(self.live, state, wall)
 
     def write_commands(self, time_s: float, commands: Iterable[AddressedCommand],
                        phase: str = "") -> None:
@@ -218,15 +218,17 @@ class RunRecorder:
         return on_message
 
     # --- internals ----------------------------------------------------------------------------
-    def _live_states(self, state: FleetState, wall: int) -> None:
+    @staticmethod
+    def _live_states(live: Any, state: FleetState, wall: int) -> None:
         """The project's per-vessel and object JSON channels, live (as in the recording)."""
         wall_s = wall / 1e9
         for v in state.vessels:
-            self.live.log_json(vessel_topic(v.name), VESSEL_SCHEMA,
-                               _dumps({**vessel_to_dict(v), "wall_time_unix_s": wall_s}), wall)
-        if state.object is not None:
-            self.live.log_json(TOPIC_OBJECT, OBJECT_SCHEMA, _dumps(
-                {**object_to_dict(state.object), "wall_time_unix_s": wall_s}), wall)
+            live.log_json(vessel_topic(v.name), VESSEL_SCHEMA,
+                          _dumps({**vessel_to_dict(v), "wall_time_unix_s": wall_s}), wall)
+        obj = object_to_dict(state.object)
+        if obj is not None:
+            live.log_json(TOPIC_OBJECT, OBJECT_SCHEMA, _dumps(
+                {**obj, "wall_time_unix_s": wall_s}), wall)
 
     def _foxglove(self, topic: str, msg: Any, wall: int) -> None:
         self.recorder.write_foxglove(topic, msg, wall)
