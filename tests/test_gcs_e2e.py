@@ -27,7 +27,6 @@ from gcs.config import load_config
 from gcs.mission import Mission
 from gcs.replay import read_mission
 from gcs.runner import run_mission
-from gcs.throttle import manual_control_z_from_thrust
 from gcs.transport_inproc import InProcessTransport
 from gcs.vessel import ROVER_MODE_NUMBERS
 from tests.conftest import PAPER_CONFIG, ROOT
@@ -49,6 +48,22 @@ def _poll(predicate: Callable[[], bool], timeout_s: float, what: str) -> None:
             return
         time.sleep(0.02)
     raise AssertionError(f"timed out waiting for {what}")
+
+
+def _linear_throttle_z(thrust_n: float, forward_n: float, reverse_n: float,
+                       deadzone_us: float) -> int:
+    """MANUAL_CONTROL.z for a thrust, derived here from the documented maps (not with
+    gcs.throttle): the linear map gives the throttle fraction f = thrust / limit (clipped
+    to +-1, 0 within 1e-9 N of zero); ArduPilot reads z as RC3 = 1500 + z / 2 us and
+    outputs f = (RC3 - 1500 - dz) / (500 - dz) past its dead zone dz (mirrored below), so
+    z = 2 sign(f) (dz + |f| (500 - dz)), at most 1000."""
+    if abs(thrust_n) < 1e-9:
+        return 0
+    f = min(thrust_n / forward_n, 1.0) if thrust_n > 0 else max(thrust_n / reverse_n, -1.0)
+    if abs(f) < 1e-6:
+        return 0
+    offset_us = deadzone_us + abs(f) * (500.0 - deadzone_us)
+    return int(round(math.copysign(min(2.0 * offset_us, 1000.0), f)))
 
 
 @pytest.fixture(scope="module")
@@ -180,16 +195,17 @@ def test_on_the_wire_and_sigterm(tmp_path: Path) -> None:
             assert all(math.hypot(r[5]["vx"], r[5]["vy"]) > 0 for r in sp
                        if r[5]["type_mask"] == 3527), v.name
 
-        # throttle on the wire = the allocator's thrust through the throttle map
+        # throttle on the wire = the allocator's thrust through the (linear) throttle map
         rec = read_mission(out / "mission.mcap")
         sent: dict[int, list[int]] = {i: [] for i in range(len(cfg.vessels))}
         for _state, commands, _phase, _extra in rec.ticks:
             for i, c in commands:
                 if type(c).__name__ == "ThrustCommand":
                     v = cfg.vessels[i]
-                    sent[i].append(manual_control_z_from_thrust(
+                    assert v.throttle_map.kind == "linear", v.name
+                    sent[i].append(_linear_throttle_z(
                         c.thrust_n, v.forward_thrust_limit_n, v.reverse_thrust_limit_n,
-                        v.throttle_map))
+                        v.throttle_map.deadzone_us))
         for i, v in enumerate(cfg.vessels):
             got = [r[5]["z"] for r in wire.of("MANUAL_CONTROL", v.name)]
             assert all(r[5]["target"] == v.sysid for r in wire.of("MANUAL_CONTROL", v.name))

@@ -74,7 +74,7 @@ def test_heartbeat_identity_and_mode(srv: SimulatorServer, link: Link) -> None:
     assert hb.custom_mode in (MODE_INITIALISING, MODE_MANUAL)
     assert hb.base_mode & 1  # CUSTOM_MODE_ENABLED
     assert not hb.base_mode & 128
-    assert link.conn.WIRE_PROTOCOL_VERSION == "2.0" or hb.get_header().mlen >= 0
+    assert hb.get_msgbuf()[0] == 0xFD  # MAVLink 2 on the wire (STX 0xFD; MAVLink 1: 0xFE)
     hb = link.wait_mode(MODE_MANUAL, timeout=5)
     assert link.set_mode(MODE_HOLD) == 0
     link.wait_mode(MODE_HOLD)

@@ -17,7 +17,6 @@ import pytest
 from gcs.commands import MAV_CMD_COMPONENT_ARM_DISARM, MAV_CMD_DO_GRIPPER, MAV_CMD_DO_SET_MODE
 from gcs.config import MissionConfig, load_config
 from gcs.frames import GeodeticOrigin
-from gcs.throttle import manual_control_z_from_thrust
 from gcs.transport_mavlink import MavlinkFleetTransport
 from gcs.vessel import (
     ArmCommand,
@@ -168,13 +167,18 @@ def test_thrust_to_manual_control_z(fleet: Fleet) -> None:
     asv3 = fleet.fakes["asv3"]
     asv3.wait_for_gcs()
     v = fleet.cfg.vessels[2]
+    # paper.toml's asv3: 250 N forward, 300 N reverse, the linear map, RC3_DZ 30 us
+    assert (v.forward_thrust_limit_n, v.reverse_thrust_limit_n) == (250.0, 300.0)
+    assert (v.throttle_map.kind, v.throttle_map.deadzone_us) == ("linear", 30.0)
     thrusts = [100.0, -150.0, 0.0]
+    # by hand: f = thrust / limit; RC3 = 1500 + sign(f) (30 + |f| 470) us; z = 2 (RC3 - 1500)
+    #   100 N: f = 0.4 -> 30 + 188 = 218 us -> z = 436; -150 N: f = -0.5 -> 265 us -> -530
+    expected_z = [436, -530, 0]
     fleet.t.apply([(2, ThrustCommand(t)) for t in thrusts])
     msgs = poll(lambda: m if len(m := asv3.messages("MANUAL_CONTROL")) == 3 else None,
                 what="3 MANUAL_CONTROL")
-    for t, m in zip(thrusts, msgs, strict=True):
-        assert m.z == manual_control_z_from_thrust(t, v.forward_thrust_limit_n,
-                                                   v.reverse_thrust_limit_n, v.throttle_map)
+    for z, m in zip(expected_z, msgs, strict=True):
+        assert m.z == z
         assert m.target == 3 and m.y == 0
         assert m.get_srcSystem() == 255
     assert msgs[0].z != 0 and msgs[1].z < 0 and msgs[2].z == 0
