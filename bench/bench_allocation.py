@@ -277,9 +277,14 @@ def _square(rng: np.random.Generator, pairs: int, symmetric: bool):
     return thrust_jacobian(poses, 1500.0, 2000.0), fwd, rev
 
 
-def closed_form_cases(seed: int) -> list[dict]:
-    """Cases whose optimum (s, and q where unique or known) follows from symmetry."""
-    rng = np.random.default_rng(seed)
+def _case(name: str, J: np.ndarray, A: np.ndarray, fwd: np.ndarray, rev: np.ndarray,
+          s: float, q: np.ndarray) -> dict:
+    return {"name": name, "J": J, "A": A, "fwd": fwd, "rev": rev, "s": s, "q": q}
+
+
+def _surge_cases(rng: np.random.Generator) -> list[dict]:
+    """Square formations pushed along x at 0.6x, 2.5x and 80x what they can give: the
+    forward units water-fill the demand (scaled down past 1x)."""
     out = []
     for pairs in (1, 3, 6):
         J, fwd, rev = _square(rng, pairs, symmetric=False)
@@ -289,58 +294,40 @@ def closed_form_cases(seed: int) -> list[dict]:
             a = frac * fwd[:k].sum() / 1500.0
             q = np.zeros(len(fwd))
             q[:k] = _water_fill(fwd[:k], s * frac * fwd[:k].sum())
-            out.append(
-                {
-                    "name": f"square surge, {4 * pairs} units, {frac}x",
-                    "J": J,
-                    "A": np.array([a, 0.0, 0.0]),
-                    "fwd": fwd,
-                    "rev": rev,
-                    "s": s,
-                    "q": q,
-                }
-            )
+            out.append(_case(f"square surge, {4 * pairs} units, {frac}x", J,
+                             np.array([a, 0.0, 0.0]), fwd, rev, s, q))
+    return out
+
+
+def _yaw_cases(rng: np.random.Generator) -> list[dict]:
+    """Symmetric squares asked for 3x the yaw they can give: every unit at full thrust."""
+    out = []
     for pairs in (1, 4):
         J, fwd, rev = _square(rng, pairs, symmetric=True)
         t_max = float(np.abs(J[2] * 2000.0) @ fwd)
-        out.append(
-            {
-                "name": f"square pure yaw, {4 * pairs} units, 3x",
-                "J": J,
-                "A": np.array([0.0, 0.0, 3.0 * t_max / 2000.0]),
-                "fwd": fwd,
-                "rev": rev,
-                "s": 1.0 / 3.0,
-                "q": np.sign(J[2]) * fwd,
-            }
-        )
+        out.append(_case(f"square pure yaw, {4 * pairs} units, 3x", J,
+                         np.array([0.0, 0.0, 3.0 * t_max / 2000.0]), fwd, rev, 1.0 / 3.0,
+                         np.sign(J[2]) * fwd))
+    return out
+
+
+def _rank1_cases() -> list[dict]:
+    """Every unit along x: 2x the surge they can give, and a demand outside range(J)."""
     n = 5
     J1 = thrust_jacobian(
         np.column_stack([np.linspace(-2, 2, n), np.zeros(n), np.zeros(n)]), 1000.0, 1200.0
     )
     f1 = np.array([100.0, 200.0, 300.0, 400.0, 500.0])
-    out.append(
-        {
-            "name": "rank 1 (all along x), 2x",
-            "J": J1,
-            "A": np.array([3.0, 0.0, 0.0]),
-            "fwd": f1,
-            "rev": f1 / 2,
-            "s": 0.5,
-            "q": f1,
-        }
-    )
-    out.append(
-        {
-            "name": "rank 1, demand outside range(J)",
-            "J": J1,
-            "A": np.array([1.0, 0.1, 0.0]),
-            "fwd": f1,
-            "rev": f1 / 2,
-            "s": 0.0,
-            "q": np.zeros(n),
-        }
-    )
+    return [
+        _case("rank 1 (all along x), 2x", J1, np.array([3.0, 0.0, 0.0]), f1, f1 / 2, 0.5, f1),
+        _case("rank 1, demand outside range(J)", J1, np.array([1.0, 0.1, 0.0]), f1, f1 / 2,
+              0.0, np.zeros(n)),
+    ]
+
+
+def _vertex_cases(rng: np.random.Generator) -> list[dict]:
+    """Demands at a vertex of the reachable set (every unit at a limit): s = 1 there."""
+    out = []
     for k in range(3):
         m = 12
         poses = np.column_stack(
@@ -350,29 +337,20 @@ def closed_form_cases(seed: int) -> list[dict]:
         fwd = rng.uniform(50, 500, m)
         rev = fwd * rng.uniform(0.1, 1, m)
         q = np.where(rng.normal(size=3) @ J > 0, fwd, -rev)
-        out.append(
-            {
-                "name": f"demand at a vertex of the reachable set #{k + 1}",
-                "J": J,
-                "A": J @ q,
-                "fwd": fwd,
-                "rev": rev,
-                "s": 1.0,
-                "q": q,
-            }
-        )
-    J3, f3 = out[0]["J"], out[0]["fwd"]
-    out.append(
-        {
-            "name": "every vessel duplicated (degenerate LP)",
-            "J": np.repeat(J3, 2, axis=1),
-            "A": out[1]["A"] * 2,
-            "fwd": np.repeat(f3, 2),
-            "rev": np.repeat(out[0]["rev"], 2),
-            "s": out[1]["s"],
-            "q": np.repeat(out[1]["q"], 2),
-        }
-    )
+        out.append(_case(f"demand at a vertex of the reachable set #{k + 1}", J, J @ q, fwd,
+                         rev, 1.0, q))
+    return out
+
+
+def closed_form_cases(seed: int) -> list[dict]:
+    """Cases whose optimum (s, and q where unique or known) follows from symmetry."""
+    rng = np.random.default_rng(seed)
+    out = _surge_cases(rng) + _yaw_cases(rng) + _rank1_cases() + _vertex_cases(rng)
+    first, second = out[0], out[1]  # the smallest square's surge at 0.6x and at 2.5x
+    out.append(_case("every vessel duplicated (degenerate LP)",
+                     np.repeat(first["J"], 2, axis=1), second["A"] * 2,
+                     np.repeat(first["fwd"], 2), np.repeat(first["rev"], 2), second["s"],
+                     np.repeat(second["q"], 2)))
     return out
 
 
@@ -532,6 +510,68 @@ def run_batch(
     return out
 
 
+def _method_stats(s: np.ndarray, t: np.ndarray, s_lp: np.ndarray) -> dict:
+    """One method's scale factors ``s`` and times ``t`` against the LP's scale ``s_lp``."""
+    reach = s_lp >= 1.0 - 1e-12
+    rel = np.abs(s - s_lp) / np.maximum(s_lp, 1e-300)
+    short = s < s_lp * (1 - MATCH_RTOL)
+    return {
+        "mean_s": float(np.mean(s)),
+        "frac_match": float(np.mean(rel <= MATCH_RTOL)),
+        "frac_below": float(np.mean(short)),
+        "max_rel_err": float(np.max(rel)),
+        # of the cases where the LP meets the whole demand, the share this method does not
+        "frac_short_when_reachable": float(np.mean(s[reach] < 1.0 - MATCH_RTOL))
+        if reach.any()
+        else 0.0,
+        # median s / s_LP over the cases where this method falls short
+        "median_ratio_when_short": float(np.median(s[short] / s_lp[short]))
+        if short.any()
+        else 1.0,
+        "median_us": float(np.median(t) * 1e6),
+        "p99_us": float(np.percentile(t, 99) * 1e6),
+    }
+
+
+def _optimal_sanity(data: list[dict]) -> tuple[float, float, Counter]:
+    """The optimal answers themselves: worst limit violation (N), worst relative weighted
+    residual |W(Jq - sA)| / |WA|, and how often each branch answered (pops each case's
+    ``optimal_result``)."""
+    worst_viol = worst_res = 0.0
+    paths: Counter = Counter()
+    for c in data:
+        r = c.pop("optimal_result")
+        q = r.thrust_n
+        worst_viol = max(worst_viol, float(np.max(q - c["fwd"])), float(np.max(-c["rev"] - q)))
+        res = np.linalg.norm(c["w"] * (c["J"] @ q - r.scale * c["A"]))
+        worst_res = max(worst_res, float(res / np.linalg.norm(c["w"] * c["A"])))
+        paths[r.extra.get("path", "?")] += 1
+    return worst_viol, worst_res, paths
+
+
+def _speed_ratios(t: dict, s_lp: np.ndarray) -> dict:
+    """Per-case speed ratios of the references over optimal, overall and by regime."""
+    sat = s_lp < 1.0 - 1e-9
+    ratios = {"all": ratio_stats(t["highs"], t["optimal"])}
+    if sat.any():
+        ratios["saturated"] = ratio_stats(t["highs"][sat], t["optimal"][sat])
+    if (~sat).any():
+        ratios["reachable"] = ratio_stats(t["highs"][~sat], t["optimal"][~sat])
+    if highspy:
+        ratios["highspy all"] = ratio_stats(t["highspy"], t["optimal"])
+        if sat.any():
+            ratios["highspy saturated"] = ratio_stats(t["highspy"][sat], t["optimal"][sat])
+    return ratios
+
+
+def _median_us_by_n(t: dict, ns: np.ndarray) -> dict:
+    return {
+        f"{lo}-{hi}": {m: float(np.median(t[m][(ns >= lo) & (ns <= hi)]) * 1e6) for m in METHODS}
+        for lo, hi in ((3, 16), (17, 40), (41, 64))
+        if np.any((ns >= lo) & (ns <= hi))
+    }
+
+
 def run(
     cases: int = 10_000,
     seed: int = 0,
@@ -546,48 +586,11 @@ def run(
     data = [make_case(rng) for _ in range(cases)]
     t, s = _time_methods(METHODS, data, rounds, "random cases" if progress else None)
     s_lp = s["highs"]
-    reach = s_lp >= 1.0 - 1e-12
-    methods = {}
-    for m in METHODS:
-        rel = np.abs(s[m] - s_lp) / np.maximum(s_lp, 1e-300)
-        methods[m] = {
-            "mean_s": float(np.mean(s[m])),
-            "frac_match": float(np.mean(rel <= MATCH_RTOL)),
-            "frac_below": float(np.mean(s[m] < s_lp * (1 - MATCH_RTOL))),
-            "max_rel_err": float(np.max(rel)),
-            # of the cases where the LP meets the whole demand, the share this method does not
-            "frac_short_when_reachable": float(np.mean(s[m][reach] < 1.0 - MATCH_RTOL))
-            if reach.any()
-            else 0.0,
-            # median s / s_LP over the cases where this method falls short
-            "median_ratio_when_short": float(np.median(s[m][short] / s_lp[short]))
-            if (short := s[m] < s_lp * (1 - MATCH_RTOL)).any()
-            else 1.0,
-            "median_us": float(np.median(t[m]) * 1e6),
-            "p99_us": float(np.percentile(t[m], 99) * 1e6),
-        }
-    # sanity of the optimal answers themselves
-    worst_viol = worst_res = 0.0
-    paths: Counter = Counter()
-    for c in data:
-        r = c.pop("optimal_result")
-        q = r.thrust_n
-        worst_viol = max(worst_viol, float(np.max(q - c["fwd"])), float(np.max(-c["rev"] - q)))
-        res = np.linalg.norm(c["w"] * (c["J"] @ q - r.scale * c["A"]))
-        worst_res = max(worst_res, float(res / np.linalg.norm(c["w"] * c["A"])))
-        paths[r.extra.get("path", "?")] += 1
+    methods = {m: _method_stats(s[m], t[m], s_lp) for m in METHODS}
+    worst_viol, worst_res, paths = _optimal_sanity(data)
     ns = np.array([c["n"] for c in data])
     rel_opt = np.abs(s["optimal"] - s_lp) / np.maximum(s_lp, 1e-300)
-    sat = s_lp < 1.0 - 1e-9
-    ratios = {"all": ratio_stats(t["highs"], t["optimal"])}
-    if sat.any():
-        ratios["saturated"] = ratio_stats(t["highs"][sat], t["optimal"][sat])
-    if (~sat).any():
-        ratios["reachable"] = ratio_stats(t["highs"][~sat], t["optimal"][~sat])
-    if highspy:
-        ratios["highspy all"] = ratio_stats(t["highspy"], t["optimal"])
-        if sat.any():
-            ratios["highspy saturated"] = ratio_stats(t["highspy"][sat], t["optimal"][sat])
+    ratios = _speed_ratios(t, s_lp)
     closed = check_closed_form(seed)
     return {
         "cases": cases,
@@ -604,13 +607,7 @@ def run(
         "optimal_paths": dict(paths),
         "frac_lp_s_eq_1": float(np.mean(s_lp >= 1.0 - 1e-12)),
         "frac_pinv_within_limits": float(np.mean(s["pinv"] >= 1.0)),
-        "median_us_by_n": {
-            f"{lo}-{hi}": {
-                m: float(np.median(t[m][(ns >= lo) & (ns <= hi)]) * 1e6) for m in METHODS
-            }
-            for lo, hi in ((3, 16), (17, 40), (41, 64))
-            if np.any((ns >= lo) & (ns <= hi))
-        },
+        "median_us_by_n": _median_us_by_n(t, ns),
         "grid": run_grid(grid_cases, seed, rounds, progress) if grid_cases > 0 else {},
         "batch": run_batch(batch_demands, seed, rounds, min(100, batch_demands))
         if batch_demands > 0
@@ -629,12 +626,8 @@ RATIO_LABELS = {
 }
 
 
-def format_report(res: dict) -> str:
+def _methods_table(res: dict) -> list[str]:
     lines = [
-        f"## Thrust allocation benchmark ({res['cases']} random cases, seed {res['seed']})",
-        "",
-        f"Times: {res['how_measured']}.",
-        "",
         "| method | mean s | matches LP s (1e-6 rel) | below LP s | short when LP s = 1 "
         "| median s/s_LP when short | max rel s error | median us | p99 us |",
         "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
@@ -647,7 +640,12 @@ def format_report(res: dict) -> str:
             f"| {st['median_ratio_when_short']:.3f} | {st['max_rel_err']:.2e} "
             f"| {st['median_us']:.0f} | {st['p99_us']:.0f} |"
         )
-    lines += ["", "Speed ratios, per case (t_reference / t_optimal on the same case):", ""]
+    return lines
+
+
+def _summary_lines(res: dict) -> list[str]:
+    """The speed ratios, the optimal answers' sanity and the times by swarm size."""
+    lines = ["", "Speed ratios, per case (t_reference / t_optimal on the same case):", ""]
     for key, st in res["ratios"].items():
         lines.append(f"- {RATIO_LABELS[key]}: **{format_ratio(st)}**")
     lines += [
@@ -668,68 +666,95 @@ def format_report(res: dict) -> str:
     ]
     for band, row in res["median_us_by_n"].items():
         lines.append(f"| {band} | " + " | ".join(f"{row[m]:.0f}" for m in METHODS) + " |")
-    if res["grid"]:
-        has_py = any("vs_highspy" in row for row in res["grid"].values())
-        lines += [
-            "",
-            "### optimal against HiGHS by swarm size and regime",
-            "",
-            "Ratios per case (t_HiGHS / t_optimal), p10 / p50 / p90; median CPU us per call.",
-            "",
-            "| n | regime | cases | matches LP | optimal us | scipy HiGHS us | "
-            "ratio vs scipy p10 / p50 / p90 |"
-            + (" highspy us | ratio vs highspy p10 / p50 / p90 |" if has_py else ""),
-            "|---|---|---:|:-:|---:|---:|---|" + ("---:|---|" if has_py else ""),
-        ]
-        for key, row in res["grid"].items():
-            n, reg = key.split("/")
-            v = row["vs_highs"]
-            line = (
-                f"| {n} | {REGIME_LABELS[reg]} | {row['cases']} | "
-                f"{'yes' if row['all_match'] else 'NO'} | {row['median_us']['optimal']:.0f} | "
-                f"{row['median_us']['highs']:.0f} | "
-                f"{v['p10']:.1f} / {v['p50']:.1f} / {v['p90']:.1f} |"
-            )
-            if has_py:
-                w = row["vs_highspy"]
-                line += (f" {row['median_us']['highspy']:.0f} | "
-                         f"{w['p10']:.1f} / {w['p50']:.1f} / {w['p90']:.1f} |")
-            lines.append(line)
-    if res["batch"]:
-        lines += [
-            "",
-            "### Many demands for one swarm (allocate_optimal_batch)",
-            "",
-            "CPU us per demand, each method's whole set timed as one call, interleaved "
-            "(alternating order, minimum of the rounds); scipy HiGHS on the first 100 demands.",
-            "",
-            "| n | demands | saturated | vectorised | batch us | single-call us | "
-            "scipy HiGHS us | single / batch | HiGHS / batch | batch == single | "
-            "batch == LP |",
-            "|---|---:|---:|---:|---:|---:|---:|---:|---:|:-:|:-:|",
-        ]
-        for n, row in res["batch"].items():
-            lines.append(
-                f"| {n} | {row['demands']} | {100 * row['saturated']:.0f} % | "
-                f"{100 * row['vectorised']:.1f} % | {row['us_batch']:.1f} | "
-                f"{row['us_single']:.0f} | {row['us_highs']:.0f} | "
-                f"{row['us_single'] / row['us_batch']:.1f}x | "
-                f"{row['us_highs'] / row['us_batch']:.0f}x | "
-                f"{'yes' if row['equal_single'] else 'NO'} | "
-                f"{'yes' if row['matches_lp'] else 'NO'} |"
-            )
-    lines += [
+    return lines
+
+
+def _grid_table(grid: dict) -> list[str]:
+    has_py = any("vs_highspy" in row for row in grid.values())
+    lines = [
+        "",
+        "### optimal against HiGHS by swarm size and regime",
+        "",
+        "Ratios per case (t_HiGHS / t_optimal), p10 / p50 / p90; median CPU us per call.",
+        "",
+        "| n | regime | cases | matches LP | optimal us | scipy HiGHS us | "
+        "ratio vs scipy p10 / p50 / p90 |"
+        + (" highspy us | ratio vs highspy p10 / p50 / p90 |" if has_py else ""),
+        "|---|---|---:|:-:|---:|---:|---|" + ("---:|---|" if has_py else ""),
+    ]
+    for key, row in grid.items():
+        n, reg = key.split("/")
+        v = row["vs_highs"]
+        line = (
+            f"| {n} | {REGIME_LABELS[reg]} | {row['cases']} | "
+            f"{'yes' if row['all_match'] else 'NO'} | {row['median_us']['optimal']:.0f} | "
+            f"{row['median_us']['highs']:.0f} | "
+            f"{v['p10']:.1f} / {v['p50']:.1f} / {v['p90']:.1f} |"
+        )
+        if has_py:
+            w = row["vs_highspy"]
+            line += (f" {row['median_us']['highspy']:.0f} | "
+                     f"{w['p10']:.1f} / {w['p50']:.1f} / {w['p90']:.1f} |")
+        lines.append(line)
+    return lines
+
+
+def _batch_table(batch: dict) -> list[str]:
+    lines = [
+        "",
+        "### Many demands for one swarm (allocate_optimal_batch)",
+        "",
+        "CPU us per demand, each method's whole set timed as one call, interleaved "
+        "(alternating order, minimum of the rounds); scipy HiGHS on the first 100 demands.",
+        "",
+        "| n | demands | saturated | vectorised | batch us | single-call us | "
+        "scipy HiGHS us | single / batch | HiGHS / batch | batch == single | "
+        "batch == LP |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|:-:|:-:|",
+    ]
+    for n, row in batch.items():
+        lines.append(
+            f"| {n} | {row['demands']} | {100 * row['saturated']:.0f} % | "
+            f"{100 * row['vectorised']:.1f} % | {row['us_batch']:.1f} | "
+            f"{row['us_single']:.0f} | {row['us_highs']:.0f} | "
+            f"{row['us_single'] / row['us_batch']:.1f}x | "
+            f"{row['us_highs'] / row['us_batch']:.0f}x | "
+            f"{'yes' if row['equal_single'] else 'NO'} | "
+            f"{'yes' if row['matches_lp'] else 'NO'} |"
+        )
+    return lines
+
+
+def _closed_form_table(rows: list[dict]) -> list[str]:
+    lines = [
         "",
         "### Closed-form cases (optimal)",
         "",
         "| case | s expected | s | abs s error | max q error / max limit | ok |",
         "|---|---:|---:|---:|---:|:-:|",
     ]
-    for row in res["closed_form"]:
+    for row in rows:
         lines.append(
             f"| {row['name']} | {row['s_expected']:.6f} | {row['s']:.6f} | {row['s_err']:.1e} "
             f"| {row['q_err']:.1e} | {'yes' if row['ok'] else 'NO'} |"
         )
+    return lines
+
+
+def format_report(res: dict) -> str:
+    lines = [
+        f"## Thrust allocation benchmark ({res['cases']} random cases, seed {res['seed']})",
+        "",
+        f"Times: {res['how_measured']}.",
+        "",
+        *_methods_table(res),
+        *_summary_lines(res),
+    ]
+    if res["grid"]:
+        lines += _grid_table(res["grid"])
+    if res["batch"]:
+        lines += _batch_table(res["batch"])
+    lines += _closed_form_table(res["closed_form"])
     return "\n".join(lines)
 
 

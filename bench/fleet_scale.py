@@ -319,18 +319,10 @@ def _loop(transport: Any, tick: Any, seconds: float, counters: list[_Counter]) -
     }
 
 
-def run_size(n: int, seconds: float, plan_timeout_s: float, directory: Path,
-             log: Any = None) -> dict[str, Any]:
-    from gcs.mission import Mission
-    from gcs.sim_process import SimulatorProcess
-    from gcs.transport_mavlink import MavlinkFleetTransport
-    from gcs.vessel import ThrustCommand
-
-    def say(text: str) -> None:
-        if log is not None:
-            print(f"  [n={n}] {text}", file=log, flush=True)
-
-    path, cfg = load_scenario(n, directory)
+def _plan(n: int, path: Path, plan_timeout_s: float, say: Any) -> tuple[dict[str, Any],
+                                                                     dict | None]:
+    """The report row's planning columns (paper and global pose generation, docking), and
+    the paper plan (None: not finished within ``plan_timeout_s``)."""
     row: dict[str, Any] = {"n": n}
     say("planning (paper + docking)")
     paper = timed_plan("paper", path, plan_timeout_s)
@@ -341,6 +333,13 @@ def run_size(n: int, seconds: float, plan_timeout_s: float, directory: Path,
     glob = timed_plan("global", path, plan_timeout_s)
     row["pose_global_s"] = glob["pose_cpu_s"] if glob else None
     row["plan_timeout_s"] = plan_timeout_s
+    return row, paper
+
+
+def _engaging_mission(cfg: Any, paper: dict | None, row: dict[str, Any]) -> Any:
+    """A Mission put straight into its engage phase with the plan (the paper plan, else the
+    initial phantoms with the Eq. 6 law); ``row["engage_law"]`` says which law."""
+    from gcs.mission import Mission
 
     mission = Mission(cfg)
     if paper is not None:
@@ -368,6 +367,46 @@ def run_size(n: int, seconds: float, plan_timeout_s: float, directory: Path,
             cfg.object.hull.vertices_m, 2.0, 1.0, 1.0)
         row["engage_law"] = "eq6"
     mission.phase = "engage"
+    return mission
+
+
+def _engage_tick(mission: Any) -> Any:
+    def tick(state: Any) -> list:
+        obj = state.object
+        mission._observe_geometry(state, obj)
+        if obj is None:
+            return []
+        return mission._phase_engage(state, obj)
+
+    return tick
+
+
+def _manipulate_tick(mission: Any, n: int) -> Any:
+    from gcs.vessel import ThrustCommand
+
+    def tick(state: Any) -> list:
+        obj = state.object
+        mission._observe_geometry(state, obj)
+        if obj is None:
+            return []
+        thrust, _ = mission._allocate(obj, state.time_s)
+        return [(i, ThrustCommand(float(thrust[i]))) for i in range(n)]
+
+    return tick
+
+
+def run_size(n: int, seconds: float, plan_timeout_s: float, directory: Path,
+             log: Any = None) -> dict[str, Any]:
+    from gcs.sim_process import SimulatorProcess
+    from gcs.transport_mavlink import MavlinkFleetTransport
+
+    def say(text: str) -> None:
+        if log is not None:
+            print(f"  [n={n}] {text}", file=log, flush=True)
+
+    path, cfg = load_scenario(n, directory)
+    row, paper = _plan(n, path, plan_timeout_s, say)
+    mission = _engaging_mission(cfg, paper, row)
 
     say("simulator")
     row["floor_us"] = pymavlink_floor_us()
@@ -383,28 +422,12 @@ def run_size(n: int, seconds: float, plan_timeout_s: float, directory: Path,
             row["missing_links"] = len(missing)
             time.sleep(1.0)  # the telemetry rates have been requested; let them start
             mission.start_time_s = mission.phase_started_s = mission.engage_started_s = None
-
-            def engage_tick(state: Any) -> list:
-                obj = state.object
-                mission._observe_geometry(state, obj)
-                if obj is None:
-                    return []
-                return mission._phase_engage(state, obj)
-
             say(f"engagement {seconds:g} s")
-            row["engage"] = _loop(transport, engage_tick, seconds, counters)
+            row["engage"] = _loop(transport, _engage_tick(mission), seconds, counters)
             row["engage_failure"] = mission.failure
-
-            def manipulate_tick(state: Any) -> list:
-                obj = state.object
-                mission._observe_geometry(state, obj)
-                if obj is None:
-                    return []
-                thrust, _ = mission._allocate(obj, state.time_s)
-                return [(i, ThrustCommand(float(thrust[i]))) for i in range(n)]
-
             say(f"manipulation {seconds:g} s")
-            row["manipulate"] = _loop(transport, manipulate_tick, seconds, counters)
+            row["manipulate"] = _loop(transport, _manipulate_tick(mission, n), seconds,
+                                      counters)
             row["streams_requested_per_s"] = 2 * cfg.gcs.telemetry_hz * n
         finally:
             transport.close()

@@ -4,22 +4,11 @@ assertions: the machine may be busy)."""
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
-_BENCH = Path(__file__).resolve().parents[1] / "bench" / "bench_allocation.py"
-
-
-def _load_bench():
-    spec = importlib.util.spec_from_file_location("bench_allocation", _BENCH)
-    module = importlib.util.module_from_spec(spec)
-    assert spec.loader is not None
-    spec.loader.exec_module(module)
-    return module
+from tests.bench_support import load_bench
 
 
 def test_bench_run_small_matches_lp() -> None:
-    bench = _load_bench()
+    bench = load_bench("bench_allocation")
     res = bench.run(cases=200, seed=1, rounds=2, grid_cases=12, batch_demands=30)
     assert res["cases"] == 200
     assert res["rounds"] == 2 and "interleaved" in res["how_measured"]

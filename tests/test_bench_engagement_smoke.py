@@ -3,23 +3,13 @@ link rows (latency, MAVLink-like telemetry) run."""
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import numpy as np
 
-
-def _bench():
-    path = Path(__file__).resolve().parents[1] / "bench" / "bench_engagement.py"
-    spec = importlib.util.spec_from_file_location("bench_engagement_smoke", path)
-    mod = importlib.util.module_from_spec(spec)
-    assert spec.loader is not None
-    spec.loader.exec_module(mod)
-    return mod
+from tests.bench_support import load_bench
 
 
 def test_bench_docking_smoke():
-    bench = _bench()
+    bench = load_bench("bench_engagement")
     r = bench.run(trials=5, seed=0, method="docking")
     assert r["trials"] == 5 and r["vessels"] == 20
     assert r["latched"] == 20 and r["trials_all_latched"] == 5
@@ -33,7 +23,7 @@ def test_bench_docking_smoke():
 def test_bench_batch_engine_matches_world():
     """The vectorised engine replays vehicle_sim.world.World: same latches, same scores (the
     paper's law intrudes and collides, so its scoring is exercised too)."""
-    bench = _bench()
+    bench = load_bench("bench_engagement")
     pairs = []
     for method, trials, seed in (("docking", 2, 7), ("paper", 2, 3)):
         a = bench.run(trials=trials, seed=seed, method=method, engine="batch")
@@ -46,14 +36,14 @@ def test_bench_batch_engine_matches_world():
 
 
 def test_bench_paper_method_runs():
-    bench = _bench()
+    bench = load_bench("bench_engagement")
     r = bench.run(trials=1, seed=1, method="paper")
     assert r["method"] == "paper" and r["vessels"] == 4
     assert 0.0 <= r["latch_rate"] <= 1.0
 
 
 def test_bench_engines_agree_through_a_delayed_link():
-    bench = _bench()
+    bench = load_bench("bench_engagement")
     a = bench.run(trials=1, seed=7, method="docking", command_latency_s=0.1,
                   telemetry_latency_s=0.15)
     b = bench.run(trials=1, seed=7, method="docking", engine="world", command_latency_s=0.1,
@@ -65,7 +55,7 @@ def test_bench_engines_agree_through_a_delayed_link():
 
 
 def test_bench_link_rows_and_table():
-    bench = _bench()
+    bench = load_bench("bench_engagement")
     rows = [
         bench.run(trials=2, seed=0, method="docking", command_latency_s=0.25,
                   telemetry_latency_s=0.25),

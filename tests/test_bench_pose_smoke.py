@@ -4,22 +4,11 @@ may be busy)."""
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
-_BENCH = Path(__file__).resolve().parents[1] / "bench" / "bench_pose.py"
-
-
-def _load_bench():
-    spec = importlib.util.spec_from_file_location("bench_pose", _BENCH)
-    module = importlib.util.module_from_spec(spec)
-    assert spec.loader is not None
-    spec.loader.exec_module(module)
-    return module
+from tests.bench_support import load_bench
 
 
 def test_bench_run_small() -> None:
-    bench = _load_bench()
+    bench = load_bench("bench_pose")
     res = bench.run(cases=2, seed=1, brute_starts=150, global_starts=16)
     assert res["cases"] == 3
     assert res["all_monotone"]

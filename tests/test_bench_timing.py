@@ -3,30 +3,20 @@
 from __future__ import annotations
 
 import doctest
-import importlib.util
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-_PATH = Path(__file__).resolve().parents[1] / "bench" / "timing.py"
-
-
-def _load():
-    spec = importlib.util.spec_from_file_location("bench_timing", _PATH)
-    module = importlib.util.module_from_spec(spec)
-    assert spec.loader is not None
-    spec.loader.exec_module(module)
-    return module
+from tests.bench_support import load_bench
 
 
 def test_doctests() -> None:
-    result = doctest.testmod(_load())
+    result = doctest.testmod(load_bench("timing"))
     assert result.attempted > 0 and result.failed == 0
 
 
 def test_order_alternates_and_answers_come_from_the_first_round() -> None:
-    timing = _load()
+    timing = load_bench("timing")
     calls: list[tuple[str, int]] = []
     seen: dict[tuple[str, int], object] = {}
 
@@ -57,7 +47,7 @@ def test_cpu_time_not_wall_time() -> None:
     """A method that sleeps costs (almost) no CPU time; one that spins does."""
     import time
 
-    timing = _load()
+    timing = load_bench("timing")
 
     def spin(_: object) -> None:
         t0 = time.process_time()
@@ -73,7 +63,7 @@ def test_cpu_time_not_wall_time() -> None:
 
 
 def test_ratio_stats_rejects_bad_input() -> None:
-    timing = _load()
+    timing = load_bench("timing")
     with pytest.raises(ValueError):
         timing.ratio_stats(np.array([]), np.array([]))
     with pytest.raises(ValueError):
