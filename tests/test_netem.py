@@ -21,6 +21,8 @@ import pytest
 from tests.conftest import PAPER_CONFIG, ROOT
 from vehicle_sim.netem import NetemRelay, parse_blackhole
 
+pytestmark = pytest.mark.integration
+
 
 def _poll(pred: Callable[[], bool], timeout_s: float, what: str) -> None:
     deadline = time.monotonic() + timeout_s
@@ -123,56 +125,58 @@ def _exchange(relay: NetemRelay, n: int, offset: int = 0, burst: int = 25) -> Cl
     return c
 
 
-def test_no_impairment_is_transparent(echo: Echo) -> None:
-    with NetemRelay([echo.port]) as relay:
-        c = _exchange(relay, 500)
-        assert sorted(k for k, _ in c.got) == list(range(500))
-        cnt = relay.counts()
-        assert cnt["up"]["forwarded"] == cnt["down"]["forwarded"] == 500
-        assert len(echo.senders) == 1  # one relay socket per target port
-        c.close()
+# what each impairment must do to n datagrams echoed through the relay: check(n, counts,
+# the client's (id, round trip) list, the echo server)
+def _transparent(n: int, cnt: dict, got: list, echo: Echo) -> None:
+    assert sorted(k for k, _ in got) == list(range(n))
+    assert cnt["up"]["forwarded"] == cnt["down"]["forwarded"] == n
+    assert len(echo.senders) == 1  # one relay socket per target port
 
 
-def test_loss_statistics_per_direction(echo: Echo) -> None:
-    n = 2000
-    with NetemRelay([echo.port], loss_up=0.2, seed=1) as relay:
+def _loss_up_only(n: int, cnt: dict, got: list, echo: Echo) -> None:
+    dropped = cnt["up"]["dropped"]
+    assert 0.16 * n <= dropped <= 0.24 * n, dropped  # 0.2 +- 4 sigma
+    assert cnt["down"]["dropped"] == 0
+    assert echo.received == n - dropped == len(got)
+
+
+def _loss_both_ways(n: int, cnt: dict, got: list, echo: Echo) -> None:
+    fraction = len(got) / n
+    assert 0.42 <= fraction <= 0.56, fraction  # 0.7 * 0.7 = 0.49
+    assert cnt["down"]["dropped"] > 0.2 * cnt["down"]["received"]
+
+
+def _duplicated_up(n: int, cnt: dict, got: list, echo: Echo) -> None:
+    dups = cnt["up"]["duplicated"]
+    assert 0.075 * n <= dups <= 0.125 * n, dups
+    assert cnt["up"]["forwarded"] == n + dups == echo.received
+    assert len(got) == n + dups
+    assert len({k for k, _ in got}) == n  # every one, some twice
+
+
+def _delayed(n: int, cnt: dict, got: list, echo: Echo) -> None:
+    rtts = sorted(r for _, r in got)
+    assert len(rtts) == n
+    assert rtts[0] >= 2 * 0.040 - 1e-3  # two legs, each >= delay - jitter
+    assert rtts[len(rtts) // 2] < 2.0  # loose: a loaded machine
+
+
+@pytest.mark.parametrize(("impairment", "n", "check"), [
+    pytest.param({}, 500, _transparent, id="none is transparent"),
+    pytest.param({"loss_up": 0.2, "seed": 1}, 2000, _loss_up_only, id="20 % loss up"),
+    pytest.param({"loss": 0.3, "seed": 2}, 2000, _loss_both_ways, id="30 % loss both ways"),
+    pytest.param({"dup_up": 0.1, "seed": 3}, 2000, _duplicated_up, id="10 % duplicated up"),
+    pytest.param({"delay_ms": 60, "jitter_ms": 20, "seed": 4}, 200, _delayed,
+                 id="60 +- 20 ms delay"),
+])
+def test_impairment_statistics(echo: Echo, impairment: dict, n: int,
+                               check: Callable[[int, dict, list, Echo], None]) -> None:
+    with NetemRelay([echo.port], **impairment) as relay:
         c = _exchange(relay, n)
-        cnt = relay.counts()
-        dropped = cnt["up"]["dropped"]
-        assert 0.16 * n <= dropped <= 0.24 * n, dropped  # 0.2 +- 4 sigma
-        assert cnt["down"]["dropped"] == 0
-        assert echo.received == n - dropped == len(c.got)
-        c.close()
-    with NetemRelay([echo.port], loss=0.3, seed=2) as relay:  # both ways
-        c = _exchange(relay, n)
-        cnt = relay.counts()
-        fraction = len(c.got) / n
-        assert 0.42 <= fraction <= 0.56, fraction  # 0.7 * 0.7 = 0.49
-        assert cnt["down"]["dropped"] > 0.2 * cnt["down"]["received"]
-        c.close()
-
-
-def test_duplication_statistics(echo: Echo) -> None:
-    n = 2000
-    with NetemRelay([echo.port], dup_up=0.1, seed=3) as relay:
-        c = _exchange(relay, n)
-        cnt = relay.counts()
-        dups = cnt["up"]["duplicated"]
-        assert 0.075 * n <= dups <= 0.125 * n, dups
-        assert cnt["up"]["forwarded"] == n + dups == echo.received
-        assert len(c.got) == n + dups
-        assert len({k for k, _ in c.got}) == n  # every one, some twice
-        c.close()
-
-
-def test_delay_and_jitter_bound_the_round_trip(echo: Echo) -> None:
-    with NetemRelay([echo.port], delay_ms=60, jitter_ms=20, seed=4) as relay:
-        c = _exchange(relay, 200)
-        rtts = sorted(r for _, r in c.got)
-        assert len(rtts) == 200
-        assert rtts[0] >= 2 * 0.040 - 1e-3  # two legs, each >= delay - jitter
-        assert rtts[len(rtts) // 2] < 2.0  # loose: a loaded machine
-        c.close()
+        try:
+            check(n, relay.counts(), c.got, echo)
+        finally:
+            c.close()
 
 
 def test_replies_go_to_the_last_ground_station_address(echo: Echo) -> None:
