@@ -2,7 +2,9 @@ from __future__ import annotations
 
 import os
 import sys
+from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 from hypothesis import settings
@@ -23,6 +25,24 @@ PAPER_CONFIG = ROOT / "configs" / "paper.toml"
 @pytest.fixture
 def paper_config_path() -> Path:
     return PAPER_CONFIG
+
+
+@pytest.fixture(scope="module")
+def discard_transport() -> Iterator[Any]:
+    """The paper mission's MavlinkFleetTransport with every link pointed at the discard port
+    (udpout:127.0.0.1:9): what the ground station sends, with nobody answering. One per
+    module; closed after it (links and command workers: no thread outlives the module)."""
+    from gcs.config import load_config
+    from gcs.transport_mavlink import MavlinkFleetTransport
+
+    cfg = load_config(PAPER_CONFIG)
+    t = MavlinkFleetTransport(cfg, connections={v.name: "udpout:127.0.0.1:9"
+                                                for v in cfg.vessels},
+                              tracker_connection="udpout:127.0.0.1:9")
+    try:
+        yield t
+    finally:
+        t.close()
 
 
 def _burn() -> None:  # pragma: no cover - runs in a child process

@@ -6,6 +6,8 @@ from __future__ import annotations
 import dataclasses
 import select
 import socket
+import subprocess
+import sys
 import threading
 from collections.abc import Callable
 from pathlib import Path
@@ -16,7 +18,7 @@ from gcs.mission import Mission
 from gcs.runner import run_mission
 from gcs.signing import generate_key, write_key_file
 from gcs.transport_mavlink import MavlinkFleetTransport
-from tests.conftest import PAPER_CONFIG
+from tests.conftest import PAPER_CONFIG, ROOT
 from vehicle_sim.mavlink_server import SimulatorServer
 
 
@@ -39,6 +41,33 @@ def signed_config(tmp_path: Path, *, signed: bool = True, udp_peer: str = "",
                                sim=dataclasses.replace(cfg.sim,
                                                        startup_delay_s=startup_delay_s),
                                bus=dataclasses.replace(cfg.bus, enabled=False))
+
+
+def start_attacker(script: str, spec_path: Path) -> subprocess.Popen[str]:
+    """``tests/<script>`` (spoofer.py, fuzzer.py) on its JSON spec, once it says READY; it
+    waits for one line on stdin (its go) and reports on stdout. The caller kills it."""
+    proc = subprocess.Popen([sys.executable, str(ROOT / "tests" / script), str(spec_path)],
+                            stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    assert proc.stdin is not None and proc.stdout is not None
+    try:
+        assert proc.stdout.readline().strip() == "READY"
+    except BaseException:
+        proc.kill()
+        proc.communicate()
+        raise
+    return proc
+
+
+class SendRecorder:
+    """Stands in for a link's ``send``: keeps every message it is given (as sent)."""
+
+    def __init__(self) -> None:
+        self.msgs: list[Any] = []
+
+    def send(self, msg: Any) -> bool:
+        self.msgs.append(msg)
+        return True
 
 
 class UdpRelay:

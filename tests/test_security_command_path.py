@@ -19,9 +19,11 @@ from gcs.config import ThrottleMap, load_config
 from gcs.goals import parse_goal
 from gcs.mission import Mission
 from gcs.transport_inproc import InProcessTransport
-from gcs.transport_mavlink import MavlinkFleetTransport
 from gcs.vessel import FleetState, ObjectState
 from tests.conftest import PAPER_CONFIG
+from tests.security_support import SendRecorder
+
+pytestmark = pytest.mark.integration
 
 
 @pytest.fixture(scope="module")
@@ -43,16 +45,6 @@ def snapshots() -> list[tuple[Mission, FleetState]]:
     return out
 
 
-@pytest.fixture(scope="module")
-def transport() -> Any:
-    cfg = load_config(PAPER_CONFIG)
-    t = MavlinkFleetTransport(cfg, connections={v.name: "udpout:127.0.0.1:9"
-                                                for v in cfg.vessels},
-                              tracker_connection="udpout:127.0.0.1:9")
-    yield t
-    t.close()  # links and command workers: no thread outlives the module
-
-
 # what the telemetry boundary lets through (gcs/telemetry.py): positions within 50 km of
 # the origin, speeds below 50 m/s, headings wrapped, yaw rates below 20 rad/s
 _POS = st.one_of(st.floats(-1e3, 1e3), st.sampled_from([1e3, -1e3, 0.0]))
@@ -60,26 +52,17 @@ _VEL = st.floats(-35.0, 35.0)
 _ANG = st.floats(-math.pi, math.pi)
 
 
-class _Recorder:
-    def __init__(self) -> None:
-        self.msgs: list[Any] = []
-
-    def send(self, msg: Any) -> bool:
-        self.msgs.append(msg)
-        return True
-
-
 @pytest.mark.slow
 @settings(max_examples=20, deadline=None, phases=[Phase.explicit, Phase.generate],
           suppress_health_check=[HealthCheck.too_slow])
 @given(data=st.data())
 def test_whatever_the_telemetry_setpoints_stay_in_bounds(
-        snapshots: list[tuple[Mission, FleetState]], transport: Any, data: Any) -> None:
+        snapshots: list[tuple[Mission, FleetState]], discard_transport: Any, data: Any) -> None:
     k = data.draw(st.integers(0, len(snapshots) - 1), label="snapshot")
     base_mission, base_state = snapshots[k]
     mission = copy.deepcopy(base_mission)
     limits = []
-    for ch in transport.vessels:
+    for ch in discard_transport.vessels:
         fwd = data.draw(st.floats(1.0, 3000.0), label="fwd")
         rev = data.draw(st.floats(1.0, 3000.0), label="rev")
         vmax = data.draw(st.floats(0.05, 10.0), label="vmax")
@@ -119,16 +102,16 @@ def test_whatever_the_telemetry_setpoints_stay_in_bounds(
         state = FleetState(time_s=t, vessels=tuple(vessels), object=obj)
         commands = mission.step(state)  # no input may make the mission raise
         recs = []
-        for ch in transport.vessels:
-            rec = _Recorder()
+        for ch in discard_transport.vessels:
+            rec = SendRecorder()
             ch.link.send = rec.send  # type: ignore[method-assign]
             recs.append(rec)
         try:
-            transport.apply([(i, c) for i, c in commands
+            discard_transport.apply([(i, c) for i, c in commands
                              if type(c).__name__ in ("VelocityCommand", "ThrustCommand",
                                                      "HeadingSpeedCommand")])
         finally:
-            for ch in transport.vessels:
+            for ch in discard_transport.vessels:
                 del ch.link.send
         for i, rec in enumerate(recs):
             for m in rec.msgs:

@@ -8,18 +8,15 @@ from __future__ import annotations
 
 import json
 import logging
-import subprocess
-import sys
 import time
 from pathlib import Path
 from typing import Any
 
 import pytest
 
-from tests.conftest import ROOT
-from tests.security_support import UdpMission, signed_config
+from tests.security_support import UdpMission, signed_config, start_attacker
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.integration]
 
 COUNT = 10_000
 SPEEDUP = 2.0
@@ -47,11 +44,8 @@ def test_fuzzed_ports_mission_still_succeeds(tmp_path: Path) -> None:
             "count": COUNT, "duration_s": 10.0, "seed": 10}
     spec_path = tmp_path / "fuzz.json"
     spec_path.write_text(json.dumps(spec))
-    proc = subprocess.Popen([sys.executable, str(ROOT / "tests" / "fuzzer.py"), str(spec_path)],
-                            stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
-    assert proc.stdout is not None and proc.stdin is not None
-    assert proc.stdout.readline().strip() == "READY"
+    proc = start_attacker("fuzzer.py", spec_path)
+    assert proc.stdin is not None
     started: list[float] = []
     dead_threads: list[str] = []
 

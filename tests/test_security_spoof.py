@@ -13,7 +13,6 @@ from __future__ import annotations
 import json
 import math
 import subprocess
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -22,10 +21,9 @@ import pytest
 
 from gcs.frames import GeodeticOrigin, degrees_to_e7
 from gcs.signing import generate_key, read_key_file
-from tests.conftest import ROOT
-from tests.security_support import UdpMission, signed_config
+from tests.security_support import UdpMission, signed_config, start_attacker
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.integration]
 
 # Docking over UDP is sensitive to scheduling jitter (x speedup in sim time) on a loaded
 # 2-core machine: the signed run, which must succeed, goes at 1.5x; the runs expected to
@@ -56,13 +54,7 @@ def _spec(m: UdpMission, tmp_path: Path, duration_s: float) -> Path:
 
 
 def _start_spoofer(m: UdpMission, tmp_path: Path, duration_s: float) -> subprocess.Popen[str]:
-    proc = subprocess.Popen([sys.executable, str(ROOT / "tests" / "spoofer.py"),
-                             str(_spec(m, tmp_path, duration_s))],
-                            stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
-    assert proc.stdout is not None
-    assert proc.stdout.readline().strip() == "READY"
-    return proc
+    return start_attacker("spoofer.py", _spec(m, tmp_path, duration_s))
 
 
 class _Watch:
@@ -217,10 +209,7 @@ def test_unsigned_tracker_takeover_is_not_a_success(tmp_path: Path) -> None:
                                                                degrees_to_e7(lon)],
                 fake_yaw_ned=math.pi / 2 - float(target[2]))
     path.write_text(json.dumps(spec))
-    proc = subprocess.Popen([sys.executable, str(ROOT / "tests" / "spoofer.py"), str(path)],
-                            stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
-    assert proc.stdout is not None and proc.stdout.readline().strip() == "READY"
+    proc = start_attacker("spoofer.py", path)
     started: list[bool] = []
 
     def on_tick(mission: Any, state: Any, commands: Any) -> None:
