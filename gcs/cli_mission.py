@@ -71,10 +71,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 def cmd_demo(args: argparse.Namespace) -> int:
     from gcs.sim_process import SimulatorProcess
 
-    cfg = load_mission_config(args.config)
-    problem = flag_problem(args)
-    if problem:
-        print(f"error: {problem}", file=sys.stderr)
+    cfg = _config_with_good_flags(args)
+    if cfg is None:
         return EXIT_USAGE
     out = prepare_out(args.out, cfg, args.force)
     print(f"starting the bundled simulator ({cfg.source_path}, speedup {args.speedup:g}) ...",
@@ -84,6 +82,16 @@ def cmd_demo(args: argparse.Namespace) -> int:
         print(f"simulator ready: {sim.ports}", file=sys.stderr)
         return _run_mavlink(args, cfg, out, connections=sim.connections(),
                             tracker_connection=sim.tracker_connection())
+
+
+def _config_with_good_flags(args: argparse.Namespace) -> MissionConfig | None:
+    """``demo`` / ``run``: the config, or None once a bad numeric flag is named (stderr)."""
+    cfg = load_mission_config(args.config)
+    problem = flag_problem(args)
+    if problem:
+        print(f"error: {problem}", file=sys.stderr)
+        return None
+    return cfg
 
 
 def flag_problem(args: argparse.Namespace) -> str:
@@ -100,10 +108,8 @@ def flag_problem(args: argparse.Namespace) -> str:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    cfg = load_mission_config(args.config)
-    problem = flag_problem(args)
-    if problem:
-        print(f"error: {problem}", file=sys.stderr)
+    cfg = _config_with_good_flags(args)
+    if cfg is None:
         return EXIT_USAGE
     mission = None
     if getattr(args, "resume", None) is not None:
