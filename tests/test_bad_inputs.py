@@ -20,6 +20,9 @@ from gcs.config import ConfigError, load_config
 from tests.conftest import PAPER_CONFIG, ROOT
 from vehicle_sim import __main__ as sim_main
 
+pytestmark = pytest.mark.integration
+
+
 BASE = PAPER_CONFIG.read_text()
 
 

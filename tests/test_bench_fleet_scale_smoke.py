@@ -4,22 +4,15 @@ the machine may be busy)."""
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
+import pytest
 
-_BENCH = Path(__file__).resolve().parents[1] / "bench" / "fleet_scale.py"
+from tests.bench_support import load_bench
 
-
-def _load_bench():
-    spec = importlib.util.spec_from_file_location("fleet_scale", _BENCH)
-    module = importlib.util.module_from_spec(spec)
-    assert spec.loader is not None
-    spec.loader.exec_module(module)
-    return module
+pytestmark = pytest.mark.integration
 
 
 def test_fleet_scale_quick_run() -> None:
-    bench = _load_bench()
+    bench = load_bench("fleet_scale")
     rows = bench.run([4], seconds=1.0, plan_timeout_s=60.0)
     (row,) = rows
     assert row["missing_links"] == 0
@@ -36,7 +29,7 @@ def test_fleet_scale_quick_run() -> None:
 
 
 def test_start_poses_clear_of_each_other_and_the_barge() -> None:
-    bench = _load_bench()
+    bench = load_bench("fleet_scale")
     p = bench.start_poses(240)
     assert len(p) == 240
     assert float(bench.barge_hull().signed_distance_m(p[:, :2]).min()) > 11.0

@@ -13,6 +13,9 @@ import pytest
 from gcs.bus import BusError, NullBus, TelemetryBus, make_bus, subscribe
 from gcs.vessel import FleetState, ObjectState, ThrustCommand, VesselState
 
+pytestmark = pytest.mark.integration
+
+
 TIMEOUT_S = 5.0
 LOOPBACK_EPHEMERAL = ["tcp/127.0.0.1:0"]
 

@@ -12,6 +12,8 @@ import pytest
 from gcs import configure_logging, package_version
 from tests.conftest import ROOT
 
+pytestmark = pytest.mark.integration
+
 
 @pytest.mark.parametrize("module", ["gcs", "vehicle_sim"])
 def test_version(module: str) -> None:

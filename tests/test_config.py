@@ -12,6 +12,9 @@ import pytest
 from gcs.config import ConfigError, load_config
 from tests.conftest import PAPER_CONFIG, ROOT
 
+pytestmark = pytest.mark.integration
+
+
 BASE = PAPER_CONFIG.read_text()
 
 

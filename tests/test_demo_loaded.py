@@ -17,7 +17,7 @@ import pytest
 
 from tests.conftest import PAPER_CONFIG, ROOT
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.integration]
 
 
 @pytest.mark.parametrize("speedup", [3.0])

@@ -17,6 +17,9 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.integration
+
+
 ROOT = Path(__file__).resolve().parent.parent
 NOTES = ROOT / "docs" / "paper_notes.md"
 BEHAVIOUR = ROOT / "docs" / "ardupilot_behaviour.md"

@@ -32,7 +32,7 @@ from gcs.vessel import ROVER_MODE_NUMBERS
 from tests.conftest import PAPER_CONFIG, ROOT
 from vehicle_sim.mavlink_server import SimulatorServer
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.integration]
 
 
 def _env() -> dict[str, str]:

@@ -20,6 +20,8 @@ from tests.conftest import PAPER_CONFIG, ROOT
 from tests.test_link_fakes import poll
 from vehicle_sim.mavlink_server import SimulatorServer
 
+pytestmark = pytest.mark.integration
+
 
 def test_create_from_a_passphrase_on_stdin_matches_mavproxy(tmp_path: Path) -> None:
     out = tmp_path / "asv1.key"

@@ -14,6 +14,9 @@ from gcs.frames import GeodeticOrigin, LocalNedFrame
 from gcs.link import VesselLink, parse_connection
 from tests.test_link_fakes import FakeAutopilot, poll
 
+pytestmark = pytest.mark.integration
+
+
 ORIGIN = GeodeticOrigin(38.9786, -76.4800, 0.0)
 
 

@@ -29,6 +29,8 @@ from tests.test_link_fakes import (
     silent_then_accept,
 )
 
+pytestmark = pytest.mark.integration
+
 
 @pytest.fixture
 def pair() -> Iterator[tuple[FakeAutopilot, VesselLink]]:

@@ -31,6 +31,8 @@ from gcs.runner import run_mission
 from gcs.transport_inproc import InProcessTransport
 from tests.conftest import PAPER_CONFIG, ROOT
 
+pytestmark = pytest.mark.integration
+
 
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Mission]:

@@ -16,6 +16,8 @@ from gcs.transport_inproc import InProcessTransport
 from gcs.vessel import FleetState
 from tests.conftest import PAPER_CONFIG
 
+pytestmark = pytest.mark.integration
+
 
 @pytest.fixture
 def cfg():

@@ -25,6 +25,9 @@ from gcs.transport_inproc import InProcessTransport
 from tests.conftest import PAPER_CONFIG, ROOT
 from tests.test_sim_support import modified_config
 
+pytestmark = pytest.mark.integration
+
+
 SAFE = {"SYSID_MYGCS": 255.0, "FS_GCS_ENABLE": 1.0, "FS_GCS_TIMEOUT": 5.0,
         "RC_OVERRIDE_TIME": 3.0, "MOT_SLEWRATE": 100.0, "GRIP_ENABLE": 1.0, "RC3_DZ": 30.0}
 

@@ -19,6 +19,9 @@ from gcs.recorder import McapRecorder
 from gcs.replay import RecordingError, main, read_mission, replay_to_bus
 from gcs.vessel import FleetState, ObjectState, VelocityCommand, VesselState
 
+pytestmark = pytest.mark.integration
+
+
 TIMEOUT_S = 5.0
 REPO = Path(__file__).resolve().parents[1]
 N_TICKS = 40

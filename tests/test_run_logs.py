@@ -21,7 +21,7 @@ from mcap.reader import make_reader
 from gcs.plots import FIGURES
 from tests.conftest import PAPER_CONFIG, ROOT
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.integration]
 
 FOXGLOVE_SCHEMAS = {"/tf": "foxglove.FrameTransform", "/scene": "foxglove.SceneUpdate",
                     "/fix/asv1": "foxglove.LocationFix", "/fix/object": "foxglove.LocationFix",

@@ -27,6 +27,8 @@ from gcs.signing import (
 )
 from tests.test_link_fakes import FakeAutopilot, poll
 
+pytestmark = pytest.mark.integration
+
 
 def _pair(key_tx: bytes, key_rx: bytes | None, *, rx_state: SigningState | None = None
           ) -> tuple[SecureMAVLink, SecureMAVLink]:

@@ -20,6 +20,9 @@ except ImportError:  # pragma: no cover
     from test_sim_support import PAPER_TOML, REPO, Link  # type: ignore[no-redef]
 
 
+pytestmark = pytest.mark.integration
+
+
 def _env() -> dict[str, str]:
     env = dict(os.environ)
     env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")

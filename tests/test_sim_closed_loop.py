@@ -34,6 +34,9 @@ except ImportError:  # pragma: no cover
         world_xy_from_gpi,
     )
 
+pytestmark = pytest.mark.integration
+
+
 # attachment targets in the object's body frame: [x, y, thrust heading] (the vessel arrives
 # heading along its thrust direction, into the hull)
 TARGETS_BODY = np.array([

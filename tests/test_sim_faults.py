@@ -43,6 +43,9 @@ except ImportError:  # pragma: no cover
         wait_sim_time,
     )
 
+pytestmark = pytest.mark.integration
+
+
 CMD_PREFLIGHT_REBOOT = 246
 
 

@@ -45,6 +45,9 @@ except ImportError:  # pragma: no cover
     )
 
 
+pytestmark = pytest.mark.integration
+
+
 @pytest.fixture
 def srv() -> Iterator[SimulatorServer]:
     with running_server(speedup=4.0) as s:

@@ -25,6 +25,9 @@ from vehicle_sim.boat_model import SITL_MOTORBOAT, BoatState, HullParams
 from vehicle_sim.scenario import vessel_specs
 from vehicle_sim.world import LatchRules, ObjectSpec, VesselSpec, World
 
+pytestmark = pytest.mark.integration
+
+
 DT = 0.01
 
 

@@ -12,6 +12,9 @@ import pytest
 from gcs.plots import FIGURES
 from tests.conftest import PAPER_CONFIG, ROOT
 
+pytestmark = pytest.mark.integration
+
+
 SUMMARY_KEYS = {
     "pose_generation": {"method", "V_initial", "V_final", "V_normalised_final", "iterations",
                         "V_monotone", "min_separation_m", "poses"},

@@ -28,6 +28,9 @@ from gcs.vessel import FleetState, ObjectState, VesselState
 from gcs.watch import WatchModel
 from tests.conftest import PAPER_CONFIG, ROOT
 
+pytestmark = pytest.mark.integration
+
+
 DOC = ROOT / "docs" / "telemetry.md"
 
 

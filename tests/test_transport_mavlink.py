@@ -28,6 +28,9 @@ from gcs.vessel import (
 )
 from tests.test_link_fakes import FakeAutopilot, poll, refuse, silent
 
+pytestmark = pytest.mark.integration
+
+
 ROOT = Path(__file__).resolve().parent.parent
 CONFIG = ROOT / "configs" / "paper.toml"
 

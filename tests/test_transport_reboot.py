@@ -12,6 +12,8 @@ from gcs.vessel import GripperCommand
 from tests.test_link_fakes import poll
 from tests.test_transport_mavlink import Fleet, intervals
 
+pytestmark = pytest.mark.integration
+
 
 @pytest.fixture
 def fleet():
