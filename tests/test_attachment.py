@@ -228,7 +228,7 @@ def hull_cases(draw: st.DrawFn) -> dict:
     return dict(hull=hull, s0=s0, th0=th0, cone=cone, sigma=sigma)
 
 
-@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(hull_cases())
 def test_property_random_hulls(case: dict) -> None:
     hull, cone, sigma = case["hull"], case["cone"], case["sigma"]

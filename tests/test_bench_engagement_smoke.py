@@ -4,8 +4,11 @@ link rows (latency, MAVLink-like telemetry) run."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from tests.bench_support import load_bench
+
+pytestmark = pytest.mark.integration
 
 
 def test_bench_docking_smoke():

@@ -4,7 +4,11 @@ may be busy)."""
 
 from __future__ import annotations
 
+import pytest
+
 from tests.bench_support import load_bench
+
+pytestmark = pytest.mark.integration
 
 
 def test_bench_run_small() -> None:

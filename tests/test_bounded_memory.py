@@ -9,6 +9,7 @@ import pickle
 from pathlib import Path
 
 import numpy as np
+import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -21,6 +22,9 @@ from gcs.run_outputs import RunRecorder
 from gcs.runner import run_mission
 from gcs.transport_inproc import InProcessTransport
 from tests.conftest import PAPER_CONFIG
+
+pytestmark = pytest.mark.integration
+
 
 CAP = 256
 EVENTS_CAP = 40

@@ -717,6 +717,7 @@ def test_ready_needs_a_heading_the_latch_accepts():
         assert bool(ready[0]) is want
 
 
+@pytest.mark.integration  # benchmark runs
 def test_bench_link_rows_dock_everyone():
     """Random target sets through 0.25 s each way, and through the MAVLink-like link
     (quantised telemetry, 40/60 ms telemetry schedule, late ticks, long planning ticks)."""
@@ -780,6 +781,7 @@ def _mission_summary(cmd_lat, tel_lat, *, quantise=False, stop_after_engage=Fals
     )
 
 
+@pytest.mark.integration  # whole missions
 @pytest.mark.parametrize("latency", [0.0, 0.1, 0.25])
 def test_mission_latency_sweep(latency):
     """The paper mission in process through latency each way: everyone latches, no free
@@ -795,6 +797,7 @@ def test_mission_latency_sweep(latency):
         assert s["success"], s["failure"]
 
 
+@pytest.mark.integration  # a whole mission
 def test_mission_with_quantised_telemetry_and_latency():
     s = _mission_summary(0.1, 0.1, quantise=True)
     e = s["engagement"]

@@ -23,6 +23,8 @@ from gcs.transport_inproc import InProcessTransport
 from gcs.vessel import HeadingSpeedCommand, VelocityCommand
 from tests.conftest import PAPER_CONFIG
 
+pytestmark = pytest.mark.integration
+
 
 class RecordingTransport(InProcessTransport):
     """Remembers every command with whether the vessel was latched (physically) then."""

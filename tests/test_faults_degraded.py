@@ -18,6 +18,9 @@ from gcs.transport_inproc import InProcessTransport
 from gcs.vessel import FleetState, VesselState
 from tests.conftest import PAPER_CONFIG, ROOT
 
+pytestmark = pytest.mark.integration
+
+
 FIVE_BOATS = ROOT / "configs" / "five_boats.toml"
 
 

@@ -37,6 +37,7 @@ def _legend(ax) -> list[str]:
     return [t.get_text() for t in ax.get_legend().get_texts()]
 
 
+@pytest.mark.integration  # goal_change_data flies a whole mission
 def test_fig8_errors_in_their_own_panel_and_every_target(goal_change_data) -> None:
     fig = plots._fig8(goal_change_data)
     ax, ex = fig.axes
@@ -52,6 +53,7 @@ def test_fig8_errors_in_their_own_panel_and_every_target(goal_change_data) -> No
     plt.close(fig)
 
 
+@pytest.mark.integration  # goal_change_data flies a whole mission
 def test_fig6_units_on_every_axis_fig5_unit_and_legends(goal_change_data) -> None:
     fig = plots._fig6(goal_change_data)
     for ax in fig.axes:

@@ -13,6 +13,9 @@ from gcs.transport_inproc import InProcessTransport
 from gcs.vessel import FleetState
 from tests.conftest import PAPER_CONFIG
 
+pytestmark = pytest.mark.integration
+
+
 HOLD = 4
 
 

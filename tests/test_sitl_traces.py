@@ -30,6 +30,9 @@ from vehicle_sim.sitl_replay import (
     sitl_motorboat_spec,
 )
 
+pytestmark = pytest.mark.integration
+
+
 RECORDED = json.loads((DATA_DIR / "key_figures.json").read_text())
 
 

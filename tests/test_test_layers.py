@@ -1,6 +1,8 @@
 """The two test layers stay honest (issue 13): ``-m "not integration"`` is the fast layer,
 so every test module that opens sockets or starts processes must be marked
-``integration`` at module level (``pytestmark``), and the markers must be registered."""
+``integration`` at module level (``pytestmark``), and the markers must be registered.
+(Whole-mission, simulator-scenario and benchmark runs are marked ``integration`` too, by
+hand: they take seconds each; see README "Tests".)"""
 
 from __future__ import annotations
 
