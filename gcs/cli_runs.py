@@ -28,7 +28,6 @@ class OutDirError(ConfigError):
     """--out cannot be used (exit 2, one line)."""
 
 
-
 def default_run_dir(mission_name: str, now: float | None = None,
                     root: Path = RUNS_DIR) -> Path:
     """``runs/<UTC timestamp>-<mission name>/``, never an existing directory.
@@ -178,7 +177,6 @@ class OperatorSignals:
         return EXIT_SIGTERM if self.received[0] == signal.SIGTERM else EXIT_SIGINT
 
 
-# --- shared pieces --------------------------------------------------------------------------
 def load_mission_config(path: Path, allocator: str | None = None) -> MissionConfig:
     cfg = load_config(path)
     if allocator is not None:
