@@ -18,7 +18,7 @@ import pytest
 
 from asv_interface.config import load_config
 from gcs.bus import TelemetryBus, open_session
-from gcs.cli import _end_of_run
+from gcs.cli_runs import end_of_run
 from gcs.mission import Mission
 from gcs.run_outputs import RunBus
 from gcs.runner import run_mission
@@ -27,6 +27,9 @@ from gcs.transport_inproc import InProcessTransport
 from gcs.vessel import FleetState, ObjectState, VesselState
 from gcs.watch import WatchModel
 from tests.conftest import PAPER_CONFIG, ROOT
+
+pytestmark = pytest.mark.integration
+
 
 DOC = ROOT / "docs" / "telemetry.md"
 
@@ -74,7 +77,7 @@ def test_second_process_receives_every_documented_key() -> None:
         transport = InProcessTransport(cfg)
         board = StatusBoard(cfg.name)
         summary = run_mission(mission, transport, bus=RunBus(bus, mission, board))
-        _end_of_run(transport, mission, board, bus, summary)
+        end_of_run(transport, mission, board, bus, summary)
         stdout, _ = watcher.communicate(timeout=60)
         screen, _ = table.communicate(timeout=60)
     finally:
