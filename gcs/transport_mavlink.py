@@ -34,36 +34,38 @@ its clock) still sees them often enough.
 from __future__ import annotations
 
 import collections
-import contextlib
 import logging
 import math
 import queue
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from gcs.command_codec import (
+    LatchWithoutGripper,
+    RejectCommand,
+    RunCommandLong,
+    SendHeadingSpeed,
+    SendThrottle,
+    SendVelocity,
+    command_outcome,
+    encode,
+)
 from gcs.commands import CommandResult, VesselCommands
 from gcs.config import MissionConfig, VesselConfig
-from gcs.frames import GeodeticOrigin, ned_from_enu, yaw_ned_from_theta_enu
+from gcs.frames import GeodeticOrigin, yaw_ned_from_theta_enu
 from gcs.link import LinkStats, VesselLink
 from gcs.params import VesselParams
 from gcs.signing import SigningState, read_key_file
 from gcs.telemetry import gripper_servo_closed
-from gcs.throttle import manual_control_z_from_thrust
 from gcs.vessel import (
     AddressedCommand,
-    ArmCommand,
     FleetState,
-    GripperCommand,
-    HeadingSpeedCommand,
-    ModeCommand,
     ObjectState,
-    ThrustCommand,
-    VelocityCommand,
     VesselState,
 )
 
@@ -266,39 +268,20 @@ class _Channel:
     def _run(self, job: Any) -> None:
         if job == _STREAMS:
             self._configure_streams()
-        elif isinstance(job, ModeCommand):
-            try:
-                r = self.commands.set_mode(job.mode)
-            except ValueError as exc:  # not a Rover mode name: nothing to send
-                self.set_note(str(exc))
-                return
-            self._record(r, f"mode {job.mode}")
-            if r.accepted:
+        elif isinstance(job, RunCommandLong):
+            r = self.commands.command_long(job.command, job.params)
+            self._record(r, job.what)
+            outcome = command_outcome(job, r.result, r.status_text, r.attempts)
+            if outcome.confirm:
                 self._request_heartbeat()
-            else:
-                self.set_note(r.status_text or _refusal("mode change", r))
-        elif isinstance(job, ArmCommand):
-            r = self.commands.arm(job.arm)
-            self._record(r, "arm" if job.arm else "disarm")
-            if r.accepted:
-                self._request_heartbeat()
-            if job.arm and r.accepted:
-                with self.lock:
-                    self.ready_to_arm = True
-            elif not r.accepted:
-                if job.arm and r.result is not None:
-                    with self.lock:
-                        self.ready_to_arm = False
-                self.set_note(r.status_text or _refusal("arm" if job.arm else "disarm", r))
-        elif isinstance(job, GripperCommand):
-            r = self.commands.gripper(job.grab)
-            self._record(r, "grab" if job.grab else "release")
-            if r.accepted:
-                with self.lock:
-                    self.latched = job.grab
+            with self.lock:
+                if outcome.ready_to_arm is not None:
+                    self.ready_to_arm = outcome.ready_to_arm
+                if outcome.latched is not None:
+                    self.latched = outcome.latched
                     self.gripper_commanded = True
-            else:
-                self.set_note(r.status_text or _refusal("grab" if job.grab else "release", r))
+            if outcome.note is not None:
+                self.set_note(outcome.note)
         else:
             log.warning("%s: unknown job %r", self.name, job)
 
@@ -344,21 +327,40 @@ def _servo_closed(servo_us: tuple[int, ...], vcfg: VesselConfig | None) -> bool 
                                 vcfg.gripper_release_pwm)
 
 
-def bounded_thrust(thrust_n: Any, vcfg: VesselConfig) -> float:
-    """A thrust command inside the vessel's limits; non-finite -> 0 N."""
-    try:
-        t = float(thrust_n)
-    except (TypeError, ValueError):
-        return 0.0
-    if not math.isfinite(t):
-        return 0.0
-    return max(-vcfg.reverse_thrust_limit_n, min(vcfg.forward_thrust_limit_n, t))
+# --- wire actions (gcs.command_codec) over one vessel's link -----------------------------------
+def _send_velocity(ch: _Channel, a: SendVelocity) -> None:
+    ch.commands.send_velocity_ned(a.north_mps, a.east_mps)
 
 
-def _refusal(what: str, r: CommandResult) -> str:
-    if r.result is None:
-        return f"{what}: no response after {r.attempts} tries"
-    return f"{what} refused (result {r.result})"
+def _send_heading_speed(ch: _Channel, a: SendHeadingSpeed) -> None:
+    ch.commands.send_heading_speed_ned(a.yaw_ned_rad, a.speed_mps)
+
+
+def _send_throttle(ch: _Channel, a: SendThrottle) -> None:
+    ch.commands.send_manual_control(a.z)
+
+
+def _run_command_long(ch: _Channel, a: RunCommandLong) -> None:
+    ch.submit(a)  # the worker sends it and waits for the ACK
+
+
+def _latch_without_gripper(ch: _Channel, a: LatchWithoutGripper) -> None:
+    with ch.lock:  # no gripper: it holds on by thrust alone
+        ch.latched = a.grab
+
+
+def _reject(ch: _Channel, a: RejectCommand) -> None:
+    ch.set_note(a.reason)
+
+
+_EXECUTE: dict[type, Callable[[_Channel, Any], None]] = {
+    SendVelocity: _send_velocity,
+    SendHeadingSpeed: _send_heading_speed,
+    SendThrottle: _send_throttle,
+    RunCommandLong: _run_command_long,
+    LatchWithoutGripper: _latch_without_gripper,
+    RejectCommand: _reject,
+}
 
 
 def _signing_kwargs(key_file: str) -> dict[str, Any]:
@@ -586,6 +588,9 @@ class MavlinkFleetTransport:
                            velocity_world=np.array([vel[0], vel[1], rate]), source="tracker")
 
     def apply(self, commands: Sequence[AddressedCommand]) -> None:
+        """Each command through :func:`gcs.command_codec.encode`, then executed as its wire
+        action: setpoints and throttle sent at once, acknowledged commands queued to the
+        vessel's worker (an equal one still pending is dropped)."""
         if self._closed:
             return
         for index, cmd in commands:
@@ -593,32 +598,10 @@ class MavlinkFleetTransport:
                 raise ValueError(f"command for vessel index {index}: only "
                                  f"{len(self.vessels)} vessels")
             ch = self.vessels[index]
-            vcfg = ch.vcfg
-            assert vcfg is not None
-            if isinstance(cmd, VelocityCommand):
-                v = np.zeros(2)
-                with contextlib.suppress(TypeError, ValueError):
-                    v = np.asarray(cmd.velocity_world_mps, dtype=float).reshape(-1)[:2]
-                ned = ned_from_enu(v) if v.shape == (2,) else np.zeros(2)
-                # finite and within the vessel's max speed by construction (commands.py)
-                ch.commands.send_velocity_ned(float(ned[0]), float(ned[1]),
-                                              max_speed_mps=vcfg.max_speed_mps)
-            elif isinstance(cmd, HeadingSpeedCommand):
-                ch.commands.send_heading_speed_ned(
-                    yaw_ned_from_theta_enu(float(cmd.heading_world_rad)), float(cmd.speed_mps),
-                    max_speed_mps=vcfg.max_speed_mps)
-            elif isinstance(cmd, ThrustCommand):
-                z = manual_control_z_from_thrust(
-                    bounded_thrust(cmd.thrust_n, vcfg), vcfg.forward_thrust_limit_n,
-                    vcfg.reverse_thrust_limit_n, vcfg.throttle_map)
-                ch.commands.send_manual_control(z)
-            elif isinstance(cmd, GripperCommand) and not vcfg.has_gripper:
-                with ch.lock:  # no gripper: it holds on by thrust alone
-                    ch.latched = cmd.grab
-            elif isinstance(cmd, ModeCommand | ArmCommand | GripperCommand):
-                ch.submit(cmd)
-            else:
-                raise TypeError(f"unknown command {cmd!r}")
+            assert ch.vcfg is not None
+            action = encode(cmd, ch.vcfg)
+            if action is not None:
+                _EXECUTE[type(action)](ch, action)
 
     def close(self) -> None:
         """Zero throttle, HOLD (bounded ACK wait), close links. Idempotent."""

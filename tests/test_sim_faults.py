@@ -243,8 +243,11 @@ def test_inprocess_transport_kill_after_latch_ends_safe() -> None:
 
 def test_inprocess_transport_reboot_is_seen_and_the_latch_forgotten() -> None:
     cfg = paper_config()
+    # silent longer than gcs.link_timeout_s: the link counts as lost once the last telemetry
+    # is that old (the MAVLink transport's rule), until the vessel is heard again
+    silence_s = 3.0
     transport = InProcessTransport(cfg, faults=["reboot:asv3@latched+1"],
-                                   reboot_silence_s=1.5)
+                                   reboot_silence_s=silence_s)
     mission = Mission(cfg)
     seen: list[tuple[float, bool, bool, int]] = []
 
@@ -255,8 +258,9 @@ def test_inprocess_transport_reboot_is_seen_and_the_latch_forgotten() -> None:
     run_mission(mission, transport, on_tick=watch)
     t_reboot = transport.faults.fired[0][0]
     silent = [s for s in seen if not s[1]]
-    assert silent and silent[0][0] >= t_reboot and silent[-1][0] < t_reboot + 1.5 + 0.06
-    back = [s for s in seen if s[0] >= t_reboot + 1.5]
+    assert silent and silent[0][0] >= t_reboot + cfg.gcs.link_timeout_s - 0.06
+    assert silent[-1][0] < t_reboot + silence_s + 0.06
+    back = [s for s in seen if s[0] >= t_reboot + silence_s]
     if back:  # the mission may have ended before it came back
         assert back[0][1] and back[0][3] == 1 and not back[0][2]  # boot seen, latch forgotten
     assert not transport.world.is_latched(2)

@@ -52,13 +52,11 @@ from gcs.frames import (
     LocalNedFrame,
     degrees_to_e7,
     heading_cdeg_from_theta_enu,
-    ned_from_body_frd,
     ned_from_enu,
     yaw_ned_from_theta_enu,
 )
 from gcs.signing import SecureMAVLink, SigningState, key_id, read_key_file
 from vehicle_sim.autopilot import (
-    ARM_FORCE_MAGIC,
     MAV_RESULT_ACCEPTED,
     MAV_RESULT_FAILED,
     MAV_RESULT_UNSUPPORTED,
@@ -68,8 +66,19 @@ from vehicle_sim.autopilot import (
     RoverAutopilot,
 )
 from vehicle_sim.faults import FaultSpec
+from vehicle_sim.fleet import SimulatedFleet
 from vehicle_sim.param_limits import param_value_problem
-from vehicle_sim.scenario import autopilot_params, build_world, fault_schedule
+from vehicle_sim.vehicle_commands import (
+    AUTOPILOT_COMMANDS,
+    CMD_GET_HOME_POSITION,
+    CMD_PREFLIGHT_REBOOT_SHUTDOWN,
+    CMD_REQUEST_AUTOPILOT_CAPABILITIES,
+    CMD_REQUEST_MESSAGE,
+    CMD_SET_MESSAGE_INTERVAL,
+    autopilot_command,
+    setpoint_local_ned,
+)
+from vehicle_sim.vehicle_commands import as_int as _as_int
 
 M = mavlink2
 COMPONENT_ID = 1
@@ -94,28 +103,6 @@ MAV_MODE_FLAG_STABILIZE_ENABLED = 16
 MAV_MODE_FLAG_MANUAL_INPUT_ENABLED = 64
 MAV_MODE_FLAG_SAFETY_ARMED = 128
 MAV_STATE_ACTIVE = 4
-
-MAV_FRAME_LOCAL_NED = 1
-MAV_FRAME_LOCAL_OFFSET_NED = 7
-MAV_FRAME_BODY_NED = 8
-MAV_FRAME_BODY_OFFSET_NED = 9
-SUPPORTED_SETPOINT_FRAMES = (
-    MAV_FRAME_LOCAL_NED, MAV_FRAME_LOCAL_OFFSET_NED, MAV_FRAME_BODY_NED, MAV_FRAME_BODY_OFFSET_NED
-)
-POS_IGNORE = 0x007
-VEL_IGNORE = 0x038
-ACC_IGNORE = 0x1C0
-YAW_IGNORE = 0x400
-YAW_RATE_IGNORE = 0x800
-
-CMD_DO_SET_MODE = 176
-CMD_DO_GRIPPER = 211
-CMD_COMPONENT_ARM_DISARM = 400
-CMD_GET_HOME_POSITION = 410
-CMD_SET_MESSAGE_INTERVAL = 511
-CMD_REQUEST_MESSAGE = 512
-CMD_REQUEST_AUTOPILOT_CAPABILITIES = 520
-CMD_PREFLIGHT_REBOOT_SHUTDOWN = 246
 
 # MAV_DATA_STREAM ids -> message ids (REQUEST_DATA_STREAM, ArduPilot's stream groups)
 DATA_STREAM_GROUPS: dict[int, tuple[int, ...]] = {
@@ -189,11 +176,6 @@ def steps_due(now_s: float, next_wall_s: float, period_s: float, max_steps: int,
         next_wall_s += period_s
         steps += 1
     return steps, next_wall_s
-
-
-def _as_int(v: float) -> int:
-    """A float command parameter as an int; NaN/inf become -1 (never a valid value here)."""
-    return int(v) if math.isfinite(v) and abs(v) < 2**31 else -1
 
 
 def _clamp_int(v: float, lo: int, hi: int) -> int:
@@ -283,18 +265,11 @@ class SimulatorServer:
         )
         self.dt_s = cfg.mission.dt_s
         self.origin = GeodeticOrigin(*cfg.sim.geodetic_origin)
-        self.world = build_world(cfg)
-        self.autopilots: list[RoverAutopilot] = [
-            RoverAutopilot(
-                self.world,
-                i,
-                sysid=v.sysid,
-                startup_delay_s=self.startup_delay_s,
-                params=autopilot_params(cfg),
-            )
-            for i, v in enumerate(cfg.vessels)
-        ]
-        self.faults = fault_schedule(cfg, faults, reboot_silence_s)
+        self.fleet = SimulatedFleet(cfg, startup_delay_s=self.startup_delay_s, faults=faults,
+                                    reboot_silence_s=reboot_silence_s)
+        self.world = self.fleet.world
+        self.autopilots = self.fleet.autopilots
+        self.faults = self.fleet.faults
         #: hold this while touching ``world`` / ``autopilots`` from another thread
         self.lock = threading.RLock()
         self._endpoints: list[_Endpoint] = []
@@ -460,11 +435,7 @@ class SimulatorServer:
             print(f"vehicle_sim: internal error: {msg}", file=sys.stderr)
 
     def _step(self) -> None:
-        t = self.world.time_s
-        self.faults.step(t, self.world, self.autopilots)
-        for ap in self.autopilots:
-            ap.tick(t)
-        self.world.step(self.dt_s)
+        self.fleet.step()
         self._steps += 1
         now = self.world.time_s
         for ep in self._endpoints:
@@ -668,21 +639,9 @@ class SimulatorServer:
                 result = MAV_RESULT_FAILED
         elif ap is None:
             result = MAV_RESULT_UNSUPPORTED
-        elif cmd == CMD_DO_SET_MODE:
-            if _as_int(p[0]) > 0 and _as_int(p[0]) & MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
-                result, _ = ap.command_set_mode(_as_int(p[1]), now)
-            else:
-                result = MAV_RESULT_FAILED
-        elif cmd == CMD_COMPONENT_ARM_DISARM:
-            if p[0] in (0.0, 1.0):
-                result, _ = ap.command_arm(p[0] == 1.0, _as_int(p[1]) == ARM_FORCE_MAGIC, now)
-            else:
-                result = MAV_RESULT_UNSUPPORTED
-        elif cmd == CMD_DO_GRIPPER:
-            if ap.params["GRIP_ENABLE"] <= 0 or p[1] not in (0.0, 1.0):
-                result = MAV_RESULT_FAILED
-            else:
-                result, _ = ap.command_gripper(p[1] == 1.0, now)
+        elif cmd in AUTOPILOT_COMMANDS:
+            handled = autopilot_command(ap, cmd, p, now)
+            result = MAV_RESULT_UNSUPPORTED if handled is None else handled
         elif cmd == CMD_PREFLIGHT_REBOOT_SHUTDOWN:
             result = ap.command_reboot(p[0], now)
             if result == MAV_RESULT_ACCEPTED:  # ACK first, then the reboot (as ArduPilot)
@@ -785,39 +744,13 @@ class SimulatorServer:
 
     # --- GUIDED setpoints ----------------------------------------------------------------------
     def _setpoint(self, ep: _Endpoint, ap: RoverAutopilot, msg: Any, now: float) -> bool:
-        """SET_POSITION_TARGET_LOCAL_NED as Rover's handler reads it (velocity forms only)."""
-        frame = int(msg.coordinate_frame)
-        mask = int(msg.type_mask)
-        if frame not in SUPPORTED_SETPOINT_FRAMES:
-            ep.count("setpoints_bad_frame")
-            return False
-        pos_ignore = bool(mask & POS_IGNORE)
-        vel_ignore = bool(mask & VEL_IGNORE)
-        acc_ignore = bool(mask & ACC_IGNORE)
-        yaw_ignore = bool(mask & YAW_IGNORE)
-        rate_ignore = bool(mask & YAW_RATE_IGNORE)
-        if not (pos_ignore and not vel_ignore and acc_ignore and (yaw_ignore or rate_ignore)):
-            ep.count("setpoints_bad_mask")  # position / heading-only targets: not simulated
-            return False
-        vals = (msg.vx, msg.vy, msg.yaw, msg.yaw_rate)
-        if not all(math.isfinite(float(v)) for v in vals):
-            ep.count("setpoints_bad_value")
-            return False
-        body = frame in (MAV_FRAME_BODY_NED, MAV_FRAME_BODY_OFFSET_NED)
-        vehicle_yaw = yaw_ned_from_theta_enu(float(self.world.vessel_pose(ep.index)[2]))
-        v = np.array([float(msg.vx), float(msg.vy)])
-        if body:
-            v = ned_from_body_frd(v, vehicle_yaw)
-        yaw: float | None = None
-        rate: float | None = None
-        if not yaw_ignore:
-            yaw = float(msg.yaw) + (vehicle_yaw if body else 0.0)
-        elif not rate_ignore:
-            rate = float(msg.yaw_rate)
-        reverse = float(msg.vx) < 0 if (yaw is not None or rate is not None) else None
-        return ap.guided_velocity_ned(
-            float(v[0]), float(v[1]), now, yaw_ned_rad=yaw, yaw_rate_radps=rate, reverse=reverse
-        )
+        """SET_POSITION_TARGET_LOCAL_NED, read as by
+        :func:`~vehicle_sim.vehicle_commands.setpoint_local_ned`."""
+        ok, problem = setpoint_local_ned(ap, int(msg.coordinate_frame), int(msg.type_mask),
+                                         msg.vx, msg.vy, msg.yaw, msg.yaw_rate, now)
+        if problem is not None:
+            ep.count("setpoints_" + problem)
+        return ok
 
     # --- send ----------------------------------------------------------------------------------
     def _destinations(self, ep: _Endpoint) -> list[tuple[str, int]]:
