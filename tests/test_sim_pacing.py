@@ -10,7 +10,7 @@ from __future__ import annotations
 from hypothesis import given
 from hypothesis import strategies as st
 
-from vehicle_sim.mavlink_server import MAX_LAG_SIM_S, steps_due
+from vehicle_sim.pacing import MAX_LAG_SIM_S, steps_due
 
 DT_S = 0.01
 
