@@ -1,0 +1,62 @@
+"""ArduPilot Rover's numbers the simulated autopilot uses: modes, MAVLink enums, RC values.
+
+Values from ArduPilot Rover 4.5 and MAVLink's common.xml; data only.
+"""
+
+from __future__ import annotations
+
+# --- ArduPilot Rover custom_mode numbers ---------------------------------------------------
+MODE_MANUAL = 0
+MODE_ACRO = 1
+MODE_STEERING = 3
+MODE_HOLD = 4
+MODE_LOITER = 5
+MODE_FOLLOW = 6
+MODE_SIMPLE = 7
+MODE_DOCK = 8
+MODE_CIRCLE = 9
+MODE_AUTO = 10
+MODE_RTL = 11
+MODE_SMART_RTL = 12
+MODE_GUIDED = 15
+MODE_INITIALISING = 16
+
+MODE_NAMES: dict[int, str] = {
+    MODE_MANUAL: "MANUAL", MODE_ACRO: "ACRO", MODE_STEERING: "STEERING", MODE_HOLD: "HOLD",
+    MODE_LOITER: "LOITER", MODE_FOLLOW: "FOLLOW", MODE_SIMPLE: "SIMPLE", MODE_DOCK: "DOCK",
+    MODE_CIRCLE: "CIRCLE", MODE_AUTO: "AUTO", MODE_RTL: "RTL", MODE_SMART_RTL: "SMART_RTL",
+    MODE_GUIDED: "GUIDED", MODE_INITIALISING: "INITIALISING",
+}
+SUPPORTED_MODES = (MODE_MANUAL, MODE_HOLD, MODE_GUIDED)
+SERVO_FUNCTION_GRIPPER = 28  # ArduPilot SERVOn_FUNCTION "Gripper"
+GRIPPER_SERVO_CHANNEL = 9  # where the simulated boats have theirs (AUX 1 on a Pixhawk)
+
+# --- MAVLink enums used here (values from common.xml) ---------------------------------------
+MAV_RESULT_ACCEPTED = 0
+MAV_RESULT_TEMPORARILY_REJECTED = 1
+MAV_RESULT_DENIED = 2
+MAV_RESULT_UNSUPPORTED = 3
+MAV_RESULT_FAILED = 4
+
+MAV_SEVERITY_CRITICAL = 2
+MAV_SEVERITY_ERROR = 3
+MAV_SEVERITY_WARNING = 4
+MAV_SEVERITY_NOTICE = 5
+MAV_SEVERITY_INFO = 6
+
+MAV_STATE_BOOT = 1
+MAV_STATE_STANDBY = 3
+MAV_STATE_ACTIVE = 4
+MAV_STATE_CRITICAL = 5
+
+ARM_FORCE_MAGIC = 21196
+RC_TRIM_PWM = 1500
+RC_NO_CHANGE = 65535  # RC_CHANNELS_OVERRIDE: leave this channel as it is
+MANUAL_CONTROL_UNSET = 32767  # INT16_MAX: axis not provided -> override released
+
+FAILSAFE_ACTION_NONE = 0  # FS_ACTION values (Rover)
+FAILSAFE_ACTION_RTL = 1
+FAILSAFE_ACTION_HOLD = 2
+
+GUIDED_TARGET_TIMEOUT_S = 3.0
+HOME_MOVE_THRESHOLD_M = 0.5  # Rover moves home to the boat while disarmed (DISTANCE_HOME_MINCHANGE)
