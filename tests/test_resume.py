@@ -275,7 +275,7 @@ def test_gripper_servo_is_validated_and_read_from_its_output(tmp_path: Path) -> 
     import dataclasses
 
     from gcs.config import ConfigError
-    from gcs.transport_mavlink import _servo_closed as gripper_servo_closed
+    from gcs.vessel_channel import servo_closed as gripper_servo_closed
 
     bad = tmp_path / "bad.toml"
     bad.write_text(PAPER_CONFIG.read_text().replace(
