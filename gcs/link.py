@@ -34,132 +34,22 @@ Listeners run on the receive thread and must not block (no ACK waits in them).
 from __future__ import annotations
 
 import contextlib
-import errno
 import logging
 import select
-import socket
 import threading
 import time
-from collections import deque
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Any
 
-from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from gcs.endpoints import is_loopback, split_host_port
 from gcs.frames import GeodeticOrigin
+from gcs.link_io import MAVLinkMessage, MessageWaiter, UdpPeerLock, open_mavlink2
 from gcs.signing import SecureMAVLink, SigningState
 from gcs.telemetry import TelemetryCache
 
 log = logging.getLogger(__name__)
-
-MAVLinkMessage = Any  # pymavlink MAVLink_message (untyped library)
-_URL_PREFIXES = ("udpout:", "udpin:", "udp:", "udpbcast:", "tcp:", "tcpin:", "uds:", "unix:",
-                 "mcast:", "ws:", "wss:", "wsserver:")
-DEFAULT_SERIAL_BAUD = 57600
-
-
-def parse_connection(connection: str) -> tuple[str, int | None]:
-    """MAVProxy-style connection string -> (pymavlink device, baud or None).
-
-    >>> parse_connection("udpout:127.0.0.1:14550")
-    ('udpout:127.0.0.1:14550', None)
-    >>> parse_connection("/dev/ttyUSB0,57600")
-    ('/dev/ttyUSB0', 57600)
-    >>> parse_connection("/dev/ttyACM0")
-    ('/dev/ttyACM0', 57600)
-    """
-    s = connection.strip()
-    if not s:
-        raise ValueError("empty MAVLink connection string")
-    if s.startswith(_URL_PREFIXES):
-        return s, None
-    if "," in s:
-        device, baud = s.rsplit(",", 1)
-        try:
-            b = int(baud)
-        except ValueError:
-            raise ValueError(f"{connection!r}: baud rate {baud!r} is not an integer") from None
-        if b <= 0 or not device:
-            raise ValueError(f"{connection!r}: expected 'device,baud'")
-        return device, b
-    if ":" in s:  # bare host:port -> pymavlink's legacy UDP (listen)
-        return s, None
-    return s, DEFAULT_SERIAL_BAUD
-
-
-def open_mavlink2(connection: str, source_system: int, source_component: int) -> Any:
-    """Open a pymavlink connection that sends MAVLink 2 from the start.
-
-    pymavlink picks the wire version from a process-wide environment variable; instead of
-    touching that, this gives the connection its own MAVLink 2 codec (which also parses
-    MAVLink 1 frames) and disables the auto-switch that would rewrite the global.
-    """
-    device, baud = parse_connection(connection)
-    kwargs: dict[str, Any] = {"source_system": source_system,
-                              "source_component": source_component}
-    if baud is not None:
-        kwargs["baud"] = baud
-    if device.startswith("tcp:"):
-        kwargs.update(autoreconnect=True)
-    conn = mavutil.mavlink_connection(device, **kwargs)
-    conn.mav = SecureMAVLink(conn, srcSystem=source_system, srcComponent=source_component)
-    conn.mav.robust_parsing = True
-    conn.WIRE_PROTOCOL_VERSION = "2.0"
-    conn.first_byte = False
-    return conn
-
-
-class MessageWaiter:
-    """Collects messages matching a predicate (fed by the receive thread)."""
-
-    def __init__(self, predicate: Callable[[MAVLinkMessage], bool]) -> None:
-        self._predicate = predicate
-        self._cond = threading.Condition()
-        self._items: deque[MAVLinkMessage] = deque()
-        self._interrupted = False
-
-    def offer(self, msg: MAVLinkMessage) -> None:
-        try:
-            match = self._predicate(msg)
-        except Exception:  # a bad predicate must not kill the receive thread
-            log.exception("waiter predicate failed")
-            return
-        if match:
-            with self._cond:
-                self._items.append(msg)
-                self._cond.notify_all()
-
-    def wait(self, timeout_s: float) -> MAVLinkMessage | None:
-        """The next matching message, or None on timeout or :meth:`interrupt`."""
-        deadline = time.monotonic() + max(0.0, timeout_s)
-        with self._cond:
-            while not self._items and not self._interrupted:
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    return None
-                self._cond.wait(left)
-            if self._items:
-                return self._items.popleft()
-            return None
-
-    def drain(self) -> list[MAVLinkMessage]:
-        with self._cond:
-            items = list(self._items)
-            self._items.clear()
-            return items
-
-    def interrupt(self) -> None:
-        with self._cond:
-            self._interrupted = True
-            self._cond.notify_all()
-
-    @property
-    def interrupted(self) -> bool:
-        return self._interrupted
-
 
 @dataclass(frozen=True)
 class LinkStats:
@@ -220,11 +110,7 @@ class VesselLink:
         self.signing_state = signing_state
         if signing_key is not None:
             self._conn.mav.enable_signing(signing_key, link_id=link_id, state=signing_state)
-        self._foreign_rx = 0
-        self._peer: tuple[str, int] | None = None
-        self._peer_locked = False
-        self._last_src: tuple[str, int] | None = None
-        self._setup_udp_peer(connection, udp_peer)
+        self._udp = UdpPeerLock(self._conn, self.name, udp_peer)
         self._t0 = time.monotonic()
         self._last_ts_save = self._t0
         self._send_lock = threading.RLock()  # RLock: close() may run in a signal handler
@@ -279,63 +165,6 @@ class VesselLink:
         if self.signing_state is not None:
             with self._send_lock:
                 self.signing_state.save(self._conn.mav)
-
-    # --- UDP source address ------------------------------------------------------------------
-    def _setup_udp_peer(self, connection: str, udp_peer: str) -> None:
-        conn = self._conn
-        if not isinstance(conn, mavutil.mavudp) or udp_peer == "any":
-            return
-        try:
-            if udp_peer:
-                host, port = split_host_port(udp_peer)
-                self._peer = (socket.gethostbyname(host), port)
-                self._peer_locked = True
-            elif not conn.udp_server:  # udpout: the peer is where we send
-                host, port = conn.destination_addr
-                ip = socket.gethostbyname(host)
-                self._peer = (ip, int(port))
-                self._peer_locked = True
-                with contextlib.suppress(OSError):
-                    if is_loopback(ip):
-                        conn.port.bind(("127.0.0.1", 0))
-                    conn.port.connect(self._peer)  # the kernel drops datagrams from others
-        except (OSError, ValueError) as exc:  # unresolvable name: lock onto the first peer
-            log.warning("%s: cannot resolve the UDP peer (%s); locking onto the first one",
-                        self.name, exc)
-            self._peer, self._peer_locked = None, False
-        conn.recv = self._udp_recv
-
-    def _udp_recv(self, n: int | None = None) -> bytes | str:
-        conn = self._conn
-        while True:
-            try:
-                data, addr = conn.port.recvfrom(65535)
-            except OSError as exc:
-                if exc.errno in (errno.EAGAIN, errno.EWOULDBLOCK, errno.ECONNREFUSED):
-                    return ""
-                raise
-            if self._peer_locked and addr != self._peer:
-                self._foreign_rx += 1
-                continue
-            self._last_src = addr
-            if conn.udp_server:
-                if self._peer_locked:
-                    conn.clients = {addr}
-                else:
-                    conn.clients.add(addr)
-                conn.clients_last_alive[addr] = time.time()
-            return data
-
-    def _lock_peer(self) -> None:
-        conn = self._conn
-        if self._peer_locked or self._last_src is None or not isinstance(conn, mavutil.mavudp):
-            return
-        if conn.recv != self._udp_recv:  # "any": no lock
-            return
-        self._peer = self._last_src
-        self._peer_locked = True
-        conn.clients = {self._peer}
-        log.info("%s: locked onto %s:%d", self.name, *self._peer)
 
     @property
     def closed(self) -> bool:
@@ -441,13 +270,13 @@ class VesselLink:
             messages_lost=self._lost, loss_percent=self.loss_percent(),
             seconds_since_last=self.seconds_since_last_message(), reconnects=self._reconnects,
             messages_tx=self._tx, other_systems_rx=self._other_rx,
-            foreign_address_rx=self._foreign_rx,
+            foreign_address_rx=self._udp.foreign_rx,
             telemetry_rejected=self.telemetry.rejected_total,
             signed=bool(getattr(mav, "signing_enabled", False)),
             rejected_unsigned=sc.get("rejected_unsigned", 0),
             rejected_bad_signature=sc.get("rejected_bad_signature", 0),
             rejected_replayed=sc.get("rejected_replayed", 0),
-            peer=f"{self._peer[0]}:{self._peer[1]}" if self._peer_locked and self._peer else "",
+            peer=self._udp.peer_text,
         )
 
     # --- threads -----------------------------------------------------------------------------
@@ -511,8 +340,8 @@ class VesselLink:
         if msg.get_srcSystem() != self.target_sysid:
             self._other_rx += 1
             return
-        if not self._peer_locked:
-            self._lock_peer()
+        if not self._udp.locked:
+            self._udp.lock_onto_last_sender()
         now = time.monotonic()
         reconnected: bool | None = None
         if self._last_rx is None:

@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 from gcs.frames import GeodeticOrigin, LocalNedFrame
-from gcs.link import VesselLink, parse_connection
+from gcs.link import VesselLink
+from gcs.link_io import parse_connection
 from tests.test_link_fakes import FakeAutopilot, poll
 
 ORIGIN = GeodeticOrigin(38.9786, -76.4800, 0.0)

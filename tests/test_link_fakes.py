@@ -13,7 +13,7 @@ from collections.abc import Callable
 from typing import Any
 
 from gcs.frames import degrees_to_e7
-from gcs.link import open_mavlink2
+from gcs.link_io import open_mavlink2
 
 MAV_RESULT_ACCEPTED = 0
 MAV_RESULT_FAILED = 4

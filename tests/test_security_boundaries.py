@@ -17,7 +17,8 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from gcs.config import ConfigError, ThrottleMap, load_config, parse_config
 from gcs.goals import GoalInbox, parse_goal
-from gcs.link import VesselLink, open_mavlink2
+from gcs.link import VesselLink
+from gcs.link_io import open_mavlink2
 from gcs.signing import SecureMAVLink, generate_key
 from gcs.telemetry import TelemetryCache
 from gcs.transport_mavlink import MavlinkFleetTransport
