@@ -11,11 +11,9 @@ import numpy as np
 import pytest
 
 from asv_interface.frames import GeodeticOrigin, LocalNedFrame
-from gcs.link import VesselLink, parse_connection
+from gcs.link import VesselLink
+from gcs.link_io import parse_connection
 from tests.test_link_fakes import FakeAutopilot, poll
-
-pytestmark = pytest.mark.integration
-
 
 ORIGIN = GeodeticOrigin(38.9786, -76.4800, 0.0)
 

@@ -32,9 +32,6 @@ from gcs.runner import run_mission
 from gcs.transport_inproc import InProcessTransport
 from tests.conftest import PAPER_CONFIG, ROOT
 
-pytestmark = pytest.mark.integration
-
-
 MOVE_S = 4.0  # mission s of manipulation before the first run is stopped
 
 
@@ -278,7 +275,7 @@ def test_gripper_servo_is_validated_and_read_from_its_output(tmp_path: Path) -> 
     import dataclasses
 
     from asv_interface.config import ConfigError
-    from gcs.transport_mavlink import _servo_closed as gripper_servo_closed
+    from gcs.vessel_channel import servo_closed as gripper_servo_closed
 
     bad = tmp_path / "bad.toml"
     bad.write_text(PAPER_CONFIG.read_text().replace(

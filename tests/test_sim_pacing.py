@@ -10,7 +10,7 @@ from __future__ import annotations
 from hypothesis import given
 from hypothesis import strategies as st
 
-from vehicle_sim.mavlink_server import MAX_LAG_SIM_S, steps_due
+from vehicle_sim.pacing import MAX_LAG_SIM_S, steps_due
 
 DT_S = 0.01
 
@@ -47,7 +47,7 @@ def test_a_small_deficit_is_caught_up_and_a_large_one_slips() -> None:
 def test_a_sped_up_simulator_runs_at_real_time_while_the_gcs_lags() -> None:
     """At 10x a starved ground station would meet ten times its wall-clock latency in sim
     time; while its setpoint stream lags, the world runs at real time instead."""
-    from vehicle_sim.mavlink_server import GCS_LAG_SIM_S, GCS_STREAMING_SIM_S, effective_speedup
+    from vehicle_sim.pacing import GCS_LAG_SIM_S, GCS_STREAMING_SIM_S, effective_speedup
 
     assert effective_speedup(10.0, 100.0, 100.0 - GCS_LAG_SIM_S / 2) == 10.0
     assert effective_speedup(10.0, 100.0, 100.0 - 2 * GCS_LAG_SIM_S) == 1.0
@@ -61,7 +61,7 @@ def test_the_server_runs_real_time_steps_only_while_a_setpoint_stream_lags() -> 
     GCS_LAG_SIM_S to GCS_STREAMING_SIM_S after it (a step count fixed by sim time), then at
     full speed again (a GCS that stopped streaming meets the boats' own timeouts)."""
     from tests.test_sim_support import Link, running_server, wait_sim_time
-    from vehicle_sim.mavlink_server import GCS_LAG_SIM_S, GCS_STREAMING_SIM_S
+    from vehicle_sim.pacing import GCS_LAG_SIM_S, GCS_STREAMING_SIM_S
 
     with running_server(speedup=10.0) as srv:
         link = Link(srv.ports()["asv1"], target=1)
