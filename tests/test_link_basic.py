@@ -15,6 +15,9 @@ from gcs.link import VesselLink
 from gcs.link_io import parse_connection
 from tests.test_link_fakes import FakeAutopilot, poll
 
+pytestmark = pytest.mark.integration
+
+
 ORIGIN = GeodeticOrigin(38.9786, -76.4800, 0.0)
 
 

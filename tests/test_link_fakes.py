@@ -12,8 +12,13 @@ import time
 from collections.abc import Callable
 from typing import Any
 
+import pytest
+
 from asv_interface.frames import degrees_to_e7
 from gcs.link_io import open_mavlink2
+
+pytestmark = pytest.mark.integration
+
 
 MAV_RESULT_ACCEPTED = 0
 MAV_RESULT_FAILED = 4

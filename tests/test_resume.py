@@ -32,6 +32,9 @@ from gcs.runner import run_mission
 from gcs.transport_inproc import InProcessTransport
 from tests.conftest import PAPER_CONFIG, ROOT
 
+pytestmark = pytest.mark.integration
+
+
 MOVE_S = 4.0  # mission s of manipulation before the first run is stopped
 
 

@@ -21,11 +21,14 @@ from gcs.goals import GoalInbox, parse_goal
 from gcs.link import VesselLink
 from gcs.link_io import open_mavlink2
 from gcs.telemetry import TelemetryCache
-from gcs.transport_mavlink import MavlinkFleetTransport
 from gcs.vessel import ThrustCommand, VelocityCommand
 from tests.conftest import PAPER_CONFIG
+from tests.security_support import SendRecorder
 from tests.test_link_fakes import FakeAutopilot, poll
 from vehicle_sim.mavlink_server import SimulatorServer
+
+pytestmark = pytest.mark.integration
+
 
 ENC = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
 
@@ -166,25 +169,6 @@ def test_udpin_link_locks_onto_the_first_peer() -> None:
 
 
 # --- setpoints: finite and inside the vessel's limits by construction ----------------------
-class _Recorder:
-    def __init__(self) -> None:
-        self.msgs: list[Any] = []
-
-    def send(self, msg: Any) -> bool:
-        self.msgs.append(msg)
-        return True
-
-
-@pytest.fixture(scope="module")
-def transport() -> Any:
-    cfg = load_config(PAPER_CONFIG)
-    t = MavlinkFleetTransport(cfg, connections={v.name: "udpout:127.0.0.1:9"
-                                                for v in cfg.vessels},
-                              tracker_connection="udpout:127.0.0.1:9")
-    yield t
-    t.close()  # links and command workers: no thread outlives the module
-
-
 _ANY = st.one_of(st.floats(allow_nan=True, allow_infinity=True),
                  st.sampled_from([3.4e38, -3.4e38, 1e308, -0.0, 0.0]))
 
@@ -194,18 +178,18 @@ _ANY = st.one_of(st.floats(allow_nan=True, allow_infinity=True),
        max_speed=st.floats(0.1, 5.0), fwd=st.floats(1.0, 2000.0), rev=st.floats(1.0, 2000.0),
        dz=st.floats(0.0, 200.0), curve=st.booleans())
 def test_setpoints_leave_finite_and_inside_the_vessels_limits(
-        transport: Any, vx: float, vy: float, thrust: float, idx: int, max_speed: float,
+        discard_transport: Any, vx: float, vy: float, thrust: float, idx: int, max_speed: float,
         fwd: float, rev: float, dz: float, curve: bool) -> None:
     tm = (ThrottleMap("curve", (-rev, 0.0, fwd), (-1.0, 0.0, 1.0), dz) if curve
           else ThrottleMap("linear", (), (), dz))
-    ch = transport.vessels[idx]
+    ch = discard_transport.vessels[idx]
     ch.vcfg = dataclasses.replace(ch.vcfg, max_speed_mps=max_speed, forward_thrust_limit_n=fwd,
                                   reverse_thrust_limit_n=rev, throttle_map=tm)
-    rec = _Recorder()
+    rec = SendRecorder()
     real_send = ch.link.send
     ch.link.send = rec.send  # type: ignore[method-assign]
     try:
-        transport.apply([(idx, VelocityCommand(np.array([vx, vy]))),
+        discard_transport.apply([(idx, VelocityCommand(np.array([vx, vy]))),
                          (idx, ThrustCommand(thrust))])
     finally:
         ch.link.send = real_send  # type: ignore[method-assign]
@@ -263,7 +247,7 @@ def test_operating_area_polygon_and_radius_from_the_config() -> None:
 
 
 def test_remote_goals_are_off_unless_the_config_enables_them() -> None:
-    from gcs.cli import _remote_goals
+    from gcs.cli_mission import remote_goals
 
     cfg = load_config(PAPER_CONFIG)
     assert cfg.bus.remote_goals is False
@@ -284,9 +268,9 @@ def test_remote_goals_are_off_unless_the_config_enables_them() -> None:
                     bus.subscribed.append(key)
             return _S()
 
-    assert _remote_goals(cfg, _Bus()) is None and _Bus.subscribed == []
+    assert remote_goals(cfg, _Bus()) is None and _Bus.subscribed == []
     on = dataclasses.replace(cfg, bus=dataclasses.replace(cfg.bus, remote_goals=True))
-    inbox = _remote_goals(on, _Bus())
+    inbox = remote_goals(on, _Bus())
     assert isinstance(inbox, GoalInbox) and _Bus.subscribed == ["swarm/mission/goal"]
     assert inbox.limits is on.mission
 
