@@ -37,6 +37,8 @@ from gcs.vessel import (
 from vehicle_sim.autopilot import RoverAutopilot
 from vehicle_sim.mavlink_server import SimulatorServer
 
+pytestmark = pytest.mark.integration
+
 try:
     from tests.test_sim_support import modified_config
 except ImportError:  # pragma: no cover

@@ -563,3 +563,22 @@ def test_tracker_streams_object_pose() -> None:
             assert np.all(dt == 100)  # 10 Hz default
         finally:
             tr.close()
+
+
+def test_the_server_runs_real_time_steps_only_while_a_setpoint_stream_lags() -> None:
+    """One MANUAL_CONTROL at 10x, then silence: the world runs at real time from
+    GCS_LAG_SIM_S to GCS_STREAMING_SIM_S after it (a step count fixed by sim time), then at
+    full speed again (a GCS that stopped streaming meets the boats' own timeouts)."""
+    from vehicle_sim.pacing import GCS_LAG_SIM_S, GCS_STREAMING_SIM_S
+
+    with running_server(speedup=10.0) as srv:
+        link = Link(srv.ports()["asv1"], target=1)
+        try:
+            wait_sim_time(srv, 1.0, link)
+            assert srv.real_time_steps == 0  # heartbeats are no setpoint stream
+            link.mav.manual_control_send(1, 0, 0, 0, 0, 0)
+            wait_sim_time(srv, srv.sim_time_s + GCS_STREAMING_SIM_S + 0.5, link)
+            expected = (GCS_STREAMING_SIM_S - GCS_LAG_SIM_S) / srv.dt_s
+            assert abs(srv.real_time_steps - expected) <= 12, (srv.real_time_steps, expected)
+        finally:
+            link.close()
