@@ -177,7 +177,8 @@ def _fleet_state(cfg: Any) -> Any:
 # --- planning, each step in a child process with a time limit -----------------------------
 def _plan_job(kind: str, config_path: str, conn: Any) -> None:
     from gcs.config import load_config
-    from gcs.mission import Mission, plan_attachment
+    from gcs.mission import Mission
+    from gcs.mission_control import plan_attachment
 
     cfg = load_config(config_path)
     if kind == "global":
@@ -346,7 +347,7 @@ def run_size(n: int, seconds: float, plan_timeout_s: float, directory: Path,
     if paper is not None:
         body = paper["poses_body"]
     else:  # the pose generator did not finish: the initial phantoms (NOTES P7) as the plan
-        from gcs.mission import initial_phantom_poses
+        from gcs.mission_control import initial_phantom_poses
 
         st = _fleet_state(cfg)
         body = initial_phantom_poses(cfg, st, st.object)

@@ -41,7 +41,8 @@ from controllers.angles import body_to_world_point
 from controllers.attachment import AttachmentResult
 from controllers.object_estimate import object_pose_from_latched_vessels
 from gcs.config import ConfigError, MissionConfig
-from gcs.mission import Mission
+from gcs.mission import Mission, PhaseHandler
+from gcs.mission_phase import Phase
 from gcs.recorder import TOPIC_PLAN, TOPIC_SUMMARY
 from gcs.vessel import (
     MODE_MANUAL,
@@ -291,6 +292,9 @@ class ResumedMission(Mission):
                 method=cfg.attachment.method)
             self.initial_phantom_poses = self.attachment.initial_poses_body
         self._checked = False
+
+    def _phase_handlers(self) -> dict[Phase, PhaseHandler]:
+        return {**super()._phase_handlers(), Phase.RESUME: self._phase_resume}
 
     def _phase_connect(self, state: FleetState, obj: ObjectState | None,
                        ) -> list[AddressedCommand]:

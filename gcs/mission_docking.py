@@ -1,0 +1,264 @@
+"""The docking phases of the mission: connect, prepare, plan (NOTES P7, eq. 5), engage
+(the engagement controller, latch requests in capture tolerance, NOTES P13) and the latch
+bookkeeping, as a part of :class:`gcs.mission.Mission`."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from controllers.angles import body_to_world_point, wrap_angle_rad
+from controllers.attachment import AttachmentResult
+from controllers.engagement import engagement_step, start_engagement
+from controllers.kinematics import min_turn_radius_m
+from controllers.object_estimate import attachment_pose_from_world
+from gcs.controller_settings import engagement_config
+from gcs.mission_control import guidance_command, initial_phantom_poses, plan_attachment
+from gcs.mission_phase import Phase
+from gcs.vessel import (
+    MODE_GUIDED,
+    MODE_MANUAL,
+    AddressedCommand,
+    ArmCommand,
+    FleetState,
+    GripperCommand,
+    HeadingSpeedCommand,
+    ModeCommand,
+    ObjectState,
+    ThrustCommand,
+    VelocityCommand,
+    VesselState,
+)
+
+if TYPE_CHECKING:
+    from gcs.config import MissionConfig
+    from gcs.mission_estimator import ObjectEstimator
+    from gcs.mission_safety import SafetyMonitor
+
+TELEMETRY_POSITION_RESOLUTION_M = 0.015  # GLOBAL_POSITION_INT: 1e-7 deg ~ 1.1 cm
+
+
+class DockingPhases:
+    """connect -> prepare -> plan -> engage, mixed into :class:`gcs.mission.Mission`
+    (which holds the state declared here)."""
+
+    if TYPE_CHECKING:
+        cfg: MissionConfig
+        phase: Phase
+        phase_started_s: float
+        attachment: AttachmentResult | None
+        initial_phantom_poses: np.ndarray | None
+        attachment_body: np.ndarray | None
+        latched_body: list[np.ndarray | None]
+        latch_time_s: list[float | None]
+        _latch_refused: list[bool]
+        engage_started_s: float | None
+        manip_started_s: float | None
+        _engagement: Any
+        estimator: ObjectEstimator
+        safety: SafetyMonitor
+
+        def _fail(self, t: float, reason: str, state: FleetState | None = None,
+                  ) -> list[AddressedCommand]: ...
+        def _set_phase(self, phase: Phase | str, t: float) -> None: ...
+        def _event(self, t: float, kind: str, text: str, vessel: str | None = None,
+                   ) -> None: ...
+        def _request(self, t: float, i: int, cmd: Any, retry_s: float = ...,
+                     ) -> list[AddressedCommand]: ...
+        def _vessel_poses(self, state: FleetState) -> np.ndarray: ...
+
+    def _phase_connect(self, state: FleetState, obj: ObjectState | None) -> list[AddressedCommand]:
+        missing = [v.name for v in state.vessels if v.pose_world is None or not v.link_healthy]
+        if obj is None:
+            missing.append("object tracker")
+        if not missing:
+            self._set_phase(Phase.PREPARE, state.time_s)
+        elif state.time_s - self.phase_started_s > self.cfg.gcs.arm_timeout_s:
+            return self._fail(state.time_s, "no telemetry from: " + ", ".join(missing))
+        return []
+
+    def _phase_prepare(self, state: FleetState, obj: ObjectState | None) -> list[AddressedCommand]:
+        cmds: list[AddressedCommand] = []
+        waiting = []
+        for v in state.vessels:
+            why = []
+            if v.mode != MODE_GUIDED:
+                cmds += self._request(state.time_s, v.index, ModeCommand(MODE_GUIDED))
+                why.append(f"mode {v.mode}")
+            if not v.armed:
+                cmds += self._request(state.time_s, v.index, ArmCommand(True), retry_s=2.0)
+                why.append("not armed")
+            if why:
+                waiting.append(f"{v.name}: {', '.join(why)} ({v.status_text or 'waiting'})")
+        if not waiting:
+            self._set_phase(Phase.PLAN, state.time_s)
+        elif state.time_s - self.phase_started_s > self.cfg.gcs.arm_timeout_s:
+            return self._fail(state.time_s, "vessels not ready: " + "; ".join(waiting))
+        return cmds
+
+    def _phase_plan(self, state: FleetState, obj: ObjectState | None) -> list[AddressedCommand]:
+        missing = [v.name for v in state.vessels if v.pose_world is None]
+        if obj is None or missing:  # telemetry dropped (bad values) since connect: wait
+            if state.time_s - self.phase_started_s > self.cfg.gcs.arm_timeout_s:
+                return self._fail(state.time_s, "no pose to plan from: "
+                                  + ", ".join(missing + ([] if obj else ["object"])))
+            return [(v.index, HeadingSpeedCommand(float(v.pose_world[2]), 0.0))
+                    for v in state.vessels if v.pose_world is not None]
+        far = self.safety.far_vessels(state, obj)
+        if far:
+            return self._fail(state.time_s, far)
+        self.attachment = plan_attachment(self.cfg, state, obj)
+        # the phantoms of NOTES P7 (for "global" the winning climb may start elsewhere)
+        self.initial_phantom_poses = initial_phantom_poses(self.cfg, state, obj)
+        self.attachment_body = self.attachment.poses_body
+        self._event(state.time_s, "plan",
+                    f"attachment poses planned: V {self.attachment.measure_initial:.3e} -> "
+                    f"{self.attachment.measure_final:.3e} in {self.attachment.iterations} "
+                    "iterations")
+        self._start_engagement(state, obj)
+        self._set_phase(Phase.ENGAGE, state.time_s)
+        self.engage_started_s = state.time_s
+        return self._phase_engage(state, obj)
+
+    def _start_engagement(self, state: FleetState, obj: ObjectState) -> None:
+        vs = self.cfg.vessels
+        self._engagement = start_engagement(
+            engagement_config(self.cfg),
+            self._vessel_poses(state),
+            self._targets_world(obj),
+            body_to_world_point(obj.pose_world, self.cfg.object.hull.vertices_m),
+            np.array([v.max_speed_mps for v in vs]),
+            np.array([min_turn_radius_m(v.length_L_m, v.max_rudder_rad) for v in vs]),
+            np.array([v.heading_gain_K_u for v in vs]),
+        )
+        self._drain_engagement_events(state.time_s)
+
+    def _phase_engage(self, state: FleetState, obj: ObjectState | None) -> list[AddressedCommand]:
+        assert self._engagement is not None
+        t = state.time_s
+        if obj is None:
+            return self._fail(t, "object pose lost (tracker silent and no latched vessels)")
+        unknown = [v.name for v in state.vessels if v.pose_world is None]
+        if unknown:
+            return self._fail(t, "vessel pose lost: " + ", ".join(unknown))
+        far = self.safety.far_vessels(state, obj)
+        if far:
+            return self._fail(t, far)
+        attached = self._attached(state)
+        velocities, ready, self._engagement = engagement_step(
+            self._engagement, t, self._vessel_poses(state), attached,
+            body_to_world_point(obj.pose_world, self.cfg.object.hull.vertices_m),
+            self._targets_world(obj),
+        )
+        self._drain_engagement_events(t)
+        gave_up = [i for i, st in enumerate(self._engagement.status) if st == "failed"]
+        if gave_up:
+            names = ", ".join(self.cfg.vessels[i].name for i in gave_up)
+            why = "; ".join(self._engagement.failures.get(i, "") for i in gave_up)
+            return self._fail(t, f"engagement failed for {names}: {why}")
+        cmds = self._engage_commands(state, obj, attached, velocities, ready)
+        if all(b is not None for b in self.latched_body) and all(
+                v.mode == MODE_MANUAL for v in state.vessels):
+            self._set_phase(Phase.MANIPULATE, t)
+            self.manip_started_s = t
+        elif t - (self.engage_started_s or t) > self.cfg.engagement.timeout_s:
+            free = [v.name for v in state.vessels if not attached[v.index]]
+            return self._fail(t, "engagement timed out; not latched: " + ", ".join(free))
+        return cmds
+
+    def _engage_commands(self, state: FleetState, obj: ObjectState, attached: np.ndarray,
+                         velocities: np.ndarray, ready: np.ndarray) -> list[AddressedCommand]:
+        """A latched vessel: MANUAL, zero thrust; a free one: GUIDED, its guidance, and a
+        grab once it is ready and in capture tolerance."""
+        assert self._engagement is not None
+        t = state.time_s
+        targets = self._targets_world(obj)
+        astern = self._engagement.astern_speed_mps
+        cmds: list[AddressedCommand] = []
+        for v in state.vessels:
+            i = v.index
+            if attached[i]:
+                if v.mode != MODE_MANUAL:
+                    cmds += self._request(t, i, ModeCommand(MODE_MANUAL))
+                cmds.append((i, ThrustCommand(0.0)))
+                continue
+            if v.latched:  # gripper closed but not verified on the hull: open it again
+                cmds += self._request(t, i, GripperCommand(False), retry_s=0.5)
+            if v.mode != MODE_GUIDED:
+                # a free boat obeys setpoints only in GUIDED (one released after a wrong
+                # latch is still in MANUAL; a pilot or a failsafe may have switched it)
+                cmds += self._request(t, i, ModeCommand(MODE_GUIDED))
+            cmds.append((i, self._guidance_command(v, velocities[i],
+                                                   astern[i] if astern else 0.0)))
+            if ready[i] and not v.latched and self._in_capture(v, targets[i]):
+                cmds += self._request(t, i, GripperCommand(True), retry_s=0.5)
+        return cmds
+
+    @staticmethod
+    def _guidance_command(v: VesselState, velocity: np.ndarray, astern_mps: float,
+                          ) -> VelocityCommand | HeadingSpeedCommand:
+        return guidance_command(v, velocity, astern_mps)
+
+    def _in_capture(self, v: VesselState, target_world: np.ndarray) -> bool:
+        """NOTES P13 checked by the ground station on the telemetry itself (not on a
+        prediction) before it asks for a grab: a servo gripper closes wherever it is told."""
+        if v.pose_world is None:
+            return False
+        e = self.cfg.engagement
+        dist = float(np.hypot(*(v.pose_world[:2] - target_world[:2])))
+        head = abs(float(wrap_angle_rad(v.pose_world[2] - target_world[2])))
+        return dist <= e.capture_distance_m and head <= e.heading_tolerance_rad
+
+    def _attached(self, state: FleetState) -> np.ndarray:
+        """Vessels held on the hull as far as the ground station can tell: gripper closed
+        (acknowledged) and the pose checked against the attachment point when it closed."""
+        return np.array([v.latched and self.latched_body[v.index] is not None
+                         for v in state.vessels])
+
+    def _drain_engagement_events(self, t: float) -> None:
+        if self._engagement is None:
+            return
+        for i, kind, text in self._engagement.events:
+            name = self.cfg.vessels[i].name
+            self._event(t, "engagement", f"{name}: {kind}: {text}", name)
+
+    def _note_latches(self, state: FleetState) -> None:
+        """A vessel whose gripper reports closed counts as latched only if it is where it
+        should be: within the capture tolerance of its planned attachment point (NOTES
+        P13). Its attachment offset is then measured against the object pose (the
+        tracker's, else the last one known). A closed gripper elsewhere is reported, and
+        the engage phase opens it again."""
+        ref = self.estimator.fresh_tracker(state) or self.estimator.last_object
+        for v in state.vessels:
+            i = v.index
+            if not v.latched:
+                if self.latched_body[i] is not None and self.phase == Phase.ENGAGE:
+                    self._event(state.time_s, "detached", f"{v.name} gripper opened", v.name)
+                    self.latched_body[i] = None
+                    self.latch_time_s[i] = None
+                self._latch_refused[i] = False
+                continue
+            if (self.latched_body[i] is not None or v.pose_world is None or ref is None
+                    or self.attachment_body is None):
+                continue
+            target = np.concatenate([
+                body_to_world_point(ref.pose_world, self.attachment_body[i, :2]),
+                [self.attachment_body[i, 2] + ref.pose_world[2]]])
+            dist = float(np.hypot(*(v.pose_world[:2] - target[:2])))
+            if dist > self.cfg.engagement.capture_distance_m + TELEMETRY_POSITION_RESOLUTION_M:
+                if not self._latch_refused[i]:
+                    self._latch_refused[i] = True
+                    self._event(state.time_s, "engagement",
+                                f"{v.name}: grab acknowledged {dist:.2f} m from its attachment "
+                                "point: not counted as latched, releasing", v.name)
+                continue
+            self.latched_body[i] = attachment_pose_from_world(ref.pose_world, v.pose_world)
+            self.latch_time_s[i] = state.time_s - (self.engage_started_s or state.time_s)
+            self._event(state.time_s, "latched", f"{v.name} latched ({dist:.2f} m from its "
+                        "attachment point)", v.name)
+
+    def _targets_world(self, obj: ObjectState) -> np.ndarray:
+        assert self.attachment_body is not None
+        pts = body_to_world_point(obj.pose_world, self.attachment_body[:, :2])
+        return np.column_stack([pts, self.attachment_body[:, 2] + obj.pose_world[2]])
