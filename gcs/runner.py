@@ -3,25 +3,23 @@
     state = transport.observe(); commands = mission.step(state); transport.apply(commands)
     record + publish; transport.advance(control period)
 
-Recording and telemetry hang off this loop, so what the MCAP file holds is exactly what the
-mission saw and did. Whatever ends the loop (done, failure, Ctrl-C, an exception), the
-vessels are left safe (zero thrust, HOLD) and the recording is closed with its summary.
+Recording, telemetry and the status view hang off this loop as sinks
+(:class:`gcs.sinks.MissionSink`: every tick, every event, the summary), so what the MCAP
+file holds is exactly what the mission saw and did. Whatever ends the loop (done, failure,
+Ctrl-C, an exception), the vessels are left safe (zero thrust, HOLD) and the recording is
+closed with its summary.
 """
 
 from __future__ import annotations
 
 import sys
 import threading
-from collections.abc import Callable
-from typing import Any, Protocol
+from collections.abc import Callable, Iterable
+from typing import Any
 
 from gcs.mission import Mission
+from gcs.sinks import BusSink, MissionSink, RecorderSink
 from gcs.vessel import AddressedCommand, FleetState, FleetTransport
-
-
-class TickSink(Protocol):
-    def write_tick(self, state: FleetState, commands: list[AddressedCommand], phase: str,
-                   extra: dict | None = None) -> None: ...
 
 
 def run_mission(
@@ -33,13 +31,23 @@ def run_mission(
     on_tick: Callable[[Mission, FleetState, list[AddressedCommand]], None] | None = None,
     stop_event: threading.Event | None = None,
     goals: Any | None = None,
+    sinks: Iterable[MissionSink] = (),
 ) -> dict[str, Any]:
     """Run ``mission`` over ``transport`` until it finishes or ``stop_event`` is set.
 
-    ``goals`` (a :class:`gcs.goals.GoalInbox`) delivers new goals between ticks.
+    The side outputs: ``recorder`` (as a :class:`gcs.sinks.RecorderSink`), ``bus`` (as a
+    :class:`gcs.sinks.BusSink`) and any further ``sinks``, in that order. ``on_tick`` is
+    called after them each tick (a hook: it may change what the next tick sees). ``goals``
+    (a :class:`gcs.goals.GoalInbox`) delivers new goals between ticks.
     """
+    outputs: list[MissionSink] = []
+    if recorder is not None:
+        outputs.append(RecorderSink(recorder))
+    if bus is not None:
+        outputs.append(BusSink(bus))
+    outputs.extend(sinks)
+    events = _EventFeed(mission, outputs)
     period = mission.cfg.mission.control_period_s
-    events_sent = 0
     state: FleetState | None = None
     completed = False
     try:
@@ -56,12 +64,9 @@ def run_mission(
             else:
                 commands = mission.step(state)
             transport.apply(commands)
-            if recorder is not None:
-                recorder.write_tick(state, commands, mission.phase, None)
-            if bus is not None:
-                bus = _publish(bus, lambda b, s=state, c=commands: b.publish_tick(
-                    s, c, mission.phase))
-            events_sent, bus = _flush_events(mission, recorder, bus, events_sent)
+            for sink in outputs:
+                sink.on_tick(mission, state, commands)
+            events.deliver()
             if on_tick is not None:
                 on_tick(mission, state, commands)
             if mission.finished:
@@ -74,23 +79,41 @@ def run_mission(
             reason = "interrupted" if isinstance(exc, KeyboardInterrupt) else f"error: {exc!r}"
             safe = mission.abort(t, reason)
             _best_effort("sending the safe stop", lambda: transport.apply(safe))
-        _best_effort("recording the last events",
-                     lambda: _flush_events(mission, recorder, bus, events_sent))
+        _best_effort("recording the last events", events.deliver)
         raise
     finally:
         # each step on its own: a failure in one must not skip the others or hide the cause
         _best_effort("closing the transport (vessels to zero thrust + HOLD)", transport.close)
-        summary: dict[str, Any] = {}
-        try:
-            summary = mission.summary()
-        except Exception as exc:  # noqa: BLE001
-            print(f"warning: building the summary failed ({exc!r})", file=sys.stderr)
-            summary = {"success": False, "failure": mission.failure or repr(exc)}
+        summary = _summary(mission)
         if not completed:
             summary["completed"] = False
-        if recorder is not None:
-            _best_effort("writing the summary", lambda: recorder.summary(summary))
+        for sink in outputs:
+            _best_effort("writing the summary", lambda s=sink: s.on_summary(summary))
+            _best_effort("closing a side output", sink.close)
     return summary
+
+
+class _EventFeed:
+    """Hands the mission's new events to every sink, each event once, in order."""
+
+    def __init__(self, mission: Mission, sinks: list[MissionSink]) -> None:
+        self.mission = mission
+        self.sinks = sinks
+        self.sent = 0
+
+    def deliver(self) -> None:
+        for ev in self.mission.events.since(self.sent):  # bounded: serial numbers, not indices
+            for sink in self.sinks:
+                sink.on_event(ev)
+        self.sent = self.mission.events.total
+
+
+def _summary(mission: Mission) -> dict[str, Any]:
+    try:
+        return mission.summary()
+    except Exception as exc:  # noqa: BLE001
+        print(f"warning: building the summary failed ({exc!r})", file=sys.stderr)
+        return {"success": False, "failure": mission.failure or repr(exc)}
 
 
 def _best_effort(what: str, fn: Callable[[], Any]) -> None:
@@ -98,26 +121,3 @@ def _best_effort(what: str, fn: Callable[[], Any]) -> None:
         fn()
     except Exception as exc:  # noqa: BLE001 - reported; the caller's own error wins
         print(f"warning: {what} failed ({exc!r})", file=sys.stderr)
-
-
-def _flush_events(mission: Mission, recorder: Any | None, bus: Any | None,
-                  start: int) -> tuple[int, Any | None]:
-    """Record and publish the mission's new events; returns (count, the bus or None)."""
-    for ev in mission.events.since(start):  # bounded in memory: serial numbers, not indices
-        if recorder is not None:
-            recorder.event(ev.time_s, ev.kind, text=ev.text, vessel=ev.vessel)
-        if bus is not None:
-            bus = _publish(bus, lambda b, ev=ev: b.publish_event(
-                ev.time_s, ev.kind, text=ev.text, vessel=ev.vessel))
-    return mission.events.total, bus
-
-
-def _publish(bus: Any, send: Callable[[Any], None]) -> Any | None:
-    """Telemetry is a side output: a failing bus is reported once and dropped, never
-    allowed to stop the mission."""
-    try:
-        send(bus)
-        return bus
-    except Exception as exc:  # noqa: BLE001
-        print(f"warning: telemetry bus failed ({exc}); continuing without it", file=sys.stderr)
-        return None
