@@ -7,13 +7,14 @@ here the hull depths are one vectorised call and the spacing uses a k-d tree
 spacing, and the pairs within the contact distance for the contact events, so the cost
 grows ~ n log n with the fleet.
 
-Rules (unchanged from the loop): a free vessel (known pose, not latched) deeper inside the
-hull than before raises the maximum intrusion, except one seen within the telemetry's
-position grid of the surface just after its grab was sent (the latch race); spacing and
-contacts count every pair of known vessels of which at least one is free; a pair starts a
-contact event when it comes closer than the contact distance and ends it when it is at
-least that far apart again (a pair of latched vessels, or one with an unknown pose, keeps
-its contact state).
+The rule is :func:`controllers.contact_scoring.score_contacts` (shared with the
+simulator's world), given the pairs the k-d tree found (:func:`neighbour_pairs`). In short:
+a free vessel (known pose, not latched) deeper inside the hull than before raises the
+maximum intrusion, except one seen within the telemetry's position grid of the surface just
+after its grab was sent (the latch race); spacing and contacts count every pair of known
+vessels of which at least one is free; a pair starts a contact event when it comes closer
+than the contact distance and ends it when it is at least that far apart again (a pair of
+latched vessels, or one with an unknown pose, keeps its contact state).
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from controllers.angles import world_to_body_point
+from controllers.contact_scoring import score_contacts
 from controllers.hull import ConvexHull
 
 
@@ -65,41 +66,37 @@ def observe_fleet_geometry(
     """
     poses = np.asarray(vessel_poses_world, float).reshape(-1, 3)
     latched = np.asarray(latched, bool).reshape(-1)
-    race = np.asarray(grab_race, bool).reshape(-1)
-    known = np.all(np.isfinite(poses[:, :2]), axis=1)
-    free = known & ~latched
+    score = score_contacts(hull, object_pose_world, poses[:, :2], latched, in_contact,
+                           contact_distance_m, exempt=grab_race,
+                           surface_tolerance_m=surface_tolerance_m,
+                           candidate_pairs=neighbour_pairs(poses[:, :2], latched,
+                                                           contact_distance_m))
+    in_contact.clear()
+    in_contact |= score.in_contact
+    return GeometryObservation(score.max_intrusion_m, score.min_distance_m, score.new_contacts)
 
-    max_depth = -np.inf
-    if free.any():
-        idx = np.flatnonzero(free)
-        body = np.atleast_2d(world_to_body_point(object_pose_world, poses[idx, :2]))
-        depth = -np.atleast_1d(hull.signed_distance_m(body))
-        counted = ~(race[idx] & (depth <= surface_tolerance_m))
-        if counted.any():
-            max_depth = float(depth[counted].max())
 
-    min_dist = np.inf
-    started = 0
+def neighbour_pairs(positions_world: np.ndarray, latched: np.ndarray,
+                    contact_distance_m: float) -> np.ndarray:
+    """The pairs (k, 2) of vessel indices the scoring needs to measure, found with a k-d
+    tree: those within ``contact_distance_m`` and each free vessel's nearest known
+    neighbour (the smallest counted spacing is among them).
+
+    >>> pos = np.array([[0.0, 0.0], [0.1, 0.0], [5.0, 0.0], [np.nan, np.nan]])
+    >>> neighbour_pairs(pos, np.array([True, False, False, False]), 0.3).tolist()
+    [[0, 1], [1, 0], [2, 1]]
+    """
+    pos = np.asarray(positions_world, float)
+    known = np.all(np.isfinite(pos), axis=1)
+    free = known & ~np.asarray(latched, bool).reshape(-1)
     kidx = np.flatnonzero(known)
-    if len(kidx) >= 2 and free.any():
-        pts = poses[kidx, :2]
-        tree = cKDTree(pts)
-        is_free = free[kidx]
-        d, _ = tree.query(pts[is_free], k=2)
-        min_dist = float(np.min(d[:, 1]))
-        close = tree.query_pairs(contact_distance_m, output_type="ndarray")
-        now_close: set[tuple[int, int]] = set()
-        for a, b in close:
-            if not (is_free[a] or is_free[b]):
-                continue
-            ia, ib = int(kidx[a]), int(kidx[b])
-            pair = (ia, ib) if ia < ib else (ib, ia)
-            if float(np.hypot(*(pts[a] - pts[b]))) < contact_distance_m:
-                now_close.add(pair)
-        started = len(now_close - in_contact)
-        # pairs that were in contact and are counted this tick but no longer close: ended
-        ended = {p for p in in_contact if p not in now_close and known[p[0]] and known[p[1]]
-                 and (free[p[0]] or free[p[1]])}
-        in_contact -= ended
-        in_contact |= now_close
-    return GeometryObservation(max_depth, min_dist, started)
+    if len(kidx) < 2 or not free.any():
+        return np.zeros((0, 2), int)
+    pts = pos[kidx]
+    tree = cKDTree(pts)
+    is_free = free[kidx]
+    _, nn = tree.query(pts[is_free], k=2)
+    me = np.flatnonzero(is_free)
+    other = np.where(nn[:, 1] == me, nn[:, 0], nn[:, 1])  # a duplicate point may come first
+    close = tree.query_pairs(contact_distance_m, output_type="ndarray").reshape(-1, 2)
+    return kidx[np.concatenate([close, np.column_stack([me, other])])]

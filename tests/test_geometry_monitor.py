@@ -87,3 +87,65 @@ def test_240_vessels_is_fast_enough_to_run_every_tick() -> None:
                                np.zeros(240, bool), CONTACT_M, SURFACE_M, pairs)
     per_tick = (time.process_time() - t0) / 20
     assert per_tick < 0.02  # CPU, generous (was 81 ms at 256 vessels); ~1 ms idle
+
+
+def _world_reference(hull, obj_pose, positions, latched, in_contact, stats):
+    """World._score before the scoring was shared (vehicle_sim/world.py, all poses known)."""
+    free = [i for i in range(len(positions)) if not latched[i]]
+    if free:
+        sd = np.atleast_1d(hull.signed_distance_m(world_to_body_point(obj_pose,
+                                                                      positions[free])))
+        stats["intrusion"] = max(stats["intrusion"], float(-sd.min()))
+    n = len(positions)
+    for a in range(n):
+        for b in range(a + 1, n):
+            if latched[a] and latched[b]:
+                continue
+            d = float(np.linalg.norm(positions[a] - positions[b]))
+            stats["distance"] = min(stats["distance"], d)
+            if d < CONTACT_M:
+                if (a, b) not in in_contact:
+                    in_contact.add((a, b))
+                    stats["contacts"] += 1
+            else:
+                in_contact.discard((a, b))
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(1, 12), st.integers(1, 6))
+def test_one_scoring_rule_for_the_world_and_the_ground_station(seed: int, n: int,
+                                                               ticks: int) -> None:
+    """controllers/contact_scoring.py gives the simulator's old per-pair scores, and the
+    ground station's k-d tree pairs give the same scores as all pairs."""
+    from controllers.contact_scoring import score_contacts
+
+    rng = np.random.default_rng(seed)
+    hull = ConvexHull.rectangle(4.0, 2.0)
+    obj = np.array([rng.uniform(-1, 1), rng.uniform(-1, 1), rng.uniform(-math.pi, math.pi)])
+    pos = rng.uniform(-4, 4, (n, 2))
+    ref_pairs: set[tuple[int, int]] = set()
+    ref = {"intrusion": 0.0, "distance": math.inf, "contacts": 0}
+    pairs: frozenset[tuple[int, int]] = frozenset()
+    mine = {"intrusion": 0.0, "distance": math.inf, "contacts": 0}
+    gcs_pairs: set[tuple[int, int]] = set()
+    for _ in range(ticks):
+        pos += rng.normal(0.0, 0.2, (n, 2))
+        if n >= 2:
+            pos[1] = pos[0] + rng.normal(0.0, 0.1, 2)
+        latched = rng.random(n) < 0.3
+        _world_reference(hull, obj, pos, latched, ref_pairs, ref)
+        s = score_contacts(hull, obj, pos, latched, pairs, CONTACT_M)
+        pairs = s.in_contact
+        mine["intrusion"] = max(mine["intrusion"], s.max_intrusion_m)
+        mine["distance"] = min(mine["distance"], s.min_distance_m)
+        mine["contacts"] += s.new_contacts
+        assert set(pairs) == ref_pairs
+        assert mine["contacts"] == ref["contacts"]
+        assert math.isclose(mine["intrusion"], ref["intrusion"], abs_tol=1e-12)
+        assert mine["distance"] == ref["distance"] or math.isclose(
+            mine["distance"], ref["distance"], abs_tol=1e-12)
+        g = observe_fleet_geometry(hull, obj, np.c_[pos, np.zeros(n)], latched,
+                                   np.zeros(n, bool), CONTACT_M, SURFACE_M, gcs_pairs)
+        assert gcs_pairs == set(pairs)
+        assert g.min_distance_m == s.min_distance_m or math.isclose(
+            g.min_distance_m, s.min_distance_m, abs_tol=1e-12)

@@ -24,6 +24,7 @@ import numpy as np
 
 from controllers.angles import body_to_world_point, rotation_2d, world_to_body_point, wrap_angle_rad
 from controllers.capability import thrust_jacobian
+from controllers.contact_scoring import score_contacts
 from controllers.hull import ConvexHull
 from controllers.kinematics import integrate_vessel_pose, open_water_velocity_tracker
 from controllers.object_dynamics import integrate_object_state, object_world_acceleration
@@ -377,27 +378,21 @@ class World:
         v.steering = max(-1.0, min(1.0, -rudder / v.spec.max_rudder_rad))
 
     def _score(self) -> None:
-        hull = self.object_spec.hull
-        free = [i for i, v in enumerate(self._vessels) if v.attachment_body is None]
-        if free:
-            pts = np.array([self._vessels[i].pose[:2] for i in free])
-            sd = np.atleast_1d(hull.signed_distance_m(world_to_body_point(self.object_pose, pts)))
-            self.stats.max_hull_intrusion_m = max(self.stats.max_hull_intrusion_m, float(-sd.min()))
+        """Hull intrusion and vessel contacts from the true poses: the rule of
+        :func:`controllers.contact_scoring.score_contacts` (the ground station's too)."""
         n = len(self._vessels)
-        positions = [self.vessel_pose(i)[:2] for i in range(n)]
-        for a in range(n):
-            for b in range(a + 1, n):
-                if self.is_latched(a) and self.is_latched(b):
-                    continue
-                d = float(np.linalg.norm(positions[a] - positions[b]))
-                self.stats.min_vessel_distance_m = min(self.stats.min_vessel_distance_m, d)
-                key = (a, b)
-                if d < self.contact_distance_m:
-                    if key not in self._in_contact:
-                        self._in_contact.add(key)
-                        self.stats.contact_events += 1
-                else:
-                    self._in_contact.discard(key)
+        if n == 0:
+            return
+        positions = np.array([self.vessel_pose(i)[:2] for i in range(n)])
+        latched = np.array([self.is_latched(i) for i in range(n)], bool)
+        score = score_contacts(self.object_spec.hull, self.object_pose, positions, latched,
+                               self._in_contact, self.contact_distance_m)
+        self.stats.max_hull_intrusion_m = max(self.stats.max_hull_intrusion_m,
+                                              score.max_intrusion_m)
+        self.stats.min_vessel_distance_m = min(self.stats.min_vessel_distance_m,
+                                               score.min_distance_m)
+        self.stats.contact_events += score.new_contacts
+        self._in_contact = set(score.in_contact)
 
 
 def _faces_within(hull: ConvexHull, point_body: np.ndarray, closest_m: float,

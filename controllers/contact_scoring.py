@@ -1,0 +1,118 @@
+"""Hull intrusion and vessel-vessel contact scoring: the one rule the simulator's world
+(``vehicle_sim/world.py``, from its true poses) and the ground station's geometry monitor
+(``gcs/geometry_monitor.py``, from telemetry) both apply.
+
+Rule: a *scored* vessel is one with a known position (finite) that is not latched (a
+latched vessel sits on the hull by design). A scored vessel's intrusion depth is how far
+inside the hull it is (positive inside, the negated signed distance of
+:meth:`controllers.hull.ConvexHull.signed_distance_m` in the object's body frame), except
+that a vessel marked ``exempt`` within ``surface_tolerance_m`` of the surface is not
+counted (the ground station's latch race: the gripper snapping a boat on before the ACK
+marks it latched). Spacing and contacts count every pair of known vessels of which at
+least one is scored; a pair starts a contact event when it comes closer than
+``contact_distance_m`` and ends it when it is at least that far apart again (a pair of
+latched vessels, or one with an unknown position, keeps its contact state).
+
+Pure numpy: no I/O, no clock.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+import numpy as np
+
+from controllers.angles import world_to_body_point
+from controllers.hull import ConvexHull
+
+
+@dataclass(frozen=True)
+class ContactScore:
+    """One instant's scoring.
+
+    ``intrusion_depth_m`` (n,): each counted vessel's depth inside the hull (m, > 0 inside,
+    < 0 outside), NaN where not counted; ``min_distance_m``: the smallest counted spacing
+    (inf if none); ``in_contact``: the pairs ``(a, b)``, a < b, in contact afterwards;
+    ``new_contacts``: the contact events that started."""
+
+    intrusion_depth_m: np.ndarray
+    min_distance_m: float
+    in_contact: frozenset[tuple[int, int]]
+    new_contacts: int
+
+    @property
+    def max_intrusion_m(self) -> float:
+        """The deepest counted intrusion (m; -inf if no vessel is counted)."""
+        d = self.intrusion_depth_m[np.isfinite(self.intrusion_depth_m)]
+        return float(d.max()) if d.size else -np.inf
+
+
+def score_contacts(
+    hull: ConvexHull,
+    object_pose_world: np.ndarray,
+    positions_world: np.ndarray,
+    latched: np.ndarray,
+    in_contact: Iterable[tuple[int, int]],
+    contact_distance_m: float,
+    *,
+    exempt: np.ndarray | None = None,
+    surface_tolerance_m: float = 0.0,
+    candidate_pairs: np.ndarray | None = None,
+) -> ContactScore:
+    """Score hull intrusion and vessel contacts (module docstring: the rule).
+
+    ``positions_world`` (n, 2+), a row of NaN where unknown; ``latched`` (n,);
+    ``in_contact``: the pairs in contact before. ``candidate_pairs`` (k, 2): the pairs to
+    measure (default: all pairs); a caller with a large fleet passes the pairs a neighbour
+    search found (those within the contact distance and each scored vessel's nearest
+    neighbour) - the pairs of ``in_contact`` are always measured too.
+
+    >>> hull = ConvexHull.rectangle(2.0, 2.0)  # x, y in [-1, 1]
+    >>> pos = np.array([[0.5, 0.0], [3.0, 0.0], [3.1, 0.0], [1.0, 0.0]])
+    >>> s = score_contacts(hull, np.zeros(3), pos, np.array([False, False, False, True]),
+    ...                    set(), 0.3)
+    >>> s.intrusion_depth_m.round(3).tolist(), round(s.max_intrusion_m, 3)
+    ([0.5, -2.0, -2.1, nan], 0.5)
+    >>> round(s.min_distance_m, 3), sorted(s.in_contact), s.new_contacts
+    (0.1, [(1, 2)], 1)
+    >>> s2 = score_contacts(hull, np.zeros(3), pos + [[0, 0], [0, 0], [0.5, 0], [0, 0]],
+    ...                     np.array([False, False, False, True]), s.in_contact, 0.3)
+    >>> sorted(s2.in_contact), s2.new_contacts
+    ([], 0)
+    """
+    pos = np.asarray(positions_world, float)
+    pos = pos.reshape(-1, pos.shape[-1] if pos.ndim > 1 else 2)[:, :2]
+    n = len(pos)
+    latched = np.asarray(latched, bool).reshape(-1)
+    known = np.all(np.isfinite(pos), axis=1)
+    scored = known & ~latched
+
+    depth = np.full(n, np.nan)
+    if scored.any():
+        idx = np.flatnonzero(scored)
+        body = np.atleast_2d(world_to_body_point(object_pose_world, pos[idx]))
+        d = -np.atleast_1d(hull.signed_distance_m(body))
+        if exempt is not None:
+            race = np.asarray(exempt, bool).reshape(-1)[idx]
+            d = np.where(race & (d <= surface_tolerance_m), np.nan, d)
+        depth[idx] = d
+
+    before = {(int(a), int(b)) if a < b else (int(b), int(a)) for a, b in in_contact}
+    if candidate_pairs is None:
+        a, b = np.triu_indices(n, k=1)
+    else:
+        cp = np.asarray(candidate_pairs, int).reshape(-1, 2)
+        a, b = np.minimum(cp[:, 0], cp[:, 1]), np.maximum(cp[:, 0], cp[:, 1])
+    if before:
+        extra = np.array(sorted(before), int).reshape(-1, 2)
+        a, b = np.concatenate([a, extra[:, 0]]), np.concatenate([b, extra[:, 1]])
+    counted = (a != b) & known[a] & known[b] & (scored[a] | scored[b])
+    a, b = a[counted], b[counted]
+    dist = np.hypot(pos[a, 0] - pos[b, 0], pos[a, 1] - pos[b, 1])
+    min_dist = float(dist.min()) if dist.size else np.inf
+    close = {(int(x), int(y)) for x, y, d in zip(a, b, dist, strict=True)
+             if d < contact_distance_m}
+    measured = set(zip(a.tolist(), b.tolist(), strict=True))
+    after = (before - measured) | close
+    return ContactScore(depth, min_dist, frozenset(after), len(close - before))
