@@ -59,7 +59,7 @@ from gcs.mission_control import (
     allocate_for_object,
 )
 from gcs.mission_docking import TELEMETRY_POSITION_RESOLUTION_M, DockingPhases
-from gcs.mission_estimator import FleetBook, ObjectEstimator
+from gcs.mission_estimator import FleetBook, ObjectEstimator, sanitised
 from gcs.mission_phase import FINISHED, MOVING, Phase
 from gcs.mission_safety import SafetyMonitor
 from gcs.mission_summary import (
@@ -215,7 +215,11 @@ class Mission(DockingPhases):
 
         With ``state`` (the runner's loop, still ticking) a moving object is braked first:
         call again each tick until :attr:`finished`. Without it (an exception, a crash
-        path): stop at once."""
+        path): stop at once. A finished mission stays as it ended (its phase and failure
+        are kept): the commands are the safe ones again."""
+        if self.finished:
+            return self._safe_commands()
+        state = sanitised(state) if state is not None else None
         if self.phase == Phase.BRAKING and state is not None:
             return self.step(state)
         if state is not None and self.phase in MOVING:
@@ -226,6 +230,7 @@ class Mission(DockingPhases):
 
     def step(self, state: FleetState) -> list[AddressedCommand]:
         """One control period: observe ``state``, run the phase's handler, log the tick."""
+        state = sanitised(state)
         t = state.time_s
         if self.start_time_s is None:
             self.start_time_s = t

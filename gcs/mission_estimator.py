@@ -17,6 +17,7 @@ with the safety monitor (:mod:`gcs.mission_safety`).
 from __future__ import annotations
 
 import collections
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -25,6 +26,7 @@ import numpy as np
 from controllers.object_dynamics import predict_object_state
 from controllers.object_estimate import object_pose_from_latched_vessels
 from gcs.config import MissionConfig
+from gcs.telemetry import MAX_LOCAL_M
 from gcs.vessel import FleetState, ObjectState, VesselState
 
 OBJECT_STALE_S = 1.0
@@ -43,6 +45,48 @@ class FleetBook:
 
     latched_body: list[np.ndarray | None]
     dropped: dict[int, str] = field(default_factory=dict)
+
+
+def _pose_ok(p: np.ndarray | None) -> bool:
+    return (p is not None and bool(np.all(np.isfinite(p)))
+            and max(abs(float(p[0])), abs(float(p[1]))) <= MAX_LOCAL_M)
+
+
+def _vessel_sane(v: VesselState) -> VesselState:
+    if (v.pose_world is None or _pose_ok(v.pose_world)) and math.isfinite(v.link_rtt_s) \
+            and not math.isnan(v.telemetry_age_s) \
+            and bool(np.all(np.isfinite(v.velocity_world_mps))):
+        return v
+    return dataclasses.replace(
+        v, pose_world=v.pose_world if _pose_ok(v.pose_world) else None,
+        link_rtt_s=v.link_rtt_s if math.isfinite(v.link_rtt_s) else 0.0,
+        telemetry_age_s=math.inf if math.isnan(v.telemetry_age_s) else v.telemetry_age_s,
+        velocity_world_mps=(v.velocity_world_mps
+                            if np.all(np.isfinite(v.velocity_world_mps)) else np.zeros(2)))
+
+
+def sanitised(state: FleetState) -> FleetState:
+    """``state`` with what no transport passes on made harmless (the transports reject
+    such telemetry already: :mod:`gcs.telemetry`): a non-finite pose, or one further than
+    ``MAX_LOCAL_M`` from the origin, is unknown; a non-finite velocity is zero, round trip
+    0, age infinite. The same object when all is well.
+
+    >>> from gcs.vessel import ObjectState
+    >>> v = VesselState(0, "a", 0.0, np.array([1.0, float("nan"), 0.0]))
+    >>> s = sanitised(FleetState(0.0, (v,), ObjectState(0.0, np.zeros(3), np.zeros(3))))
+    >>> s.vessels[0].pose_world is None, s.object is not None
+    (True, True)
+    """
+    vessels = tuple(_vessel_sane(v) for v in state.vessels)
+    obj = state.object
+    if obj is not None and not (_pose_ok(obj.pose_world) and math.isfinite(obj.time_s)):
+        obj = None
+    elif obj is not None and not np.all(np.isfinite(obj.velocity_world)):
+        obj = dataclasses.replace(obj, velocity_world=np.zeros(3))
+    if obj is state.object and all(a is b for a, b in zip(vessels, state.vessels,
+                                                          strict=True)):
+        return state
+    return FleetState(state.time_s, vessels, obj)
 
 
 def pose_age_s(v: VesselState, t: float) -> float:
