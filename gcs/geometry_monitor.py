@@ -19,7 +19,9 @@ latched vessels, or one with an unknown pose, keeps its contact state).
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -100,3 +102,45 @@ def neighbour_pairs(positions_world: np.ndarray, latched: np.ndarray,
     other = np.where(nn[:, 1] == me, nn[:, 0], nn[:, 1])  # a duplicate point may come first
     close = tree.query_pairs(contact_distance_m, output_type="ndarray").reshape(-1, 2)
     return kidx[np.concatenate([close, np.column_stack([me, other])])]
+
+
+def observe_state_geometry(
+    hull: ConvexHull,
+    object_pose_world: np.ndarray,
+    state: Any,
+    vessel_poses_world: np.ndarray,
+    dropped: set[int],
+    grab_sent_s: Mapping[int, float | None],
+    race_window_s: float,
+    contact_distance_m: float,
+    surface_tolerance_m: float,
+    in_contact: set[tuple[int, int]],
+) -> tuple[GeometryObservation, set[tuple[int, int]]]:
+    """:func:`observe_fleet_geometry` for a :class:`gcs.vessel.FleetState`: a dropped
+    vessel (silent, rebooted: no longer steered by the mission) is left out - where it
+    drifts is not a docking intrusion nor a contact; a vessel whose grab was sent at most
+    ``race_window_s`` ago is in the latch race. ``in_contact`` holds vessel *indices*
+    (the state's vessels may come in another order); returns the tick's observation and
+    the pairs in contact afterwards."""
+    t = state.time_s
+    poses = np.array(vessel_poses_world, float)
+    for k, v in enumerate(state.vessels):
+        if v.index in dropped:
+            poses[k] = np.nan
+    latched = np.array([v.latched for v in state.vessels], bool)
+    race = np.zeros(len(state.vessels), bool)
+    for k, v in enumerate(state.vessels):
+        grab = grab_sent_s.get(v.index)
+        race[k] = grab is not None and t - grab <= race_window_s
+    index = [v.index for v in state.vessels]
+    by_position = index != list(range(len(index)))  # both transports: k is index k
+    pairs = in_contact
+    if by_position:
+        where = {i: k for k, i in enumerate(index)}
+        pairs = {tuple(sorted((where[a], where[b]))) for a, b in pairs  # type: ignore[misc]
+                 if a in where and b in where}
+    g = observe_fleet_geometry(hull, object_pose_world, poses, latched, race,
+                               contact_distance_m, surface_tolerance_m, pairs)
+    if by_position:
+        pairs = {tuple(sorted((index[a], index[b]))) for a, b in pairs}  # type: ignore[misc]
+    return g, pairs

@@ -53,7 +53,7 @@ from controllers.allocation import AllocationResult
 from controllers.attachment import AttachmentResult
 from controllers.manipulation import PdGains, pose_error_world
 from gcs.config import MissionConfig
-from gcs.geometry_monitor import observe_fleet_geometry
+from gcs.geometry_monitor import observe_state_geometry
 from gcs.history import EventLog, LogRow, ManipRow, MissionLog  # noqa: F401 (re-exported)
 from gcs.mission_control import (
     allocate_for_object,
@@ -431,37 +431,19 @@ class Mission(DockingPhases):
         return self.estimator.fresh_tracker(state)
 
     def _observe_geometry(self, state: FleetState, obj: ObjectState | None) -> None:
-        """Hull intrusion and vessel spacing as the ground station sees them (the whole
-        fleet at once: :func:`gcs.geometry_monitor.observe_fleet_geometry`). A boat seen on
-        the hull surface within MAVLink's ~1.1 cm position grid just after its grab was
-        sent is the closing gripper snapping it on before the ACK marks it latched: not an
-        intrusion."""
+        """Hull intrusion and vessel spacing as the ground station sees them
+        (:func:`gcs.geometry_monitor.observe_state_geometry`): a dropped vessel is no longer
+        steered by the mission, and a boat on the hull surface just after its grab was sent
+        is the gripper snapping it on, not an intrusion."""
         if obj is None:
             return
-        t = state.time_s
-        poses = self._vessel_poses(state)
-        # a dropped vessel (silent, rebooted) is no longer steered by the mission: where it
-        # drifts is not a docking intrusion nor a contact (the summary lists it as dropped)
-        for k, v in enumerate(state.vessels):
-            if v.index in self.dropped:
-                poses[k] = np.nan
-        latched = np.array([v.latched for v in state.vessels], bool)
-        race = np.zeros(len(state.vessels), bool)
-        for k, v in enumerate(state.vessels):
-            grab = self._last_request.get((v.index, "GripperCommand"))
-            race[k] = grab is not None and t - grab <= LATCH_RACE_WINDOW_S
-        index = [v.index for v in state.vessels]
-        by_position = index != list(range(len(index)))  # both transports: k is index k
-        pairs = self._in_contact
-        if by_position:
-            where = {i: k for k, i in enumerate(index)}
-            pairs = {tuple(sorted((where[a], where[b]))) for a, b in pairs
-                     if a in where and b in where}
-        g = observe_fleet_geometry(self.cfg.object.hull, obj.pose_world, poses, latched, race,
-                                   self.cfg.engagement.contact_distance_m,
-                                   TELEMETRY_POSITION_RESOLUTION_M, pairs)
-        if by_position:
-            self._in_contact = {tuple(sorted((index[a], index[b]))) for a, b in pairs}
+        grabs = {v.index: self._last_request.get((v.index, "GripperCommand"))
+                 for v in state.vessels}
+        g, self._in_contact = observe_state_geometry(
+            self.cfg.object.hull, obj.pose_world, state, self._vessel_poses(state),
+            set(self.dropped), grabs, LATCH_RACE_WINDOW_S,
+            self.cfg.engagement.contact_distance_m, TELEMETRY_POSITION_RESOLUTION_M,
+            self._in_contact)
         self.max_hull_intrusion_m = max(self.max_hull_intrusion_m, g.max_intrusion_m)
         self.min_vessel_distance_m = min(self.min_vessel_distance_m, g.min_distance_m)
         self.contact_events += g.new_contacts
