@@ -2,7 +2,7 @@
 
 Methods: ``pinv`` (J+ A, then the uniform scale of eq. 8, NOTES P16), ``paper`` (the
 null-space redistribution of ref. [19], NOTES P15, then eq. 8), ``optimal``
-(controllers/allocation_optimal.py: the exact largest s, then least norm) and the HiGHS LP
+(controllers/allocation_optimal/: the exact largest s, then least norm) and the HiGHS LP
 reference (``scipy.optimize.linprog(method="highs")`` on a row- and column-scaled LP); the
 same LP through ``highspy`` (HiGHS's own Python API, one reused ``Highs`` object, no scipy
 layer) when it is installed.
