@@ -41,6 +41,8 @@ from pathlib import Path
 
 import numpy as np
 
+from controllers.attachment import DEFAULT_ACHIEVABLE_CONE_RAD
+
 _ROOT = Path(__file__).resolve().parents[1]
 if str(_ROOT) not in sys.path:
     sys.path.insert(0, str(_ROOT))
@@ -216,7 +218,7 @@ def make_case(rng: np.random.Generator, n_vessels: int | None = None) -> dict:
             t = rng.uniform(0.0, 1.0, n)
             xy = poly[e] + t[:, None] * edges[e]
             inward = np.arctan2(edges[e, 0], -edges[e, 1])  # left normal of a CCW edge
-            th = inward + rng.uniform(-np.pi / 3, np.pi / 3, n)
+            th = inward + rng.uniform(-DEFAULT_ACHIEVABLE_CONE_RAD, DEFAULT_ACHIEVABLE_CONE_RAD, n)
             extent = np.ptp(poly, axis=0)
         else:
             extent = rng.uniform(1.0, 10.0, 2)

@@ -18,13 +18,8 @@ def vessel_pose_rates(
     array([1., 0., 1.])
     """
     theta = float(pose_world[2])
-    return np.array(
-        [
-            speed_mps * math.cos(theta),
-            speed_mps * math.sin(theta),
-            speed_mps * math.sin(rudder_rad) / (2.0 * length_L_m),
-        ]
-    )
+    turn_rate = float(vessel_turn_rates_radps(speed_mps, rudder_rad, length_L_m))
+    return np.array([speed_mps * math.cos(theta), speed_mps * math.sin(theta), turn_rate])
 
 
 def min_turn_radius_m(length_L_m: float, max_rudder_rad: float) -> float:
@@ -47,21 +42,8 @@ def integrate_vessel_pose(
     >>> p.round(6)  # a quarter circle of radius 1 m
     array([1.      , 1.      , 1.570796])
     """
-    x, y, theta = (float(v) for v in pose_world)
-    omega = speed_mps * math.sin(rudder_rad) / (2.0 * length_L_m)
-    dtheta = omega * dt_s
-    if abs(dtheta) < 1e-9:
-        dist = speed_mps * dt_s
-        return np.array([x + dist * math.cos(theta), y + dist * math.sin(theta), theta])
-    radius = speed_mps / omega
-    new_theta = theta + dtheta
-    return np.array(
-        [
-            x + radius * (math.sin(new_theta) - math.sin(theta)),
-            y - radius * (math.cos(new_theta) - math.cos(theta)),
-            float(wrap_angle_rad(new_theta)),
-        ]
-    )
+    turn_rate = vessel_turn_rates_radps(speed_mps, rudder_rad, length_L_m)
+    return advance_vessel_poses(np.asarray(pose_world, float), speed_mps, turn_rate, dt_s)
 
 
 def open_water_velocity_tracker(
@@ -87,23 +69,17 @@ def open_water_velocity_tracker(
     ...                             length_L_m=0.5, max_speed_mps=2.0)
     (0.0, 0.0)
     """
-    vx, vy = float(desired_velocity_world_mps[0]), float(desired_velocity_world_mps[1])
-    demanded_speed = math.hypot(vx, vy)
-    if demanded_speed <= 1e-12:
-        return 0.0, 0.0
-    speed = min(demanded_speed, max_speed_mps)
-    heading_error = float(wrap_angle_rad(math.atan2(vy, vx) - heading_rad))
-    desired_turn_rate = heading_gain_K_u * heading_error
-    ratio = 2.0 * length_L_m * desired_turn_rate / speed
-    if abs(ratio) > math.sin(max_rudder_rad):
-        rudder = math.copysign(max_rudder_rad, ratio)
-    else:
-        rudder = math.asin(ratio)
-    return speed, rudder
+    speed, rudder = track_velocities(
+        np.asarray(desired_velocity_world_mps, float)[:2], np.asarray(heading_rad, float),
+        heading_gain_K_u=heading_gain_K_u, length_L_m=length_L_m,
+        max_speed_mps=max_speed_mps, max_rudder_rad=max_rudder_rad)
+    return float(speed), float(rudder)
 
 
 # --------------------------------------------------------------------------------------
-# eqs. (1)-(2) vectorised over any stack of vessels (the one implementation of the motion)
+# eqs. (1)-(2) vectorised over any stack of vessels: the one implementation of the motion
+# (the one-vessel functions above, the simulator's world, the planner's predictor and the
+# benchmark's batch world all run these)
 # --------------------------------------------------------------------------------------
 
 
@@ -232,10 +208,38 @@ def track_velocities(
     with np.errstate(divide="ignore", invalid="ignore"):
         ratio = 2.0 * np.asarray(length_L_m) * (heading_gain_K_u * err) / np.where(
             moving, speed, 1.0)
-    d_max = np.asarray(max_rudder_rad, float)
-    rudder = np.where(np.abs(ratio) > np.sin(d_max), np.copysign(d_max, ratio),
-                      np.arcsin(np.clip(ratio, -1.0, 1.0)))
+    rudder = _rudder_for_ratio(ratio, max_rudder_rad)
     return speed, np.where(moving, rudder, 0.0)
+
+
+def rudders_for_turn_rates_rad(
+    speed_mps: np.ndarray | float,
+    turn_rate_radps: np.ndarray | float,
+    *,
+    length_L_m: np.ndarray | float,
+    max_rudder_rad: np.ndarray | float = math.pi / 4,
+) -> np.ndarray:
+    """Eq. (2)'s rudder law for any stack: the rudder that turns at ``turn_rate_radps`` at
+    (signed) speed ``u``, eq. (1) inverted, ``delta = asin(2 L thetadot / u)``, saturated at
+    ``+-max_rudder_rad``; 0 where ``u`` = 0.
+
+    >>> rudders_for_turn_rates_rad(np.array([1.0, 1.0, -1.0, 0.0]),
+    ...                            np.array([0.5, 5.0, 0.5, 1.0]), length_L_m=0.5).round(6)
+    array([ 0.523599,  0.785398, -0.523599,  0.      ])
+    """
+    u = np.asarray(speed_mps, float)
+    moving = np.abs(u) >= 1e-9
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = 2.0 * np.asarray(length_L_m) * np.asarray(turn_rate_radps) / np.where(
+            moving, u, 1.0)
+    return np.where(moving, _rudder_for_ratio(ratio, max_rudder_rad), 0.0)
+
+
+def _rudder_for_ratio(ratio: np.ndarray, max_rudder_rad: np.ndarray | float) -> np.ndarray:
+    """asin(ratio), saturated at +-max_rudder_rad (sin(delta) = 2 L thetadot / u)."""
+    d_max = np.asarray(max_rudder_rad, float)
+    return np.where(np.abs(ratio) > np.sin(d_max), np.copysign(d_max, ratio),
+                    np.arcsin(np.clip(ratio, -1.0, 1.0)))
 
 
 def step_vessels(

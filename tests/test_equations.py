@@ -24,13 +24,12 @@ from controllers.capability import (
     thrust_jacobian,
 )
 from controllers.kinematics import (
-    advance_vessel_poses,
     heading_rates_toward_radps,
     integrate_vessel_pose,
     min_turn_radius_m,
     open_water_velocity_tracker,
+    rudders_for_turn_rates_rad,
     step_vessels,
-    track_velocities,
     vessel_pose_rates,
     vessel_turn_rates_radps,
 )
@@ -78,31 +77,52 @@ def test_eq2_tracker_saturates_rudder_and_caps_speed() -> None:
     assert d == pytest.approx(math.asin(0.5 * 2 * math.radians(-2) / 1.0))
 
 
-def test_eqs1_2_vectorised_match_the_scalar_forms() -> None:
-    """The N-vessel kinematics (one implementation, used by the planner's predictor and the
-    benchmark's batch world) agree with the one-vessel functions the simulator steps."""
+def test_eqs1_2_vectorised_against_the_equations_written_out() -> None:
+    """The N-vessel kinematics (the one implementation: the simulator's world, the planner's
+    predictor, the benchmark's batch world and the one-vessel functions all run it) against
+    eqs. (1)-(2) written out here by hand: speed min(|v_d|, u_max), rudder
+    asin(2 L K_u wrap(atan2(v_d) - theta) / u) saturated, and the pose from a fine Euler
+    integration of xdot = u cos, ydot = u sin, thetadot = u sin(delta) / 2L."""
     rng = np.random.default_rng(12)
-    n = 200
+    n = 60
     poses = np.c_[rng.normal(size=(n, 2)) * 5.0, rng.uniform(-math.pi, math.pi, n)]
     setpoints = rng.normal(size=(n, 2)) * rng.choice([0.0, 0.3, 3.0], (n, 1))
-    kw = dict(heading_gain_K_u=1.3, length_L_m=0.5, max_speed_mps=2.0, max_rudder_rad=0.7)
-    new, speed, rudder = step_vessels(poses, setpoints, 0.05, **kw)
-    u2, d2 = track_velocities(setpoints, poses[:, 2], **kw)
-    np.testing.assert_array_equal(speed, u2)
-    np.testing.assert_array_equal(rudder, d2)
+    k_u, length, u_max, d_max, dt = 1.3, 0.5, 2.0, 0.7, 0.05
+    kw = dict(heading_gain_K_u=k_u, length_L_m=length, max_speed_mps=u_max,
+              max_rudder_rad=d_max)
+    new, speed, rudder = step_vessels(poses, setpoints, dt, **kw)
     for i in range(n):
-        u, d = open_water_velocity_tracker(setpoints[i], float(poses[i, 2]), **kw)
+        vx, vy = setpoints[i]
+        demand = math.hypot(vx, vy)
+        u = min(demand, u_max) if demand > 1e-12 else 0.0
+        if u == 0.0:
+            d = 0.0
+        else:
+            err = math.remainder(math.atan2(vy, vx) - poses[i, 2], 2 * math.pi)
+            ratio = 2 * length * k_u * err / u
+            d = math.copysign(d_max, ratio) if abs(ratio) > math.sin(d_max) else math.asin(ratio)
         assert (speed[i], rudder[i]) == pytest.approx((u, d), abs=1e-12)
-        one = integrate_vessel_pose(poses[i], u, d, 0.5, 0.05)
-        assert new[i] == pytest.approx(one, abs=1e-12)
-        assert advance_vessel_poses(poses[i], u, float(vessel_turn_rates_radps(u, d, 0.5)),
-                                    0.05) == pytest.approx(one, abs=1e-12)  # one vessel
+        assert open_water_velocity_tracker(setpoints[i], float(poses[i, 2]), **kw) == \
+            pytest.approx((u, d), abs=1e-12)
+        x, y, th = poses[i]
+        h = dt / 2000
+        for _ in range(2000):
+            x, y, th = (x + h * u * math.cos(th), y + h * u * math.sin(th),
+                        th + h * u * math.sin(d) / (2 * length))
+        assert new[i][:2] == pytest.approx([x, y], abs=1e-5)
+        assert math.remainder(new[i][2] - th, 2 * math.pi) == pytest.approx(0.0, abs=1e-6)
+        one = integrate_vessel_pose(poses[i], u, d, length, dt)
+        assert one == pytest.approx(new[i], abs=1e-12)  # one vessel: a stack of one
     # eq. (2)'s heading response in turn-rate form: K_u times the wrapped error, clipped at
     # u / R_min = u sin(delta_max) / 2L, is the rate the rudder of eq. (2) gives
-    r_min = min_turn_radius_m(0.5, 0.7)
+    r_min = min_turn_radius_m(length, d_max)
     rate = heading_rates_toward_radps(np.arctan2(setpoints[:, 1], setpoints[:, 0]),
-                                      poses[:, 2], 1.3, speed / r_min)
-    np.testing.assert_allclose(rate, vessel_turn_rates_radps(speed, rudder, 0.5), atol=1e-12)
+                                      poses[:, 2], k_u, speed / r_min)
+    np.testing.assert_allclose(rate, vessel_turn_rates_radps(speed, rudder, length), atol=1e-12)
+    # and the rudder law alone, eq. (1) inverted: the rudder that turns at that rate
+    np.testing.assert_allclose(rudders_for_turn_rates_rad(speed, rate, length_L_m=length,
+                                                          max_rudder_rad=d_max),
+                               rudder, atol=1e-9)
 
 
 # --- eq. (3) --------------------------------------------------------------------------------

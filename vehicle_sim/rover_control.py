@@ -36,6 +36,8 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 
+from controllers.angles import wrap_angle_rad
+
 GRAVITY_MSS = 9.80665
 TIMEOUT_S = 0.2  # AR_ATTCONTROL_TIMEOUT_MS: a controller not called for this long resets
 STOP_HOLD_S = 0.3  # "if we were stopped in the last 300 ms, assume we are still stopped"
@@ -77,15 +79,6 @@ ROVER_DEFAULTS: dict[str, float] = {
 
 def _clip(x: float, lo: float, hi: float) -> float:
     return lo if x < lo else hi if x > hi else x
-
-
-def wrap_pi(a: float) -> float:
-    """Wrap an angle to [-pi, pi).
-
-    >>> round(wrap_pi(3 * math.pi / 2), 4)
-    -1.5708
-    """
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def lowpass_alpha(dt_s: float, cutoff_hz: float) -> float:
@@ -321,7 +314,7 @@ class SteeringController:
                              yaw_rate_radps: float, speed_mps: float, dt_s: float,
                              P: Mapping[str, float], *, t: float, limit: bool = False) -> float:
         """get_steering_out_heading = rate controller on turn_rate_from_heading."""
-        rate = turn_rate_from_heading_radps(wrap_pi(heading_ned_rad - yaw_ned_rad),
+        rate = turn_rate_from_heading_radps(float(wrap_angle_rad(heading_ned_rad - yaw_ned_rad)),
                                             speed_mps, P)
         return self.steering_for_rate(rate, yaw_rate_radps, dt_s, P, t=t, limit=limit)
 
@@ -423,11 +416,11 @@ def loiter_speed_heading(distance_m: float, bearing_ned_rad: float, yaw_ned_rad:
         return accel_limit.accel_limited(0.0, dt_s, P, t), desired_yaw_ned_rad
     speed = min((distance_m - radius) * P["LOIT_SPEED_GAIN"], speed_default_mps)
     yaw = bearing_ned_rad
-    err = wrap_pi(yaw - yaw_ned_rad)
+    err = float(wrap_angle_rad(yaw - yaw_ned_rad))
     loit_type = int(P["LOIT_TYPE"])
     if (abs(err) > math.pi / 2 and loit_type == 0) or loit_type == 2:
-        yaw = wrap_pi(yaw + math.pi)
-        err = wrap_pi(yaw - yaw_ned_rad)
+        yaw = float(wrap_angle_rad(yaw + math.pi))
+        err = float(wrap_angle_rad(yaw - yaw_ned_rad))
         speed = -speed
     speed *= 1.0 - _clip(abs(err) / (math.pi / 2), 0.0, 1.0) * 0.5
     return speed, yaw

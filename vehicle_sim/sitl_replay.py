@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from controllers.angles import wrap_angle_rad
 from vehicle_sim.autopilot import MODE_GUIDED, RoverAutopilot
 from vehicle_sim.boat_model import SITL_MOTORBOAT
 from vehicle_sim.world import LatchRules, ObjectSpec, VesselSpec, World
@@ -255,7 +256,7 @@ def _step(t: np.ndarray, y: np.ndarray, y0: float, steady_s: float) -> dict[str,
 
 
 def _wrap180(a: float) -> float:
-    return (a + 180.0) % 360.0 - 180.0
+    return math.degrees(wrap_angle_rad(math.radians(a)))
 
 
 def key_figures(tr: Trace, exp: str) -> list[dict[str, float | str]]:

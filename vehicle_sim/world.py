@@ -23,10 +23,16 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from controllers.angles import body_to_world_point, rotation_2d, world_to_body_point, wrap_angle_rad
+from controllers.attachment import DEFAULT_ACHIEVABLE_CONE_RAD
 from controllers.capability import thrust_jacobian
 from controllers.contact_scoring import score_contacts
 from controllers.hull import ConvexHull
-from controllers.kinematics import integrate_vessel_pose, open_water_velocity_tracker
+from controllers.kinematics import (
+    advance_vessel_poses,
+    open_water_velocity_tracker,
+    track_velocities,
+    vessel_turn_rates_radps,
+)
 from controllers.object_dynamics import integrate_object_state, object_world_acceleration
 from vehicle_sim.boat_model import (
     BoatState,
@@ -115,7 +121,7 @@ class LatchRules:
     """When a latch request succeeds (NOTES P13 and P9)."""
 
     capture_distance_m: float = 0.2
-    achievable_cone_rad: float = math.radians(60.0)
+    achievable_cone_rad: float = DEFAULT_ACHIEVABLE_CONE_RAD
 
 
 @dataclass
@@ -321,6 +327,7 @@ class World:
     def step(self, dt_s: float) -> None:
         """Advance the world by dt: free vessels by eqs. (1)-(2), the object by eqs. (3)-(4)."""
         latched = [i for i, v in enumerate(self._vessels) if v.attachment_body is not None]
+        ideal: list[_Vessel] = []
         for v in self._vessels:
             if v.attachment_body is not None:
                 continue
@@ -332,17 +339,9 @@ class World:
                 pose = v.pose
                 pose[0], pose[1], pose[2] = b.x, b.y, b.theta
                 continue
-            if v.velocity_setpoint is not None:
-                v.speed_mps, v.rudder_rad = open_water_velocity_tracker(
-                    v.velocity_setpoint,
-                    float(v.pose[2]),
-                    heading_gain_K_u=v.spec.heading_gain_K_u,
-                    length_L_m=v.spec.length_L_m,
-                    max_speed_mps=v.spec.max_speed_mps,
-                    max_rudder_rad=v.spec.max_rudder_rad,
-                )
-            v.pose = integrate_vessel_pose(v.pose, v.speed_mps, v.rudder_rad,
-                                           v.spec.length_L_m, dt_s)
+            ideal.append(v)
+        if ideal:
+            self._step_ideal_vessels(ideal, dt_s)
         obj = self.object_spec
         if latched:
             poses = np.array([self._vessels[i].attachment_body for i in latched])
@@ -363,6 +362,31 @@ class World:
         )
         self.time_s += dt_s
         self._score()
+
+    @staticmethod
+    def _step_ideal_vessels(ideal: list[_Vessel], dt_s: float) -> None:
+        """The paper's free vessels, all at once: eq. (2) for those with a velocity setpoint
+        (the others keep their speed and rudder), then eq. (1) exactly over ``dt_s``
+        (:mod:`controllers.kinematics`, the one implementation of the motion)."""
+        tracking = [v for v in ideal if v.velocity_setpoint is not None]
+        if tracking:
+            speed, rudder = track_velocities(
+                np.array([v.velocity_setpoint for v in tracking], dtype=float)[:, :2],
+                np.array([v.pose[2] for v in tracking], dtype=float),
+                heading_gain_K_u=np.array([v.spec.heading_gain_K_u for v in tracking]),
+                length_L_m=np.array([v.spec.length_L_m for v in tracking]),
+                max_speed_mps=np.array([v.spec.max_speed_mps for v in tracking]),
+                max_rudder_rad=np.array([v.spec.max_rudder_rad for v in tracking]))
+            for v, u, d in zip(tracking, speed, rudder, strict=True):
+                v.speed_mps, v.rudder_rad = float(u), float(d)
+        speeds = np.array([v.speed_mps for v in ideal])
+        lengths = np.array([v.spec.length_L_m for v in ideal])
+        poses = advance_vessel_poses(
+            np.array([v.pose for v in ideal], dtype=float), speeds,
+            vessel_turn_rates_radps(speeds, np.array([v.rudder_rad for v in ideal]), lengths),
+            dt_s)
+        for v, pose in zip(ideal, poses, strict=True):
+            v.pose = pose
 
     @staticmethod
     def _track_setpoint_realistic(v: _Vessel) -> None:

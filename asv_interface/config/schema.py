@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from controllers.attachment import DEFAULT_ACHIEVABLE_CONE_RAD
 from controllers.engagement import EngagementConfig
 from controllers.hull import ConvexHull
 
@@ -107,7 +108,7 @@ class AttachmentConfig:
     task_direction_body: tuple[float, float, float] = (1.0, 0.0, 0.0)
     literal_task_compatibility: bool = False  # NOTES P5
     normalised_jacobian: bool = False  # NOTES P5 option
-    achievable_cone_rad: float = math.radians(60.0)  # NOTES P9
+    achievable_cone_rad: float = DEFAULT_ACHIEVABLE_CONE_RAD  # NOTES P9
     min_separation_m: float = 0.5  # NOTES P10
     max_iterations: int = 2000
     global_starts: int = 64
