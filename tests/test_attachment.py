@@ -142,8 +142,10 @@ def test_global_paper_case() -> None:
     assert g.method == "global" and g.starts > 64
     assert g.measure_final >= paper.measure_final
     assert g.measure_final >= 6.55e-9  # the corners, thrust diagonal (100-start search: 6.56e-9)
-    assert g.measure_final == pytest.approx(CapabilityMeasure().value(g.poses_body, M, IZ),
-                                            rel=1e-9)
+    # the reported V is V of the returned poses, eq. (3) and sqrt(det(J J^T)) written out here
+    x, y, th = g.poses_body.T
+    J = np.vstack([np.cos(th) / M, np.sin(th) / M, (x * np.sin(th) - y * np.cos(th)) / IZ])
+    assert g.measure_final == pytest.approx(math.sqrt(np.linalg.det(J @ J.T)), rel=1e-9)
     assert_monotone(g.measure_history)
     assert_feasible(hull, g.poses_body, g.arc_positions_m, CONE, SIGMA)
     corners = np.array([[1.5, -1.0], [1.5, 1.0], [-1.5, 1.0], [-1.5, -1.0]])
