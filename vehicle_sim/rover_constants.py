@@ -25,6 +25,7 @@ from asv_interface.mavlink_vocab import (  # noqa: F401 (re-exported: from pymav
     ROVER_MODE_NAMES,
     ROVER_MODE_NUMBERS,
 )
+from vehicle_sim.throttle_model import DEFAULT_TRIM_US
 
 # --- ArduPilot Rover custom_mode numbers ---------------------------------------------------
 MODE_MANUAL = ROVER_MODE_NUMBERS["MANUAL"]
@@ -47,7 +48,7 @@ SUPPORTED_MODES = (MODE_MANUAL, MODE_HOLD, MODE_GUIDED)
 SERVO_FUNCTION_GRIPPER = 28  # ArduPilot SERVOn_FUNCTION "Gripper"
 GRIPPER_SERVO_CHANNEL = 9  # where the simulated boats have theirs (AUX 1 on a Pixhawk)
 
-RC_TRIM_PWM = 1500
+RC_TRIM_PWM = int(DEFAULT_TRIM_US)  # the RC trim of the throttle model, as a PWM integer
 RC_NO_CHANGE = 65535  # RC_CHANNELS_OVERRIDE: leave this channel as it is
 MANUAL_CONTROL_UNSET = 32767  # INT16_MAX: axis not provided -> override released
 
