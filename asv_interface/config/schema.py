@@ -2,7 +2,7 @@
 
 The defaults written here are the only ones: the section parsers
 (:mod:`asv_interface.config.sections`) read them from these fields
-(:meth:`asv_interface.config.reader.Reader` looks a key up in its section's dataclass), so
+(:class:`asv_interface.config.reader.Reader` looks a key up in its section's dataclass), so
 a missing field gets exactly the value the dataclass says.
 """
 
