@@ -26,6 +26,7 @@ from vehicle_sim.rover_constants import (
     RC_NO_CHANGE,
     SUPPORTED_MODES,
 )
+from vehicle_sim.throttle_model import rc_pwm_from_manual_control
 
 
 class CommandHandling(AutopilotCore):
@@ -43,8 +44,9 @@ class CommandHandling(AutopilotCore):
         return int(sender_sysid) == int(self.params["SYSID_MYGCS"])
 
     def manual_control(self, z: int, y: int, sender_sysid: int, now_s: float) -> bool:
-        """MANUAL_CONTROL: z -> RC3, y -> RC1 (pwm = 1000 + 1000 (v + 1000) / 2000, integer
-        as in ArduPilot's manual_override); only from SYSID_MYGCS; counts as GCS contact."""
+        """MANUAL_CONTROL: z -> RC3, y -> RC1 (the throttle model's
+        ``rc_pwm_from_manual_control``, integer as in ArduPilot's manual_override); only from
+        SYSID_MYGCS; counts as GCS contact."""
         if not self._from_my_gcs(sender_sysid):
             self.counters["manual_controls_ignored"] += 1
             return False
@@ -56,7 +58,7 @@ class CommandHandling(AutopilotCore):
             if value == MANUAL_CONTROL_UNSET:
                 self._overrides.pop(ch, None)
             else:
-                pwm = 1000 + (1000 * (value + 1000)) // 2000
+                pwm = rc_pwm_from_manual_control(value)
                 self._overrides[ch] = RcOverride(max(1, pwm), now_s)
         return True
 
