@@ -202,7 +202,8 @@ def dubins_all(start_pose: np.ndarray, end_pose: np.ndarray, radius_m: float) ->
         prm = _word_params(word, a, b, d)
         if prm is None:
             continue
-        lengths = tuple(float(v) * radius_m for v in prm)
+        p0, p1, p2 = prm
+        lengths = (float(p0) * radius_m, float(p1) * radius_m, float(p2) * radius_m)
         path = DubinsPath((float(s[0]), float(s[1]), float(s[2])), word, lengths, radius_m)
         x, y, th = path.start_pose
         for k, ln in path.segments:

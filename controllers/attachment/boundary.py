@@ -91,7 +91,8 @@ class _Boundary:
                            phi2 + np.copysign(cone, err2))
         return np.where(inside, th, clipped)
 
-    def grid(self, points: int, thetas: int) -> tuple[np.ndarray, ...]:
+    def grid(self, points: int,
+             thetas: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Candidate poses for coordinate sweeps: every corner with angles across both faces'
         cones, ``points`` positions spread along the edges (by length) with angles across
         the face's cone. Returns (s, e, v, theta, points)."""
@@ -99,11 +100,11 @@ class _Boundary:
         s_list = [np.repeat(self.cum, 2 * len(u))]
         th_list = [np.concatenate([np.concatenate([p + self.cone * u, q + self.cone * u])
                                    for p, q in zip(self.phi, self.phi_prev, strict=True)])]
-        for e in range(self.k):
-            q = max(1, int(round(points * self.length[e] / self.perimeter)))
-            pos = self.cum[e] + self.length[e] * (np.arange(q) + 0.5) / q
+        for edge in range(self.k):
+            q = max(1, int(round(points * self.length[edge] / self.perimeter)))
+            pos = self.cum[edge] + self.length[edge] * (np.arange(q) + 0.5) / q
             s_list.append(np.repeat(pos, len(u)))
-            th_list.append(np.tile(self.phi[e] + self.cone * u, q))
+            th_list.append(np.tile(self.phi[edge] + self.cone * u, q))
         s, e, v = self.locate(np.concatenate(s_list))
         th = self.project(e, v, np.concatenate(th_list))
         return s, e, v, th, self.points(s, e)

@@ -136,13 +136,15 @@ class _Climber:
         st = rows.st
         gx, gy, gth = self.evaluator.log_gradient(st.pts[..., 0], st.pts[..., 1], st.cache)
         rate = self._rates(st, gx, gy)
-        d_old = _pairwise(st.pts) if sigma_on else None
+        d_old: np.ndarray | None = None
         if sigma_on:
+            d_old = _pairwise(st.pts)
             rate = self._pin(st, rate, d_old)
         frozen = (np.abs(rate).max(axis=1) < 1e-12) & (np.abs(gth).max(axis=1) < 1e-12)
         stop |= regular & frozen
         pend = regular & ~frozen
         h = rows.h
+        idx: slice | np.ndarray
         while pend.any():
             tiny = pend & (h <= _STEP_FLOOR)
             stop |= tiny

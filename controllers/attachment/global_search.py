@@ -157,13 +157,13 @@ def _pool_result(pool: _Pool, paper: AttachmentResult) -> AttachmentResult:
     poses assigned to the vessels by least total distance from their initial phantoms."""
     final_measures = np.array(pool.values)
     best = int(np.argmax(final_measures))
-    meta = dict(method="global", starts=len(final_measures), best_start=best,
-                final_measures=final_measures)
+    starts = len(final_measures)
     source = pool.source[best]
     if source is None:
         return AttachmentResult(paper.poses_body, paper.arc_positions_m, paper.measure_history,
                                 paper.iterations, paper.converged, paper.restarted_spread,
-                                paper.initial_poses_body, **meta)
+                                paper.initial_poses_body, method="global", starts=starts,
+                                best_start=best, final_measures=final_measures)
     stack, r = source
     n = len(paper.poses_body)
     start_pts = paper.initial_poses_body[:, :2]
@@ -171,7 +171,8 @@ def _pool_result(pool: _Pool, paper: AttachmentResult) -> AttachmentResult:
     res = stack.result(r, _assignment(cost))
     return AttachmentResult(res.poses_body, res.arc_positions_m, res.measure_history,
                             res.iterations, res.converged, False, res.initial_poses_body,
-                            **meta)
+                            method="global", starts=starts, best_start=best,
+                            final_measures=final_measures)
 
 
 def _kicked_starts(b: _Boundary, arcs: list[np.ndarray], thetas: list[np.ndarray],

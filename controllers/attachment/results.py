@@ -86,13 +86,12 @@ class _State:
     @staticmethod
     def pick(mask: np.ndarray, a: _State, b: _State) -> _State:
         """Row-wise: rows of ``a`` where ``mask``, else rows of ``b``."""
-        def sel(x: np.ndarray | None, y: np.ndarray | None) -> np.ndarray | None:
-            if x is None:
-                return None
+        def sel(x: np.ndarray, y: np.ndarray) -> np.ndarray:
             return np.where(mask.reshape(mask.shape + (1,) * (x.ndim - 1)), x, y)
-        return _State(*(sel(x, y) for x, y in zip(
-            (a.s, a.e, a.v, a.th, a.pts, a.value), (b.s, b.e, b.v, b.th, b.pts, b.value),
-            strict=True)), tuple(sel(x, y) for x, y in zip(a.cache, b.cache, strict=True)))
+        cache = tuple(None if x is None else sel(x, y)
+                      for x, y in zip(a.cache, b.cache, strict=True))
+        return _State(sel(a.s, b.s), sel(a.e, b.e), sel(a.v, b.v), sel(a.th, b.th),
+                      sel(a.pts, b.pts), sel(a.value, b.value), cache)
 
     def take(self, idx: np.ndarray) -> _State:
         if len(idx) == len(self.s) and (len(idx) == 0 or (idx[0] == 0 and idx[-1] == len(idx) - 1
