@@ -92,7 +92,9 @@ def _replan(
                                     ranking, bad, memo)
         if alt is not None:
             f, plans, ranking, paths, s_now = alt
-            notes.append(f"t={t_plan:.2f}: vessel {f}: alternative path {paths[f].description}")
+            new_path = paths[f]
+            assert new_path is not None, "the alternative schedule gives vessel f a path"
+            notes.append(f"t={t_plan:.2f}: vessel {f}: alternative path {new_path.description}")
             passes[f] += 1
     return dataclasses.replace(
         state,

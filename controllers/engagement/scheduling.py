@@ -28,6 +28,7 @@ class _Obstacle:
         plan's positions lie on its path, inside the path's bounding box)."""
         r = max(self.d_moving, self.d_static)
         if self.plan is None:
+            assert self.point is not None, "an obstacle without a plan has a fixed point"
             a = b = self.point
         else:
             a, b = self.plan.path.bounds
@@ -36,6 +37,7 @@ class _Obstacle:
 
     def positions_and_radii(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         if self.plan is None:
+            assert self.point is not None, "an obstacle without a plan has a fixed point"
             return np.broadcast_to(self.point, (len(t), 2)), np.full(len(t), self.d_static)
         pos = self.plan.position(t)
         r = np.where(t >= self.plan.arrival_t, self.d_static, self.d_moving)
