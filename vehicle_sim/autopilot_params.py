@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterator
+from typing import overload
 
 from vehicle_sim import rover_control as rc
 from vehicle_sim.rover_constants import (
@@ -64,6 +65,15 @@ class ParamStore:
 
     def __iter__(self) -> Iterator[str]:
         return iter(list(self._order))
+
+    @overload
+    def get(self, name: str) -> float | None: ...
+
+    @overload
+    def get(self, name: str, default: float) -> float: ...
+
+    @overload
+    def get(self, name: str, default: float | None) -> float | None: ...
 
     def get(self, name: str, default: float | None = None) -> float | None:
         return self._values.get(name, default)

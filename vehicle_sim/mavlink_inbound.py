@@ -52,11 +52,11 @@ def handle_param(ep: Endpoint, ap: RoverAutopilot, msg: Any, mtype: str, now_s: 
     if mtype == "PARAM_REQUEST_READ":
         ep.count("param_reads")
         idx = int(msg.param_index)
-        name = ap.params.name_at(idx) if idx >= 0 else param_name(msg.param_id)
-        if name is None or name not in ap.params:
+        wanted = ap.params.name_at(idx) if idx >= 0 else param_name(msg.param_id)
+        if wanted is None or wanted not in ap.params:
             ep.count("param_unknown")
             return
-        send_param(ep, ap, name, now_s)
+        send_param(ep, ap, wanted, now_s)
         return
     ep.count("param_sets")
     name = param_name(msg.param_id)

@@ -34,7 +34,17 @@ clockwise positive), as inside ArduPilot. No I/O, no clocks.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from typing import Protocol
+
+
+class Params(Protocol):
+    """What the controllers read their parameters from: a ``dict[str, float]`` or the
+    autopilot's :class:`vehicle_sim.autopilot_params.ParamStore`."""
+
+    def __getitem__(self, name: str, /) -> float: ...
+
+    def get(self, name: str, default: float, /) -> float: ...
+
 
 GRAVITY_MSS = 9.80665
 TIMEOUT_S = 0.2  # AR_ATTCONTROL_TIMEOUT_MS: a controller not called for this long resets
@@ -192,7 +202,7 @@ class SpeedController:
     def active(self, t: float) -> bool:
         return self._last_t is not None and t - self._last_t <= TIMEOUT_S + 1e-9
 
-    def accel_limited(self, desired_mps: float, dt_s: float, P: Mapping[str, float],
+    def accel_limited(self, desired_mps: float, dt_s: float, P: Params,
                       t: float) -> float:
         """get_desired_speed_accel_limited (no limiting while the controller is idle)."""
         if not self.active(t):
@@ -201,7 +211,7 @@ class SpeedController:
                                        P["ATC_DECEL_MAX"], dt_s)
 
     def throttle_for_speed(self, desired_mps: float, speed_mps: float, dt_s: float,
-                           P: Mapping[str, float], *, t: float, limit_low: bool = False,
+                           P: Params, *, t: float, limit_low: bool = False,
                            limit_high: bool = False) -> float:
         """get_throttle_out_speed: throttle -1..1 (not clipped here) for a desired speed."""
         if not self.active(t):
@@ -223,7 +233,7 @@ class SpeedController:
                 out = 0.0
         return out
 
-    def throttle_to_stop(self, speed_mps: float, dt_s: float, P: Mapping[str, float], *,
+    def throttle_to_stop(self, speed_mps: float, dt_s: float, P: Params, *,
                          t: float, limit_low: bool = False, limit_high: bool = False) -> float:
         """get_throttle_out_stop: brake to zero; 0 once below ATC_STOP_SPEED (sticky)."""
         stopped = self._stop_last_t is not None and t - self._stop_last_t < STOP_HOLD_S
@@ -241,7 +251,7 @@ class SpeedController:
                                        limit_high=limit_high)
 
     def calc_throttle(self, target_mps: float, speed_mps: float, dt_s: float,
-                      P: Mapping[str, float], *, t: float, limit_low: bool = False,
+                      P: Params, *, t: float, limit_low: bool = False,
                       limit_high: bool = False) -> float:
         """Mode::calc_throttle: accel-limit the target, then the stop or speed controller."""
         target = self.accel_limited(target_mps, dt_s, P, t)
@@ -253,7 +263,7 @@ class SpeedController:
 
 
 def turn_rate_from_heading_radps(heading_error_rad: float, speed_mps: float,
-                                 P: Mapping[str, float]) -> float:
+                                 P: Params) -> float:
     """Desired turn rate (rad/s, clockwise +): ATC_STR_ANG_P x error, capped by
     ATC_STR_RAT_MAX and by the lateral limit ATC_TURN_MAX_G x g / |speed|.
 
@@ -294,7 +304,7 @@ class SteeringController:
         self._saturated = False  # the last output hit +-1: do not wind the integrator up
 
     def steering_for_rate(self, desired_radps: float, yaw_rate_radps: float, dt_s: float,
-                          P: Mapping[str, float], *, t: float, limit: bool = False) -> float:
+                          P: Params, *, t: float, limit: bool = False) -> float:
         """get_steering_out_rate: steering -1..1 (> 0 = right) for a desired yaw rate."""
         if self._last_t is None or t - self._last_t > TIMEOUT_S + 1e-9:
             self.pid.reset()
@@ -319,7 +329,7 @@ class SteeringController:
 
     def steering_for_heading(self, heading_ned_rad: float, yaw_ned_rad: float,
                              yaw_rate_radps: float, speed_mps: float, dt_s: float,
-                             P: Mapping[str, float], *, t: float, limit: bool = False) -> float:
+                             P: Params, *, t: float, limit: bool = False) -> float:
         """get_steering_out_heading = rate controller on turn_rate_from_heading."""
         rate = turn_rate_from_heading_radps(wrap_pi(heading_ned_rad - yaw_ned_rad),
                                             speed_mps, P)
@@ -347,7 +357,7 @@ class Motors:
         self.steering = 0.0
 
     def output(self, throttle: float, steering: float, speed_mps: float, dt_s: float,
-               P: Mapping[str, float], *, scale_steering: bool = True) -> tuple[int, int]:
+               P: Params, *, scale_steering: bool = True) -> tuple[int, int]:
         """Throttle and steering demands (-1..1) -> (servo1 us, servo3 us)."""
         self.limit_throttle_low = self.limit_throttle_high = self.limit_steer = False
         tmax = _clip(P.get("MOT_THR_MAX", 100.0), 0.0, 100.0)
@@ -392,7 +402,7 @@ def servo_pwm(x: float) -> int:
     return int(round(1500.0 + 500.0 * _clip(x, -1.0, 1.0)))
 
 
-def stopping_distance_m(speed_mps: float, P: Mapping[str, float]) -> float:
+def stopping_distance_m(speed_mps: float, P: Params) -> float:
     """get_stopping_distance: 0.5 v^2 / a (a = ATC_DECEL_MAX, else ATC_ACCEL_MAX).
 
     >>> stopping_distance_m(1.5, ROVER_DEFAULTS)
@@ -406,7 +416,7 @@ def stopping_distance_m(speed_mps: float, P: Mapping[str, float]) -> float:
 
 def loiter_speed_heading(distance_m: float, bearing_ned_rad: float, yaw_ned_rad: float,
                          desired_speed_mps: float, desired_yaw_ned_rad: float,
-                         speed_default_mps: float, P: Mapping[str, float],
+                         speed_default_mps: float, P: Params,
                          dt_s: float, accel_limit: SpeedController,
                          t: float) -> tuple[float, float]:
     """ModeLoiter::update for a boat (LOIT_TYPE 0 reverses to a point behind, 2 always
