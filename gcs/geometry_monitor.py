@@ -104,6 +104,11 @@ def neighbour_pairs(positions_world: np.ndarray, latched: np.ndarray,
     return kidx[np.concatenate([close, np.column_stack([me, other])])]
 
 
+def _ordered_pair(a: int, b: int) -> tuple[int, int]:
+    """The pair ``(a, b)`` smaller first (as ``tuple(sorted((a, b)))``)."""
+    return (a, b) if a <= b else (b, a)
+
+
 def observe_state_geometry(
     hull: ConvexHull,
     object_pose_world: np.ndarray,
@@ -137,10 +142,10 @@ def observe_state_geometry(
     pairs = in_contact
     if by_position:
         where = {i: k for k, i in enumerate(index)}
-        pairs = {tuple(sorted((where[a], where[b]))) for a, b in pairs  # type: ignore[misc]
+        pairs = {_ordered_pair(where[a], where[b]) for a, b in pairs
                  if a in where and b in where}
     g = observe_fleet_geometry(hull, object_pose_world, poses, latched, race,
                                contact_distance_m, surface_tolerance_m, pairs)
     if by_position:
-        pairs = {tuple(sorted((index[a], index[b]))) for a, b in pairs}  # type: ignore[misc]
+        pairs = {_ordered_pair(index[a], index[b]) for a, b in pairs}
     return g, pairs

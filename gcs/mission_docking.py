@@ -46,7 +46,7 @@ class DockingPhases:
     if TYPE_CHECKING:
         cfg: MissionConfig
         phase: Phase
-        phase_started_s: float
+        phase_started_s: float | None
         attachment: AttachmentResult | None
         initial_phantom_poses: np.ndarray | None
         attachment_body: np.ndarray | None
@@ -68,13 +68,18 @@ class DockingPhases:
                      ) -> list[AddressedCommand]: ...
         def _vessel_poses(self, state: FleetState) -> np.ndarray: ...
 
+    def _phase_start_s(self) -> float:
+        """When the current phase began (Mission.step sets it before any phase runs)."""
+        assert self.phase_started_s is not None
+        return self.phase_started_s
+
     def _phase_connect(self, state: FleetState, obj: ObjectState | None) -> list[AddressedCommand]:
         missing = [v.name for v in state.vessels if v.pose_world is None or not v.link_healthy]
         if obj is None:
             missing.append("object tracker")
         if not missing:
             self._set_phase(Phase.PREPARE, state.time_s)
-        elif state.time_s - self.phase_started_s > self.cfg.gcs.arm_timeout_s:
+        elif state.time_s - self._phase_start_s() > self.cfg.gcs.arm_timeout_s:
             return self._fail(state.time_s, "no telemetry from: " + ", ".join(missing))
         return []
 
@@ -93,14 +98,14 @@ class DockingPhases:
                 waiting.append(f"{v.name}: {', '.join(why)} ({v.status_text or 'waiting'})")
         if not waiting:
             self._set_phase(Phase.PLAN, state.time_s)
-        elif state.time_s - self.phase_started_s > self.cfg.gcs.arm_timeout_s:
+        elif state.time_s - self._phase_start_s() > self.cfg.gcs.arm_timeout_s:
             return self._fail(state.time_s, "vessels not ready: " + "; ".join(waiting))
         return cmds
 
     def _phase_plan(self, state: FleetState, obj: ObjectState | None) -> list[AddressedCommand]:
         missing = [v.name for v in state.vessels if v.pose_world is None]
         if obj is None or missing:  # telemetry dropped (bad values) since connect: wait
-            if state.time_s - self.phase_started_s > self.cfg.gcs.arm_timeout_s:
+            if state.time_s - self._phase_start_s() > self.cfg.gcs.arm_timeout_s:
                 return self._fail(state.time_s, "no pose to plan from: "
                                   + ", ".join(missing + ([] if obj else ["object"])))
             return [(v.index, HeadingSpeedCommand(float(v.pose_world[2]), 0.0))

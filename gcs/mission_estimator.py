@@ -97,7 +97,16 @@ def pose_age_s(v: VesselState, t: float) -> float:
 def position_now(v: VesselState, t: float) -> np.ndarray:
     """A vessel's position brought forward to tick ``t`` by its velocity: the vessels'
     and the tracker's poses are of different ages, and the object may be moving fast."""
-    return v.pose_world[:2] + np.asarray(v.velocity_world_mps, float)[:2] * pose_age_s(v, t)
+    pose = v.pose_world
+    assert pose is not None, "position_now needs a vessel whose pose is known"
+    return pose[:2] + np.asarray(v.velocity_world_mps, float)[:2] * pose_age_s(v, t)
+
+
+def _pose_now(v: VesselState, t: float) -> np.ndarray:
+    """:func:`position_now` with the vessel's last reported heading: [x_m, y_m, theta_rad]."""
+    pose = v.pose_world
+    assert pose is not None, "_pose_now needs a vessel whose pose is known"
+    return np.concatenate([position_now(v, t), pose[2:3]])
 
 
 def fresh_latched(state: FleetState, book: FleetBook, also: int | None = None,
@@ -226,8 +235,7 @@ class ObjectEstimator:
         if ref is None or len(known) < 2:
             self._tracker_off_since = None
             return None
-        poses = np.array([np.concatenate([position_now(v, t), v.pose_world[2:3]])
-                          for v in known])
+        poses = np.array([_pose_now(v, t) for v in known])
         fused = object_pose_from_latched_vessels(
             poses, np.array([self.book.latched_body[v.index] for v in known]))
         off = float(np.hypot(*(fused[:2] - ref[:2])))

@@ -46,6 +46,7 @@ class PoseGenerationSummary:
               initial_phantom_poses: np.ndarray | None) -> PoseGenerationSummary:
         if attachment is None:
             return cls(cfg.attachment.method)
+        assert initial_phantom_poses is not None, "planned poses come with their phantoms"
         m, inertia = cfg.object.mass_kg, cfg.object.inertia_kg_m2
         J = thrust_jacobian(attachment.poses_body, m, inertia)
         return cls(cfg.attachment.method, PlannedPoses(

@@ -12,6 +12,7 @@ closed with its summary.
 
 from __future__ import annotations
 
+import functools
 import sys
 import threading
 from collections.abc import Callable, Iterable
@@ -88,7 +89,7 @@ def run_mission(
         if not completed:
             summary["completed"] = False
         for sink in outputs:
-            _best_effort("writing the summary", lambda s=sink: s.on_summary(summary))
+            _best_effort("writing the summary", functools.partial(sink.on_summary, summary))
             _best_effort("closing a side output", sink.close)
     return summary
 

@@ -60,7 +60,7 @@ class StatusBoard:
         speed = {i: float(np.hypot(*c.velocity_world_mps)) for i, c in commands
                  if isinstance(c, VelocityCommand)}
         hold = {i: c for i, c in commands if isinstance(c, HeadingSpeedCommand)}
-        stages = getattr(mission, "engagement_stages", lambda: {})()
+        stages: dict[int, str] = getattr(mission, "engagement_stages", lambda: {})()
         recent = [e for e in getattr(mission, "events", [])
                   if e.kind in ("engagement", "latched", "detached", "failed", "goal")][-3:]
         snap: dict[str, Any] = {
