@@ -295,11 +295,6 @@ class ResumedMission(Mission):
             self.initial_phantom_poses = self.attachment.initial_poses_body
         self._checked = False
 
-    def _phase_start_s(self) -> float:
-        """When the current phase began (Mission.step sets it before any phase runs)."""
-        assert self.phase_started_s is not None
-        return self.phase_started_s
-
     def _phase_handlers(self) -> dict[Phase, PhaseHandler]:
         return {**super()._phase_handlers(), Phase.RESUME: self._phase_resume}
 

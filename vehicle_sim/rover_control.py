@@ -36,6 +36,8 @@ from __future__ import annotations
 import math
 from typing import Protocol
 
+from controllers.angles import wrap_angle_rad
+
 
 class Params(Protocol):
     """What the controllers read their parameters from: a ``dict[str, float]`` or the
@@ -45,8 +47,6 @@ class Params(Protocol):
 
     def get(self, name: str, default: float, /) -> float: ...
 
-
-from controllers.angles import wrap_angle_rad
 
 GRAVITY_MSS = 9.80665
 TIMEOUT_S = 0.2  # AR_ATTCONTROL_TIMEOUT_MS: a controller not called for this long resets
