@@ -16,6 +16,7 @@ import numpy as np
 
 from asv_interface.frames import ned_from_enu, yaw_ned_from_theta_enu
 from controllers.angles import wrap_angle_rad
+from controllers.kinematics import rudders_for_turn_rates_rad
 from vehicle_sim import rover_control as rc
 from vehicle_sim.autopilot_core import AutopilotCore, GuidedTarget
 from vehicle_sim.rover_constants import (
@@ -25,7 +26,7 @@ from vehicle_sim.rover_constants import (
     RC_TRIM_PWM,
     SERVO_FUNCTION_GRIPPER,
 )
-from vehicle_sim.throttle_model import fraction_from_pwm, thrust_from_fraction
+from vehicle_sim.throttle_model import fraction_from_pwm, thrust_from_fraction, whole_percent
 
 
 def _clip(v: float, lo: float, hi: float) -> float:
@@ -184,10 +185,8 @@ class Actuation(AutopilotCore):
             rate = t.turn_rate_enu_radps
         if abs(u) < 1e-9:
             return 0.0, 0.0
-        ratio = 2.0 * s.length_L_m * rate / u
-        if abs(ratio) > math.sin(s.max_rudder_rad):
-            return u, math.copysign(s.max_rudder_rad, ratio)
-        return u, math.asin(ratio)
+        return u, float(rudders_for_turn_rates_rad(u, rate, length_L_m=s.length_L_m,
+                                                   max_rudder_rad=s.max_rudder_rad))
 
 
     # --- RC inputs and servo outputs -----------------------------------------------------------
@@ -200,8 +199,7 @@ class Actuation(AutopilotCore):
         """RC3 -> throttle with the dead zone, truncated to whole percent as ArduPilot's
         integer ``control_in`` does: z = 300 -> RC3 1650 -> 25.5 % -> 25 % -> servo 1625,
         exactly the measured table (the float map alone would give 1628)."""
-        f = fraction_from_pwm(self.channel_pwm(3), float(self.params["RC3_DZ"]))
-        return math.trunc(f * 100.0 + math.copysign(1e-6, f)) / 100.0
+        return whole_percent(fraction_from_pwm(self.channel_pwm(3), float(self.params["RC3_DZ"])))
 
     def _manual_steering(self) -> float:
         return fraction_from_pwm(self.channel_pwm(1), float(self.params["RC1_DZ"]))
