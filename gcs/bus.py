@@ -29,6 +29,8 @@ user/password (``auth_user`` + ``auth_password_file`` to present, ``auth_diction
 of ``user:password`` lines to check peers against). The password is read from its file
 when the session opens and goes only into Zenoh's in-memory config, never into a log, the
 MCAP metadata or a published message.
+
+Listening to it (tools, tests): :func:`gcs.bus_subscribe.subscribe`.
 """
 
 from __future__ import annotations
@@ -37,7 +39,7 @@ import json
 import logging
 import re
 import threading
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Iterable, Sequence
 from types import TracebackType
 from typing import Any
 
@@ -181,14 +183,6 @@ def session_locators(session: Any, timeout_s: float = 2.0) -> list[str]:
             continue
         locators.extend(info.get("locators", []))
     return locators
-
-
-def _decode_payload(sample: Any) -> Any:
-    raw = sample.payload.to_bytes()
-    try:
-        return json.loads(raw)
-    except ValueError:
-        return raw.decode("utf-8", errors="replace")
 
 
 def _dumps(payload: Any) -> bytes:
@@ -492,60 +486,3 @@ def make_bus(
     if not enabled:
         return NullBus(prefix)
     return TelemetryBus(prefix, listen=listen, connect=connect, **kwargs)
-
-
-# --- subscribing (tools, tests) -----------------------------------------------------------
-class Subscription:
-    """A session + subscriber from :func:`subscribe`; ``close()`` (or ``with``) ends both."""
-
-    def __init__(self, session: Any, subscriber: Any) -> None:
-        self.session = session
-        self._subscriber = subscriber
-        self._closed = False
-        self._lock = threading.Lock()
-
-    def __enter__(self) -> Subscription:
-        return self
-
-    def __exit__(self, *_exc: object) -> None:
-        self.close()
-
-    def close(self) -> None:
-        with self._lock:
-            if self._closed:
-                return
-            self._closed = True
-        try:
-            self._subscriber.undeclare()
-        finally:
-            self.session.close()
-
-
-def subscribe(
-    connect_endpoint: str | Sequence[str],
-    key_expr: str,
-    callback: Callable[[str, Any], None],
-    *,
-    require_connect: bool = True,
-) -> Subscription:
-    """Connect to ``connect_endpoint`` and call ``callback(key, message)`` per sample.
-
-    ``message`` is the decoded JSON (or the text, if not JSON). The callback runs on a
-    Zenoh thread; an exception in it is logged, not propagated. This session listens on
-    nothing. With ``require_connect`` (default) a dead endpoint is a :class:`BusError`.
-    """
-    endpoints = [connect_endpoint] if isinstance(connect_endpoint, str) else list(connect_endpoint)
-    session = open_session(listen=[], connect=endpoints, require_connect=require_connect)
-
-    def on_sample(sample: Any) -> None:
-        try:
-            callback(str(sample.key_expr), _decode_payload(sample))
-        except Exception:
-            log.exception("subscriber callback failed on %s", sample.key_expr)
-
-    try:
-        subscriber = session.declare_subscriber(key_expr, on_sample)
-    except Exception as exc:
-        session.close()
-        raise BusError(f"cannot subscribe to {key_expr!r}: {_clean_zenoh_error(exc)}") from exc
-    return Subscription(session, subscriber)

@@ -20,7 +20,8 @@ import threading
 import time
 from typing import Any
 
-from gcs.bus import DEFAULT_ENDPOINT, DEFAULT_PREFIX, BusError, open_session, subscribe
+from gcs.bus import DEFAULT_ENDPOINT, DEFAULT_PREFIX, BusError, open_session
+from gcs.bus_subscribe import subscribe
 from gcs.status_view import WIDTH, LiveView, render_status
 
 

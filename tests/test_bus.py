@@ -10,7 +10,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from gcs.bus import BusError, NullBus, TelemetryBus, make_bus, subscribe
+from gcs.bus import BusError, NullBus, TelemetryBus, make_bus
+from gcs.bus_subscribe import subscribe
 from gcs.vessel import FleetState, ObjectState, ThrustCommand, VesselState
 
 pytestmark = pytest.mark.integration

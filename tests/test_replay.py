@@ -14,7 +14,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from gcs.bus import TelemetryBus, subscribe
+from gcs.bus import TelemetryBus
+from gcs.bus_subscribe import subscribe
 from gcs.recorder import McapRecorder
 from gcs.replay import RecordingError, main, read_mission, replay_to_bus
 from gcs.vessel import FleetState, ObjectState, VelocityCommand, VesselState
