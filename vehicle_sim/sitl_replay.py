@@ -259,87 +259,119 @@ def _wrap180(a: float) -> float:
     return math.degrees(wrap_angle_rad(math.radians(a)))
 
 
-def key_figures(tr: Trace, exp: str) -> list[dict[str, float | str]]:
+Figures = list[dict[str, float | str]]
+
+
+def _seg_t(tr: Trace, a: int, b: int) -> np.ndarray:
+    """The segment's times from its own start."""
+    return tr["t_s"][a:b] - tr["t_s"][a]
+
+
+def _exp1_figures(tr: Trace, segs: dict[str, tuple[int, int]]) -> Figures:
+    """Speed steps and the stop after each."""
+    res: Figures = []
+    for v in ("0.5", "1.0", "1.5", "2.0", "3.0"):
+        a, b = segs[f"v{v}"]
+        f = _step(_seg_t(tr, a, b), tr["speed_mps"][a:b], float(tr["speed_mps"][a - 1]), 5.0)
+        za, zb = segs[f"v{v}_zero"]
+        tz = _seg_t(tr, za, zb)
+        below = np.nonzero(tr["speed_mps"][za:zb] < 0.1)[0]
+        p0 = np.array([tr["x_east_m"][za - 1], tr["y_north_m"][za - 1]])
+        p1 = np.array([tr["x_east_m"][zb - 1], tr["y_north_m"][zb - 1]])
+        res.append({"step": f"v{v}", "v_cmd": float(v), **f,
+                    "zero_t_below_0p1_s": float(tz[below[0]]) if len(below) else math.nan,
+                    "zero_stop_dist_m": float(np.linalg.norm(p1 - p0)),
+                    "zero_peak_reverse_mps": float(np.min(tr["v_fwd_mps"][za:zb])),
+                    "zero_heading_change_deg": _wrap180(float(
+                        tr["heading_deg"][zb - 1] - tr["heading_deg"][za - 1]))})
+    return res
+
+
+def _exp2_figures(tr: Trace, segs: dict[str, tuple[int, int]]) -> Figures:
+    """Heading steps."""
+    res: Figures = []
+    for step in ("dh+45", "dh+90", "dh+180"):
+        a, b = segs[step]
+        t = _seg_t(tr, a, b)
+        h = np.degrees(np.unwrap(np.radians(tr["heading_deg"][a - 1:b])))
+        before = float(h[0])
+        ch = h[1:] - before
+        f = _step(t, np.abs(ch), 0.0, 5.0)
+        turn = float(np.mean(ch[t >= t[-1] - 5.0]))
+        res.append({"step": step, "turn_deg": turn, "t63_s": f["t63_s"],
+                    "t_within5deg_s": _t_within(t, np.abs(ch), abs(turn) - 5, abs(turn) + 5),
+                    "overshoot_deg": f["peak"] - abs(turn),
+                    "peak_yaw_rate_dps": float(tr["yaw_rate_dps"][a:b][
+                        np.argmax(np.abs(tr["yaw_rate_dps"][a:b]))]),
+                    "min_speed": float(np.min(tr["speed_mps"][a:b]))})
+    return res
+
+
+def _exp3_figures(tr: Trace, segs: dict[str, tuple[int, int]]) -> Figures:
+    """The three ways of stopping, judged 20 s on."""
+    res: Figures = []
+    for method in ("a_zero", "b_hold", "c_timeout"):
+        a, b = segs[f"stop_{method}"]
+        t = _seg_t(tr, a, b)
+        k20 = a + int(np.searchsorted(t, 20.0))
+        k20 = min(k20, b - 1)
+        hdg = math.radians(float(tr["heading_deg"][a - 1]))
+        p0 = np.array([tr["x_east_m"][a - 1], tr["y_north_m"][a - 1]])
+        d = np.stack([tr["x_east_m"][a:k20 + 1], tr["y_north_m"][a:k20 + 1]], 1) - p0
+        along = d[-1, 0] * math.sin(hdg) + d[-1, 1] * math.cos(hdg)
+        cross = d[-1, 0] * math.cos(hdg) - d[-1, 1] * math.sin(hdg)
+        below = np.nonzero(tr["speed_mps"][a:b] < 0.1)[0]
+        res.append({"method": method,
+                    "t_below_0p1_s": float(t[below[0]]) if len(below) else math.nan,
+                    "along_m": float(along), "cross_m": float(cross),
+                    "dist_m": float(np.hypot(along, cross)),
+                    "max_dist_m": float(np.max(np.linalg.norm(d, axis=1))),
+                    "heading_change_deg": _wrap180(float(tr["heading_deg"][k20]
+                                                         - tr["heading_deg"][a - 1])),
+                    "speed_at_20s": float(tr["speed_mps"][k20]),
+                    "peak_reverse_mps": float(np.min(tr["v_fwd_mps"][a:k20 + 1]))})
+    return res
+
+
+def _exp4_figures(tr: Trace, segs: dict[str, tuple[int, int]]) -> Figures:
+    """Throttle (servo 3) steps and the coast after each."""
+    res: Figures = []
+    for z in ("200", "400", "600", "800", "1000", "-500", "-1000"):
+        a, b = segs[f"z{z}"]
+        t = _seg_t(tr, a, b)
+        f = _step(t, tr["v_fwd_mps"][a:b], float(tr["v_fwd_mps"][a - 1]), 5.0)
+        za, zb = segs[f"z{z}_zero"]
+        p0 = np.array([tr["x_east_m"][za - 1], tr["y_north_m"][za - 1]])
+        p1 = np.array([tr["x_east_m"][zb - 1], tr["y_north_m"][zb - 1]])
+        res.append({"step": f"z{z}", "z": int(z), **f,
+                    "steady_servo3": float(np.mean(tr["servo3_us"][a:b][t >= t[-1] - 5])),
+                    "coast_speed_after_15s": float(tr["speed_mps"][zb - 1]),
+                    "coast_dist_m": float(np.linalg.norm(p1 - p0))})
+    return res
+
+
+def _exp5_figures(tr: Trace, segs: dict[str, tuple[int, int]]) -> Figures:
+    """Steering (servo 1) steps."""
+    res: Figures = []
+    for y in ("+500", "-500", "+1000", "-1000"):
+        a, b = segs[f"y{y}"]
+        t = _seg_t(tr, a, b)
+        f = _step(t, tr["yaw_rate_dps"][a:b], float(tr["yaw_rate_dps"][a - 1]), 10.0)
+        res.append({"step": f"y{y}", "steady_yaw_rate_dps": f["steady"],
+                    "t63_s": f["t63_s"], "peak_yaw_rate_dps": f["peak"],
+                    "steady_servo1": float(np.mean(tr["servo1_us"][a:b][t >= t[-1] - 10])),
+                    "steady_speed": float(np.mean(tr["speed_mps"][a:b][t >= t[-1] - 10]))})
+    return res
+
+
+_FIGURES = {"exp1": _exp1_figures, "exp2": _exp2_figures, "exp3": _exp3_figures,
+            "exp4": _exp4_figures, "exp5": _exp5_figures}
+
+
+def key_figures(tr: Trace, exp: str) -> Figures:
     """The README's key figures of one experiment, one dict per step / method."""
     segs = _segments(tr)
-    t_all = tr["t_s"]
-    res: list[dict[str, float | str]] = []
-
-    def seg_t(a: int, b: int) -> np.ndarray:
-        return t_all[a:b] - t_all[a]
-
-    if exp == "exp1":
-        for v in ("0.5", "1.0", "1.5", "2.0", "3.0"):
-            a, b = segs[f"v{v}"]
-            f = _step(seg_t(a, b), tr["speed_mps"][a:b], float(tr["speed_mps"][a - 1]), 5.0)
-            za, zb = segs[f"v{v}_zero"]
-            tz = seg_t(za, zb)
-            below = np.nonzero(tr["speed_mps"][za:zb] < 0.1)[0]
-            p0 = np.array([tr["x_east_m"][za - 1], tr["y_north_m"][za - 1]])
-            p1 = np.array([tr["x_east_m"][zb - 1], tr["y_north_m"][zb - 1]])
-            res.append({"step": f"v{v}", "v_cmd": float(v), **f,
-                        "zero_t_below_0p1_s": float(tz[below[0]]) if len(below) else math.nan,
-                        "zero_stop_dist_m": float(np.linalg.norm(p1 - p0)),
-                        "zero_peak_reverse_mps": float(np.min(tr["v_fwd_mps"][za:zb])),
-                        "zero_heading_change_deg": _wrap180(float(
-                            tr["heading_deg"][zb - 1] - tr["heading_deg"][za - 1]))})
-    elif exp == "exp2":
-        for step in ("dh+45", "dh+90", "dh+180"):
-            a, b = segs[step]
-            t = seg_t(a, b)
-            h = np.degrees(np.unwrap(np.radians(tr["heading_deg"][a - 1:b])))
-            before = float(h[0])
-            ch = h[1:] - before
-            f = _step(t, np.abs(ch), 0.0, 5.0)
-            turn = float(np.mean(ch[t >= t[-1] - 5.0]))
-            res.append({"step": step, "turn_deg": turn, "t63_s": f["t63_s"],
-                        "t_within5deg_s": _t_within(t, np.abs(ch), abs(turn) - 5, abs(turn) + 5),
-                        "overshoot_deg": f["peak"] - abs(turn),
-                        "peak_yaw_rate_dps": float(tr["yaw_rate_dps"][a:b][
-                            np.argmax(np.abs(tr["yaw_rate_dps"][a:b]))]),
-                        "min_speed": float(np.min(tr["speed_mps"][a:b]))})
-    elif exp == "exp3":
-        for method in ("a_zero", "b_hold", "c_timeout"):
-            a, b = segs[f"stop_{method}"]
-            t = seg_t(a, b)
-            k20 = a + int(np.searchsorted(t, 20.0))
-            k20 = min(k20, b - 1)
-            hdg = math.radians(float(tr["heading_deg"][a - 1]))
-            p0 = np.array([tr["x_east_m"][a - 1], tr["y_north_m"][a - 1]])
-            d = np.stack([tr["x_east_m"][a:k20 + 1], tr["y_north_m"][a:k20 + 1]], 1) - p0
-            along = d[-1, 0] * math.sin(hdg) + d[-1, 1] * math.cos(hdg)
-            cross = d[-1, 0] * math.cos(hdg) - d[-1, 1] * math.sin(hdg)
-            below = np.nonzero(tr["speed_mps"][a:b] < 0.1)[0]
-            res.append({"method": method,
-                        "t_below_0p1_s": float(t[below[0]]) if len(below) else math.nan,
-                        "along_m": float(along), "cross_m": float(cross),
-                        "dist_m": float(np.hypot(along, cross)),
-                        "max_dist_m": float(np.max(np.linalg.norm(d, axis=1))),
-                        "heading_change_deg": _wrap180(float(tr["heading_deg"][k20]
-                                                             - tr["heading_deg"][a - 1])),
-                        "speed_at_20s": float(tr["speed_mps"][k20]),
-                        "peak_reverse_mps": float(np.min(tr["v_fwd_mps"][a:k20 + 1]))})
-    elif exp == "exp4":
-        for z in ("200", "400", "600", "800", "1000", "-500", "-1000"):
-            a, b = segs[f"z{z}"]
-            t = seg_t(a, b)
-            f = _step(t, tr["v_fwd_mps"][a:b], float(tr["v_fwd_mps"][a - 1]), 5.0)
-            za, zb = segs[f"z{z}_zero"]
-            p0 = np.array([tr["x_east_m"][za - 1], tr["y_north_m"][za - 1]])
-            p1 = np.array([tr["x_east_m"][zb - 1], tr["y_north_m"][zb - 1]])
-            res.append({"step": f"z{z}", "z": int(z), **f,
-                        "steady_servo3": float(np.mean(tr["servo3_us"][a:b][t >= t[-1] - 5])),
-                        "coast_speed_after_15s": float(tr["speed_mps"][zb - 1]),
-                        "coast_dist_m": float(np.linalg.norm(p1 - p0))})
-    elif exp == "exp5":
-        for y in ("+500", "-500", "+1000", "-1000"):
-            a, b = segs[f"y{y}"]
-            t = seg_t(a, b)
-            f = _step(t, tr["yaw_rate_dps"][a:b], float(tr["yaw_rate_dps"][a - 1]), 10.0)
-            res.append({"step": f"y{y}", "steady_yaw_rate_dps": f["steady"],
-                        "t63_s": f["t63_s"], "peak_yaw_rate_dps": f["peak"],
-                        "steady_servo1": float(np.mean(tr["servo1_us"][a:b][t >= t[-1] - 10])),
-                        "steady_speed": float(np.mean(tr["speed_mps"][a:b][t >= t[-1] - 10]))})
-    else:
+    figures = _FIGURES.get(exp)
+    if figures is None:
         raise ValueError(exp)
-    return res
+    return figures(tr, segs)
