@@ -369,6 +369,26 @@ def _trial_rngs(seed: int, ids: list[int]) -> list[np.random.Generator]:
     return [np.random.default_rng([seed, k, 1729]) for k in ids]
 
 
+def _mavlink_like_schedule(
+    r: np.random.Generator, first: bool, replanned: bool, every: int, step: int, deadline: int,
+) -> tuple[float, int, int]:
+    """(computing time s, step of the next tick, new nominal deadline) of a trial's tick
+    over MAVLink: a step or two of computing, longer on the first tick (planning) and on
+    one that starts a new pass (planning again); now and then a few steps late, the
+    deadline then moved so that the debt is dropped."""
+    steps = int(r.integers(0, 3))
+    if first:
+        steps = int(r.integers(50, 150))  # planning
+    elif replanned:
+        steps = int(r.integers(20, 60))  # a new pass: planning again
+    busy_s = steps * WORLD_DT
+    late = int(r.integers(1, 6)) if r.random() < 0.12 else 0
+    deadline += every
+    next_tick = max(deadline + late, step + steps + 1)
+    deadline = max(deadline, next_tick - every)  # drop the debt
+    return busy_s, next_tick, deadline
+
+
 def _drive(
     cases, ids, method: str, link_spec: LinkSpec, seed: int, world, progress: bool,
     overrides: dict | None = None,
@@ -431,17 +451,8 @@ def _drive(
                 last_grab[b, want] = ts
                 grabs[b] = want
                 if jitter:
-                    r = rngs[b]
-                    steps = int(r.integers(0, 3))
-                    if first:
-                        steps = int(r.integers(50, 150))  # planning
-                    elif states[b].passes != passes:
-                        steps = int(r.integers(20, 60))  # a new pass: planning again
-                    busy[b] = steps * WORLD_DT
-                    late = int(r.integers(1, 6)) if r.random() < 0.12 else 0
-                    deadline[b] += every
-                    next_tick[b] = max(deadline[b] + late, step + steps + 1)
-                    deadline[b] = max(deadline[b], next_tick[b] - every)  # drop the debt
+                    busy[b], next_tick[b], deadline[b] = _mavlink_like_schedule(
+                        rngs[b], first, states[b].passes != passes, every, step, deadline[b])
                 else:
                     deadline[b] += every
                     next_tick[b] = deadline[b]
@@ -455,6 +466,11 @@ def _drive(
         if progress and step % 2000 == 0:
             print(f"  [{method}] t={ts:5.1f} s, {int(active.sum())} trials running",
                   file=sys.stderr)
+    return _trial_results(world, latch_t, states)
+
+
+def _trial_results(world, latch_t: np.ndarray, states: list) -> list[dict]:
+    """Each trial's outcome: latch times, worst hull intrusion, contacts, new passes."""
     return [
         {
             "latch_t": latch_t[b],
@@ -462,7 +478,7 @@ def _drive(
             "contact_events": world.contacts_of(b),
             "new_passes": _new_passes(states[b]) if states[b] is not None else 0,
         }
-        for b in range(bsz)
+        for b in range(len(states))
     ]
 
 

@@ -294,6 +294,46 @@ def test_planned_paths_keep_clear_of_the_hull():
 # --------------------------------------------------------------------------------------
 
 
+def _dock_world(starts):
+    """The paper's object and a boat at each start."""
+    obj = ObjectSpec(HULL, 1000.0, 1083.0, 0.25, 0.25)
+    vs = [VesselSpec(f"v{i}", np.array(s, float), 500.0, 300.0) for i, s in enumerate(starts)]
+    return World(vs, obj)
+
+
+def _deliver_due(w, pending, t, method, never_latch, disturb, latch_t):
+    """Apply the commands due by ``t``: latch requests (the World must agree when docking;
+    never for ``never_latch``), then each free vessel's setpoint (or, ``disturb`` = (from,
+    to, vessel), a hard MANUAL turn off the path)."""
+    n = len(latch_t)
+    while pending and pending[0][0] <= t + 1e-9:
+        _, v, grab = pending.pop(0)
+        for i in np.nonzero(grab)[0]:
+            if i in never_latch or w.is_latched(int(i)):
+                continue
+            ok, why = w.try_latch(int(i))
+            if method == "docking":
+                assert ok, why
+            if ok:
+                latch_t[i] = t
+        for i in range(n):
+            if w.is_latched(i):
+                continue
+            if disturb is not None and disturb[0] <= t < disturb[1] and i == disturb[2]:
+                w.set_speed_rudder(i, 2.0, math.pi / 4)  # MANUAL: a hard turn off the path
+            else:
+                w.set_velocity_setpoint(i, v[i])
+
+
+def _check_setpoints(v, ready, lat, n):
+    """One controller step's output: shaped (n, 2) and (n,), finite, zero for a latched
+    vessel, and never ready to latch one that is already latched."""
+    assert v.shape == (n, 2) and ready.shape == (n,)
+    assert np.all(np.isfinite(v))
+    assert np.all(v[lat] == 0.0)
+    assert not np.any(ready & lat)
+
+
 def _dock(
     starts,
     targets,
@@ -311,10 +351,8 @@ def _dock(
     the vessels in ``never_latch`` (the mission ignores their flag). Commands (and latch
     requests) reach the World ``command_latency_s`` after they are sent, the controller sees
     poses ``telemetry_latency_s`` old (both as InProcessTransport does)."""
-    obj = ObjectSpec(HULL, 1000.0, 1083.0, 0.25, 0.25)
-    vs = [VesselSpec(f"v{i}", np.array(s, float), 500.0, 300.0) for i, s in enumerate(starts)]
-    w = World(vs, obj)
-    n = len(vs)
+    w = _dock_world(starts)
+    n = len(starts)
     cfg = config if config is not None else EngagementConfig(method=method)
     targets = np.array(targets, float)
     state = start_engagement(
@@ -333,23 +371,7 @@ def _dock(
     last_grab = np.full(n, -np.inf)
 
     def deliver(t):
-        while pending and pending[0][0] <= t + 1e-9:
-            _, v, grab = pending.pop(0)
-            for i in np.nonzero(grab)[0]:
-                if i in never_latch or w.is_latched(int(i)):
-                    continue
-                ok, why = w.try_latch(int(i))
-                if method == "docking":
-                    assert ok, why
-                if ok:
-                    latch_t[i] = t
-            for i in range(n):
-                if w.is_latched(i):
-                    continue
-                if disturb is not None and disturb[0] <= t < disturb[1] and i == disturb[2]:
-                    w.set_speed_rudder(i, 2.0, math.pi / 4)  # MANUAL: a hard turn off the path
-                else:
-                    w.set_velocity_setpoint(i, v[i])
+        _deliver_due(w, pending, t, method, never_latch, disturb, latch_t)
 
     for k in range(int(t_max / 0.05) + 1):
         t = k * 0.05
@@ -366,11 +388,8 @@ def _dock(
         v, ready, state = engagement_step(state, t, poses, lat, HULL.vertices_m, targets)
         if on_step is not None:
             on_step(t, v, ready, state)
-        assert v.shape == (n, 2) and ready.shape == (n,)
-        assert np.all(np.isfinite(v))
-        assert np.all(v[lat] == 0.0)
+        _check_setpoints(v, ready, lat, n)
         max_cmd = max(max_cmd, float(np.max(np.linalg.norm(v, axis=1))))
-        assert not np.any(ready & lat)
         grab = ready & (t - last_grab >= 0.5 - 1e-9)  # the mission's retry
         last_grab[grab] = t
         pending.append((t + command_latency_s, v.copy(), grab))
