@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from asv_interface.config import load_config
+from asv_interface.config import MissionConfig, load_config
 from asv_interface.mavlink_vocab import ROVER_MODE_NUMBERS
 from gcs.mission import Mission
 from gcs.replay import read_mission
@@ -135,6 +135,70 @@ def _config_for(server: SimulatorServer, tmp_path: Path) -> Path:
     return p
 
 
+def _check_left_safe(server: SimulatorServer, wire: _WireLog, cfg: MissionConfig) -> None:
+    """Every vessel left at zero throttle in HOLD, still latched."""
+    with server.lock:
+        for i, ap in enumerate(server.autopilots):
+            assert ap.mode == ROVER_MODE_NUMBERS["HOLD"], (i, ap.mode)
+            assert server.world.vessel_thrust(i) == 0.0
+            assert server.world.is_latched(i)
+    for v in cfg.vessels:
+        mcs = wire.of("MANUAL_CONTROL", v.name)
+        assert mcs[-1][5]["z"] == 0
+
+
+def _check_gcs_identity_and_heartbeat(wire: _WireLog) -> None:
+    """GCS identity (sysid 255) and heartbeat rate (simulation time)."""
+    hbs = [r for r in wire.of("HEARTBEAT", "asv1")]
+    assert hbs and all((r[2], r[3]) == (255, 190) for r in hbs)
+    span = hbs[-1][0] - hbs[0][0]
+    rate = (len(hbs) - 1) / span
+    assert 0.7 <= rate <= 1.5, rate
+    for mtype in ("SET_POSITION_TARGET_LOCAL_NED", "MANUAL_CONTROL", "COMMAND_LONG"):
+        assert all(r[2] == 255 for r in wire.of(mtype)), mtype
+
+
+def _check_approach_setpoints(wire: _WireLog, cfg: MissionConfig) -> None:
+    """Setpoints at >= 10 Hz (simulation time) while a vessel approaches."""
+    for v in cfg.vessels:
+        first_throttle = wire.of("MANUAL_CONTROL", v.name)[0][0]
+        sp = [r for r in wire.of("SET_POSITION_TARGET_LOCAL_NED", v.name)
+              if r[0] < first_throttle]  # the approach (close() adds a zero setpoint)
+        assert len(sp) > 20, v.name
+        times = np.array([r[0] for r in sp])
+        rate = (len(times) - 1) / (times[-1] - times[0])
+        assert rate >= 10.0, (v.name, rate)
+        assert np.max(np.diff(times)) < 1.0  # never near the 3 s guided timeout
+        # velocity setpoints (3527) or, to stop or wait, heading + speed (2503); a zero
+        # velocity vector never goes to a free boat (ArduPilot would steer it north)
+        assert all(r[5]["type_mask"] in (3527, 2503) and r[5]["target_system"] == v.sysid
+                   for r in sp)
+        assert all(math.hypot(r[5]["vx"], r[5]["vy"]) > 0 for r in sp
+                   if r[5]["type_mask"] == 3527), v.name
+
+
+def _check_throttle_is_the_recorded_thrust(wire: _WireLog, cfg: MissionConfig, out: Path) -> None:
+    """Throttle on the wire = the allocator's thrust through the (linear) throttle map."""
+    rec = read_mission(out / "mission.mcap")
+    sent: dict[int, list[int]] = {i: [] for i in range(len(cfg.vessels))}
+    for _state, commands, _phase, _extra in rec.ticks:
+        for i, c in commands:
+            if type(c).__name__ == "ThrustCommand":
+                v = cfg.vessels[i]
+                assert v.throttle_map.kind == "linear", v.name
+                sent[i].append(_linear_throttle_z(
+                    c.thrust_n, v.forward_thrust_limit_n, v.reverse_thrust_limit_n,
+                    v.throttle_map.deadzone_us))
+    for i, v in enumerate(cfg.vessels):
+        got = [r[5]["z"] for r in wire.of("MANUAL_CONTROL", v.name)]
+        assert all(r[5]["target"] == v.sysid for r in wire.of("MANUAL_CONTROL", v.name))
+        expected = sent[i]
+        assert any(z != 0 for z in expected)
+        # the wire carries exactly the recorded commands, then close()'s zeros
+        assert got[:len(expected)] == expected, v.name
+        assert all(z == 0 for z in got[len(expected):])
+
+
 def test_on_the_wire_and_sigterm(tmp_path: Path) -> None:
     speedup = 5.0
     cfg = load_config(PAPER_CONFIG)
@@ -163,61 +227,10 @@ def test_on_the_wire_and_sigterm(tmp_path: Path) -> None:
         assert gcs.returncode == 143, stderr[-3000:]
         assert "Traceback" not in stderr
 
-        # every vessel left at zero throttle in HOLD, still latched
-        with server.lock:
-            for i, ap in enumerate(server.autopilots):
-                assert ap.mode == ROVER_MODE_NUMBERS["HOLD"], (i, ap.mode)
-                assert server.world.vessel_thrust(i) == 0.0
-                assert server.world.is_latched(i)
-        for v in cfg.vessels:
-            mcs = wire.of("MANUAL_CONTROL", v.name)
-            assert mcs[-1][5]["z"] == 0
-
-        # GCS identity and heartbeat rate (simulation time)
-        hbs = [r for r in wire.of("HEARTBEAT", "asv1")]
-        assert hbs and all((r[2], r[3]) == (255, 190) for r in hbs)
-        span = hbs[-1][0] - hbs[0][0]
-        rate = (len(hbs) - 1) / span
-        assert 0.7 <= rate <= 1.5, rate
-        for mtype in ("SET_POSITION_TARGET_LOCAL_NED", "MANUAL_CONTROL", "COMMAND_LONG"):
-            assert all(r[2] == 255 for r in wire.of(mtype)), mtype
-
-        # setpoints at >= 10 Hz (simulation time) while a vessel approaches
-        for v in cfg.vessels:
-            first_throttle = wire.of("MANUAL_CONTROL", v.name)[0][0]
-            sp = [r for r in wire.of("SET_POSITION_TARGET_LOCAL_NED", v.name)
-                  if r[0] < first_throttle]  # the approach (close() adds a zero setpoint)
-            assert len(sp) > 20, v.name
-            times = np.array([r[0] for r in sp])
-            rate = (len(times) - 1) / (times[-1] - times[0])
-            assert rate >= 10.0, (v.name, rate)
-            assert np.max(np.diff(times)) < 1.0  # never near the 3 s guided timeout
-            # velocity setpoints (3527) or, to stop or wait, heading + speed (2503); a zero
-            # velocity vector never goes to a free boat (ArduPilot would steer it north)
-            assert all(r[5]["type_mask"] in (3527, 2503) and r[5]["target_system"] == v.sysid
-                       for r in sp)
-            assert all(math.hypot(r[5]["vx"], r[5]["vy"]) > 0 for r in sp
-                       if r[5]["type_mask"] == 3527), v.name
-
-        # throttle on the wire = the allocator's thrust through the (linear) throttle map
-        rec = read_mission(out / "mission.mcap")
-        sent: dict[int, list[int]] = {i: [] for i in range(len(cfg.vessels))}
-        for _state, commands, _phase, _extra in rec.ticks:
-            for i, c in commands:
-                if type(c).__name__ == "ThrustCommand":
-                    v = cfg.vessels[i]
-                    assert v.throttle_map.kind == "linear", v.name
-                    sent[i].append(_linear_throttle_z(
-                        c.thrust_n, v.forward_thrust_limit_n, v.reverse_thrust_limit_n,
-                        v.throttle_map.deadzone_us))
-        for i, v in enumerate(cfg.vessels):
-            got = [r[5]["z"] for r in wire.of("MANUAL_CONTROL", v.name)]
-            assert all(r[5]["target"] == v.sysid for r in wire.of("MANUAL_CONTROL", v.name))
-            expected = sent[i]
-            assert any(z != 0 for z in expected)
-            # the wire carries exactly the recorded commands, then close()'s zeros
-            assert got[:len(expected)] == expected, v.name
-            assert all(z == 0 for z in got[len(expected):])
+        _check_left_safe(server, wire, cfg)
+        _check_gcs_identity_and_heartbeat(wire)
+        _check_approach_setpoints(wire, cfg)
+        _check_throttle_is_the_recorded_thrust(wire, cfg, out)
         assert math.isfinite(server.sim_time_s)
     finally:
         if gcs is not None and gcs.poll() is None:
