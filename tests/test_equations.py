@@ -186,15 +186,13 @@ def test_alpha_is_distance_to_reachable_ellipsoid(n: int, seed: int) -> None:
     alpha = task_compatibility(J, u)
     q = pseudo_inverse(J) @ (alpha * u)  # least-norm thrust reaching alpha u
     assert np.linalg.norm(q) == pytest.approx(1.0, rel=1e-8)
-    # and no unit thrust reaches further along u: sample random unit q
-    Q = rng.normal(size=(n, 2000))
-    Q /= np.linalg.norm(Q, axis=0)
-    A = J @ Q
-    # the component along u of any reachable point on the direction ray is <= alpha
-    along = u @ A
-    perp = np.linalg.norm(A - np.outer(u, along), axis=0)
-    on_ray = perp < 1e-3 * np.abs(A).max()
-    assert np.all(along[on_ray] <= alpha * (1 + 1e-9))
+    # and no unit thrust reaches further along u: the reachable set {J q : |q| <= 1} is the
+    # ellipsoid {A : A^T (J J^T)^-1 A <= 1}, so t u is reachable up to t = alpha and no
+    # further. (A sampled check, unit q landing within 1e-3 of the ray, was flaky: where the
+    # ray meets the ellipsoid obliquely a point that close to it reaches 6 % further.)
+    M_inv = np.linalg.inv(J @ J.T)
+    for t, inside in ((alpha * (1 - 1e-6), True), (alpha * (1 + 1e-6), False)):
+        assert bool((t * u) @ M_inv @ (t * u) <= 1.0) is inside
     # literal form is the inverse ellipsoid's distance: 1 / sqrt(u^T J J^T u)
     assert task_compatibility_literal(J, u) == pytest.approx(1 / math.sqrt(u @ J @ J.T @ u))
 
