@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from controllers.allocation import (
@@ -263,6 +263,7 @@ def test_eq8_scale_is_min_ratio_and_keeps_direction() -> None:
 
 
 @given(st.integers(3, 10), st.integers(0, 100_000), st.floats(0.01, 50.0))
+@example(3, 2262, 2.0)  # cond(J J^T) = 3.3e8
 @settings(max_examples=80, deadline=None)
 def test_no_allocator_exceeds_a_limit(n: int, seed: int, demand_scale: float) -> None:
     rng = np.random.default_rng(seed)
@@ -274,10 +275,14 @@ def test_no_allocator_exceeds_a_limit(n: int, seed: int, demand_scale: float) ->
     fwd = rng.uniform(50, 600, n)
     rev = rng.uniform(50, 600, n)
     A = rng.normal(size=3) * demand_scale * np.array([1.0, 1.0, 0.5])
+    # the allocators solve with (J J^T)^-1: their relative error is bounded by its condition
+    # number times a few hundred machine epsilons, not by a fixed 1e-6 (Hypothesis found
+    # cond 3.3e8 giving 1.01e-6)
+    tolerance = max(1e-6, 1e-14 * float(np.linalg.cond(J @ J.T)))
     for r in (allocate_pinv_scaled(J, A, fwd, rev),
               allocate_null_space_redistribution(J, A, fwd, rev)):
         assert np.all(r.thrust_n <= fwd * (1 + 1e-9))
         assert np.all(r.thrust_n >= -rev * (1 + 1e-9))
         err = np.linalg.norm(J @ r.thrust_n - r.scale * A)
-        assert err <= 1e-6 * np.linalg.norm(r.scale * A)  # the demand's direction is kept
+        assert err <= tolerance * np.linalg.norm(r.scale * A)  # the demand's direction kept
         assert 0 < r.scale <= 1
