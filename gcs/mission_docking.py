@@ -15,6 +15,7 @@ from controllers.kinematics import min_turn_radius_m
 from controllers.object_estimate import attachment_pose_from_world
 from gcs.controller_settings import engagement_config
 from gcs.mission_control import guidance_command, initial_phantom_poses, plan_attachment
+from gcs.mission_host import MissionHost
 from gcs.mission_phase import Phase
 from gcs.vessel import (
     MODE_GUIDED,
@@ -32,40 +33,25 @@ from gcs.vessel import (
 )
 
 if TYPE_CHECKING:
-    from asv_interface.config import MissionConfig
-    from gcs.mission_estimator import ObjectEstimator
-    from gcs.mission_safety import SafetyMonitor
+    pass
 
 TELEMETRY_POSITION_RESOLUTION_M = 0.015  # GLOBAL_POSITION_INT: 1e-7 deg ~ 1.1 cm
 
 
-class DockingPhases:
+class DockingPhases(MissionHost):
     """connect -> prepare -> plan -> engage, mixed into :class:`gcs.mission.Mission`
     (which holds the state declared here)."""
 
     if TYPE_CHECKING:
-        cfg: MissionConfig
-        phase: Phase
         phase_started_s: float | None
         attachment: AttachmentResult | None
         initial_phantom_poses: np.ndarray | None
         attachment_body: np.ndarray | None
-        latched_body: list[np.ndarray | None]
         latch_time_s: list[float | None]
         _latch_refused: list[bool]
         engage_started_s: float | None
-        manip_started_s: float | None
         _engagement: Any
-        estimator: ObjectEstimator
-        safety: SafetyMonitor
 
-        def _fail(self, t: float, reason: str, state: FleetState | None = None,
-                  ) -> list[AddressedCommand]: ...
-        def _set_phase(self, phase: Phase | str, t: float) -> None: ...
-        def _event(self, t: float, kind: str, text: str, vessel: str | None = None,
-                   ) -> None: ...
-        def _request(self, t: float, i: int, cmd: Any, retry_s: float = ...,
-                     ) -> list[AddressedCommand]: ...
         def _vessel_poses(self, state: FleetState) -> np.ndarray: ...
 
     def _phase_start_s(self) -> float:

@@ -6,7 +6,7 @@ velocity, eq. 7 with the pose terms off) before any stop while the object moves.
 from __future__ import annotations
 
 import dataclasses
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -14,6 +14,7 @@ from controllers.allocation import AllocationResult
 from controllers.manipulation import PdGains, pose_error_world
 from gcs.history import ManipRow, MissionLog
 from gcs.mission_control import allocate_for_object
+from gcs.mission_host import MissionHost
 from gcs.mission_phase import Phase
 from gcs.vessel import (
     MODE_MANUAL,
@@ -25,24 +26,19 @@ from gcs.vessel import (
 )
 
 if TYPE_CHECKING:
-    from asv_interface.config import MissionConfig
-    from gcs.mission_estimator import ObjectEstimator
-    from gcs.mission_safety import SafetyMonitor
+    pass
 
 
-class ManipulationPhases:
+class ManipulationPhases(MissionHost):
     """manipulate <-> hold -> done, and braking, mixed into :class:`gcs.mission.Mission`
     (which holds the state declared here)."""
 
     if TYPE_CHECKING:
-        cfg: MissionConfig
         n: int
-        phase: Phase
         failure: str | None
         log: MissionLog
         waypoints: list[np.ndarray]
         waypoint_index: int
-        manip_started_s: float | None
         settled_since_s: float | None
         settle_time_s: float | None
         max_thrust_ratio: float
@@ -52,21 +48,11 @@ class ManipulationPhases:
         _manip_start_time_s: float | None
         _manip_start_pose: np.ndarray | None
         _tick_object: ObjectState | None
-        latched_body: list[np.ndarray | None]
-        estimator: ObjectEstimator
-        safety: SafetyMonitor
 
         @property
         def target_pose(self) -> np.ndarray: ...
         @property
         def dropped(self) -> dict[int, str]: ...
-        def _fail(self, t: float, reason: str, state: FleetState | None = None,
-                  ) -> list[AddressedCommand]: ...
-        def _set_phase(self, phase: Phase | str, t: float) -> None: ...
-        def _event(self, t: float, kind: str, text: str, vessel: str | None = None,
-                   ) -> None: ...
-        def _request(self, t: float, i: int, cmd: Any, retry_s: float = ...,
-                     ) -> list[AddressedCommand]: ...
         def _safe_commands(self) -> list[AddressedCommand]: ...
 
     def _phase_manipulate(self, state: FleetState, obj: ObjectState | None,
