@@ -8,6 +8,13 @@ import numpy as np
 
 from controllers.angles import wrap_angle_rad
 
+# The paper's vessel (Section IV), the defaults wherever a vessel is described: eq. (1)'s
+# half-length L, the rudder limit, the top speed, and eq. (2)'s heading gain K_u.
+PAPER_LENGTH_L_M = 0.5
+PAPER_MAX_RUDDER_RAD = math.pi / 4
+PAPER_MAX_SPEED_MPS = 2.0
+PAPER_HEADING_GAIN_K_U = 1.0
+
 
 def vessel_pose_rates(
     pose_world: np.ndarray, speed_mps: float, rudder_rad: float, length_L_m: float
@@ -53,7 +60,7 @@ def open_water_velocity_tracker(
     heading_gain_K_u: float,
     length_L_m: float,
     max_speed_mps: float,
-    max_rudder_rad: float = math.pi / 4,
+    max_rudder_rad: float = PAPER_MAX_RUDDER_RAD,
 ) -> tuple[float, float]:
     """Eq. (2): speed u and rudder delta that track a desired planar velocity.
 
@@ -188,7 +195,7 @@ def track_velocities(
     heading_gain_K_u: np.ndarray | float,
     length_L_m: np.ndarray | float,
     max_speed_mps: np.ndarray | float,
-    max_rudder_rad: np.ndarray | float = math.pi / 4,
+    max_rudder_rad: np.ndarray | float = PAPER_MAX_RUDDER_RAD,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Eq. (2) (:func:`open_water_velocity_tracker`) for a stack of vessels: desired
     velocities ``(..., 2)`` world m/s and headings ``(...)`` -> ``(speed_mps, rudder_rad)``,
@@ -217,7 +224,7 @@ def rudders_for_turn_rates_rad(
     turn_rate_radps: np.ndarray | float,
     *,
     length_L_m: np.ndarray | float,
-    max_rudder_rad: np.ndarray | float = math.pi / 4,
+    max_rudder_rad: np.ndarray | float = PAPER_MAX_RUDDER_RAD,
 ) -> np.ndarray:
     """Eq. (2)'s rudder law for any stack: the rudder that turns at ``turn_rate_radps`` at
     (signed) speed ``u``, eq. (1) inverted, ``delta = asin(2 L thetadot / u)``, saturated at
@@ -250,7 +257,7 @@ def step_vessels(
     heading_gain_K_u: np.ndarray | float,
     length_L_m: np.ndarray | float,
     max_speed_mps: np.ndarray | float,
-    max_rudder_rad: np.ndarray | float = math.pi / 4,
+    max_rudder_rad: np.ndarray | float = PAPER_MAX_RUDDER_RAD,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """One simulator step of free vessels (as ``vehicle_sim.world.World.step``): eq. (2)'s
     speed and rudder for the desired velocities, then eq. (1) exactly over ``dt_s``.

@@ -28,6 +28,10 @@ from controllers.capability import thrust_jacobian
 from controllers.contact_scoring import score_contacts
 from controllers.hull import ConvexHull
 from controllers.kinematics import (
+    PAPER_HEADING_GAIN_K_U,
+    PAPER_LENGTH_L_M,
+    PAPER_MAX_RUDDER_RAD,
+    PAPER_MAX_SPEED_MPS,
     advance_vessel_poses,
     open_water_velocity_tracker,
     track_velocities,
@@ -51,10 +55,10 @@ class VesselSpec:
     start_pose_world: np.ndarray  # [x_m, y_m, theta_rad]
     forward_thrust_limit_n: float
     reverse_thrust_limit_n: float
-    length_L_m: float = 0.5
-    max_rudder_rad: float = math.pi / 4
-    max_speed_mps: float = 2.0
-    heading_gain_K_u: float = 1.0
+    length_L_m: float = PAPER_LENGTH_L_M
+    max_rudder_rad: float = PAPER_MAX_RUDDER_RAD
+    max_speed_mps: float = PAPER_MAX_SPEED_MPS
+    heading_gain_K_u: float = PAPER_HEADING_GAIN_K_U
     has_gripper: bool = True
     #: "ideal" (eqs. 1-2, the paper's boats) | "ardupilot" (hull + Rover controllers)
     model: str = "ideal"

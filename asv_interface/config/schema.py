@@ -8,7 +8,6 @@ a missing field gets exactly the value the dataclass says.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -16,6 +15,12 @@ import numpy as np
 from controllers.attachment import DEFAULT_ACHIEVABLE_CONE_RAD
 from controllers.engagement import EngagementConfig
 from controllers.hull import ConvexHull
+from controllers.kinematics import (
+    PAPER_HEADING_GAIN_K_U,
+    PAPER_LENGTH_L_M,
+    PAPER_MAX_RUDDER_RAD,
+    PAPER_MAX_SPEED_MPS,
+)
 
 DEFAULT_MISSION_NAME = "mission"  # MissionConfig.name when the file gives none
 
@@ -64,10 +69,10 @@ class VesselConfig:
     start_pose_world: np.ndarray  # [x_m, y_m, theta_rad] (simulator start)
     forward_thrust_limit_n: float
     reverse_thrust_limit_n: float
-    length_L_m: float = 0.5
-    max_rudder_rad: float = math.pi / 4
-    max_speed_mps: float = 2.0
-    heading_gain_K_u: float = 1.0
+    length_L_m: float = PAPER_LENGTH_L_M
+    max_rudder_rad: float = PAPER_MAX_RUDDER_RAD
+    max_speed_mps: float = PAPER_MAX_SPEED_MPS
+    heading_gain_K_u: float = PAPER_HEADING_GAIN_K_U
     has_gripper: bool = True
     # the gripper's servo output as SERVO_OUTPUT_RAW shows it (SERVOn_FUNCTION = 28): the
     # ground station checks it every tick against what it believes; 0 = not checked
