@@ -32,9 +32,6 @@ from gcs.vessel import (
     VesselState,
 )
 
-if TYPE_CHECKING:
-    pass
-
 TELEMETRY_POSITION_RESOLUTION_M = 0.015  # GLOBAL_POSITION_INT: 1e-7 deg ~ 1.1 cm
 
 

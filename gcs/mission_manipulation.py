@@ -25,9 +25,6 @@ from gcs.vessel import (
     ThrustCommand,
 )
 
-if TYPE_CHECKING:
-    pass
-
 
 class ManipulationPhases(MissionHost):
     """manipulate <-> hold -> done, and braking, mixed into :class:`gcs.mission.Mission`
