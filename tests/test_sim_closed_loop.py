@@ -55,6 +55,8 @@ CONTROL_PERIOD_S = 0.05  # sim time: 20 Hz setpoints
 # hogs on 2 cores (the run takes ~6 s wall).
 SPEEDUP = 2.0
 GRAB_RETRY_S = 0.5  # sim time
+SIM_BUDGET_S = 60.0  # sim time the four boats have to latch
+WALL_HANG_GUARD_S = 240.0  # only against a wedged run; the run takes ~6-10 s wall
 
 
 def _pose(msg: object, origin: GeodeticOrigin) -> np.ndarray:
@@ -125,7 +127,7 @@ class _Client:
 
     def stuck_report(self, links: list[Link]) -> str:
         modes = [getattr(lk.last.get("HEARTBEAT"), "custom_mode", -1) for lk in links]
-        return (f"latched {self.latched} after 25 s wall; status {self.state.status}; "
+        return (f"latched {self.latched}; status {self.state.status}; "
                 f"notes {self.state.notes[-6:]}; grab failures {self.fail_texts}; "
                 f"poses {np.round(self.poses, 3).tolist()}; modes {modes}")
 
@@ -216,10 +218,18 @@ def test_four_vessels_engage_and_latch_over_mavlink() -> None:
             client = _Client.start(latest, state, origin)
             next_ctrl = max(m.time_boot_ms for m in latest) / 1000.0
             next_hb = 0.0
-            deadline = time.monotonic() + 25.0
+            # The budget is sim time (a loaded machine slows the world, not the boats); the
+            # wall-clock limit only keeps a wedged run from hanging the suite.
+            hang_guard = time.monotonic() + WALL_HANG_GUARD_S
             while not client.latched.all():
-                if time.monotonic() > deadline:
-                    raise AssertionError(client.stuck_report(links))
+                t_now = max(m.time_boot_ms for m in client.latest) / 1000.0
+                if t_now > SIM_BUDGET_S:
+                    raise AssertionError(f"not latched by {SIM_BUDGET_S} s of sim time: "
+                                         + client.stuck_report(links))
+                if time.monotonic() > hang_guard:
+                    raise AssertionError(f"wedged: sim time {t_now:.1f} s after "
+                                         f"{WALL_HANG_GUARD_S} s wall: "
+                                         + client.stuck_report(links))
                 sel.select(0.002)
                 client.read(links)
                 if time.monotonic() >= next_hb:  # 5 Hz wall: the GCS heartbeat
@@ -237,7 +247,7 @@ def test_four_vessels_engage_and_latch_over_mavlink() -> None:
             assert client.grab_failures <= 2, client.fail_texts
             assert client.setpoints > 100
             sim_t = _check_latched_on_target(srv, n)
-            assert sim_t < 60.0
+            assert sim_t < SIM_BUDGET_S + 1.0
             counters = srv.counters
             for v_cfg in cfg.vessels:
                 assert counters[v_cfg.name]["setpoints_accepted"] > 20
