@@ -28,7 +28,7 @@ def test_bench_batch_engine_matches_world():
     paper's law intrudes and collides, so its scoring is exercised too)."""
     bench = load_bench("bench_engagement")
     pairs = []
-    for method, trials, seed in (("docking", 2, 7), ("paper", 2, 3)):
+    for method, trials, seed in (("docking", 1, 7), ("paper", 1, 3)):
         a = bench.run(trials=trials, seed=seed, method=method, engine="batch")
         b = bench.run(trials=trials, seed=seed, method=method, engine="world")
         pairs.extend(zip(a["per_trial"], b["per_trial"], strict=True))

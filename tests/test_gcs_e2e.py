@@ -142,6 +142,10 @@ def _check_left_safe(server: SimulatorServer, wire: _WireLog, cfg: MissionConfig
             assert ap.mode == ROVER_MODE_NUMBERS["HOLD"], (i, ap.mode)
             assert server.world.vessel_thrust(i) == 0.0
             assert server.world.is_latched(i)
+        # docked through the real link without driving into the hull or each other (the
+        # world does not stop a boat at the hull: telemetry age lets it run a few cm past)
+        assert server.world.stats.max_hull_intrusion_m < 0.15, server.world.stats
+        assert server.world.stats.contact_events == 0, server.world.stats
     for v in cfg.vessels:
         mcs = wire.of("MANUAL_CONTROL", v.name)
         assert mcs[-1][5]["z"] == 0
