@@ -10,6 +10,7 @@ import numpy as np
 
 from controllers.angles import wrap_angle_rad
 from controllers.attachment.boundary import _Boundary
+from controllers.attachment.pairs import arc_window_m, find_pairs, reach_m
 from controllers.hull import ConvexHull
 
 
@@ -99,12 +100,23 @@ def _min_distances(hull: ConvexHull, S: np.ndarray) -> np.ndarray:
     return d.min(axis=(-1, -2)) if n > 1 else np.full(S.shape[:-1], np.inf)
 
 
+def _separated(hull: ConvexHull, S: np.ndarray, sigma: float,
+               window: float | None) -> np.ndarray:
+    """Per row of S: is every pair at least sigma apart? (the pairs of
+    :mod:`controllers.attachment.pairs` when the hull has an arc window)"""
+    pairs = find_pairs(S, hull.perimeter_m, window)
+    if pairs.order is None:
+        return _min_distances(hull, S) >= sigma
+    return np.all(pairs.dist(hull.points_at(S)) >= sigma, axis=(1, 2))
+
+
 def _spread_many(hull: ConvexHull, S: np.ndarray,
                  sigma: float) -> tuple[np.ndarray, np.ndarray]:
     """:func:`spread_phantoms` for each row of S at once; returns (spread S, feasible)."""
     S = np.asarray(S, dtype=float)
     B, n = S.shape
     P = hull.perimeter_m
+    window = arc_window_m(hull.vertices_m, reach_m(sigma)) if sigma > 0 else None
     Sw = np.mod(S, P)
     order = np.argsort(Sw, axis=1)
     s = np.take_along_axis(Sw, order, axis=1)
@@ -113,7 +125,7 @@ def _spread_many(hull: ConvexHull, S: np.ndarray,
     gap = min(P / n, 1.25 * sigma + 1e-6)
     todo = np.arange(B)
     for _ in range(200):
-        sep = _min_distances(hull, s[todo]) >= sigma
+        sep = _separated(hull, s[todo], sigma, window)
         result[todo[sep]] = s[todo[sep]]
         done[todo[sep]] = True
         todo = todo[~sep]
