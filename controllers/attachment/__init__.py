@@ -13,7 +13,11 @@ and a thrust angle ``theta_i``. One iteration of the sampled-data version of (5)
 - the step size h is chosen by backtracking (halve on a decrease, x1.5 after a success) so
   the measure never decreases (NOTES P6). A climb ends when backtracking fails, the
   gradient vanishes, 10 consecutive steps each gain less than ``tolerance`` (relative), or
-  100 steps together gain less than 0.01 % (a zigzag creeping along a ridge).
+  100 steps together gain less than 0.01 % (a zigzag creeping along a ridge). On a hull
+  more than 20 m round the arc-length part of a step is scaled by perimeter / 20 m
+  (:func:`controllers.attachment.climb.arc_step_scale`, issue 12): the gradient per metre
+  falls with the hull's size, and without the factor the climb on a 60 m x 40 m barge sat
+  at the step cap until its iteration limit; smaller hulls climb as before.
 
 The climb runs on the logarithm of the measure: the same gradient directions and the same
 maximiser as V itself, but scale-free (V of the paper case is ~1e-8), so one step-size rule
@@ -51,9 +55,12 @@ constraint active from the first step: the start spread along the boundary until
 is sigma apart, and the end state spread likewise; the higher is returned. The reported
 history is that of the final climb, so it is monotone either way.
 
-The climb is vectorised over phantoms and over starts: one numpy pass climbs a stack of
-starts, each row with its own step size and termination; :func:`generate_attachment_poses`
-is a stack of one, :func:`generate_attachment_poses_many` climbs many. The climb finds a
+The separation rule looks only at the pairs that can be closer than sigma, found by a sort
+along the boundary (:mod:`controllers.attachment.pairs`; the same pairs and numbers as all
+n^2, so the same climb). The climb is vectorised over phantoms and over starts: one numpy
+pass climbs a stack of starts, each row with its own step size and termination;
+:func:`generate_attachment_poses` is a stack of one, :func:`generate_attachment_poses_many`
+climbs many. The climb finds a
 local optimum (NOTES, after P10); :func:`generate_attachment_poses_global` (issue 5) climbs
 from the paper start plus stratified starts, refines the best with coordinate sweeps and
 keeps the best.

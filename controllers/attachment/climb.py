@@ -11,7 +11,7 @@ import numpy as np
 from controllers.angles import wrap_angle_rad
 from controllers.attachment.boundary import DEFAULT_ACHIEVABLE_CONE_RAD, _Boundary
 from controllers.attachment.measure import CapabilityMeasure, _Evaluator
-from controllers.attachment.phantoms import _pairwise
+from controllers.attachment.pairs import PairSet, arc_window_m, find_pairs, reach_m
 from controllers.attachment.results import _ClimbStack, _State
 from controllers.hull import ConvexHull
 
@@ -21,6 +21,26 @@ _STALL_ITERATIONS = 10  # consecutive gains below the tolerance that end a climb
 _EARLY_PROBE_STALLS = 3  # ... that make the "transfer" rule try corner transfers
 _WINDOW, _WINDOW_GAIN = 100, 1e-4  # a climb also ends if 100 steps raised V < 0.01 %
 _TRANSFER_FRACTIONS = 2.0 ** -np.arange(6)  # transfer trial arc lengths / the face's length
+_REF_PERIMETER_M = 20.0  # arc steps scale with perimeter / this on hulls larger than it
+
+
+def arc_step_scale(perimeter_m: float) -> float:
+    """The factor on the climb's arc-length steps (issue 12): 1 up to a 20 m perimeter, then
+    perimeter / 20 m.
+
+    d log V / ds of one phantom falls as 1 / (hull size), so a step of h * D metres shrank
+    with the hull while the phantoms have further to go: on the 60 m x 40 m barge the climb
+    sat at the step cap (h = 10) and stopped at its 2000-iteration limit. With the factor a
+    step moves a phantom as far in metres as on a 20 m hull (a finer step relative to the
+    hull, closer to eq. (5)'s flow than the fully scale-free (size / 20 m)^2, which on random
+    large hulls reached lower V more often). The thrust-angle steps, whose gradient does not
+    depend on the size, keep h; every hull up to 20 m round (the paper's 3 m x 2 m is 10 m)
+    climbs exactly as before.
+
+    >>> arc_step_scale(10.0), arc_step_scale(200.0)
+    (1.0, 10.0)
+    """
+    return max(1.0, float(perimeter_m) / _REF_PERIMETER_M)
 
 
 @dataclass
@@ -54,12 +74,20 @@ class _Climber:
         self.initial_step = float(initial_step)
         self.tolerance = float(tolerance)
         self.transfer = corner_rule == "transfer"
+        self.arc_scale = arc_step_scale(self.boundary.perimeter)
+        # pairs closer than sigma lie within this arc gap (None: look at all pairs)
+        self.window = (arc_window_m(self.boundary.vertices, reach_m(self.sigma))
+                       if self.sigma > 0 else None)
 
-    def climb(self, S0: np.ndarray, TH0: np.ndarray) -> _ClimbStack:
+    def climb(self, S0: np.ndarray, TH0: np.ndarray,
+              prune: tuple[int, float] | None = None) -> _ClimbStack:
         """Climb every row of (S0, TH0): feasible arc lengths and thrust angles, (B, n).
 
         The rows still climbing are kept compact; per iteration each takes at most one
         accepted step (an ordinary step found by backtracking, or a corner transfer).
+        ``prune = (every, fraction)``: every ``every`` iterations a row whose measure is
+        below ``fraction`` of the stack's best stops there (not converged; the many-start
+        search's early pruning, issue 12).
         """
         st, out = self._start(S0, TH0)
         B, n = st.s.shape
@@ -69,6 +97,9 @@ class _Climber:
                      np.zeros(B, dtype=bool))
         sigma_on = self.sigma > 0 and n > 1
         for k in range(1, self.max_iterations + 1):
+            if prune is not None and k % prune[0] == 0 and rows.ids.size > 1:
+                best = out.history[np.arange(B), out.count - 1].max()
+                rows.done |= rows.st.value < prune[1] * best
             if rows.done.any():  # retire finished rows, keep the rest compact
                 self._retire(out, rows.st, rows.ids, rows.done, rows.converged)
                 rows = rows.take(np.flatnonzero(~rows.done))
@@ -136,10 +167,8 @@ class _Climber:
         st = rows.st
         gx, gy, gth = self.evaluator.log_gradient(st.pts[..., 0], st.pts[..., 1], st.cache)
         rate = self._rates(st, gx, gy)
-        d_old: np.ndarray | None = None
         if sigma_on:
-            d_old = _pairwise(st.pts)
-            rate = self._pin(st, rate, d_old)
+            rate = self._pin(st, rate)
         frozen = (np.abs(rate).max(axis=1) < 1e-12) & (np.abs(gth).max(axis=1) < 1e-12)
         stop |= regular & frozen
         pend = regular & ~frozen
@@ -156,8 +185,7 @@ class _Climber:
             else:
                 idx = np.flatnonzero(pend)
                 sub = st.take(idx)
-            cand = self._trial(sub, rate[idx], gth[idx], h[idx],
-                               None if d_old is None else d_old[idx])
+            cand = self._trial(sub, rate[idx], gth[idx], h[idx], sigma_on)
             changed = (np.any(np.abs(cand.pts - sub.pts) > 1e-13, axis=(1, 2))
                        | np.any(np.abs(cand.th - sub.th) > 1e-13, axis=1))
             ok = (cand.value >= sub.value) & changed
@@ -224,32 +252,35 @@ class _Climber:
         D = np.maximum(d_plus, d_minus)
         return np.where(D > 0, np.where(d_plus >= d_minus, D, -D), 0.0)
 
-    def _pin(self, c: _State, rate: np.ndarray, d_old: np.ndarray) -> np.ndarray:
+    def _pairs(self, s: np.ndarray) -> PairSet:
+        return find_pairs(s, self.boundary.perimeter, self.window)
+
+    def _pin(self, c: _State, rate: np.ndarray) -> np.ndarray:
         """NOTES P10 shortcut: a pair sigma apart (to 1e-6, as :meth:`_separate` leaves
         them) whose motion closes it would have both moves undone by nearly every trial, so
         neither moves this iteration."""
         bd = self.boundary
-        near = np.abs(d_old - self.sigma) <= self.sigma * 1e-6
+        pairs = self._pairs(c.s)
+        near = np.abs(pairs.dist(c.pts) - self.sigma) <= self.sigma * 1e-6
         if not near.any():
             return rate
         tan = np.where(((c.v >= 0) & (rate < 0))[..., None], bd.tangent_prev[c.e],
                        bd.tangent[c.e])
-        vx, vy = rate * tan[..., 0], rate * tan[..., 1]
-        x, y = c.pts[..., 0], c.pts[..., 1]
-        closing = ((x[..., None, :] - x[..., :, None]) * (vx[..., None, :] - vx[..., :, None])
-                   + (y[..., None, :] - y[..., :, None]) * (vy[..., None, :] - vy[..., :, None])
-                   ) < 0
-        return np.where(np.any(near & closing, axis=-1), 0.0, rate)
+        xa, ya, xb, yb = pairs.ends(c.pts)
+        vxa, vya, vxb, vyb = pairs.ends(rate[..., None] * tan)
+        closing = ((xb - xa) * (vxb - vxa) + (yb - ya) * (vyb - vya)) < 0
+        return np.where(pairs.any_of(near & closing), 0.0, rate)
 
     def _trial(self, c: _State, rate: np.ndarray, th_rate: np.ndarray, h: np.ndarray,
-               d_old: np.ndarray | None) -> _State:
+               separate: bool) -> _State:
         """One trial step of size h (per row)."""
         bd = self.boundary
         hh = h[:, None]
         corner = c.v >= 0
         ccw = bd.ext[c.e + 1] - c.s
         cw = np.where(corner, bd.length_prev[c.e], c.s - bd.cum[c.e])
-        move = np.minimum(np.abs(rate) * hh, np.where(rate > 0, ccw, cw))  # P8: stop at
+        arc_h = hh if self.arc_scale == 1.0 else hh * self.arc_scale
+        move = np.minimum(np.abs(rate) * arc_h, np.where(rate > 0, ccw, cw))  # P8: stop at
         s_try = c.s + np.sign(rate) * move                                  # the corner
         th_try = c.th + hh * th_rate
         if self.transfer and corner.any():
@@ -261,24 +292,24 @@ class _Climber:
             phi_f = np.where(rate > 0, bd.phi[c.e], bd.phi_prev[c.e])
             blocked = corner & (rate != 0) & ~bd.in_cone(phi_f, th_union)
             if blocked.any():
-                hold = self._finish(c, np.where(blocked, c.s, s_try), th_try, d_old)
-                leave = self._finish(c, s_try, th_try, d_old)
+                hold = self._finish(c, np.where(blocked, c.s, s_try), th_try, separate)
+                leave = self._finish(c, s_try, th_try, separate)
                 return _State.pick(leave.value > hold.value, leave, hold)
-        return self._finish(c, s_try, th_try, d_old)
+        return self._finish(c, s_try, th_try, separate)
 
     def _finish(self, c: _State, s_try: np.ndarray, th_try: np.ndarray,
-                d_old: np.ndarray | None) -> _State:
+                separate: bool) -> _State:
         """Snap, keep sigma, project theta and evaluate a trial state."""
         bd = self.boundary
         s_new, e_new, v_new = bd.locate(s_try)
         pts = bd.points(s_new, e_new)
-        if d_old is not None:
-            s_new, e_new, v_new, pts = self._separate(c, d_old, s_new, e_new, v_new, pts)
+        if separate:
+            s_new, e_new, v_new, pts = self._separate(c, s_new, e_new, v_new, pts)
         th_new = bd.project(e_new, v_new, th_try)
         value, cache = self.evaluator.evaluate(pts[..., 0], pts[..., 1], th_new)
         return _State(s_new, e_new, v_new, th_new, pts, value, cache)
 
-    def _separate(self, c: _State, d_old: np.ndarray, s_new: np.ndarray, e_new: np.ndarray,
+    def _separate(self, c: _State, s_new: np.ndarray, e_new: np.ndarray,
                   v_new: np.ndarray, pts: np.ndarray) -> tuple[np.ndarray, ...]:
         """NOTES P10: a pair at least sigma apart stays so, a closer pair may only separate.
 
@@ -290,23 +321,24 @@ class _Climber:
         moved = s_new != c.s
         if not moved.any():
             return s_new, e_new, v_new, pts
-        close = _pairwise(pts)
-        close = (close < sigma) & (close < d_old - 1e-12)
-        bad = np.any(close, axis=-1) & moved
+        pairs = self._pairs(s_new)  # every pair that can be closer than sigma
+        d_new = pairs.dist(pts)
+        close = (d_new < sigma) & (d_new < pairs.dist(c.pts) - 1e-12)
+        bad = pairs.any_of(close) & moved
         rows = np.flatnonzero(bad.any(axis=-1))
         if rows.size == 0:
             return s_new, e_new, v_new, pts
         # only the rows with a violation from here on
         s0, e0, v0, p0 = c.s[rows], c.e[rows], c.v[rows], c.pts[rows]
-        sn, pn, close, bad, do = s_new[rows], pts[rows], close[rows], bad[rows], d_old[rows]
+        sn, pn, close, bad = s_new[rows], pts[rows], close[rows], bad[rows]
+        pr = pairs.take(rows)
         # shorten: all phantoms move along their straight paths, p_i(t) = p_i + t u_i; for an
         # offending pair the first t in [0, 1] with |w + t du| = sigma (w = p_i - p_j,
         # du = u_i - u_j), or t = 0 if it starts closer than sigma and approaches
-        ux, uy = pn[..., 0] - p0[..., 0], pn[..., 1] - p0[..., 1]
-        dux = ux[:, :, None] - ux[:, None, :]
-        duy = uy[:, :, None] - uy[:, None, :]
-        wx = p0[..., 0][:, :, None] - p0[..., 0][:, None, :]
-        wy = p0[..., 1][:, :, None] - p0[..., 1][:, None, :]
+        uxa, uya, uxb, uyb = pr.ends(pn - p0)
+        dux, duy = uxa - uxb, uya - uyb
+        xa, ya, xb, yb = pr.ends(p0)
+        wx, wy = xa - xb, ya - yb
         a = dux * dux + duy * duy
         bq = dux * wx + duy * wy
         target = sigma * (1.0 + 1e-9)
@@ -317,7 +349,7 @@ class _Climber:
                 cq < 0, 0.0, np.where(disc >= 0, (-bq - np.sqrt(np.maximum(disc, 0.0))) / a,
                                       np.inf)))
         t_hit = np.where(close, np.maximum(t_hit, 0.0), np.inf)  # only the offending pairs
-        t = np.where(bad, np.clip(np.min(t_hit, axis=-1), 0.0, 1.0), 1.0)
+        t = np.where(bad, np.clip(pr.min_of(t_hit), 0.0, 1.0), 1.0)
         P = self.boundary.perimeter
         delta = sn - s0
         delta -= P * np.rint(delta / P)
@@ -325,9 +357,17 @@ class _Climber:
         pn = self.boundary.points(sn, en)
         still = sn != s0
         live = np.arange(len(rows))
+        # the undo passes mix old and new positions: one pair set covers every mix (a pair
+        # within the window in some mix is within it plus both moves at the new positions)
+        moved_by = np.abs(sn - s0)
+        moved_by = np.minimum(moved_by, P - moved_by).max(axis=1)
+        pu = (self._pairs(sn) if self.window is None else
+              find_pairs(sn, P, self.window + 2.0 * moved_by))
+        d_before = pu.dist(p0)
         for _ in range(sn.shape[-1] + 1):  # undo whatever still breaks the rule
-            d_new = _pairwise(pn[live])
-            undo = np.any((d_new < sigma) & (d_new < do[live] - 1e-12), axis=-1) & still[live]
+            pl = pu.take(live)
+            d_new = pl.dist(pn[live])
+            undo = pl.any_of((d_new < sigma) & (d_new < d_before[live] - 1e-12)) & still[live]
             hit = undo.any(axis=-1)
             if not hit.any():
                 break
@@ -382,7 +422,10 @@ class _Climber:
         pts = bd.points(S, E)
         ok = np.ones(rr_m.size, dtype=bool)
         if self.sigma > 0 and S.shape[1] > 1:
-            d_old = _pairwise(c.pts[rr_m])[idx, jj_m]
+            before = c.pts[rr_m]  # the moved phantom to all others, before the transfer
+            dxo = before[idx, jj_m, 0][:, None] - before[..., 0]
+            dyo = before[idx, jj_m, 1][:, None] - before[..., 1]
+            d_old = np.sqrt(dxo * dxo + dyo * dyo)
             diff = pts[idx, jj_m][:, None, :] - pts
             d_new = np.sqrt(diff[..., 0] ** 2 + diff[..., 1] ** 2)
             bad = (d_new < self.sigma) & (d_new < d_old - 1e-12)
@@ -447,10 +490,9 @@ def attachment_gradient_step(
                            np.atleast_2d(np.asarray(theta_rad, float)))
     gx, gy, gth = climber.evaluator.log_gradient(st.pts[..., 0], st.pts[..., 1], st.cache)
     rate = climber._rates(st, gx, gy)
-    d_old = None
-    if climber.sigma > 0 and st.s.shape[1] > 1:
-        d_old = _pairwise(st.pts)
-        rate = climber._pin(st, rate, d_old)
-    new = climber._trial(st, rate, gth, np.array([float(step)]), d_old)
+    separate = climber.sigma > 0 and st.s.shape[1] > 1
+    if separate:
+        rate = climber._pin(st, rate)
+    new = climber._trial(st, rate, gth, np.array([float(step)]), separate)
     theta = np.asarray(wrap_angle_rad(new.th[0]), dtype=float).reshape(new.th[0].shape)
     return new.s[0].copy(), theta, float(new.value[0])
