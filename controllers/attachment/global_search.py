@@ -2,7 +2,9 @@
 better"). Deterministic for a ``seed``; never below the paper climb.
 
 1. the paper climb from the given start (NOTES P7), and the climb from ``starts``
-   stratified starts (:func:`attachment_starts`), all kept in a pool;
+   stratified starts (:func:`attachment_starts`), all kept in a pool (with 24 or more
+   phantoms a climb of a stack stops early when, at a multiple of 25 iterations, its
+   measure is below 90 % of the stack's best: issue 12's large fleets);
 2. up to ``rounds`` times, the ``refine`` best distinct pool entries not yet refined get
    *coordinate sweeps*: each phantom in turn jumps to the candidate pose that raises the
    measure most with the others fixed and sigma kept (P10) -- a boundary grid (every
@@ -30,13 +32,17 @@ from controllers.attachment.boundary import DEFAULT_ACHIEVABLE_CONE_RAD, _Bounda
 from controllers.attachment.climb import _Climber
 from controllers.attachment.generator import _check_corner_rule, generate_attachment_poses
 from controllers.attachment.measure import CapabilityMeasure
+from controllers.attachment.pairs import _DENSE_BELOW
 from controllers.attachment.phantoms import (
     _pairwise,
     _spread_many,
     attachment_starts,
 )
 from controllers.attachment.results import AttachmentResult, _ClimbStack
+from controllers.attachment.sweep import _sweep
 from controllers.hull import ConvexHull
+
+_PRUNE = (25, 0.9)  # large fleets: every 25 iterations, a climb below 90 % of the best stops
 
 
 def generate_attachment_poses_global(
@@ -88,8 +94,10 @@ def generate_attachment_poses_global(
     pool = _Pool([paper.measure_final], [paper.arc_positions_m], [paper.poses_body[:, 2]],
                  [None])
     S, TH = attachment_starts(hull, n, starts, cone_half_angle_rad, min_separation_m, rng)
+    # large fleets: a climb far below the stack's best after 25-iteration blocks stops
+    prune = _PRUNE if n >= _DENSE_BELOW else None
     if len(S):
-        pool.add(climber.climb(S, TH))
+        pool.add(climber.climb(S, TH, prune))
     grid = climber.boundary.grid(grid_points, grid_thetas)
     refined: set[int] = set()
     for _ in range(rounds if refine > 0 else 0):
@@ -99,14 +107,14 @@ def generate_attachment_poses_global(
             if kicks <= 0 or kick_starts <= 0:
                 break
             kicks -= 1
-            _kick(climber, pool, tops[:2], kick_starts, min_separation_m, rng)
+            _kick(climber, pool, tops[:2], kick_starts, min_separation_m, rng, prune)
             continue
         refined.update(todo)
         s_sw, th_sw, changed = _sweep(climber, np.array([pool.arcs[q] for q in todo]),
                                       np.array([pool.thetas[q] for q in todo]), grid,
                                       grid_thetas)
         if changed.any():
-            pool.add(climber.climb(s_sw[changed], th_sw[changed]))
+            pool.add(climber.climb(s_sw[changed], th_sw[changed], prune))
     return _pool_result(pool, paper)
 
 
@@ -141,7 +149,7 @@ class _Pool:
 
 
 def _kick(climber: _Climber, pool: _Pool, best: list[int], count: int, sigma: float,
-          rng: np.random.Generator) -> None:
+          rng: np.random.Generator, prune: tuple[int, float] | None) -> None:
     """Step 3: climb ``count`` perturbed copies of the ``best`` entries into the pool."""
     bd = climber.boundary
     kicked = _kicked_starts(bd, [pool.arcs[q] for q in best], [pool.thetas[q] for q in best],
@@ -149,7 +157,7 @@ def _kick(climber: _Climber, pool: _Pool, best: list[int], count: int, sigma: fl
     S_k, ok = _spread_many(bd.hull, kicked[0], sigma)
     if ok.any():
         s_k, e_k, v_k = bd.locate(S_k[ok])
-        pool.add(climber.climb(s_k, bd.project(e_k, v_k, kicked[1][ok])))
+        pool.add(climber.climb(s_k, bd.project(e_k, v_k, kicked[1][ok]), prune))
 
 
 def _pool_result(pool: _Pool, paper: AttachmentResult) -> AttachmentResult:
@@ -239,58 +247,3 @@ def _assignment(cost: np.ndarray) -> np.ndarray:
     for j in range(1, n + 1):
         col[p[j] - 1] = j - 1
     return col
-
-
-def _sweep(climber: _Climber, S: np.ndarray, TH: np.ndarray,
-       grid: tuple[np.ndarray, ...], thetas: int = 9) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Coordinate sweeps of the global method: for each row of (S, TH) and each phantom
-    in turn, move it to the candidate pose that raises the measure most with the others
-    fixed, keeping every pair sigma apart (NOTES P9, P10). Candidates: the grid, and the
-    points sigma (along the boundary) either side of every other phantom, with
-    ``thetas`` angles across the cone there. Returns (s, theta, changed)."""
-    bd, ev = climber.boundary, climber.evaluator
-    gs, _, _, gth, gpts = grid
-    s, e, v = bd.locate(np.asarray(S, dtype=float))
-    th = bd.project(e, v, np.asarray(TH, dtype=float))
-    pts = bd.points(s, e)
-    value, _ = ev.evaluate(pts[..., 0], pts[..., 1], th)
-    R, n = s.shape
-    u = np.linspace(-1.0, 1.0, thetas) if thetas > 1 else np.zeros(1)
-    changed = np.zeros(R, dtype=bool)
-    for j in range(n):
-        cs, cth, cpts = gs[None, :], gth[None, :], gpts[None, :, :]
-        if n > 1 and climber.sigma > 0:  # packed against a neighbour, at sigma
-            nb = np.delete(s, j, axis=1)
-            ns = np.concatenate([nb - climber.sigma * (1 + 1e-6), nb + climber.sigma * (1 + 1e-6)],
-                                axis=1)
-            ns, ne, nv = bd.locate(np.repeat(ns, len(u), axis=1))
-            nth = bd.project(ne, nv, bd.phi[ne] + bd.cone * np.tile(u, ns.shape[1] // len(u)))
-            cs = np.concatenate([np.broadcast_to(cs, (R, len(gs))), ns], axis=1)
-            cth = np.concatenate([np.broadcast_to(cth, (R, len(gs))), nth], axis=1)
-            cpts = np.concatenate([np.broadcast_to(cpts, (R, len(gs), 2)),
-                                   bd.points(ns, ne)], axis=1)
-        G = cs.shape[1]
-        X = np.repeat(pts[:, None, :, 0], G, axis=1)
-        Y = np.repeat(pts[:, None, :, 1], G, axis=1)
-        T = np.repeat(th[:, None, :], G, axis=1)
-        X[:, :, j], Y[:, :, j], T[:, :, j] = cpts[..., 0], cpts[..., 1], cth
-        vals, _ = ev.evaluate(X, Y, T)  # (R, G)
-        if climber.sigma > 0 and n > 1:
-            others = np.delete(pts, j, axis=1)  # (R, n-1, 2)
-            d = cpts[:, :, None, :] - others[:, None, :, :]
-            ok = np.all(d[..., 0] ** 2 + d[..., 1] ** 2 >= climber.sigma**2, axis=-1)
-            vals = np.where(ok, vals, -np.inf)
-        g = np.argmax(vals, axis=1)
-        rows = np.arange(R)
-        best = vals[rows, g]
-        better = best > value * (1.0 + 1e-9)
-        if better.any():
-            cs_b = np.broadcast_to(cs, (R, G))
-            cth_b = np.broadcast_to(cth, (R, G))
-            cp_b = np.broadcast_to(cpts, (R, G, 2))
-            s[better, j] = cs_b[rows, g][better]
-            th[better, j] = cth_b[rows, g][better]
-            pts[better, j] = cp_b[rows, g][better]
-            value = np.where(better, best, value)
-            changed |= better
-    return s, th, changed
