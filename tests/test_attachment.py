@@ -23,8 +23,14 @@ from controllers.attachment import (
     generate_attachment_poses_many,
     initial_phantoms,
     min_pairwise_distance_m,
+    pairwise_distances_m,
     spread_phantoms,
 )
+from controllers.attachment import pairs as pairs_module
+from controllers.attachment import sweep as sweep_module
+from controllers.attachment.climb import _Climber
+from controllers.attachment.pairs import arc_window_m, find_pairs, reach_m
+from controllers.attachment.sweep import _sweep
 from controllers.capability import (
     ellipsoid_volume,
     task_compatibility,
@@ -285,3 +291,95 @@ def test_gradient_step_is_the_climbs_first_accepted_step() -> None:
         assert r.measure_final == v1
         np.testing.assert_array_equal(r.arc_positions_m, s1)
         np.testing.assert_array_equal(r.poses_body[:, 2], th1)
+
+
+# --- large fleets on large hulls (issue 12) ------------------------------------------------
+def _ring_start(hull: ConvexHull, n: int, offset_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """n vessels on a ring ``offset_m`` outside ``hull``, bows to its centre (NOTES P7)."""
+    ring = ConvexHull(hull.vertices_m * (1.0 + offset_m / np.abs(hull.vertices_m).max()))
+    pts = ring.points_at((np.arange(n) + 0.5) / n * ring.perimeter_m)
+    heads = np.arctan2(-pts[:, 1], -pts[:, 0]) + 0.05 * np.sin(1.7 * np.arange(n))
+    return initial_phantoms(hull, pts, heads, CONE)
+
+
+@settings(max_examples=25, deadline=None)
+@given(hull_cases(), st.integers(24, 60), st.floats(3.0, 30.0), st.integers(0, 2**31 - 1))
+def test_property_pair_finder_finds_every_close_pair(case: dict, n: int, scale: float,
+                                                     seed: int) -> None:
+    """The sort along the boundary finds every pair closer than sigma (NOTES P10), and its
+    per-phantom reductions equal the dense n x n ones."""
+    hull = ConvexHull.from_vertices(case["hull"].vertices_m * scale)
+    rng = np.random.default_rng(seed)
+    sigma = SIGMA
+    window = arc_window_m(hull.vertices_m, reach_m(sigma))
+    S = rng.random((3, n)) * hull.perimeter_m
+    S[1, : n // 2] = S[1, 0] + rng.random(n // 2) * 2.0  # a cluster
+    S = np.mod(S, hull.perimeter_m)
+    pts = hull.points_at(S)
+    d = pairwise_distances_m(pts) + np.eye(n) * 1e9
+    pairs = find_pairs(S, hull.perimeter_m, window)
+    if pairs.order is None:
+        return  # dense: nothing to compare
+    got = np.zeros((3, n, n), dtype=bool)
+    rows = np.arange(3)[:, None, None]
+    got[rows, pairs.a[:, :, None], pairs.b] = True
+    got |= np.swapaxes(got, 1, 2)
+    assert np.all(got[d < reach_m(sigma)])
+    dp = pairs.dist(pts)
+    assert np.array_equal(pairs.any_of(dp < sigma), np.any(d < sigma, axis=-1))
+    assert np.array_equal(pairs.min_of(np.where(dp < sigma, dp, np.inf)),
+                          np.min(np.where(d < sigma, d, np.inf), axis=-1))
+
+
+def test_arc_window_needs_edges_apart() -> None:
+    thin = ConvexHull.rectangle(20.0, 0.4)  # its long edges 0.4 m apart: no window
+    assert arc_window_m(thin.vertices_m, reach_m(SIGMA)) is None
+    assert find_pairs(np.zeros((1, 40)), thin.perimeter_m, None).order is None
+
+
+def test_large_fleet_climb_is_the_dense_climb(monkeypatch: pytest.MonkeyPatch) -> None:
+    """40 phantoms on the 60 m x 40 m barge: the sorted pairs give the dense form's climb,
+    bit for bit (the separation rule sees the same pairs, by the same formulas)."""
+    hull = ConvexHull.rectangle(60.0, 40.0)
+    s0, th0 = _ring_start(hull, 40, 12.0)
+    s0[1::2] = s0[::2] + 0.05  # pairs closer than sigma: the rule acts from the start
+    kw = dict(max_iterations=300)
+    sparse = generate_attachment_poses(hull, s0, th0, 5e4, 2.17e7, **kw)
+    monkeypatch.setattr(pairs_module, "_DENSE_BELOW", 10**9)
+    dense = generate_attachment_poses(hull, s0, th0, 5e4, 2.17e7, **kw)
+    np.testing.assert_array_equal(sparse.poses_body, dense.poses_body)
+    np.testing.assert_array_equal(sparse.measure_history, dense.measure_history)
+    assert_feasible(hull, sparse.poses_body, sparse.arc_positions_m, CONE, SIGMA)
+
+
+def test_large_fleet_sweep_matches_the_general_sweep(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The sweep's large-fleet path (rank-one V, sigma against the near phantoms only)
+    reaches the same V as the general path from the same states."""
+    hull = ConvexHull.rectangle(60.0, 40.0)
+    climber = _Climber(hull, 5e4, 2.17e7, CapabilityMeasure(), CONE, SIGMA, 10, 0.05, 1e-9,
+                       "transfer")
+    S, TH = attachment_starts(hull, 32, 3, CONE, SIGMA, np.random.default_rng(4))
+    grid = climber.boundary.grid(48, 5)
+
+    def swept() -> np.ndarray:
+        s, th, changed = _sweep(climber, S.copy(), TH.copy(), grid, 5)
+        assert changed.all()
+        _, e, _ = climber.boundary.locate(s)
+        p = climber.boundary.points(s, e)
+        assert all(min_pairwise_distance_m(p[r]) >= SIGMA for r in range(len(p)))
+        return climber.evaluator.evaluate(p[..., 0], p[..., 1], th)[0]
+
+    fast = swept()
+    monkeypatch.setattr(sweep_module, "_DENSE_BELOW", 10**9)
+    np.testing.assert_allclose(fast, swept(), rtol=1e-9)
+
+
+def test_large_hull_climb_converges() -> None:
+    """Issue 12: on the 60 m x 40 m barge the climb converges well before its iteration cap
+    (it stopped at the 2000-iteration cap with the step rule of small hulls)."""
+    hull = ConvexHull.rectangle(60.0, 40.0)
+    s0, th0 = _ring_start(hull, 32, 12.0)
+    r = generate_attachment_poses(hull, s0, th0, 5e4, 2.17e7)
+    assert r.converged and r.iterations < 2000
+    assert_monotone(r.measure_history)
+    assert_feasible(hull, r.poses_body, r.arc_positions_m, CONE, SIGMA)
