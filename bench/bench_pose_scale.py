@@ -16,8 +16,8 @@ iterations and whether it converged (not at the iteration cap), and the final me
 each method (deterministic, the same every round).
 
 Usage: ``python bench/bench_pose_scale.py [--sizes 16,64,128,240] [--rounds 3]
-[--cpu-limit 240] [--baseline REV] [--no-baseline] [--quick]``; ``--quick``: N = 16 and
-32, one round, limit 60 s (the smoke test).
+[--cpu-limit 240] [--baseline REV] [--no-baseline] [--methods paper,global] [--quick]``;
+``--quick``: N = 16 and 32, one round, limit 60 s.
 """
 
 from __future__ import annotations
@@ -135,7 +135,8 @@ def timed_call(package: Any, method: str, case: dict[str, Any],
 
 # --- the run -----------------------------------------------------------------------------
 def run(sizes: tuple[int, ...] = DEFAULT_SIZES, rounds: int = 3, cpu_limit_s: float = 240.0,
-        baseline: str | None = BASELINE, say: Any = None) -> dict[str, Any]:
+        baseline: str | None = BASELINE, say: Any = None,
+        methods: tuple[str, ...] = ("paper", "global")) -> dict[str, Any]:
     """Per N: every (version, method) call ``rounds`` times, interleaved (module docstring).
     Returns {"rows": [...], ...}; per row and key "<version>_<method>" the list of results
     (None = did not finish in the CPU limit)."""
@@ -151,14 +152,15 @@ def run(sizes: tuple[int, ...] = DEFAULT_SIZES, rounds: int = 3, cpu_limit_s: fl
         for r in range(rounds):
             order = list(versions) if r % 2 == 0 else list(reversed(versions))
             for version in order:
-                for method in ("paper", "global"):
+                for method in methods:
                     if say:
                         say(f"N={n} round {r + 1}/{rounds}: {version} {method}")
                     res = timed_call(versions[version], method, case, cpu_limit_s)
                     row["results"].setdefault(f"{version}_{method}", []).append(res)
         rows.append(row)
     return {"rows": rows, "rounds": rounds, "cpu_limit_s": cpu_limit_s,
-            "baseline": baseline if old is not None else None, "versions": list(versions)}
+            "baseline": baseline if old is not None else None, "versions": list(versions),
+            "methods": list(methods)}
 
 
 def _times(results: list[dict[str, Any] | None]) -> tuple[float | None, float | None]:
@@ -198,7 +200,7 @@ def format_report(res: dict[str, Any]) -> str:
              "| N | method | version | CPU s min | CPU s median | iterations | converged | "
              "climbs | V | speed-up |", "|---:|---|---|---:|---:|---:|:-:|---:|---:|---:|"]
     for row in res["rows"]:
-        for method in ("paper", "global"):
+        for method in res.get("methods", ("paper", "global")):
             for version in res["versions"]:
                 rs = row["results"][f"{version}_{method}"]
                 tmin, tmed = _times(rs)
@@ -224,6 +226,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--cpu-limit", type=float, default=240.0)
     ap.add_argument("--baseline", default=BASELINE, help="git revision of the old code")
     ap.add_argument("--no-baseline", action="store_true", help="time the new code only")
+    ap.add_argument("--methods", default="paper,global", help="paper and/or global")
     ap.add_argument("--quick", action="store_true")
     a = ap.parse_args(argv)
     sizes = tuple(int(x) for x in a.sizes.split(","))
@@ -232,7 +235,7 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     res = run(sizes, a.rounds, a.cpu_limit, None if a.no_baseline else a.baseline,
               say=lambda m: print(f"[{time.perf_counter() - t0:7.1f} s] {m}", file=sys.stderr,
-                                  flush=True))
+                                  flush=True), methods=tuple(a.methods.split(",")))
     print(format_report(res))
     print(f"\n(total {time.perf_counter() - t0:.1f} s wall)")
     return 0
