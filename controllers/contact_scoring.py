@@ -22,6 +22,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from controllers.angles import world_to_body_point
 from controllers.hull import ConvexHull
@@ -46,6 +47,32 @@ class ContactScore:
         """The deepest counted intrusion (m; -inf if no vessel is counted)."""
         d = self.intrusion_depth_m[np.isfinite(self.intrusion_depth_m)]
         return float(d.max()) if d.size else -np.inf
+
+
+def neighbour_pairs(positions_world: np.ndarray, latched: np.ndarray,
+                    contact_distance_m: float) -> np.ndarray:
+    """The pairs (k, 2) of vessel indices the scoring needs to measure, found with a k-d
+    tree: those within ``contact_distance_m`` and each free vessel's nearest known
+    neighbour (the smallest counted spacing is among them).
+
+    >>> pos = np.array([[0.0, 0.0], [0.1, 0.0], [5.0, 0.0], [np.nan, np.nan]])
+    >>> neighbour_pairs(pos, np.array([True, False, False, False]), 0.3).tolist()
+    [[0, 1], [1, 0], [2, 1]]
+    """
+    pos = np.asarray(positions_world, float)
+    known = np.all(np.isfinite(pos), axis=1)
+    free = known & ~np.asarray(latched, bool).reshape(-1)
+    kidx = np.flatnonzero(known)
+    if len(kidx) < 2 or not free.any():
+        return np.zeros((0, 2), int)
+    pts = pos[kidx]
+    tree = cKDTree(pts)
+    is_free = free[kidx]
+    _, nn = tree.query(pts[is_free], k=2)
+    me = np.flatnonzero(is_free)
+    other = np.where(nn[:, 1] == me, nn[:, 0], nn[:, 1])  # a duplicate point may come first
+    close = tree.query_pairs(contact_distance_m, output_type="ndarray").reshape(-1, 2)
+    return kidx[np.concatenate([close, np.column_stack([me, other])])]
 
 
 def score_contacts(

@@ -24,9 +24,8 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from scipy.spatial import cKDTree
 
-from controllers.contact_scoring import score_contacts
+from controllers.contact_scoring import neighbour_pairs, score_contacts
 from controllers.hull import ConvexHull
 
 
@@ -76,32 +75,6 @@ def observe_fleet_geometry(
     in_contact.clear()
     in_contact |= score.in_contact
     return GeometryObservation(score.max_intrusion_m, score.min_distance_m, score.new_contacts)
-
-
-def neighbour_pairs(positions_world: np.ndarray, latched: np.ndarray,
-                    contact_distance_m: float) -> np.ndarray:
-    """The pairs (k, 2) of vessel indices the scoring needs to measure, found with a k-d
-    tree: those within ``contact_distance_m`` and each free vessel's nearest known
-    neighbour (the smallest counted spacing is among them).
-
-    >>> pos = np.array([[0.0, 0.0], [0.1, 0.0], [5.0, 0.0], [np.nan, np.nan]])
-    >>> neighbour_pairs(pos, np.array([True, False, False, False]), 0.3).tolist()
-    [[0, 1], [1, 0], [2, 1]]
-    """
-    pos = np.asarray(positions_world, float)
-    known = np.all(np.isfinite(pos), axis=1)
-    free = known & ~np.asarray(latched, bool).reshape(-1)
-    kidx = np.flatnonzero(known)
-    if len(kidx) < 2 or not free.any():
-        return np.zeros((0, 2), int)
-    pts = pos[kidx]
-    tree = cKDTree(pts)
-    is_free = free[kidx]
-    _, nn = tree.query(pts[is_free], k=2)
-    me = np.flatnonzero(is_free)
-    other = np.where(nn[:, 1] == me, nn[:, 0], nn[:, 1])  # a duplicate point may come first
-    close = tree.query_pairs(contact_distance_m, output_type="ndarray").reshape(-1, 2)
-    return kidx[np.concatenate([close, np.column_stack([me, other])])]
 
 
 def _ordered_pair(a: int, b: int) -> tuple[int, int]:

@@ -25,7 +25,7 @@ import numpy as np
 from controllers.angles import body_to_world_point, rotation_2d, world_to_body_point, wrap_angle_rad
 from controllers.attachment import DEFAULT_ACHIEVABLE_CONE_RAD
 from controllers.capability import thrust_jacobian
-from controllers.contact_scoring import score_contacts
+from controllers.contact_scoring import neighbour_pairs, score_contacts
 from controllers.hull import ConvexHull
 from controllers.kinematics import (
     PAPER_HEADING_GAIN_K_U,
@@ -198,6 +198,17 @@ class World:
             return v.pose.copy()
         p = body_to_world_point(self.object_pose, v.attachment_body[:2])
         return np.array([p[0], p[1], wrap_angle_rad(self.object_pose[2] + v.attachment_body[2])])
+
+    def vessel_positions(self) -> tuple[np.ndarray, np.ndarray]:
+        """Every vessel's world position (n, 2), as :meth:`vessel_pose` gives it, and
+        which are latched (n,), in one call."""
+        pos = np.array([v.pose[:2] for v in self._vessels], float).reshape(-1, 2)
+        latched = np.array([v.attachment_body is not None for v in self._vessels], bool)
+        if latched.any():
+            body = np.array([v.attachment_body[:2] for v in self._vessels  # type: ignore[index]
+                             if v.attachment_body is not None])
+            pos[latched] = body_to_world_point(self.object_pose, body)
+        return pos, latched
 
     def vessel_velocity(self, i: int) -> np.ndarray:
         v = self._vessels[i]
@@ -408,13 +419,13 @@ class World:
     def _score(self) -> None:
         """Hull intrusion and vessel contacts from the true poses: the rule of
         :func:`controllers.contact_scoring.score_contacts` (the ground station's too)."""
-        n = len(self._vessels)
-        if n == 0:
+        if not self._vessels:
             return
-        positions = np.array([self.vessel_pose(i)[:2] for i in range(n)])
-        latched = np.array([self.is_latched(i) for i in range(n)], bool)
+        positions, latched = self.vessel_positions()
         score = score_contacts(self.object_spec.hull, self.object_pose, positions, latched,
-                               self._in_contact, self.contact_distance_m)
+                               self._in_contact, self.contact_distance_m,
+                               candidate_pairs=neighbour_pairs(positions, latched,
+                                                               self.contact_distance_m))
         self.stats.max_hull_intrusion_m = max(self.stats.max_hull_intrusion_m,
                                               score.max_intrusion_m)
         self.stats.min_vessel_distance_m = min(self.stats.min_vessel_distance_m,
