@@ -182,15 +182,17 @@ class AutopilotCore:
     def _update_startup(self, now_s: float) -> None:
         if self.mode == MODE_INITIALISING and not self.initialising(now_s):
             self.mode = MODE_MANUAL
-        if self.ekf_origin_world is None and self.gps_ok(now_s):
+        if self.ekf_origin_world is None:
+            if not self.gps_ok(now_s):
+                return
             self.ekf_origin_world = self.world.vessel_pose(self.index)[:2].copy()
-        if self.ekf_origin_world is not None:
-            pos = self.world.vessel_pose(self.index)[:2]
-            if self.home_world is None or (
-                not self.armed
-                and float(np.linalg.norm(pos - self.home_world)) > HOME_MOVE_THRESHOLD_M
-            ):
-                self.home_world = pos.copy()
+        if self.home_world is not None and self.armed:
+            return  # home is kept while armed (no pose needed)
+        pos = self.world.vessel_pose(self.index)[:2]
+        home = self.home_world
+        if home is None or math.hypot(float(pos[0] - home[0]),
+                                      float(pos[1] - home[1])) > HOME_MOVE_THRESHOLD_M:
+            self.home_world = pos.copy()
 
     @property
     def system_status(self) -> int:
