@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controllers.angles import wrap_angle_rad
+from controllers.angles import wrap_angle_float_rad
 
 WGS84_A_M = 6378137.0
 WGS84_F = 1.0 / 298.257223563
@@ -213,4 +213,4 @@ def heading_cdeg_from_theta_enu(theta_enu_rad: float) -> int:
 
 
 def _wrap(a: float) -> float:
-    return float(wrap_angle_rad(a))
+    return wrap_angle_float_rad(float(a))
