@@ -3,7 +3,9 @@
 Prints ``READY {"vessels": {...}, "tracker": port, "host": host}`` on stdout once the
 sockets are bound (ephemeral ports with ``--base-port 0``), then a status line on stderr
 every few seconds. Bad config: ``error: <field>: <problem>`` on stderr, exit 2.
-SIGINT / SIGTERM: clean stop, exit 0.
+SIGINT / SIGTERM: clean stop, exit 0. On the way out a ``STATS {json}`` line on stderr:
+the telemetry delivered / requested (:meth:`SimulatorServer.telemetry_stats`); the status
+lines carry the same ratios so far.
 """
 
 from __future__ import annotations
@@ -143,9 +145,27 @@ def main(argv: list[str] | None = None) -> int:
                 if time.monotonic() >= next_status:
                     next_status += STATUS_PERIOD_S
                     print(server.status_line(), file=sys.stderr, flush=True)
+                    print(telemetry_line(server.telemetry_stats()), file=sys.stderr,
+                          flush=True)
         finally:
             server.stop()
+            print("STATS " + json.dumps(server.telemetry_stats()), file=sys.stderr, flush=True)
     return 0
+
+
+def telemetry_line(stats: dict[str, float]) -> str:
+    """One status line of :meth:`SimulatorServer.telemetry_stats`.
+
+    >>> telemetry_line({"delivered": 99, "requested_sim": 100.0, "requested_wall": 200.0,
+    ...                 "delivered_of_requested_sim": 0.99, "delivered_of_requested_wall": 0.495,
+    ...                 "sim_s": 5.0, "wall_s": 10.0})
+    'telemetry delivered/requested: 99.0 % (sim time), 49.5 % (wall); sim 0.50 s/wall s'
+    """
+    ratio = stats["sim_s"] / stats["wall_s"] if stats["wall_s"] > 0 else float("nan")
+    return (f"telemetry delivered/requested: "
+            f"{100 * stats['delivered_of_requested_sim']:.1f} % (sim time), "
+            f"{100 * stats['delivered_of_requested_wall']:.1f} % (wall); "
+            f"sim {ratio:.2f} s/wall s")
 
 
 if __name__ == "__main__":

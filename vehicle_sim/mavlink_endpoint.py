@@ -75,6 +75,7 @@ BASE_COUNTERS = (
 )
 
 Address = tuple[str, int]
+_TX_KEYS: dict[str, str] = {}  # message type -> its "tx.<TYPE>" counter name
 
 
 @dataclass
@@ -84,6 +85,7 @@ class Stream:
     default_interval_s: float | None
     interval_s: float | None
     next_due_s: float = 0.0
+    requested: bool = False  # set by a ground station's request (counted as delivered)
 
 
 def default_streams(intervals: dict[int, float | None]) -> dict[int, Stream]:
@@ -111,6 +113,10 @@ class Endpoint:
     replying_to: Address | None = None  # set while handling a request
     boot_count: int = 0  # the autopilot's boot_count this endpoint's state belongs to
     errors: list[str] = field(default_factory=list)  # shared with the server
+    #: messages/s of the streams a ground station asked for (SET_MESSAGE_INTERVAL,
+    #: REQUEST_DATA_STREAM) and how many of those went out (``telemetry_delivered``)
+    requested_hz: float = 0.0
+    telemetry_delivered: int = 0
 
     def __post_init__(self) -> None:
         for key in BASE_COUNTERS:
@@ -216,24 +222,35 @@ class Endpoint:
         if not dests:
             self.count("tx_no_peer")
             return
+        self._send_to(msg, dests)
+
+    def _send_to(self, msg: Any, dests: list[Address]) -> bool:
+        """Pack ``msg`` (next sequence number) and send it to ``dests`` (not empty); whether
+        it went out."""
         try:
             buf = msg.pack(self.encoder)
         except Exception as exc:
             self.count("tx_pack_errors")
             self.error(f"pack {msg.get_type()}: {exc}")
-            return
+            return False
         self.encoder.seq = (self.encoder.seq + 1) % 256
         sent = False
+        sock = self.sock
         for addr in dests:
             try:
-                self.sock.sendto(buf, addr)
+                sock.sendto(buf, addr)
                 sent = True
             except OSError:
                 self.count("tx_errors")
         if not sent:
-            return
-        self.count("tx")
-        self.count("tx." + msg.get_type())
+            return False
+        c = self.counters
+        c["tx"] += 1
+        key = _TX_KEYS.get(msg._type)
+        if key is None:
+            key = _TX_KEYS.setdefault(msg._type, "tx." + msg._type)
+        c[key] = c.get(key, 0) + 1
+        return True
 
     def send_text(self, severity: int, text: str, now_s: float) -> None:
         raw = text.encode("ascii", "replace")
@@ -265,6 +282,7 @@ class Endpoint:
             return
         if not self.radio_up(now_s):
             return
+        dests: list[Address] | None = None
         for mid, st in self.streams.items():
             if st.interval_s is None or now_s + 1e-9 < st.next_due_s:
                 continue
@@ -272,7 +290,13 @@ class Endpoint:
             if msg is None:
                 self.count("tx_unavailable")
                 continue
-            self.send(msg, now_s)
+            if dests is None:
+                dests = self.destinations(now_s)  # the same for every stream of this tick
+            if dests:
+                if self._send_to(msg, dests) and st.requested:
+                    self.telemetry_delivered += 1
+            else:
+                self.count("tx_no_peer")
             st.next_due_s += st.interval_s
             if st.next_due_s <= now_s:
                 st.next_due_s = now_s + st.interval_s
@@ -291,7 +315,13 @@ class Endpoint:
         else:
             st.interval_s = interval_us * 1e-6
         st.next_due_s = now_s
+        st.requested = st.interval_s is not None
+        self._update_requested_hz()
         return MAV_RESULT_ACCEPTED
+
+    def _update_requested_hz(self) -> None:
+        self.requested_hz = sum(1.0 / st.interval_s for st in self.streams.values()
+                                if st.requested and st.interval_s)
 
     def request_data_stream(self, msg: Any, now_s: float) -> None:
         """REQUEST_DATA_STREAM (the old way): a group of streams at a rate, or off."""
@@ -309,6 +339,8 @@ class Endpoint:
                 continue
             st.interval_s = None if (msg.start_stop == 0 or rate <= 0) else 1.0 / rate
             st.next_due_s = now_s
+            st.requested = st.interval_s is not None
+        self._update_requested_hz()
 
     def reset_after_reboot(self, now_s: float) -> None:
         """The autopilot rebooted: what a fresh ArduPilot link starts with. Sequence
@@ -326,6 +358,8 @@ class Endpoint:
         for st in self.streams.values():
             st.interval_s = st.default_interval_s
             st.next_due_s = due
+            st.requested = False
+        self._update_requested_hz()
         self.count("reboots")
 
 

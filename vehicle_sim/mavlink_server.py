@@ -81,6 +81,7 @@ from vehicle_sim.pacing import (
     effective_speedup,
     steps_due,
 )
+from vehicle_sim.telemetry_account import TelemetryAccount
 from vehicle_sim.vehicle_commands import (
     AUTOPILOT_COMMANDS,
     as_int,
@@ -138,6 +139,8 @@ class SimulatorServer:
         self._tel_every = max(1, int(round(TELEMETRY_TICK_S / self.dt_s)))
         self.errors: list[str] = []  # unexpected exceptions caught in the loop (should stay empty)
         self.telemetry = TelemetryEncoder(self.world, self.origin)
+        self.telemetry_account = TelemetryAccount()
+        self._wall_started_s: float | None = None
 
     # --- lifecycle -----------------------------------------------------------------------------
     def start(self) -> SimulatorServer:
@@ -231,6 +234,17 @@ class SimulatorServer:
                 out[ep.name] = c
             return out
 
+    def telemetry_stats(self) -> dict[str, float]:
+        """Delivered / requested telemetry so far (:mod:`vehicle_sim.telemetry_account`),
+        with the simulation and wall seconds run."""
+        with self.lock:
+            out = self.telemetry_account.snapshot(self._all_endpoints())
+            out["sim_s"] = float(self.world.time_s)
+            out["wall_s"] = (0.0 if self._wall_started_s is None
+                             else time.monotonic() - self._wall_started_s)
+            out["steps"] = self._steps
+            return out
+
     @property
     def sim_time_s(self) -> float:
         return float(self.world.time_s)
@@ -265,7 +279,7 @@ class SimulatorServer:
     def _run(self) -> None:
         assert self._selector is not None
         self._max_steps_per_pass = max(1, round(MAX_CATCHUP_SIM_S / self.dt_s))
-        next_wall = time.monotonic()
+        next_wall = self._wall_started_s = time.monotonic()
         while not self._stop_event.is_set():
             speedup = effective_speedup(self.speedup, self.world.time_s,
                                         self._last_setpoint_sim_s)
@@ -305,8 +319,10 @@ class SimulatorServer:
                 ep.reset_after_reboot(now)
             ep.flush_texts(now)
         if self._steps % self._tel_every == 0:
-            for ep in self._all_endpoints():
+            endpoints = self._all_endpoints()
+            for ep in endpoints:
                 ep.send_due_telemetry(now, self.telemetry.message)
+            self.telemetry_account.update(endpoints, now, time.monotonic())
 
     # --- receive -------------------------------------------------------------------------------
     def _drain(self, ep: Endpoint) -> None:

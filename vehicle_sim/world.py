@@ -205,7 +205,7 @@ class World:
         pos = np.array([v.pose[:2] for v in self._vessels], float).reshape(-1, 2)
         latched = np.array([v.attachment_body is not None for v in self._vessels], bool)
         if latched.any():
-            body = np.array([v.attachment_body[:2] for v in self._vessels  # type: ignore[index]
+            body = np.array([v.attachment_body[:2] for v in self._vessels
                              if v.attachment_body is not None])
             pos[latched] = body_to_world_point(self.object_pose, body)
         return pos, latched
