@@ -27,7 +27,9 @@ telemetry delivered / requested (GLOBAL_POSITION_INT + ATTITUDE at ``gcs.telemet
 GCS CPU per message (process CPU of this process, all threads, over messages in + out) and,
 measured in the same run, the floor: raw pymavlink encode + UDP send + recv + decode of one
 GLOBAL_POSITION_INT over a loopback socket pair, CPU per message. Planning times are CPU
-seconds of the child process.
+seconds of the child process. The simulator's own count (its ``STATS`` line at exit): of
+every stream the ground station asked for, messages sent / requested over its whole run,
+in sim time and in wall time.
 
 Usage: ``python bench/fleet_scale.py [--sizes 4,16,64,128,240] [--seconds 60]
 [--plan-timeout 120] [--quick]``; ``--quick``: N = 4, 2 s each, for the smoke test.
@@ -432,7 +434,23 @@ def run_size(n: int, seconds: float, plan_timeout_s: float, directory: Path,
             row["streams_requested_per_s"] = 2 * cfg.gcs.telemetry_hz * n
         finally:
             transport.close()
+    row["sim_stats"] = _sim_stats(sim)
     return row
+
+
+def _sim_stats(sim: Any, timeout_s: float = 2.0) -> dict[str, Any] | None:
+    """The simulator's own delivered / requested count (its ``STATS`` line on stderr at
+    exit, :mod:`vehicle_sim.telemetry_account`), once the stopped process's stderr is read."""
+    import json
+
+    deadline = time.monotonic() + timeout_s
+    while True:
+        lines = [ln for ln in list(sim._stderr_tail) if ln.startswith("STATS ")]
+        if lines:
+            return dict(json.loads(lines[-1][len("STATS "):]))
+        if time.monotonic() > deadline:
+            return None
+        time.sleep(0.02)
 
 
 # --- report ----------------------------------------------------------------------------------
@@ -458,6 +476,14 @@ def markdown(rows: list[dict[str, Any]], seconds: float) -> str:
                 f"| {m['rx_per_s']:.0f} | {m['tx_per_s']:.0f} | {100 * delivered:.0f} % "
                 f"| {m['cpu_us_per_msg']:.0f} | {r['floor_us']:.0f} "
                 f"| {m['cpu_us_per_msg'] / r['floor_us']:.1f}x | {m['cpu_frac']:.2f} |")
+    lines += ["", "| N | simulator's own count: delivered/requested (sim time) | (wall) "
+              "| sim s per wall s |", "|---:|---:|---:|---:|"]
+    for r in rows:
+        st = r.get("sim_stats")
+        if st:
+            lines.append(f"| {r['n']} | {100 * st['delivered_of_requested_sim']:.1f} % "
+                         f"| {100 * st['delivered_of_requested_wall']:.1f} % "
+                         f"| {st['sim_s'] / max(1e-9, st['wall_s']):.2f} |")
     lines += ["", "| N | pose paper (CPU s) | paper iterations | pose global (CPU s) "
               "| docking plan (CPU s) |", "|---:|---:|---:|---:|---:|"]
     for r in rows:
