@@ -26,7 +26,7 @@ the client runs in a forked child), and write the pstats to FILE.
 ``git archive BASE | tar -x -C DIR``), interleaved with this one for ``--rounds`` rounds
 (alternating which goes first).
 
-Usage: ``python bench/sim_rates.py [--sizes 64,240] [--seconds 10] [--workers K]
+Usage: ``python bench/sim_rates.py [--sizes 64,240] [--seconds 10]
 [--compare DIR --rounds 3]``.
 """
 
@@ -177,15 +177,13 @@ def _config(n: int, directory: Path) -> Path:
     return path
 
 
-def run_child(n: int, seconds: float, hz: float, workers: int, directory: Path,
+def run_child(n: int, seconds: float, hz: float, directory: Path,
               sim_root: Path = _ROOT) -> dict:
     """``python -m vehicle_sim`` (of the tree at ``sim_root``) as a child, the light GCS
     here."""
     path = _config(n, directory)
     cmd = [sys.executable, "-m", "vehicle_sim", "--config", str(path), "--base-port", "0",
            "--host", "127.0.0.1", "--startup-delay", "0"]
-    if workers != 1:
-        cmd += ["--workers", str(workers)]
     env = dict(os.environ, PYTHONPATH=str(sim_root))
     err = open(directory / f"sim_{n}.err", "w+")  # noqa: SIM115
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=err, text=True, env=env,
@@ -272,7 +270,6 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--sizes", default="64,240")
     ap.add_argument("--seconds", type=float, default=10.0)
     ap.add_argument("--hz", type=float, default=20.0)
-    ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--profile", default=None, metavar="FILE")
     ap.add_argument("--compare", default=None, metavar="DIR",
                     help="another source tree's simulator, run interleaved with this one")
@@ -291,8 +288,7 @@ def main(argv: list[str] | None = None) -> int:
                                               if a.compare else [])
             for k in range(a.rounds):
                 for label, root in (trees if k % 2 == 0 else trees[::-1]):
-                    r = run_child(n, a.seconds, a.hz, a.workers if root == _ROOT else 1,
-                                  Path(tmp), root)
+                    r = run_child(n, a.seconds, a.hz, Path(tmp), root)
                     print(_row(f"{label} (round {k + 1})", r), flush=True)
     return 0
 
