@@ -39,6 +39,38 @@ def _ray_hull_hit(
     return t, float(np.asarray(direction, float) @ hull.edge_inward_normals[j])
 
 
+def _ray_hull_hits(
+    points: np.ndarray, directions: np.ndarray, hull: ConvexHull
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_ray_hull_hit` for many rays at once (rows of ``points`` and unit
+    ``directions``, as :meth:`ConvexHull.ray_hit` computes each): distances (inf where a
+    ray misses) and the cosines to the inward normal of the edge hit (1 where it misses).
+
+    >>> h = ConvexHull.rectangle(3.0, 2.0)
+    >>> t, c = _ray_hull_hits(np.array([[5.0, 0.0], [5.0, 0.0]]),
+    ...                       np.array([[-1.0, 0.0], [1.0, 0.0]]), h)
+    >>> t.tolist(), c.tolist()
+    ([3.5, inf], [1.0, 1.0])
+    """
+    p = np.asarray(points, float).reshape(-1, 2)
+    d = np.asarray(directions, float).reshape(-1, 2)
+    e = hull.edge_vectors_m
+    ap = hull.vertices_m[None, :, :] - p[:, None, :]
+    den = d[:, 0:1] * e[None, :, 1] - d[:, 1:2] * e[None, :, 0]
+    ok = np.abs(den) > 1e-12
+    den = np.where(ok, den, 1.0)
+    t = (ap[..., 0] * e[None, :, 1] - ap[..., 1] * e[None, :, 0]) / den
+    u = (ap[..., 0] * d[:, 1:2] - ap[..., 1] * d[:, 0:1]) / den
+    valid = ok & (t >= 0.0) & (u >= -1e-9) & (u <= 1.0 + 1e-9)
+    tt = np.where(valid, t, np.inf)
+    j = np.argmin(tt, axis=1)
+    rows = np.arange(len(p))
+    dist = tt[rows, j]
+    nrm = hull.edge_inward_normals[j]
+    cos_in = np.where(np.isfinite(dist), d[:, 0] * nrm[:, 0] + d[:, 1] * nrm[:, 1], 1.0)
+    return dist, cos_in
+
+
 def stop_back_m(target_world: np.ndarray, hull: ConvexHull, config: EngagementConfig) -> float:
     """How far before the attachment point, along its approach line, "docking" stops a
     vessel: ``stop_margin_m / cos(alpha)`` with alpha the angle between the aimed thrust and
@@ -102,6 +134,36 @@ def _in_cone(pose: np.ndarray, hull: ConvexHull, cfg: EngagementConfig) -> bool:
     best = max(float(h @ nrm) for nrm, ok in zip(hull.edge_inward_normals, near, strict=True)
                if ok)
     return best >= math.cos(cfg.achievable_cone_rad) - 1e-12
+
+
+def _in_cone_many(poses: np.ndarray, hull: ConvexHull, cfg: EngagementConfig) -> np.ndarray:
+    """:func:`_in_cone` for the rows of ``poses`` at once.
+
+    >>> h = ConvexHull.rectangle(3.0, 2.0)
+    >>> _in_cone_many(np.array([[1.6, 0.0, np.pi], [1.6, 0.0, 0.0]]), h,
+    ...               EngagementConfig()).tolist()
+    [True, False]
+    """
+    p = np.asarray(poses, float).reshape(-1, 3)
+    a = hull.vertices_m
+    e = hull.edge_vectors_m
+    rel = p[:, None, :2] - a[None]
+    u = np.clip((rel[..., 0] * e[None, :, 0] + rel[..., 1] * e[None, :, 1])
+                / hull.edge_lengths_m**2, 0.0, 1.0)
+    d = np.linalg.norm(a[None] + u[..., None] * e[None] - p[:, None, :2], axis=2)
+    near = d <= np.maximum(cfg.capture_distance_m, d.min(axis=1) + 1e-9)[:, None]
+    nrm = hull.edge_inward_normals
+    c = np.cos(p[:, 2:3]) * nrm[None, :, 0] + np.sin(p[:, 2:3]) * nrm[None, :, 1]
+    best = np.max(np.where(near, c, -np.inf), axis=1)
+    return best >= math.cos(cfg.achievable_cone_rad) - 1e-12
+
+
+def _p13_many(poses: np.ndarray, targets: np.ndarray,
+              cfg: EngagementConfig) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_p13` for the rows of ``poses`` and ``targets`` at once."""
+    dist = np.hypot(poses[:, 0] - targets[:, 0], poses[:, 1] - targets[:, 1])
+    head = np.abs(np.asarray(wrap_angle_rad(poses[:, 2] - targets[:, 2]), float))
+    return (dist <= cfg.capture_distance_m) & (head <= cfg.heading_tolerance_rad), dist
 
 
 def _p13(pose: np.ndarray, target: np.ndarray, cfg: EngagementConfig) -> tuple[bool, float]:

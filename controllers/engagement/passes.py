@@ -12,10 +12,10 @@ import numpy as np
 
 from controllers.engagement.config import EngagementConfig
 from controllers.engagement.docking_paths import _Plan
-from controllers.engagement.geometry import _in_cone, _p13
+from controllers.engagement.fleet_tracking import _track_vessels
+from controllers.engagement.geometry import _in_cone, _in_cone_many, _p13, _p13_many
 from controllers.engagement.link import LinkHistory
 from controllers.engagement.state import EngagementState
-from controllers.engagement.tracking import _track
 from controllers.hull import ConvexHull
 
 REPLAN_CAP_FACTOR = 5  # new paths (any reason) per vessel at most this x max_passes
@@ -50,12 +50,16 @@ def _track_fleet(
     stops and waits are heading holds (the mission sends them as such).
     """
     cfg = state.config
-    fs = _FleetStep.start(state, len(poses))
-    run_on = link.run_on_s(cfg)
+    n = len(poses)
+    fs = _FleetStep.start(state, n)
     prev = _previous_speeds(state)
     step_s = float(link.tick_t[-1] - link.tick_t[-2]) if len(link.tick_t) >= 2 else None
-    d_hulls = np.atleast_1d(hull.signed_distance_m(poses[:, :2])) if len(poses) else np.zeros(0)
-    for i in range(len(poses)):
+    d_hulls = np.atleast_1d(hull.signed_distance_m(poses[:, :2])) if n else np.zeros(0)
+    on_plan = [i for i in range(n) if not latched[i] and state.plans[i] is not None
+               and fs.status[i] not in ("failed", "backing_off")]
+    rows = _on_plan_rows(state, on_plan, poses, fs, t_plan, hull, link.run_on_s(cfg), prev,
+                         step_s)
+    for i in range(n):
         if latched[i]:
             fs.status[i] = "latched"
             continue
@@ -69,16 +73,42 @@ def _track_fleet(
             _step_without_path(fs, i, poses[i], state.targets_world[i], d_hull, t_plan, hull,
                                cfg)
         else:
-            tracked = _track(
-                plan, poses[i], fs.progress[i], t_plan, float(state.max_speed_mps[i]),
-                float(state.min_turn_radius_m[i]), float(state.heading_gain_K_u[i]), hull, cfg,
-                run_on, float(prev[i]), step_s)
-            _step_on_plan(fs, state, i, plan, poses[i], t_plan, hull, tracked)
+            _step_on_plan(fs, state, i, plan, t_plan, rows[i])
     state = dataclasses.replace(state, progress_s=tuple(fs.progress), status=tuple(fs.status),
                                 astern_speed_mps=tuple(fs.astern),
                                 next_try_s=tuple(fs.next_try), events=tuple(fs.events),
                                 misses=tuple(fs.misses), ready_since_s=tuple(fs.ready_since))
     return state, fs.v_cmd, fs.ready, fs.new_pass
+
+
+_Row = tuple[np.ndarray, float, float, float, float, float, float, bool, float]
+
+
+def _on_plan_rows(
+    state: EngagementState,
+    idx: list[int],
+    poses: np.ndarray,
+    fs: _FleetStep,
+    t_plan: float,
+    hull: ConvexHull,
+    run_on_s: float,
+    prev: np.ndarray,
+    step_s: float | None,
+) -> dict[int, _Row]:
+    """The tracker's output for the vessels on a plan, all tracked at once, per vessel:
+    ``(v, s, cross_track, heading_error, speed, to_stop, s_ref now, ready by NOTES P13 and
+    the latch's cone, distance to the attachment point)``."""
+    if not idx:
+        return {}
+    tr = _track_vessels(state, idx, poses, [fs.progress[i] for i in idx], t_plan, hull,
+                        run_on_s, prev, step_s)
+    targets = np.array([state.plans[i].target for i in idx])  # type: ignore[union-attr]
+    ok, dist = _p13_many(poses[idx], targets, state.config)
+    ok &= _in_cone_many(poses[idx], hull, state.config)
+    cols = zip(tr.s.tolist(), tr.cross.tolist(), tr.heading_err.tolist(), tr.u.tolist(),
+               tr.to_stop.tolist(), tr.s_ref_now.tolist(), ok.tolist(), dist.tolist(),
+               strict=True)
+    return {i: (tr.v[r], *c) for r, (i, c) in enumerate(zip(idx, cols, strict=True))}
 
 
 @dataclass
@@ -163,23 +193,19 @@ def _step_on_plan(
     state: EngagementState,
     i: int,
     plan: _Plan,
-    pose: np.ndarray,
     t_plan: float,
-    hull: ConvexHull,
-    tracked: tuple[np.ndarray, float, float, float, float, float],
+    row: _Row,
 ) -> None:
     """A vessel on its path: ready (or a missed grab), a missed run, a new pass after a
     deviation, or on its way (``approaching``; ``holding`` while its schedule waits)."""
     cfg = state.config
-    v, s, cross, herr, u, to_stop = tracked
+    v, s, cross, herr, u, to_stop, s_ref_now, ok, dist = row
     fs.progress[i] = s
-    ok, dist = _p13(pose, plan.target, cfg)
-    ok = ok and _in_cone(pose, hull, cfg)
     near = plan.path.stop_back_m + cfg.latch_distance_m
     if cfg.vessel_response == "ardupilot":  # the boat cannot stop on the spot: grab early
         near = max(near, cfg.terminal_speed_mps * (state.latency_estimate_s
                                                    + 3.0 * cfg.control_period_s))
-    arrived = float(plan.s_ref(t_plan)) >= plan.path.length_m - near
+    arrived = s_ref_now >= plan.path.length_m - near
     if ok and (dist <= near or to_stop <= cfg.latch_distance_m or (u <= 1e-9 and arrived)):
         _step_ready(fs, i, t_plan, v, u, to_stop, dist, cfg)
         return

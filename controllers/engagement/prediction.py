@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import bisect
 import itertools
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -65,8 +64,7 @@ def predict_vessel_poses(
             j = bisect.bisect_right(times, lo + _TIME_TOL_S) - 1
             if j < 0:
                 continue  # before the first command: at rest
-            pose = _follow_command(pose, [vel[j, i] for i in idx], vessels, idx, hi - lo,
-                                   step_s)
+            pose = _follow_command(pose, vel[j, idx], vessels, idx, hi - lo, step_s)
         out[idx, :2] = pose[:, :2]
         out[idx, 2] = np.asarray(wrap_angle_rad(pose[:, 2]))
     return out
@@ -95,31 +93,27 @@ def _command_intervals(lo_t: float, hi_t: float, times: list[float]) -> list[tup
 
 def _follow_command(
     pose: np.ndarray,
-    commands: list[np.ndarray],
+    commands: np.ndarray,
     vessels: _VesselLimits,
     idx: list[int],
     span_s: float,
     step_s: float,
 ) -> np.ndarray:
     """Eqs. (1)-(2) for ``span_s`` under one held velocity command per vessel (rows of
-    ``pose``, vessels ``idx``): speed ``min(|v_d|, max_speed)`` at once, the heading rate of
-    eq. (2) clipped at ``u / R_min``, exact arcs over ``step_s`` sub-steps
+    ``pose``, vessels ``idx``, ``commands`` (k, 2)): speed ``min(|v_d|, max_speed)`` at once,
+    the heading rate of eq. (2) clipped at ``u / R_min``, exact arcs over ``step_s`` sub-steps
     (:func:`controllers.kinematics.advance_vessel_states`; the heading is wrapped once, at the
     end, by the caller). A zero command leaves a vessel where it is."""
-    rows, speed, direction, rate_max, gain = [], [], [], [], []
-    for row, (i, (vx, vy)) in enumerate(zip(idx, commands, strict=True)):
-        demand = math.hypot(float(vx), float(vy))
-        if demand <= 1e-12:
-            continue
-        u = min(demand, float(vessels.max_speed_mps[i]))
-        rows.append(row)
-        speed.append(u)
-        direction.append(math.atan2(float(vy), float(vx)))
-        rate_max.append(u / float(vessels.min_turn_radius_m[i]))
-        gain.append(float(vessels.heading_gain_K_u[i]))
-    if not rows:
+    cmd = np.asarray(commands, float).reshape(-1, 2)
+    demand = np.hypot(cmd[:, 0], cmd[:, 1])
+    rows = np.flatnonzero(demand > 1e-12)
+    if not len(rows):
         return pose
-    u_a, phi, w_max, k_u = (np.array(a) for a in (speed, direction, rate_max, gain))
+    vi = np.asarray(idx)[rows]
+    u_a = np.minimum(demand[rows], vessels.max_speed_mps[vi])
+    phi = np.arctan2(cmd[rows, 1], cmd[rows, 0])
+    w_max = u_a / vessels.min_turn_radius_m[vi]
+    k_u = vessels.heading_gain_K_u[vi]
     n_sub = max(1, int(round(span_s / step_s)))
     h = span_s / n_sub
     x, y, th = pose[rows, 0], pose[rows, 1], pose[rows, 2]

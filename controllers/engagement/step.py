@@ -10,6 +10,7 @@ import numpy as np
 
 from controllers.angles import wrap_angle_rad
 from controllers.engagement.config import EngagementConfig
+from controllers.engagement.fleet_tracking import _track_vessels
 from controllers.engagement.geometry import _p13
 from controllers.engagement.link import LinkHistory, update_latency_estimate
 from controllers.engagement.paper_law import paper_engagement_velocity
@@ -22,7 +23,6 @@ from controllers.engagement.passes import (
 from controllers.engagement.prediction import predict_vessel_poses
 from controllers.engagement.replanning import _halt, _replan
 from controllers.engagement.state import EngagementState
-from controllers.engagement.tracking import _track
 from controllers.hull import ConvexHull
 
 
@@ -237,13 +237,14 @@ def _moved_targets(
     if hull_moved:
         state = dataclasses.replace(state, hull_world_vertices_m=hull_v.copy())
         which = [i for i in range(n) if not latched[i]]
-    for i, plan in enumerate(state.plans):
-        if plan is None or latched[i] or i in which:
-            continue
-        moved = float(np.hypot(*(plan.target[:2] - targets[i, :2])))
-        turned = abs(float(wrap_angle_rad(plan.target[2] - targets[i, 2])))
-        if moved > 0.05 or turned > math.radians(3.0):
-            which.append(i)
+    idx = [i for i, plan in enumerate(state.plans)
+           if plan is not None and not latched[i] and not hull_moved]
+    if idx:
+        planned = np.array([state.plans[i].target for i in idx])  # type: ignore[union-attr]
+        moved = np.hypot(planned[:, 0] - targets[idx, 0], planned[:, 1] - targets[idx, 1])
+        turned = np.abs(np.asarray(wrap_angle_rad(planned[:, 2] - targets[idx, 2]), float))
+        which += [i for i, m in zip(idx, (moved > 0.05) | (turned > math.radians(3.0)),
+                                    strict=True) if m]
     return state, which
 
 
@@ -259,20 +260,16 @@ def _start_new_passes(
 ) -> EngagementState:
     """Plan the new passes the tracking step asked for (without a halt) and track them at
     once: their commands are written into ``v_cmd``."""
-    cfg = state.config
     state = _replan(state, t_plan, poses, latched, new_pass, targets)
     state = _bound_passes(state)
     hull = ConvexHull.from_vertices(state.hull_world_vertices_m)
+    idx = [i for i in new_pass if state.plans[i] is not None and state.status[i] != "failed"]
+    if not idx:
+        return state
+    tracked = _track_vessels(state, idx, poses, [0.0] * len(idx), t_plan, hull, run_on_s,
+                             _previous_speeds(state))
     progress = list(state.progress_s)
-    prev = _previous_speeds(state)
-    for i in new_pass:
-        plan = state.plans[i]
-        if plan is None or state.status[i] == "failed":
-            continue
-        v, s_i, *_ = _track(plan, poses[i], 0.0, t_plan, float(state.max_speed_mps[i]),
-                            float(state.min_turn_radius_m[i]),
-                            float(state.heading_gain_K_u[i]), hull, cfg, run_on_s,
-                            float(prev[i]))
-        progress[i] = s_i
-        v_cmd[i] = v
+    for r, i in enumerate(idx):
+        progress[i] = float(tracked.s[r])
+        v_cmd[i] = tracked.v[r]
     return dataclasses.replace(state, progress_s=tuple(progress))

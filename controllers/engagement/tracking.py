@@ -1,5 +1,6 @@
-"""The path tracker of "docking" ("Tracker." in :mod:`controllers.engagement`): speed from the
-schedule, heading through eq. (2)'s lag, the ArduPilot speed shaping.
+"""The tracker's laws of "docking" ("Tracker." in :mod:`controllers.engagement`): the heading
+offset that realises a turn through eq. (2)'s lag, and the ArduPilot speed shaping (the
+tracker itself, over the fleet: :mod:`controllers.engagement.fleet_tracking`).
 """
 
 from __future__ import annotations
@@ -8,11 +9,7 @@ import math
 
 import numpy as np
 
-from controllers.angles import wrap_angle_rad
 from controllers.engagement.config import EngagementConfig
-from controllers.engagement.docking_paths import _Path, _Plan
-from controllers.engagement.geometry import _ray_hull_hit, _unit
-from controllers.hull import ConvexHull
 
 
 def heading_offset_for_turn(
@@ -62,132 +59,30 @@ def heading_offset_for_turn(
     return sgn * min(0.5 * (lo + hi), max_offset_rad)
 
 
-def _track(
-    plan: _Plan,
-    pose: np.ndarray,
-    s_hint: float,
-    t_plan: float,
-    v_max: float,
-    r_min: float,
-    k_u: float,
-    hull: ConvexHull,
-    cfg: EngagementConfig,
-    run_on_s: float = 0.0,
-    u_prev_mps: float = math.inf,
-    step_s: float | None = None,
-) -> tuple[np.ndarray, float, float, float, float, float]:
-    """Velocity command on a plan for a vessel at ``pose`` (its predicted pose when the
-    command arrives). Returns (v, s, cross_track, heading_error, speed, to_stop), ``to_stop``
-    being the distance left to where the vessel must stop (path end or hull, less the
-    stop margin). ``u_prev_mps`` is the speed commanded last step (ArduPilot response: the
-    command rises at most ``accel_mps2``)."""
-    path = plan.path
-    T = cfg.control_period_s
-    pos = pose[:2]
-    theta = float(pose[2])
-    s, psi, cross = _project_on_path(path, pos, s_hint, s_hint + max(1.0, 3.0 * v_max * T))
-    heading_err = float(wrap_angle_rad(theta - psi))
-    # speed: the schedule's own speed plus a share of the schedule error (1 = deadbeat)
-    s_ref_now = float(plan.s_ref(t_plan))
-    v_ff = (float(plan.s_ref(t_plan + T)) - s_ref_now) / T
-    u = v_ff + cfg.speed_feedback_fraction * (s_ref_now - s) / T
-    u = min(max(u, 0.0), v_max)
-    # never run on past the stop point, even if the command is late by the allowance
-    to_stop = path.length_m - s - path.stop_back_m
-    ray, cos_in = _ray_hull_hit(pos, _unit(theta), hull)
-    if math.isfinite(ray):
-        to_stop = min(to_stop, ray - cfg.stop_margin_m / max(0.5, cos_in))
-    if cfg.vessel_response == "ardupilot":
-        u = _ardupilot_speed(u, to_stop, v_max, u_prev_mps, cfg, step_s)
-    u = min(u, max(0.0, to_stop) / (T + run_on_s))
-    if u <= 1e-9:
-        return np.zeros(2), s, cross, heading_err, 0.0, to_stop
-    if cfg.vessel_response == "ardupilot":
-        v = _pursuit_velocity(path, pos, s, u, cfg)
-        return v, s, cross, heading_err, u, to_stop
-    # heading: the path's own turn over the period (curvature feed-forward) plus a share of
-    # the heading / line-of-sight error, realised through eq. (2)'s lag
-    psi_ahead = path.heading_at(s + u * T)
-    if s >= path.s_terminal:
-        los = math.atan2(cross, cfg.terminal_lookahead_m)
-        # at the very end the heading matters (the latch's cone), a cm or two aside does not
-        los *= min(1.0, max(0.0, to_stop / cfg.terminal_heading_only_m))
-    else:
-        los = math.atan2(cross, cfg.lookahead_m)
-    err = float(wrap_angle_rad(psi - los - theta))
-    want = (psi_ahead - psi) + cfg.heading_feedback_fraction * err
-    off = heading_offset_for_turn(want, u, r_min, k_u, T)
-    ang = theta + off
-    return u * _unit(ang), s, cross, heading_err, u, to_stop
-
-
-def _project_on_path(
-    path: _Path, pos: np.ndarray, s_from: float, s_to: float
-) -> tuple[float, float, float]:
-    """Project ``pos`` on the path between about ``s_from - 0.5`` and ``s_to`` (near the last
-    arc length): ``(s, heading there, cross-track offset, left of the path positive)``.
-
-    >>> p = _Path(np.array([0.0, 10.0]), np.array([[0.0, 0.0], [10.0, 0.0]]), np.zeros(2),
-    ...           np.zeros(2), 0.0, "S")
-    >>> [round(v, 6) for v in _project_on_path(p, np.array([4.0, 0.5]), 3.0, 6.0)]
-    [4.0, 0.0, 0.5]
-    """
-    i0 = int(np.searchsorted(path.s, s_from - 0.5))
-    i1 = int(np.searchsorted(path.s, s_to)) + 1
-    i0 = min(max(0, i0), len(path.s) - 2)
-    i1 = min(len(path.s), max(i1, i0 + 2))
-    seg_a = path.xy[i0 : i1 - 1]
-    seg_b = path.xy[i0 + 1 : i1]
-    ab = seg_b - seg_a
-    ab2 = np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-18)
-    u_par = np.clip(np.einsum("ij,ij->i", pos - seg_a, ab) / ab2, 0.0, 1.0)
-    proj = seg_a + u_par[:, None] * ab
-    j = int(np.argmin(np.einsum("ij,ij->i", proj - pos, proj - pos)))
-    s = float(path.s[i0 + j] + u_par[j] * (path.s[i0 + j + 1] - path.s[i0 + j]))
-    psi = path.heading_at(s)
-    rel = pos - proj[j]
-    return s, psi, float(-math.sin(psi) * rel[0] + math.cos(psi) * rel[1])
-
-
-def _pursuit_velocity(
-    path: _Path, pos: np.ndarray, s: float, u: float, cfg: EngagementConfig
-) -> np.ndarray:
-    """ArduPilot response: the autopilot steers to the direction it is sent with its own
-    heading controller (lag ~1 s), so the command is pure pursuit of a point ahead on the
-    path, further ahead at speed (past the end: on the final line), at speed ``u``."""
-    ahead = max(cfg.pursuit_lookahead_m, cfg.pursuit_lookahead_s * u)
-    if s >= path.s_terminal:
-        ahead = min(ahead, max(cfg.terminal_lookahead_m, path.length_m - s))
-    p_ahead = path.at(s + ahead)
-    if s + ahead > path.length_m:  # past the end: keep on the final line
-        p_ahead = path.at(path.length_m) + (s + ahead - path.length_m) * _unit(
-            path.heading_at(path.length_m))
-    d = p_ahead - pos
-    return u * d / max(1e-9, float(np.hypot(d[0], d[1])))
-
-
-def _ardupilot_speed(u: float, to_stop_m: float, v_max: float, u_prev_mps: float,
-                     cfg: EngagementConfig, step_s: float | None = None) -> float:
+def _ardupilot_speed(u: np.ndarray, to_stop_m: np.ndarray, v_max: np.ndarray,
+                     u_prev_mps: np.ndarray, cfg: EngagementConfig,
+                     step_s: float | None = None) -> np.ndarray:
     """Speed command shaped for a boat whose speed lags and overshoots (ArduPilot's
     ATC_ACCEL_MAX ramp and speed PID): at most the approach speed; braking early, so that
     the boat is down to ``terminal_speed_mps`` ``terminal_slow_m`` before its stop point
     (the boat is asked for ``decel_mps2``, well inside what it can do, so the lag does not
     carry it on); and rising at most ``accel_mps2`` over ``step_s`` (the time since the last
     command; the control period if not given: a busy ground station steps less often).
+    Element-wise over the vessels (arrays, or floats).
 
     >>> c = EngagementConfig(vessel_response="ardupilot", approach_speed_mps=1.0)
-    >>> _ardupilot_speed(2.0, 20.0, 2.0, 0.5, c), _ardupilot_speed(2.0, 20.0, 2.0, 1.0, c)
-    (0.525, 1.0)
-    >>> round(_ardupilot_speed(2.0, 2.0, 2.0, 1.0, c), 3), _ardupilot_speed(2.0, 1.2, 2.0, 1.0, c)
-    (0.539, 0.3)
-    >>> round(_ardupilot_speed(2.0, 0.3, 2.0, 1.0, c), 3)  # the last decimetres: slower
-    0.2
+    >>> _ardupilot_speed(np.full(2, 2.0), np.full(2, 20.0), np.full(2, 2.0),
+    ...                  np.array([0.5, 1.0]), c).tolist()
+    [0.525, 1.0]
+    >>> _ardupilot_speed(np.full(3, 2.0), np.array([2.0, 1.2, 0.3]), np.full(3, 2.0),
+    ...                  np.ones(3), c).round(3).tolist()  # the last decimetres: slower
+    [0.539, 0.3, 0.2]
     """
-    v_app = min(v_max, cfg.approach_speed_mps if cfg.approach_speed_mps else v_max)
-    brake = math.sqrt(cfg.terminal_speed_mps**2
-                      + 2.0 * cfg.decel_mps2 * max(0.0, to_stop_m - cfg.terminal_slow_m))
+    v_app = np.minimum(v_max, cfg.approach_speed_mps if cfg.approach_speed_mps else v_max)
+    brake = np.sqrt(cfg.terminal_speed_mps**2
+                    + 2.0 * cfg.decel_mps2 * np.maximum(0.0, to_stop_m - cfg.terminal_slow_m))
     # the last decimetres: slower the closer (time constant 1 s), down to a creep
-    final = max(cfg.creep_speed_mps, to_stop_m / cfg.final_time_constant_s)
-    u = min(u, v_app, brake, final)
+    final = np.maximum(cfg.creep_speed_mps, to_stop_m / cfg.final_time_constant_s)
+    u = np.minimum(np.minimum(u, v_app), np.minimum(brake, final))
     step = cfg.control_period_s if step_s is None else max(cfg.control_period_s, step_s)
-    return min(u, max(0.0, u_prev_mps) + cfg.accel_mps2 * step)
+    return np.minimum(u, np.maximum(0.0, u_prev_mps) + cfg.accel_mps2 * step)

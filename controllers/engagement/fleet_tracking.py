@@ -1,0 +1,249 @@
+"""The path tracker of "docking" over the whole fleet at once ("Tracker." in
+:mod:`controllers.engagement`): each vessel's projection on its path, the ray along its
+heading to the hull, its schedule, speed shaping and heading or pursuit command, as arrays
+over the vessels tracked in one control period (one numpy pass per quantity, not one
+Python call per vessel).
+
+Only the parts of each path near the vessel are gathered (the projection window of the
+per-vessel tracker, extended by the pursuit lookahead); interpolation inside those windows
+reproduces ``np.interp`` on the whole path (same bracket, same formula).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from controllers.angles import wrap_angle_rad
+from controllers.engagement.config import EngagementConfig
+from controllers.engagement.docking_paths import _Path, _Plan
+from controllers.engagement.geometry import _ray_hull_hits
+from controllers.engagement.state import EngagementState
+from controllers.engagement.tracking import _ardupilot_speed, heading_offset_for_turn
+from controllers.hull import ConvexHull
+
+
+@dataclass(frozen=True)
+class _Windows:
+    """Samples ``i0 .. i2`` of each vessel's path, concatenated (group g = vessel g)."""
+
+    xy: np.ndarray  # (p, 2)
+    s: np.ndarray  # (p,)
+    psi: np.ndarray  # (p,)
+    group: np.ndarray  # (p,) the vessel of each sample
+    starts: np.ndarray  # (k,) first sample of each vessel
+    counts: np.ndarray  # (k,) samples of each vessel
+    proj_counts: np.ndarray  # (k,) of which the projection window (i0 .. i1 - 1)
+    at_end: np.ndarray  # (k,) the window holds the path's last sample
+    length_m: np.ndarray  # (k,)
+
+
+def _windows(paths: list[_Path], s_from: np.ndarray, s_to: np.ndarray,
+             s_far: np.ndarray) -> _Windows:
+    """The samples of each path from about ``s_from - 0.5`` to ``s_far`` (the projection
+    window ends near ``s_to``, as :func:`_project_on_paths` documents)."""
+    xy, s, psi = [], [], []
+    k = len(paths)
+    counts = np.empty(k, int)
+    proj = np.empty(k, int)
+    at_end = np.empty(k, bool)
+    length = np.empty(k)
+    for g, path in enumerate(paths):
+        n = len(path.s)
+        i0, i1, i2 = (int(v) for v in np.searchsorted(path.s, (s_from[g] - 0.5, s_to[g],
+                                                                s_far[g])))
+        i1 += 1
+        i0 = min(max(0, i0), n - 2)
+        i1 = min(n, max(i1, i0 + 2))
+        i2 = min(n, max(i2 + 2, i1))
+        xy.append(path.xy[i0:i2])
+        s.append(path.s[i0:i2])
+        psi.append(path.psi[i0:i2])
+        counts[g], proj[g], at_end[g], length[g] = i2 - i0, i1 - i0, i2 == n, path.s[-1]
+    starts = np.cumsum(counts) - counts
+    return _Windows(np.concatenate(xy), np.concatenate(s), np.concatenate(psi),
+                    np.repeat(np.arange(k), counts), starts, counts, proj, at_end, length)
+
+
+def _interp(w: _Windows, q: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """``np.interp(clip(q, 0, L), path.s, values)`` per vessel, inside its window (``q`` at
+    or after the window's first sample, before its last unless that ends the path)."""
+    q = np.minimum(np.maximum(q, 0.0), w.length_m)
+    below = np.add.reduceat((w.s <= q[w.group]).astype(np.int64), w.starts)
+    last = w.starts + w.counts - 1
+    j = np.minimum(w.starts + np.maximum(below, 1) - 1, last)
+    end = j == last
+    j1 = np.minimum(j + 1, last)
+    xj, fj = w.s[j], values[j]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        slope = (values[j1] - fj) / (w.s[j1] - xj)
+        mid = slope * (q - xj) + fj
+    return np.where(end | (xj == q), fj, mid)
+
+
+def _project_on_paths(w: _Windows, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray,
+                                                             np.ndarray, np.ndarray]:
+    """Each vessel projected on its path's projection window (the nearest point of the
+    segments between samples ``i0`` and ``i1 - 1``, the first on a tie): ``(s, heading there,
+    cross-track offset (left of the path positive), the nearest point)``."""
+    k = len(w.starts)
+    segs = w.proj_counts - 1
+    seg_group = np.repeat(np.arange(k), segs)
+    first_seg = np.cumsum(segs) - segs
+    a_idx = w.starts[seg_group] + np.arange(int(segs.sum())) - first_seg[seg_group]
+    a, b = w.xy[a_idx], w.xy[a_idx + 1]
+    ab = b - a
+    ab2 = np.maximum(ab[:, 0] * ab[:, 0] + ab[:, 1] * ab[:, 1], 1e-18)
+    p = pos[seg_group]
+    ap = p - a
+    u = np.clip((ap[:, 0] * ab[:, 0] + ap[:, 1] * ab[:, 1]) / ab2, 0.0, 1.0)
+    proj = a + u[:, None] * ab
+    dd = proj - p
+    d2 = dd[:, 0] * dd[:, 0] + dd[:, 1] * dd[:, 1]
+    d2 = np.where(np.isnan(d2), -np.inf, d2)  # np.argmin: the first nan
+    is_min = d2 == np.minimum.reduceat(d2, first_seg)[seg_group]
+    cand = np.flatnonzero(is_min)
+    j = cand[np.r_[True, seg_group[cand[1:]] != seg_group[cand[:-1]]]]
+    i = a_idx[j]
+    s = w.s[i] + u[j] * (w.s[i + 1] - w.s[i])
+    psi = _interp(w, s, w.psi)
+    rel = pos - proj[j]
+    cross = -np.sin(psi) * rel[:, 0] + np.cos(psi) * rel[:, 1]
+    return s, psi, cross, proj[j]
+
+
+@dataclass(frozen=True)
+class _Tracked:
+    """The tracker's output per vessel tracked (arrays over them)."""
+
+    v: np.ndarray  # (k, 2) world m/s
+    s: np.ndarray  # arc length reached
+    cross: np.ndarray  # cross-track offset, left positive
+    heading_err: np.ndarray
+    u: np.ndarray  # speed commanded
+    to_stop: np.ndarray  # distance left to where the vessel must stop
+    s_ref_now: np.ndarray  # the schedule's arc length now
+
+
+def _track_many(
+    plans: list[_Plan],
+    poses: np.ndarray,
+    s_hint: np.ndarray,
+    t_plan: float,
+    limits: tuple[np.ndarray, np.ndarray, np.ndarray],
+    hull: ConvexHull,
+    cfg: EngagementConfig,
+    run_on_s: float = 0.0,
+    u_prev_mps: np.ndarray | None = None,
+    step_s: float | None = None,
+) -> _Tracked:
+    """Velocity commands on their plans for vessels at ``poses`` (their predicted poses when
+    the command arrives); ``limits`` = (top speed, minimum turn radius, K_u) per vessel,
+    ``u_prev_mps`` the speed commanded last step (ArduPilot response: the command rises at
+    most ``accel_mps2``; none: unlimited). The speed is the schedule's own plus
+    ``speed_feedback_fraction`` of its error, never running on past the stop point (path
+    end or hull along the heading, less the stop margin) even if the command is late by
+    the run-on allowance."""
+    v_max, r_min, k_u = limits
+    k = len(plans)
+    T = cfg.control_period_s
+    pos, theta = poses[:, :2], poses[:, 2]
+    paths = [p.path for p in plans]
+    s_to = s_hint + np.maximum(1.0, 3.0 * v_max * T)
+    reach = np.maximum(cfg.pursuit_lookahead_m, cfg.pursuit_lookahead_s * v_max) + v_max * T
+    w = _windows(paths, s_hint, s_to, s_to + reach + 0.1)
+    s, psi, cross, _ = _project_on_paths(w, pos)
+    heading_err = np.asarray(wrap_angle_rad(theta - psi), float).reshape(k)
+    ref = np.array([np.interp((t_plan, t_plan + T), p.sched_t, p.sched_s, right=p.path.length_m)
+                    for p in plans]).reshape(k, 2)
+    u = ref[:, 1] - ref[:, 0]
+    u = u / T + cfg.speed_feedback_fraction * (ref[:, 0] - s) / T
+    u = np.minimum(np.maximum(u, 0.0), v_max)
+    stop_back = np.array([p.stop_back_m for p in paths])
+    to_stop = w.length_m - s - stop_back
+    ray, cos_in = _ray_hull_hits(pos, np.column_stack([np.cos(theta), np.sin(theta)]), hull)
+    hit = np.isfinite(ray)
+    to_stop = np.where(hit, np.minimum(to_stop, ray - cfg.stop_margin_m
+                                       / np.maximum(0.5, cos_in)), to_stop)
+    prev = np.full(k, math.inf) if u_prev_mps is None else u_prev_mps
+    if cfg.vessel_response == "ardupilot":
+        u = _ardupilot_speed(u, to_stop, v_max, prev, cfg, step_s)
+    u = np.minimum(u, np.maximum(0.0, to_stop) / (T + run_on_s))
+    moving = u > 1e-9
+    u = np.where(moving, u, 0.0)
+    s_term = np.array([p.s_terminal for p in paths])
+    if cfg.vessel_response == "ardupilot":
+        v = _pursuit_velocities(w, pos, s, u, s_term, cfg)
+    else:
+        v = _heading_velocities(w, theta, s, psi, cross, u, s_term, to_stop,
+                                (r_min, k_u), cfg)
+    v[~moving] = 0.0
+    return _Tracked(v, s, cross, heading_err, u, to_stop, ref[:, 0])
+
+
+def _pursuit_velocities(w: _Windows, pos: np.ndarray, s: np.ndarray, u: np.ndarray,
+                        s_term: np.ndarray, cfg: EngagementConfig) -> np.ndarray:
+    """ArduPilot response: the autopilot steers to the direction it is sent with its own
+    heading controller (lag ~1 s), so the command is pure pursuit of a point ahead on the
+    path, further ahead at speed (past the end: on the final line), at speed ``u``."""
+    ahead = np.maximum(cfg.pursuit_lookahead_m, cfg.pursuit_lookahead_s * u)
+    length = w.length_m
+    terminal = s >= s_term
+    ahead = np.where(terminal, np.minimum(ahead, np.maximum(cfg.terminal_lookahead_m,
+                                                            length - s)), ahead)
+    q = s + ahead
+    p_ahead = np.column_stack([_interp(w, q, w.xy[:, 0]), _interp(w, q, w.xy[:, 1])])
+    past = q > length
+    if past.any():  # past the end: keep on the final line
+        psi_end = _interp(w, length, w.psi)
+        end = np.column_stack([_interp(w, length, w.xy[:, 0]), _interp(w, length, w.xy[:, 1])])
+        beyond = end + (q - length)[:, None] * np.column_stack([np.cos(psi_end),
+                                                                np.sin(psi_end)])
+        p_ahead = np.where(past[:, None], beyond, p_ahead)
+    d = p_ahead - pos
+    return u[:, None] * d / np.maximum(1e-9, np.hypot(d[:, 0], d[:, 1]))[:, None]
+
+
+def _heading_velocities(w: _Windows, theta: np.ndarray, s: np.ndarray, psi: np.ndarray,
+                        cross: np.ndarray, u: np.ndarray, s_term: np.ndarray,
+                        to_stop: np.ndarray, turn: tuple[np.ndarray, np.ndarray],
+                        cfg: EngagementConfig) -> np.ndarray:
+    """Ideal response (eq. 2): the path's own turn over the period (curvature feed-forward)
+    plus a share of the heading / line-of-sight error, realised through eq. (2)'s lag
+    (:func:`heading_offset_for_turn`)."""
+    r_min, k_u = turn
+    T = cfg.control_period_s
+    psi_ahead = _interp(w, s + u * T, w.psi)
+    terminal = s >= s_term
+    fade = np.minimum(1.0, np.maximum(0.0, to_stop / cfg.terminal_heading_only_m))
+    los = np.where(terminal, np.arctan2(cross, cfg.terminal_lookahead_m) * fade,
+                   np.arctan2(cross, cfg.lookahead_m))
+    err = np.asarray(wrap_angle_rad(psi - los - theta), float).reshape(len(s))
+    want = (psi_ahead - psi) + cfg.heading_feedback_fraction * err
+    off = np.array([heading_offset_for_turn(a, b, c, d, T) if b > 1e-9 else 0.0
+                    for a, b, c, d in zip(want.tolist(), u.tolist(), r_min.tolist(),
+                                          k_u.tolist(), strict=True)])
+    ang = theta + off
+    return u[:, None] * np.column_stack([np.cos(ang), np.sin(ang)])
+
+
+def _track_vessels(
+    state: EngagementState,
+    idx: list[int],
+    poses: np.ndarray,
+    s_hint: list[float],
+    t_plan: float,
+    hull: ConvexHull,
+    run_on_s: float,
+    u_prev_mps: np.ndarray,
+    step_s: float | None = None,
+) -> _Tracked:
+    """:func:`_track_many` for the vessels ``idx`` of the state (each on its plan)."""
+    plans = [state.plans[i] for i in idx]
+    assert all(p is not None for p in plans), "every vessel tracked has a plan"
+    limits = (state.max_speed_mps[idx], state.min_turn_radius_m[idx],
+              state.heading_gain_K_u[idx])
+    return _track_many(plans, poses[idx], np.array(s_hint, float).reshape(len(idx)), t_plan,  # type: ignore[arg-type]
+                       limits, hull, state.config, run_on_s, u_prev_mps[idx], step_s)
