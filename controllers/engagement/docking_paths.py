@@ -86,6 +86,106 @@ def _via_poses(hull: ConvexHull, clearance: float, offsets: tuple[float, ...]) -
     return poses
 
 
+CLEARANCE_SPACING_M = 0.1  # a path's Dubins part keeps the clearance at samples this far apart
+FIRST_PIECE_M = 4.0  # the clearance bound starts from pieces about this long
+
+
+def _part_points(path: DubinsPath, s_m: np.ndarray) -> np.ndarray:
+    """The points of a Dubins part at arc lengths ``s_m`` (0 .. its length), closed form.
+
+    >>> from controllers.dubins import dubins_shortest
+    >>> p = dubins_shortest(np.zeros(3), np.array([0.0, 2.0, np.pi]), 1.0)  # a U-turn
+    >>> _part_points(p, np.array([0.0, np.pi / 2, np.pi])).round(6).tolist()
+    [[0.0, 0.0], [1.0, 1.0], [0.0, 2.0]]
+    """
+    return _segment_points(_segment_starts(path), s_m)
+
+
+def _segment_starts(path: DubinsPath) -> np.ndarray:
+    """Per segment of the part: ``[s0, x0, y0, theta0, curvature]`` where it starts."""
+    x0, y0, th0 = (float(v) for v in path.start_pose)
+    rows = []
+    s0 = 0.0
+    for k, ln in path.segments:
+        rows.append((s0, x0, y0, th0, k))
+        if abs(k) < 1e-12:
+            x0, y0 = x0 + ln * math.cos(th0), y0 + ln * math.sin(th0)
+        else:
+            r = 1.0 / k
+            th1 = th0 + k * ln
+            x0 = x0 + r * (math.sin(th1) - math.sin(th0))
+            y0 = y0 - r * (math.cos(th1) - math.cos(th0))
+            th0 = th1
+        s0 += ln
+    return np.array(rows)
+
+
+def _segment_points(starts: np.ndarray, s_m: np.ndarray) -> np.ndarray:
+    """Points at arc lengths ``s_m`` of the chain of segments ``starts``
+    (:func:`_segment_starts`)."""
+    j = np.maximum(np.searchsorted(starts[:, 0], s_m, side="right") - 1, 0)
+    s0, x0, y0, th0, k = starts[j].T
+    u = s_m - s0
+    straight = np.abs(k) < 1e-12
+    r = np.where(straight, 0.0, 1.0 / np.where(straight, 1.0, k))
+    th = th0 + k * u
+    x = np.where(straight, x0 + u * np.cos(th0), x0 + r * (np.sin(th) - np.sin(th0)))
+    y = np.where(straight, y0 + u * np.sin(th0), y0 - r * (np.cos(th) - np.cos(th0)))
+    return np.column_stack([x, y])
+
+
+def _signed_distances(hull: ConvexHull, pts: np.ndarray) -> np.ndarray:
+    """:meth:`ConvexHull.signed_distance_m` of the rows of ``pts`` (the same arithmetic,
+    lighter: the clearance bound calls it many times on few points)."""
+    a, e = hull.vertices_m, hull.edge_vectors_m
+    rel = pts[:, None, :] - a[None]
+    t = np.clip((rel[..., 0] * e[:, 0] + rel[..., 1] * e[:, 1]) / hull.edge_lengths_m**2,
+                0.0, 1.0)
+    dx, dy = rel[..., 0] - t * e[:, 0], rel[..., 1] - t * e[:, 1]
+    dist = np.sqrt((dx * dx + dy * dy).min(axis=1))
+    nrm = hull.edge_inward_normals
+    inside = ((rel[..., 0] * nrm[:, 0] + rel[..., 1] * nrm[:, 1]) > 0).all(axis=1)
+    return np.where(inside, -dist, dist)
+
+
+def _hull_clear_bound(path: DubinsPath, hull: ConvexHull, clearance: float) -> bool | None:
+    """Whether the part's samples at :data:`CLEARANCE_SPACING_M` all keep ``clearance``
+    from the hull, decided without sampling where a bound settles it, else None.
+
+    The signed distance changes by at most the arc length along the path (1-Lipschitz),
+    and every point of the part is within half the spacing of a sample: a piece of half
+    length h around a point at distance d is clear if ``d - h >= clearance``; a point with
+    ``d + spacing / 2 < clearance`` means some sample fails. Pieces are halved (branch
+    and bound) until each is settled, or too short to settle (None: sample it).
+
+    >>> from controllers.dubins import dubins_shortest
+    >>> h = ConvexHull.rectangle(3.0, 2.0)
+    >>> far = dubins_shortest(np.array([10.0, -5.0, 0.0]), np.array([10.0, 5.0, np.pi]), 2.0)
+    >>> through = dubins_shortest(np.array([-5.0, 0.0, 0.0]), np.array([5.0, 0.0, 0.0]), 2.0)
+    >>> _hull_clear_bound(far, h, 0.5), _hull_clear_bound(through, h, 0.5)
+    (True, False)
+    """
+    tol = 1e-9
+    starts = _segment_starts(path)
+    pieces = max(1, math.ceil(path.length_m / FIRST_PIECE_M))
+    half = 0.5 * path.length_m / pieces
+    centres = (2.0 * np.arange(pieces) + 1.0) * half
+    fail_margin = 0.5 * CLEARANCE_SPACING_M * (1.0 + 1e-9) + tol
+    while len(centres):
+        sd = _signed_distances(hull, _segment_points(starts, centres))
+        if float(sd.min()) + fail_margin < clearance:
+            return False
+        open_ = sd - half < clearance + tol
+        if not open_.any():
+            return True
+        if half < 0.25 * CLEARANCE_SPACING_M:
+            return None
+        half *= 0.5
+        c = centres[open_]
+        centres = np.concatenate([c - half, c + half])
+    return True
+
+
 def _path_clear(
     path: DubinsPath,
     hull: ConvexHull,
@@ -93,11 +193,23 @@ def _path_clear(
     avoid_points: np.ndarray | None = None,
     avoid_radius_m: float = 0.0,
 ) -> bool:
-    _, xy, _, _ = sample_segments(np.asarray(path.start_pose), path.segments, 0.1)
-    sd = np.atleast_1d(hull.signed_distance_m(xy))
-    if sd.min() < clearance:
+    """Whether the part keeps ``clearance`` from the hull at its samples (every
+    :data:`CLEARANCE_SPACING_M`) and, if given, ``avoid_radius_m`` from ``avoid_points``
+    (:func:`_hull_clear_bound` decides the hull test where it can, without sampling)."""
+    verdict = _hull_clear_bound(path, hull, clearance)
+    if verdict is False:
         return False
-    if avoid_points is not None and len(avoid_points):
+    has_avoid = avoid_points is not None and len(avoid_points) > 0
+    if verdict and not has_avoid:
+        return True
+    _, xy, _, _ = sample_segments(np.asarray(path.start_pose), path.segments,
+                                  CLEARANCE_SPACING_M)
+    if verdict is None:
+        sd = np.atleast_1d(hull.signed_distance_m(xy))
+        if sd.min() < clearance:
+            return False
+    if has_avoid:
+        assert avoid_points is not None
         # only points within the radius of the samples' bounding box can be near a sample
         lo, hi = xy.min(axis=0) - avoid_radius_m, xy.max(axis=0) + avoid_radius_m
         near = avoid_points[np.all((avoid_points >= lo) & (avoid_points <= hi), axis=1)]
