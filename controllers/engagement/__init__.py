@@ -90,10 +90,14 @@ Passes (:func:`_track_fleet`): a vessel that ends its run unready, or stays read
 ``grab_timeout_s`` without a latch, has missed; it backs off astern on its own heading to
 ``backoff_distance_m`` from the hull and takes a new pass. One with no collision-free path
 backs off first when near the hull, else holds its heading and plans again every
-``retry_interval_s``. Failed passes are bounded by ``max_passes`` (status "failed", with the
-reason in ``failures``). No vessel is ever left without a command, and a stop is never a
-zero velocity vector (the mission sends zero rows as heading holds, ``astern_speed_mps``
-as astern targets). Every status change is in ``events`` for the mission to report.
+``retry_interval_s``; a retry that finds no path again, from within 5 cm of where the last
+search failed, leaves the rest of the fleet on its schedules (only a new path, or a vessel
+that moved, re-schedules the fleet), and a search with the inputs of the last failed one
+(to round-off) is not run again. Failed passes are bounded by ``max_passes`` (status
+"failed", with the reason in ``failures``). No vessel is ever left without a command, and
+a stop is never a zero velocity vector (the mission sends zero rows as heading holds,
+``astern_speed_mps`` as astern targets). Every status change is in ``events`` for the
+mission to report.
 
 ``vessel_response = "ardupilot"`` (boats whose speed and heading lag and overshoot): the
 tracker pursues a point ahead on the path instead of inverting eq. (2)'s lag, shapes the

@@ -5,6 +5,8 @@ in :mod:`controllers.engagement`), and the fleet halt that precedes planning.
 from __future__ import annotations
 
 import dataclasses
+import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -14,6 +16,9 @@ from controllers.engagement.geometry import aim_heading_rad
 from controllers.engagement.scheduling import _initial_ranking
 from controllers.engagement.state import EngagementState
 from controllers.hull import ConvexHull
+
+STILL_M = 0.05  # a vessel without a path that moved less since its last search: no re-schedule
+SAME_INPUT_TOL = 1e-6  # search inputs this close (m, rad) are the same search (round-off)
 
 
 def _plan_pass(
@@ -48,6 +53,69 @@ def _replan_ranking(
     return keep + [i for i in which if i not in keep]
 
 
+def _search_key(state: EngagementState, i: int, pose: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """Everything vessel i's path search depends on (its pose, target, radius; the hull)."""
+    return np.concatenate([pose, target, [state.min_turn_radius_m[i]],
+                           state.hull_world_vertices_m.ravel()])
+
+
+@dataclass
+class _Book:
+    """The bookkeeping of new passes (per vessel), filled in place."""
+
+    status: list[str]
+    passes: list[int]
+    s_now: list[float]
+    notes: list[str]
+    tg: list[np.ndarray]
+    failed: dict[int, np.ndarray]
+
+
+def _new_paths(
+    state: EngagementState, t_plan: float, poses: np.ndarray, latched: np.ndarray,
+    which: list[int], targets: np.ndarray, hull: ConvexHull,
+) -> tuple[list[_Path | None], _Book, bool]:
+    """New paths for ``which`` (and the bookkeeping of a new pass: status, passes, notes,
+    progress, targets), and whether nothing changed for the rest of the fleet: every vessel
+    of ``which`` had no path, found none again, and is within ``STILL_M`` of where it was
+    at its last search (as a fixed obstacle it has not moved). A search with the inputs of
+    the vessel's last failed one (to round-off, ``SAME_INPUT_TOL``: a heading wrapped
+    again differs in its last bit) is not run again: it would find none again."""
+    paths: list[_Path | None] = [p.path if p is not None else None for p in state.plans]
+    book = _Book(list(state.status), list(state.passes), list(state.progress_s),
+                 list(state.notes),
+                 [p.target if p is not None else targets[i] for i, p in enumerate(state.plans)],
+                 dict(state.failed_searches))
+    searched = repeats = 0
+    for i in which:
+        if latched[i]:
+            continue
+        searched += 1
+        key = _search_key(state, i, poses[i], targets[i])
+        known = book.failed.get(i)
+        if (known is not None and known.shape == key.shape
+                and bool(np.all(np.abs(known - key) <= SAME_INPUT_TOL))):
+            path = paths[i] = None
+        else:
+            path = paths[i] = _plan_pass(state, i, poses[i], targets[i], hull)
+        if (path is None and known is not None and state.plans[i] is None
+                and math.hypot(known[0] - key[0], known[1] - key[1]) <= STILL_M):
+            repeats += 1
+        book.tg[i] = targets[i].copy()
+        book.s_now[i] = 0.0
+        book.passes[i] += 1
+        if path is None:
+            book.failed[i] = key
+            book.status[i] = "stuck"
+            book.notes.append(f"t={t_plan:.2f}: vessel {i}: no collision-free path")
+        else:
+            book.failed.pop(i, None)
+            book.status[i] = "planned"
+            book.notes.append(f"t={t_plan:.2f}: vessel {i}: pass {book.passes[i]} "
+                                 f"{path.description}")
+    return paths, book, searched > 0 and repeats == searched
+
+
 def _replan(
     state: EngagementState,
     t_plan: float,
@@ -56,28 +124,21 @@ def _replan(
     which: list[int],
     targets: np.ndarray,
 ) -> EngagementState:
-    """New paths for ``which`` (a new pass), then reschedule the whole free fleet."""
+    """New paths for ``which`` (a new pass), then reschedule the whole free fleet; unless
+    no new path came of it for vessels that had none and have not moved (a retry that
+    failed again, :func:`_new_paths`): then the others keep their schedules (re-planning
+    only the vessels the trigger concerns: the retries of 134 vessels without a path
+    re-scheduled the 106 others every second at 240 vessels, 60-80 s each, issue 12)."""
     hull = ConvexHull.from_vertices(state.hull_world_vertices_m)
     n = len(poses)
-    paths: list[_Path | None] = [p.path if p is not None else None for p in state.plans]
-    status = list(state.status)
-    passes = list(state.passes)
-    s_now = list(state.progress_s)
-    tg = [p.target if p is not None else targets[i] for i, p in enumerate(state.plans)]
-    notes = list(state.notes)
-    for i in which:
-        if latched[i]:
-            continue
-        path = paths[i] = _plan_pass(state, i, poses[i], targets[i], hull)
-        tg[i] = targets[i].copy()
-        s_now[i] = 0.0
-        passes[i] += 1
-        if path is None:
-            status[i] = "stuck"
-            notes.append(f"t={t_plan:.2f}: vessel {i}: no collision-free path")
-        else:
-            status[i] = "planned"
-            notes.append(f"t={t_plan:.2f}: vessel {i}: pass {passes[i]} {path.description}")
+    paths, book, repeated = _new_paths(state, t_plan, poses, latched, which, targets, hull)
+    status, passes, s_now, notes, tg = book.status, book.passes, book.s_now, book.notes, book.tg
+    failed = book.failed
+    if repeated:
+        return dataclasses.replace(
+            state, ranking=tuple(_replan_ranking(state, paths, targets, which)),
+            progress_s=tuple(s_now), passes=tuple(passes), status=tuple(status),
+            notes=tuple(notes[-50:]), failed_searches=tuple(failed.items()))
     for i in range(n):
         if latched[i]:
             paths[i] = None
@@ -96,6 +157,7 @@ def _replan(
             assert new_path is not None, "the alternative schedule gives vessel f a path"
             notes.append(f"t={t_plan:.2f}: vessel {f}: alternative path {new_path.description}")
             passes[f] += 1
+            failed.pop(f, None)
     return dataclasses.replace(
         state,
         plans=tuple(plans),
@@ -104,6 +166,7 @@ def _replan(
         passes=tuple(passes),
         status=tuple(status),
         notes=tuple(notes[-50:]),
+        failed_searches=tuple(failed.items()),
     )
 
 

@@ -37,6 +37,9 @@ class EngagementState:
     next_try_s: tuple[float, ...] = ()  # plan time of the next planning try ("stuck" vessels)
     misses: tuple[int, ...] = ()  # failed passes (missed, or no path) per vessel
     ready_since_s: tuple[float, ...] = ()  # plan time each vessel became ready (nan: not)
+    # (vessel, what its last path search was given) for vessels whose last search found no
+    # path: the same search again finds none (retries of a vessel that has not moved)
+    failed_searches: tuple[tuple[int, np.ndarray], ...] = ()
 
     @property
     def failures(self) -> dict[int, str]:
