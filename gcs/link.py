@@ -2,12 +2,15 @@
 
 A :class:`VesselLink` owns its own pymavlink connection (MAVProxy-style strings:
 ``udpout:host:port``, ``udpin:host:port``, ``tcp:host:port``, serial ``device,baud``),
-always speaks MAVLink 2 as ``gcs_sysid``/``gcs_compid`` (255/190), and runs two threads:
+always speaks MAVLink 2 as ``gcs_sysid``/``gcs_compid`` (255/190), and is served by a
+:class:`gcs.link_hub.LinkHub` (one thread for every link of the process; the default hub
+unless one is given), which
 
-- receive: every message from ``target_sysid`` goes, in this order, to the registered
+- receives: every message from ``target_sysid`` goes, in this order, to the registered
   :class:`MessageWaiter` s (command ACKs, parameter values), the :class:`TelemetryCache`,
-  then the listeners. Messages from other systems are counted and dropped.
-- heartbeat: HEARTBEAT (MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID) at ``heartbeat_hz``. With
+  then the listeners. Messages from other systems are counted and dropped. A UDP link
+  reads its datagrams with ``recvfrom_into`` into its own buffer and feeds its own parser.
+- sends HEARTBEAT (MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID) at ``heartbeat_hz``. With
   ``udpout:`` the peer only learns our address from what we send: the first heartbeat
   goes out at once on :meth:`start`.
 
@@ -28,14 +31,15 @@ Link health: seconds since the last message, packet loss from the peer's sequenc
 (per source component, this link only), and reconnect detection: the first message, and
 the first after more than ``reconnect_silence_s`` of silence, call the connect listeners
 with ``reconnected=False`` / ``True`` (the transport re-requests telemetry rates there).
-Listeners run on the receive thread and must not block (no ACK waits in them).
+Listeners run on the hub's thread and must not block (no ACK waits in them): a slow
+listener delays every link of the hub.
 """
 
 from __future__ import annotations
 
 import contextlib
+import errno
 import logging
-import select
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -46,10 +50,15 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from asv_interface.frames import GeodeticOrigin
 from asv_interface.signing import SecureMAVLink, SigningState
+from gcs.link_hub import LinkHub, default_hub
 from gcs.link_io import MAVLinkMessage, MessageWaiter, UdpPeerLock, open_mavlink2
 from gcs.telemetry import TelemetryCache
 
 log = logging.getLogger(__name__)
+
+UDP_BUFFER_BYTES = 65535
+DRAIN_MAX = 64  # datagrams (or generic messages) per readable event: fairness between links
+_RETRY = (errno.EAGAIN, errno.EWOULDBLOCK, errno.ECONNREFUSED)
 
 @dataclass(frozen=True)
 class LinkStats:
@@ -92,6 +101,7 @@ class VesselLink:
         signing_state: SigningState | None = None,
         link_id: int = 0,
         udp_peer: str = "",
+        hub: LinkHub | None = None,
     ) -> None:
         if heartbeat_hz <= 0:
             raise ValueError("heartbeat_hz must be > 0")
@@ -117,9 +127,10 @@ class VesselLink:
         self._state_lock = threading.Lock()
         self._stop = threading.Event()
         self._closed = False
-        self._waiters: list[MessageWaiter] = []
-        self._listeners: list[Callable[[MAVLinkMessage], None]] = []
-        self._connect_listeners: list[Callable[[bool], None]] = []
+        # copy-on-write tuples: the receive path reads them without a lock or a copy
+        self._waiters: tuple[MessageWaiter, ...] = ()
+        self._listeners: tuple[Callable[[MAVLinkMessage], None], ...] = ()
+        self._connect_listeners: tuple[Callable[[bool], None], ...] = ()
         self._heard = threading.Event()
         self._last_rx: float | None = None
         self._rx = 0
@@ -128,10 +139,11 @@ class VesselLink:
         self._tx = 0
         self._reconnects = 0
         self._last_seq: dict[int, int] = {}
-        self._rx_thread = threading.Thread(target=self._rx_loop, name=f"mav-rx-{self.name}",
-                                           daemon=True)
-        self._hb_thread = threading.Thread(target=self._hb_loop, name=f"mav-hb-{self.name}",
-                                           daemon=True)
+        self._hub = hub
+        self._hb_period_s = 1.0 / self.heartbeat_hz
+        self._rxbuf = bytearray(UDP_BUFFER_BYTES)
+        self._rxview = memoryview(self._rxbuf)
+        self._udp_fast = self._udp.fast_path
         self._started = False
         if start:
             self.start()
@@ -141,11 +153,18 @@ class VesselLink:
         if self._started:
             return
         self._started = True
-        self._rx_thread.start()
-        self._hb_thread.start()
+        if self._hub is None:
+            self._hub = default_hub()
+        self._hub.add(self)
+
+    @property
+    def receiving(self) -> bool:
+        """Whether the loop serving this link is running (started, not closed)."""
+        hub = self._hub
+        return self._started and not self._closed and hub is not None and hub.serving(self)
 
     def close(self) -> None:
-        """Stop the threads and close the connection; idempotent."""
+        """Leave the hub and close the connection; idempotent."""
         with self._state_lock:
             if self._closed:
                 return
@@ -153,10 +172,8 @@ class VesselLink:
         self._stop.set()
         for w in self.waiters_snapshot():
             w.interrupt()
-        me = threading.current_thread()
-        for t in (self._rx_thread, self._hb_thread):
-            if t.is_alive() and t is not me:
-                t.join(timeout=2.0)
+        if self._started and self._hub is not None:
+            self._hub.remove(self)
         self.save_signing_state()
         with self._send_lock, contextlib.suppress(Exception):
             self._conn.close()
@@ -208,37 +225,37 @@ class VesselLink:
     def add_listener(self, callback: Callable[[MAVLinkMessage], None]) -> Callable[[], None]:
         """Call ``callback(msg)`` for each message from the vehicle; returns a remover."""
         with self._state_lock:
-            self._listeners.append(callback)
+            self._listeners = (*self._listeners, callback)
 
         def remove() -> None:
             with self._state_lock:
                 if callback in self._listeners:
-                    self._listeners.remove(callback)
+                    ls = list(self._listeners)
+                    ls.remove(callback)
+                    self._listeners = tuple(ls)
         return remove
 
     def add_connect_listener(self, callback: Callable[[bool], None]) -> None:
         """``callback(reconnected)`` on first contact and after each silence > N s."""
         with self._state_lock:
-            self._connect_listeners.append(callback)
+            self._connect_listeners = (*self._connect_listeners, callback)
 
     @contextlib.contextmanager
     def waiter(self, predicate: Callable[[MAVLinkMessage], bool]) -> Iterator[MessageWaiter]:
         """Register a :class:`MessageWaiter` for the duration of a ``with`` block."""
         w = MessageWaiter(predicate)
         with self._state_lock:
-            self._waiters.append(w)
+            self._waiters = (*self._waiters, w)
         if self._closed:
             w.interrupt()
         try:
             yield w
         finally:
             with self._state_lock:
-                if w in self._waiters:
-                    self._waiters.remove(w)
+                self._waiters = tuple(x for x in self._waiters if x is not w)
 
     def waiters_snapshot(self) -> list[MessageWaiter]:
-        with self._state_lock:
-            return list(self._waiters)
+        return list(self._waiters)
 
     def wait_heard(self, timeout_s: float) -> bool:
         """Block until the first message from the vehicle (or timeout)."""
@@ -279,70 +296,88 @@ class VesselLink:
             peer=self._udp.peer_text,
         )
 
-    # --- threads -----------------------------------------------------------------------------
-    def _hb_loop(self) -> None:
-        period = 1.0 / self.heartbeat_hz
-        next_t = time.monotonic()
-        while not self._stop.is_set():
-            mav = self._conn.mav
-            if isinstance(mav, SecureMAVLink) and mav.signing_enabled:
-                with self._send_lock:
-                    mav.advance_timestamp()
-                if self.signing_state is not None and time.monotonic() - self._last_ts_save > 2.0:
-                    self._last_ts_save = time.monotonic()
-                    self.save_signing_state()
-            self.send_heartbeat()
-            next_t += period
-            now = time.monotonic()
-            if next_t < now:  # fell behind (suspended?): don't burst
-                next_t = now + period
-            self._stop.wait(next_t - now)
+    # --- served by the hub (gcs.link_hub) -------------------------------------------------
+    def hub_heartbeat_period_s(self) -> float:
+        return self._hb_period_s
 
-    def _wait_readable(self, timeout_s: float) -> None:
+    def hub_heartbeat(self) -> None:
+        """One heartbeat (the hub calls this at ``heartbeat_hz``; the first at once)."""
+        if self._stop.is_set():
+            return
+        mav = self._conn.mav
+        if isinstance(mav, SecureMAVLink) and mav.signing_enabled:
+            with self._send_lock:
+                mav.advance_timestamp()
+            if self.signing_state is not None and time.monotonic() - self._last_ts_save > 2.0:
+                self._last_ts_save = time.monotonic()
+                self.save_signing_state()
+        self.send_heartbeat()
+
+    def hub_fileno(self) -> int:
+        """The descriptor to select on (-1: none, the hub polls the link)."""
         port = getattr(self._conn, "port", None)
         try:
-            fileno = port.fileno() if port is not None else -1
-        except (OSError, AttributeError, ValueError):
-            fileno = -1
-        if fileno < 0:
-            time.sleep(min(timeout_s, 0.01))
+            return int(port.fileno()) if port is not None else -1
+        except (OSError, AttributeError, ValueError, TypeError):
+            return -1
+
+    def hub_readable(self) -> None:
+        """Drain what is buffered (at most DRAIN_MAX datagrams / messages) and dispatch it."""
+        if self._stop.is_set():
             return
-        with contextlib.suppress(OSError, ValueError):
-            select.select([fileno], [], [], timeout_s)
+        if self._udp_fast:
+            self._drain_udp()
+            return
+        for _ in range(DRAIN_MAX):
+            try:
+                msg = self._conn.recv_msg()
+            except OSError as exc:
+                log.debug("%s: receive error: %s", self.name, exc)
+                return
+            if msg is None:
+                return
+            self._dispatch_one(msg, time.monotonic())
 
-    def _rx_loop(self) -> None:
-        while not self._stop.is_set():
-            self._wait_readable(0.05)
-            if self._stop.is_set():
-                break
-            for _ in range(1000):  # drain what is buffered, then check _stop again
-                try:
-                    msg = self._conn.recv_msg()
-                except OSError as exc:
+    def _drain_udp(self) -> None:
+        sock = self._conn.port
+        mav = self._conn.mav
+        accept = self._udp.accept
+        buf, view = self._rxbuf, self._rxview
+        for _ in range(DRAIN_MAX):
+            try:
+                n, addr = sock.recvfrom_into(buf)
+            except OSError as exc:
+                if exc.errno not in _RETRY:
                     log.debug("%s: receive error: %s", self.name, exc)
-                    self._stop.wait(0.05)
-                    break
-                except Exception:
-                    log.exception("%s: receive failed", self.name)
-                    self._stop.wait(0.05)
-                    break
-                if msg is None:
-                    break
-                try:
-                    self._dispatch(msg)
-                except Exception:
-                    log.exception("%s: dispatching %s failed", self.name, msg.get_type())
+                return
+            if not accept(addr):
+                continue
+            try:
+                msgs = mav.parse_buffer(view[:n])
+            except Exception:
+                log.exception("%s: parsing a datagram failed", self.name)
+                continue
+            if msgs:
+                now = time.monotonic()
+                for msg in msgs:
+                    self._dispatch_one(msg, now)
 
-    def _dispatch(self, msg: MAVLinkMessage) -> None:
-        mtype = msg.get_type()
-        if mtype == "BAD_DATA" or msg.get_msgId() < 0:
+    def _dispatch_one(self, msg: MAVLinkMessage, now: float) -> None:
+        try:
+            self._dispatch(msg, now)
+        except Exception:
+            log.exception("%s: dispatching %s failed", self.name, msg.get_type())
+
+    def _dispatch(self, msg: MAVLinkMessage, now: float | None = None) -> None:
+        if msg.get_msgId() < 0:  # BAD_DATA
             return
         if msg.get_srcSystem() != self.target_sysid:
             self._other_rx += 1
             return
         if not self._udp.locked:
             self._udp.lock_onto_last_sender()
-        now = time.monotonic()
+        if now is None:
+            now = time.monotonic()
         reconnected: bool | None = None
         if self._last_rx is None:
             reconnected = False
@@ -353,22 +388,18 @@ class VesselLink:
         self._last_rx = now
         self._count_seq(msg)
         self._rx += 1
-        with self._state_lock:
-            waiters = list(self._waiters)
-            listeners = list(self._listeners)
-            connect_listeners = list(self._connect_listeners) if reconnected is not None else []
-        for w in waiters:  # first: an ACK must reach its waiter even if a reader is slow
+        for w in self._waiters:  # first: an ACK must reach its waiter even if a reader is slow
             w.offer(msg)
         if not self.telemetry.update(msg, now):
             return  # out-of-range fields: counted by the cache, seen by nobody
         if reconnected is not None:
             self._heard.set()
-            for cb in connect_listeners:
+            for cb in self._connect_listeners:
                 try:
                     cb(reconnected)
                 except Exception:
                     log.exception("%s: connect listener failed", self.name)
-        for cb in listeners:
+        for cb in self._listeners:
             try:
                 cb(msg)
             except Exception:

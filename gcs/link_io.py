@@ -150,6 +150,7 @@ class UdpPeerLock:
         self.foreign_rx = 0  # datagrams from an address other than the peer (dropped)
         self._peer: tuple[str, int] | None = None
         self.locked = False
+        self.fast_path = False  # a UDP link: the hub reads its socket itself (accept())
         self._last_src: tuple[str, int] | None = None
         self._setup(udp_peer)
 
@@ -160,7 +161,11 @@ class UdpPeerLock:
 
     def _setup(self, udp_peer: str) -> None:
         conn = self._conn
-        if not isinstance(conn, mavutil.mavudp) or udp_peer == "any":
+        if not isinstance(conn, mavutil.mavudp):
+            return
+        if udp_peer == "any":
+            self._any = True
+            self.fast_path = True
             return
         try:
             if udp_peer:
@@ -181,6 +186,26 @@ class UdpPeerLock:
                         self.name, exc)
             self._peer, self.locked = None, False
         conn.recv = self.recv
+        self.fast_path = True
+
+    _any = False  # "any": no lock (only the clients of a udpin: link are tracked)
+
+    def accept(self, addr: tuple[str, int]) -> bool:
+        """Whether a datagram from ``addr`` is taken (counted as foreign if not); the
+        receive path of :meth:`recv`, for a caller that reads the socket itself."""
+        if self.locked and addr != self._peer:
+            self.foreign_rx += 1
+            return False
+        self._last_src = addr
+        conn = self._conn
+        if conn.udp_server:
+            if self.locked:
+                if len(conn.clients) != 1 or addr not in conn.clients:
+                    conn.clients = {addr}
+            else:
+                conn.clients.add(addr)
+            conn.clients_last_alive[addr] = time.time()
+        return True
 
     def recv(self, n: int | None = None) -> bytes | str:
         """pymavlink's recv for this connection: the next datagram from the peer."""
@@ -192,24 +217,15 @@ class UdpPeerLock:
                 if exc.errno in (errno.EAGAIN, errno.EWOULDBLOCK, errno.ECONNREFUSED):
                     return ""
                 raise
-            if self.locked and addr != self._peer:
-                self.foreign_rx += 1
-                continue
-            self._last_src = addr
-            if conn.udp_server:
-                if self.locked:
-                    conn.clients = {addr}
-                else:
-                    conn.clients.add(addr)
-                conn.clients_last_alive[addr] = time.time()
-            return data
+            if self.accept(addr):
+                return data
 
     def lock_onto_last_sender(self) -> None:
         """A valid message came from the target: its sender's address is the peer now."""
         conn = self._conn
         if self.locked or self._last_src is None or not isinstance(conn, mavutil.mavudp):
             return
-        if conn.recv != self.recv:  # "any": no lock
+        if self._any:  # "any": no lock
             return
         self._peer = self._last_src
         self.locked = True

@@ -1,7 +1,10 @@
 """The fleet transport over MAVLink: one :class:`gcs.link.VesselLink` per vessel (+ tracker).
 
-Each link is a :class:`gcs.vessel_channel.VesselChannel` (the link, its command worker and
-the ground station's view of that vessel); commands become wire actions through
+Each link is a :class:`gcs.vessel_channel.VesselChannel` (the link, its command jobs and
+the ground station's view of that vessel); every link is served by one receive loop
+(:class:`gcs.link_hub.LinkHub`, one thread) and the command jobs of all of them by one
+small pool (:class:`gcs.command_pool.CommandPool`, ``COMMAND_WORKERS`` threads, more only
+while that many ACK waits are in flight); commands become wire actions through
 :mod:`gcs.command_codec` (as in-process); the clock is :class:`gcs.mission_clock.MissionClock`.
 Implements :class:`gcs.vessel.FleetTransport` for the mission runner:
 
@@ -10,13 +13,14 @@ Implements :class:`gcs.vessel.FleetTransport` for the mission runner:
   tracker's GLOBAL_POSITION_INT + ATTITUDE into an :class:`gcs.vessel.ObjectState`
   (``None`` if the tracker was never heard or is silent > ``object_timeout_s``).
 - :meth:`MavlinkFleetTransport.apply`: velocity setpoints and MANUAL_CONTROL throttle are
-  sent at once; mode / arm / gripper requests go to that vessel's command worker thread
-  (ACK wait, retry and timeout never block the control loop). A request equal to one
-  still pending is dropped. Outcomes show up in later states: mode and armed from
-  heartbeats, ``latched`` from ACCEPTED gripper ACKs, refusals in ``status_text`` and
-  ``ready_to_arm``. A vessel configured with ``has_gripper = false`` holds on by thrust
-  alone: a grab is not sent, ``latched`` becomes true at once (and false on release).
-- On first contact and after each reconnect the worker requests GLOBAL_POSITION_INT,
+  sent at once; mode / arm / gripper requests go to that vessel's job queue on the pool
+  (in order per vessel; ACK wait, retry and timeout never block the control loop). A
+  request equal to one still pending is dropped. Outcomes show up in later states: mode
+  and armed from heartbeats, ``latched`` from ACCEPTED gripper ACKs, refusals in
+  ``status_text`` and ``ready_to_arm``. A vessel configured with ``has_gripper = false``
+  holds on by thrust alone: a grab is not sent, ``latched`` becomes true at once (and
+  false on release).
+- On first contact and after each reconnect the pool requests GLOBAL_POSITION_INT,
   ATTITUDE and LOCAL_POSITION_NED at ``telemetry_hz`` (MAV_CMD_SET_MESSAGE_INTERVAL) and
   GPS_GLOBAL_ORIGIN (MAV_CMD_REQUEST_MESSAGE, repeated until the vessel has sent one);
   for the tracker GLOBAL_POSITION_INT and ATTITUDE.
@@ -53,8 +57,10 @@ from asv_interface.signing import SigningState, read_key_file
 from gcs.command_codec import (
     encode,
 )
+from gcs.command_pool import CommandPool
 from gcs.commands import CommandResult, VesselCommands
 from gcs.link import LinkStats, VesselLink
+from gcs.link_hub import LinkHub, default_hub
 from gcs.mission_clock import MissionClock
 from gcs.params import VesselParams
 from gcs.vessel import (
@@ -79,6 +85,8 @@ TRACKER_NAME = "tracker"
 # wall time: at speedup 10, 1.5 s of simulation is 150 ms, within a busy host's scheduling
 # noise for one receive thread (real boats run at speedup 1, where the timeout is larger)
 LINK_MIN_WALL_S = 0.5
+COMMAND_WORKERS = 4  # the pool's threads (vessels' jobs in order, ACK waits in parallel)
+COMMAND_WORKERS_MAX = 16  # while more ACK waits than COMMAND_WORKERS are in flight
 
 
 @dataclass(frozen=True)
@@ -114,6 +122,7 @@ class MavlinkFleetTransport:
         object_timeout_s: float = 1.0,
         close_timeout_s: float = 3.0,
         reconnect_silence_s: float = 3.0,
+        hub: LinkHub | None = None,
     ) -> None:
         if speedup <= 0:
             raise ValueError("speedup must be > 0")
@@ -139,6 +148,8 @@ class MavlinkFleetTransport:
         self._closer: int | None = None
         self.vessels: list[VesselChannel] = []
         self.tracker: VesselChannel | None = None
+        self.hub = hub if hub is not None else default_hub()
+        self.command_pool = CommandPool(COMMAND_WORKERS, COMMAND_WORKERS_MAX)
         n = len(cfg.vessels)
         try:
             for i, v in enumerate(cfg.vessels):
@@ -148,14 +159,14 @@ class MavlinkFleetTransport:
                                   gcs_compid=g.compid, heartbeat_hz=hb_hz, name=v.name,
                                   world_origin=self.world_origin,
                                   reconnect_silence_s=reconnect_silence_s, start=False,
-                                  link_id=i, udp_peer=v.udp_peer,
+                                  link_id=i, udp_peer=v.udp_peer, hub=self.hub,
                                   **_signing_kwargs(v.signing_key_file))
                 self.vessels.append(VesselChannel(
                     self, i, v.name, link, v,
                     (MSG_ID_GLOBAL_POSITION_INT, MSG_ID_ATTITUDE, MSG_ID_LOCAL_POSITION_NED)
                     + ((MSG_ID_SERVO_OUTPUT_RAW,)
                        if v.has_gripper and v.gripper_servo_channel else ()),
-                    want_origin=True))
+                    want_origin=True, pool=self.command_pool))
             tconn = (tracker_connection or cfg.object.tracker_connection
                      or f"udpout:{cfg.sim.host}:{cfg.sim.base_port + n}")
             tlink = VesselLink(tconn, target_sysid=cfg.object.tracker_sysid, gcs_sysid=g.sysid,
@@ -163,16 +174,16 @@ class MavlinkFleetTransport:
                                world_origin=self.world_origin, heartbeat_compid_filter=False,
                                reconnect_silence_s=reconnect_silence_s, start=False,
                                link_id=n, udp_peer=cfg.object.tracker_udp_peer,
-                               **_signing_kwargs(cfg.object.tracker_signing_key_file))
+                               hub=self.hub, **_signing_kwargs(cfg.object.tracker_signing_key_file))
             self.tracker = VesselChannel(self, n, TRACKER_NAME, tlink, None,
                                     (MSG_ID_GLOBAL_POSITION_INT, MSG_ID_ATTITUDE),
-                                    want_origin=False)
+                                    want_origin=False, pool=self.command_pool)
         except Exception:
             for ch in self._channels():
                 ch.link.close()
             raise
+        self.command_pool.start()
         for ch in self._channels():
-            ch.worker.start()
             ch.link.start()
 
     def _channels(self) -> list[VesselChannel]:
@@ -284,7 +295,7 @@ class MavlinkFleetTransport:
     def apply(self, commands: Sequence[AddressedCommand]) -> None:
         """Each command through :func:`gcs.command_codec.encode`, then executed as its wire
         action: setpoints and throttle sent at once, acknowledged commands queued to the
-        vessel's worker (an equal one still pending is dropped)."""
+        vessel's job queue (an equal one still pending is dropped)."""
         if self._closed:
             return
         for index, cmd in commands:
@@ -353,9 +364,7 @@ class MavlinkFleetTransport:
             log.log(logging.INFO if r.accepted else logging.WARNING, "%s: HOLD on close: %s",
                     name, r.describe())
         self.hold_results = dict(results)  # issue 9: the status table's final modes
-        for ch in channels:
-            if ch.worker.is_alive() and ch.worker is not threading.current_thread():
-                ch.worker.join(max(0.05, deadline - time.monotonic()))
+        self.command_pool.shutdown(max(0.05, deadline - time.monotonic()))
 
     # --- status / helpers --------------------------------------------------------------------
     def counters(self) -> dict[str, VesselCounters]:

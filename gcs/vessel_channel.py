@@ -1,10 +1,11 @@
 """One vessel's (or the tracker's) MAVLink link as the fleet transport uses it.
 
-A :class:`VesselChannel` is a :class:`gcs.link.VesselLink` plus its command worker thread
-and the ground station's side of the vessel's state: the latch belief, ready to arm,
+A :class:`VesselChannel` is a :class:`gcs.link.VesselLink` plus its queue of command jobs
+(run by the transport's :class:`gcs.command_pool.CommandPool`, in order) and the ground
+station's side of the vessel's state: the latch belief, ready to arm,
 refusal notes, reboots seen (its clock went back), its clock's offset to mission time and
 the measured round trip. Acknowledged commands (:class:`gcs.command_codec.RunCommandLong`)
-and telemetry-rate requests run on the worker, so ACK waits, retries and timeouts never
+and telemetry-rate requests run on the pool's workers, so ACK waits, retries and timeouts never
 block the control loop; :data:`EXECUTE` carries out each wire action of
 :mod:`gcs.command_codec` over the link. Used by
 :class:`gcs.transport_mavlink.MavlinkFleetTransport`.
@@ -14,7 +15,6 @@ from __future__ import annotations
 
 import collections
 import logging
-import queue
 import threading
 import time
 from collections.abc import Callable
@@ -36,6 +36,7 @@ from gcs.command_codec import (
     SendVelocity,
     command_outcome,
 )
+from gcs.command_pool import CommandPool
 from gcs.commands import CommandResult, VesselCommands
 from gcs.link import VesselLink
 from gcs.params import VesselParams
@@ -55,11 +56,11 @@ _STOP = None
 
 
 class VesselChannel:
-    """One link plus its command worker thread and the transport-side vessel state."""
+    """One link plus its command jobs (run by a pool) and the transport-side vessel state."""
 
     def __init__(self, transport: MavlinkFleetTransport, index: int, name: str,
                  link: VesselLink, vcfg: VesselConfig | None, stream_ids: tuple[int, ...],
-                 want_origin: bool) -> None:
+                 want_origin: bool, *, pool: CommandPool) -> None:
         self.transport = transport
         self.index = index
         self.name = name
@@ -72,8 +73,10 @@ class VesselChannel:
                                    retries=g.command_retries)
         self.stream_ids = stream_ids
         self.want_origin = want_origin
-        self.queue: queue.Queue[Any] = queue.Queue()
+        self.jobs: collections.deque[Any] = collections.deque()
         self.pending: set[Any] = set()
+        self.pool = pool
+        self._retired = False  # its stop marker has run: no more jobs or idle passes
         self.lock = threading.Lock()
         self.latched = False
         self.boot_count = 0  # reboots seen (its clock went back)
@@ -85,7 +88,7 @@ class VesselChannel:
         # round trips (mission s) of single-try requests answered at once: the link's RTT
         self.rtt_samples_s: collections.deque[float] = collections.deque(maxlen=RTT_SAMPLES)
         self._last_rtt_probe = -1e9
-        self.worker = threading.Thread(target=self._work, name=f"gcs-cmd-{name}", daemon=True)
+        pool.add(self)
         link.add_connect_listener(self._on_connect)
         # the vehicle's own clock: (monotonic reception time, time_boot_ms / 1000) of the
         # newest message that carries one, and the offset that maps it to mission time
@@ -133,7 +136,8 @@ class VesselChannel:
             if job in self.pending:
                 return False
             self.pending.add(job)
-        self.queue.put(job)
+        self.jobs.append(job)
+        self.pool.schedule(self)
         return True
 
     def _on_connect(self, reconnected: bool) -> None:  # receive thread: must not block
@@ -148,29 +152,36 @@ class VesselChannel:
 
     def stop(self) -> None:
         self.commands.cancel_pending(block=True)
-        self.queue.put(_STOP)
+        self.jobs.append(_STOP)  # after what is queued
+        self.pool.schedule(self)
 
-    # --- worker thread -----------------------------------------------------------------------
-    def _work(self) -> None:
-        while True:
+    # --- on a pool worker (gcs.command_pool) -------------------------------------------------
+    def pool_has_jobs(self) -> bool:
+        return bool(self.jobs) and not self._retired
+
+    def pool_retired(self) -> bool:
+        return self._retired
+
+    def pool_run(self) -> None:
+        """The next queued job (if any), then the idle work (RTT probe, origin request)."""
+        if self._retired:
+            return
+        if self.jobs:
+            job = self.jobs.popleft()
+            if job is _STOP:
+                self._retired = True
+                return
             try:
-                job = self.queue.get(timeout=0.5)
-            except queue.Empty:
-                job = None
-            else:
-                if job is _STOP:
-                    return
-                try:
-                    self._run(job)
-                except Exception:
-                    log.exception("%s: command job %r failed", self.name, job)
-                finally:
-                    with self.lock:
-                        self.pending.discard(job)
-            try:
-                self._idle()
+                self._run(job)
             except Exception:
-                log.exception("%s: origin request failed", self.name)
+                log.exception("%s: command job %r failed", self.name, job)
+            finally:
+                with self.lock:
+                    self.pending.discard(job)
+        try:
+            self._idle()
+        except Exception:
+            log.exception("%s: origin request failed", self.name)
 
     def rtt_s(self) -> float:
         """Median of the recent round trips (mission s); 0 before the first."""

@@ -113,7 +113,7 @@ def test_a_link_survives_a_nan_attitude_from_its_vehicle() -> None:
         for _ in range(3):
             fake.send_attitude(math.nan)
         poll(lambda: link.stats().telemetry_rejected >= 3, what="NaN counted")
-        assert link._rx_thread.is_alive()
+        assert link.receiving
         fake.send_attitude(0.5)
         poll(lambda: abs(link.telemetry.snapshot(time.monotonic()).theta_rad
                          - (math.pi / 2 - 0.5)) < 1e-6, what="good attitude after NaN")

@@ -51,7 +51,7 @@ def test_fuzzed_ports_mission_still_succeeds(tmp_path: Path) -> None:
 
     def on_tick(mission: Any, state: Any, commands: Any) -> None:
         dead_threads.extend(ch.name for ch in m.transport._channels()
-                            if not ch.link._rx_thread.is_alive() and not mission.finished)
+                            if not ch.link.receiving and not mission.finished)
         if not started and state.time_s >= 6.0:  # arming done, docking under way
             relay = m.relay
             assert relay is not None
