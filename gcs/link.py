@@ -144,6 +144,8 @@ class VesselLink:
         self._rxbuf = bytearray(UDP_BUFFER_BYTES)
         self._rxview = memoryview(self._rxbuf)
         self._udp_fast = self._udp.fast_path
+        # udpout: the resolved peer, sent to directly (None: through pymavlink's write)
+        self._udp_dest = self._udp.send_address if self._conn.mav.send_callback is None else None
         self._started = False
         if start:
             self.start()
@@ -205,7 +207,17 @@ class VesselLink:
             return False
         with self._send_lock:
             try:
-                self._conn.mav.send(msg)
+                dest = self._udp_dest
+                if dest is None:
+                    self._conn.mav.send(msg)
+                else:  # what mav.send + mavudp.write do, without the two calls
+                    mav = self._conn.mav
+                    buf = msg.pack(mav)
+                    with contextlib.suppress(OSError):  # as mavudp.write: a lost datagram
+                        self._conn.port.sendto(buf, dest)
+                    mav.seq = (mav.seq + 1) % 256
+                    mav.total_packets_sent += 1
+                    mav.total_bytes_sent += len(buf)
             except (OSError, ValueError) as exc:
                 log.debug("%s: send failed: %s", self.name, exc)
                 return False
@@ -320,6 +332,10 @@ class VesselLink:
             return int(port.fileno()) if port is not None else -1
         except (OSError, AttributeError, ValueError, TypeError):
             return -1
+
+    def hub_fd_may_change(self) -> bool:
+        """A TCP or serial link may reopen its port (pymavlink's autoreconnect)."""
+        return not self._udp_fast
 
     def hub_readable(self) -> None:
         """Drain what is buffered (at most DRAIN_MAX datagrams / messages) and dispatch it."""

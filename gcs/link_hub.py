@@ -12,8 +12,9 @@ Links register with :meth:`LinkHub.add` and leave with :meth:`LinkHub.remove` (w
 returns once the loop no longer touches the link, so its connection can be closed). The
 thread starts with the first link and ends when the last one leaves (no thread outlives
 the links). A link without a selectable file descriptor is polled every
-:data:`POLL_S`; one whose descriptor changes (a TCP link that reconnected) is registered
-again. :func:`default_hub` is the process-wide hub that every link joins unless given one.
+:data:`POLL_S`; one whose descriptor may change (a TCP link that reconnects) is
+checked every round and registered again. :func:`default_hub` is the process-wide hub
+that every link joins unless given one.
 """
 
 from __future__ import annotations
@@ -43,6 +44,8 @@ class HubLink(Protocol):
 
     def hub_fileno(self) -> int: ...
 
+    def hub_fd_may_change(self) -> bool: ...
+
     def hub_readable(self) -> None: ...
 
     def hub_heartbeat(self) -> None: ...
@@ -59,6 +62,8 @@ class LinkHub:
         self._ops: deque[tuple[bool, HubLink, threading.Event]] = deque()
         self._thread: threading.Thread | None = None
         self._links: dict[HubLink, int] = {}  # link -> registered fd (-1: polled)
+        self._polled: list[HubLink] = []  # the links without a selectable descriptor
+        self._rechecked: list[HubLink] = []  # descriptor may change (TCP reconnects)
         self._heap: list[tuple[float, int, HubLink]] = []
         self._seq = itertools.count()
         self._sel: selectors.BaseSelector | None = None
@@ -143,11 +148,17 @@ class LinkHub:
         if link in self._links:
             return
         self._links[link] = -1
+        if link.hub_fd_may_change():
+            self._rechecked.append(link)
         self._register(link)
         heapq.heappush(self._heap, (time.monotonic(), next(self._seq), link))
 
     def _remove_now(self, link: HubLink) -> None:
         fd = self._links.pop(link, None)
+        if link in self._polled:
+            self._polled.remove(link)
+        if link in self._rechecked:
+            self._rechecked.remove(link)
         if fd is not None and fd >= 0 and self._sel is not None:
             with contextlib.suppress(KeyError, ValueError, OSError):
                 self._sel.unregister(fd)
@@ -159,7 +170,7 @@ class LinkHub:
             return
         old = self._links.get(link, -1)
         fd = link.hub_fileno()
-        if fd == old:
+        if fd == old and (fd >= 0 or link in self._polled):
             return
         if old >= 0:
             with contextlib.suppress(KeyError, ValueError, OSError):
@@ -171,11 +182,15 @@ class LinkHub:
                 log.debug("%s: cannot select on fd %d: %s (polled)", link.name, fd, exc)
                 fd = -1
         self._links[link] = fd
+        if fd < 0 and link not in self._polled:
+            self._polled.append(link)
+        elif fd >= 0 and link in self._polled:
+            self._polled.remove(link)
 
     def _round(self, sel: selectors.BaseSelector) -> None:
         self.loops += 1
         now = time.monotonic()
-        polled = [lk for lk, fd in self._links.items() if fd < 0]
+        polled = self._polled
         wait = MAX_WAIT_S if not polled else POLL_S
         if self._heap:
             wait = min(wait, max(0.0, self._heap[0][0] - now))
@@ -192,10 +207,11 @@ class LinkHub:
                     self._wake_r.recv(4096)
                 continue
             self._serve(link)
-        for link in polled:
+        for link in list(polled) if polled else ():
             self._serve(link)
+        for link in list(self._rechecked) if self._rechecked else ():
             if link in self._links:
-                self._register(link)  # a descriptor now (a TCP link reconnected)?
+                self._register(link)  # a new descriptor (a TCP link reconnected)?
         self._heartbeats(time.monotonic())
 
     def _serve(self, link: HubLink) -> None:

@@ -5,7 +5,7 @@ messages, and pinning a UDP link to its peer's address.
   (``udpout:host:port``, ``udpin:host:port``, ``tcp:host:port``, serial ``device,baud``)
   to a pymavlink connection that speaks MAVLink 2 (signing-capable) from the start;
 - :class:`MessageWaiter`: collects the messages matching a predicate, fed by the link's
-  receive thread (command ACKs, parameter values);
+  receive loop (command ACKs, parameter values);
 - :class:`UdpPeerLock`: the source-address rule (README "Security").
 """
 
@@ -86,7 +86,7 @@ def open_mavlink2(connection: str, source_system: int, source_component: int) ->
 
 
 class MessageWaiter:
-    """Collects messages matching a predicate (fed by the receive thread)."""
+    """Collects messages matching a predicate (fed by the link's receive loop)."""
 
     def __init__(self, predicate: Callable[[MAVLinkMessage], bool]) -> None:
         self._predicate = predicate
@@ -97,7 +97,7 @@ class MessageWaiter:
     def offer(self, msg: MAVLinkMessage) -> None:
         try:
             match = self._predicate(msg)
-        except Exception:  # a bad predicate must not kill the receive thread
+        except Exception:  # a bad predicate must not break the receive loop
             log.exception("waiter predicate failed")
             return
         if match:
@@ -153,6 +153,21 @@ class UdpPeerLock:
         self.fast_path = False  # a UDP link: the hub reads its socket itself (accept())
         self._last_src: tuple[str, int] | None = None
         self._setup(udp_peer)
+
+    @property
+    def send_address(self) -> tuple[str, int] | None:
+        """Where a ``udpout:`` link's datagrams go (resolved), None for any other link."""
+        conn = self._conn
+        if (not self.fast_path or self._peer is None or conn.udp_server
+                or getattr(conn, "broadcast", False) or self._any):
+            return None
+        host, port = conn.destination_addr
+        try:
+            if socket.gethostbyname(host) != self._peer[0] or int(port) != self._peer[1]:
+                return None  # udp_peer names another address than the destination
+        except OSError:
+            return None
+        return self._peer
 
     @property
     def peer_text(self) -> str:

@@ -83,7 +83,7 @@ log = logging.getLogger(__name__)
 TRACKER_NAME = "tracker"
 # A link is lost after gcs.link_timeout_s of mission time, but never on less than this much
 # wall time: at speedup 10, 1.5 s of simulation is 150 ms, within a busy host's scheduling
-# noise for one receive thread (real boats run at speedup 1, where the timeout is larger)
+# noise for the receive loop (real boats run at speedup 1, where the timeout is larger)
 LINK_MIN_WALL_S = 0.5
 COMMAND_WORKERS = 4  # the pool's threads (vessels' jobs in order, ACK waits in parallel)
 COMMAND_WORKERS_MAX = 16  # while more ACK waits than COMMAND_WORKERS are in flight

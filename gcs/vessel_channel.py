@@ -96,7 +96,7 @@ class VesselChannel:
         self.vehicle_offset_s: float | None = None
         link.add_listener(self._on_message)
 
-    def _on_message(self, msg: Any) -> None:  # receive thread: must not block
+    def _on_message(self, msg: Any) -> None:  # receive loop: must not block
         tb = getattr(msg, "time_boot_ms", None)
         if not isinstance(tb, int) or isinstance(tb, bool):
             return
@@ -109,7 +109,7 @@ class VesselChannel:
         self.vehicle_clock = (now, t_vehicle)
         self.transport.clock.note_vehicle_time(now, t_vehicle - self.vehicle_offset_s)
 
-    def _on_reboot(self, now: float, t_vehicle: float) -> None:  # receive thread
+    def _on_reboot(self, now: float, t_vehicle: float) -> None:  # receive loop
         """Its clock went back: the autopilot rebooted. It comes back MANUAL, disarmed, with
         its gripper servo at its default (open), a new EKF origin and its default stream
         rates: count the boot, forget the latch, re-request origin and rates, and map its
@@ -140,7 +140,7 @@ class VesselChannel:
         self.pool.schedule(self)
         return True
 
-    def _on_connect(self, reconnected: bool) -> None:  # receive thread: must not block
+    def _on_connect(self, reconnected: bool) -> None:  # receive loop: must not block
         if reconnected:
             log.info("%s: link back after silence: re-requesting telemetry", self.name)
             self.link.telemetry.clear_origin()
@@ -242,7 +242,7 @@ class VesselChannel:
     def _configure_streams(self) -> None:
         for msg_id in self.stream_ids:
             # LOCAL_POSITION_NED is only the fallback for a missing GLOBAL_POSITION_INT: at a
-            # quarter of the rate it costs the receive threads (and the GIL) a quarter as much
+            # quarter of the rate it costs the receive loop (and the GIL) a quarter as much
             hz = self.transport.telemetry_request_hz
             if msg_id == MSG_ID_LOCAL_POSITION_NED:
                 hz *= FALLBACK_STREAM_FRACTION

@@ -208,3 +208,37 @@ def test_pool_keeps_each_vessels_order_and_no_wait_blocks_another() -> None:
         release.set()
         pool.shutdown(5.0)
     assert not [t for t in pool.threads() if t.is_alive()]
+
+
+def test_a_tcp_link_is_served_by_the_hub_too() -> None:
+    """Not UDP: the hub selects on the TCP socket and reads through pymavlink's recv_msg."""
+    server = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    server.bind(("127.0.0.1", 0))
+    server.listen(1)
+    server.settimeout(10.0)
+    hub = LinkHub(name="mav-hub-tcp")
+    link = VesselLink(f"tcp:127.0.0.1:{server.getsockname()[1]}", target_sysid=3,
+                      heartbeat_hz=HB_HZ, hub=hub)
+    peer, _ = server.accept()
+    try:
+        peer.settimeout(0.05)
+        rx = SecureMAVLink(None, 255, 1)
+        got: list[Any] = []
+
+        def heartbeat_in() -> bool:
+            try:
+                got.extend(rx.parse_buffer(peer.recv(4096)) or ())
+            except TimeoutError:
+                pass
+            return any(m.get_type() == "HEARTBEAT" for m in got)
+
+        poll(heartbeat_in, 10.0, "the GCS heartbeat over TCP")
+        mav = SecureMAVLink(None, srcSystem=3, srcComponent=1)
+        peer.sendall(mav.heartbeat_encode(10, 3, 0, 4, 4).pack(mav))
+        poll(lambda: link.heard, 10.0, "heard over TCP")
+        assert link.receiving and link.stats().messages_rx == 1
+    finally:
+        link.close()
+        peer.close()
+        server.close()
+    assert hub.thread is None
