@@ -11,6 +11,7 @@ through :class:`LocalNedFrame` built on *that vessel's* GPS_GLOBAL_ORIGIN.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -122,11 +123,17 @@ class GeodeticOrigin:
         sl, cl, so, co = math.sin(lat), math.cos(lat), math.sin(lon), math.cos(lon)
         return np.array([[-so, co, 0.0], [-sl * co, -sl * so, cl], [cl * co, cl * so, sl]])
 
+    @functools.cached_property
+    def _ecef_m(self) -> np.ndarray:  # computed once per origin (the GCS converts per message)
+        return ecef_from_geodetic(self.lat_deg, self.lon_deg, self.alt_m)
+
+    @functools.cached_property
+    def _rotation_cached(self) -> np.ndarray:
+        return self._rotation()
+
     def enu_from_geodetic(self, lat_deg: float, lon_deg: float, alt_m: float) -> np.ndarray:
-        d = ecef_from_geodetic(lat_deg, lon_deg, alt_m) - ecef_from_geodetic(
-            self.lat_deg, self.lon_deg, self.alt_m
-        )
-        return self._rotation() @ d
+        d = ecef_from_geodetic(lat_deg, lon_deg, alt_m) - self._ecef_m
+        return self._rotation_cached @ d
 
     def geodetic_from_enu(self, enu_m: np.ndarray) -> tuple[float, float, float]:
         e = np.zeros(3)

@@ -7,8 +7,9 @@ clients due for their periodic idle pass (:meth:`PoolClient.pool_run` with an em
 runs only the idle work: RTT probes, origin requests), which every client gets every
 ``idle_period_s``. A job waits on its vessel's ACK on a pool thread, so that no vessel's
 wait holds up another's, the pool grows by a thread when every thread is busy and a job
-is waiting, up to ``max_size``; a grown thread ends after ``GROWN_IDLE_EXIT_S`` without
-work. The thread count is bounded by ``max_size``, whatever the fleet's size.
+is waiting, up to ``max_size``; a grown thread runs only jobs (not idle passes) and ends
+after ``GROWN_IDLE_EXIT_S`` without one. The thread count is bounded by ``max_size``,
+whatever the fleet's size.
 """
 
 from __future__ import annotations
@@ -134,15 +135,17 @@ class CommandPool:
                 if self._stopping:
                     self._threads.remove(threading.current_thread())
                     return None
-                if now >= self._next_sweep:
-                    self._sweep(now)
-                if self._idle:
-                    c = self._idle.popleft()
-                    break
+                if not grown:  # the idle passes are the base threads' (grown ones end)
+                    if now >= self._next_sweep:
+                        self._sweep(now)
+                    if self._idle:
+                        c = self._idle.popleft()
+                        break
                 if grown and now - idle_since > GROWN_IDLE_EXIT_S:
                     self._threads.remove(threading.current_thread())
                     return None
-                self._cond.wait(max(0.001, self._next_sweep - now))
+                wait = GROWN_IDLE_EXIT_S if grown else self._next_sweep - now
+                self._cond.wait(max(0.001, wait))
             self._state[c] = _RUNNING
             self._busy += 1
             return c

@@ -5,6 +5,7 @@ holding up another's (issue 12)."""
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import socket
 import threading
@@ -226,10 +227,8 @@ def test_a_tcp_link_is_served_by_the_hub_too() -> None:
         got: list[Any] = []
 
         def heartbeat_in() -> bool:
-            try:
+            with contextlib.suppress(TimeoutError):
                 got.extend(rx.parse_buffer(peer.recv(4096)) or ())
-            except TimeoutError:
-                pass
             return any(m.get_type() == "HEARTBEAT" for m in got)
 
         poll(heartbeat_in, 10.0, "the GCS heartbeat over TCP")
