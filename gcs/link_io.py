@@ -5,7 +5,7 @@ messages, and pinning a UDP link to its peer's address.
   (``udpout:host:port``, ``udpin:host:port``, ``tcp:host:port``, serial ``device,baud``)
   to a pymavlink connection that speaks MAVLink 2 (signing-capable) from the start;
 - :class:`MessageWaiter`: collects the messages matching a predicate, fed by the link's
-  receive thread (command ACKs, parameter values);
+  receive loop (command ACKs, parameter values);
 - :class:`UdpPeerLock`: the source-address rule (README "Security").
 """
 
@@ -86,7 +86,7 @@ def open_mavlink2(connection: str, source_system: int, source_component: int) ->
 
 
 class MessageWaiter:
-    """Collects messages matching a predicate (fed by the receive thread)."""
+    """Collects messages matching a predicate (fed by the link's receive loop)."""
 
     def __init__(self, predicate: Callable[[MAVLinkMessage], bool]) -> None:
         self._predicate = predicate
@@ -97,7 +97,7 @@ class MessageWaiter:
     def offer(self, msg: MAVLinkMessage) -> None:
         try:
             match = self._predicate(msg)
-        except Exception:  # a bad predicate must not kill the receive thread
+        except Exception:  # a bad predicate must not break the receive loop
             log.exception("waiter predicate failed")
             return
         if match:
@@ -150,8 +150,24 @@ class UdpPeerLock:
         self.foreign_rx = 0  # datagrams from an address other than the peer (dropped)
         self._peer: tuple[str, int] | None = None
         self.locked = False
+        self.fast_path = False  # a UDP link: the hub reads its socket itself (accept())
         self._last_src: tuple[str, int] | None = None
         self._setup(udp_peer)
+
+    @property
+    def send_address(self) -> tuple[str, int] | None:
+        """Where a ``udpout:`` link's datagrams go (resolved), None for any other link."""
+        conn = self._conn
+        if (not self.fast_path or self._peer is None or conn.udp_server
+                or getattr(conn, "broadcast", False) or self._any):
+            return None
+        host, port = conn.destination_addr
+        try:
+            if socket.gethostbyname(host) != self._peer[0] or int(port) != self._peer[1]:
+                return None  # udp_peer names another address than the destination
+        except OSError:
+            return None
+        return self._peer
 
     @property
     def peer_text(self) -> str:
@@ -160,7 +176,11 @@ class UdpPeerLock:
 
     def _setup(self, udp_peer: str) -> None:
         conn = self._conn
-        if not isinstance(conn, mavutil.mavudp) or udp_peer == "any":
+        if not isinstance(conn, mavutil.mavudp):
+            return
+        if udp_peer == "any":
+            self._any = True
+            self.fast_path = True
             return
         try:
             if udp_peer:
@@ -181,6 +201,26 @@ class UdpPeerLock:
                         self.name, exc)
             self._peer, self.locked = None, False
         conn.recv = self.recv
+        self.fast_path = True
+
+    _any = False  # "any": no lock (only the clients of a udpin: link are tracked)
+
+    def accept(self, addr: tuple[str, int]) -> bool:
+        """Whether a datagram from ``addr`` is taken (counted as foreign if not); the
+        receive path of :meth:`recv`, for a caller that reads the socket itself."""
+        if self.locked and addr != self._peer:
+            self.foreign_rx += 1
+            return False
+        self._last_src = addr
+        conn = self._conn
+        if conn.udp_server:
+            if self.locked:
+                if len(conn.clients) != 1 or addr not in conn.clients:
+                    conn.clients = {addr}
+            else:
+                conn.clients.add(addr)
+            conn.clients_last_alive[addr] = time.time()
+        return True
 
     def recv(self, n: int | None = None) -> bytes | str:
         """pymavlink's recv for this connection: the next datagram from the peer."""
@@ -192,24 +232,15 @@ class UdpPeerLock:
                 if exc.errno in (errno.EAGAIN, errno.EWOULDBLOCK, errno.ECONNREFUSED):
                     return ""
                 raise
-            if self.locked and addr != self._peer:
-                self.foreign_rx += 1
-                continue
-            self._last_src = addr
-            if conn.udp_server:
-                if self.locked:
-                    conn.clients = {addr}
-                else:
-                    conn.clients.add(addr)
-                conn.clients_last_alive[addr] = time.time()
-            return data
+            if self.accept(addr):
+                return data
 
     def lock_onto_last_sender(self) -> None:
         """A valid message came from the target: its sender's address is the peer now."""
         conn = self._conn
         if self.locked or self._last_src is None or not isinstance(conn, mavutil.mavudp):
             return
-        if conn.recv != self.recv:  # "any": no lock
+        if self._any:  # "any": no lock
             return
         self._peer = self._last_src
         self.locked = True
