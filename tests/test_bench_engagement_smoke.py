@@ -72,3 +72,20 @@ def test_bench_link_rows_and_table():
     assert "| docking | 0.25 / 0.25 |" in table and "0.1 / 0.1 + MAVLink-like" in table
     specs = bench._parse_latencies("0.1,0.25m")
     assert specs == [bench.LinkSpec(0.1, 0.1, False), bench.LinkSpec(0.25, 0.25, True)]
+
+
+def test_bench_fleet_engagement_runs_one_small_size():
+    """bench/bench_fleet_engagement.py (issue 12) end to end at N = 4: the plan and a few
+    ticks timed in its child process, the table printed."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    out = subprocess.run(
+        [sys.executable, str(root / "bench" / "bench_fleet_engagement.py"), "--sizes", "4",
+         "--ticks", "3", "--rounds", "1"],
+        capture_output=True, text=True, cwd=root, timeout=240, check=False)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "| N | version | docking plan (CPU s) |" in out.stdout
+    assert "| 4 | this |" in out.stdout
