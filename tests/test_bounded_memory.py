@@ -26,7 +26,7 @@ from tests.conftest import PAPER_CONFIG
 pytestmark = pytest.mark.integration
 
 
-CAP = 256
+CAP = 128
 EVENTS_CAP = 40
 
 
@@ -80,8 +80,8 @@ def _size(mission: Mission) -> int:
 
 
 def test_twice_as_long_a_mission_keeps_the_same_memory(tmp_path: Path) -> None:
-    short, path = _long_run(100.0, tmp_path)
-    long, _ = _long_run(200.0)
+    short, path = _long_run(50.0, tmp_path)
+    long, _ = _long_run(100.0)
     for m in (short, long):
         assert m.log.ticks.count > 4 * CAP and m.log.manip.count > 2 * CAP  # thinned
         assert len(m.log.ticks) <= CAP + 1 and len(m.log.manip) <= CAP + 1

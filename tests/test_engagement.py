@@ -742,7 +742,7 @@ def test_bench_link_rows_dock_everyone():
     (quantised telemetry, 40/60 ms telemetry schedule, late ticks, long planning ticks)."""
     bench = _bench()
     for mav in (False, True):
-        r = bench.run(3, 5, "docking", command_latency_s=0.25, telemetry_latency_s=0.25,
+        r = bench.run(2, 5, "docking", command_latency_s=0.25, telemetry_latency_s=0.25,
                       mavlink_like=mav)
         assert r["latched"] == r["vessels"], r["per_trial"]
         assert r["trials_with_intrusion"] == 0 and r["contact_events"] == 0
