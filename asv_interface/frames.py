@@ -138,8 +138,7 @@ class GeodeticOrigin:
     def geodetic_from_enu(self, enu_m: np.ndarray) -> tuple[float, float, float]:
         e = np.zeros(3)
         e[: len(enu_m)] = enu_m
-        ecef = ecef_from_geodetic(self.lat_deg, self.lon_deg, self.alt_m) + self._rotation().T @ e
-        return geodetic_from_ecef(ecef)
+        return geodetic_from_ecef(self._ecef_m + self._rotation_cached.T @ e)
 
 
 @dataclass(frozen=True)
@@ -159,21 +158,23 @@ class LocalNedFrame:
     lon_deg: float
     alt_m: float = 0.0
 
+    @functools.cached_property
+    def _local(self) -> GeodeticOrigin:  # the frame's own tangent plane, made once per frame
+        return GeodeticOrigin(self.lat_deg, self.lon_deg, self.alt_m)
+
     def _origin_enu(self) -> np.ndarray:
         return self.world.enu_from_geodetic(self.lat_deg, self.lon_deg, self.alt_m)
 
     def ned_from_world(self, position_world_m: np.ndarray) -> np.ndarray:
         """World ENU [x, y] -> this frame's [north, east] (m)."""
-        local = GeodeticOrigin(self.lat_deg, self.lon_deg, self.alt_m)
         lat, lon, alt = self.world.geodetic_from_enu(np.asarray(position_world_m, dtype=float))
-        enu = local.enu_from_geodetic(lat, lon, alt)
+        enu = self._local.enu_from_geodetic(lat, lon, alt)
         return np.array([enu[1], enu[0]])
 
     def world_from_ned(self, position_ned_m: np.ndarray) -> np.ndarray:
         """This frame's [north, east] (m) -> world ENU [x, y]."""
-        local = GeodeticOrigin(self.lat_deg, self.lon_deg, self.alt_m)
         n, e = float(position_ned_m[0]), float(position_ned_m[1])
-        lat, lon, alt = local.geodetic_from_enu(np.array([e, n, 0.0]))
+        lat, lon, alt = self._local.geodetic_from_enu(np.array([e, n, 0.0]))
         return self.world.enu_from_geodetic(lat, lon, alt)[:2]
 
 

@@ -21,8 +21,6 @@ from asv_interface.frames import (
     GeodeticOrigin,
     LocalNedFrame,
     degrees_to_e7,
-    ecef_from_geodetic,
-    geodetic_from_ecef,
     heading_cdeg_from_theta_enu,
     ned_from_enu,
     yaw_ned_from_theta_enu,
@@ -92,10 +90,6 @@ class TelemetryEncoder:
     def __init__(self, world: World, origin: GeodeticOrigin) -> None:
         self.world = world
         self.origin = origin
-        # what GeodeticOrigin.geodetic_from_enu recomputes on every call (the same numbers)
-        self._ecef0 = ecef_from_geodetic(origin.lat_deg, origin.lon_deg, origin.alt_m)
-        self._rot_t = origin._rotation().T
-        self._frames: dict[LocalNedFrame, tuple[np.ndarray, np.ndarray]] = {}
 
     def message(self, ep: Endpoint, mid: int, now: float) -> Any | None:
         """Message ``mid`` from endpoint ``ep`` at ``now``; None: not available (yet)."""
@@ -103,31 +97,9 @@ class TelemetryEncoder:
             return self.tracker_message(ep, mid, now)
         return self.vessel_message(ep, mid, now)
 
-    def _geodetic_deg(self, xy: np.ndarray) -> tuple[float, float, float]:
-        """``origin.geodetic_from_enu([x, y, 0])``, the same arithmetic without recomputing
-        the origin's ECEF position and rotation on every call."""
-        e = np.zeros(3)
-        e[:2] = xy[:2]
-        return geodetic_from_ecef(self._ecef0 + self._rot_t @ e)
-
     def _geodetic(self, xy: np.ndarray) -> tuple[int, int, int]:
-        lat, lon, alt = self._geodetic_deg(xy)
+        lat, lon, alt = self.origin.geodetic_from_enu(xy)
         return degrees_to_e7(lat), degrees_to_e7(lon), int(round(alt * 1000.0))
-
-    def _ned_in(self, frame: LocalNedFrame, xy: np.ndarray) -> np.ndarray:
-        """``frame.ned_from_world(xy)``, the same arithmetic with the frame origin's ECEF
-        position and rotation computed once per frame."""
-        cached = self._frames.get(frame)
-        if cached is None:
-            local = GeodeticOrigin(frame.lat_deg, frame.lon_deg, frame.alt_m)
-            cached = (ecef_from_geodetic(frame.lat_deg, frame.lon_deg, frame.alt_m),
-                      local._rotation())
-            if len(self._frames) > 4 * max(1, self.world.vessel_count):
-                self._frames.clear()  # frames of vessels rebooted many times: start over
-            self._frames[frame] = cached
-        lat, lon, alt = self._geodetic_deg(np.asarray(xy, dtype=float))
-        enu = cached[1] @ (ecef_from_geodetic(lat, lon, alt) - cached[0])
-        return np.array([enu[1], enu[0]])
 
     def _global_position(
         self, enc: Any, boot_ms: int, pose: np.ndarray, vel_enu: np.ndarray
@@ -213,7 +185,7 @@ class TelemetryEncoder:
         boot_ms = ap.time_boot_ms(now)
         boot_us = int(round(ap.time_since_boot_s(now) * 1e6))
         if mid == M.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
-            ned = self._ned_in(frame, pose[:2])
+            ned = frame.ned_from_world(pose[:2])
             v_ned = ned_from_enu(vel)
             return enc.local_position_ned_encode(boot_ms, float(ned[0]), float(ned[1]), 0.0,
                                                  float(v_ned[0]), float(v_ned[1]), 0.0)
@@ -225,7 +197,7 @@ class TelemetryEncoder:
             if ap.home_world is None:
                 return None
             lat, lon, alt = self._geodetic(ap.home_world)
-            ned = self._ned_in(frame, ap.home_world)
+            ned = frame.ned_from_world(ap.home_world)
             return enc.home_position_encode(lat, lon, alt, float(ned[0]), float(ned[1]), 0.0,
                                             [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, boot_us)
         return None
