@@ -22,7 +22,6 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from controllers.angles import world_to_body_point
 from controllers.hull import ConvexHull
@@ -65,6 +64,8 @@ def neighbour_pairs(positions_world: np.ndarray, latched: np.ndarray,
     kidx = np.flatnonzero(known)
     if len(kidx) < 2 or not free.any():
         return np.zeros((0, 2), int)
+    from scipy.spatial import cKDTree  # only large fleets search (~0.7 s import)
+
     pts = pos[kidx]
     tree = cKDTree(pts)
     is_free = free[kidx]

@@ -216,8 +216,13 @@ def test_both_transports_leave_the_same_state(pair: Pair) -> None:
     assert view[NO_GRIPPER][2] is True and s[NO_GRIPPER]["gripper_servo"] is None
     assert view[0][2] is (pair.cfg.sim.gripper == "servo")
     if pair.cfg.sim.gripper == "sensing":
-        for t in (pair.inproc, pair.mavlink):
-            assert t.observe().vessels[0].status_text.startswith("Gripper grab failed")
+        # the in-process status is there at once; over MAVLink the refusal's STATUSTEXT
+        # follows the "grabbing" one (polled, the commands re-sent as the mission would)
+        assert pair.inproc.observe().vessels[0].status_text.startswith("Gripper grab failed")
+        deadline = time.monotonic() + 6.0
+        while not pair.mavlink.observe().vessels[0].status_text.startswith("Gripper grab failed"):
+            assert time.monotonic() < deadline, pair.mavlink.observe().vessels[0].status_text
+            time.sleep(0.02)
     pair.step([(0, GripperCommand(False)), (NO_GRIPPER, GripperCommand(False))])
     assert not any(v[2] for v in vessel_view(pair.inproc.observe()))
     pair.step([(i, ArmCommand(False)) for i in everyone],

@@ -133,9 +133,14 @@ def test_sigkilled_run_is_readable_to_within_a_second(tmp_path: Path) -> None:
 
 def test_runs_never_overwrite_each_other(tmp_path: Path, monkeypatch, capsys) -> None:
     monkeypatch.chdir(tmp_path)
-    args = ["simulate", "--config", str(PAPER_CONFIG), "--quiet", "--no-figures"]
-    assert cli.main(args) == 0
-    assert cli.main(args) == 0  # same second, same mission: a second directory
+    # the paper's mission cut to 3 s (it ends "failed", exit 1): what is checked here is
+    # where each run's log goes, not the mission, so five runs cost seconds, not a minute
+    short = tmp_path / "short.toml"
+    short.write_text(PAPER_CONFIG.read_text().replace("max_duration_s = 600.0",
+                                                       "max_duration_s = 3.0", 1))
+    args = ["simulate", "--config", str(short), "--quiet", "--no-figures"]
+    assert cli.main(args) == 1
+    assert cli.main(args) == 1  # same second, same mission: a second directory
     runs = sorted((tmp_path / "runs").iterdir())
     assert len(runs) == 2 and all(r.name.endswith("paper-section-iv") or "-paper-section-iv"
                                   in r.name for r in runs)
@@ -148,10 +153,11 @@ def test_runs_never_overwrite_each_other(tmp_path: Path, monkeypatch, capsys) ->
     assert len(err) == 1 and "not empty" in err[0] and "--force" in err[0]
     assert (runs[0] / "mission.mcap").read_bytes() == before
     (runs[0] / "fig8_object_motion.png").write_bytes(b"from an older run")
-    assert cli.main([*args, "--out", str(runs[0]), "--force"]) == 0
+    assert cli.main([*args, "--out", str(runs[0]), "--force"]) == 1
     assert not (runs[0] / "fig8_object_motion.png").exists()  # --no-figures: none left over
     assert (runs[0] / "mission.mcap").read_bytes() != before
-    assert cli.main([*args, "--out", str(tmp_path / "fresh")]) == 0  # new or empty: fine
+    assert cli.main([*args, "--out", str(tmp_path / "fresh")]) == 1  # new or empty: fine
+    assert (tmp_path / "fresh" / "mission.mcap").stat().st_size > 0
 
 
 def test_plot_of_a_log_without_figure_data_says_so(tmp_path: Path, capsys) -> None:

@@ -10,7 +10,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from asv_interface.config import load_config
-from gcs import plots
+from gcs import figure_drawing, plots
 from gcs.mission import Mission
 from gcs.runner import run_mission
 from gcs.transport_inproc import InProcessTransport
@@ -39,7 +39,7 @@ def _legend(ax) -> list[str]:
 
 @pytest.mark.integration  # goal_change_data flies a whole mission
 def test_fig8_errors_in_their_own_panel_and_every_target(goal_change_data) -> None:
-    fig = plots._fig8(goal_change_data)
+    fig = figure_drawing._fig8(goal_change_data)
     ax, ex = fig.axes
     fig.canvas.draw()
     a, b = ax.get_window_extent(), ex.get_window_extent()
@@ -55,18 +55,18 @@ def test_fig8_errors_in_their_own_panel_and_every_target(goal_change_data) -> No
 
 @pytest.mark.integration  # goal_change_data flies a whole mission
 def test_fig6_units_on_every_axis_fig5_unit_and_legends(goal_change_data) -> None:
-    fig = plots._fig6(goal_change_data)
+    fig = figure_drawing._fig6(goal_change_data)
     for ax in fig.axes:
         assert "per N" in ax.get_xlabel() and "per N" in ax.get_ylabel()
     plt.close(fig)
-    fig = plots._fig5(goal_change_data)
+    fig = figure_drawing._fig5(goal_change_data)
     assert "[" in fig.axes[0].get_ylabel() and "per N" in fig.axes[0].get_ylabel()
     plt.close(fig)
-    fig = plots._fig4(goal_change_data)
+    fig = figure_drawing._fig4(goal_change_data)
     assert {"thrust direction (initial)", "thrust direction (final)", "initial phantoms",
             "attachment poses"} <= set(_legend(fig.axes[0]))
     plt.close(fig)
-    fig = plots._fig7(goal_change_data)
+    fig = figure_drawing._fig7(goal_change_data)
     assert {"start", "attachment target", "object"} <= set(_legend(fig.axes[0]))
     plt.close(fig)
 

@@ -48,6 +48,9 @@ from vehicle_sim.boat_model import (
 VESSEL_MODELS = ("ideal", "ardupilot")
 GRIPPER_KINDS = ("sensing", "servo")
 
+# contact scoring measures every pair up to this many vessels, a neighbour search beyond
+ALL_PAIRS_UP_TO_VESSELS = 24
+
 
 @dataclass(frozen=True)
 class VesselSpec:
@@ -422,10 +425,13 @@ class World:
         if not self._vessels:
             return
         positions, latched = self.vessel_positions()
+        # a small fleet measures all its pairs (cheaper than a k-d tree search; the
+        # neighbour search finds a subset of them holding the same result)
+        pairs = (None if len(positions) <= ALL_PAIRS_UP_TO_VESSELS
+                 else neighbour_pairs(positions, latched, self.contact_distance_m))
         score = score_contacts(self.object_spec.hull, self.object_pose, positions, latched,
                                self._in_contact, self.contact_distance_m,
-                               candidate_pairs=neighbour_pairs(positions, latched,
-                                                               self.contact_distance_m))
+                               candidate_pairs=pairs)
         self.stats.max_hull_intrusion_m = max(self.stats.max_hull_intrusion_m,
                                               score.max_intrusion_m)
         self.stats.min_vessel_distance_m = min(self.stats.min_vessel_distance_m,
