@@ -76,6 +76,24 @@ def neighbour_pairs(positions_world: np.ndarray, latched: np.ndarray,
     return kidx[np.concatenate([close, np.column_stack([me, other])])]
 
 
+#: up to this many vessels the scoring measures every pair; a neighbour search beyond
+ALL_PAIRS_UP_TO_VESSELS = 24
+
+
+def candidate_pairs(positions_world: np.ndarray, latched: np.ndarray,
+                    contact_distance_m: float) -> np.ndarray | None:
+    """The pairs :func:`score_contacts` should measure: all of them (``None``) for a fleet of
+    at most ``ALL_PAIRS_UP_TO_VESSELS``, else :func:`neighbour_pairs` (a subset holding the
+    same result, cheaper only for large fleets).
+
+    >>> candidate_pairs(np.zeros((3, 2)), np.zeros(3, bool), 0.3) is None
+    True
+    """
+    if len(positions_world) <= ALL_PAIRS_UP_TO_VESSELS:
+        return None
+    return neighbour_pairs(positions_world, latched, contact_distance_m)
+
+
 def score_contacts(
     hull: ConvexHull,
     object_pose_world: np.ndarray,

@@ -8,7 +8,8 @@ spacing, and the pairs within the contact distance for the contact events, so th
 grows ~ n log n with the fleet.
 
 The rule is :func:`controllers.contact_scoring.score_contacts` (shared with the
-simulator's world), given the pairs the k-d tree found (:func:`neighbour_pairs`). In short:
+simulator's world), given the pairs :func:`candidate_pairs` picks (all of a small fleet's,
+else those a k-d tree found). In short:
 a free vessel (known pose, not latched) deeper inside the hull than before raises the
 maximum intrusion, except one seen within the telemetry's position grid of the surface just
 after its grab was sent (the latch race); spacing and contacts count every pair of known
@@ -25,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from controllers.contact_scoring import neighbour_pairs, score_contacts
+from controllers.contact_scoring import candidate_pairs, score_contacts
 from controllers.hull import ConvexHull
 
 
@@ -70,7 +71,7 @@ def observe_fleet_geometry(
     score = score_contacts(hull, object_pose_world, poses[:, :2], latched, in_contact,
                            contact_distance_m, exempt=grab_race,
                            surface_tolerance_m=surface_tolerance_m,
-                           candidate_pairs=neighbour_pairs(poses[:, :2], latched,
+                           candidate_pairs=candidate_pairs(poses[:, :2], latched,
                                                            contact_distance_m))
     in_contact.clear()
     in_contact |= score.in_contact

@@ -25,7 +25,7 @@ import numpy as np
 from controllers.angles import body_to_world_point, rotation_2d, world_to_body_point, wrap_angle_rad
 from controllers.attachment import DEFAULT_ACHIEVABLE_CONE_RAD
 from controllers.capability import thrust_jacobian
-from controllers.contact_scoring import neighbour_pairs, score_contacts
+from controllers.contact_scoring import candidate_pairs, score_contacts
 from controllers.hull import ConvexHull
 from controllers.kinematics import (
     PAPER_HEADING_GAIN_K_U,
@@ -47,9 +47,6 @@ from vehicle_sim.boat_model import (
 
 VESSEL_MODELS = ("ideal", "ardupilot")
 GRIPPER_KINDS = ("sensing", "servo")
-
-# contact scoring measures every pair up to this many vessels, a neighbour search beyond
-ALL_PAIRS_UP_TO_VESSELS = 24
 
 
 @dataclass(frozen=True)
@@ -425,10 +422,7 @@ class World:
         if not self._vessels:
             return
         positions, latched = self.vessel_positions()
-        # a small fleet measures all its pairs (cheaper than a k-d tree search; the
-        # neighbour search finds a subset of them holding the same result)
-        pairs = (None if len(positions) <= ALL_PAIRS_UP_TO_VESSELS
-                 else neighbour_pairs(positions, latched, self.contact_distance_m))
+        pairs = candidate_pairs(positions, latched, self.contact_distance_m)
         score = score_contacts(self.object_spec.hull, self.object_pose, positions, latched,
                                self._in_contact, self.contact_distance_m,
                                candidate_pairs=pairs)
