@@ -48,6 +48,7 @@ def drain():
 for _ in range(20): srv._step()
 drain()
 fleet, tel = srv.fleet, srv.telemetry
+send = getattr(tel, "fast_message", tel.message)  # the scheduler's own (older trees: message)
 c0 = time.process_time()
 for _ in range(100): fleet.step()
 step_s = time.process_time() - c0
@@ -56,7 +57,7 @@ c0 = time.process_time()
 for k in range(50):
     t = now + 0.02 * k
     for ep in srv._all_endpoints():
-        ep.send_due_telemetry(t, tel.message)
+        ep.send_due_telemetry(t, send)
     drain()
 tel_s = time.process_time() - c0
 srv.stop()

@@ -321,7 +321,7 @@ class SimulatorServer:
         if self._steps % self._tel_every == 0:
             endpoints = self._all_endpoints()
             for ep in endpoints:
-                ep.send_due_telemetry(now, self.telemetry.message)
+                ep.send_due_telemetry(now, self.telemetry.fast_message)
             self.telemetry_account.update(endpoints, now, time.monotonic())
 
     # --- receive -------------------------------------------------------------------------------

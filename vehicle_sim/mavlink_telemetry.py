@@ -37,6 +37,7 @@ from asv_interface.mavlink_vocab import (  # from pymavlink, not retyped
     MAV_TYPE_GENERIC,
     MAV_TYPE_SURFACE_BOAT,
 )
+from vehicle_sim import mavlink_frames as frames
 from vehicle_sim.autopilot import MODE_GUIDED, MODE_HOLD, MODE_MANUAL, RoverAutopilot
 from vehicle_sim.mavlink_endpoint import Endpoint
 from vehicle_sim.world import World
@@ -84,6 +85,14 @@ def heartbeat_base_mode(mode: int, armed: bool) -> int:
     return base
 
 
+def _emit(enc: Any, packer: frames.FramePacker, values: tuple[Any, ...], fast: bool) -> Any:
+    """``values`` as a :class:`~vehicle_sim.mavlink_frames.FastMessage` (``fast``) or as
+    pymavlink's message from codec ``enc``: the same bytes when packed."""
+    if fast:
+        return frames.FastMessage(packer, values)
+    return getattr(enc, packer.encode_name)(*values)
+
+
 class TelemetryEncoder:
     """Messages about ``world`` (geodetic positions about ``origin``)."""
 
@@ -91,25 +100,34 @@ class TelemetryEncoder:
         self.world = world
         self.origin = origin
 
-    def message(self, ep: Endpoint, mid: int, now: float) -> Any | None:
-        """Message ``mid`` from endpoint ``ep`` at ``now``; None: not available (yet)."""
+    def message(self, ep: Endpoint, mid: int, now: float, fast: bool = False) -> Any | None:
+        """Message ``mid`` from endpoint ``ep`` at ``now``; None: not available (yet).
+        A pymavlink message, or with ``fast`` for the hot types (GLOBAL_POSITION_INT,
+        ATTITUDE, LOCAL_POSITION_NED, HEARTBEAT, VFR_HUD) a
+        :class:`~vehicle_sim.mavlink_frames.FastMessage` that packs the same bytes."""
         if ep.autopilot is None:
-            return self.tracker_message(ep, mid, now)
-        return self.vessel_message(ep, mid, now)
+            return self.tracker_message(ep, mid, now, fast)
+        return self.vessel_message(ep, mid, now, fast)
+
+    def fast_message(self, ep: Endpoint, mid: int, now: float) -> Any | None:
+        """:meth:`message` with ``fast`` (what the stream scheduler sends)."""
+        if ep.autopilot is None:
+            return self.tracker_message(ep, mid, now, True)
+        return self.vessel_message(ep, mid, now, True)
 
     def _geodetic(self, xy: np.ndarray) -> tuple[int, int, int]:
         lat, lon, alt = self.origin.geodetic_from_enu(xy)
         return degrees_to_e7(lat), degrees_to_e7(lon), int(round(alt * 1000.0))
 
     def _global_position(
-        self, enc: Any, boot_ms: int, pose: np.ndarray, vel_enu: np.ndarray
+        self, enc: Any, boot_ms: int, pose: np.ndarray, vel_enu: np.ndarray, fast: bool
     ) -> Any:
         lat, lon, alt = self._geodetic(pose[:2])
         v_ned = ned_from_enu(vel_enu)
-        return enc.global_position_int_encode(
+        return _emit(enc, frames.GLOBAL_POSITION_INT, (
             boot_ms, lat, lon, alt, 0,
             clamp_int(v_ned[0] * 100, -32768, 32767), clamp_int(v_ned[1] * 100, -32768, 32767),
-            0, heading_cdeg_from_theta_enu(float(pose[2])))
+            0, heading_cdeg_from_theta_enu(float(pose[2]))), fast)
 
     def _ekf_frame(self, ep: Endpoint) -> LocalNedFrame | None:
         ap = ep.autopilot
@@ -121,10 +139,11 @@ class TelemetryEncoder:
             ep.ekf_frame = LocalNedFrame(self.origin, lat, lon, alt)
         return ep.ekf_frame
 
-    def vessel_message(self, ep: Endpoint, mid: int, now: float) -> Any | None:
+    def vessel_message(self, ep: Endpoint, mid: int, now: float,
+                       fast: bool = False) -> Any | None:
         ap = ep.autopilot
         assert ap is not None
-        status = self._status_message(ep, ap, mid, now)
+        status = self._status_message(ep, ap, mid, now, fast)
         if status is not None:
             return status
         enc = ep.encoder
@@ -133,27 +152,28 @@ class TelemetryEncoder:
         vel = self.world.vessel_velocity(ep.index)
         if mid == M.MAVLINK_MSG_ID_ATTITUDE:
             rate_enu = self.world.vessel_yaw_rate(ep.index)  # CCW +; NED's yawspeed is CW +
-            return enc.attitude_encode(boot_ms, 0.0, 0.0, yaw_ned_from_theta_enu(float(pose[2])),
-                                       0.0, 0.0, -rate_enu)
+            return _emit(enc, frames.ATTITUDE, (
+                boot_ms, 0.0, 0.0, yaw_ned_from_theta_enu(float(pose[2])), 0.0, 0.0, -rate_enu),
+                fast)
         if mid == M.MAVLINK_MSG_ID_VFR_HUD:
             hdg = heading_cdeg_from_theta_enu(float(pose[2])) // 100
             throttle = clamp_int(abs(ap.throttle_fraction) * 100.0, 0, 100)
-            return enc.vfr_hud_encode(0.0, float(np.hypot(vel[0], vel[1])), hdg, throttle,
-                                      self.origin.alt_m, 0.0)
+            return _emit(enc, frames.VFR_HUD, (0.0, float(np.hypot(vel[0], vel[1])), hdg,
+                                               throttle, self.origin.alt_m, 0.0), fast)
         if not ap.gps_ok(now):
             return None  # no fix yet: no positions, no origin
         if mid == M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
-            return self._global_position(enc, boot_ms, pose, vel)
-        return self._local_message(ep, ap, mid, now, pose, vel)
+            return self._global_position(enc, boot_ms, pose, vel, fast)
+        return self._local_message(ep, ap, mid, now, pose, vel, fast)
 
     def _status_message(self, ep: Endpoint, ap: RoverAutopilot, mid: int,
-                        now: float) -> Any | None:
+                        now: float, fast: bool = False) -> Any | None:
         """The messages about the autopilot itself (no world state in them)."""
         enc = ep.encoder
         if mid == M.MAVLINK_MSG_ID_HEARTBEAT:
-            return enc.heartbeat_encode(MAV_TYPE_SURFACE_BOAT, MAV_AUTOPILOT_ARDUPILOTMEGA,
-                                        heartbeat_base_mode(ap.mode, ap.armed), ap.mode,
-                                        ap.system_status, 3)
+            return _emit(enc, frames.HEARTBEAT, (
+                MAV_TYPE_SURFACE_BOAT, MAV_AUTOPILOT_ARDUPILOTMEGA,
+                heartbeat_base_mode(ap.mode, ap.armed), ap.mode, ap.system_status, 3), fast)
         if mid == M.MAVLINK_MSG_ID_SYS_STATUS:
             present = SENSORS_PRESENT
             health = present if ap.gps_ok(now) else present & ~32
@@ -176,7 +196,7 @@ class TelemetryEncoder:
         return None
 
     def _local_message(self, ep: Endpoint, ap: RoverAutopilot, mid: int, now: float,
-                       pose: np.ndarray, vel: np.ndarray) -> Any | None:
+                       pose: np.ndarray, vel: np.ndarray, fast: bool = False) -> Any | None:
         """The messages in the vessel's EKF frame (after its GPS fix set the origin)."""
         frame = self._ekf_frame(ep)
         if frame is None:
@@ -187,8 +207,9 @@ class TelemetryEncoder:
         if mid == M.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
             ned = frame.ned_from_world(pose[:2])
             v_ned = ned_from_enu(vel)
-            return enc.local_position_ned_encode(boot_ms, float(ned[0]), float(ned[1]), 0.0,
-                                                 float(v_ned[0]), float(v_ned[1]), 0.0)
+            return _emit(enc, frames.LOCAL_POSITION_NED, (
+                boot_ms, float(ned[0]), float(ned[1]), 0.0, float(v_ned[0]), float(v_ned[1]),
+                0.0), fast)
         if mid == M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN:
             return enc.gps_global_origin_encode(degrees_to_e7(frame.lat_deg),
                                                 degrees_to_e7(frame.lon_deg),
@@ -202,19 +223,21 @@ class TelemetryEncoder:
                                             [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, boot_us)
         return None
 
-    def tracker_message(self, ep: Endpoint, mid: int, now: float) -> Any | None:
+    def tracker_message(self, ep: Endpoint, mid: int, now: float,
+                        fast: bool = False) -> Any | None:
         enc = ep.encoder
         boot_ms = int(round(now * 1000.0)) & 0xFFFFFFFF
         pose = self.world.object_pose
         vel = self.world.object_velocity
         if mid == M.MAVLINK_MSG_ID_HEARTBEAT:
-            return enc.heartbeat_encode(MAV_TYPE_GENERIC, MAV_AUTOPILOT_INVALID, 0, 0,
-                                        MAV_STATE_ACTIVE, 3)
+            return _emit(enc, frames.HEARTBEAT, (MAV_TYPE_GENERIC, MAV_AUTOPILOT_INVALID, 0, 0,
+                                                 MAV_STATE_ACTIVE, 3), fast)
         if mid == M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
-            return self._global_position(enc, boot_ms, pose, vel[:2])
+            return self._global_position(enc, boot_ms, pose, vel[:2], fast)
         if mid == M.MAVLINK_MSG_ID_ATTITUDE:
-            return enc.attitude_encode(boot_ms, 0.0, 0.0, yaw_ned_from_theta_enu(float(pose[2])),
-                                       0.0, 0.0, -float(vel[2]))
+            return _emit(enc, frames.ATTITUDE, (
+                boot_ms, 0.0, 0.0, yaw_ned_from_theta_enu(float(pose[2])), 0.0, 0.0,
+                -float(vel[2])), fast)
         return None
 
 
