@@ -188,11 +188,11 @@ class AutopilotCore:
             self.ekf_origin_world = self.world.vessel_pose(self.index)[:2].copy()
         if self.home_world is not None and self.armed:
             return  # home is kept while armed (no pose needed)
-        pos = self.world.vessel_pose(self.index)[:2]
+        x, y = self.world.vessel_xy(self.index)
         home = self.home_world
-        if home is None or math.hypot(float(pos[0] - home[0]),
-                                      float(pos[1] - home[1])) > HOME_MOVE_THRESHOLD_M:
-            self.home_world = pos.copy()
+        if home is None or math.hypot(float(x - home[0]),
+                                      float(y - home[1])) > HOME_MOVE_THRESHOLD_M:
+            self.home_world = np.array([x, y])
 
     @property
     def system_status(self) -> int:
@@ -242,6 +242,8 @@ class AutopilotCore:
         self._actuate(now_s, dt)
 
     def _expire_overrides(self, now_s: float) -> None:
+        if not self._overrides:
+            return  # (the common case: nothing to expire, no parameter lookup)
         timeout = float(self.params["RC_OVERRIDE_TIME"])
         if timeout < 0:  # -1: overrides never time out
             return

@@ -117,6 +117,10 @@ class Endpoint:
     #: REQUEST_DATA_STREAM) and how many of those went out (``telemetry_delivered``)
     requested_hz: float = 0.0
     telemetry_delivered: int = 0
+    #: the earliest ``next_due_s`` of the running streams after the last scheduler pass
+    #: (-inf: not known; reset whenever a schedule changes), so a tick with nothing due
+    #: costs one comparison
+    next_due_s: float = field(default=-math.inf, repr=False)
 
     def __post_init__(self) -> None:
         for key in BASE_COUNTERS:
@@ -280,15 +284,22 @@ class Endpoint:
         yet, e.g. no GPS fix: retried on the next tick)."""
         if self.peer is None and not self.peers:
             return
+        if now_s + 1e-9 < self.next_due_s:
+            return  # no stream due (the loop below would skip every one)
         if not self.radio_up(now_s):
             return
         dests: list[Address] | None = None
+        earliest = math.inf
         for mid, st in self.streams.items():
-            if st.interval_s is None or now_s + 1e-9 < st.next_due_s:
+            if st.interval_s is None:
+                continue
+            if now_s + 1e-9 < st.next_due_s:
+                earliest = min(earliest, st.next_due_s)
                 continue
             msg = message(self, mid, now_s)
             if msg is None:
                 self.count("tx_unavailable")
+                earliest = -math.inf  # retried on the next tick
                 continue
             if dests is None:
                 dests = self.destinations(now_s)  # the same for every stream of this tick
@@ -300,6 +311,8 @@ class Endpoint:
             st.next_due_s += st.interval_s
             if st.next_due_s <= now_s:
                 st.next_due_s = now_s + st.interval_s
+            earliest = min(earliest, st.next_due_s)
+        self.next_due_s = earliest
 
     def set_interval(self, mid: int, interval_us: float, now_s: float) -> int:
         """MAV_CMD_SET_MESSAGE_INTERVAL: < 0 off, 0 the default, else that many us."""
@@ -320,6 +333,7 @@ class Endpoint:
         return MAV_RESULT_ACCEPTED
 
     def _update_requested_hz(self) -> None:
+        self.next_due_s = -math.inf  # a schedule changed (every caller changes one)
         self.requested_hz = sum(1.0 / st.interval_s for st in self.streams.values()
                                 if st.requested and st.interval_s)
 

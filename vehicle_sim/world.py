@@ -199,6 +199,16 @@ class World:
         p = body_to_world_point(self.object_pose, v.attachment_body[:2])
         return np.array([p[0], p[1], wrap_angle_rad(self.object_pose[2] + v.attachment_body[2])])
 
+    def vessel_xy(self, i: int) -> tuple[float, float]:
+        """Vessel i's world position, the same floats as ``vessel_pose(i)[:2]`` without
+        building the pose (a free vessel's: its own; a latched one's: from the object)."""
+        v = self._vessels[i]
+        if v.attachment_body is None:
+            p = v.pose
+            return p[0], p[1]
+        q = body_to_world_point(self.object_pose, v.attachment_body[:2])
+        return q[0], q[1]
+
     def vessel_positions(self) -> tuple[np.ndarray, np.ndarray]:
         """Every vessel's world position (n, 2), as :meth:`vessel_pose` gives it, and
         which are latched (n,), in one call."""
