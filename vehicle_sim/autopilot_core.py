@@ -219,6 +219,11 @@ class AutopilotCore:
     def _text(self, severity: int, text: str) -> None:
         self._status.append((severity, text))  # the server chunks > 50 chars
 
+    @property
+    def has_status_texts(self) -> bool:
+        """Whether :meth:`pop_status_texts` would return any (checked every step)."""
+        return bool(self._status)
+
     def pop_status_texts(self) -> list[tuple[int, str]]:
         """(severity, text) queued since the last call, oldest first."""
         out, self._status = self._status, []

@@ -269,8 +269,8 @@ class Endpoint:
     def flush_texts(self, now_s: float) -> None:
         """The autopilot's pending STATUSTEXTs, sent (or dropped if nobody could hear)."""
         ap = self.autopilot
-        if ap is None:
-            return
+        if ap is None or not ap.has_status_texts:
+            return  # (every step: nothing said, nothing to pop)
         texts = ap.pop_status_texts()
         if not ap.radio_up(now_s):
             return  # said while nobody could hear it

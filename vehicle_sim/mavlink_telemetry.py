@@ -62,6 +62,7 @@ def clamp_int(v: float, lo: int, hi: int) -> int:
     >>> clamp_int(40000.4, -32768, 32767), clamp_int(float("nan"), 0, 100)
     (32767, 0)
     """
+    v = float(v)  # a numpy scalar's round() is several times slower (the same integer)
     if not math.isfinite(v):
         return 0
     return int(max(lo, min(hi, round(v))))
