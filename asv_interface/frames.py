@@ -98,7 +98,9 @@ def geodetic_from_ecef(ecef_m: np.ndarray) -> tuple[float, float, float]:
     for _ in range(8):  # converges to < 1e-12 rad in a few iterations near the surface
         n = WGS84_A_M / math.sqrt(1.0 - WGS84_E2 * math.sin(lat) ** 2)
         alt = p / math.cos(lat) - n
-        lat = math.atan2(z, p * (1.0 - WGS84_E2 * n / (n + alt)))
+        previous, lat = lat, math.atan2(z, p * (1.0 - WGS84_E2 * n / (n + alt)))
+        if lat == previous:  # a fixed point: the remaining iterations would change nothing
+            break
     return math.degrees(lat), math.degrees(lon), alt
 
 

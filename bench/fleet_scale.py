@@ -477,13 +477,16 @@ def markdown(rows: list[dict[str, Any]], seconds: float) -> str:
                 f"| {m['cpu_us_per_msg']:.0f} | {r['floor_us']:.0f} "
                 f"| {m['cpu_us_per_msg'] / r['floor_us']:.1f}x | {m['cpu_frac']:.2f} |")
     lines += ["", "| N | simulator's own count: delivered/requested (sim time) | (wall) "
-              "| sim s per wall s |", "|---:|---:|---:|---:|"]
+              "| sim s per wall s | sim CPU s per sim s |", "|---:|---:|---:|---:|---:|"]
     for r in rows:
         st = r.get("sim_stats")
         if st:
+            cpu = st.get("cpu_s")  # the whole run's, start-up included
+            per_sim = "-" if cpu is None else f"{cpu / max(1e-9, st['sim_s']):.2f}"
             lines.append(f"| {r['n']} | {100 * st['delivered_of_requested_sim']:.1f} % "
                          f"| {100 * st['delivered_of_requested_wall']:.1f} % "
-                         f"| {st['sim_s'] / max(1e-9, st['wall_s']):.2f} |")
+                         f"| {st['sim_s'] / max(1e-9, st['wall_s']):.2f} "
+                         f"| {per_sim} |")
     lines += ["", "| N | pose paper (CPU s) | paper iterations | pose global (CPU s) "
               "| docking plan (CPU s) |", "|---:|---:|---:|---:|---:|"]
     for r in rows:

@@ -148,3 +148,32 @@ def test_the_endpoints_send_the_same_frames_either_way(paper_config_path: Any) -
     assert any(f[2] & M.MAVLINK_IFLAG_SIGNED for f in slow)
     assert {f[4] for f in slow} >= {254, 255, 0, 1}  # the sequence numbers wrapped
     assert len(slow) > 500 and fast == slow
+
+
+def _geodetic_from_ecef_8(ecef_m: np.ndarray) -> tuple[float, float, float]:
+    """asv_interface.frames.geodetic_from_ecef as it was: always 8 iterations."""
+    import math
+
+    from asv_interface.frames import WGS84_A_M, WGS84_E2
+    x, y, z = (float(v) for v in ecef_m)
+    lon = math.atan2(y, x)
+    p = math.hypot(x, y)
+    lat = math.atan2(z, p * (1.0 - WGS84_E2))
+    alt = 0.0
+    for _ in range(8):
+        n = WGS84_A_M / math.sqrt(1.0 - WGS84_E2 * math.sin(lat) ** 2)
+        alt = p / math.cos(lat) - n
+        lat = math.atan2(z, p * (1.0 - WGS84_E2 * n / (n + alt)))
+    return math.degrees(lat), math.degrees(lon), alt
+
+
+def test_geodetic_stops_at_its_fixed_point_with_the_same_bits() -> None:
+    """The telemetry's WGS84 conversion leaves its iteration once the latitude repeats
+    (each iteration is a function of the latitude alone): the same floats as 8 rounds."""
+    from asv_interface.frames import GeodeticOrigin, geodetic_from_ecef
+    rng = np.random.default_rng(12)
+    for lat0, lon0 in ((38.9786, -76.48), (0.0, 0.0), (-62.5, 170.0), (89.9, 10.0)):
+        origin = GeodeticOrigin(lat0, lon0, 0.0)
+        for enu in rng.uniform(-5000.0, 5000.0, (3000, 3)) * [1.0, 1.0, 0.01]:
+            ecef = origin._ecef_m + origin._rotation_cached.T @ enu
+            assert geodetic_from_ecef(ecef) == _geodetic_from_ecef_8(ecef)

@@ -4,8 +4,8 @@ Prints ``READY {"vessels": {...}, "tracker": port, "host": host}`` on stdout onc
 sockets are bound (ephemeral ports with ``--base-port 0``), then a status line on stderr
 every few seconds. Bad config: ``error: <field>: <problem>`` on stderr, exit 2.
 SIGINT / SIGTERM: clean stop, exit 0. On the way out a ``STATS {json}`` line on stderr:
-the telemetry delivered / requested (:meth:`SimulatorServer.telemetry_stats`); the status
-lines carry the same ratios so far.
+the telemetry delivered / requested (:meth:`SimulatorServer.telemetry_stats`) and the
+process's CPU seconds (``cpu_s``); the status lines carry the same ratios so far.
 """
 
 from __future__ import annotations
@@ -149,7 +149,8 @@ def main(argv: list[str] | None = None) -> int:
                           flush=True)
         finally:
             server.stop()
-            print("STATS " + json.dumps(server.telemetry_stats()), file=sys.stderr, flush=True)
+            stats = dict(server.telemetry_stats(), cpu_s=time.process_time())  # this process's
+            print("STATS " + json.dumps(stats), file=sys.stderr, flush=True)
     return 0
 
 
