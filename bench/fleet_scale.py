@@ -433,7 +433,11 @@ def run_size(n: int, seconds: float, plan_timeout_s: float, directory: Path,
                                       counters)
             row["streams_requested_per_s"] = 2 * cfg.gcs.telemetry_hz * n
         finally:
-            transport.close()
+            try:
+                transport.close()
+            except RuntimeError as exc:  # a failure on the way out must not lose the row
+                say(f"transport close failed: {type(exc).__name__}: {exc}")
+                row["close_error"] = f"{type(exc).__name__}: {exc}"
     row["sim_stats"] = _sim_stats(sim)
     return row
 
