@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from controllers.attachment.climb import _Climber
-from controllers.attachment.measure import _ADJ9, _COF_A, _COF_B, _COF_C, _COF_D
+from controllers.attachment.measure import _COF_A, _COF_B, _COF_C, _COF_D
 from controllers.attachment.pairs import _DENSE_BELOW
 
 
@@ -35,23 +35,19 @@ def _sweep(climber: _Climber, S: np.ndarray, TH: np.ndarray,
     value, _ = ev.evaluate(pts[..., 0], pts[..., 1], th)
     R, n = s.shape
     u = np.linspace(-1.0, 1.0, thetas) if thetas > 1 else np.zeros(1)
+    if ev.kind == "volume" and n >= _DENSE_BELOW:
+        return _sweep_large(climber, s, th, pts, value, grid, u)
     changed = np.zeros(R, dtype=bool)
-    fast = ev.kind == "volume" and n >= _DENSE_BELOW
     for j in range(n):
         cs, cth, cpts = _candidates(climber, grid, s, j, u)
         G = cs.shape[1]
-        if fast:
-            vals = _rank_one_values(climber, pts, th, j, cpts, cth)
-        else:
-            X = np.repeat(pts[:, None, :, 0], G, axis=1)
-            Y = np.repeat(pts[:, None, :, 1], G, axis=1)
-            T = np.repeat(th[:, None, :], G, axis=1)
-            X[:, :, j], Y[:, :, j], T[:, :, j] = cpts[..., 0], cpts[..., 1], cth
-            vals, _ = ev.evaluate(X, Y, T)  # (R, G)
+        X = np.repeat(pts[:, None, :, 0], G, axis=1)
+        Y = np.repeat(pts[:, None, :, 1], G, axis=1)
+        T = np.repeat(th[:, None, :], G, axis=1)
+        X[:, :, j], Y[:, :, j], T[:, :, j] = cpts[..., 0], cpts[..., 1], cth
+        vals, _ = ev.evaluate(X, Y, T)  # (R, G)
         if climber.sigma > 0 and n > 1:
-            ok = (_clear_near(climber, s, pts, j, cs, cpts) if fast
-                  else _clear_all(climber, pts, j, cpts))
-            vals = np.where(ok, vals, -np.inf)
+            vals = np.where(_clear_all(climber, pts, j, cpts), vals, -np.inf)
         g = np.argmax(vals, axis=1)
         rows = np.arange(R)
         best = vals[rows, g]
@@ -66,6 +62,93 @@ def _sweep(climber: _Climber, S: np.ndarray, TH: np.ndarray,
             value = np.where(better, best, value)
             changed |= better
     return s, th, changed
+
+
+def _sweep_large(climber: _Climber, s: np.ndarray, th: np.ndarray, pts: np.ndarray,
+                 value: np.ndarray, grid: tuple[np.ndarray, ...],
+                 u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`_sweep` for V and n >= 24 (issue 12), the same candidates and choices as the
+    general path, computed incrementally: the candidates packed against every phantom are
+    kept per row and recomputed only for the phantom that moved (phantom j's own are masked
+    out, which leaves the others in the general path's order); V by the rank-one update;
+    and per candidate the number of phantoms closer than sigma (and the sum of their
+    indices), updated when one moves: a candidate keeps sigma for phantom j if it has no
+    such phantom, or only j."""
+    R, n = s.shape
+    U = len(u)
+    gs, _, _, gth, gpts = grid
+    G0 = len(gs)
+    sig_on = climber.sigma > 0 and n > 1
+    cs = np.broadcast_to(gs, (R, G0))
+    cth = np.broadcast_to(gth, (R, G0))
+    cpts = np.broadcast_to(gpts, (R, G0, 2))
+    if sig_on:
+        ns, nth, npts = _packed(climber, s, u)
+        cs = np.concatenate([cs, ns], axis=1)
+        cth = np.concatenate([cth, nth], axis=1)
+        cpts = np.concatenate([cpts, npts], axis=1)
+        cnt, who = _conflicts(climber, cpts, pts)
+    prods = _products(cpts, cth)
+    rows = np.arange(R)
+    changed = np.zeros(R, dtype=bool)
+    for j in range(n):
+        vals = _rank_one_values(climber, pts, th, j, prods)
+        own = G0 + np.concatenate([np.arange(j * U, (j + 1) * U),
+                                   np.arange((n + j) * U, (n + j + 1) * U)])
+        if sig_on:
+            vals = np.where((cnt == 0) | ((cnt == 1) & (who == j)), vals, -np.inf)
+            vals[:, own] = -np.inf
+        g = np.argmax(vals, axis=1)
+        best = vals[rows, g]
+        moved = best > value * (1.0 + 1e-9)
+        if not moved.any():
+            continue
+        changed |= moved
+        m, gm = rows[moved], g[moved]
+        p_old = pts[m, j].copy()
+        s[m, j], th[m, j], pts[m, j] = cs[m, gm], cth[m, gm], cpts[m, gm]
+        value[m] = best[m]
+        if sig_on:  # phantom j's packed candidates follow it; the counts follow it
+            for p, sign in ((p_old, -1), (pts[m, j], 1)):
+                d = cpts[m] - p[:, None, :]
+                near = (d[..., 0] ** 2 + d[..., 1] ** 2 < climber.sigma**2) * sign
+                cnt[m] += near
+                who[m] += near * j
+            ms, mth, mpts = _packed(climber, s[m, j:j + 1], u)
+            cs[np.ix_(m, own)], cth[np.ix_(m, own)], cpts[np.ix_(m, own)] = ms, mth, mpts
+            cnt[np.ix_(m, own)], who[np.ix_(m, own)] = _conflicts(climber, mpts, pts[m])
+            prods[np.ix_(m, own)] = _products(mpts, mth)
+    return s, th, changed
+
+
+def _conflicts(climber: _Climber, cpts: np.ndarray,
+               pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per candidate (R, G): how many phantoms are closer than sigma, and the sum of their
+    indices (by the general path's formula for the distance)."""
+    R, G = cpts.shape[:2]
+    cnt = np.zeros((R, G), dtype=np.int64)
+    who = np.zeros((R, G), dtype=np.int64)
+    idx = np.arange(pts.shape[1])
+    step = max(1, 4096 // max(R, 1))
+    for a in range(0, G, step):
+        d = cpts[:, a:a + step, None, :] - pts[:, None, :, :]
+        near = d[..., 0] ** 2 + d[..., 1] ** 2 < climber.sigma**2
+        cnt[:, a:a + step] = near.sum(axis=-1)
+        who[:, a:a + step] = near @ idx
+    return cnt, who
+
+
+def _packed(climber: _Climber, anchors: np.ndarray,
+            u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The candidates packed at sigma against the ``anchors`` (R, m): sigma behind every
+    anchor, then sigma ahead of every anchor, each with the angles ``u`` across the cone
+    there (the general path's formulas); (R, 2 m len(u)) each, points (..., 2)."""
+    bd = climber.boundary
+    ns = np.concatenate([anchors - climber.sigma * (1 + 1e-6),
+                         anchors + climber.sigma * (1 + 1e-6)], axis=1)
+    ns, ne, nv = bd.locate(np.repeat(ns, len(u), axis=1))
+    nth = bd.project(ne, nv, bd.phi[ne] + bd.cone * np.tile(u, ns.shape[1] // len(u)))
+    return ns, nth, bd.points(ns, ne)
 
 
 def _candidates(climber: _Climber, grid: tuple[np.ndarray, ...], s: np.ndarray, j: int,
@@ -131,9 +214,19 @@ def _clear_near(climber: _Climber, s: np.ndarray, pts: np.ndarray, j: int, cs: n
     return ok
 
 
+def _products(cpts: np.ndarray, cth: np.ndarray) -> np.ndarray:
+    """Per candidate the products of its column c = [cos, sin, x sin - y cos] of eq. (3)'s
+    J that c^T adj c needs: [c0 c0, 2 c0 c1, 2 c0 c2, c1 c1, 2 c1 c2, c2 c2], (..., 6)."""
+    cc, ss = np.cos(cth), np.sin(cth)
+    k0, k1, k2 = cc, ss, cpts[..., 0] * ss - cpts[..., 1] * cc
+    return np.stack([k0 * k0, 2.0 * k0 * k1, 2.0 * k0 * k2, k1 * k1, 2.0 * k1 * k2, k2 * k2],
+                    axis=-1)
+
+
 def _rank_one_values(climber: _Climber, pts: np.ndarray, th: np.ndarray, j: int,
-                     cpts: np.ndarray, cth: np.ndarray) -> np.ndarray:
-    """V with phantom j replaced by each candidate, by the rank-one determinant update."""
+                     prods: np.ndarray) -> np.ndarray:
+    """V with phantom j replaced by each candidate (its :func:`_products`, (R, G, 6)), by
+    the rank-one determinant update det(N_j + c c^T) = det N_j + c^T adj(N_j) c."""
     c, sn = np.cos(th), np.sin(th)
     K = np.stack([c, sn, pts[..., 0] * sn - pts[..., 1] * c], axis=-2)  # (R, 3, n)
     kj = K[:, :, j]
@@ -141,9 +234,5 @@ def _rank_one_values(climber: _Climber, pts: np.ndarray, th: np.ndarray, j: int,
     Nf = Nm.reshape(Nm.shape[:-2] + (9,))
     cof = Nf[..., _COF_A] * Nf[..., _COF_B] - Nf[..., _COF_C] * Nf[..., _COF_D]
     det = np.sum(Nf[..., :3] * cof[..., :3], axis=-1)
-    adj = cof[..., _ADJ9].reshape(cof.shape[:-1] + (3, 3))
-    cc, ss = np.cos(cth), np.sin(cth)
-    kc = np.stack([cc, ss, cpts[..., 0] * ss - cpts[..., 1] * cc], axis=-1)  # (1|R, G, 3)
-    kc = np.broadcast_to(kc, (len(K),) + kc.shape[1:])
-    quad = np.einsum("rgi,rij,rgj->rg", kc, adj, kc)
+    quad = (prods @ cof[..., None])[..., 0]  # cof: adj's [00, 01, 02, 11, 12, 22]
     return np.sqrt(np.maximum(det[:, None] + quad, 0.0)) * climber.evaluator.volume_factor
