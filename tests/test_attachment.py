@@ -25,6 +25,7 @@ from controllers.attachment import (
     min_pairwise_distance_m,
     pairwise_distances_m,
     spread_phantoms,
+    thrust_angle_is_achievable,
 )
 from controllers.attachment import pairs as pairs_module
 from controllers.attachment import sweep as sweep_module
@@ -383,3 +384,25 @@ def test_large_hull_climb_converges() -> None:
     assert r.converged and r.iterations < 2000
     assert_monotone(r.measure_history)
     assert_feasible(hull, r.poses_body, r.arc_positions_m, CONE, SIGMA)
+
+
+def test_large_fleet_global_search_keeps_its_invariants() -> None:
+    """Issue 12, the global method's large-fleet path (32 phantoms on the 60 m x 40 m barge:
+    pruned start climbs, the 250-iteration cap, the incremental sweep): every pose on the
+    hull with an achievable thrust angle, every pair sigma apart, the measure that of the
+    poses and never below the paper climb from the same start."""
+    hull = ConvexHull.rectangle(60.0, 40.0)
+    s0, th0 = _ring_start(hull, 32, 12.0)
+    m, iz = 5e4, 2.17e7
+    paper = generate_attachment_poses(hull, s0, th0, m, iz)
+    g = generate_attachment_poses_global(hull, s0, th0, m, iz, starts=12, rounds=3, kicks=1,
+                                         kick_starts=6)
+    assert g.method == "global" and g.starts > 13 and g.monotone
+    assert g.measure_final >= paper.measure_final
+    assert g.measure_final == pytest.approx(CapabilityMeasure().value(g.poses_body, m, iz),
+                                            rel=1e-9)
+    assert_feasible(hull, g.poses_body, g.arc_positions_m, CONE, SIGMA)
+    assert all(thrust_angle_is_achievable(hull, s, th, CONE)
+               for s, th in zip(g.arc_positions_m, g.poses_body[:, 2], strict=True))
+    if g.best_start > 0:  # a stacked climb won: it stopped by the cap at the latest
+        assert g.iterations <= 250

@@ -12,6 +12,7 @@ from controllers.angles import wrap_angle_rad
 from controllers.attachment.boundary import DEFAULT_ACHIEVABLE_CONE_RAD, _Boundary
 from controllers.attachment.measure import CapabilityMeasure, _Evaluator
 from controllers.attachment.pairs import PairSet, arc_window_m, find_pairs, reach_m
+from controllers.attachment.prune import Prune
 from controllers.attachment.results import _ClimbStack, _State
 from controllers.hull import ConvexHull
 
@@ -80,13 +81,12 @@ class _Climber:
                        if self.sigma > 0 else None)
 
     def climb(self, S0: np.ndarray, TH0: np.ndarray,
-              prune: tuple[int, float] | None = None) -> _ClimbStack:
+              prune: Prune | None = None) -> _ClimbStack:
         """Climb every row of (S0, TH0): feasible arc lengths and thrust angles, (B, n).
 
         The rows still climbing are kept compact; per iteration each takes at most one
         accepted step (an ordinary step found by backtracking, or a corner transfer).
-        ``prune = (every, fraction)``: every ``every`` iterations a row whose measure is
-        below ``fraction`` of the stack's best stops there (not converged; the many-start
+        ``prune``: the rows :class:`Prune` stops end there (not converged; the many-start
         search's early pruning, issue 12).
         """
         st, out = self._start(S0, TH0)
@@ -97,9 +97,9 @@ class _Climber:
                      np.zeros(B, dtype=bool))
         sigma_on = self.sigma > 0 and n > 1
         for k in range(1, self.max_iterations + 1):
-            if prune is not None and k % prune[0] == 0 and rows.ids.size > 1:
-                best = out.history[np.arange(B), out.count - 1].max()
-                rows.done |= rows.st.value < prune[1] * best
+            if prune is not None and k % prune.every == 0 and rows.ids.size > 1:
+                rows.done |= prune.stops(k, rows.st.value, out.history[np.arange(B),
+                                                                       out.count - 1].max())
             if rows.done.any():  # retire finished rows, keep the rest compact
                 self._retire(out, rows.st, rows.ids, rows.done, rows.converged)
                 rows = rows.take(np.flatnonzero(~rows.done))

@@ -3,8 +3,10 @@ better"). Deterministic for a ``seed``; never below the paper climb.
 
 1. the paper climb from the given start (NOTES P7), and the climb from ``starts``
    stratified starts (:func:`attachment_starts`), all kept in a pool (with 24 or more
-   phantoms a climb of a stack stops early when, at a multiple of 25 iterations, its
-   measure is below 90 % of the stack's best: issue 12's large fleets);
+   phantoms, issue 12's large fleets, a climb of a stack stops early when, at a multiple
+   of 25 iterations, its measure is below 90 % of the stack's best, when it is not among
+   the stack's 8 best after 25 iterations, and after 250 iterations: the sweeps and the
+   climbs after them, not the starts' slow creep, make the winner);
 2. up to ``rounds`` times, the ``refine`` best distinct pool entries not yet refined get
    *coordinate sweeps*: each phantom in turn jumps to the candidate pose that raises the
    measure most with the others fixed and sigma kept (P10) -- a boundary grid (every
@@ -38,11 +40,14 @@ from controllers.attachment.phantoms import (
     _spread_many,
     attachment_starts,
 )
+from controllers.attachment.prune import Prune
 from controllers.attachment.results import AttachmentResult, _ClimbStack
 from controllers.attachment.sweep import _sweep
 from controllers.hull import ConvexHull
 
-_PRUNE = (25, 0.9)  # large fleets: every 25 iterations, a climb below 90 % of the best stops
+# large fleets: every 25 iterations a climb below 90 % of the stack's best stops; at the
+# first check the 8 best go on; and no climb of the search goes past 250 iterations
+_PRUNE = Prune(25, 0.9, keep=8, cap=250)
 
 
 def generate_attachment_poses_global(
@@ -149,7 +154,7 @@ class _Pool:
 
 
 def _kick(climber: _Climber, pool: _Pool, best: list[int], count: int, sigma: float,
-          rng: np.random.Generator, prune: tuple[int, float] | None) -> None:
+          rng: np.random.Generator, prune: Prune | None) -> None:
     """Step 3: climb ``count`` perturbed copies of the ``best`` entries into the pool."""
     bd = climber.boundary
     kicked = _kicked_starts(bd, [pool.arcs[q] for q in best], [pool.thetas[q] for q in best],
