@@ -340,7 +340,7 @@ def main(argv: list[str] | None = None) -> int:
     a = ap.parse_args(argv)
     if a.worker:
         return _worker(a.worker[0], a.worker[1], float(a.worker[2]))
-    sizes = tuple(int(x) for x in a.sizes.split(","))
+    sizes = tuple(int(x) for x in a.sizes.split(",") if x)
     if a.quick:
         sizes, a.rounds, a.cpu_limit = (16, 32), 1, 60.0
     t0 = time.perf_counter()

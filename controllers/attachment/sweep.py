@@ -5,10 +5,10 @@ fixed. The general path evaluates each candidate set whole, O(n) per candidate, 
 sigma against all others; with n = 240 phantoms that is O(n^3) per sweep. The large-fleet
 path (V, n >= 24) uses the rank-one form of eq. (3)'s determinant: with N_j = N - k_j k_j^T
 (phantom j removed, k = [cos, sin, x sin - y cos]), det(N_j + c c^T) = det N_j +
-c^T adj(N_j) c for a candidate column c, O(1) per candidate; and it checks sigma only
-against the others within the arc window of :mod:`controllers.attachment.pairs` (the
-others further along the boundary are further than sigma). The same candidates and rules;
-the values agree to rounding, so the large-fleet path may break an exact tie differently.
+c^T adj(N_j) c for a candidate column c, O(1) per candidate; and it keeps the candidates,
+their products and their sigma conflicts from one phantom to the next, updating them for
+the phantom that moved (:func:`_sweep_large`). The same candidates and rules; the values
+agree to rounding, so the large-fleet path may break an exact tie differently.
 """
 
 from __future__ import annotations
@@ -177,41 +177,6 @@ def _clear_all(climber: _Climber, pts: np.ndarray, j: int, cpts: np.ndarray) -> 
     others = np.delete(pts, j, axis=1)  # (R, n-1, 2)
     d = cpts[:, :, None, :] - others[:, None, :, :]
     return np.all(d[..., 0] ** 2 + d[..., 1] ** 2 >= climber.sigma**2, axis=-1)
-
-
-def _clear_near(climber: _Climber, s: np.ndarray, pts: np.ndarray, j: int, cs: np.ndarray,
-                cpts: np.ndarray) -> np.ndarray:
-    """:func:`_clear_all` checking only the others within the arc window of each candidate
-    (all others when the hull has no window)."""
-    window = climber.window
-    R = s.shape[0]
-    m = s.shape[1] - 1
-    if window is None:
-        return _clear_all(climber, pts, j, np.broadcast_to(cpts, (R,) + cpts.shape[1:]))
-    P = climber.boundary.perimeter
-    so = np.delete(s, j, axis=1)
-    po = np.delete(pts, j, axis=1)
-    order = np.argsort(so, axis=1, kind="stable")
-    ss = np.take_along_axis(so, order, axis=1)
-    w = 1  # any w consecutive others (sorted) span at least the window
-    while w < m:
-        span = np.roll(ss, -w, axis=1) - ss
-        if np.all(np.where(span < 0.0, span + P, span) >= window):
-            break
-        w += 1
-    if 2 * w >= m:
-        return _clear_all(climber, pts, j, np.broadcast_to(cpts, (R,) + cpts.shape[1:]))
-    csb = np.broadcast_to(cs, (R, cs.shape[1]))
-    cpb = np.broadcast_to(cpts, (R,) + cpts.shape[1:])
-    ok = np.empty(csb.shape, dtype=bool)
-    offsets = np.arange(-w, w)
-    sig2 = climber.sigma**2
-    for r in range(R):
-        at = np.searchsorted(ss[r], csb[r])
-        near = po[r, order[r, (at[:, None] + offsets[None, :]) % m]]  # (G, 2w, 2)
-        d = cpb[r][:, None, :] - near
-        ok[r] = np.all(d[..., 0] ** 2 + d[..., 1] ** 2 >= sig2, axis=-1)
-    return ok
 
 
 def _products(cpts: np.ndarray, cth: np.ndarray) -> np.ndarray:
