@@ -24,11 +24,10 @@ Times are ``time.monotonic()`` seconds of reception.
 
 from __future__ import annotations
 
-import math
 import threading
 from collections import deque
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -47,64 +46,12 @@ from asv_interface.mavlink_vocab import (
     ROVER_MODE_NAMES,
     ROVER_MODE_NUMBERS,
 )
-
-HDG_UNKNOWN = 65535
-MAX_SPEED_MPS = 50.0  # no surface vessel here is faster; beyond: a corrupt or forged value
-MAX_YAW_RATE_RADPS = 20.0
-MAX_LOCAL_M = 50_000.0  # also the farthest a position may be from the world origin
-MAX_ABS_ALT_M = 100_000.0
-
-
-def _finite(*values: Any) -> bool:
-    try:
-        return all(math.isfinite(float(v)) for v in values)
-    except (TypeError, ValueError, OverflowError):
-        return False
-
-
-def telemetry_problem(msg: Any) -> str:
-    """Why a message's fields are unusable ("" if they are fine).
-
-    >>> class A:
-    ...     def get_type(self): return "ATTITUDE"
-    ...     roll = pitch = 0.0; yaw = float("nan"); rollspeed = pitchspeed = yawspeed = 0.0
-    >>> telemetry_problem(A())
-    'ATTITUDE: non-finite angle or rate'
-    """
-    mtype = msg.get_type()
-    if mtype == "GLOBAL_POSITION_INT":
-        if not (-900_000_000 <= msg.lat <= 900_000_000 and -1_800_000_000 <= msg.lon
-                <= 1_800_000_000):
-            return f"{mtype}: latitude/longitude out of range"
-        if not (msg.hdg == HDG_UNKNOWN or 0 <= msg.hdg <= 35999):
-            return f"{mtype}: hdg {msg.hdg} out of range"
-        if abs(msg.alt) > MAX_ABS_ALT_M * 1000:
-            return f"{mtype}: altitude out of range"
-        if math.hypot(msg.vx, msg.vy) > MAX_SPEED_MPS * 100:
-            return f"{mtype}: speed out of range"
-    elif mtype == "ATTITUDE":
-        if not _finite(msg.roll, msg.pitch, msg.yaw, msg.rollspeed, msg.pitchspeed,
-                       msg.yawspeed):
-            return f"{mtype}: non-finite angle or rate"
-        if abs(msg.yaw) > 2 * math.pi + 1e-3 or abs(msg.roll) > math.pi + 1e-3 \
-                or abs(msg.pitch) > math.pi + 1e-3:
-            return f"{mtype}: angle out of range"
-        if abs(msg.yawspeed) > MAX_YAW_RATE_RADPS:
-            return f"{mtype}: yaw rate out of range"
-    elif mtype == "LOCAL_POSITION_NED":
-        if not _finite(msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz):
-            return f"{mtype}: non-finite position or velocity"
-        if max(abs(msg.x), abs(msg.y), abs(msg.z)) > MAX_LOCAL_M:
-            return f"{mtype}: position out of range"
-        if math.hypot(msg.vx, msg.vy) > MAX_SPEED_MPS:
-            return f"{mtype}: speed out of range"
-    elif mtype == "GPS_GLOBAL_ORIGIN":
-        if not (-900_000_000 <= msg.latitude <= 900_000_000 and -1_800_000_000
-                <= msg.longitude <= 1_800_000_000) or abs(msg.altitude) > MAX_ABS_ALT_M * 1000:
-            return f"{mtype}: origin out of range"
-    elif mtype == "STATUSTEXT" and not 0 <= msg.severity <= 7:
-        return f"{mtype}: severity {msg.severity} out of range"
-    return ""
+from gcs.telemetry_checks import (
+    HDG_UNKNOWN,
+    MAX_LOCAL_M,
+    surely_near_origin,
+    telemetry_problem,
+)
 
 
 def rover_mode_name(custom_mode: int) -> str:
@@ -229,9 +176,14 @@ class TelemetryCache:
         self._texts: deque[StatusText] = deque(maxlen=max(1, status_text_history))
         self._sys_status: dict[str, Any] = {}
         self._servo: tuple[int, ...] = ()
-        #: messages dropped at the boundary, by message type (see :func:`telemetry_problem`)
+        #: messages dropped at the boundary, by message type (gcs.telemetry_checks)
         self.rejected: dict[str, int] = {}
         self.last_rejection = ""
+        # (message, ..., its conversions): each message is converted once (see snapshot)
+        self._hb_memo: tuple[Any, dict[str, Any]] | None = None
+        self._gpi_memo: tuple[Any, Any, Any] | None = None
+        self._lpn_memo: tuple[Any, Any] | None = None
+        self._local_xy_memo: tuple[Any, Any, np.ndarray] | None = None
 
     @property
     def rejected_total(self) -> int:
@@ -245,10 +197,12 @@ class TelemetryCache:
             problem = telemetry_problem(msg)
         except Exception as exc:  # a field of the wrong type: as bad as out of range
             problem = f"{mtype}: {type(exc).__name__}"
-        if not problem and mtype == "GLOBAL_POSITION_INT" and self.world_origin is not None \
-                and not (msg.lat == 0 and msg.lon == 0):
-            xy = self.world_origin.enu_from_geodetic(e7_to_degrees(msg.lat),
-                                                     e7_to_degrees(msg.lon), 0.0)[:2]
+        world = self.world_origin
+        if not problem and mtype == "GLOBAL_POSITION_INT" and world is not None \
+                and not (msg.lat == 0 and msg.lon == 0) \
+                and not surely_near_origin(world, msg.lat, msg.lon, 0.9 * MAX_LOCAL_M):
+            xy = world.enu_from_geodetic(e7_to_degrees(msg.lat), e7_to_degrees(msg.lon),
+                                          0.0)[:2]
             if not (np.all(np.isfinite(xy)) and float(np.hypot(*xy)) <= MAX_LOCAL_M):
                 problem = f"{mtype}: more than {MAX_LOCAL_M / 1000:g} km from the world origin"
         if problem:
@@ -337,46 +291,133 @@ class TelemetryCache:
                               "sys_status": sys_status, "servo_outputs_us": servo,
                               "ekf_origin": origin}
         if hb is not None:
-            kw.update(heartbeat_time=hb_t, mav_type=int(hb.type), autopilot=int(hb.autopilot),
-                      custom_mode=int(hb.custom_mode), mode=rover_mode_name(hb.custom_mode),
-                      armed=bool(hb.base_mode & MAV_MODE_FLAG_SAFETY_ARMED),
-                      system_status=int(hb.system_status))
-        global_xy: np.ndarray | None = None
+            kw.update(heartbeat_time=hb_t, **self._heartbeat_fields(hb))
         if gpi is not None:
-            lat, lon, alt = e7_to_degrees(gpi.lat), e7_to_degrees(gpi.lon), gpi.alt / 1000.0
+            lat, lon, alt, _, _ = self._global_view(gpi)
             kw.update(lat_deg=lat, lon_deg=lon, alt_m=alt, global_time=gpi_t)
-            if self.world_origin is not None:
-                global_xy = self.world_origin.enu_from_geodetic(lat, lon, alt)[:2]
-        local_xy: np.ndarray | None = None
         if lpn is not None:
-            kw.update(local_ned_m=np.array([lpn.x, lpn.y, lpn.z]), local_time=lpn_t)
-            if frame is not None:
-                local_xy = frame.world_from_ned(np.array([lpn.x, lpn.y]))
+            kw.update(local_ned_m=self._local_view(lpn)[0].copy(), local_time=lpn_t)
+        xy, source, pos_t, vel = self._position(now, gpi, gpi_t, lpn, lpn_t, frame)
+        if source is not None:
+            kw.update(position_world_m=xy, position_source=source, position_time=pos_t)
+        if vel is not None:
+            kw.update(velocity_world_mps=vel)
+        theta, heading_t = _heading(gpi, gpi_t, att, att_t)
+        if theta is not None:
+            kw.update(theta_rad=theta, heading_time=heading_t)
+        if att is not None:
+            # body yaw rate about "down" -> rate about "up" (a level hull: body z ~ down)
+            kw.update(yaw_rate_enu_radps=yaw_rate_enu_from_ned(att.yawspeed))
+        return TelemetrySnapshot(**kw)
 
-        use_local = local_xy is not None and (
+    def vessel_view(self, now: float) -> VesselView:
+        """What the fleet transport's ``observe`` needs of :meth:`snapshot` (the same values,
+        without building the whole snapshot: it runs for every vessel on every tick)."""
+        with self._lock:
+            hb = self._hb
+            gpi, gpi_t = self._gpi, self._gpi_time
+            att, att_t = self._att, self._att_time
+            lpn, lpn_t = self._lpn, self._lpn_time
+            frame = self._ekf_frame
+            last_text = self._texts[-1] if self._texts else None
+            servo = self._servo
+        xy, _, _, vel = self._position(now, gpi, gpi_t, lpn, lpn_t, frame)
+        theta, _ = _heading(gpi, gpi_t, att, att_t)
+        pose = None if xy is None or theta is None else np.array([xy[0], xy[1], theta])
+        if hb is None:
+            mode, armed = "UNKNOWN", False
+        else:
+            fields = self._heartbeat_fields(hb)
+            mode, armed = fields["mode"], fields["armed"]
+        return VesselView(pose, vel, mode, armed, servo, last_text)
+
+    # --- conversions, each done once per message (the readers share them) -------------------
+    def _heartbeat_fields(self, hb: Any) -> dict[str, Any]:
+        memo = self._hb_memo
+        if memo is not None and memo[0] is hb:
+            return memo[1]
+        fields = {"mav_type": int(hb.type), "autopilot": int(hb.autopilot),
+                  "custom_mode": int(hb.custom_mode), "mode": rover_mode_name(hb.custom_mode),
+                  "armed": bool(hb.base_mode & MAV_MODE_FLAG_SAFETY_ARMED),
+                  "system_status": int(hb.system_status)}
+        self._hb_memo = (hb, fields)
+        return fields
+
+    def _global_view(self, gpi: Any) -> tuple[float, float, float, np.ndarray | None,
+                                              np.ndarray]:
+        """GLOBAL_POSITION_INT -> (lat, lon, alt, world xy or None, world velocity); the
+        arrays are shared: copy before handing them out."""
+        memo = self._gpi_memo
+        world = self.world_origin
+        if memo is not None and memo[0] is gpi and memo[1] is world:
+            return memo[2]
+        lat, lon, alt = e7_to_degrees(gpi.lat), e7_to_degrees(gpi.lon), gpi.alt / 1000.0
+        xy = world.enu_from_geodetic(lat, lon, alt)[:2] if world is not None else None
+        view = (lat, lon, alt, xy, enu_from_ned(np.array([gpi.vx, gpi.vy]) / 100.0))
+        self._gpi_memo = (gpi, world, view)
+        return view
+
+    def _local_view(self, lpn: Any) -> tuple[np.ndarray, np.ndarray]:
+        """LOCAL_POSITION_NED -> ([north, east, down], world velocity); shared arrays."""
+        memo = self._lpn_memo
+        if memo is not None and memo[0] is lpn:
+            return memo[1]
+        view = (np.array([lpn.x, lpn.y, lpn.z]), enu_from_ned(np.array([lpn.vx, lpn.vy])))
+        self._lpn_memo = (lpn, view)
+        return view
+
+    def _local_xy(self, lpn: Any, frame: LocalNedFrame) -> np.ndarray:
+        memo = self._local_xy_memo
+        if memo is not None and memo[0] is lpn and memo[1] is frame:
+            return memo[2]
+        xy = frame.world_from_ned(np.array([lpn.x, lpn.y]))
+        self._local_xy_memo = (lpn, frame, xy)
+        return xy
+
+    def _position(self, now: float, gpi: Any, gpi_t: float | None, lpn: Any,
+                  lpn_t: float | None, frame: LocalNedFrame | None
+                  ) -> tuple[np.ndarray | None, str | None, float | None, np.ndarray | None]:
+        """(world xy, "global" | "local" | None, its time, world velocity), fresh arrays:
+        GLOBAL_POSITION_INT, else (missing, or older than ``fallback_after_s`` while
+        LOCAL_POSITION_NED keeps coming) LOCAL_POSITION_NED through the vessel's EKF frame."""
+        global_xy = self._global_view(gpi)[3] if gpi is not None else None
+        use_local = lpn is not None and frame is not None and (
             global_xy is None
             or (lpn_t is not None and gpi_t is not None
                 and now - gpi_t > self.fallback_after_s and lpn_t > gpi_t)
         )
         if use_local:
-            kw.update(position_world_m=local_xy, position_source="local", position_time=lpn_t,
-                      velocity_world_mps=enu_from_ned(np.array([lpn.vx, lpn.vy])))
-        elif global_xy is not None:
-            kw.update(position_world_m=global_xy, position_source="global", position_time=gpi_t,
-                      velocity_world_mps=enu_from_ned(np.array([gpi.vx, gpi.vy]) / 100.0))
-        elif lpn is not None:  # no frame yet: velocity is frame-origin independent
-            kw.update(velocity_world_mps=enu_from_ned(np.array([lpn.vx, lpn.vy])))
+            assert frame is not None
+            return (self._local_xy(lpn, frame).copy(), "local", lpn_t,
+                    self._local_view(lpn)[1].copy())
+        if global_xy is not None:
+            return global_xy.copy(), "global", gpi_t, self._global_view(gpi)[4].copy()
+        if lpn is not None:  # no frame yet: velocity is frame-origin independent
+            return None, None, None, self._local_view(lpn)[1].copy()
+        return None, None, None, None
 
-        # heading: the more recent of ATTITUDE.yaw and GLOBAL_POSITION_INT.hdg
-        hdg_ok = gpi is not None and gpi.hdg != HDG_UNKNOWN
-        if att is not None and (not hdg_ok or (att_t or 0.0) >= (gpi_t or 0.0)):
-            kw.update(theta_rad=theta_enu_from_yaw_ned(float(att.yaw)), heading_time=att_t)
-        elif hdg_ok:
-            kw.update(theta_rad=theta_enu_from_heading_cdeg(gpi.hdg), heading_time=gpi_t)
-        if att is not None:
-            # body yaw rate about "down" -> rate about "up" (a level hull: body z ~ down)
-            kw.update(yaw_rate_enu_radps=yaw_rate_enu_from_ned(att.yawspeed))
-        return TelemetrySnapshot(**kw)
+
+def _heading(gpi: Any, gpi_t: float | None, att: Any, att_t: float | None
+             ) -> tuple[float | None, float | None]:
+    """(theta, its time): the more recent of ATTITUDE.yaw and GLOBAL_POSITION_INT.hdg."""
+    hdg_ok = gpi is not None and gpi.hdg != HDG_UNKNOWN
+    if att is not None and (not hdg_ok or (att_t or 0.0) >= (gpi_t or 0.0)):
+        return theta_enu_from_yaw_ned(float(att.yaw)), att_t
+    if hdg_ok:
+        return theta_enu_from_heading_cdeg(gpi.hdg), gpi_t
+    return None, None
+
+
+class VesselView(NamedTuple):
+    """:meth:`TelemetryCache.vessel_view`: the fields of :class:`TelemetrySnapshot` of the
+    same names (``last_status_text``: its property)."""
+
+    pose_world: np.ndarray | None
+    velocity_world_mps: np.ndarray | None
+    mode: str
+    armed: bool
+    servo_outputs_us: tuple[int, ...]
+    last_status_text: StatusText | None
 
 
 def gripper_servo_closed(servo_outputs_us: tuple[int, ...], channel: int, grab_pwm: int,

@@ -214,7 +214,7 @@ class MavlinkFleetTransport:
         ages = self._telemetry_ages_s(now, t)
         states = []
         for ch in self.vessels:
-            snap = ch.link.telemetry.snapshot(now)
+            snap = ch.link.telemetry.vessel_view(now)
             with ch.lock:
                 latched, ready, note = ch.latched, ch.ready_to_arm, ch.note
                 boots = ch.boot_count

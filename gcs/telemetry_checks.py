@@ -1,0 +1,96 @@
+"""The boundary checks of :class:`gcs.telemetry.TelemetryCache`: whether a received
+message's fields are usable (finite, in their documented range) and whether a position is
+near enough to the world origin to be believed.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from asv_interface.frames import GeodeticOrigin
+
+HDG_UNKNOWN = 65535
+MAX_SPEED_MPS = 50.0  # no surface vessel here is faster; beyond: a corrupt or forged value
+MAX_YAW_RATE_RADPS = 20.0
+MAX_LOCAL_M = 50_000.0  # also the farthest a position may be from the world origin
+MAX_ABS_ALT_M = 100_000.0
+
+
+def _finite(*values: Any) -> bool:
+    try:
+        for v in values:
+            if not math.isfinite(v if type(v) is float else float(v)):
+                return False
+    except (TypeError, ValueError, OverflowError):
+        return False
+    return True
+
+
+# an upper bound of the Earth's radii of curvature (WGS84: at most a^2 / b = 6 399 594 m)
+_RADIUS_BOUND_M = 6_400_000.0
+_E7_RAD = math.pi / 180.0 / 1e7
+
+
+def surely_near_origin(origin: GeodeticOrigin, lat_e7: int, lon_e7: int, within_m: float
+                       ) -> bool:
+    """Whether a surface point is certainly within ``within_m`` (horizontal, in the
+    origin's ENU plane) of ``origin``, from a bound on the path along its meridian and its
+    parallel (ENU distance <= chord <= that path); False means "do the exact conversion".
+
+    >>> o = GeodeticOrigin(38.9786, -76.48, 0.0)
+    >>> surely_near_origin(o, 389786000 + 10_000, -764800000, 1000.0)  # ~111 m north
+    True
+    >>> surely_near_origin(o, 389786000 + 100_000, -764800000, 1000.0)  # ~1.1 km
+    False
+    """
+    lat0 = math.radians(origin.lat_deg)
+    dlat = abs(lat_e7 * _E7_RAD - lat0)
+    dlon = abs(lon_e7 * _E7_RAD - math.radians(origin.lon_deg))
+    coslat = max(abs(math.cos(lat0)), abs(math.cos(lat_e7 * _E7_RAD)))
+    return _RADIUS_BOUND_M * (dlat + dlon * coslat) < within_m
+
+
+def telemetry_problem(msg: Any) -> str:
+    """Why a message's fields are unusable ("" if they are fine).
+
+    >>> class A:
+    ...     def get_type(self): return "ATTITUDE"
+    ...     roll = pitch = 0.0; yaw = float("nan"); rollspeed = pitchspeed = yawspeed = 0.0
+    >>> telemetry_problem(A())
+    'ATTITUDE: non-finite angle or rate'
+    """
+    mtype = msg.get_type()
+    if mtype == "GLOBAL_POSITION_INT":
+        if not (-900_000_000 <= msg.lat <= 900_000_000 and -1_800_000_000 <= msg.lon
+                <= 1_800_000_000):
+            return f"{mtype}: latitude/longitude out of range"
+        if not (msg.hdg == HDG_UNKNOWN or 0 <= msg.hdg <= 35999):
+            return f"{mtype}: hdg {msg.hdg} out of range"
+        if abs(msg.alt) > MAX_ABS_ALT_M * 1000:
+            return f"{mtype}: altitude out of range"
+        if math.hypot(msg.vx, msg.vy) > MAX_SPEED_MPS * 100:
+            return f"{mtype}: speed out of range"
+    elif mtype == "ATTITUDE":
+        if not _finite(msg.roll, msg.pitch, msg.yaw, msg.rollspeed, msg.pitchspeed,
+                       msg.yawspeed):
+            return f"{mtype}: non-finite angle or rate"
+        if abs(msg.yaw) > 2 * math.pi + 1e-3 or abs(msg.roll) > math.pi + 1e-3 \
+                or abs(msg.pitch) > math.pi + 1e-3:
+            return f"{mtype}: angle out of range"
+        if abs(msg.yawspeed) > MAX_YAW_RATE_RADPS:
+            return f"{mtype}: yaw rate out of range"
+    elif mtype == "LOCAL_POSITION_NED":
+        if not _finite(msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz):
+            return f"{mtype}: non-finite position or velocity"
+        if max(abs(msg.x), abs(msg.y), abs(msg.z)) > MAX_LOCAL_M:
+            return f"{mtype}: position out of range"
+        if math.hypot(msg.vx, msg.vy) > MAX_SPEED_MPS:
+            return f"{mtype}: speed out of range"
+    elif mtype == "GPS_GLOBAL_ORIGIN":
+        if not (-900_000_000 <= msg.latitude <= 900_000_000 and -1_800_000_000
+                <= msg.longitude <= 1_800_000_000) or abs(msg.altitude) > MAX_ABS_ALT_M * 1000:
+            return f"{mtype}: origin out of range"
+    elif mtype == "STATUSTEXT" and not 0 <= msg.severity <= 7:
+        return f"{mtype}: severity {msg.severity} out of range"
+    return ""
