@@ -19,6 +19,7 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
+from asv_interface.mavlink_fast import MANUAL_CONTROL, SET_POSITION_TARGET_LOCAL_NED
 from asv_interface.mavlink_vocab import (
     ARM_FORCE_MAGIC,
     MAV_CMD_COMPONENT_ARM_DISARM,
@@ -263,11 +264,8 @@ class VesselCommands:
         if not finite:
             return False
         vn_mps, ve_mps = bounded_velocity(vn_mps, ve_mps, max_speed_mps)
-        link = self.link
-        ok = link.send(link.mav.set_position_target_local_ned_encode(
-            link.time_boot_ms(), link.target_sysid, link.target_compid, MAV_FRAME_LOCAL_NED,
-            TYPE_MASK_VELOCITY_ONLY, 0.0, 0.0, 0.0, float(vn_mps), float(ve_mps), 0.0,
-            0.0, 0.0, 0.0, 0.0, 0.0))
+        ok = _send_position_target(self.link, TYPE_MASK_VELOCITY_ONLY, float(vn_mps),
+                                   float(ve_mps), 0.0)
         if ok:
             self.setpoints_sent += 1
         return ok
@@ -287,11 +285,8 @@ class VesselCommands:
         speed_mps = float(speed_mps) if math.isfinite(float(speed_mps)) else 0.0
         if max_speed_mps is not None:
             speed_mps = max(-max_speed_mps, min(max_speed_mps, speed_mps))
-        link = self.link
-        ok = link.send(link.mav.set_position_target_local_ned_encode(
-            link.time_boot_ms(), link.target_sysid, link.target_compid, MAV_FRAME_LOCAL_NED,
-            TYPE_MASK_VELOCITY_YAW, 0.0, 0.0, 0.0, float(speed_mps), 0.0, 0.0,
-            0.0, 0.0, 0.0, float(yaw_ned_rad), 0.0))
+        ok = _send_position_target(self.link, TYPE_MASK_VELOCITY_YAW, float(speed_mps), 0.0,
+                                   float(yaw_ned_rad))
         if ok:
             self.setpoints_sent += 1
         return ok
@@ -304,10 +299,29 @@ class VesselCommands:
         link = self.link
         zi = _bounded_int(z, 1000)
         yi = _bounded_int(y, 1000)
-        ok = link.send(link.mav.manual_control_encode(link.target_sysid, 0, yi, zi, 0, 0))
+        target = link.target_sysid
+        ok = link.send_fields(
+            MANUAL_CONTROL, (0, yi, zi, 0, 0, target, *_ZEROS_10),
+            lambda: link.mav.manual_control_encode(target, 0, yi, zi, 0, 0))
         if ok:
             self.manual_controls_sent += 1
         return ok
+
+
+_ZEROS_10 = (0,) * 10  # MANUAL_CONTROL's extension fields (buttons2 .. aux6)
+
+
+def _send_position_target(link: VesselLink, type_mask: int, vx: float, vy: float,
+                          yaw: float) -> bool:
+    """SET_POSITION_TARGET_LOCAL_NED (velocity, and yaw if the mask says so)."""
+    t_ms, target, comp = link.time_boot_ms(), link.target_sysid, link.target_compid
+    return link.send_fields(
+        SET_POSITION_TARGET_LOCAL_NED,
+        (t_ms, 0.0, 0.0, 0.0, vx, vy, 0.0, 0.0, 0.0, 0.0, yaw, 0.0, type_mask, target, comp,
+         MAV_FRAME_LOCAL_NED),
+        lambda: link.mav.set_position_target_local_ned_encode(
+            t_ms, target, comp, MAV_FRAME_LOCAL_NED, type_mask, 0.0, 0.0, 0.0, vx, vy, 0.0,
+            0.0, 0.0, 0.0, yaw, 0.0))
 
 
 def _bounded_int(v: Any, limit: int) -> int:

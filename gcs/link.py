@@ -49,6 +49,7 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from asv_interface.frames import GeodeticOrigin
+from asv_interface.mavlink_fast import FrameEncoder
 from asv_interface.signing import SecureMAVLink, SigningState
 from gcs.link_hub import LinkHub, default_hub
 from gcs.link_io import MAVLinkMessage, MessageWaiter, UdpPeerLock, open_mavlink2
@@ -221,6 +222,28 @@ class VesselLink:
             except (OSError, ValueError) as exc:
                 log.debug("%s: send failed: %s", self.name, exc)
                 return False
+            self._tx += 1
+        return True
+
+    def send_fields(self, encoder: FrameEncoder, ordered_values: tuple[Any, ...],
+                    build: Callable[[], MAVLinkMessage]) -> bool:
+        """Send one message given as its field values in wire order: on an unsigned
+        ``udpout:`` link packed by ``encoder`` (the bytes pymavlink would send, with this
+        link's sequence number), else ``build()`` (the pymavlink message) through
+        :meth:`send`."""
+        mav = self._conn.mav
+        dest = self._udp_dest
+        if dest is None or mav.signing.sign_outgoing:
+            return self.send(build())
+        if self._closed:
+            return False
+        with self._send_lock:
+            buf = encoder.frame(mav.seq, mav.srcSystem, mav.srcComponent, ordered_values)
+            with contextlib.suppress(OSError):  # as mavudp.write: a lost datagram
+                self._conn.port.sendto(buf, dest)
+            mav.seq = (mav.seq + 1) % 256
+            mav.total_packets_sent += 1
+            mav.total_bytes_sent += len(buf)
             self._tx += 1
         return True
 

@@ -64,12 +64,14 @@ def manual_control_z_from_fraction(fraction: float, deadzone_us: float = 30.0) -
     >>> manual_control_z_from_fraction(0.5), manual_control_z_from_fraction(-0.5)
     (530, -530)
     """
-    f = float(np.clip(fraction, -1.0, 1.0))
+    f = float(fraction)
+    f = -1.0 if f < -1.0 else 1.0 if f > 1.0 else f  # np.clip's result (NaN stays NaN)
     if abs(f) < 1e-6:
         return 0
     span = (RC_MAX_US - RC_TRIM_US) - deadzone_us
     pwm_offset = deadzone_us + abs(f) * span
-    return manual_control_z_from_rc_offset(float(np.sign(f)) * pwm_offset)
+    sign = 1.0 if f > 0.0 else -1.0 if f < 0.0 else f  # np.sign's, without numpy per call
+    return manual_control_z_from_rc_offset(sign * pwm_offset)
 
 
 def manual_control_z_from_thrust(
