@@ -49,7 +49,7 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from asv_interface.frames import GeodeticOrigin
-from asv_interface.mavlink_fast import FrameEncoder
+from asv_interface.mavlink_fast import TELEMETRY_DECODER, FrameEncoder
 from asv_interface.signing import SecureMAVLink, SigningState
 from gcs.link_hub import LinkHub, default_hub
 from gcs.link_io import MAVLinkMessage, MessageWaiter, UdpPeerLock, open_mavlink2
@@ -230,10 +230,11 @@ class VesselLink:
         """Send one message given as its field values in wire order: on an unsigned
         ``udpout:`` link packed by ``encoder`` (the bytes pymavlink would send, with this
         link's sequence number), else ``build()`` (the pymavlink message) through
-        :meth:`send`."""
+        :meth:`send`; also when ``send`` has been wrapped on this link (the run's MAVLink
+        recording, gcs/cli_runs.py, and tests record what it sends): it sees everything."""
         mav = self._conn.mav
         dest = self._udp_dest
-        if dest is None or mav.signing.sign_outgoing:
+        if dest is None or mav.signing.sign_outgoing or "send" in self.__dict__:
             return self.send(build())
         if self._closed:
             return False
@@ -381,6 +382,7 @@ class VesselLink:
         sock = self._conn.port
         mav = self._conn.mav
         accept = self._udp.accept
+        decode_fast = TELEMETRY_DECODER.decode
         buf, view = self._rxbuf, self._rxview
         for _ in range(DRAIN_MAX):
             try:
@@ -392,7 +394,10 @@ class VesselLink:
             if not accept(addr):
                 continue
             try:
-                msgs = mav.parse_buffer(view[:n])
+                # one unsigned frame of a hot telemetry type: decoded as pymavlink would;
+                # everything else (and every signing link) through pymavlink's parser
+                msg = decode_fast(mav, view[:n])
+                msgs = [msg] if msg is not None else mav.parse_buffer(view[:n])
             except Exception:
                 log.exception("%s: parsing a datagram failed", self.name)
                 continue

@@ -120,3 +120,110 @@ def test_link_sends_pymavlinks_bytes_through_the_sequence_wrap(sink: socket.sock
         assert link.stats().messages_tx == 13
     finally:
         link.close()
+
+
+# --- the decoder -------------------------------------------------------------------------
+i32 = st.integers(-(2**31), 2**31 - 1)
+u32 = st.integers(0, 2**32 - 1)
+
+
+def _frames(draw_mav: mavlink2.MAVLink, kind: int, ints: list[int], floats: list[float]
+            ) -> bytes:
+    mav = draw_mav
+    if kind == 0:
+        return mav.global_position_int_encode(ints[0] & 0xFFFFFFFF, ints[1], ints[2], ints[3],
+                                              ints[4], ints[5] % 32768, -(ints[6] % 32768),
+                                              ints[7] % 32768, ints[8] & 0xFFFF).pack(mav)
+    if kind == 1:
+        return mav.attitude_encode(ints[0] & 0xFFFFFFFF, *floats[:6]).pack(mav)
+    if kind == 2:
+        return mav.local_position_ned_encode(ints[0] & 0xFFFFFFFF, *floats[:6]).pack(mav)
+    if kind == 3:
+        return mav.heartbeat_encode(ints[1] & 0xFF, ints[2] & 0xFF, ints[3] & 0xFF,
+                                    ints[4] & 0xFFFFFFFF, ints[5] & 0xFF).pack(mav)
+    return mav.statustext_encode(ints[1] & 7, b"hello").pack(mav)  # not a fast type
+
+
+def _same(a: object, b: object) -> bool:
+    return a == b or (isinstance(a, float) and isinstance(b, float) and a != a and b != b)
+
+
+def _assert_same_message(fast: object, ref: object) -> None:
+    assert type(fast) is type(ref)
+    for name in ref._fieldnames:  # type: ignore[attr-defined]
+        assert _same(getattr(fast, name), getattr(ref, name)), name
+    for attr in ("_msgbuf", "_payload", "_crc", "_signed"):
+        assert getattr(fast, attr) == getattr(ref, attr), attr
+    assert vars(fast._header) == vars(ref._header)  # type: ignore[attr-defined]
+
+
+def _codec_state(mav: mavlink2.MAVLink) -> tuple:
+    return (bytes(mav.buf), mav.buf_index, mav.expected_length, mav.total_bytes_received,
+            mav.total_packets_received, mav.total_receive_errors, mav.have_prefix_error)
+
+
+@settings(max_examples=300, deadline=None)
+@given(datagrams=st.lists(st.tuples(
+    st.integers(0, 4), u8, u8, u8, st.lists(i32, min_size=9, max_size=9),
+    st.lists(f32, min_size=6, max_size=6),
+    st.sampled_from(["whole", "two", "split", "flip", "garbage"]), st.integers(0, 40)),
+    min_size=1, max_size=12))
+def test_decoder_gives_what_pymavlink_gives(datagrams: list) -> None:
+    """A random stream (whole frames, two per datagram, frames split across datagrams,
+    flipped bits, garbage) through the link's rule (fast decoder, else parse_buffer) and
+    through parse_buffer alone: the same messages, the same codec state after each."""
+    from asv_interface.mavlink_fast import TELEMETRY_DECODER
+    from asv_interface.signing import SecureMAVLink
+
+    fast_mav = SecureMAVLink(None, srcSystem=255, srcComponent=190)
+    ref_mav = SecureMAVLink(None, srcSystem=255, srcComponent=190)
+    for mav in (fast_mav, ref_mav):
+        mav.robust_parsing = True
+    pending = b""
+    for kind, seq, sysid, compid, ints, floats, shape, cut in datagrams:
+        tx = _codec(seq, sysid, compid)
+        frame = _frames(tx, kind, ints, floats)
+        if shape == "two":
+            data = frame + _frames(tx, (kind + 1) % 5, ints, floats)
+        elif shape == "split":
+            k = min(cut, len(frame) - 1)
+            data, pending = pending + frame[:k], frame[k:]
+        elif shape == "flip":
+            k = cut % len(frame)
+            data = frame[:k] + bytes([frame[k] ^ (1 << (cut % 8))]) + frame[k + 1:]
+        elif shape == "garbage":
+            data = bytes((cut * 37 + j) & 0xFF for j in range(cut + 1))
+        else:
+            data, pending = pending + frame, b""
+        fast = TELEMETRY_DECODER.decode(fast_mav, memoryview(data))
+        got = [fast] if fast is not None else (fast_mav.parse_buffer(data) or [])
+        want = ref_mav.parse_buffer(data) or []
+        assert len(got) == len(want)
+        for g, w in zip(got, want, strict=True):
+            if w.get_type() == "BAD_DATA":
+                assert g.get_type() == "BAD_DATA" and bytes(g.data) == bytes(w.data)
+            else:
+                _assert_same_message(g, w)
+        assert _codec_state(fast_mav) == _codec_state(ref_mav)
+        assert fast_mav._verdict == ref_mav._verdict
+
+
+def test_a_wrapped_send_still_sees_every_message(sink: socket.socket) -> None:
+    """The run's recording (gcs/cli_runs.py) wraps ``link.send``: the fast path steps aside."""
+    link = VesselLink(f"udpout:127.0.0.1:{sink.getsockname()[1]}", target_sysid=9,
+                      heartbeat_hz=0.01, start=False)
+    try:
+        seen: list[str] = []
+        send = link.send
+
+        def recording(msg: object) -> bool:
+            seen.append(msg.get_type())  # type: ignore[attr-defined]
+            return send(msg)
+
+        link.send = recording  # type: ignore[method-assign]
+        cmds = VesselCommands(link)
+        assert cmds.send_manual_control(100) and cmds.send_velocity_ned(0.1, 0.0)
+        assert seen == ["MANUAL_CONTROL", "SET_POSITION_TARGET_LOCAL_NED"]
+        assert [g[7] for g in _received(sink, 2)] == [69, 84]
+    finally:
+        link.close()
