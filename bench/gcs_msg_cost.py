@@ -17,8 +17,8 @@ process drives every link itself, so what is timed is the ground station's own w
 - ``tx``: one ``apply`` of a ThrustCommand per vessel (codec, MANUAL_CONTROL encode +
   pack + sendto). CPU us per command; ``tx_floor``: pymavlink ``manual_control_encode`` +
   ``pack`` + sendto.
-- ``observe``: ``transport.observe()`` with every vessel's telemetry in the caches, CPU us
-  per call.
+- ``observe``: ``transport.observe()`` right after one fresh tick of every vessel's
+  telemetry (as in the control loop: every position is new), CPU us per call.
 
 Comparing two trees: ``python bench/gcs_msg_cost.py --old /path/to/old/worktree``
 runs each tree in its own child process (``PYTHONPATH``), alternating which goes first,
@@ -177,7 +177,13 @@ def measure(n: int, rounds: int) -> dict[str, list[float]]:
                 out["tx_floor"].append(1e6 * tx_floor_cpu / (8 * n))
 
                 obs = []
-                for _ in range(10):
+                for _ in range(6):  # each after one fresh tick of telemetry (untimed)
+                    frames = [_telemetry_frames(codecs[i], k, i) for i in range(n)]
+                    k += 1
+                    for i in range(n):
+                        for f in frames[i]:
+                            sinks[i].sendto(f, addrs[i])
+                        links[i].hub_readable()
                     c0 = time.thread_time()
                     tr.observe()
                     obs.append(time.thread_time() - c0)
@@ -211,8 +217,8 @@ def compare(old: str, n: int, rounds: int, inner: int) -> str:
             got = _child(tree, n, inner)
             for key, vals in got.items():
                 res[label].setdefault(key, []).append(statistics.median(vals))
-    lines = [f"N = {n}, {rounds} rounds (alternating order) x {inner} inner, CPU time of the timing thread; "
-             f"load {os.getloadavg()[0]:.1f}",
+    lines = [f"N = {n}, {rounds} rounds (alternating order) x {inner} inner, CPU time of "
+             f"the timing thread; load {os.getloadavg()[0]:.1f}",
              "| case | old | new | new/old (min / median / max) | old / floor | new / floor |",
              "|---|---|---|---|---|---|"]
     for key, floor_key, what in CASES:
