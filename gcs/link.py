@@ -9,7 +9,10 @@ unless one is given), which
 - receives: every message from ``target_sysid`` goes, in this order, to the registered
   :class:`MessageWaiter` s (command ACKs, parameter values), the :class:`TelemetryCache`,
   then the listeners. Messages from other systems are counted and dropped. A UDP link
-  reads its datagrams with ``recvfrom_into`` into its own buffer and feeds its own parser.
+  reads its datagrams with ``recvfrom_into`` into its own buffer and feeds its own parser
+  (a datagram that is one unsigned frame of a hot telemetry type is decoded by
+  :data:`asv_interface.mavlink_fast.TELEMETRY_DECODER` into the same message; commands
+  that go out every tick are packed by its pre-built encoders: :meth:`VesselLink.send_fields`).
 - sends HEARTBEAT (MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID) at ``heartbeat_hz``. With
   ``udpout:`` the peer only learns our address from what we send: the first heartbeat
   goes out at once on :meth:`start`.
