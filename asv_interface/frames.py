@@ -135,6 +135,24 @@ class GeodeticOrigin:
         d = ecef_from_geodetic(lat_deg, lon_deg, alt_m) - self._ecef_m
         return self._rotation_cached @ d
 
+    def enu_from_geodetic_many(self, lat_deg: np.ndarray, lon_deg: np.ndarray,
+                               alt_m: np.ndarray) -> np.ndarray:
+        """:meth:`enu_from_geodetic` of many points at once: (n, 3) ENU, equal to the
+        one-point conversion to rounding (numpy's vector sin/cos; ~1e-9 m at 50 km).
+
+        >>> o = GeodeticOrigin(38.9786, -76.48, 0.0)
+        >>> lat, lon = np.array([38.9786, 38.9796]), np.array([-76.48, -76.48])
+        >>> many = o.enu_from_geodetic_many(lat, lon, np.zeros(2))
+        >>> bool(np.allclose(many[1], o.enu_from_geodetic(38.9796, -76.48, 0.0), atol=1e-8))
+        True
+        """
+        lat, lon = np.radians(lat_deg), np.radians(lon_deg)
+        sl, cl = np.sin(lat), np.cos(lat)
+        n = WGS84_A_M / np.sqrt(1.0 - WGS84_E2 * sl**2)
+        ecef = np.column_stack([(n + alt_m) * cl * np.cos(lon), (n + alt_m) * cl * np.sin(lon),
+                                (n * (1.0 - WGS84_E2) + alt_m) * sl])
+        return (ecef - self._ecef_m) @ self._rotation_cached.T
+
     def geodetic_from_enu(self, enu_m: np.ndarray) -> tuple[float, float, float]:
         e = np.zeros(3)
         e[: len(enu_m)] = enu_m

@@ -397,6 +397,32 @@ class TelemetryCache:
         return None, None, None, None
 
 
+def prime_global_views(caches: list[TelemetryCache]) -> None:
+    """Convert the newest GLOBAL_POSITION_INT of every cache that has not been converted
+    yet, all in one numpy pass (:meth:`GeodeticOrigin.enu_from_geodetic_many`) instead of
+    one small-array conversion per vessel; the readers then find it done. The fleet
+    transport calls this once per ``observe``."""
+    groups: dict[int, list[tuple[TelemetryCache, Any]]] = {}
+    for c in caches:
+        gpi, world, memo = c._gpi, c.world_origin, c._gpi_memo
+        if gpi is None or world is None or (memo is not None and memo[0] is gpi
+                                             and memo[1] is world):
+            continue
+        groups.setdefault(id(world), []).append((c, gpi))
+    for todo in groups.values():
+        if len(todo) < 2:
+            continue  # the reader converts it on its own
+        world = todo[0][0].world_origin
+        assert world is not None
+        lat = [e7_to_degrees(g.lat) for _, g in todo]
+        lon = [e7_to_degrees(g.lon) for _, g in todo]
+        alt = [g.alt / 1000.0 for _, g in todo]
+        enu = world.enu_from_geodetic_many(np.array(lat), np.array(lon), np.array(alt))
+        for k, (c, g) in enumerate(todo):
+            vel = enu_from_ned(np.array([g.vx, g.vy]) / 100.0)
+            c._gpi_memo = (g, world, (lat[k], lon[k], alt[k], enu[k, :2], vel))
+
+
 def _heading(gpi: Any, gpi_t: float | None, att: Any, att_t: float | None
              ) -> tuple[float | None, float | None]:
     """(theta, its time): the more recent of ATTITUDE.yaw and GLOBAL_POSITION_INT.hdg."""

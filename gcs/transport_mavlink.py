@@ -63,6 +63,7 @@ from gcs.link import LinkStats, VesselLink
 from gcs.link_hub import LinkHub, default_hub
 from gcs.mission_clock import MissionClock
 from gcs.params import VesselParams
+from gcs.telemetry import prime_global_views
 from gcs.vessel import (
     AddressedCommand,
     FleetState,
@@ -212,6 +213,7 @@ class MavlinkFleetTransport:
         t = max(self.mission_time(now), self._last_t)  # never backwards
         self._last_t = t
         ages = self._telemetry_ages_s(now, t)
+        prime_global_views([ch.link.telemetry for ch in self.vessels])
         states = []
         for ch in self.vessels:
             snap = ch.link.telemetry.vessel_view(now)
