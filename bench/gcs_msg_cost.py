@@ -107,89 +107,113 @@ def _drain(sock: socket.socket) -> None:
             return
 
 
+class _Rig:
+    """The transport, the vessels' sockets and codecs, and the floor's bare codecs."""
+
+    def __init__(self, tr: Any, sinks: list[socket.socket], codecs: list[Any]) -> None:
+        from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+        self.tr, self.sinks, self.codecs, self.n = tr, sinks, codecs, len(codecs)
+        self.links = [ch.link for ch in tr.vessels]
+        self.addrs = [ln._conn.port.getsockname() for ln in self.links]
+        self.floor_rx = mavlink2.MAVLink(None, srcSystem=255, srcComponent=190)
+        self.floor_tx = mavlink2.MAVLink(None, srcSystem=255, srcComponent=190)
+        self.floor_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.floor_sock.bind(("127.0.0.1", 0))
+        self.floor_sock.setblocking(False)
+        self.floor_addr = self.floor_sock.getsockname()
+        self.buf = bytearray(65535)
+        self.view = memoryview(self.buf)
+        self.k = 0
+
+    def next_frames(self) -> list[list[bytes]]:
+        frames = [_telemetry_frames(self.codecs[i], self.k, i) for i in range(self.n)]
+        self.k += 1
+        return frames
+
+    def deliver(self, frames: list[list[bytes]]) -> None:
+        for i in range(self.n):
+            s, a = self.sinks[i], self.addrs[i]
+            for f in frames[i]:
+                s.sendto(f, a)
+            self.links[i].hub_readable()
+
+    def floor_parse(self, frames: list[list[bytes]]) -> None:
+        sock, buf, view = self.floor_sock, self.buf, self.view
+        for i in range(self.n):
+            s = self.sinks[i]
+            for f in frames[i]:
+                s.sendto(f, self.floor_addr)
+            while True:
+                try:
+                    m = sock.recvfrom_into(buf)[0]
+                except OSError:
+                    break
+                self.floor_rx.parse_buffer(view[:m])
+
+    def rx_round(self) -> tuple[float, float]:
+        rx_cpu = floor_cpu = 0.0
+        count = 0
+        for _tick in range(8):
+            frames = self.next_frames()
+            c0 = time.thread_time()
+            self.deliver(frames)
+            rx_cpu += time.thread_time() - c0
+            count += sum(len(f) for f in frames)
+            c0 = time.thread_time()
+            self.floor_parse(frames)
+            floor_cpu += time.thread_time() - c0
+        return 1e6 * rx_cpu / count, 1e6 * floor_cpu / count
+
+    def tx_round(self) -> tuple[float, float]:
+        from gcs.vessel import ThrustCommand
+
+        n, ftx = self.n, self.floor_tx
+        cmds = [(i, ThrustCommand(37.0 * ((i % 9) - 4))) for i in range(n)]
+        tx_cpu = floor_cpu = 0.0
+        for _tick in range(8):
+            c0 = time.thread_time()
+            self.tr.apply(cmds)
+            tx_cpu += time.thread_time() - c0
+            c0 = time.thread_time()
+            for i in range(n):
+                self.floor_sock.sendto(ftx.manual_control_encode(
+                    i + 1, 0, 0, (i % 9) * 100 - 400, 0, 0).pack(ftx), self.addrs[i])
+            floor_cpu += time.thread_time() - c0
+            for s in self.sinks:
+                _drain(s)
+            for ln in self.links:  # the floor's datagrams landed on the links' sockets
+                _drain(ln._conn.port)
+        return 1e6 * tx_cpu / (8 * n), 1e6 * floor_cpu / (8 * n)
+
+    def observe_round(self) -> float:
+        obs = []
+        for _ in range(6):  # each after one fresh tick of telemetry (untimed)
+            self.deliver(self.next_frames())
+            c0 = time.thread_time()
+            self.tr.observe()
+            obs.append(time.thread_time() - c0)
+        return 1e6 * statistics.median(obs)
+
+
 def measure(n: int, rounds: int) -> dict[str, list[float]]:
-    from pymavlink.dialects.v20 import ardupilotmega as mavlink2
-
-    from gcs.vessel import ThrustCommand
-
     out: dict[str, list[float]] = {"rx": [], "rx_floor": [], "tx": [], "tx_floor": [],
                                    "observe": []}
     with tempfile.TemporaryDirectory() as tmp:
         tr, sinks, codecs = _build(n, Path(tmp))
+        rig = _Rig(tr, sinks, codecs)
         try:
-            links = [ch.link for ch in tr.vessels]
-            addrs = [ln._conn.port.getsockname() for ln in links]
-            floor_rx = mavlink2.MAVLink(None, srcSystem=255, srcComponent=190)
-            floor_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-            floor_sock.bind(("127.0.0.1", 0))
-            floor_sock.setblocking(False)
-            floor_addr = floor_sock.getsockname()
-            buf = bytearray(65535)
-            view = memoryview(buf)
-            floor_tx = mavlink2.MAVLink(None, srcSystem=255, srcComponent=190)
-            k = 0
             for _ in range(rounds):
-                rx_cpu = rx_floor_cpu = 0.0
-                rx_n = 0
-                for _tick in range(8):
-                    frames = [_telemetry_frames(codecs[i], k, i) for i in range(n)]
-                    k += 1
-                    c0 = time.thread_time()
-                    for i in range(n):
-                        s, a = sinks[i], addrs[i]
-                        for f in frames[i]:
-                            s.sendto(f, a)
-                        links[i].hub_readable()
-                    rx_cpu += time.thread_time() - c0
-                    rx_n += sum(len(f) for f in frames)
-                    c0 = time.thread_time()
-                    for i in range(n):
-                        s = sinks[i]
-                        for f in frames[i]:
-                            s.sendto(f, floor_addr)
-                        while True:
-                            try:
-                                m = floor_sock.recvfrom_into(buf)[0]
-                            except OSError:
-                                break
-                            floor_rx.parse_buffer(view[:m])
-                    rx_floor_cpu += time.thread_time() - c0
-                out["rx"].append(1e6 * rx_cpu / rx_n)
-                out["rx_floor"].append(1e6 * rx_floor_cpu / rx_n)
-
-                cmds = [(i, ThrustCommand(37.0 * ((i % 9) - 4))) for i in range(n)]
-                tx_cpu = tx_floor_cpu = 0.0
-                for _tick in range(8):
-                    c0 = time.thread_time()
-                    tr.apply(cmds)
-                    tx_cpu += time.thread_time() - c0
-                    c0 = time.thread_time()
-                    for i in range(n):
-                        floor_sock.sendto(floor_tx.manual_control_encode(
-                            i + 1, 0, 0, (i % 9) * 100 - 400, 0, 0).pack(floor_tx),
-                            addrs[i])
-                    tx_floor_cpu += time.thread_time() - c0
-                    for s in sinks:
-                        _drain(s)
-                    for ln in links:  # the floor's datagrams landed on the links' sockets
-                        _drain(ln._conn.port)
-                out["tx"].append(1e6 * tx_cpu / (8 * n))
-                out["tx_floor"].append(1e6 * tx_floor_cpu / (8 * n))
-
-                obs = []
-                for _ in range(6):  # each after one fresh tick of telemetry (untimed)
-                    frames = [_telemetry_frames(codecs[i], k, i) for i in range(n)]
-                    k += 1
-                    for i in range(n):
-                        for f in frames[i]:
-                            sinks[i].sendto(f, addrs[i])
-                        links[i].hub_readable()
-                    c0 = time.thread_time()
-                    tr.observe()
-                    obs.append(time.thread_time() - c0)
-                out["observe"].append(1e6 * statistics.median(obs))
+                rx, rx_floor = rig.rx_round()
+                tx, tx_floor = rig.tx_round()
+                out["rx"].append(rx)
+                out["rx_floor"].append(rx_floor)
+                out["tx"].append(tx)
+                out["tx_floor"].append(tx_floor)
+                out["observe"].append(rig.observe_round())
         finally:
             tr.close()
+            rig.floor_sock.close()
             for s in sinks:
                 s.close()
     return out
