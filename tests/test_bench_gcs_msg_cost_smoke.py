@@ -1,6 +1,5 @@
 """Smoke test of bench/gcs_msg_cost.py: four vessels in process over real UDP sockets,
-one round; every case is measured (no timing
-assertions: the machine may be busy)."""
+one round; every case is measured (no timing assertions: the machine may be busy)."""
 
 from __future__ import annotations
 
