@@ -9,7 +9,10 @@ unless one is given), which
 - receives: every message from ``target_sysid`` goes, in this order, to the registered
   :class:`MessageWaiter` s (command ACKs, parameter values), the :class:`TelemetryCache`,
   then the listeners. Messages from other systems are counted and dropped. A UDP link
-  reads its datagrams with ``recvfrom_into`` into its own buffer and feeds its own parser.
+  reads its datagrams with ``recvfrom_into`` into its own buffer and feeds its own parser
+  (a datagram that is one unsigned frame of a hot telemetry type is decoded by
+  :data:`asv_interface.mavlink_fast.TELEMETRY_DECODER` into the same message; commands
+  that go out every tick are packed by its pre-built encoders: :meth:`VesselLink.send_fields`).
 - sends HEARTBEAT (MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID) at ``heartbeat_hz``. With
   ``udpout:`` the peer only learns our address from what we send: the first heartbeat
   goes out at once on :meth:`start`.
@@ -49,6 +52,7 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from asv_interface.frames import GeodeticOrigin
+from asv_interface.mavlink_fast import TELEMETRY_DECODER, FrameEncoder
 from asv_interface.signing import SecureMAVLink, SigningState
 from gcs.link_hub import LinkHub, default_hub
 from gcs.link_io import MAVLinkMessage, MessageWaiter, UdpPeerLock, open_mavlink2
@@ -224,6 +228,29 @@ class VesselLink:
             self._tx += 1
         return True
 
+    def send_fields(self, encoder: FrameEncoder, ordered_values: tuple[Any, ...],
+                    build: Callable[[], MAVLinkMessage]) -> bool:
+        """Send one message given as its field values in wire order: on an unsigned
+        ``udpout:`` link packed by ``encoder`` (the bytes pymavlink would send, with this
+        link's sequence number), else ``build()`` (the pymavlink message) through
+        :meth:`send`; also when ``send`` has been wrapped on this link (the run's MAVLink
+        recording, gcs/cli_runs.py, and tests record what it sends): it sees everything."""
+        mav = self._conn.mav
+        dest = self._udp_dest
+        if dest is None or mav.signing.sign_outgoing or "send" in self.__dict__:
+            return self.send(build())
+        if self._closed:
+            return False
+        with self._send_lock:
+            buf = encoder.frame(mav.seq, mav.srcSystem, mav.srcComponent, ordered_values)
+            with contextlib.suppress(OSError):  # as mavudp.write: a lost datagram
+                self._conn.port.sendto(buf, dest)
+            mav.seq = (mav.seq + 1) % 256
+            mav.total_packets_sent += 1
+            mav.total_bytes_sent += len(buf)
+            self._tx += 1
+        return True
+
     def time_boot_ms(self) -> int:
         """Milliseconds since this link started (for time_boot_ms fields)."""
         return int((time.monotonic() - self._t0) * 1000.0) & 0xFFFFFFFF
@@ -358,6 +385,7 @@ class VesselLink:
         sock = self._conn.port
         mav = self._conn.mav
         accept = self._udp.accept
+        decode_fast = TELEMETRY_DECODER.decode
         buf, view = self._rxbuf, self._rxview
         for _ in range(DRAIN_MAX):
             try:
@@ -369,7 +397,10 @@ class VesselLink:
             if not accept(addr):
                 continue
             try:
-                msgs = mav.parse_buffer(view[:n])
+                # one unsigned frame of a hot telemetry type: decoded as pymavlink would;
+                # everything else (and every signing link) through pymavlink's parser
+                msg = decode_fast(mav, view[:n])
+                msgs = [msg] if msg is not None else mav.parse_buffer(view[:n])
             except Exception:
                 log.exception("%s: parsing a datagram failed", self.name)
                 continue
