@@ -1,75 +1,143 @@
-"""Pre-built MAVLink 2 frame encoders for hot, fixed-layout messages (issue 12).
+"""Pre-built MAVLink 2 frame encoders and a decoder for hot, fixed-layout messages (issue 12).
+
+One module for both ends of the link: the ground station packs its per-tick commands
+(MANUAL_CONTROL, SET_POSITION_TARGET_LOCAL_NED) and decodes its hot telemetry here; the
+simulator packs that telemetry (GLOBAL_POSITION_INT, ATTITUDE, LOCAL_POSITION_NED,
+HEARTBEAT, VFR_HUD) here.
 
 pymavlink packs a message by building a message object, a header object, a bytearray and
-three ``struct.pack`` calls per frame. :class:`FrameEncoder` writes the same bytes from the
-field values with one pre-compiled ``struct.Struct`` for the payload and one for the header:
-the payload is packed in pymavlink's wire order (``ordered_fieldnames``), trailing zero
-bytes are stripped (MAVLink 2, as pymavlink does), and the CRC is pymavlink's own
-CRC-16/MCRF4XX over header + payload + the message's CRC_EXTRA. Unsigned frames only: a
-link that signs packs through pymavlink (the signature's timestamp and key stay there).
-tests/test_mavlink_fast.py checks byte identity against pymavlink's ``pack``. Serves
-whoever sends these messages (the ground station; the simulator may use it too).
+two CRC objects per frame (~7 us a frame). :class:`FramePacker` holds one message type's
+pre-built :class:`struct.Struct` and CRC extra and writes the same bytes straight from the
+field values: the payload in wire order (``ordered_fieldnames``), MAVLink 2's trailing zero
+bytes stripped (at least one kept, as pymavlink does), the header, the CRC-16/MCRF4XX
+(pymavlink's own, compiled when ``fastcrc`` is installed) over header + payload + the
+CRC extra, and, when the codec signs, the 13-byte signature exactly as pymavlink's
+``sign_packet`` makes it (link id, 48-bit timestamp, SHA-256 over key + frame; the codec's
+timestamp then advances by one). tests/test_mavlink_fast.py and tests/test_sim_frames.py
+check byte identity against pymavlink's ``pack`` (random fields, every sequence number,
+signed and unsigned). Packing neither increments the sequence number nor sends.
 """
 
 from __future__ import annotations
 
+import hashlib
 import struct
 from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 _HEADER = struct.Struct("<BBBBBBBHB")
+_CRC = struct.Struct("<H")
+_SIGNATURE_HEAD = struct.Struct("<BQ")
 _MAGIC_V2 = 253
+_IFLAG_SIGNED = mavlink2.MAVLINK_IFLAG_SIGNED
 
 
 _MCRF4XX = getattr(mavlink2, "mcrf4xx", None)  # pymavlink's compiled CRC (fastcrc), if any
 
 
-def _crc16(data: bytes) -> int:
-    """pymavlink's CRC-16/MCRF4XX of ``data`` (its compiled one when it has it)."""
+def _crc16(data: bytes, crc: int = 0xFFFF) -> int:
+    """CRC-16/MCRF4XX of ``data`` continuing from ``crc`` (pymavlink's own, compiled when
+    ``fastcrc`` is installed).
+
+    >>> hex(_crc16(b"456789", _crc16(b"123")))
+    '0x6f91'
+    """
     if _MCRF4XX is not None:
-        return int(_MCRF4XX(data, 0xFFFF))
-    return int(mavlink2.x25crc(data).crc)
+        return int(_MCRF4XX(data, crc))
+    c = mavlink2.x25crc()
+    c.crc = crc
+    c.accumulate(data)
+    return int(c.crc)
 
 
-class FrameEncoder:
-    """Unsigned MAVLink 2 frames of one message type, byte-identical to pymavlink's pack.
+class FramePacker:
+    """The frames of one MAVLink message type (a pymavlink message class without arrays).
 
-    >>> enc = FrameEncoder(mavlink2.MAVLink_manual_control_message)
+    >>> mav = mavlink2.MAVLink(None, srcSystem=7, srcComponent=1)
+    >>> p = FramePacker(mavlink2.MAVLink_attitude_message)
+    >>> ref = mav.attitude_encode(1500, 0.0, 0.0, 1.25, 0.0, 0.0, -0.5).pack(mav)
+    >>> p.pack(mav, (1500, 0.0, 0.0, 1.25, 0.0, 0.0, -0.5)) == ref
+    True
+    >>> enc = FramePacker(mavlink2.MAVLink_manual_control_message)
     >>> mav = mavlink2.MAVLink(None, srcSystem=255, srcComponent=190)
     >>> ref = mav.manual_control_encode(3, 0, 0, 530, 0, 0).pack(mav)
     >>> enc.frame(0, 255, 190, enc.fields(target=3, z=530)) == ref
     True
     """
 
-    def __init__(self, msg_cls: Any) -> None:
-        if any(n for n in msg_cls.array_lengths):
-            raise ValueError(f"{msg_cls.msgname}: array fields are not supported")
-        self.msg_cls = msg_cls
-        self.msg_id = int(msg_cls.id)
-        self._payload = struct.Struct(msg_cls.unpacker.format)
-        self._crc_extra = bytes([msg_cls.crc_extra])
-        self._order = tuple(msg_cls.ordered_fieldnames)
+    __slots__ = ("crc_extra", "encode_name", "msg_id", "msgname", "_names", "_order",
+                 "_payload")
+
+    def __init__(self, cls: Any) -> None:
+        if any(cls.array_lengths):
+            raise ValueError(f"{cls.msgname}: array fields are not supported")
+        self.msg_id = int(cls.id)
+        self.msgname = str(cls.msgname)
+        self.encode_name = self.msgname.lower() + "_encode"  # pymavlink's MAVLink method
+        self.crc_extra = bytes([int(cls.crc_extra)])
+        self._payload = struct.Struct(cls.unpacker.format)
+        self._names = tuple(cls.ordered_fieldnames)
+        names = list(cls.fieldnames)
+        order = tuple(names.index(f) for f in cls.ordered_fieldnames)
+        self._order: tuple[int, ...] | None = None if order == tuple(range(len(names))) else order
 
     def fields(self, **values: Any) -> tuple[Any, ...]:
-        """The payload values in wire order (every field not given: 0)."""
-        unknown = set(values) - set(self._order)
+        """The payload values in wire order (every field not given: 0), for :meth:`frame`."""
+        unknown = set(values) - set(self._names)
         if unknown:
-            raise ValueError(f"{self.msg_cls.msgname}: unknown fields {sorted(unknown)}")
-        return tuple(values.get(name, 0) for name in self._order)
+            raise ValueError(f"{self.msgname}: unknown fields {sorted(unknown)}")
+        return tuple(values.get(name, 0) for name in self._names)
 
     def frame(self, seq: int, src_system: int, src_component: int,
               ordered_values: tuple[Any, ...]) -> bytes:
-        """One frame: ``ordered_values`` in wire order (:meth:`fields` gives it)."""
-        payload = self._payload.pack(*ordered_values).rstrip(b"\0")
-        if not payload:  # pymavlink keeps at least one byte
-            payload = b"\0"
-        msg_id = self.msg_id
-        header = _HEADER.pack(_MAGIC_V2, len(payload), 0, 0, seq, src_system, src_component,
-                              msg_id & 0xFFFF, msg_id >> 16)
-        body = header + payload
-        crc = _crc16(body[1:] + self._crc_extra)
-        return body + struct.pack("<H", crc)
+        """One unsigned frame of ``ordered_values`` in wire order (:meth:`fields` gives it)."""
+        return self._frame(ordered_values, seq, src_system, src_component, None)
+
+    def pack(self, mav: Any, values: tuple[Any, ...]) -> bytes:
+        """``values`` (in the order of the message's ``*_encode`` arguments) as the frame
+        ``mav`` would pack now (its ``seq``, ids and signing)."""
+        if self._order is not None:
+            values = tuple(values[k] for k in self._order)
+        signing = mav.signing
+        return self._frame(values, mav.seq, mav.srcSystem, mav.srcComponent,
+                           signing if signing.sign_outgoing else None)
+
+    def _frame(self, wire_values: tuple[Any, ...], seq: int, src_system: int,
+               src_component: int, signing: Any) -> bytes:
+        payload = self._payload.pack(*wire_values).rstrip(b"\x00") or b"\x00"
+        mid = self.msg_id
+        header = _HEADER.pack(_MAGIC_V2, len(payload), _IFLAG_SIGNED if signing else 0, 0,
+                              seq, src_system, src_component, mid & 0xFFFF, mid >> 16)
+        crc = _crc16(self.crc_extra, _crc16(payload, _crc16(header[1:])))
+        frame = header + payload + _CRC.pack(crc)
+        if signing is None:
+            return frame
+        frame += _SIGNATURE_HEAD.pack(signing.link_id, signing.timestamp)[:7]
+        frame += hashlib.sha256(signing.secret_key + frame).digest()[:6]
+        signing.timestamp += 1
+        return frame
+
+
+class FastMessage:
+    """A message ready to pack: a :class:`FramePacker` and its field values (it packs like a
+    pymavlink message: ``pack(mav)``, ``_type``, ``get_type()``)."""
+
+    __slots__ = ("packer", "values")
+
+    def __init__(self, packer: FramePacker, values: tuple[Any, ...]) -> None:
+        self.packer = packer
+        self.values = values
+
+    @property
+    def _type(self) -> str:
+        return self.packer.msgname
+
+    def get_type(self) -> str:
+        return self.packer.msgname
+
+    def pack(self, mav: Any) -> bytes:
+        return self.packer.pack(mav, self.values)
 
 
 class FrameDecoder:
@@ -144,9 +212,16 @@ class FrameDecoder:
 
 
 #: the ground station's per-tick commands
-MANUAL_CONTROL = FrameEncoder(mavlink2.MAVLink_manual_control_message)
-SET_POSITION_TARGET_LOCAL_NED = FrameEncoder(
+MANUAL_CONTROL = FramePacker(mavlink2.MAVLink_manual_control_message)
+SET_POSITION_TARGET_LOCAL_NED = FramePacker(
     mavlink2.MAVLink_set_position_target_local_ned_message)
+
+#: the simulator's hot telemetry
+GLOBAL_POSITION_INT = FramePacker(mavlink2.MAVLink_global_position_int_message)
+ATTITUDE = FramePacker(mavlink2.MAVLink_attitude_message)
+LOCAL_POSITION_NED = FramePacker(mavlink2.MAVLink_local_position_ned_message)
+HEARTBEAT = FramePacker(mavlink2.MAVLink_heartbeat_message)
+VFR_HUD = FramePacker(mavlink2.MAVLink_vfr_hud_message)
 
 #: the ground station's hot inbound telemetry
 TELEMETRY_DECODER = FrameDecoder([
@@ -154,5 +229,6 @@ TELEMETRY_DECODER = FrameDecoder([
     mavlink2.MAVLink_local_position_ned_message, mavlink2.MAVLink_heartbeat_message,
 ])
 
-__all__ = ["MANUAL_CONTROL", "SET_POSITION_TARGET_LOCAL_NED", "TELEMETRY_DECODER",
-           "FrameDecoder", "FrameEncoder"]
+__all__ = ["ATTITUDE", "GLOBAL_POSITION_INT", "HEARTBEAT", "LOCAL_POSITION_NED",
+           "MANUAL_CONTROL", "SET_POSITION_TARGET_LOCAL_NED", "TELEMETRY_DECODER", "VFR_HUD",
+           "FastMessage", "FrameDecoder", "FramePacker"]

@@ -52,7 +52,7 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from asv_interface.frames import GeodeticOrigin
-from asv_interface.mavlink_fast import TELEMETRY_DECODER, FrameEncoder
+from asv_interface.mavlink_fast import TELEMETRY_DECODER, FramePacker
 from asv_interface.signing import SecureMAVLink, SigningState
 from gcs.link_hub import LinkHub, default_hub
 from gcs.link_io import MAVLinkMessage, MessageWaiter, UdpPeerLock, open_mavlink2
@@ -228,7 +228,7 @@ class VesselLink:
             self._tx += 1
         return True
 
-    def send_fields(self, encoder: FrameEncoder, ordered_values: tuple[Any, ...],
+    def send_fields(self, encoder: FramePacker, ordered_values: tuple[Any, ...],
                     build: Callable[[], MAVLinkMessage]) -> bool:
         """Send one message given as its field values in wire order: on an unsigned
         ``udpout:`` link packed by ``encoder`` (the bytes pymavlink would send, with this

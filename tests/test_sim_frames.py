@@ -1,6 +1,6 @@
-"""The simulator's own MAVLink packer (vehicle_sim/mavlink_frames.py) gives the bytes
-pymavlink's ``pack`` gives: random field values, every sequence number and system id,
-signed (any key, link id, timestamp; the timestamp then advances the same) and unsigned;
+"""The MAVLink packer the simulator sends its telemetry with (asv_interface/mavlink_fast.py,
+shared with the ground station) gives the bytes pymavlink's ``pack`` gives: random field
+values, every sequence number and system id, signed (any key, link id, timestamp; the timestamp then advances the same) and unsigned;
 and through the whole telemetry path, the endpoint's frames with the fast messages are the
 frames it sent with pymavlink's, sequence numbers wrapping past 255."""
 
@@ -16,9 +16,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as M  # noqa: N812
 
+from asv_interface import mavlink_fast as frames
 from asv_interface.config import load_config
 from asv_interface.signing import SecureMAVLink
-from vehicle_sim import mavlink_frames as frames
 from vehicle_sim.mavlink_server import SimulatorServer
 
 PACKERS = [frames.GLOBAL_POSITION_INT, frames.ATTITUDE, frames.LOCAL_POSITION_NED,

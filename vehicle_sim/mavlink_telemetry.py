@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+from asv_interface import mavlink_fast as frames
 from asv_interface.frames import (
     GeodeticOrigin,
     LocalNedFrame,
@@ -37,7 +38,6 @@ from asv_interface.mavlink_vocab import (  # from pymavlink, not retyped
     MAV_TYPE_GENERIC,
     MAV_TYPE_SURFACE_BOAT,
 )
-from vehicle_sim import mavlink_frames as frames
 from vehicle_sim.autopilot import MODE_GUIDED, MODE_HOLD, MODE_MANUAL, RoverAutopilot
 from vehicle_sim.mavlink_endpoint import Endpoint
 from vehicle_sim.world import World
@@ -87,7 +87,7 @@ def heartbeat_base_mode(mode: int, armed: bool) -> int:
 
 
 def _emit(enc: Any, packer: frames.FramePacker, values: tuple[Any, ...], fast: bool) -> Any:
-    """``values`` as a :class:`~vehicle_sim.mavlink_frames.FastMessage` (``fast``) or as
+    """``values`` as a :class:`~asv_interface.mavlink_fast.FastMessage` (``fast``) or as
     pymavlink's message from codec ``enc``: the same bytes when packed."""
     if fast:
         return frames.FastMessage(packer, values)
@@ -105,7 +105,7 @@ class TelemetryEncoder:
         """Message ``mid`` from endpoint ``ep`` at ``now``; None: not available (yet).
         A pymavlink message, or with ``fast`` for the hot types (GLOBAL_POSITION_INT,
         ATTITUDE, LOCAL_POSITION_NED, HEARTBEAT, VFR_HUD) a
-        :class:`~vehicle_sim.mavlink_frames.FastMessage` that packs the same bytes."""
+        :class:`~asv_interface.mavlink_fast.FastMessage` that packs the same bytes."""
         if ep.autopilot is None:
             return self.tracker_message(ep, mid, now, fast)
         return self.vessel_message(ep, mid, now, fast)
