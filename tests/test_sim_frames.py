@@ -1,8 +1,9 @@
 """The MAVLink packer the simulator sends its telemetry with (asv_interface/mavlink_fast.py,
 shared with the ground station) gives the bytes pymavlink's ``pack`` gives: random field
-values, every sequence number and system id, signed (any key, link id, timestamp; the timestamp then advances the same) and unsigned;
-and through the whole telemetry path, the endpoint's frames with the fast messages are the
-frames it sent with pymavlink's, sequence numbers wrapping past 255."""
+values, every sequence number and system id, signed (any key, link id, timestamp; the
+timestamp then advances the same) and unsigned; and through the whole telemetry path, the
+endpoint's frames with the fast messages are the frames it sent with pymavlink's, sequence
+numbers wrapping past 255."""
 
 from __future__ import annotations
 
