@@ -347,10 +347,13 @@ class MavlinkFleetTransport:
         deadline = time.monotonic() + self.close_timeout_s
         per_try = max(0.2, min(self.cfg.gcs.command_timeout_s, self.close_timeout_s / 2.5))
         results: dict[str, CommandResult] = {}
+        results_lock = threading.Lock()
 
         def hold(ch: VesselChannel) -> None:
-            results[ch.name] = ch.commands.set_mode(
-                "HOLD", timeout_s=per_try, retries=1, lock_timeout_s=per_try, urgent=True)
+            r = ch.commands.set_mode("HOLD", timeout_s=per_try, retries=1,
+                                     lock_timeout_s=per_try, urgent=True)
+            with results_lock:  # a thread outliving the join below may still write
+                results[ch.name] = r
 
         threads = []
         for ch in self.vessels:
@@ -362,6 +365,8 @@ class MavlinkFleetTransport:
             threads.append(th)
         for th in threads:
             th.join(max(0.0, deadline - time.monotonic()))
+        with results_lock:
+            results = dict(results)
         for name, r in results.items():
             log.log(logging.INFO if r.accepted else logging.WARNING, "%s: HOLD on close: %s",
                     name, r.describe())
