@@ -54,7 +54,9 @@ def _schedule_fleet(
         order = [fail] + [i for i in order if i != fail]
         if tuple(order) in tried:
             break
-    if best is None and try_permutations:
+    if best is None and try_permutations and not fleet.certain:
+        # (a vessel that failed ranked first fails in every ranking: more vessels ahead
+        # of it only forbid more cells, so no permutation can succeed)
         best_cost = math.inf
         for count, perm in enumerate(itertools.permutations(active)):
             if count >= cfg.max_rankings_tried:
@@ -77,6 +79,33 @@ def _schedule_fleet(
     return plans, full_order, notes, unscheduled
 
 
+def _certain_failures(
+    state: EngagementState,
+    paths: list[_Path | None],
+    targets: list[np.ndarray],
+    s_now: list[float],
+    t_now: float,
+    poses: np.ndarray,
+    latched: np.ndarray,
+    ranking: list[int],
+    candidates: set[int],
+    memo: dict,
+) -> set[int]:
+    """Up to two of ``candidates`` that cannot be scheduled even ranked first (against the
+    latched vessels and those without a path only): each fails in every ranking, whatever
+    the paths of the others (more vessels ahead only forbid more cells and hold the
+    arrival back longer). Two of them: no alternative path of one vessel can make the fleet
+    schedulable. ``memo`` as for :func:`_schedule_fleet` (the same schedules)."""
+    active = [i for i in ranking if paths[i] is not None and not latched[i]]
+    fleet = _FleetScheduler(state, paths, targets, s_now, t_now, poses, latched, active, memo)
+    for i in sorted(candidates):
+        if paths[i] is not None and not latched[i]:
+            fleet.attempt([i])
+            if len(fleet.certain) >= 2:
+                break
+    return fleet.certain
+
+
 class _FleetScheduler:
     """One scheduling problem (a time, poses, latches and targets): the obstacles every
     vessel sees, which vessels can meet at all, and the schedules of rankings tried.
@@ -97,6 +126,7 @@ class _FleetScheduler:
         self.poses = poses
         self.memo = memo
         self.failed: set[int] = set()
+        self.certain: set[int] = set()  # failed ranked first: they fail in every ranking
         self.fixed, fixed_at = _fixed_obstacles(self.cfg, paths, poses, latched)
         self.near = _may_meet(self.cfg, paths, poses, latched, set(active))
         self.fixed_near = [[k for k, j in enumerate(fixed_at) if self.near[i, j]]
@@ -135,6 +165,8 @@ class _FleetScheduler:
             key, plan = hit
             if plan is None:
                 self.failed.add(i)
+                if not done:
+                    self.certain.add(i)
                 return done, i
             done[i] = plan
         return done, None

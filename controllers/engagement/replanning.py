@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from controllers.engagement.docking_paths import _Path, plan_docking_path
-from controllers.engagement.fleet_schedule import _schedule_fleet
+from controllers.engagement.fleet_schedule import _certain_failures, _schedule_fleet
 from controllers.engagement.geometry import aim_heading_rad
 from controllers.engagement.scheduling import _initial_ranking
 from controllers.engagement.state import EngagementState
@@ -188,7 +188,11 @@ def _alternative_schedule(
     the fleet schedulable: ``(vessel, plans, ranking, paths, progress)``, or None."""
     cfg = state.config
     n = len(poses)
+    hopeless = _certain_failures(state, paths, tg, s_now, t_plan, poses, latched, ranking,
+                                 bad, memo)  # (the two of them: no f can help)
     for f in sorted(bad):
+        if hopeless - {f}:
+            continue  # another vessel fails in every ranking whatever f's path
         others = np.array([poses[j, :2] for j in range(n) if j != f and not latched[j]])
         alt = _plan_pass(state, f, poses[f], tg[f], hull, avoid_points=others,
                          avoid_radius_m=cfg.separation_moving_m + 0.5)

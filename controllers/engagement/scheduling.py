@@ -142,23 +142,27 @@ def _reachable_cells(
 ) -> list[np.ndarray] | None:
     """The forward pass of the dynamic program: the reachable cells at each step, up to the
     first step (at or after ``t_clear``) that reaches a goal cell; None if none does within
-    ``k_max`` steps or no cell stays reachable."""
+    ``k_max`` steps or no cell stays reachable.
+
+    Each obstacle is checked against the cells it can ever forbid only (those within its
+    radius of its path's bounding box: the cost does not grow with the length of the
+    path, e.g. a vessel far from the hull), and once every obstacle has arrived (static
+    from then on) the forbidden cells no longer change: they are computed once, and a step
+    that changes no reachable cell is a fixed point (None if it holds no goal cell: the
+    goal would never be reached; the same verdict as stepping on to ``k_max``)."""
     n_cells = len(cell_xy)
     reach = np.zeros(n_cells, dtype=bool)
     reach[0] = True
     history = [reach]
+    near = [(ob, idx) for ob in obstacles if len(idx := _cells_near(ob, cell_xy))]
+    t_static = max((ob.plan.arrival_t for ob, _ in near if ob.plan is not None),
+                   default=-math.inf)
     chunk = 100
     k = 0
     while k < k_max:
         ks = np.arange(k + 1, min(k + 1 + chunk, k_max + 1))
         times = t_start + ks * dt
-        forb = np.zeros((len(ks), n_cells), dtype=bool)
-        for ob in obstacles:
-            pos, rad = ob.positions_and_radii(times)
-            d2 = (cell_xy[None, :, 0] - pos[:, None, 0]) ** 2 + (
-                cell_xy[None, :, 1] - pos[:, None, 1]
-            ) ** 2
-            forb |= d2 < (rad**2)[:, None]
+        forb = _forbidden(near, cell_xy, times, t_static)
         for j in range(len(ks)):
             new = reach & ~no_wait
             for sh in range(1, m + 1):
@@ -166,12 +170,42 @@ def _reachable_cells(
             new &= ~forb[j]
             if not new.any():
                 return None
+            if times[j] >= t_static and not new[n_goal:].any() and np.array_equal(new, reach):
+                return None  # a fixed point without a goal cell
             reach = new
             history.append(reach)
             k += 1
             if times[j] >= t_clear and reach[n_goal:].any():
                 return history
     return None
+
+
+def _cells_near(ob: _Obstacle, cell_xy: np.ndarray) -> np.ndarray:
+    """The indices of the cells the obstacle may ever forbid (within its larger radius of
+    the bounding box of its positions)."""
+    r = max(ob.d_moving, ob.d_static)
+    if ob.plan is None:
+        assert ob.point is not None, "an obstacle without a plan has a fixed point"
+        a = b = ob.point
+    else:
+        a, b = ob.plan.path.bounds
+    inside = ((cell_xy[:, 0] >= a[0] - r) & (cell_xy[:, 0] <= b[0] + r)
+              & (cell_xy[:, 1] >= a[1] - r) & (cell_xy[:, 1] <= b[1] + r))
+    return np.nonzero(inside)[0]
+
+
+def _forbidden(near: list[tuple[_Obstacle, np.ndarray]], cell_xy: np.ndarray,
+               times: np.ndarray, t_static: float) -> np.ndarray:
+    """(len(times), n_cells) the cells some obstacle is within its radius of, per time;
+    computed once for a chunk in which every obstacle is static."""
+    rows = 1 if times[0] >= t_static else len(times)
+    forb = np.zeros((rows, len(cell_xy)), dtype=bool)
+    for ob, idx in near:
+        pos, rad = ob.positions_and_radii(times[:rows])
+        sub = cell_xy[idx]
+        d2 = (sub[None, :, 0] - pos[:, None, 0]) ** 2 + (sub[None, :, 1] - pos[:, None, 1]) ** 2
+        forb[:, idx] |= d2 < (rad**2)[:, None]
+    return np.broadcast_to(forb, (len(times), len(cell_xy))) if rows == 1 else forb
 
 
 def _backtrack(history: list[np.ndarray], no_wait: np.ndarray, n_goal: int, m: int) -> list[int]:
