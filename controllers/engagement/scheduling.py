@@ -196,15 +196,24 @@ def _cells_near(ob: _Obstacle, cell_xy: np.ndarray) -> np.ndarray:
 
 def _forbidden(near: list[tuple[_Obstacle, np.ndarray]], cell_xy: np.ndarray,
                times: np.ndarray, t_static: float) -> np.ndarray:
-    """(len(times), n_cells) the cells some obstacle is within its radius of, per time;
-    computed once for a chunk in which every obstacle is static."""
+    """(len(times), n_cells) the cells some obstacle is within its radius of, per time.
+    Per obstacle only the cells within its radius of where it is over these times, once
+    for all of them if it is static by then (it has arrived, or it is a fixed point)."""
     rows = 1 if times[0] >= t_static else len(times)
     forb = np.zeros((rows, len(cell_xy)), dtype=bool)
     for ob, idx in near:
-        pos, rad = ob.positions_and_radii(times[:rows])
+        static = ob.plan is None or times[0] >= ob.plan.arrival_t
+        pos, rad = ob.positions_and_radii(times[:1] if static else times[:rows])
+        r = float(rad.max())
         sub = cell_xy[idx]
+        lo, hi = pos.min(axis=0) - r, pos.max(axis=0) + r
+        keep = ((sub[:, 0] >= lo[0]) & (sub[:, 0] <= hi[0])
+                & (sub[:, 1] >= lo[1]) & (sub[:, 1] <= hi[1]))
+        if not keep.any():
+            continue
+        sel, sub = idx[keep], sub[keep]
         d2 = (sub[None, :, 0] - pos[:, None, 0]) ** 2 + (sub[None, :, 1] - pos[:, None, 1]) ** 2
-        forb[:, idx] |= d2 < (rad**2)[:, None]
+        forb[:, sel] |= d2 < (rad**2)[:, None]
     return np.broadcast_to(forb, (len(times), len(cell_xy))) if rows == 1 else forb
 
 
