@@ -52,6 +52,7 @@ import numpy as np
 
 from asv_interface.config import MissionConfig
 from controllers.attachment import AttachmentResult
+from controllers.engagement import Planner, plan_now
 from controllers.manipulation import PdGains
 from gcs.geometry_monitor import observe_state_geometry
 from gcs.history import EventLog, LogRow, ManipRow, MissionLog  # noqa: F401 (re-exported)
@@ -115,6 +116,9 @@ class Mission(DockingPhases, ManipulationPhases):
         self.settle_time_s: float | None = None
         self.failure: str | None = None
         self._engagement: Any = None
+        # makes the docking plans: synchronous (ready when asked) unless the runner hands
+        # the mission a worker (MAVLink: planning off the control tick)
+        self.planner: Planner = plan_now
         self._last_request: dict[tuple[int, str], float] = {}
         self._last_status: list[str] = [""] * self.n
         self._manip_start_time_s: float | None = None

@@ -10,7 +10,7 @@ import numpy as np
 
 from controllers.angles import body_to_world_point, wrap_angle_rad
 from controllers.attachment import AttachmentResult
-from controllers.engagement import engagement_step, start_engagement
+from controllers.engagement import Planner, engagement_step, start_engagement
 from controllers.kinematics import min_turn_radius_m
 from controllers.object_estimate import attachment_pose_from_world
 from gcs.controller_settings import engagement_config
@@ -48,6 +48,7 @@ class DockingPhases(MissionHost):
         _latch_refused: list[bool]
         engage_started_s: float | None
         _engagement: Any
+        planner: Planner
 
         def _vessel_poses(self, state: FleetState) -> np.ndarray: ...
 
@@ -119,6 +120,7 @@ class DockingPhases(MissionHost):
             np.array([v.max_speed_mps for v in vs]),
             np.array([min_turn_radius_m(v.length_L_m, v.max_rudder_rad) for v in vs]),
             np.array([v.heading_gain_K_u for v in vs]),
+            planner=self.planner,
         )
         self._drain_engagement_events(state.time_s)
 
@@ -137,7 +139,7 @@ class DockingPhases(MissionHost):
         velocities, ready, self._engagement = engagement_step(
             self._engagement, t, self._vessel_poses(state), attached,
             body_to_world_point(obj.pose_world, self.cfg.object.hull.vertices_m),
-            self._targets_world(obj),
+            self._targets_world(obj), planner=self.planner,
         )
         self._drain_engagement_events(t)
         gave_up = [i for i, st in enumerate(self._engagement.status) if st == "failed"]

@@ -18,7 +18,9 @@ import threading
 from collections.abc import Callable, Iterable
 from typing import Any
 
+from controllers.engagement import plan_now
 from gcs.mission import Mission
+from gcs.planner import WorkerPlanner
 from gcs.sinks import BusSink, MissionSink, RecorderSink
 from gcs.vessel import AddressedCommand, FleetState, FleetTransport
 
@@ -48,6 +50,8 @@ def run_mission(
         outputs.append(BusSink(bus))
     outputs.extend(sinks)
     events = _EventFeed(mission, outputs)
+    if getattr(transport, "plans_off_tick", False) and mission.planner is plan_now:
+        mission.planner = WorkerPlanner()  # docking plans on a worker, off the control tick
     period = mission.cfg.mission.control_period_s
     state: FleetState | None = None
     completed = False

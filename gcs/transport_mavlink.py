@@ -112,6 +112,8 @@ def _signing_kwargs(key_file: str) -> dict[str, Any]:
 class MavlinkFleetTransport:
     """:class:`gcs.vessel.FleetTransport` over one MAVLink link per vessel."""
 
+    plans_off_tick = True  # wall clock: the runner gives the mission a gcs.planner worker
+
     def __init__(
         self,
         cfg: MissionConfig,

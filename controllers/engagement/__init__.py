@@ -125,6 +125,7 @@ from controllers.engagement.docking_paths import plan_docking_path
 from controllers.engagement.geometry import aim_heading_rad, ray_hull_distance_m, stop_back_m
 from controllers.engagement.link import LinkHistory, latency_candidates_s, update_latency_estimate
 from controllers.engagement.paper_law import paper_engagement_velocity
+from controllers.engagement.plan_job import PlanJob, Planner, plan_now
 from controllers.engagement.prediction import predict_vessel_poses
 from controllers.engagement.scheduling import schedule_along_path
 from controllers.engagement.state import EngagementState
@@ -135,12 +136,15 @@ __all__ = [
     "EngagementConfig",
     "EngagementState",
     "LinkHistory",
+    "PlanJob",
+    "Planner",
     "aim_heading_rad",
     "engagement_step",
     "heading_offset_for_turn",
     "latency_candidates_s",
     "paper_engagement_velocity",
     "plan_docking_path",
+    "plan_now",
     "predict_vessel_poses",
     "ray_hull_distance_m",
     "schedule_along_path",

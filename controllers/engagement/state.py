@@ -4,12 +4,16 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from controllers.engagement.config import EngagementConfig
 from controllers.engagement.docking_paths import _Plan
 from controllers.engagement.link import LinkHistory
+
+if TYPE_CHECKING:
+    from controllers.engagement.plan_job import PlanJob
 
 
 @dataclass(frozen=True, eq=False)
@@ -40,6 +44,7 @@ class EngagementState:
     # (vessel, what its last path search was given) for vessels whose last search found no
     # path: the same search again finds none (retries of a vessel that has not moved)
     failed_searches: tuple[tuple[int, np.ndarray], ...] = ()
+    plan_job: PlanJob | None = None  # the plan being made (the fleet holds until it comes)
 
     @property
     def failures(self) -> dict[int, str]:

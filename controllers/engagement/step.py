@@ -14,14 +14,16 @@ from controllers.engagement.fleet_tracking import _track_vessels
 from controllers.engagement.geometry import _p13
 from controllers.engagement.link import LinkHistory, update_latency_estimate
 from controllers.engagement.paper_law import paper_engagement_velocity
-from controllers.engagement.passes import (
-    _bound_passes,
-    _previous_speeds,
-    _track_fleet,
-    _with_events,
+from controllers.engagement.passes import _previous_speeds, _track_fleet, _with_events
+from controllers.engagement.plan_job import (
+    PlanJob,
+    Planner,
+    _held,
+    _merged,
+    _plan_or_hold,
 )
 from controllers.engagement.prediction import predict_vessel_poses
-from controllers.engagement.replanning import _halt, _replan
+from controllers.engagement.replanning import _halt
 from controllers.engagement.state import EngagementState
 from controllers.hull import ConvexHull
 
@@ -34,8 +36,14 @@ def start_engagement(
     max_speed_mps: np.ndarray,
     min_turn_radius_m: np.ndarray,
     heading_gain_K_u: np.ndarray,
+    *,
+    planner: Planner | None = None,
 ) -> EngagementState:
     """Plan the engagement (Section III.B): paths and a fleet schedule for "docking".
+
+    The plan is a :class:`PlanJob` handed to ``planner`` (:func:`plan_now`, synchronous, if
+    None); a planner that is not ready yet leaves it with the state, and every
+    :func:`engagement_step` holds the fleet until the plan comes.
 
     ``targets_world`` rows are ``[x_m, y_m, thrust_heading_rad]`` (the heading the vessel must
     have when latched, NOTES P2/P13). The schedule is anchored at the first
@@ -70,8 +78,9 @@ def start_engagement(
     )
     if config.method == "paper":
         return base
-    planned = _replan(base, 0.0, poses, np.zeros(n, bool), list(range(n)), targets)
-    return _with_events(planned, base)
+    job = PlanJob(base, 0.0, poses, np.zeros(n, bool), tuple(range(n)), targets, first=True)
+    planned = _plan_or_hold(planner, job)
+    return dataclasses.replace(base, plan_job=job) if planned is None else planned
 
 
 def engagement_step(
@@ -83,6 +92,7 @@ def engagement_step(
     targets_world: np.ndarray,
     *,
     pose_times_s: np.ndarray | None = None,
+    planner: Planner | None = None,
 ) -> tuple[np.ndarray, np.ndarray, EngagementState]:
     """One control period: velocity commands (n, 2) world m/s (zero for latched vessels),
     ``ready_to_latch`` (n,) per NOTES P13, and the new state.
@@ -90,7 +100,8 @@ def engagement_step(
     ``time_s`` is the mission clock when the poses were read (the commands returned are
     taken as sent then, "Link latency" above); ``pose_times_s`` (n,), optional, is when each
     pose was measured on the same clock, if the transport knows (otherwise a repeated pose
-    is taken as a repeated sample).
+    is taken as a repeated sample). Re-plans go to ``planner`` as in :func:`start_engagement`
+    (while one is not ready: zero rows, none ready, the plan clock stands still).
 
     >>> cfg = EngagementConfig()
     >>> hull = ConvexHull.rectangle(3.0, 2.0).vertices_m
@@ -112,22 +123,29 @@ def engagement_step(
     # vessel will be when this step's command reaches it ("Link latency")
     state, t_plan = _observe_link(state, float(time_s), poses, latched, pose_times_s)
     poses = _predicted_poses(state, float(time_s), poses, latched)
+    before = state  # (the statuses before a plan that comes now)
+    carried: tuple[tuple[int, str, str], ...] = ()
+    if (job := state.plan_job) is not None:  # a plan is being made: take it if ready
+        if (planned := _plan_or_hold(planner, job)) is None:
+            return _held(state, job, time_s)  # else hold
+        state = _merged(planned, state, job, time_s)
+        t_plan, carried = job.t_plan, state.events
     # object moved (hull) or targets changed: new passes for the affected vessels
     state, which = _moved_targets(state, np.asarray(hull_world_vertices_m, float), latched,
                                   targets)
-    old = state
-    state = dataclasses.replace(state, events=(), astern_speed_mps=(0.0,) * n)
+    old = state if before.plan_job is None else dataclasses.replace(state, status=before.status)
+    state = dataclasses.replace(state, events=carried, astern_speed_mps=(0.0,) * n)
     pending = [i for i in state.pending_pass if not latched[i]]
     if pending:  # the fleet was halted last step: plan now
         which = sorted(set(which) | set(pending))
         state = dataclasses.replace(state, pending_pass=())
-        state = _replan(state, t_plan, poses, latched, which, targets)
     elif which and cfg.halt_to_replan:
         return _halt(state, time_s, which, np.zeros((n, 2)), np.zeros(n, bool))
-    elif which:
-        state = _replan(state, t_plan, poses, latched, which, targets)
     if pending or which:
-        state = _bound_passes(state)
+        job = PlanJob(state, t_plan, poses, latched, tuple(which), targets)
+        if (planned := _plan_or_hold(planner, job)) is None:
+            return _held(_with_events(state, old), job, time_s)
+        state = planned
 
     link = state.link
     assert link is not None
@@ -136,8 +154,10 @@ def engagement_step(
     if new_pass and cfg.halt_to_replan:
         return _halt(state, time_s, new_pass, np.zeros_like(v_cmd), ready)
     if new_pass:
-        state = _start_new_passes(state, t_plan, poses, latched, new_pass, targets, v_cmd,
-                                  link.run_on_s(cfg))
+        job = PlanJob(state, t_plan, poses, latched, tuple(new_pass), targets)
+        if (planned := _plan_or_hold(planner, job)) is None:
+            return _held(_with_events(state, old), job, time_s)
+        state = _track_new_passes(planned, t_plan, poses, new_pass, v_cmd, link.run_on_s(cfg))
     state = _with_events(state, old)
     assert state.link is not None
     state = dataclasses.replace(state, link=state.link.commanded(float(time_s), v_cmd, cfg))
@@ -248,20 +268,16 @@ def _moved_targets(
     return state, which
 
 
-def _start_new_passes(
+def _track_new_passes(
     state: EngagementState,
     t_plan: float,
     poses: np.ndarray,
-    latched: np.ndarray,
     new_pass: list[int],
-    targets: np.ndarray,
     v_cmd: np.ndarray,
     run_on_s: float,
 ) -> EngagementState:
-    """Plan the new passes the tracking step asked for (without a halt) and track them at
-    once: their commands are written into ``v_cmd``."""
-    state = _replan(state, t_plan, poses, latched, new_pass, targets)
-    state = _bound_passes(state)
+    """Track the new passes the tracking step asked for (without a halt) at once, as
+    planned: their commands are written into ``v_cmd``."""
     hull = ConvexHull.from_vertices(state.hull_world_vertices_m)
     idx = [i for i in new_pass if state.plans[i] is not None and state.status[i] != "failed"]
     if not idx:
