@@ -15,8 +15,14 @@ round to round (``--rounds``); printed per N and version: the docking plan CPU s
 ``--reuse-plan`` (with ``--compare-tree``): each version plans once per N (its first
 round) and later rounds step the state it planned (tick comparisons without re-planning).
 
+``--off-tick``: the plan off the control tick (``gcs.planner.WorkerPlanner``, as over
+MAVLink): ``engagement_step`` back to back (no sleep) from ``start_engagement`` until the
+plan has come, then ``--ticks`` more; printed per N: the plan's wall seconds, the held ticks
+(heading holds while the worker plans) and the tick wall-clock p50 / p99 / max in ms while
+the worker plans (the GIL is shared with it) and after, and the tick thread's CPU.
+
 Usage: ``python bench/bench_fleet_engagement.py [--sizes 16,64,128,240] [--ticks 100]
-[--compare-tree DIR [--rounds 3] [--reuse-plan]]``.
+[--compare-tree DIR [--rounds 3] [--reuse-plan]] [--off-tick]``.
 """
 
 from __future__ import annotations
@@ -123,6 +129,49 @@ def run(sizes: list[int], ticks: int) -> list[dict[str, Any]]:
     return rows
 
 
+def off_tick(sizes: list[int], ticks: int) -> str:
+    """The plan on a worker thread, the ticks meanwhile and after (wall ms per tick)."""
+    from controllers.engagement import engagement_step, start_engagement
+    from gcs.planner import WorkerPlanner
+
+    lines = ["| N | plan wall (s) | held ticks | tick while planning p50 / p99 / max (ms) "
+             "| tick after p50 / p99 (ms) | tick thread CPU while planning p99 (ms) |",
+             "|---:|---:|---:|---|---|---:|"]
+    with tempfile.TemporaryDirectory(prefix="bench_fleet_engagement_") as tmp:
+        for n in sizes:
+            sc = scenario(n, Path(tmp))
+            worker = WorkerPlanner()
+            latched = np.zeros(sc.n, bool)
+            w0 = time.perf_counter()
+            state = start_engagement(sc.ecfg, sc.poses, sc.targets, sc.hull, sc.vmax, sc.rmin,
+                                     sc.k_u, planner=worker)
+            held: list[float] = []
+            after: list[float] = []
+            cpu: list[float] = []
+            k, plan_wall = 0, None
+            while len(after) < ticks:
+                c0, t0 = time.thread_time(), time.perf_counter()
+                _, _, state = engagement_step(state, k * sc.ecfg.control_period_s, sc.poses,
+                                              latched, sc.hull, sc.targets, planner=worker)
+                dt_ms = 1e3 * (time.perf_counter() - t0)
+                k += 1
+                if state.plan_job is not None:
+                    held.append(dt_ms)
+                    cpu.append(1e3 * (time.thread_time() - c0))
+                    continue
+                if plan_wall is None:
+                    plan_wall = time.perf_counter() - w0
+                    continue  # the tick that took the plan in
+                after.append(dt_ms)
+            h = np.array(held or [0.0])
+            lines.append(f"| {n} | {plan_wall:.2f} | {len(held)} | {np.median(h):.2f} / "
+                         f"{np.percentile(h, 99):.2f} / {h.max():.2f} | "
+                         f"{np.median(after):.2f} / {np.percentile(after, 99):.2f} | "
+                         f"{np.percentile(cpu or [0.0], 99):.2f} |")
+            print(lines[-1], file=sys.stderr, flush=True)
+    return "\n".join(lines)
+
+
 def child(n: int, ticks: int, reuse_plan: bool) -> dict[str, Any]:
     """One measurement of this process's tree (``BENCH_FLEET_TREE``): plan (or the plan
     this tree made before, with ``reuse_plan``) and tick."""
@@ -196,11 +245,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--compare-tree", type=Path, default=None)
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--reuse-plan", action="store_true")
+    ap.add_argument("--off-tick", action="store_true")
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
     sizes = [int(s) for s in a.sizes.split(",") if s.strip()]
     if a.child:
         print(json.dumps(child(sizes[0], a.ticks, a.reuse_plan)))
+        return 0
+    if a.off_tick:
+        print(off_tick(sizes, a.ticks))
         return 0
     if a.compare_tree is not None:
         rows = compare(sizes, a.ticks, a.compare_tree, a.rounds, a.reuse_plan)
