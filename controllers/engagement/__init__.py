@@ -76,6 +76,15 @@ Two methods, chosen by :class:`EngagementConfig.method`:
    second of a simulator run ten times faster than real time), during which every vessel
    would keep its last command.
 
+Planning off the control tick: :func:`start_engagement` and :func:`engagement_step` hand
+every plan and re-plan to a ``planner`` as a :class:`PlanJob` (its inputs; ``run()`` makes
+the plan, pure). :func:`plan_now` (the default) plans when asked; a planner that is not
+ready answers None, and until it answers every free vessel holds (zero rows, which the
+mission sends as heading holds), none is ready to latch and the plan clock stands still
+(the schedules start when the plan comes). A re-plan the fleet needs meanwhile is asked
+for once the pending plan has come. The mission plans on a worker thread over MAVLink
+(``gcs.planner``) and with :func:`plan_now` in process (deterministic).
+
 The final heading aimed at is the target's thrust angle moved ``cone_margin_rad`` inside the
 achievable cone of its face when it sits near the cone's edge (:func:`aim_heading_rad`,
 NOTES P9), so a latch request is not refused by a hair. ``ready_to_latch`` follows NOTES P13
