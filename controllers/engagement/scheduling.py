@@ -92,12 +92,15 @@ def schedule_along_path(
     n_goal = max(0, int(math.ceil((goal - s_start) / ds - 1e-9)))
     if n_goal == 0 and t_start >= t_clear:
         return np.array([t_start]), np.array([length])
+    k_max = int(config.schedule_horizon_s / dt)
+    if n_goal > k_max * m:  # beyond the horizon even at full speed all the way (a far vessel)
+        return None
     n_cells = n_goal + m + 1
     cell_s = s_start + ds * np.arange(n_cells)
     no_wait = cell_s >= length - config.capture_distance_m - 0.1
     no_wait[0] = False  # already there (a new schedule from inside the zone)
     history = _reachable_cells(path.at(cell_s), no_wait, obstacles, t_start, t_clear, n_goal,
-                               m, dt, int(config.schedule_horizon_s / dt))
+                               m, dt, k_max)
     if history is None:
         return None
     cells = _backtrack(history, no_wait, n_goal, m)
