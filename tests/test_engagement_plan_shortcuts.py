@@ -171,3 +171,16 @@ def test_the_dynamic_program_gives_the_full_one_s_cells(data):
     if got is not None:
         assert len(got) == len(want)
         assert all(np.array_equal(a, b) for a, b in zip(got, want, strict=True))
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.integers(1, 400), st.integers(1, 6), st.integers(0, 30))
+def test_the_free_run_is_the_dynamic_program_without_obstacles(n_goal, m, capture):
+    """No obstacle near the path: the closed-form cells are the dynamic program's."""
+    n_cells = n_goal + m + 1
+    no_wait = np.arange(n_cells) >= max(1, n_goal - capture)
+    history = _reference_reachable_cells(np.zeros((n_cells, 2)), no_wait, [], 0.0,
+                                         -math.inf, n_goal, m, 0.1, 10_000)
+    assert history is not None
+    assert scheduling._free_run_cells(no_wait, n_goal, m) == scheduling._backtrack(
+        history, no_wait, n_goal, m)

@@ -99,11 +99,14 @@ def schedule_along_path(
     cell_s = s_start + ds * np.arange(n_cells)
     no_wait = cell_s >= length - config.capture_distance_m - 0.1
     no_wait[0] = False  # already there (a new schedule from inside the zone)
-    history = _reachable_cells(path.at(cell_s), no_wait, obstacles, t_start, t_clear, n_goal,
-                               m, dt, k_max)
-    if history is None:
-        return None
-    cells = _backtrack(history, no_wait, n_goal, m)
+    if obstacles:
+        history = _reachable_cells(path.at(cell_s), no_wait, obstacles, t_start, t_clear,
+                                   n_goal, m, dt, k_max)
+        if history is None:
+            return None
+        cells = _backtrack(history, no_wait, n_goal, m)
+    else:
+        cells = _free_run_cells(no_wait, n_goal, m)
     s = np.minimum(cell_s[np.array(cells)], length)
     s[-1] = length
     t = t_start + dt * np.arange(len(cells))
@@ -218,6 +221,25 @@ def _forbidden(near: list[tuple[_Obstacle, np.ndarray]], cell_xy: np.ndarray,
         d2 = (sub[None, :, 0] - pos[:, None, 0]) ** 2 + (sub[None, :, 1] - pos[:, None, 1]) ** 2
         forb[:, sel] |= d2 < (rad**2)[:, None]
     return np.broadcast_to(forb, (len(times), len(cell_xy))) if rows == 1 else forb
+
+
+def _free_run_cells(no_wait: np.ndarray, n_goal: int, m: int) -> list[int]:
+    """:func:`_backtrack` of the dynamic program without obstacles, in closed form: after k
+    steps exactly the cells 0 .. k m are reachable (no_wait cells are passed through), the
+    goal is reached at step ceil(n_goal / m), and each step back goes to the furthest cell
+    of the ``m`` behind that was reachable (not the same one in a no-wait cell).
+
+    >>> _free_run_cells(np.array([False] * 8 + [True] * 3), 9, 4)  # 9 cells, 4 per step
+    [0, 4, 8, 9]
+    """
+    k_goal = -(-n_goal // m)
+    cells = [n_goal]
+    c = n_goal
+    for kk in range(k_goal - 1, -1, -1):
+        c = min(c - 1 if no_wait[c] else c, kk * m)
+        cells.append(c)
+    cells.reverse()
+    return cells
 
 
 def _backtrack(history: list[np.ndarray], no_wait: np.ndarray, n_goal: int, m: int) -> list[int]:
