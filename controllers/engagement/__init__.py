@@ -76,6 +76,15 @@ Two methods, chosen by :class:`EngagementConfig.method`:
    second of a simulator run ten times faster than real time), during which every vessel
    would keep its last command.
 
+Planning off the control tick: :func:`start_engagement` and :func:`engagement_step` hand
+every plan and re-plan to a ``planner`` as a :class:`PlanJob` (its inputs; ``run()`` makes
+the plan, pure). :func:`plan_now` (the default) plans when asked; a planner that is not
+ready answers None, and until it answers every free vessel holds (zero rows, which the
+mission sends as heading holds), none is ready to latch and the plan clock stands still
+(the schedules start when the plan comes). A re-plan the fleet needs meanwhile is asked
+for once the pending plan has come. The mission plans on a worker thread over MAVLink
+(``gcs.planner``) and with :func:`plan_now` in process (deterministic).
+
 The final heading aimed at is the target's thrust angle moved ``cone_margin_rad`` inside the
 achievable cone of its face when it sits near the cone's edge (:func:`aim_heading_rad`,
 NOTES P9), so a latch request is not refused by a hair. ``ready_to_latch`` follows NOTES P13
@@ -125,6 +134,7 @@ from controllers.engagement.docking_paths import plan_docking_path
 from controllers.engagement.geometry import aim_heading_rad, ray_hull_distance_m, stop_back_m
 from controllers.engagement.link import LinkHistory, latency_candidates_s, update_latency_estimate
 from controllers.engagement.paper_law import paper_engagement_velocity
+from controllers.engagement.plan_job import PlanJob, Planner, plan_now
 from controllers.engagement.prediction import predict_vessel_poses
 from controllers.engagement.scheduling import schedule_along_path
 from controllers.engagement.state import EngagementState
@@ -135,12 +145,15 @@ __all__ = [
     "EngagementConfig",
     "EngagementState",
     "LinkHistory",
+    "PlanJob",
+    "Planner",
     "aim_heading_rad",
     "engagement_step",
     "heading_offset_for_turn",
     "latency_candidates_s",
     "paper_engagement_velocity",
     "plan_docking_path",
+    "plan_now",
     "predict_vessel_poses",
     "ray_hull_distance_m",
     "schedule_along_path",
