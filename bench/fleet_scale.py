@@ -26,7 +26,8 @@ deadlines (a tick that ends after the next tick was due), messages in / out per 
 telemetry delivered / requested (GLOBAL_POSITION_INT + ATTITUDE at ``gcs.telemetry_hz``),
 GCS CPU per message (process CPU of this process, all threads, over messages in + out) and,
 measured in the same run, the floor: raw pymavlink encode + UDP send + recv + decode of one
-GLOBAL_POSITION_INT over a loopback socket pair, CPU per message. Planning times are CPU
+GLOBAL_POSITION_INT over a loopback socket pair, CPU per message (measured before the
+simulator starts and again after it stops; the lower is the floor). Planning times are CPU
 seconds of the child process. The simulator's own count (its ``STATS`` line at exit): of
 every stream the ground station asked for, messages sent / requested over its whole run,
 in sim time and in wall time.
@@ -345,6 +346,9 @@ def _engaging_mission(cfg: Any, paper: dict | None, row: dict[str, Any]) -> Any:
     from gcs.mission import Mission
 
     mission = Mission(cfg)
+    from gcs.planner import WorkerPlanner
+
+    mission.planner = WorkerPlanner()  # over MAVLink the runner plans off the tick too
     if paper is not None:
         body = paper["poses_body"]
     else:  # the pose generator did not finish: the initial phantoms (NOTES P7) as the plan
@@ -439,6 +443,9 @@ def run_size(n: int, seconds: float, plan_timeout_s: float, directory: Path,
                 say(f"transport close failed: {type(exc).__name__}: {exc}")
                 row["close_error"] = f"{type(exc).__name__}: {exc}"
     row["sim_stats"] = _sim_stats(sim)
+    # the floor once more with the simulator gone, the lower one kept (a measurement taken
+    # while something else disturbs this process can only be too high)
+    row["floor_us"] = min(row["floor_us"], pymavlink_floor_us())
     return row
 
 
