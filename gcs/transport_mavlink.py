@@ -367,12 +367,12 @@ class MavlinkFleetTransport:
             threads.append(th)
         for th in threads:
             th.join(max(0.0, deadline - time.monotonic()))
-        with results_lock:
-            results = dict(results)
-        for name, r in results.items():
+        with results_lock:  # a copy under a new name: ``hold`` keeps writing the original
+            answered = dict(results)
+        for name, r in answered.items():
             log.log(logging.INFO if r.accepted else logging.WARNING, "%s: HOLD on close: %s",
                     name, r.describe())
-        self.hold_results = dict(results)  # issue 9: the status table's final modes
+        self.hold_results = answered  # issue 9: the status table's final modes
         self.command_pool.shutdown(max(0.05, deadline - time.monotonic()))
 
     # --- status / helpers --------------------------------------------------------------------
