@@ -11,10 +11,13 @@ from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
+import pytest
 
 from gcs import transport_mavlink
 from gcs.commands import CommandResult
 from gcs.transport_mavlink import MavlinkFleetTransport
+
+pytestmark = pytest.mark.integration  # opens sockets / builds the MAVLink transport
 
 
 class _Commands:

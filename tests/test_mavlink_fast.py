@@ -16,6 +16,8 @@ from asv_interface.mavlink_fast import MANUAL_CONTROL, SET_POSITION_TARGET_LOCAL
 from gcs.commands import VesselCommands
 from gcs.link import VesselLink
 
+pytestmark = pytest.mark.integration  # opens sockets / builds the MAVLink transport
+
 u8 = st.integers(0, 255)
 i16 = st.integers(-32768, 32767)
 u16 = st.integers(0, 65535)

@@ -22,6 +22,8 @@ from asv_interface.config import load_config
 from asv_interface.signing import SecureMAVLink
 from vehicle_sim.mavlink_server import SimulatorServer
 
+pytestmark = pytest.mark.integration  # opens sockets / builds the MAVLink transport
+
 PACKERS = [frames.GLOBAL_POSITION_INT, frames.ATTITUDE, frames.LOCAL_POSITION_NED,
            frames.HEARTBEAT, frames.VFR_HUD]
 _INT_RANGES = {"B": (0, 2**8 - 1), "b": (-(2**7), 2**7 - 1), "H": (0, 2**16 - 1),
