@@ -214,14 +214,9 @@ class VesselLink:
                 dest = self._udp_dest
                 if dest is None:
                     self._conn.mav.send(msg)
-                else:  # what mav.send + mavudp.write do, without the two calls
+                else:
                     mav = self._conn.mav
-                    buf = msg.pack(mav)
-                    with contextlib.suppress(OSError):  # as mavudp.write: a lost datagram
-                        self._conn.port.sendto(buf, dest)
-                    mav.seq = (mav.seq + 1) % 256
-                    mav.total_packets_sent += 1
-                    mav.total_bytes_sent += len(buf)
+                    self._write_udp(mav, msg.pack(mav), dest)
             except (OSError, ValueError) as exc:
                 log.debug("%s: send failed: %s", self.name, exc)
                 return False
@@ -242,14 +237,19 @@ class VesselLink:
         if self._closed:
             return False
         with self._send_lock:
-            buf = encoder.frame(mav.seq, mav.srcSystem, mav.srcComponent, ordered_values)
-            with contextlib.suppress(OSError):  # as mavudp.write: a lost datagram
-                self._conn.port.sendto(buf, dest)
-            mav.seq = (mav.seq + 1) % 256
-            mav.total_packets_sent += 1
-            mav.total_bytes_sent += len(buf)
+            self._write_udp(mav, encoder.frame(mav.seq, mav.srcSystem, mav.srcComponent,
+                                               ordered_values), dest)
             self._tx += 1
         return True
+
+    def _write_udp(self, mav: Any, buf: bytes, dest: Any) -> None:
+        """What ``mav.send`` + ``mavudp.write`` do with one packed frame, without the two
+        calls (under ``_send_lock``): the datagram, then the codec's sequence and counters."""
+        with contextlib.suppress(OSError):  # as mavudp.write: a lost datagram
+            self._conn.port.sendto(buf, dest)
+        mav.seq = (mav.seq + 1) % 256
+        mav.total_packets_sent += 1
+        mav.total_bytes_sent += len(buf)
 
     def time_boot_ms(self) -> int:
         """Milliseconds since this link started (for time_boot_ms fields)."""

@@ -351,8 +351,14 @@ class TelemetryCache:
         world = self.world_origin
         if memo is not None and memo[0] is gpi and memo[1] is world:
             return memo[2]
-        lat, lon, alt = e7_to_degrees(gpi.lat), e7_to_degrees(gpi.lon), gpi.alt / 1000.0
+        lat, lon, alt = _geodetic_deg(gpi)
         xy = world.enu_from_geodetic(lat, lon, alt)[:2] if world is not None else None
+        return self._remember_global(gpi, world, lat, lon, alt, xy)
+
+    def _remember_global(self, gpi: Any, world: Any, lat: float, lon: float, alt: float,
+                         xy: np.ndarray | None) -> tuple[float, float, float,
+                                                          np.ndarray | None, np.ndarray]:
+        """Keep ``gpi``'s conversions (its world xy computed by the caller) for the readers."""
         view = (lat, lon, alt, xy, enu_from_ned(np.array([gpi.vx, gpi.vy]) / 100.0))
         self._gpi_memo = (gpi, world, view)
         return view
@@ -414,13 +420,15 @@ def prime_global_views(caches: list[TelemetryCache]) -> None:
             continue  # the reader converts it on its own
         world = todo[0][0].world_origin
         assert world is not None
-        lat = [e7_to_degrees(g.lat) for _, g in todo]
-        lon = [e7_to_degrees(g.lon) for _, g in todo]
-        alt = [g.alt / 1000.0 for _, g in todo]
-        enu = world.enu_from_geodetic_many(np.array(lat), np.array(lon), np.array(alt))
+        geo = [_geodetic_deg(g) for _, g in todo]
+        enu = world.enu_from_geodetic_many(*np.array(geo).T)
         for k, (c, g) in enumerate(todo):
-            vel = enu_from_ned(np.array([g.vx, g.vy]) / 100.0)
-            c._gpi_memo = (g, world, (lat[k], lon[k], alt[k], enu[k, :2], vel))
+            c._remember_global(g, world, *geo[k], enu[k, :2])
+
+
+def _geodetic_deg(gpi: Any) -> tuple[float, float, float]:
+    """GLOBAL_POSITION_INT's (latitude deg, longitude deg, altitude m)."""
+    return e7_to_degrees(gpi.lat), e7_to_degrees(gpi.lon), gpi.alt / 1000.0
 
 
 def _heading(gpi: Any, gpi_t: float | None, att: Any, att_t: float | None

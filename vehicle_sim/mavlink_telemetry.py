@@ -112,9 +112,7 @@ class TelemetryEncoder:
 
     def fast_message(self, ep: Endpoint, mid: int, now: float) -> Any | None:
         """:meth:`message` with ``fast`` (what the stream scheduler sends)."""
-        if ep.autopilot is None:
-            return self.tracker_message(ep, mid, now, True)
-        return self.vessel_message(ep, mid, now, True)
+        return self.message(ep, mid, now, True)
 
     def _geodetic(self, xy: np.ndarray) -> tuple[int, int, int]:
         lat, lon, alt = self.origin.geodetic_from_enu(xy)

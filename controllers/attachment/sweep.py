@@ -142,7 +142,7 @@ def _packed(climber: _Climber, anchors: np.ndarray,
             u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The candidates packed at sigma against the ``anchors`` (R, m): sigma behind every
     anchor, then sigma ahead of every anchor, each with the angles ``u`` across the cone
-    there (the general path's formulas); (R, 2 m len(u)) each, points (..., 2)."""
+    there; (R, 2 m len(u)) each, points (..., 2). :func:`_candidates` packs with it too."""
     bd = climber.boundary
     ns = np.concatenate([anchors - climber.sigma * (1 + 1e-6),
                          anchors + climber.sigma * (1 + 1e-6)], axis=1)
@@ -155,20 +155,14 @@ def _candidates(climber: _Climber, grid: tuple[np.ndarray, ...], s: np.ndarray, 
                 u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Phantom j's candidates (s, theta, points): the grid, and sigma either side of every
     other phantom with the angles ``u`` across the cone there; (1 or R, G, ...)."""
-    bd = climber.boundary
     gs, _, _, gth, gpts = grid
     R, n = s.shape
     cs, cth, cpts = gs[None, :], gth[None, :], gpts[None, :, :]
     if n > 1 and climber.sigma > 0:  # packed against a neighbour, at sigma
-        nb = np.delete(s, j, axis=1)
-        ns = np.concatenate([nb - climber.sigma * (1 + 1e-6), nb + climber.sigma * (1 + 1e-6)],
-                            axis=1)
-        ns, ne, nv = bd.locate(np.repeat(ns, len(u), axis=1))
-        nth = bd.project(ne, nv, bd.phi[ne] + bd.cone * np.tile(u, ns.shape[1] // len(u)))
+        ns, nth, npts = _packed(climber, np.delete(s, j, axis=1), u)
         cs = np.concatenate([np.broadcast_to(cs, (R, len(gs))), ns], axis=1)
         cth = np.concatenate([np.broadcast_to(cth, (R, len(gs))), nth], axis=1)
-        cpts = np.concatenate([np.broadcast_to(cpts, (R, len(gs), 2)),
-                               bd.points(ns, ne)], axis=1)
+        cpts = np.concatenate([np.broadcast_to(cpts, (R, len(gs), 2)), npts], axis=1)
     return cs, cth, cpts
 
 

@@ -23,17 +23,21 @@ class _Obstacle:
     d_moving: float
     d_static: float
 
-    def may_reach(self, lo: np.ndarray, hi: np.ndarray) -> bool:
-        """Whether this obstacle may come within its radius of the box ``[lo, hi]`` (a
-        plan's positions lie on its path, inside the path's bounding box)."""
+    def reach_box(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lo, hi) corners of where this obstacle may ever be within its larger radius: its
+        positions' bounding box (a plan's lie on its path) grown by that radius."""
         r = max(self.d_moving, self.d_static)
         if self.plan is None:
             assert self.point is not None, "an obstacle without a plan has a fixed point"
             a = b = self.point
         else:
             a, b = self.plan.path.bounds
-        return bool(a[0] - r <= hi[0] and b[0] + r >= lo[0]
-                    and a[1] - r <= hi[1] and b[1] + r >= lo[1])
+        return a - r, b + r
+
+    def may_reach(self, lo: np.ndarray, hi: np.ndarray) -> bool:
+        """Whether this obstacle may come within its radius of the box ``[lo, hi]``."""
+        a, b = self.reach_box()
+        return bool(a[0] <= hi[0] and b[0] >= lo[0] and a[1] <= hi[1] and b[1] >= lo[1])
 
     def positions_and_radii(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         if self.plan is None:
@@ -189,15 +193,13 @@ def _reachable_cells(
 def _cells_near(ob: _Obstacle, cell_xy: np.ndarray) -> np.ndarray:
     """The indices of the cells the obstacle may ever forbid (within its larger radius of
     the bounding box of its positions)."""
-    r = max(ob.d_moving, ob.d_static)
-    if ob.plan is None:
-        assert ob.point is not None, "an obstacle without a plan has a fixed point"
-        a = b = ob.point
-    else:
-        a, b = ob.plan.path.bounds
-    inside = ((cell_xy[:, 0] >= a[0] - r) & (cell_xy[:, 0] <= b[0] + r)
-              & (cell_xy[:, 1] >= a[1] - r) & (cell_xy[:, 1] <= b[1] + r))
-    return np.nonzero(inside)[0]
+    return np.nonzero(_inside_box(cell_xy, *ob.reach_box()))[0]
+
+
+def _inside_box(xy: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Which points (k, 2) lie in the box ``[lo, hi]`` (edges included)."""
+    return ((xy[:, 0] >= lo[0]) & (xy[:, 0] <= hi[0])
+            & (xy[:, 1] >= lo[1]) & (xy[:, 1] <= hi[1]))
 
 
 def _forbidden(near: list[tuple[_Obstacle, np.ndarray]], cell_xy: np.ndarray,
@@ -212,9 +214,7 @@ def _forbidden(near: list[tuple[_Obstacle, np.ndarray]], cell_xy: np.ndarray,
         pos, rad = ob.positions_and_radii(times[:1] if static else times[:rows])
         r = float(rad.max())
         sub = cell_xy[idx]
-        lo, hi = pos.min(axis=0) - r, pos.max(axis=0) + r
-        keep = ((sub[:, 0] >= lo[0]) & (sub[:, 0] <= hi[0])
-                & (sub[:, 1] >= lo[1]) & (sub[:, 1] <= hi[1]))
+        keep = _inside_box(sub, pos.min(axis=0) - r, pos.max(axis=0) + r)
         if not keep.any():
             continue
         sel, sub = idx[keep], sub[keep]
