@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controllers.angles import wrap_angle_float_rad
+from controllers.angles import wrap_angle_rad
 
 WGS84_A_M = 6378137.0
 WGS84_F = 1.0 / 298.257223563
@@ -241,4 +241,4 @@ def heading_cdeg_from_theta_enu(theta_enu_rad: float) -> int:
 
 
 def _wrap(a: float) -> float:
-    return wrap_angle_float_rad(float(a))
+    return wrap_angle_rad(float(a))

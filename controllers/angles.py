@@ -3,12 +3,19 @@
 from __future__ import annotations
 
 import math
+from typing import overload
 
 import numpy as np
 
 _TWO_PI = 2.0 * np.pi
 
 
+@overload
+def wrap_angle_rad(angle_rad: float) -> float: ...
+@overload
+def wrap_angle_rad(angle_rad: np.ndarray) -> np.ndarray: ...
+@overload
+def wrap_angle_rad(angle_rad: float | np.ndarray) -> float | np.ndarray: ...
 def wrap_angle_rad(angle_rad: float | np.ndarray) -> float | np.ndarray:
     """Wrap an angle to (-pi, pi] (NOTES P3).
 
@@ -16,23 +23,19 @@ def wrap_angle_rad(angle_rad: float | np.ndarray) -> float | np.ndarray:
     -1.570796
     >>> float(wrap_angle_rad(np.pi)) == float(np.pi)
     True
+    >>> wrap_angle_rad(-math.pi) == math.pi
+    True
+
+    One float takes plain float arithmetic (the same bits as numpy's ``mod``: Python's float
+    ``%`` is the same fmod-and-adjust, at a thirtieth of the cost of an array round trip;
+    the simulator wraps several angles per vessel per step).
     """
+    if isinstance(angle_rad, float):
+        return math.pi - (math.pi - angle_rad) % _TWO_PI
     wrapped = np.pi - np.mod(np.pi - np.asarray(angle_rad, dtype=float), 2.0 * np.pi)
     if np.ndim(wrapped) == 0:
         return float(wrapped)
     return wrapped
-
-
-def wrap_angle_float_rad(angle_rad: float) -> float:
-    """:func:`wrap_angle_rad` of one float, the same bits at a thirtieth of the cost (for
-    the simulator's per-vessel steps: Python's float ``%`` is numpy's ``mod``).
-
-    >>> wrap_angle_float_rad(3 * math.pi / 2) == wrap_angle_rad(3 * math.pi / 2)
-    True
-    >>> wrap_angle_float_rad(math.pi) == math.pi, wrap_angle_float_rad(-math.pi) == math.pi
-    (True, True)
-    """
-    return math.pi - (math.pi - angle_rad) % _TWO_PI
 
 
 def rotation_2d(angle_rad: float) -> np.ndarray:

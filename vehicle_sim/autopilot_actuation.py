@@ -15,7 +15,7 @@ import math
 import numpy as np
 
 from asv_interface.frames import ned_from_enu, yaw_ned_from_theta_enu
-from controllers.angles import wrap_angle_float_rad
+from controllers.angles import wrap_angle_rad
 from controllers.kinematics import rudders_for_turn_rates_rad
 from vehicle_sim import rover_control as rc
 from vehicle_sim.autopilot_core import AutopilotCore, GuidedTarget
@@ -180,7 +180,7 @@ class Actuation(AutopilotCore):
         u = t.speed_mps
         theta = float(self.world.vessel_pose(self.index)[2])
         if t.kind == "heading":
-            rate = s.heading_gain_K_u * wrap_angle_float_rad(float(t.heading_enu_rad - theta))
+            rate = s.heading_gain_K_u * wrap_angle_rad(float(t.heading_enu_rad - theta))
         else:
             rate = t.turn_rate_enu_radps
         if abs(u) < 1e-9:

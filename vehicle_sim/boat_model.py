@@ -25,7 +25,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from controllers.angles import wrap_angle_float_rad
+from controllers.angles import wrap_angle_rad
 
 
 @dataclass(frozen=True)
@@ -159,7 +159,7 @@ class BoatState:
             1.0 + dt_s * hull.drag_n_per_mps2 * abs(self.u) / m)
         v = self.v / (1.0 + dt_s * hull.sway_damping_per_s)
         theta = self.theta + r * dt_s
-        theta = wrap_angle_float_rad(float(theta))
+        theta = wrap_angle_rad(float(theta))
         c, s = math.cos(theta), math.sin(theta)
         self.x += dt_s * (u * c - v * s)
         self.y += dt_s * (u * s + v * c)

@@ -36,7 +36,7 @@ from __future__ import annotations
 import math
 from typing import Protocol
 
-from controllers.angles import wrap_angle_float_rad
+from controllers.angles import wrap_angle_rad
 
 
 class Params(Protocol):
@@ -324,7 +324,7 @@ class SteeringController:
                              yaw_rate_radps: float, speed_mps: float, dt_s: float,
                              P: Params, *, t: float, limit: bool = False) -> float:
         """get_steering_out_heading = rate controller on turn_rate_from_heading."""
-        err = wrap_angle_float_rad(float(heading_ned_rad - yaw_ned_rad))
+        err = wrap_angle_rad(float(heading_ned_rad - yaw_ned_rad))
         rate = turn_rate_from_heading_radps(err, speed_mps, P)
         return self.steering_for_rate(rate, yaw_rate_radps, dt_s, P, t=t, limit=limit)
 
@@ -426,11 +426,11 @@ def loiter_speed_heading(distance_m: float, bearing_ned_rad: float, yaw_ned_rad:
         return accel_limit.accel_limited(0.0, dt_s, P, t), desired_yaw_ned_rad
     speed = min((distance_m - radius) * P["LOIT_SPEED_GAIN"], speed_default_mps)
     yaw = bearing_ned_rad
-    err = wrap_angle_float_rad(float(yaw - yaw_ned_rad))
+    err = wrap_angle_rad(float(yaw - yaw_ned_rad))
     loit_type = int(P["LOIT_TYPE"])
     if (abs(err) > math.pi / 2 and loit_type == 0) or loit_type == 2:
-        yaw = wrap_angle_float_rad(float(yaw + math.pi))
-        err = wrap_angle_float_rad(float(yaw - yaw_ned_rad))
+        yaw = wrap_angle_rad(float(yaw + math.pi))
+        err = wrap_angle_rad(float(yaw - yaw_ned_rad))
         speed = -speed
     speed *= 1.0 - _clip(abs(err) / (math.pi / 2), 0.0, 1.0) * 0.5
     return speed, yaw
