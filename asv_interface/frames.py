@@ -104,6 +104,24 @@ def geodetic_from_ecef(ecef_m: np.ndarray) -> tuple[float, float, float]:
     return math.degrees(lat), math.degrees(lon), alt
 
 
+def _geodetic_from_ecef_many(x: np.ndarray, y: np.ndarray,
+                             z: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`geodetic_from_ecef` element-wise (the same floats). Every point runs the
+    rounds until all have repeated their latitude (at most 8): a round is a function of
+    the latitude alone, so a point that has repeated stays where it is."""
+    lon = np.arctan2(y, x)
+    p = np.array([math.hypot(a, b) for a, b in zip(x.tolist(), y.tolist(), strict=True)])
+    lat = np.arctan2(z, p * (1.0 - WGS84_E2))
+    alt = np.zeros_like(p)
+    for _ in range(8):
+        n = WGS84_A_M / np.sqrt(1.0 - WGS84_E2 * np.sin(lat) ** 2)
+        alt = p / np.cos(lat) - n
+        previous, lat = lat, np.arctan2(z, p * (1.0 - WGS84_E2 * n / (n + alt)))
+        if np.array_equal(lat, previous):
+            break
+    return np.degrees(lat), np.degrees(lon), alt
+
+
 @dataclass(frozen=True)
 class GeodeticOrigin:
     """A local ENU tangent plane at (lat, lon, alt) WGS84.
@@ -159,6 +177,27 @@ class GeodeticOrigin:
         e = np.zeros(3)
         e[: len(enu_m)] = enu_m
         return geodetic_from_ecef(self._ecef_m + self._rotation_cached.T @ e)
+
+    def geodetic_from_enu_many(self, enu_m: np.ndarray) -> tuple[np.ndarray, np.ndarray,
+                                                                   np.ndarray]:
+        """:meth:`geodetic_from_enu` of many points at once ((n, 2) or (n, 3) ENU): the
+        same floats as the one-point conversion, bit for bit (the same operations in the
+        same order, element-wise; ``math.hypot`` kept per point, numpy's differs in the
+        last bit). tests/test_frames_many.py checks it by Hypothesis.
+
+        >>> o = GeodeticOrigin(38.9786, -76.48, 0.0)
+        >>> lat, lon, alt = o.geodetic_from_enu_many(np.array([[0.0, 111.0], [5.0, -3.0]]))
+        >>> (lat[1], lon[1], alt[1]) == o.geodetic_from_enu(np.array([5.0, -3.0]))
+        True
+        """
+        e = np.zeros((len(enu_m), 3))
+        e[:, : np.shape(enu_m)[1]] = enu_m
+        rt, o = self._rotation_cached.T, self._ecef_m
+        # rt @ e of one point is ((r0 e0) + (r1 e1)) + (r2 e2) per row: written out so
+        # (a matrix product over many points may sum or fuse differently)
+        x, y, z = (o[j] + (rt[j, 0] * e[:, 0] + rt[j, 1] * e[:, 1] + rt[j, 2] * e[:, 2])
+                   for j in range(3))
+        return _geodetic_from_ecef_many(x, y, z)
 
 
 @dataclass(frozen=True)
