@@ -54,10 +54,14 @@ for _ in range(100): fleet.step()
 step_s = time.process_time() - c0
 now = srv.world.time_s
 c0 = time.process_time()
+eps = srv._all_endpoints()
 for k in range(50):
     t = now + 0.02 * k
-    for ep in srv._all_endpoints():
-        ep.send_due_telemetry(t, send)
+    if hasattr(tel, "send_due"):  # the scheduler's own pass (older trees: one by one)
+        tel.send_due(eps, t)
+    else:
+        for ep in eps:
+            ep.send_due_telemetry(t, send)
     drain()
 tel_s = time.process_time() - c0
 srv.stop()

@@ -92,9 +92,10 @@ def test_array_messages_are_refused() -> None:
         frames.FramePacker(M.MAVLink_home_position_message)
 
 
-def _frames_sent(srv: SimulatorServer, sink: socket.socket, fast: bool,
+def _frames_sent(srv: SimulatorServer, sink: socket.socket, fast: bool | str,
                  ticks: int) -> list[bytes]:
-    """Every frame the endpoints send over ``ticks`` telemetry ticks, the fast way or with
+    """Every frame the endpoints send over ``ticks`` telemetry ticks, the fast way, as one
+    pass (``"pass"``: :meth:`TelemetryEncoder.send_due`, the fixes in one batch) or with
     pymavlink's messages (the same world state each time: the world is not stepped)."""
     message = srv.telemetry.fast_message if fast else srv.telemetry.message
     now = srv.world.time_s
@@ -105,7 +106,9 @@ def _frames_sent(srv: SimulatorServer, sink: socket.socket, fast: bool,
             st_.next_due_s = now
         ep.next_due_s = -np.inf
     for k in range(ticks):
-        for ep in srv._all_endpoints():
+        if fast == "pass":
+            srv.telemetry.send_due(srv._all_endpoints(), now + 0.02 * k)
+        for ep in srv._all_endpoints() if fast != "pass" else ():
             ep.send_due_telemetry(now + 0.02 * k, message)
         while True:
             try:
@@ -142,6 +145,10 @@ def test_the_endpoints_send_the_same_frames_either_way(paper_config_path: Any) -
             if ep.signed:
                 ep.encoder.signing.timestamp = t
         fast = _frames_sent(srv, sink, True, 60)
+        for ep, t in zip(srv._all_endpoints(), sigs, strict=True):
+            if ep.signed:
+                ep.encoder.signing.timestamp = t
+        batched = _frames_sent(srv, sink, "pass", 60)
     finally:
         sink.close()
         srv.stop()
@@ -150,7 +157,70 @@ def test_the_endpoints_send_the_same_frames_either_way(paper_config_path: Any) -
             M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, M.MAVLINK_MSG_ID_HEARTBEAT} <= types
     assert any(f[2] & M.MAVLINK_IFLAG_SIGNED for f in slow)
     assert {f[4] for f in slow} >= {254, 255, 0, 1}  # the sequence numbers wrapped
-    assert len(slow) > 500 and fast == slow
+    assert len(slow) > 500 and fast == slow and batched == slow
+
+
+def _drain(sink: socket.socket) -> list[bytes]:
+    out: list[bytes] = []
+    while True:
+        try:
+            out.append(sink.recv(2048))
+        except BlockingIOError:
+            return out
+
+
+def test_a_pass_over_a_moving_fleet_sends_what_one_by_one_sends(
+        paper_config_path: Any) -> None:
+    """The world moving (hulls driven, one vessel latched to the object) between ticks:
+    each tick's frames from one :meth:`TelemetryEncoder.send_due` (the fixes batched)
+    are those of the endpoints one by one with pymavlink's messages."""
+    cfg = load_config(paper_config_path)
+    srv = SimulatorServer(cfg, base_port=0, startup_delay_s=0.0)
+    srv.start()
+    sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        srv._stop_event.set()
+        assert srv._thread is not None
+        srv._thread.join()
+        for _ in range(300):
+            srv._step()
+        sink.bind(("127.0.0.1", 0))
+        sink.setblocking(False)
+        eps = srv._all_endpoints()
+        for ep in eps:
+            ep.peer = sink.getsockname()
+            for mid in (M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, M.MAVLINK_MSG_ID_ATTITUDE):
+                if mid in ep.streams:
+                    ep.set_interval(mid, 40_000.0, srv.world.time_s)
+        w = srv.world
+        p = w.vessel_pose(0)
+        w.object_pose = np.array([p[0] - 1.6, p[1], 0.0])
+        assert w.try_latch(0)[0]
+        w.object_velocity = np.array([0.3, -0.2, 0.05])
+        for i in range(1, w.vessel_count):
+            w.set_actuators(i, 0.4 + 0.1 * i, -0.3 * i)
+        _drain(sink)
+        sent = 0
+        for _ in range(40):
+            w.step(0.02)
+            now = w.time_s
+            saved = [(ep.encoder.seq, ep.encoder.signing.timestamp, ep.next_due_s,
+                      [(st_.next_due_s, st_.interval_s) for st_ in ep.streams.values()])
+                     for ep in eps]
+            for ep in eps:
+                ep.send_due_telemetry(now, srv.telemetry.message)
+            slow = _drain(sink)
+            for ep, (seq, ts, due, streams) in zip(eps, saved, strict=True):
+                ep.encoder.seq, ep.encoder.signing.timestamp, ep.next_due_s = seq, ts, due
+                for st_, (d, iv) in zip(ep.streams.values(), streams, strict=True):
+                    st_.next_due_s, st_.interval_s = d, iv
+            srv.telemetry.send_due(eps, now)
+            assert _drain(sink) == slow
+            sent += len(slow)
+    finally:
+        sink.close()
+        srv.stop()
+    assert sent > 200
 
 
 def _geodetic_from_ecef_8(ecef_m: np.ndarray) -> tuple[float, float, float]:

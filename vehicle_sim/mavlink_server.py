@@ -320,8 +320,7 @@ class SimulatorServer:
             ep.flush_texts(now)
         if self._steps % self._tel_every == 0:
             endpoints = self._all_endpoints()
-            for ep in endpoints:
-                ep.send_due_telemetry(now, self.telemetry.fast_message)
+            self.telemetry.send_due(endpoints, now)
             self.telemetry_account.update(endpoints, now, time.monotonic())
 
     # --- receive -------------------------------------------------------------------------------

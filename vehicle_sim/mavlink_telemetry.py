@@ -43,6 +43,8 @@ from vehicle_sim.mavlink_endpoint import Endpoint
 from vehicle_sim.world import World
 
 M = mavlink2
+_ATTITUDE = M.MAVLINK_MSG_ID_ATTITUDE
+_GLOBAL_POSITION_INT = M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT
 
 FLIGHT_SW_VERSION = (4 << 24) | (5 << 16) | (7 << 8) | 255  # 4.5.7 official
 CAPABILITIES = (
@@ -100,6 +102,42 @@ class TelemetryEncoder:
     def __init__(self, world: World, origin: GeodeticOrigin) -> None:
         self.world = world
         self.origin = origin
+        #: during :meth:`send_due`: None (not needed yet), the vessels' fixes
+        #: (lat degE7, lon degE7, alt mm) computed in one call, or False (not in a pass)
+        self._fixes: list[tuple[int, int, int]] | bool | None = False
+
+    def send_due(self, endpoints: list[Endpoint], now: float) -> None:
+        """One telemetry pass: every endpoint's due streams sent as :meth:`fast_message`
+        gives them, the vessels' WGS84 fixes computed for all in one call the first time a
+        GLOBAL_POSITION_INT is due (the same integers as one by one; the world does not
+        move within a pass)."""
+        self._fixes = None
+        try:
+            for ep in endpoints:
+                ep.send_due_telemetry(now, self.fast_message)
+        finally:
+            self._fixes = False
+
+    def _vessel_fix(self, index: int) -> tuple[int, int, int]:
+        """Vessel ``index``'s fix: from the pass's batch when in one."""
+        fixes = self._fixes
+        if fixes is None:
+            fixes = self._fixes = self._all_fixes()
+        if fixes is False or fixes is True:
+            return self._geodetic(self.world.vessel_pose(index)[:2])
+        return fixes[index]
+
+    def _all_fixes(self) -> list[tuple[int, int, int]] | bool:
+        world = self.world
+        xy = np.array([world.vessel_xy(i) for i in range(world.vessel_count)],
+                      dtype=float).reshape(-1, 2)
+        if not np.isfinite(xy).all():
+            return True  # one by one (as ever: a non-finite position fails its message)
+        lat, lon, alt = self.origin.geodetic_from_enu_many(xy)
+        # degrees_to_e7's int(round(x)): numpy's rint rounds half to even alike
+        return list(zip(np.rint(lat * 1e7).astype(np.int64).tolist(),
+                        np.rint(lon * 1e7).astype(np.int64).tolist(),
+                        np.rint(alt * 1000.0).astype(np.int64).tolist(), strict=True))
 
     def message(self, ep: Endpoint, mid: int, now: float, fast: bool = False) -> Any | None:
         """Message ``mid`` from endpoint ``ep`` at ``now``; None: not available (yet).
@@ -142,28 +180,37 @@ class TelemetryEncoder:
                        fast: bool = False) -> Any | None:
         ap = ep.autopilot
         assert ap is not None
+        if mid == _ATTITUDE:  # the hot ones first, from floats (the same values)
+            w, i = self.world, ep.index  # (yaw rate: CCW +; NED's yawspeed is CW +)
+            return _emit(ep.encoder, frames.ATTITUDE, (
+                ap.time_boot_ms(now), 0.0, 0.0, yaw_ned_from_theta_enu(w.vessel_theta(i)),
+                0.0, 0.0, -w.vessel_yaw_rate(i)), fast)
+        if mid == _GLOBAL_POSITION_INT:
+            return self._vessel_global_position(ep, ap, now, fast) if ap.gps_ok(now) else None
         status = self._status_message(ep, ap, mid, now, fast)
         if status is not None:
             return status
-        enc = ep.encoder
-        boot_ms = ap.time_boot_ms(now)
         pose = self.world.vessel_pose(ep.index)
         vel = self.world.vessel_velocity(ep.index)
-        if mid == M.MAVLINK_MSG_ID_ATTITUDE:
-            rate_enu = self.world.vessel_yaw_rate(ep.index)  # CCW +; NED's yawspeed is CW +
-            return _emit(enc, frames.ATTITUDE, (
-                boot_ms, 0.0, 0.0, yaw_ned_from_theta_enu(float(pose[2])), 0.0, 0.0, -rate_enu),
-                fast)
         if mid == M.MAVLINK_MSG_ID_VFR_HUD:
             hdg = heading_cdeg_from_theta_enu(float(pose[2])) // 100
             throttle = clamp_int(abs(ap.throttle_fraction) * 100.0, 0, 100)
-            return _emit(enc, frames.VFR_HUD, (0.0, float(np.hypot(vel[0], vel[1])), hdg,
+            return _emit(ep.encoder, frames.VFR_HUD, (0.0, float(np.hypot(vel[0], vel[1])), hdg,
                                                throttle, self.origin.alt_m, 0.0), fast)
         if not ap.gps_ok(now):
             return None  # no fix yet: no positions, no origin
-        if mid == M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
-            return self._global_position(enc, boot_ms, pose, vel, fast)
         return self._local_message(ep, ap, mid, now, pose, vel, fast)
+
+    def _vessel_global_position(self, ep: Endpoint, ap: RoverAutopilot, now: float,
+                                fast: bool) -> Any:
+        """GLOBAL_POSITION_INT of a vessel (as :meth:`_global_position`, from floats)."""
+        w, i = self.world, ep.index
+        lat, lon, alt = self._vessel_fix(i)
+        ve, vn = w.vessel_velocity_xy(i)  # NED: north, east
+        return _emit(ep.encoder, frames.GLOBAL_POSITION_INT, (
+            ap.time_boot_ms(now), lat, lon, alt, 0,
+            clamp_int(vn * 100, -32768, 32767), clamp_int(ve * 100, -32768, 32767),
+            0, heading_cdeg_from_theta_enu(w.vessel_theta(i))), fast)
 
     def _status_message(self, ep: Endpoint, ap: RoverAutopilot, mid: int,
                         now: float, fast: bool = False) -> Any | None:

@@ -209,6 +209,13 @@ class World:
         q = body_to_world_point(self.object_pose, v.attachment_body[:2])
         return q[0], q[1]
 
+    def vessel_theta(self, i: int) -> float:
+        """Vessel i's heading, the same float as ``vessel_pose(i)[2]`` without the pose."""
+        v = self._vessels[i]
+        if v.attachment_body is None:
+            return float(v.pose[2])
+        return float(wrap_angle_rad(self.object_pose[2] + v.attachment_body[2]))
+
     def vessel_positions(self) -> tuple[np.ndarray, np.ndarray]:
         """Every vessel's world position (n, 2), as :meth:`vessel_pose` gives it, and
         which are latched (n,), in one call."""
@@ -230,6 +237,14 @@ class World:
         r = rotation_2d(self.object_pose[2]) @ v.attachment_body[:2]
         w = self.object_velocity[2]
         return self.object_velocity[:2] + w * np.array([-r[1], r[0]])
+
+    def vessel_velocity_xy(self, i: int) -> tuple[float, float]:
+        """:meth:`vessel_velocity` as two floats (a free hull's without the array)."""
+        v = self._vessels[i]
+        if v.attachment_body is None and v.boat is not None:
+            return v.boat.world_velocity()
+        vel = self.vessel_velocity(i)
+        return float(vel[0]), float(vel[1])
 
     def is_latched(self, i: int) -> bool:
         return self._vessels[i].attachment_body is not None
