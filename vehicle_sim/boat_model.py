@@ -25,6 +25,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
 from controllers.angles import wrap_angle_rad
 
 
@@ -164,3 +166,44 @@ class BoatState:
         self.x += dt_s * (u * c - v * s)
         self.y += dt_s * (u * s + v * c)
         self.theta, self.u, self.v, self.r = theta, u, v, r
+
+
+def _clip_unit(a: np.ndarray) -> np.ndarray:
+    """``max(-1.0, min(1.0, x))`` element-wise as Python computes it (NaN -> -1.0)."""
+    a = np.where(a < 1.0, a, 1.0)
+    return np.where(a > -1.0, a, -1.0)
+
+
+def step_boats(boats: list[BoatState], throttle: list[float], steering: list[float],
+               hulls: list[HullParams], dt_s: float) -> None:
+    """:meth:`BoatState.step` of many boats at once: the same operations in the same
+    order, element-wise, so the same floats bit for bit (tests/test_boat_batch.py checks
+    it by Hypothesis against the one-boat step).
+
+    >>> a, b = BoatState(0.0, 0.0, 0.0), BoatState(0.0, 0.0, 0.0)
+    >>> for _ in range(50):
+    ...     a.step(0.8, 0.3, SITL_MOTORBOAT, 0.01)
+    ...     step_boats([b], [0.8], [0.3], [SITL_MOTORBOAT], 0.01)
+    >>> (a.x, a.y, a.theta, a.u, a.v, a.r) == (b.x, b.y, b.theta, b.u, b.v, b.r)
+    True
+    """
+    u0 = np.array([b.u for b in boats], dtype=float)
+    v0 = np.array([b.v for b in boats], dtype=float)
+    rudder = np.array([h.rudder_max_rad for h in hulls], dtype=float)
+    radius = np.array([h.turn_radius_full_m for h in hulls], dtype=float)
+    mass = np.array([h.mass_kg for h in hulls], dtype=float)
+    s = _clip_unit(np.array(steering, dtype=float))
+    r = -u0 * np.sin(s * rudder) / (radius * np.sin(rudder)) + 0.0  # yaw_rate_enu_radps
+    t = _clip_unit(np.array(throttle, dtype=float))  # thrust_from_throttle_n
+    thrust = t * np.where(t >= 0.0, [h.forward_thrust_n for h in hulls],
+                          [h.reverse_thrust_n for h in hulls])
+    u = (u0 + dt_s * (thrust / mass + r * v0)) / (
+        1.0 + dt_s * np.array([h.drag_n_per_mps2 for h in hulls]) * np.abs(u0) / mass)
+    v = v0 / (1.0 + dt_s * np.array([h.sway_damping_per_s for h in hulls]))
+    theta = wrap_angle_rad(np.array([b.theta for b in boats], dtype=float) + r * dt_s)
+    c, sn = np.cos(theta), np.sin(theta)
+    x = np.array([b.x for b in boats], dtype=float) + dt_s * (u * c - v * sn)
+    y = np.array([b.y for b in boats], dtype=float) + dt_s * (u * sn + v * c)
+    for b, *state in zip(boats, x.tolist(), y.tolist(), theta.tolist(), u.tolist(),
+                         v.tolist(), r.tolist(), strict=True):
+        b.x, b.y, b.theta, b.u, b.v, b.r = state

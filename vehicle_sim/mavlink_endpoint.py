@@ -290,11 +290,15 @@ class Endpoint:
             return
         dests: list[Address] | None = None
         earliest = math.inf
+        late = now_s + 1e-9
         for mid, st in self.streams.items():
-            if st.interval_s is None:
+            interval = st.interval_s
+            if interval is None:
                 continue
-            if now_s + 1e-9 < st.next_due_s:
-                earliest = min(earliest, st.next_due_s)
+            due = st.next_due_s
+            if late < due:
+                if due < earliest:  # (min(): the same, without the call)
+                    earliest = due
                 continue
             msg = message(self, mid, now_s)
             if msg is None:
@@ -308,10 +312,12 @@ class Endpoint:
                     self.telemetry_delivered += 1
             else:
                 self.count("tx_no_peer")
-            st.next_due_s += st.interval_s
-            if st.next_due_s <= now_s:
-                st.next_due_s = now_s + st.interval_s
-            earliest = min(earliest, st.next_due_s)
+            due += interval
+            if due <= now_s:
+                due = now_s + interval
+            st.next_due_s = due
+            if due < earliest:
+                earliest = due
         self.next_due_s = earliest
 
     def set_interval(self, mid: int, interval_us: float, now_s: float) -> int:

@@ -42,11 +42,13 @@ from vehicle_sim.boat_model import (
     BoatState,
     HullParams,
     drag_coefficient_from_top_speed,
+    step_boats,
     turn_radius_full_from_geometry_m,
 )
 
 VESSEL_MODELS = ("ideal", "ardupilot")
 GRIPPER_KINDS = ("sensing", "servo")
+BATCH_HULLS_FROM = 8  # free hulls stepped as arrays from this many (fewer: one by one)
 
 
 @dataclass(frozen=True)
@@ -368,18 +370,18 @@ class World:
         """Advance the world by dt: free vessels by eqs. (1)-(2), the object by eqs. (3)-(4)."""
         latched = [i for i, v in enumerate(self._vessels) if v.attachment_body is not None]
         ideal: list[_Vessel] = []
+        hulls: list[_Vessel] = []
         for v in self._vessels:
             if v.attachment_body is not None:
                 continue
-            b = v.boat
-            if b is not None and v.hull is not None:
+            if v.boat is not None and v.hull is not None:
                 if v.velocity_setpoint is not None:  # a bare world driven by setpoints
                     self._track_setpoint_realistic(v)
-                b.step(v.throttle, v.steering, v.hull, dt_s)
-                pose = v.pose
-                pose[0], pose[1], pose[2] = b.x, b.y, b.theta
+                hulls.append(v)
                 continue
             ideal.append(v)
+        if hulls:
+            self._step_hulls(hulls, dt_s)
         if ideal:
             self._step_ideal_vessels(ideal, dt_s)
         obj = self.object_spec
@@ -402,6 +404,22 @@ class World:
         )
         self.time_s += dt_s
         self._score()
+
+    @staticmethod
+    def _step_hulls(free: list[_Vessel], dt_s: float) -> None:
+        """The free "ardupilot" hulls: one at a time for a few, as arrays for a fleet
+        (:func:`~vehicle_sim.boat_model.step_boats`: the same floats)."""
+        if len(free) < BATCH_HULLS_FROM:
+            for v in free:
+                assert v.boat is not None and v.hull is not None
+                v.boat.step(v.throttle, v.steering, v.hull, dt_s)
+        else:
+            step_boats([v.boat for v in free], [v.throttle for v in free],  # type: ignore[misc]
+                       [v.steering for v in free], [v.hull for v in free], dt_s)  # type: ignore[misc]
+        for v in free:
+            b, pose = v.boat, v.pose
+            assert b is not None
+            pose[0], pose[1], pose[2] = b.x, b.y, b.theta
 
     @staticmethod
     def _step_ideal_vessels(ideal: list[_Vessel], dt_s: float) -> None:
