@@ -204,6 +204,6 @@ def step_boats(boats: list[BoatState], throttle: list[float], steering: list[flo
     c, sn = np.cos(theta), np.sin(theta)
     x = np.array([b.x for b in boats], dtype=float) + dt_s * (u * c - v * sn)
     y = np.array([b.y for b in boats], dtype=float) + dt_s * (u * sn + v * c)
-    for b, *state in zip(boats, x.tolist(), y.tolist(), theta.tolist(), u.tolist(),
-                         v.tolist(), r.tolist(), strict=True):
-        b.x, b.y, b.theta, b.u, b.v, b.r = state
+    for b, xb, yb, thb, ub, vb, rb in zip(boats, x.tolist(), y.tolist(), theta.tolist(),
+                                          u.tolist(), v.tolist(), r.tolist(), strict=True):
+        b.x, b.y, b.theta, b.u, b.v, b.r = xb, yb, thb, ub, vb, rb

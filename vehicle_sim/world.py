@@ -221,7 +221,8 @@ class World:
     def vessel_positions(self) -> tuple[np.ndarray, np.ndarray]:
         """Every vessel's world position (n, 2), as :meth:`vessel_pose` gives it, and
         which are latched (n,), in one call."""
-        pos = np.array([v.pose[:2] for v in self._vessels], float).reshape(-1, 2)
+        pos = np.ascontiguousarray(
+            np.array([v.pose for v in self._vessels], float).reshape(-1, 3)[:, :2])
         latched = np.array([v.attachment_body is not None for v in self._vessels], bool)
         if latched.any():
             body = np.array([v.attachment_body[:2] for v in self._vessels
@@ -290,8 +291,11 @@ class World:
         right rudder). A latched vessel ignores them (its thrust comes from set_thrust)."""
         v = self._vessels[i]
         v.velocity_setpoint = None
-        v.throttle = min(1.0, max(-1.0, float(throttle)))
-        v.steering = min(1.0, max(-1.0, float(steering)))
+        t, s = float(throttle), float(steering)  # min(1, max(-1, x)) (NaN: -1), no calls
+        t = t if t > -1.0 else -1.0
+        s = s if s > -1.0 else -1.0
+        v.throttle = t if t < 1.0 else 1.0
+        v.steering = s if s < 1.0 else 1.0
 
     # --- actuation --------------------------------------------------------------------------
     def set_velocity_setpoint(self, i: int, velocity_world_mps: np.ndarray | None) -> None:
