@@ -227,7 +227,13 @@ class LocalNedFrame:
     def ned_from_world(self, position_world_m: np.ndarray) -> np.ndarray:
         """World ENU [x, y] -> this frame's [north, east] (m)."""
         lat, lon, alt = self.world.geodetic_from_enu(np.asarray(position_world_m, dtype=float))
-        enu = self._local.enu_from_geodetic(lat, lon, alt)
+        return self.ned_from_geodetic(lat, lon, alt)
+
+    def ned_from_geodetic(self, lat_deg: float, lon_deg: float, alt_m: float) -> np.ndarray:
+        """A WGS84 point -> this frame's [north, east] (m): the second half of
+        :meth:`ned_from_world`, for a fix already converted (e.g. by
+        :meth:`GeodeticOrigin.geodetic_from_enu_many`)."""
+        enu = self._local.enu_from_geodetic(lat_deg, lon_deg, alt_m)
         return np.array([enu[1], enu[0]])
 
     def world_from_ned(self, position_ned_m: np.ndarray) -> np.ndarray:

@@ -189,7 +189,8 @@ def test_a_pass_over_a_moving_fleet_sends_what_one_by_one_sends(
         eps = srv._all_endpoints()
         for ep in eps:
             ep.peer = sink.getsockname()
-            for mid in (M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, M.MAVLINK_MSG_ID_ATTITUDE):
+            for mid in (M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, M.MAVLINK_MSG_ID_ATTITUDE,
+                        M.MAVLINK_MSG_ID_LOCAL_POSITION_NED):
                 if mid in ep.streams:
                     ep.set_interval(mid, 40_000.0, srv.world.time_s)
         w = srv.world

@@ -105,6 +105,7 @@ class TelemetryEncoder:
         #: during :meth:`send_due`: None (not needed yet), the vessels' fixes
         #: (lat degE7, lon degE7, alt mm) computed in one call, or False (not in a pass)
         self._fixes: list[tuple[int, int, int]] | bool | None = False
+        self._fixes_deg: list[tuple[float, float, float]] = []  # the same fixes in degrees
 
     def send_due(self, endpoints: list[Endpoint], now: float) -> None:
         """One telemetry pass: every endpoint's due streams sent as :meth:`fast_message`
@@ -127,6 +128,15 @@ class TelemetryEncoder:
             return self._geodetic(self.world.vessel_pose(index)[:2])
         return fixes[index]
 
+    def _vessel_ned(self, index: int, frame: LocalNedFrame, pose: np.ndarray) -> np.ndarray:
+        """``frame.ned_from_world(pose[:2])``, from the pass's batch when in one."""
+        if self._fixes is False:
+            return frame.ned_from_world(pose[:2])
+        self._vessel_fix(index)  # (the batch, made if not yet)
+        if self._fixes is True:
+            return frame.ned_from_world(pose[:2])
+        return frame.ned_from_geodetic(*self._fixes_deg[index])
+
     def _all_fixes(self) -> list[tuple[int, int, int]] | bool:
         world = self.world
         xy = np.array([world.vessel_xy(i) for i in range(world.vessel_count)],
@@ -134,6 +144,7 @@ class TelemetryEncoder:
         if not np.isfinite(xy).all():
             return True  # one by one (as ever: a non-finite position fails its message)
         lat, lon, alt = self.origin.geodetic_from_enu_many(xy)
+        self._fixes_deg = list(zip(lat.tolist(), lon.tolist(), alt.tolist(), strict=True))
         # degrees_to_e7's int(round(x)): numpy's rint rounds half to even alike
         return list(zip(np.rint(lat * 1e7).astype(np.int64).tolist(),
                         np.rint(lon * 1e7).astype(np.int64).tolist(),
@@ -251,7 +262,7 @@ class TelemetryEncoder:
         boot_ms = ap.time_boot_ms(now)
         boot_us = int(round(ap.time_since_boot_s(now) * 1e6))
         if mid == M.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
-            ned = frame.ned_from_world(pose[:2])
+            ned = self._vessel_ned(ep.index, frame, pose)
             v_ned = ned_from_enu(vel)
             return _emit(enc, frames.LOCAL_POSITION_NED, (
                 boot_ms, float(ned[0]), float(ned[1]), 0.0, float(v_ned[0]), float(v_ned[1]),

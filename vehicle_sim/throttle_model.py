@@ -56,7 +56,11 @@ def fraction_from_pwm(pwm_us: float, deadzone_us: float = DEFAULT_DEADZONE_US, *
     >>> fraction_from_pwm(2400), fraction_from_pwm(1550, 0.0)
     (1.0, 0.1)
     """
-    r = min(max(float(pwm_us), min_us), max_us)
+    r = float(pwm_us)  # min(max(r, min_us), max_us) without the calls (NaN stays NaN)
+    if r < min_us:
+        r = min_us
+    if r > max_us:
+        r = max_us
     edge_high, edge_low = trim_us + deadzone_us, trim_us - deadzone_us
     if r > edge_high and max_us != edge_high:
         return (r - edge_high) / (max_us - edge_high)
