@@ -1,12 +1,15 @@
-"""The boats stepped as arrays give the one-boat step's floats, bit for bit."""
+"""The boats stepped as arrays give the one-boat step's floats, bit for bit (where numpy's
+float64 functions are libm's: :mod:`tests.libm_support`)."""
 
 from __future__ import annotations
 
 import math
 
+import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from tests.libm_support import assert_same_floats
 from vehicle_sim.boat_model import SITL_MOTORBOAT, BoatState, HullParams, step_boats
 
 hulls = st.one_of(st.just(SITL_MOTORBOAT), st.builds(
@@ -18,8 +21,8 @@ boats = st.tuples(st.floats(-1e4, 1e4), st.floats(-1e4, 1e4), st.floats(-7.0, 7.
                   inputs, inputs, hulls)
 
 
-def _bits(b: BoatState) -> tuple[str, ...]:
-    return tuple(float(getattr(b, k)).hex() for k in ("x", "y", "theta", "u", "v", "r"))
+def _floats(boats: list[BoatState]) -> list[list[float]]:
+    return [[float(getattr(b, k)) for k in ("x", "y", "theta", "u", "v", "r")] for b in boats]
 
 
 @settings(max_examples=200, deadline=None)
@@ -34,4 +37,4 @@ def test_many_boats_step_as_one_boat_steps(spec: list[tuple], dt_s: float,  # ty
             b.step(s[6], s[7], s[8], dt_s)
         step_boats(many, [s[6] for s in spec], [s[7] for s in spec], [s[8] for s in spec],
                    dt_s)
-        assert [_bits(b) for b in many] == [_bits(b) for b in one]
+        assert_same_floats(np.array(_floats(many)), np.array(_floats(one)))

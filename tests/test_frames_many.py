@@ -1,4 +1,5 @@
-"""The batched WGS84 conversion gives the one-point conversion's floats, bit for bit."""
+"""The batched WGS84 conversion gives the one-point conversion's floats, bit for bit (where
+numpy's float64 functions are libm's: :mod:`tests.libm_support`)."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from asv_interface.frames import GeodeticOrigin
+from tests.libm_support import assert_same_floats
 
 origins = st.builds(GeodeticOrigin, st.floats(-89.9, 89.9), st.floats(-180.0, 180.0),
                     st.floats(-100.0, 3000.0))
@@ -23,9 +25,7 @@ def test_many_points_give_the_one_point_floats(origin: GeodeticOrigin,
     lat, lon, alt = origin.geodetic_from_enu_many(enu)
     for k, p in enumerate(enu):
         one = origin.geodetic_from_enu(p)
-        assert (lat[k], lon[k], alt[k]) == one  # == on floats: the same bits (no NaN here)
-        assert all(np.signbit(a) == np.signbit(b) for a, b in
-                   zip((lat[k], lon[k], alt[k]), one, strict=True))
+        assert_same_floats(np.array([lat[k], lon[k], alt[k]]), np.array(one))
 
 
 def test_a_dense_grid_at_the_fleet_origin() -> None:
@@ -34,4 +34,4 @@ def test_a_dense_grid_at_the_fleet_origin() -> None:
     enu = rng.uniform(-2000.0, 2000.0, (5000, 2))
     lat, lon, alt = o.geodetic_from_enu_many(enu)
     ref = np.array([o.geodetic_from_enu(p) for p in enu])
-    assert np.array_equal(np.column_stack([lat, lon, alt]), ref)
+    assert_same_floats(np.column_stack([lat, lon, alt]), ref)
