@@ -24,6 +24,7 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from asv_interface.frames import LocalNedFrame
+from asv_interface.mavlink_fast import FrameDecoder
 from asv_interface.mavlink_vocab import (  # from pymavlink, not retyped
     MAV_DATA_STREAM_ALL,
 )
@@ -33,6 +34,13 @@ from vehicle_sim.autopilot import MAV_RESULT_ACCEPTED, MAV_RESULT_FAILED, RoverA
 M = mavlink2
 COMPONENT_ID = 1
 MAX_DATAGRAMS_PER_PASS = 512
+
+#: what a ground station sends every tick (one unsigned frame per datagram is decoded by
+#: struct; anything else - signed, several frames, a bad CRC - by pymavlink, as before)
+COMMAND_DECODER = FrameDecoder([
+    mavlink2.MAVLink_manual_control_message, mavlink2.MAVLink_heartbeat_message,
+    mavlink2.MAVLink_set_position_target_local_ned_message,
+])
 PEER_TIMEOUT_S = 10.0  # a GCS silent this long (sim time) stops getting telemetry
 MAX_PEERS = 8
 MAX_ERRORS_KEPT = 100
@@ -178,6 +186,9 @@ class Endpoint:
         d.buf_index = 0
         d.expected_length = M.HEADER_LEN_V1 + 2
         d.have_prefix_error = False
+        fast = COMMAND_DECODER.decode(d, data)
+        if fast is not None:
+            return [fast]
         try:
             msgs = d.parse_buffer(data) or []
         except Exception:
