@@ -11,6 +11,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+# the ufunc np.clip calls (numpy/_core/_methods.py): the same values, without np.clip's
+# Python-level dispatch (~4 us a call, 50 calls a tick at 240 vessels)
+_CLIP = getattr(getattr(np, "_core", None), "umath", np).clip
+
 
 @dataclass(frozen=True)
 class AllocationResult:
@@ -153,15 +157,27 @@ def allocate_null_space_redistribution(
     raw = Jp @ A
     fwd = np.asarray(forward_limit_n, dtype=float)
     rev = np.asarray(reverse_limit_n, dtype=float)
-    v = np.zeros(J.shape[1])
+    low = -rev  # clip_thrust's bounds, made once
+    n = J.shape[1]
+    v = np.zeros(n)
     q = raw
+    nv, step, tol, ok = np.empty(n), np.empty(n), np.empty(n), np.empty(n, bool)
     iterations = 0
+    # the same arithmetic as q = raw + K_N (N v); d = clip_thrust(q) - q;
+    # done = all(|d| <= 1e-9 (1 + |q|)); v = v + d, into buffers made once
     for iterations in range(1, max_iterations + 1):  # noqa: B007
-        q = raw + null_space_gain_K_N * (N @ v)
-        clipped = clip_thrust(q, fwd, rev)
-        if np.all(np.abs(clipped - q) <= 1e-9 * (1.0 + np.abs(q))):
+        np.matmul(N, v, out=nv)
+        nv *= null_space_gain_K_N
+        q = raw + nv
+        _CLIP(q, low, fwd, out=step)
+        step -= q
+        np.abs(q, out=tol)
+        tol += 1.0
+        tol *= 1e-9
+        np.less_equal(np.abs(step), tol, out=ok)
+        if np.count_nonzero(ok) == n:
             break
-        v = v + (clipped - q)
+        v += step
     s = uniform_thrust_scale(q, fwd, rev, literal_max=literal_max_scale)
     thrust = q * s if literal_max_scale else clip_thrust(q * s, fwd, rev)  # residue only
     return AllocationResult(thrust, s, raw, iterations, "paper")
