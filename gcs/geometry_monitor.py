@@ -102,16 +102,18 @@ def observe_state_geometry(
     (the state's vessels may come in another order); returns the tick's observation and
     the pairs in contact afterwards."""
     t = state.time_s
+    vessels = state.vessels
+    n = len(vessels)
+    index = [v.index for v in vessels]
     poses = np.array(vessel_poses_world, float)
-    for k, v in enumerate(state.vessels):
-        if v.index in dropped:
-            poses[k] = np.nan
-    latched = np.array([v.latched for v in state.vessels], bool)
-    race = np.zeros(len(state.vessels), bool)
-    for k, v in enumerate(state.vessels):
-        grab = grab_sent_s.get(v.index)
-        race[k] = grab is not None and t - grab <= race_window_s
-    index = [v.index for v in state.vessels]
+    if dropped:
+        poses[[k for k, i in enumerate(index) if i in dropped]] = np.nan
+    latched = np.fromiter((v.latched for v in vessels), bool, n)
+    race = np.zeros(n, bool)
+    for k, i in enumerate(index):
+        grab = grab_sent_s.get(i)
+        if grab is not None and t - grab <= race_window_s:
+            race[k] = True
     by_position = index != list(range(len(index)))  # both transports: k is index k
     pairs = in_contact
     if by_position:
