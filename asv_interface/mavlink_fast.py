@@ -66,13 +66,14 @@ class FramePacker:
     True
     """
 
-    __slots__ = ("crc_extra", "encode_name", "msg_id", "msgname", "_names", "_order",
-                 "_payload")
+    __slots__ = ("crc_extra", "encode_name", "msg_id", "msgname", "_id_low", "_id_high",
+                 "_names", "_order", "_payload")
 
     def __init__(self, cls: Any) -> None:
         if any(cls.array_lengths):
             raise ValueError(f"{cls.msgname}: array fields are not supported")
         self.msg_id = int(cls.id)
+        self._id_low, self._id_high = self.msg_id & 0xFFFF, self.msg_id >> 16
         self.msgname = str(cls.msgname)
         self.encode_name = self.msgname.lower() + "_encode"  # pymavlink's MAVLink method
         self.crc_extra = bytes([int(cls.crc_extra)])
@@ -106,11 +107,12 @@ class FramePacker:
     def _frame(self, wire_values: tuple[Any, ...], seq: int, src_system: int,
                src_component: int, signing: Any) -> bytes:
         payload = self._payload.pack(*wire_values).rstrip(b"\x00") or b"\x00"
-        mid = self.msg_id
-        header = _HEADER.pack(_MAGIC_V2, len(payload), _IFLAG_SIGNED if signing else 0, 0,
-                              seq, src_system, src_component, mid & 0xFFFF, mid >> 16)
-        crc = _crc16(self.crc_extra, _crc16(payload, _crc16(header[1:])))
-        frame = header + payload + _CRC.pack(crc)
+        frame = _HEADER.pack(_MAGIC_V2, len(payload), _IFLAG_SIGNED if signing else 0, 0,
+                             seq, src_system, src_component, self._id_low,
+                             self._id_high) + payload
+        # one CRC pass over header (without the magic) + payload + CRC extra: the same
+        # value as three passes (the CRC runs on over the bytes)
+        frame += _CRC.pack(_crc16(frame[1:] + self.crc_extra))
         if signing is None:
             return frame
         frame += _SIGNATURE_HEAD.pack(signing.link_id, signing.timestamp)[:7]

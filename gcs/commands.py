@@ -297,8 +297,9 @@ class VesselCommands:
         Rover only obeys this from sysid SYSID_MYGCS (255 by default): the link's sysid.
         """
         link = self.link
-        zi = _bounded_int(z, 1000)
-        yi = _bounded_int(y, 1000)
+        # an int in range (the codec's throttle, neutral steering) is its own bounded value
+        zi = z if type(z) is int and -1000 <= z <= 1000 else _bounded_int(z, 1000)
+        yi = 0 if y == 0 and type(y) is int else _bounded_int(y, 1000)
         target = link.target_sysid
         ok = link.send_fields(
             MANUAL_CONTROL, (0, yi, zi, 0, 0, target, *_ZEROS_10),

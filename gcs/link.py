@@ -245,8 +245,12 @@ class VesselLink:
     def _write_udp(self, mav: Any, buf: bytes, dest: Any) -> None:
         """What ``mav.send`` + ``mavudp.write`` do with one packed frame, without the two
         calls (under ``_send_lock``): the datagram, then the codec's sequence and counters."""
-        with contextlib.suppress(OSError):  # as mavudp.write: a lost datagram
+        # as mavudp.write: a lost datagram; try/except, not contextlib.suppress (0.7 us of
+        # a ~10 us frame: 240 frames a tick)
+        try:  # noqa: SIM105
             self._conn.port.sendto(buf, dest)
+        except OSError:
+            pass
         mav.seq = (mav.seq + 1) % 256
         mav.total_packets_sent += 1
         mav.total_bytes_sent += len(buf)

@@ -54,9 +54,7 @@ from asv_interface.config import MissionConfig
 from asv_interface.frames import GeodeticOrigin, yaw_ned_from_theta_enu
 from asv_interface.mavlink_vocab import MSG_ID_ATTITUDE, MSG_ID_GLOBAL_POSITION_INT
 from asv_interface.signing import SigningState, read_key_file
-from gcs.command_codec import (
-    encode,
-)
+from gcs.command_codec import SendThrottle, encode
 from gcs.command_pool import CommandPool
 from gcs.commands import CommandResult, VesselCommands
 from gcs.link import LinkStats, VesselLink
@@ -216,6 +214,7 @@ class MavlinkFleetTransport:
         self._last_t = t
         ages = self._telemetry_ages_s(now, t)
         prime_global_views([ch.link.telemetry for ch in self.vessels])
+        timeout_s = self.cfg.gcs.link_timeout_s
         states = []
         for ch in self.vessels:
             snap = ch.link.telemetry.vessel_view(now)
@@ -238,9 +237,10 @@ class MavlinkFleetTransport:
             age_s = ages[ch.index]
             states.append(VesselState(
                 index=ch.index, name=ch.name, time_s=t, pose_world=snap.pose_world,
-                velocity_world_mps=np.zeros(2) if vel is None else np.asarray(vel, dtype=float),
+                # vessel_view's velocity is a fresh float array already
+                velocity_world_mps=np.zeros(2) if vel is None else vel,
                 mode=snap.mode, armed=snap.armed, latched=latched,
-                link_healthy=(age_s <= self.cfg.gcs.link_timeout_s
+                link_healthy=(age_s <= timeout_s
                               or ch.link.seconds_since_last_message(now) <= LINK_MIN_WALL_S),
                 telemetry_age_s=age_s,
                 link_rtt_s=ch.rtt_s(), boot_count=boots,
@@ -302,14 +302,17 @@ class MavlinkFleetTransport:
         vessel's job queue (an equal one still pending is dropped)."""
         if self._closed:
             return
+        vessels = self.vessels
+        n = len(vessels)
         for index, cmd in commands:
-            if not 0 <= index < len(self.vessels):
-                raise ValueError(f"command for vessel index {index}: only "
-                                 f"{len(self.vessels)} vessels")
-            ch = self.vessels[index]
+            if not 0 <= index < n:
+                raise ValueError(f"command for vessel index {index}: only {n} vessels")
+            ch = vessels[index]
             assert ch.vcfg is not None
             action = encode(cmd, ch.vcfg)
-            if action is not None:
+            if type(action) is SendThrottle:  # the per-tick case: EXECUTE's, without the hop
+                ch.commands.send_manual_control(action.z)
+            elif action is not None:
                 EXECUTE[type(action)](ch, action)
 
     def close(self) -> None:
