@@ -321,9 +321,11 @@ class TelemetryCache:
             frame = self._ekf_frame
             last_text = self._texts[-1] if self._texts else None
             servo = self._servo
-        xy, _, _, vel = self._position(now, gpi, gpi_t, lpn, lpn_t, frame)
+        xy, _, _, vel = self._position_shared(now, gpi, gpi_t, lpn, lpn_t, frame)
         theta, _ = _heading(gpi, gpi_t, att, att_t)
         pose = None if xy is None or theta is None else np.array([xy[0], xy[1], theta])
+        if vel is not None:
+            vel = vel.copy()
         if hb is None:
             mode, armed = "UNKNOWN", False
         else:
@@ -356,10 +358,13 @@ class TelemetryCache:
         return self._remember_global(gpi, world, lat, lon, alt, xy)
 
     def _remember_global(self, gpi: Any, world: Any, lat: float, lon: float, alt: float,
-                         xy: np.ndarray | None) -> tuple[float, float, float,
-                                                          np.ndarray | None, np.ndarray]:
-        """Keep ``gpi``'s conversions (its world xy computed by the caller) for the readers."""
-        view = (lat, lon, alt, xy, enu_from_ned(np.array([gpi.vx, gpi.vy]) / 100.0))
+                         xy: np.ndarray | None, vel: np.ndarray | None = None,
+                         ) -> tuple[float, float, float, np.ndarray | None, np.ndarray]:
+        """Keep ``gpi``'s conversions (its world xy, and its world velocity if given,
+        computed by the caller) for the readers."""
+        if vel is None:
+            vel = enu_from_ned(np.array([gpi.vx, gpi.vy]) / 100.0)
+        view = (lat, lon, alt, xy, vel)
         self._gpi_memo = (gpi, world, view)
         return view
 
@@ -383,10 +388,21 @@ class TelemetryCache:
     def _position(self, now: float, gpi: Any, gpi_t: float | None, lpn: Any,
                   lpn_t: float | None, frame: LocalNedFrame | None
                   ) -> tuple[np.ndarray | None, str | None, float | None, np.ndarray | None]:
-        """(world xy, "global" | "local" | None, its time, world velocity), fresh arrays:
-        GLOBAL_POSITION_INT, else (missing, or older than ``fallback_after_s`` while
-        LOCAL_POSITION_NED keeps coming) LOCAL_POSITION_NED through the vessel's EKF frame."""
-        global_xy = self._global_view(gpi)[3] if gpi is not None else None
+        """:meth:`_position_shared` with fresh arrays."""
+        xy, source, pos_t, vel = self._position_shared(now, gpi, gpi_t, lpn, lpn_t, frame)
+        return (None if xy is None else xy.copy(), source, pos_t,
+                None if vel is None else vel.copy())
+
+    def _position_shared(self, now: float, gpi: Any, gpi_t: float | None, lpn: Any,
+                         lpn_t: float | None, frame: LocalNedFrame | None
+                         ) -> tuple[np.ndarray | None, str | None, float | None,
+                                    np.ndarray | None]:
+        """(world xy, "global" | "local" | None, its time, world velocity), the memos' own
+        arrays (copy before handing them out): GLOBAL_POSITION_INT, else (missing, or older
+        than ``fallback_after_s`` while LOCAL_POSITION_NED keeps coming) LOCAL_POSITION_NED
+        through the vessel's EKF frame."""
+        view = self._global_view(gpi) if gpi is not None else None
+        global_xy = view[3] if view is not None else None
         use_local = lpn is not None and frame is not None and (
             global_xy is None
             or (lpn_t is not None and gpi_t is not None
@@ -394,12 +410,12 @@ class TelemetryCache:
         )
         if use_local:
             assert frame is not None
-            return (self._local_xy(lpn, frame).copy(), "local", lpn_t,
-                    self._local_view(lpn)[1].copy())
+            return self._local_xy(lpn, frame), "local", lpn_t, self._local_view(lpn)[1]
         if global_xy is not None:
-            return global_xy.copy(), "global", gpi_t, self._global_view(gpi)[4].copy()
+            assert view is not None
+            return global_xy, "global", gpi_t, view[4]
         if lpn is not None:  # no frame yet: velocity is frame-origin independent
-            return None, None, None, self._local_view(lpn)[1].copy()
+            return None, None, None, self._local_view(lpn)[1]
         return None, None, None, None
 
 
@@ -422,8 +438,10 @@ def prime_global_views(caches: list[TelemetryCache]) -> None:
         assert world is not None
         geo = [_geodetic_deg(g) for _, g in todo]
         enu = world.enu_from_geodetic_many(*np.array(geo).T)
+        # enu_from_ned([vx, vy] / 100) of every message at once: the same divisions
+        vel = np.array([(g.vy, g.vx) for _, g in todo]) / 100.0
         for k, (c, g) in enumerate(todo):
-            c._remember_global(g, world, *geo[k], enu[k, :2])
+            c._remember_global(g, world, *geo[k], enu[k, :2], vel[k])
 
 
 def _geodetic_deg(gpi: Any) -> tuple[float, float, float]:
