@@ -99,6 +99,24 @@ def _build(n: int, directory: Path) -> tuple[Any, list[socket.socket], list[Any]
     return tr, sinks, codecs
 
 
+def pin_tree() -> str:
+    """In a child timing the tree on ``PYTHONPATH``: load the bench helpers (importing
+    ``fleet_scale`` puts *this* file's tree first on ``sys.path``), then put that tree first
+    again, so that every package imported from here on is the timed tree's; returns the
+    directory ``gcs`` was loaded from (the caller checks it)."""
+    sys.path.insert(0, str(_ROOT / "bench"))
+    import fleet_scale  # noqa: F401
+
+    tree = os.environ.get("PYTHONPATH", "").split(os.pathsep)[0]
+    if tree:
+        while str(_ROOT) in sys.path:
+            sys.path.remove(str(_ROOT))
+        sys.path.insert(0, tree)
+    import gcs
+
+    return str(Path(gcs.__file__).resolve().parents[1])
+
+
 def _drain(sock: socket.socket) -> None:
     while True:
         try:
@@ -224,7 +242,11 @@ def _child(tree: str, n: int, rounds: int) -> dict[str, list[float]]:
     r = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--child",
                         "--n", str(n), "--rounds", str(rounds)],
                        env=env, capture_output=True, text=True, check=True, cwd=tree)
-    return json.loads(r.stdout.strip().splitlines()[-1])
+    got = json.loads(r.stdout.strip().splitlines()[-1])
+    loaded = got.pop("tree")
+    if Path(loaded) != Path(tree).resolve():
+        raise RuntimeError(f"the child timed {loaded}, not {tree}")
+    return got
 
 
 CASES = (("rx", "rx_floor", "us per received message"),
@@ -270,7 +292,8 @@ def main(argv: list[str] | None = None) -> int:
     a = ap.parse_args(argv)
     logging.disable(logging.WARNING)  # the closing HOLDs time out: nobody answers
     if a.child:
-        print(json.dumps(measure(a.n, a.rounds)))
+        tree = pin_tree()
+        print(json.dumps({"tree": tree, **measure(a.n, a.rounds)}))
         return 0
     if a.old:
         print(compare(a.old, a.n, a.rounds, a.inner))
