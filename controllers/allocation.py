@@ -167,7 +167,8 @@ def allocate_null_space_redistribution(
     # done = all(|d| <= 1e-9 (1 + |q|)); v = v + d, into buffers made once
     for iterations in range(1, max_iterations + 1):  # noqa: B007
         np.matmul(N, v, out=nv)
-        nv *= null_space_gain_K_N
+        if null_space_gain_K_N != 1.0:  # x * 1.0 is x, bit for bit
+            nv *= null_space_gain_K_N
         q = raw + nv
         _CLIP(q, low, fwd, out=step)
         step -= q

@@ -390,6 +390,7 @@ class VesselLink:
         mav = self._conn.mav
         accept = self._udp.accept
         decode_fast = TELEMETRY_DECODER.decode
+        dispatch, monotonic = self._dispatch_one, time.monotonic
         buf, view = self._rxbuf, self._rxview
         for _ in range(DRAIN_MAX):
             try:
@@ -404,14 +405,17 @@ class VesselLink:
                 # one unsigned frame of a hot telemetry type: decoded as pymavlink would;
                 # everything else (and every signing link) through pymavlink's parser
                 msg = decode_fast(mav, view[:n])
-                msgs = [msg] if msg is not None else mav.parse_buffer(view[:n])
+                if msg is not None:
+                    dispatch(msg, monotonic())
+                    continue
+                msgs = mav.parse_buffer(view[:n])
             except Exception:
                 log.exception("%s: parsing a datagram failed", self.name)
                 continue
             if msgs:
-                now = time.monotonic()
+                now = monotonic()
                 for msg in msgs:
-                    self._dispatch_one(msg, now)
+                    dispatch(msg, now)
 
     def _dispatch_one(self, msg: MAVLinkMessage, now: float) -> None:
         try:
