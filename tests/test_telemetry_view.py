@@ -72,3 +72,27 @@ def test_view_is_the_snapshots_fields(events: list, read_after: float, prime: bo
     else:
         assert np.allclose(snap.pose_world, ref.pose_world, rtol=0.0, atol=1e-9)
         assert ref.position_source == snap.position_source
+
+
+@settings(max_examples=100, deadline=None)
+@given(vel=st.lists(st.tuples(st.integers(-3500, 3500), st.integers(-3500, 3500)),
+                    min_size=2, max_size=12))
+def test_primed_velocity_is_the_per_vessel_one_bit_for_bit(vel: list) -> None:
+    """prime_global_views converts every fix's velocity (within the 50 m/s check) in one
+    pass: the same floats as
+    the cache's own conversion, and each reader gets its own copy."""
+    primed = [TelemetryCache(ORIGIN) for _ in vel]
+    alone = [TelemetryCache(ORIGIN) for _ in vel]
+    for k, (vx, vy) in enumerate(vel):
+        for c in (primed[k], alone[k]):
+            c.update(_MAV.global_position_int_encode(1000, 389786000 + k, -764800000, 0, 0,
+                                                     vx, vy, 0, 9000), 10.0)
+    prime_global_views(primed)
+    for p, a in zip(primed, alone, strict=True):
+        got, ref = p.vessel_view(10.0).velocity_world_mps, a.vessel_view(10.0).velocity_world_mps
+        assert got is not None and ref is not None
+        assert got.tobytes() == ref.tobytes() and got.dtype == ref.dtype == np.float64
+        got[:] = 1e9  # a reader's copy: the cache's own arrays are untouched
+        again = p.vessel_view(10.0).velocity_world_mps
+        assert again is not None and again.tobytes() == ref.tobytes()
+        assert p.snapshot(10.0).velocity_world_mps.tobytes() == ref.tobytes()
