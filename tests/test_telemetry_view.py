@@ -79,8 +79,8 @@ def test_view_is_the_snapshots_fields(events: list, read_after: float, prime: bo
                     min_size=2, max_size=12))
 def test_primed_velocity_is_the_per_vessel_one_bit_for_bit(vel: list) -> None:
     """prime_global_views converts every fix's velocity (within the 50 m/s check) in one
-    pass: the same floats as
-    the cache's own conversion, and each reader gets its own copy."""
+    pass: the same floats as the cache's own conversion, and each reader gets its own
+    copy."""
     primed = [TelemetryCache(ORIGIN) for _ in vel]
     alone = [TelemetryCache(ORIGIN) for _ in vel]
     for k, (vx, vy) in enumerate(vel):
