@@ -100,21 +100,27 @@ def _build(n: int, directory: Path) -> tuple[Any, list[socket.socket], list[Any]
 
 
 def pin_tree() -> str:
-    """In a child timing the tree on ``PYTHONPATH``: load the bench helpers (importing
-    ``fleet_scale`` puts *this* file's tree first on ``sys.path``), then put that tree first
-    again, so that every package imported from here on is the timed tree's; returns the
-    directory ``gcs`` was loaded from (the caller checks it)."""
+    """In a child timing the tree on ``PYTHONPATH``: that tree first on ``sys.path`` and
+    this file's tree already on it (at the end), so that importing ``fleet_scale`` (which
+    puts its own tree first unless it is there, and imports ``controllers``) leaves the
+    timed tree first; returns the tree ``gcs``, ``controllers`` and ``asv_interface`` were
+    all loaded from (the caller checks it)."""
+    tree = os.environ.get("PYTHONPATH", "").split(os.pathsep)[0]
+    if tree:
+        sys.path.insert(0, tree)
+    sys.path.append(str(_ROOT))
     sys.path.insert(0, str(_ROOT / "bench"))
     import fleet_scale  # noqa: F401
 
-    tree = os.environ.get("PYTHONPATH", "").split(os.pathsep)[0]
-    if tree:
-        while str(_ROOT) in sys.path:
-            sys.path.remove(str(_ROOT))
-        sys.path.insert(0, tree)
+    import asv_interface
+    import controllers
     import gcs
 
-    return str(Path(gcs.__file__).resolve().parents[1])
+    trees = {str(Path(m.__file__).resolve().parents[1])
+             for m in (gcs, controllers, asv_interface) if m.__file__ is not None}
+    if len(trees) != 1:
+        raise RuntimeError(f"packages loaded from several trees: {sorted(trees)}")
+    return trees.pop()
 
 
 def _drain(sock: socket.socket) -> None:
