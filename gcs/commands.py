@@ -299,7 +299,7 @@ class VesselCommands:
         link = self.link
         # an int in range (the codec's throttle, neutral steering) is its own bounded value
         zi = z if type(z) is int and -1000 <= z <= 1000 else _bounded_int(z, 1000)
-        yi = 0 if y == 0 and type(y) is int else _bounded_int(y, 1000)
+        yi = 0 if type(y) is int and y == 0 else _bounded_int(y, 1000)
         target = link.target_sysid
         ok = link.send_fields(
             MANUAL_CONTROL, (0, yi, zi, 0, 0, target, *_ZEROS_10),
