@@ -99,6 +99,30 @@ def _build(n: int, directory: Path) -> tuple[Any, list[socket.socket], list[Any]
     return tr, sinks, codecs
 
 
+def pin_tree() -> str:
+    """In a child timing the tree on ``PYTHONPATH``: that tree first on ``sys.path`` and
+    this file's tree already on it (at the end), so that importing ``fleet_scale`` (which
+    puts its own tree first unless it is there, and imports ``controllers``) leaves the
+    timed tree first; returns the tree ``gcs``, ``controllers`` and ``asv_interface`` were
+    all loaded from (the caller checks it)."""
+    tree = os.environ.get("PYTHONPATH", "").split(os.pathsep)[0]
+    if tree:
+        sys.path.insert(0, tree)
+    sys.path.append(str(_ROOT))
+    sys.path.insert(0, str(_ROOT / "bench"))
+    import fleet_scale  # noqa: F401
+
+    import asv_interface
+    import controllers
+    import gcs
+
+    trees = {str(Path(m.__file__).resolve().parents[1])
+             for m in (gcs, controllers, asv_interface) if m.__file__ is not None}
+    if len(trees) != 1:
+        raise RuntimeError(f"packages loaded from several trees: {sorted(trees)}")
+    return trees.pop()
+
+
 def _drain(sock: socket.socket) -> None:
     while True:
         try:
@@ -224,7 +248,11 @@ def _child(tree: str, n: int, rounds: int) -> dict[str, list[float]]:
     r = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--child",
                         "--n", str(n), "--rounds", str(rounds)],
                        env=env, capture_output=True, text=True, check=True, cwd=tree)
-    return json.loads(r.stdout.strip().splitlines()[-1])
+    got = json.loads(r.stdout.strip().splitlines()[-1])
+    loaded = got.pop("tree")
+    if Path(loaded) != Path(tree).resolve():
+        raise RuntimeError(f"the child timed {loaded}, not {tree}")
+    return got
 
 
 CASES = (("rx", "rx_floor", "us per received message"),
@@ -270,7 +298,8 @@ def main(argv: list[str] | None = None) -> int:
     a = ap.parse_args(argv)
     logging.disable(logging.WARNING)  # the closing HOLDs time out: nobody answers
     if a.child:
-        print(json.dumps(measure(a.n, a.rounds)))
+        tree = pin_tree()
+        print(json.dumps({"tree": tree, **measure(a.n, a.rounds)}))
         return 0
     if a.old:
         print(compare(a.old, a.n, a.rounds, a.inner))

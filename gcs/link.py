@@ -245,8 +245,12 @@ class VesselLink:
     def _write_udp(self, mav: Any, buf: bytes, dest: Any) -> None:
         """What ``mav.send`` + ``mavudp.write`` do with one packed frame, without the two
         calls (under ``_send_lock``): the datagram, then the codec's sequence and counters."""
-        with contextlib.suppress(OSError):  # as mavudp.write: a lost datagram
+        # as mavudp.write: a lost datagram; try/except, not contextlib.suppress (0.7 us of
+        # a ~10 us frame: 240 frames a tick)
+        try:  # noqa: SIM105
             self._conn.port.sendto(buf, dest)
+        except OSError:
+            pass
         mav.seq = (mav.seq + 1) % 256
         mav.total_packets_sent += 1
         mav.total_bytes_sent += len(buf)
@@ -386,6 +390,7 @@ class VesselLink:
         mav = self._conn.mav
         accept = self._udp.accept
         decode_fast = TELEMETRY_DECODER.decode
+        dispatch, monotonic = self._dispatch_one, time.monotonic
         buf, view = self._rxbuf, self._rxview
         for _ in range(DRAIN_MAX):
             try:
@@ -400,14 +405,17 @@ class VesselLink:
                 # one unsigned frame of a hot telemetry type: decoded as pymavlink would;
                 # everything else (and every signing link) through pymavlink's parser
                 msg = decode_fast(mav, view[:n])
-                msgs = [msg] if msg is not None else mav.parse_buffer(view[:n])
+                if msg is not None:
+                    dispatch(msg, monotonic())
+                    continue
+                msgs = mav.parse_buffer(view[:n])
             except Exception:
                 log.exception("%s: parsing a datagram failed", self.name)
                 continue
             if msgs:
-                now = time.monotonic()
+                now = monotonic()
                 for msg in msgs:
-                    self._dispatch_one(msg, now)
+                    dispatch(msg, now)
 
     def _dispatch_one(self, msg: MAVLinkMessage, now: float) -> None:
         try:
