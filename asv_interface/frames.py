@@ -122,6 +122,11 @@ def _geodetic_from_ecef_many(x: np.ndarray, y: np.ndarray,
     return np.degrees(lat), np.degrees(lon), alt
 
 
+# an upper bound of the Earth's radii of curvature (WGS84: at most a^2 / b = 6 399 594 m)
+_RADIUS_BOUND_M = 6_400_000.0
+_E7_RAD = math.pi / 180.0 / 1e7
+
+
 @dataclass(frozen=True)
 class GeodeticOrigin:
     """A local ENU tangent plane at (lat, lon, alt) WGS84.
@@ -172,6 +177,25 @@ class GeodeticOrigin:
         ecef = np.column_stack([(n + alt_m) * cl * np.cos(lon), (n + alt_m) * cl * np.sin(lon),
                                 (n * (1.0 - WGS84_E2) + alt_m) * sl])
         return (ecef - self._ecef_m) @ self._rotation_cached.T
+
+    def surely_within_m(self, lat_e7: int, lon_e7: int, within_m: float) -> bool:
+        """Whether a surface point (degE7) is certainly within ``within_m`` (horizontal, in
+        this ENU plane) of the origin, from a bound on the path along its meridian and its
+        parallel (ENU distance <= chord <= that path, with an upper bound of WGS84's radii
+        of curvature); False means "do the exact conversion". Cheaper than
+        :meth:`enu_from_geodetic` (the ground station's range check of every fix).
+
+        >>> o = GeodeticOrigin(38.9786, -76.48, 0.0)
+        >>> o.surely_within_m(389786000 + 10_000, -764800000, 1000.0)  # ~111 m north
+        True
+        >>> o.surely_within_m(389786000 + 100_000, -764800000, 1000.0)  # ~1.1 km
+        False
+        """
+        lat0 = math.radians(self.lat_deg)
+        dlat = abs(lat_e7 * _E7_RAD - lat0)
+        dlon = abs(lon_e7 * _E7_RAD - math.radians(self.lon_deg))
+        coslat = max(abs(math.cos(lat0)), abs(math.cos(lat_e7 * _E7_RAD)))
+        return _RADIUS_BOUND_M * (dlat + dlon * coslat) < within_m
 
     def geodetic_from_enu(self, enu_m: np.ndarray) -> tuple[float, float, float]:
         e = np.zeros(3)

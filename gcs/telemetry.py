@@ -49,7 +49,6 @@ from asv_interface.mavlink_vocab import (
 from gcs.telemetry_checks import (
     HDG_UNKNOWN,
     MAX_LOCAL_M,
-    surely_near_origin,
     telemetry_problem,
 )
 
@@ -200,7 +199,7 @@ class TelemetryCache:
         world = self.world_origin
         if not problem and mtype == "GLOBAL_POSITION_INT" and world is not None \
                 and not (msg.lat == 0 and msg.lon == 0) \
-                and not surely_near_origin(world, msg.lat, msg.lon, 0.9 * MAX_LOCAL_M):
+                and not world.surely_within_m(msg.lat, msg.lon, 0.9 * MAX_LOCAL_M):
             xy = world.enu_from_geodetic(e7_to_degrees(msg.lat), e7_to_degrees(msg.lon),
                                           0.0)[:2]
             if not (np.all(np.isfinite(xy)) and float(np.hypot(*xy)) <= MAX_LOCAL_M):

@@ -1,14 +1,13 @@
 """The boundary checks of :class:`gcs.telemetry.TelemetryCache`: whether a received
-message's fields are usable (finite, in their documented range) and whether a position is
-near enough to the world origin to be believed.
+message's fields are usable (finite, in their documented range). Whether a position is
+near enough to the world origin to be believed is
+:meth:`asv_interface.frames.GeodeticOrigin.surely_within_m` and the exact conversion.
 """
 
 from __future__ import annotations
 
 import math
 from typing import Any
-
-from asv_interface.frames import GeodeticOrigin
 
 HDG_UNKNOWN = 65535
 MAX_SPEED_MPS = 50.0  # no surface vessel here is faster; beyond: a corrupt or forged value
@@ -25,30 +24,6 @@ def _finite(*values: Any) -> bool:
     except (TypeError, ValueError, OverflowError):
         return False
     return True
-
-
-# an upper bound of the Earth's radii of curvature (WGS84: at most a^2 / b = 6 399 594 m)
-_RADIUS_BOUND_M = 6_400_000.0
-_E7_RAD = math.pi / 180.0 / 1e7
-
-
-def surely_near_origin(origin: GeodeticOrigin, lat_e7: int, lon_e7: int, within_m: float
-                       ) -> bool:
-    """Whether a surface point is certainly within ``within_m`` (horizontal, in the
-    origin's ENU plane) of ``origin``, from a bound on the path along its meridian and its
-    parallel (ENU distance <= chord <= that path); False means "do the exact conversion".
-
-    >>> o = GeodeticOrigin(38.9786, -76.48, 0.0)
-    >>> surely_near_origin(o, 389786000 + 10_000, -764800000, 1000.0)  # ~111 m north
-    True
-    >>> surely_near_origin(o, 389786000 + 100_000, -764800000, 1000.0)  # ~1.1 km
-    False
-    """
-    lat0 = math.radians(origin.lat_deg)
-    dlat = abs(lat_e7 * _E7_RAD - lat0)
-    dlon = abs(lon_e7 * _E7_RAD - math.radians(origin.lon_deg))
-    coslat = max(abs(math.cos(lat0)), abs(math.cos(lat_e7 * _E7_RAD)))
-    return _RADIUS_BOUND_M * (dlat + dlon * coslat) < within_m
 
 
 def telemetry_problem(msg: Any) -> str:

@@ -79,3 +79,18 @@ def test_body_frd_to_ned_both_ways() -> None:
     assert ned_from_body_frd(np.array([0.0, 1.0]), math.pi / 2) == pytest.approx([-1.0, 0.0])
     v = ned_from_body_frd(np.array([0.3, -0.7]), 1.1)
     assert ned_from_body_frd(v, -1.1) == pytest.approx([0.3, -0.7])
+
+
+@settings(max_examples=400, deadline=None)
+@given(st.floats(-89.0, 89.0), st.floats(-180.0, 180.0),
+       st.integers(-3_000_000, 3_000_000), st.integers(-3_000_000, 3_000_000),
+       st.sampled_from([10.0, 1_000.0, 45_000.0, 200_000.0]))
+def test_surely_within_is_never_wrong(lat0: float, lon0: float, dlat_e7: int, dlon_e7: int,
+                                      within_m: float) -> None:
+    """The cheap bound says "within" only where the exact conversion agrees."""
+    o = GeodeticOrigin(lat0, lon0, 0.0)
+    lat_e7 = max(-900_000_000, min(900_000_000, round(lat0 * 1e7) + dlat_e7))
+    lon_e7 = round(lon0 * 1e7) + dlon_e7
+    if o.surely_within_m(lat_e7, lon_e7, within_m):
+        enu = o.enu_from_geodetic(lat_e7 / 1e7, lon_e7 / 1e7, 0.0)
+        assert float(np.hypot(enu[0], enu[1])) < within_m
