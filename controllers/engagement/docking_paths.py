@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import functools
 import math
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -14,6 +13,7 @@ import numpy as np
 from controllers.dubins import DubinsPath, dubins_all, sample_segments
 from controllers.engagement.config import EngagementConfig
 from controllers.engagement.geometry import _unit, stop_back_m
+from controllers.engagement.screening import FIRST_PIECE_M, _signed_distances, may_be_clear
 from controllers.hull import ConvexHull
 
 
@@ -87,7 +87,6 @@ def _via_poses(hull: ConvexHull, clearance: float, offsets: tuple[float, ...]) -
 
 
 CLEARANCE_SPACING_M = 0.1  # a path's Dubins part keeps the clearance at samples this far apart
-FIRST_PIECE_M = 4.0  # the clearance bound starts from pieces about this long
 
 
 def _part_points(path: DubinsPath, s_m: np.ndarray) -> np.ndarray:
@@ -132,20 +131,6 @@ def _segment_points(starts: np.ndarray, s_m: np.ndarray) -> np.ndarray:
     x = np.where(straight, x0 + u * np.cos(th0), x0 + r * (np.sin(th) - np.sin(th0)))
     y = np.where(straight, y0 + u * np.sin(th0), y0 - r * (np.cos(th) - np.cos(th0)))
     return np.column_stack([x, y])
-
-
-def _signed_distances(hull: ConvexHull, pts: np.ndarray) -> np.ndarray:
-    """:meth:`ConvexHull.signed_distance_m` of the rows of ``pts`` (the same arithmetic,
-    lighter: the clearance bound calls it many times on few points)."""
-    a, e = hull.vertices_m, hull.edge_vectors_m
-    rel = pts[:, None, :] - a[None]
-    t = np.clip((rel[..., 0] * e[:, 0] + rel[..., 1] * e[:, 1]) / hull.edge_lengths_m**2,
-                0.0, 1.0)
-    dx, dy = rel[..., 0] - t * e[:, 0], rel[..., 1] - t * e[:, 1]
-    dist = np.sqrt((dx * dx + dy * dy).min(axis=1))
-    nrm = hull.edge_inward_normals
-    inside = ((rel[..., 0] * nrm[:, 0] + rel[..., 1] * nrm[:, 1]) > 0).all(axis=1)
-    return np.where(inside, -dist, dist)
 
 
 def _hull_clear_bound(path: DubinsPath, hull: ConvexHull, clearance: float) -> bool | None:
@@ -241,40 +226,81 @@ def _standoff_offsets_m(
     return sorted({round(max(d_min, x), 6) for x in distances_m})
 
 
+class _Clearance:
+    """The clearance verdicts of one path search's parts: the exact test
+    (:func:`_path_clear`, once per part) and the batch screen (:func:`may_be_clear`) that
+    rejects most failing parts before it; a path's first part keeps ``first_clearance``."""
+
+    def __init__(self, hull: ConvexHull, clearance: float, first_clearance: float,
+                 avoid: np.ndarray | None, avoid_radius_m: float) -> None:
+        self.hull, self.avoid, self.avoid_radius_m = hull, avoid, avoid_radius_m
+        self.clearances = (first_clearance, clearance)
+        self.verdict: dict[int, bool] = {}  # by id(part): every part stays alive in .parts
+        self.parts: list[DubinsPath] = []
+
+    def screen(self, parts: list[DubinsPath], j: int) -> list[bool]:
+        """Whether each part (the path's ``j``-th) may be clear; the rejected are known
+        to fail (the exact test is not run for them)."""
+        ok = may_be_clear(parts, self.hull, self.clearances[min(j, 1)], CLEARANCE_SPACING_M)
+        for part, fine in zip(parts, ok, strict=True):
+            if not fine:
+                self.parts.append(part)
+                self.verdict[id(part)] = False
+        return ok.tolist()
+
+    def clear(self, parts: tuple[DubinsPath, ...]) -> bool:
+        """Whether every part of a candidate keeps its clearance (exact)."""
+        for j, part in enumerate(parts):
+            key = id(part)
+            if key not in self.verdict:
+                self.parts.append(part)
+                self.verdict[key] = _path_clear(part, self.hull, self.clearances[min(j, 1)],
+                                                self.avoid, self.avoid_radius_m)
+            if not self.verdict[key]:
+                return False
+        return True
+
+
 def _candidates(
     pose: np.ndarray,
     offs: list[float],
     standoffs: list[np.ndarray],
     vias: list[np.ndarray],
     radius_m: float,
-    clear: Callable[[tuple[DubinsPath, ...]], bool],
+    check: _Clearance,
 ) -> list[tuple[float, tuple[DubinsPath, ...], float]]:
     """Candidate paths ``(length, Dubins parts, terminal run)``, shortest first: Dubins to
     each standoff pose, and via each via pose that could still beat the shortest clear
-    direct one."""
+    direct one. A via candidate with a part the screen rejects is left out (it could not be
+    chosen; the order of the others is the same), and so are the via -> standoff parts of
+    a via none of whose pose -> via parts may be clear (they are not solved)."""
     cand: list[tuple[float, tuple[DubinsPath, ...], float]] = []
     first_parts = [dubins_all(pose, so, radius_m)[:4] for so in standoffs]
+    check.screen([p for parts in first_parts for p in parts], 0)
     for o, parts in zip(offs, first_parts, strict=True):
         cand.extend((p.length_m + o, (p,), o) for p in parts)
     cand.sort(key=lambda c: c[0])
     # the shortest clear direct candidate bounds the rest: a path via a pose is at least as
     # long as the straight lines through it, so a via whose straight-line bound is not
     # shorter cannot win (ties go to direct candidates, listed first) and is not solved
-    best_direct = next((c[0] for c in cand if clear(c[1])), math.inf)
+    best_direct = next((c[0] for c in cand if check.clear(c[1])), math.inf)
+    a_by_via: list[tuple[np.ndarray, list[DubinsPath]]] = []
     for via in vias:
         bound = math.hypot(via[0] - pose[0], via[1] - pose[1]) + min(
             math.hypot(so[0] - via[0], so[1] - via[1]) + o
             for o, so in zip(offs, standoffs, strict=True))
-        if bound >= best_direct:
-            continue
-        a_parts = dubins_all(pose, via, radius_m)[:3]
-        if not a_parts:
-            continue
-        for o, so in zip(offs, standoffs, strict=True):
-            b_parts = dubins_all(via, so, radius_m)[:3]
-            for pa in a_parts:
-                for pb in b_parts:
-                    cand.append((pa.length_m + pb.length_m + o, (pa, pb), o))
+        if bound < best_direct and (a_parts := dubins_all(pose, via, radius_m)[:3]):
+            a_by_via.append((via, a_parts))
+    ok = iter(check.screen([pa for _, a_parts in a_by_via for pa in a_parts], 0))
+    live = [(via, kept) for via, a_parts in a_by_via
+            if (kept := [pa for pa in a_parts if next(ok)])]
+    b_by_via = [[dubins_all(via, so, radius_m)[:3] for so in standoffs] for via, _ in live]
+    ok = iter(check.screen([pb for bs in b_by_via for b in bs for pb in b], 1))
+    for (_, a_parts), bs in zip(live, b_by_via, strict=True):
+        for o, b_parts in zip(offs, bs, strict=True):
+            b_kept = [pb for pb in b_parts if next(ok)]
+            cand.extend((pa.length_m + pb.length_m + o, (pa, pb), o)
+                        for pa in a_parts for pb in b_kept)
     cand.sort(key=lambda c: c[0])
     return cand
 
@@ -318,22 +344,10 @@ def plan_docking_path(
     standoffs = [np.array([*(tgt[:2] + o * out), tgt[2]]) for o in offs]
     vias = _via_poses(hull, clearance, config.via_offsets_m)
 
-    cache: dict[int, bool] = {}
-
-    def clear(parts: tuple[DubinsPath, ...]) -> bool:
-        for j, part in enumerate(parts):
-            key = id(part)
-            if key not in cache:
-                cache[key] = _path_clear(
-                    part, hull, first_clearance if j == 0 else clearance, avoid, avoid_radius_m
-                )
-            if not cache[key]:
-                return False
-        return True
-
-    cand = _candidates(pose, offs, standoffs, vias, radius_m, clear)
+    check = _Clearance(hull, clearance, first_clearance, avoid, avoid_radius_m)
+    cand = _candidates(pose, offs, standoffs, vias, radius_m, check)
     for _, parts, o in cand:
-        if clear(parts):
+        if check.clear(parts):
             segs = [sg for part in parts for sg in part.segments] + [(0.0, o)]
             s, xy, psi, kap = sample_segments(pose, segs, config.path_spacing_m)
             xy[-1] = tgt[:2]  # exact end (round-off)
