@@ -276,10 +276,11 @@ def _candidates(
     a via none of whose pose -> via parts may be clear (they are not solved)."""
     cand: list[tuple[float, tuple[DubinsPath, ...], float]] = []
     first_parts = [dubins_all(pose, so, radius_m)[:4] for so in standoffs]
-    check.screen([p for parts in first_parts for p in parts], 0)
     for o, parts in zip(offs, first_parts, strict=True):
         cand.extend((p.length_m + o, (p,), o) for p in parts)
     cand.sort(key=lambda c: c[0])
+    if cand and not check.clear(cand[0][1]):  # (the shortest is usually clear: no screen)
+        check.screen([p for parts in first_parts for p in parts], 0)
     # the shortest clear direct candidate bounds the rest: a path via a pose is at least as
     # long as the straight lines through it, so a via whose straight-line bound is not
     # shorter cannot win (ties go to direct candidates, listed first) and is not solved

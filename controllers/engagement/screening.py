@@ -8,11 +8,12 @@ The exact test asks that the part's samples (every ``CLEARANCE_SPACING_M`` of ar
 segment ends included) keep ``clearance`` from the hull. Every point of the part is within
 half a spacing of arc length (so of distance) of a sample, and the signed distance is
 1-Lipschitz: a point with ``d < clearance - spacing / 2`` puts some sample closer than
-``clearance``. The screen evaluates points every ``SCREEN_SPACING_M`` of every part (both ends included) and
-rejects a part with such a point (with a further margin ``SCREEN_MARGIN_M`` for the
-round-off between this vectorised arithmetic and the exact test's): it never rejects a
-part the exact test accepts (``tests/test_engagement_screening.py``, Hypothesis), and a
-part it keeps is tested exactly.
+``clearance``. The screen evaluates points every ``SCREEN_SPACING_M`` of every part (both
+ends included) and rejects a part with such a point (with a further margin
+``SCREEN_MARGIN_M`` for the round-off between this vectorised arithmetic and the exact
+test's): it never rejects a part the exact test accepts
+(``tests/test_engagement_screening.py``, Hypothesis), and a part it keeps is tested
+exactly.
 """
 
 from __future__ import annotations
