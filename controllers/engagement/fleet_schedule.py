@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -19,28 +20,37 @@ from controllers.engagement.scheduling import (
 from controllers.engagement.state import EngagementState
 
 
+@dataclass(frozen=True, eq=False)
+class _FleetProblem:
+    """One scheduling problem: the vessels' paths, targets and progress along the paths at
+    plan time ``t_now``, their poses and latches, and the ranking to schedule in."""
+
+    state: EngagementState
+    paths: list[_Path | None]
+    targets: list[np.ndarray]
+    s_now: list[float]
+    t_now: float
+    poses: np.ndarray
+    latched: np.ndarray
+    ranking: list[int]
+
+    @property
+    def active(self) -> list[int]:
+        """The vessels to schedule: free, with a path, in ranking order."""
+        return [i for i in self.ranking if self.paths[i] is not None and not self.latched[i]]
+
+
 def _schedule_fleet(
-    state: EngagementState,
-    paths: list[_Path | None],
-    targets: list[np.ndarray],
-    s_now: list[float],
-    t_now: float,
-    poses: np.ndarray,
-    latched: np.ndarray,
-    ranking: list[int],
-    *,
-    try_permutations: bool = True,
-    memo: dict | None = None,
+    problem: _FleetProblem, *, try_permutations: bool = True, memo: dict | None = None,
 ) -> tuple[list[_Plan | None], list[int], list[str], set[int]]:
     """Schedule every free vessel with a path, in ranking order; repair infeasible rankings
     (promote the vessel that failed; then other rankings). Returns plans, the ranking used,
     notes and the vessels that could not be scheduled (empty on success)."""
-    cfg = state.config
-    n = len(paths)
+    cfg = problem.state.config
+    n = len(problem.paths)
     notes: list[str] = []
-    active = [i for i in ranking if paths[i] is not None and not latched[i]]
-    fleet = _FleetScheduler(state, paths, targets, s_now, t_now, poses, latched, active,
-                            {} if memo is None else memo)
+    active = problem.active
+    fleet = _FleetScheduler(problem, {} if memo is None else memo)
     order = list(active)
     tried: set[tuple[int, ...]] = set()
     best: dict[int, _Plan] | None = None
@@ -75,31 +85,19 @@ def _schedule_fleet(
         notes.append(f"no conflict-free ranking; best effort, unscheduled {sorted(unscheduled)}")
         unscheduled |= fleet.failed
     plans: list[_Plan | None] = [best.get(i) for i in range(n)]
-    full_order = order + [i for i in ranking if i not in order]
+    full_order = order + [i for i in problem.ranking if i not in order]
     return plans, full_order, notes, unscheduled
 
 
-def _certain_failures(
-    state: EngagementState,
-    paths: list[_Path | None],
-    targets: list[np.ndarray],
-    s_now: list[float],
-    t_now: float,
-    poses: np.ndarray,
-    latched: np.ndarray,
-    ranking: list[int],
-    candidates: set[int],
-    memo: dict,
-) -> set[int]:
+def _certain_failures(problem: _FleetProblem, candidates: set[int], memo: dict) -> set[int]:
     """Up to two of ``candidates`` that cannot be scheduled even ranked first (against the
     latched vessels and those without a path only): each fails in every ranking, whatever
     the paths of the others (more vessels ahead only forbid more cells and hold the
     arrival back longer). Two of them: no alternative path of one vessel can make the fleet
     schedulable. ``memo`` as for :func:`_schedule_fleet` (the same schedules)."""
-    active = [i for i in ranking if paths[i] is not None and not latched[i]]
-    fleet = _FleetScheduler(state, paths, targets, s_now, t_now, poses, latched, active, memo)
+    fleet = _FleetScheduler(problem, memo)
     for i in sorted(candidates):
-        if paths[i] is not None and not latched[i]:
+        if problem.paths[i] is not None and not problem.latched[i]:
             fleet.attempt([i])
             if len(fleet.certain) >= 2:
                 break
@@ -117,18 +115,18 @@ class _FleetScheduler:
     the caller passes one memo only to calls with the same time, poses, latches, targets.
     """
 
-    def __init__(self, state: EngagementState, paths: list[_Path | None],
-                 targets: list[np.ndarray], s_now: list[float], t_now: float,
-                 poses: np.ndarray, latched: np.ndarray, active: list[int], memo: dict):
-        self.cfg: EngagementConfig = state.config
-        self.max_speed_mps = state.max_speed_mps
-        self.paths, self.targets, self.s_now, self.t_now = paths, targets, s_now, t_now
+    def __init__(self, problem: _FleetProblem, memo: dict):
+        self.cfg: EngagementConfig = problem.state.config
+        self.max_speed_mps = problem.state.max_speed_mps
+        self.paths, self.targets = problem.paths, problem.targets
+        self.s_now, self.t_now = problem.s_now, problem.t_now
+        paths, poses, latched = problem.paths, problem.poses, problem.latched
         self.poses = poses
         self.memo = memo
         self.failed: set[int] = set()
         self.certain: set[int] = set()  # failed ranked first: they fail in every ranking
         self.fixed, fixed_at = _fixed_obstacles(self.cfg, paths, poses, latched)
-        self.near = _may_meet(self.cfg, paths, poses, latched, set(active))
+        self.near = _may_meet(self.cfg, paths, poses, latched, set(problem.active))
         self.fixed_near = [[k for k, j in enumerate(fixed_at) if self.near[i, j]]
                            for i in range(len(paths))]
 

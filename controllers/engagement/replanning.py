@@ -11,7 +11,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from controllers.engagement.docking_paths import _Path, plan_docking_path
-from controllers.engagement.fleet_schedule import _certain_failures, _schedule_fleet
+from controllers.engagement.fleet_schedule import (
+    _certain_failures,
+    _FleetProblem,
+    _schedule_fleet,
+)
 from controllers.engagement.geometry import aim_heading_rad
 from controllers.engagement.scheduling import _initial_ranking
 from controllers.engagement.state import EngagementState
@@ -144,13 +148,12 @@ def _replan(
             paths[i] = None
     ranking = _replan_ranking(state, paths, targets, which)
     memo: dict = {}  # one time, one set of poses, latches and targets: schedules are shared
-    plans, ranking, more, bad = _schedule_fleet(
-        state, paths, tg, s_now, t_plan, poses, latched, ranking, memo=memo
-    )
+    problem = _FleetProblem(state, paths, tg, s_now, t_plan, poses, latched, ranking)
+    plans, ranking, more, bad = _schedule_fleet(problem, memo=memo)
     notes.extend(f"t={t_plan:.2f}: {m}" for m in more)
     if bad:
-        alt = _alternative_schedule(state, t_plan, poses, latched, hull, paths, tg, s_now,
-                                    ranking, bad, memo)
+        alt = _alternative_schedule(dataclasses.replace(problem, ranking=ranking), hull, bad,
+                                    memo)
         if alt is not None:
             f, plans, ranking, paths, s_now = alt
             new_path = paths[f]
@@ -171,39 +174,29 @@ def _replan(
 
 
 def _alternative_schedule(
-    state: EngagementState,
-    t_plan: float,
-    poses: np.ndarray,
-    latched: np.ndarray,
-    hull: ConvexHull,
-    paths: list[_Path | None],
-    tg: list[np.ndarray],
-    s_now: list[float],
-    ranking: list[int],
-    bad: set[int],
-    memo: dict,
+    problem: _FleetProblem, hull: ConvexHull, bad: set[int], memo: dict
 ) -> tuple[int, list, list[int], list[_Path | None], list[float]] | None:
     """No ranking works with these paths: give a conflicting vessel a path that keeps clear
     of where the others are now (they may have to wait there). Returns the first that makes
     the fleet schedulable: ``(vessel, plans, ranking, paths, progress)``, or None."""
+    state, poses, latched = problem.state, problem.poses, problem.latched
     cfg = state.config
     n = len(poses)
-    hopeless = _certain_failures(state, paths, tg, s_now, t_plan, poses, latched, ranking,
-                                 bad, memo)  # (the two of them: no f can help)
+    hopeless = _certain_failures(problem, bad, memo)  # (the two of them: no f can help)
     for f in sorted(bad):
         if hopeless - {f}:
             continue  # another vessel fails in every ranking whatever f's path
         others = np.array([poses[j, :2] for j in range(n) if j != f and not latched[j]])
-        alt = _plan_pass(state, f, poses[f], tg[f], hull, avoid_points=others,
+        alt = _plan_pass(state, f, poses[f], problem.targets[f], hull, avoid_points=others,
                          avoid_radius_m=cfg.separation_moving_m + 0.5)
         if alt is None:
             continue
-        paths2 = list(paths)
+        paths2 = list(problem.paths)
         paths2[f] = alt
-        s2 = list(s_now)
+        s2 = list(problem.s_now)
         s2[f] = 0.0
         plans2, ranking2, _, bad2 = _schedule_fleet(
-            state, paths2, tg, s2, t_plan, poses, latched, ranking, try_permutations=False,
+            dataclasses.replace(problem, paths=paths2, s_now=s2), try_permutations=False,
             memo=memo,
         )
         if not bad2:

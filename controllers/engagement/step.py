@@ -142,10 +142,10 @@ def engagement_step(
     elif which and cfg.halt_to_replan:
         return _halt(state, time_s, which, np.zeros((n, 2)), np.zeros(n, bool))
     if pending or which:
-        job = PlanJob(state, t_plan, poses, latched, tuple(which), targets)
-        if (planned := _plan_or_hold(planner, job)) is None:
-            return _held(_with_events(state, old), job, time_s)
-        state = planned
+        if isinstance(got := _replan_or_hold(planner, state, old, time_s, t_plan, poses,
+                                             latched, which, targets), tuple):
+            return got  # held while it is planned
+        state = got
 
     link = state.link
     assert link is not None
@@ -154,14 +154,28 @@ def engagement_step(
     if new_pass and cfg.halt_to_replan:
         return _halt(state, time_s, new_pass, np.zeros_like(v_cmd), ready)
     if new_pass:
-        job = PlanJob(state, t_plan, poses, latched, tuple(new_pass), targets)
-        if (planned := _plan_or_hold(planner, job)) is None:
-            return _held(_with_events(state, old), job, time_s)
-        state = _track_new_passes(planned, t_plan, poses, new_pass, v_cmd, link.run_on_s(cfg))
+        if isinstance(got := _replan_or_hold(planner, state, old, time_s, t_plan, poses,
+                                             latched, new_pass, targets), tuple):
+            return got  # held while it is planned
+        state = _track_new_passes(got, t_plan, poses, new_pass, v_cmd, link.run_on_s(cfg))
     state = _with_events(state, old)
     assert state.link is not None
     state = dataclasses.replace(state, link=state.link.commanded(float(time_s), v_cmd, cfg))
     return v_cmd, ready, state
+
+
+def _replan_or_hold(
+    planner: Planner | None, state: EngagementState, old: EngagementState, time_s: float,
+    t_plan: float, poses: np.ndarray, latched: np.ndarray, which: list[int],
+    targets: np.ndarray,
+) -> EngagementState | tuple[np.ndarray, np.ndarray, EngagementState]:
+    """A re-plan of ``which`` asked for by this step (a :class:`PlanJob` to ``planner``):
+    the planned state once it is ready, else this step's result (a tuple) with the fleet
+    held while it is planned (the events since ``old`` reported now)."""
+    job = PlanJob(state, t_plan, poses, latched, tuple(which), targets)
+    if (planned := _plan_or_hold(planner, job)) is None:
+        return _held(_with_events(state, old), job, time_s)
+    return planned
 
 
 def _paper_step(
