@@ -31,6 +31,7 @@ class EngagementConfig:
     hull_clearance_m: float = 0.5  # Dubins part of a path keeps this from the hull
     standoff_distances_m: tuple[float, ...] = (0.3, 1.0, 2.0, 3.5, 6.0)  # terminal run lengths
     via_offsets_m: tuple[float, ...] = (0.15, 0.8, 2.0)  # via poses: this beyond the clearance
+    via_poses_max: int = 1  # 2: a path via two via poses where none via one is clear (off)
     path_spacing_m: float = 0.02  # path sampling for tracking
     # --- docking: tracking
     control_period_s: float = 0.05  # how often engagement_step is called

@@ -346,7 +346,19 @@ def plan_docking_path(
     vias = _via_poses(hull, clearance, config.via_offsets_m)
 
     check = _Clearance(hull, clearance, first_clearance, avoid, avoid_radius_m)
-    cand = _candidates(pose, offs, standoffs, vias, radius_m, check)
+    path = _first_clear(_candidates(pose, offs, standoffs, vias, radius_m, check), check,
+                        pose, tgt, hull, config)
+    if path is None and config.via_poses_max >= 2:
+        path = _first_clear(_two_via_candidates(pose, offs, standoffs, vias, radius_m, check),
+                            check, pose, tgt, hull, config)
+    return path
+
+
+def _first_clear(
+    cand: list[tuple[float, tuple[DubinsPath, ...], float]], check: _Clearance,
+    pose: np.ndarray, tgt: np.ndarray, hull: ConvexHull, config: EngagementConfig,
+) -> _Path | None:
+    """The first clear candidate, sampled as a path (and its terminal run), or None."""
     for _, parts, o in cand:
         if check.clear(parts):
             segs = [sg for part in parts for sg in part.segments] + [(0.0, o)]
@@ -356,3 +368,38 @@ def plan_docking_path(
             back = min(stop_back_m(tgt, hull, config), 0.5 * o) if o > 0 else 0.0
             return _Path(s, xy, np.unwrap(psi), kap, float(s[-1] - o), desc, back)
     return None
+
+
+def _two_via_candidates(
+    pose: np.ndarray,
+    offs: list[float],
+    standoffs: list[np.ndarray],
+    vias: list[np.ndarray],
+    radius_m: float,
+    check: _Clearance,
+) -> list[tuple[float, tuple[DubinsPath, ...], float]]:
+    """Candidates pose -> via -> another via -> standoff (``via_poses_max = 2``: round two
+    corners of the hull), shortest first; each stage solved only from the via poses the
+    screen leaves reachable by the stage before."""
+    first = _screened(check, {i: dubins_all(pose, via, radius_m)[:3]
+                              for i, via in enumerate(vias)}, 0)
+    middle = _screened(check, {(i, j): dubins_all(vias[i], vias[j], radius_m)[:3]
+                               for i in first for j in range(len(vias)) if j != i}, 1)
+    last = _screened(check, {(j, k): dubins_all(vias[j], so, radius_m)[:3]
+                             for j in sorted({j for _, j in middle})
+                             for k, so in enumerate(standoffs)}, 1)
+    cand: list[tuple[float, tuple[DubinsPath, ...], float]] = [
+        (pa.length_m + pm.length_m + pb.length_m + offs[k], (pa, pm, pb), offs[k])
+        for (i, j), pms in middle.items() for k in range(len(offs)) for pb in last.get((j, k), [])
+        for pa in first[i] for pm in pms]
+    cand.sort(key=lambda c: c[0])
+    return cand
+
+
+def _screened(check: _Clearance, groups: dict, j: int) -> dict:
+    """Per key, the parts (a path's ``j``-th) the screen leaves (one batch; keys with none
+    left are dropped)."""
+    flat = [p for parts in groups.values() for p in parts]
+    ok = iter(check.screen(flat, j))
+    kept = {key: [p for p in parts if next(ok)] for key, parts in groups.items()}
+    return {key: parts for key, parts in kept.items() if parts}
