@@ -17,8 +17,11 @@ Two methods, chosen by :class:`EngagementConfig.method`:
    hull), followed by a straight terminal run to the attachment point. Candidates vary the
    standoff distance and optionally pass through one *via pose* beside the hull (near a
    corner or an edge, heading tangentially), which is how a vessel behind the object goes
-   round it. The Dubins part must keep ``hull_clearance_m`` from the hull; the terminal run is
-   outside the hull by convexity (NOTES P9: thrust within the cone of the face normal).
+   round it (``via_poses_max = 2``, off by default: through two, round two corners, where no
+   one-via path is clear). The Dubins part must keep ``hull_clearance_m`` from the hull; the
+   terminal run is outside the hull by convexity (NOTES P9: thrust within the cone of the
+   face normal). A batch screen (``screening``) rejects most failing candidate parts before
+   the exact clearance test, without changing which path is chosen.
 2. **Fleet schedule.** Paths are fixed geometry; only their timing is negotiated. Vessels
    are ranked (earliest nominal arrival first, but a vessel whose path passes close to another
    target docks before that target's vessel) and, in that order, each gets a space-time
