@@ -406,3 +406,22 @@ def test_large_fleet_global_search_keeps_its_invariants() -> None:
                for s, th in zip(g.arc_positions_m, g.poses_body[:, 2], strict=True))
     if g.best_start > 0:  # a stacked climb won: it stopped by the cap at the latest
         assert g.iterations <= 250
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.floats(0.0, 200.0), st.sampled_from([0.75, 0.8]), st.integers(0, 2**32 - 1))
+def test_spread_keeps_each_phantom_near_where_it_was(offset_m: float, sigma_m: float,
+                                                     seed: int) -> None:
+    """240 phantoms round a 60 m x 40 m barge, crowded enough that the spread falls back to
+    even spacing: each phantom moves at most about one spacing, never across the hull (the
+    fallback's phase was the plain mean of arc positions, ~P/2, and sent every phantom
+    100 m round the hull: every docking target across the barge from its vessel)."""
+    hull = ConvexHull.rectangle(60.0, 40.0)
+    P, n = hull.perimeter_m, 240
+    rng = np.random.default_rng(seed)
+    s = offset_m + (np.arange(n) + rng.uniform(-0.3, 0.3, n)) * P / n
+    rng.shuffle(s)
+    out = spread_phantoms(hull, s, sigma_m)
+    moved = np.abs(np.mod(out - s + P / 2, P) - P / 2)
+    assert float(np.max(moved)) <= 1.5 * P / n
+    assert min_pairwise_distance_m(hull.points_at(out)) >= sigma_m - 1e-9

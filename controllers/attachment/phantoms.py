@@ -120,6 +120,7 @@ def _spread_many(hull: ConvexHull, S: np.ndarray,
     Sw = np.mod(S, P)
     order = np.argsort(Sw, axis=1)
     s = np.take_along_axis(Sw, order, axis=1)
+    s_sorted = s.copy()
     result = s.copy()
     done = np.zeros(B, dtype=bool)
     gap = min(P / n, 1.25 * sigma + 1e-6)
@@ -142,7 +143,11 @@ def _spread_many(hull: ConvexHull, S: np.ndarray,
         s[todo] = t
         gap = min(P / n, gap * 1.02)
     for r in todo:  # even spacing, rotated until it separates
-        start = float(np.mod(np.mean(S[r]), P))
+        # the spacing's phase nearest the phantoms (least squares over their cyclic order:
+        # the k-th phantom along the boundary goes to start + k P / n, so each stays about
+        # where it was; the plain mean of arc positions all round the hull is ~P / 2 and
+        # sent every phantom across the hull)
+        start = float(np.mod(np.mean(s_sorted[r] - np.arange(n) * P / n), P))
         for shift in np.arange(16) / 16.0:
             even = np.mod(start + (np.arange(n) + shift) * P / n, P)
             if _min_distances(hull, even[None])[0] >= sigma:
