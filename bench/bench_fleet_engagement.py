@@ -63,14 +63,32 @@ class Scenario:
     k_u: np.ndarray
 
 
+def _planner_sources_digest() -> str:
+    """A digest of the pose generator's sources in the tree being timed: the cached targets
+    of one tree's pose generator are never used by another (a stale cache once made the
+    planner plan for the targets of a pose generator that had been fixed)."""
+    import hashlib
+
+    import controllers.attachment
+    import gcs.mission_control
+
+    h = hashlib.sha256()
+    for f in sorted(Path(controllers.attachment.__file__).parent.glob("*.py")) + [
+            Path(gcs.mission_control.__file__)]:
+        h.update(f.read_bytes())
+    return h.hexdigest()[:12]
+
+
 def scenario(n: int, directory: Path) -> Scenario:
-    """The fleet-scale scenario of N boats with the paper plan's targets (cached)."""
+    """The fleet-scale scenario of N boats with the paper plan's targets (cached per
+    pose-generator version)."""
     from controllers.kinematics import min_turn_radius_m
     from gcs.controller_settings import engagement_config
     from gcs.mission_control import plan_attachment
 
     _, cfg = load_scenario(n, directory)
-    cache = Path(tempfile.gettempdir()) / f"bench_fleet_engagement_targets_{n}.npy"
+    cache = Path(tempfile.gettempdir()) / (
+        f"bench_fleet_engagement_targets_{n}_{_planner_sources_digest()}.npy")
     state = _fleet_state(cfg)
     if cache.exists():
         body = np.load(cache)
