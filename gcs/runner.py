@@ -20,7 +20,7 @@ from typing import Any
 
 from controllers.engagement import plan_now
 from gcs.mission import Mission
-from gcs.planner import WorkerPlanner
+from gcs.planner import OffTickPlanner, off_tick_planner
 from gcs.sinks import BusSink, MissionSink, RecorderSink
 from gcs.vessel import AddressedCommand, FleetState, FleetTransport
 
@@ -50,12 +50,12 @@ def run_mission(
         outputs.append(BusSink(bus))
     outputs.extend(sinks)
     events = _EventFeed(mission, outputs)
-    if getattr(transport, "plans_off_tick", False) and mission.planner is plan_now:
-        mission.planner = WorkerPlanner()  # docking plans on a worker, off the control tick
     period = mission.cfg.mission.control_period_s
     state: FleetState | None = None
     completed = False
+    planner: OffTickPlanner | None = None
     try:
+        planner = _plans_off_tick(mission, transport)
         while True:
             state = transport.observe()
             if goals is not None:
@@ -89,6 +89,8 @@ def run_mission(
     finally:
         # each step on its own: a failure in one must not skip the others or hide the cause
         _best_effort("closing the transport (vessels to zero thrust + HOLD)", transport.close)
+        if planner is not None:
+            _best_effort("stopping the docking planner", planner.close)
         summary = _summary(mission)
         if not completed:
             summary["completed"] = False
@@ -96,6 +98,18 @@ def run_mission(
             _best_effort("writing the summary", functools.partial(sink.on_summary, summary))
             _best_effort("closing a side output", sink.close)
     return summary
+
+
+def _plans_off_tick(mission: Mission, transport: FleetTransport) -> OffTickPlanner | None:
+    """Over a wall-clock transport (``plans_off_tick``) the mission's docking plans go
+    off the control tick (:mod:`gcs.planner`: inline for a small fleet, else a worker
+    process started here, ahead of the first plan); None if the mission keeps its planner."""
+    if not getattr(transport, "plans_off_tick", False) or mission.planner is not plan_now:
+        return None
+    wall_period_s = mission.cfg.mission.control_period_s / getattr(transport, "speedup", 1.0)
+    planner = off_tick_planner(len(mission.cfg.vessels), wall_period_s)
+    mission.planner = planner
+    return planner
 
 
 class _EventFeed:
