@@ -15,14 +15,17 @@ round to round (``--rounds``); printed per N and version: the docking plan CPU s
 ``--reuse-plan`` (with ``--compare-tree``): each version plans once per N (its first
 round) and later rounds step the state it planned (tick comparisons without re-planning).
 
-``--off-tick``: the plan off the control tick (``gcs.planner.WorkerPlanner``, as over
-MAVLink): ``engagement_step`` back to back (no sleep) from ``start_engagement`` until the
-plan has come, then ``--ticks`` more; printed per N: the plan's wall seconds, the held ticks
-(heading holds while the worker plans) and the tick wall-clock p50 / p99 / max in ms while
-the worker plans (the GIL is shared with it) and after, and the tick thread's CPU.
+``--off-tick``: the plan off the control tick, on a worker thread
+(``gcs.planner.WorkerPlanner``) and in a worker process (``gcs.planner.ProcessPlanner``,
+``--planners thread,process``, interleaved: every planner once per N and round, the order
+alternating, ``--rounds``): ``engagement_step`` back to back (no sleep) from
+``start_engagement`` until the plan has come, then ``--ticks`` more; printed per N and
+planner (medians over rounds): the plan's wall seconds, the held ticks (heading holds while
+the worker plans) and the tick wall-clock p50 / p99 / max in ms while the worker plans (a
+thread shares the GIL with it) and after, the tick thread's CPU, and this process's CPU.
 
 Usage: ``python bench/bench_fleet_engagement.py [--sizes 16,64,128,240] [--ticks 100]
-[--compare-tree DIR [--rounds 3] [--reuse-plan]] [--off-tick]``.
+[--compare-tree DIR [--rounds 3] [--reuse-plan]] [--off-tick [--planners thread,process]]``.
 """
 
 from __future__ import annotations
@@ -129,47 +132,79 @@ def run(sizes: list[int], ticks: int) -> list[dict[str, Any]]:
     return rows
 
 
-def off_tick(sizes: list[int], ticks: int) -> str:
-    """The plan on a worker thread, the ticks meanwhile and after (wall ms per tick)."""
-    from controllers.engagement import engagement_step, start_engagement
-    from gcs.planner import WorkerPlanner
-
-    lines = ["| N | plan wall (s) | held ticks | tick while planning p50 / p99 / max (ms) "
-             "| tick after p50 / p99 (ms) | tick thread CPU while planning p99 (ms) |",
-             "|---:|---:|---:|---|---|---:|"]
+def off_tick(sizes: list[int], ticks: int, planners: list[str], rounds: int) -> str:
+    """The plan off the control tick on each of ``planners`` (``thread``:
+    ``gcs.planner.WorkerPlanner``; ``process``: ``gcs.planner.ProcessPlanner``, started and
+    ready before the clock starts, as the runner starts it with the mission), interleaved:
+    per N and round every planner once, the order alternating from round to round. Per N
+    and planner the median over rounds of each column (wall ms per tick; the tick thread's
+    own CPU ms per tick; this process's CPU seconds over the held ticks, which leaves out a
+    worker process's)."""
+    lines = ["| N | planner | plan wall (s) | held ticks | tick while planning p50 / p99 / max "
+             "(ms) | tick after p50 / p99 (ms) | tick thread CPU while planning p50 / p99 "
+             "(ms) | GCS process CPU while planning (s) |",
+             "|---:|---|---:|---:|---|---|---|---:|"]
     with tempfile.TemporaryDirectory(prefix="bench_fleet_engagement_") as tmp:
         for n in sizes:
             sc = scenario(n, Path(tmp))
-            worker = WorkerPlanner()
-            latched = np.zeros(sc.n, bool)
-            w0 = time.perf_counter()
-            state = start_engagement(sc.ecfg, sc.poses, sc.targets, sc.hull, sc.vmax, sc.rmin,
-                                     sc.k_u, planner=worker)
-            held: list[float] = []
-            after: list[float] = []
-            cpu: list[float] = []
-            k, plan_wall = 0, None
-            while len(after) < ticks:
-                c0, t0 = time.thread_time(), time.perf_counter()
-                _, _, state = engagement_step(state, k * sc.ecfg.control_period_s, sc.poses,
-                                              latched, sc.hull, sc.targets, planner=worker)
-                dt_ms = 1e3 * (time.perf_counter() - t0)
-                k += 1
-                if state.plan_job is not None:
-                    held.append(dt_ms)
-                    cpu.append(1e3 * (time.thread_time() - c0))
-                    continue
-                if plan_wall is None:
-                    plan_wall = time.perf_counter() - w0
-                    continue  # the tick that took the plan in
-                after.append(dt_ms)
-            h = np.array(held or [0.0])
-            lines.append(f"| {n} | {plan_wall:.2f} | {len(held)} | {np.median(h):.2f} / "
-                         f"{np.percentile(h, 99):.2f} / {h.max():.2f} | "
-                         f"{np.median(after):.2f} / {np.percentile(after, 99):.2f} | "
-                         f"{np.percentile(cpu or [0.0], 99):.2f} |")
-            print(lines[-1], file=sys.stderr, flush=True)
+            got: dict[str, list[dict[str, float]]] = {k: [] for k in planners}
+            for r in range(rounds):
+                for kind in (planners if r % 2 == 0 else planners[::-1]):
+                    got[kind].append(_off_tick_case(sc, kind, ticks))
+                    print(f"  n={n} round {r} {kind}: {got[kind][-1]}", file=sys.stderr,
+                          flush=True)
+            for kind in planners:
+                m = {key: float(np.median([x[key] for x in got[kind]])) for key in got[kind][0]}
+                lines.append(
+                    f"| {n} | {kind} | {m['plan_wall_s']:.2f} | {m['held']:.0f} | "
+                    f"{m['held_p50']:.2f} / {m['held_p99']:.2f} / {m['held_max']:.2f} | "
+                    f"{m['after_p50']:.2f} / {m['after_p99']:.2f} | {m['cpu_p50']:.2f} / "
+                    f"{m['cpu_p99']:.2f} | {m['proc_cpu_s']:.2f} |")
+                print(lines[-1], file=sys.stderr, flush=True)
     return "\n".join(lines)
+
+
+def _off_tick_case(sc: Scenario, kind: str, ticks: int) -> dict[str, float]:
+    """One measurement: ``engagement_step`` back to back from ``start_engagement`` until the
+    plan (on the ``kind`` planner) has come, then ``ticks`` more."""
+    from controllers.engagement import engagement_step, start_engagement
+    from gcs.planner import ProcessPlanner, WorkerPlanner
+
+    worker: Any = WorkerPlanner() if kind == "thread" else ProcessPlanner()
+    if kind == "process":
+        worker.wait_ready(60.0)  # started ahead, as the runner starts it with the mission
+    try:
+        latched = np.zeros(sc.n, bool)
+        w0, p0 = time.perf_counter(), time.process_time()
+        state = start_engagement(sc.ecfg, sc.poses, sc.targets, sc.hull, sc.vmax, sc.rmin,
+                                 sc.k_u, planner=worker)
+        held: list[float] = []
+        after: list[float] = []
+        cpu: list[float] = []
+        k, plan_wall, proc_cpu = 0, 0.0, 0.0
+        while len(after) < ticks:
+            c0, t0 = time.thread_time(), time.perf_counter()
+            _, _, state = engagement_step(state, k * sc.ecfg.control_period_s, sc.poses,
+                                          latched, sc.hull, sc.targets, planner=worker)
+            dt_ms = 1e3 * (time.perf_counter() - t0)
+            k += 1
+            if state.plan_job is not None:
+                held.append(dt_ms)
+                cpu.append(1e3 * (time.thread_time() - c0))
+                continue
+            if not plan_wall:
+                plan_wall = time.perf_counter() - w0
+                proc_cpu = time.process_time() - p0
+                continue  # the tick that took the plan in
+            after.append(dt_ms)
+    finally:
+        worker.close()
+    h, c = np.array(held or [0.0]), np.array(cpu or [0.0])
+    return {"plan_wall_s": plan_wall, "held": float(len(held)), "held_p50": float(np.median(h)),
+            "held_p99": float(np.percentile(h, 99)), "held_max": float(h.max()),
+            "after_p50": float(np.median(after)), "after_p99": float(np.percentile(after, 99)),
+            "cpu_p50": float(np.median(c)), "cpu_p99": float(np.percentile(c, 99)),
+            "proc_cpu_s": proc_cpu}
 
 
 def child(n: int, ticks: int, reuse_plan: bool) -> dict[str, Any]:
@@ -246,6 +281,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--reuse-plan", action="store_true")
     ap.add_argument("--off-tick", action="store_true")
+    ap.add_argument("--planners", default="thread,process",
+                    help="with --off-tick: thread and/or process, interleaved per round")
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
     sizes = [int(s) for s in a.sizes.split(",") if s.strip()]
@@ -253,7 +290,7 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(child(sizes[0], a.ticks, a.reuse_plan)))
         return 0
     if a.off_tick:
-        print(off_tick(sizes, a.ticks))
+        print(off_tick(sizes, a.ticks, a.planners.split(","), a.rounds))
         return 0
     if a.compare_tree is not None:
         rows = compare(sizes, a.ticks, a.compare_tree, a.rounds, a.reuse_plan)

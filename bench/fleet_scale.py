@@ -346,9 +346,10 @@ def _engaging_mission(cfg: Any, paper: dict | None, row: dict[str, Any]) -> Any:
     from gcs.mission import Mission
 
     mission = Mission(cfg)
-    from gcs.planner import WorkerPlanner
+    from gcs.planner import off_tick_planner
 
-    mission.planner = WorkerPlanner()  # over MAVLink the runner plans off the tick too
+    # over MAVLink the runner plans off the tick too (a worker process, started now)
+    mission.planner = off_tick_planner(len(cfg.vessels), cfg.mission.control_period_s)
     if paper is not None:
         body = paper["poses_body"]
     else:  # the pose generator did not finish: the initial phantoms (NOTES P7) as the plan
@@ -442,6 +443,7 @@ def run_size(n: int, seconds: float, plan_timeout_s: float, directory: Path,
             except RuntimeError as exc:  # a failure on the way out must not lose the row
                 say(f"transport close failed: {type(exc).__name__}: {exc}")
                 row["close_error"] = f"{type(exc).__name__}: {exc}"
+            mission.planner.close()
     row["sim_stats"] = _sim_stats(sim)
     # the floor once more with the simulator gone, the lower one kept (a measurement taken
     # while something else disturbs this process can only be too high)

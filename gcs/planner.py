@@ -43,6 +43,7 @@ from multiprocessing.connection import Connection
 from typing import Any, Protocol
 
 from controllers.engagement import EngagementState, PlanJob, plan_now
+from gcs.planner_worker import unpack
 
 log = logging.getLogger(__name__)
 
@@ -146,6 +147,7 @@ class _Worker:
         self._lifeline = life_w
         self.conn = Connection(ours.detach())
         self.heard_s = time.monotonic()  # the last message (the start counts as one)
+        self.ready = threading.Event()  # its "ready": the engagement code imported
         self.lost = False
         self._on_message = on_message
         threading.Thread(target=self._read, name="engagement-planner-reader",
@@ -158,6 +160,16 @@ class _Worker:
             except (EOFError, OSError):
                 break
             self.heard_s = time.monotonic()
+            if msg[0] == "ready":
+                self.ready.set()
+            elif msg[0] == "done":  # the plan, piece by piece (gcs.planner_worker.pack)
+                try:
+                    msg = (*msg[:2], unpack(msg[2], msg[3], self.conn.recv_bytes))
+                except (EOFError, OSError):
+                    break
+                except Exception as exc:  # noqa: BLE001 - raised on the mission's thread
+                    self._on_message(self, ("error", msg[1], exc))
+                    break  # the stream is out of step: this worker is done
             self._on_message(self, msg)
         self.lost = True
         self._on_message(self, None)
@@ -224,6 +236,11 @@ class ProcessPlanner:
             self.workers += 1
         except OSError as exc:
             self._fall_back(f"the planner process did not start ({exc!r})")
+
+    def wait_ready(self, timeout_s: float | None = None) -> bool:
+        """Start the worker and wait until it can plan at once (benchmarks, tests)."""
+        self.start()
+        return self._worker is None or self._worker.ready.wait(timeout_s)
 
     def __call__(self, job: PlanJob) -> EngagementState | None:
         if self.fallback is not None:
@@ -315,10 +332,14 @@ class ProcessPlanner:
         return self._answered.wait(timeout_s)
 
     def close(self, timeout_s: float = 2.0) -> None:
-        """Stop the worker (asked to exit, killed if it does not within ``timeout_s``)."""
+        """Stop the worker: killed if it is computing a plan (nobody will take it), else
+        asked to exit and killed if it does not within ``timeout_s``."""
         if self._worker is not None:
             worker, self._worker = self._worker, None
-            worker.send(None)
+            if self._job is not None and self._answer is None:
+                worker.kill()
+            else:
+                worker.send(None)
             self._retired.append(worker)
         for w in self._retired:
             w.reap(timeout_s)

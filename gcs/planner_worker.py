@@ -17,12 +17,15 @@ with the interpreter; the engagement code is imported right after (warm for the 
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import pickle
 import signal
 import threading
 from multiprocessing.connection import Connection
 from typing import Any
+
+PIECE = 8  # elements of a long tuple field per pickled piece of a plan (see pack)
 
 
 def main(fd: int, lifeline_fd: int, heartbeat_s: float) -> None:
@@ -37,9 +40,11 @@ def serve(conn: Connection, heartbeat_s: float) -> None:
     """Answer jobs on ``conn`` until it closes or reads None."""
     lock = threading.Lock()
 
-    def send(msg: tuple[Any, ...]) -> None:
-        with lock:
+    def send(msg: tuple[Any, ...], raw: tuple[bytes, ...] = ()) -> None:
+        with lock:  # a message and its raw pieces together (no heartbeat in between)
             conn.send(msg)
+            for b in raw:
+                conn.send_bytes(b)
 
     _daemon(lambda: _beat(send, heartbeat_s))
     import controllers.engagement  # noqa: F401 - warm: the first job does not pay the import
@@ -56,20 +61,57 @@ def serve(conn: Connection, heartbeat_s: float) -> None:
             return
         seq, job = msg
         try:
-            send(_answer(seq, job))
+            send(*_answer(seq, job))
         except (OSError, ValueError):  # the parent has gone
             return
 
 
-def _answer(seq: int, job: Any) -> tuple[Any, ...]:
+def pack(state: Any) -> tuple[Any, dict[str, int], tuple[bytes, ...]]:
+    """``state`` (a dataclass) as a shell, the number of pieces of each long tuple field
+    and those pieces (``PIECE`` elements each, pickled), sent as raw bytes after the shell:
+    unpickled piece by piece (:func:`unpack`), the ground station's reader thread holds
+    the interpreter lock ~1 ms at a time instead of ~15-400 ms for the 27 MB of a
+    240-vessel plan in one ``pickle.loads`` (one C call: no thread switch inside).
+
+    >>> import dataclasses
+    >>> @dataclasses.dataclass(frozen=True)
+    ... class S:
+    ...     a: tuple = ()
+    ...     b: int = 0
+    >>> s = S(tuple(range(20)), 3)
+    >>> shell, counts, raw = pack(s)
+    >>> shell, counts, unpack(shell, counts, iter(raw).__next__) == s
+    (S(a=(), b=3), {'a': 3}, True)
+    """
+    long = {f.name: getattr(state, f.name) for f in dataclasses.fields(state)
+            if isinstance(getattr(state, f.name), tuple) and len(getattr(state, f.name)) > PIECE}
+    counts, raw = {}, []
+    for name, v in long.items():
+        parts = [pickle.dumps(v[i:i + PIECE], protocol=pickle.HIGHEST_PROTOCOL)
+                 for i in range(0, len(v), PIECE)]
+        counts[name] = len(parts)
+        raw.extend(parts)
+    return dataclasses.replace(state, **{name: () for name in long}), counts, tuple(raw)
+
+
+def unpack(shell: Any, counts: dict[str, int], next_piece: Any) -> Any:
+    """The state :func:`pack` packed, its pieces read in order with ``next_piece()``."""
+    fields = {}
+    for name, n in counts.items():
+        fields[name] = tuple(x for _ in range(n) for x in pickle.loads(next_piece()))
+    return dataclasses.replace(shell, **fields)
+
+
+def _answer(seq: int, job: Any) -> tuple[tuple[Any, ...], tuple[bytes, ...]]:
     try:
-        return ("done", seq, job.run())
+        shell, counts, raw = pack(job.run())
+        return ("done", seq, shell, counts), raw
     except Exception as exc:  # handed to the mission's thread, raised there
         try:
             pickle.dumps(exc)
         except Exception:  # noqa: BLE001 - an exception that does not pickle: its repr
             exc = RuntimeError(repr(exc))
-        return ("error", seq, exc)
+        return ("error", seq, exc), ()
 
 
 def _daemon(target: Any) -> None:
