@@ -34,6 +34,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import os
+import queue
 import socket
 import subprocess
 import sys
@@ -43,7 +44,7 @@ from multiprocessing.connection import Connection
 from typing import Any, Protocol
 
 from controllers.engagement import EngagementState, PlanJob, plan_now
-from gcs.planner_worker import unpack
+from gcs.planner_worker import pack_job, unpack
 
 log = logging.getLogger(__name__)
 
@@ -150,8 +151,28 @@ class _Worker:
         self.ready = threading.Event()  # its "ready": the engagement code imported
         self.lost = False
         self._on_message = on_message
+        self._outbox: queue.SimpleQueue[tuple[int, PlanJob] | None] = queue.SimpleQueue()
         threading.Thread(target=self._read, name="engagement-planner-reader",
                          daemon=True).start()
+        threading.Thread(target=self._write, name="engagement-planner-sender",
+                         daemon=True).start()
+
+    def _write(self) -> None:
+        while (item := self._outbox.get()) is not None:
+            seq, job = item
+            try:
+                shell, counts, raw = pack_job(job)
+            except Exception as exc:  # noqa: BLE001 - a job that does not pickle: its error
+                self._on_message(self, ("error", seq, exc))
+                continue
+            try:
+                self.conn.send((seq, shell, counts))
+                for b in raw:
+                    self.conn.send_bytes(b)
+            except (OSError, ValueError):  # dead: the reader sees it
+                return
+        with contextlib.suppress(OSError, ValueError):
+            self.conn.send(None)
 
     def _read(self) -> None:
         while True:
@@ -177,12 +198,17 @@ class _Worker:
     def alive(self) -> bool:
         return not self.lost and self.process.poll() is None
 
-    def send(self, msg: Any) -> None:
-        with contextlib.suppress(OSError, ValueError):  # dead: the next ask falls back
-            self.conn.send(msg)
+    def send_job(self, seq: int, job: PlanJob) -> None:
+        """Hand ``job`` to the sender thread (packed and sent there, not on the tick)."""
+        self._outbox.put((seq, job))
+
+    def stop_soon(self) -> None:
+        """Ask the worker to exit once the jobs before are sent."""
+        self._outbox.put(None)
 
     def kill(self) -> None:
         """SIGKILL (no wait: :meth:`reap` later)."""
+        self._outbox.put(None)
         if self.process.poll() is None:
             self.process.kill()
 
@@ -284,7 +310,7 @@ class ProcessPlanner:
             self._answered.clear()
             seq = self._seq
         self.started += 1
-        self._worker.send((seq, job))
+        self._worker.send_job(seq, job)
 
     def _on_message(self, worker: _Worker, msg: tuple[Any, ...] | None) -> None:
         with self._lock:
@@ -339,7 +365,7 @@ class ProcessPlanner:
             if self._job is not None and self._answer is None:
                 worker.kill()
             else:
-                worker.send(None)
+                worker.stop_soon()
             self._retired.append(worker)
         for w in self._retired:
             w.reap(timeout_s)

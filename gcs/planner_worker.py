@@ -2,12 +2,13 @@
 
 A fresh interpreter (``python -c`` calling :func:`main`: the ground station has threads, so
 it is never forked, and unlike ``multiprocessing``'s ``spawn`` the parent's ``__main__`` is
-not run again). It reads ``(seq, PlanJob)`` from its socket, always the newest one waiting
-(an older job still queued has been superseded), and answers ``("done", seq, state)`` or
-``("error", seq, exception)``; ``None`` asks it to exit. Meanwhile it sends ``("alive",)``
-every ``heartbeat_s`` (so the ground station can tell a long plan from a hung worker). It
-never outlives the ground station: it exits at once when its lifeline pipe, whose write end
-only the parent holds, reads end-of-file (the parent closed it or died, however it died).
+not run again). It reads ``(seq, PlanJob)`` (:func:`pack_job`) from its socket, always
+the newest one waiting (an older job still queued has been superseded), and answers
+``("done", seq, state)`` (:func:`pack`) or ``("error", seq, exception)``; ``None`` asks
+it to exit. Meanwhile it sends ``("alive",)`` every ``heartbeat_s`` (so the ground station
+can tell a long plan from a hung worker). It never outlives the ground station: it exits
+at once when its lifeline pipe, whose write end only the parent holds, reads end-of-file
+(the parent closed it or died, however it died).
 Ctrl-C in a terminal reaches the whole process group: the worker ignores SIGINT and is
 closed by the ground station instead.
 
@@ -52,14 +53,14 @@ def serve(conn: Connection, heartbeat_s: float) -> None:
     send(("ready", os.getpid()))
     while True:
         try:
-            msg = conn.recv()
-            while msg is not None and conn.poll():  # only the newest job waiting counts
-                msg = conn.recv()
+            got = _receive(conn)
+            while got is not None and conn.poll():  # only the newest job waiting counts
+                got = _receive(conn)
         except (EOFError, OSError):
             return
-        if msg is None:
+        if got is None:
             return
-        seq, job = msg
+        seq, job = got
         try:
             send(*_answer(seq, job))
         except (OSError, ValueError):  # the parent has gone
@@ -100,6 +101,23 @@ def unpack(shell: Any, counts: dict[str, int], next_piece: Any) -> Any:
     for name, n in counts.items():
         fields[name] = tuple(x for _ in range(n) for x in pickle.loads(next_piece()))
     return dataclasses.replace(shell, **fields)
+
+
+def pack_job(job: Any) -> tuple[Any, dict[str, int], tuple[bytes, ...]]:
+    """A :class:`PlanJob` with its state packed (:func:`pack`): a re-plan carries the whole
+    planned state (27 MB at 240 vessels), pickled piece by piece on the ground station's
+    sender thread, never on the tick, and never holding the interpreter lock for long."""
+    shell, counts, raw = pack(job.state)
+    return dataclasses.replace(job, state=shell), counts, raw
+
+
+def _receive(conn: Connection) -> tuple[int, Any] | None:
+    """One ``(seq, job)`` (its header, then its pieces), or None (exit)."""
+    msg = conn.recv()
+    if msg is None:
+        return None
+    seq, shell, counts = msg
+    return seq, dataclasses.replace(shell, state=unpack(shell.state, counts, conn.recv_bytes))
 
 
 def _answer(seq: int, job: Any) -> tuple[tuple[Any, ...], tuple[bytes, ...]]:

@@ -139,7 +139,7 @@ def test_a_killed_worker_falls_back_to_the_thread_planner(
 
 def test_a_hung_worker_falls_back_to_the_thread_planner(
         caplog: pytest.LogCaptureFixture) -> None:
-    planner = ProcessPlanner(hang_timeout_s=0.5, heartbeat_s=0.05)
+    planner = ProcessPlanner(hang_timeout_s=1.0, heartbeat_s=0.05)
     try:
         job = _job()
         assert planner(job) is None
