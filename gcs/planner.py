@@ -14,9 +14,11 @@ free vessels (heading holds), nothing latches and the plan clock stands still.
 - **A larger fleet plans in a worker process** (:class:`ProcessPlanner`,
   :mod:`gcs.planner_worker`: a fresh interpreter, never a fork of the threaded ground
   station; started when the runner builds the mission, so its ~0.6-1 s start is over before
-  the first plan). The plan no longer shares the interpreter lock with the control loop;
-  the job goes pickled (~30 kB at 240 vessels, 0.2 ms), the plan comes back pickled and is
-  unpickled on a reader thread (~3 MB and 3 ms at 64 vessels), not on the tick. A newer
+  the first plan). The plan no longer shares the interpreter lock with the control loop.
+  A job is pickled on a sender thread and the plan unpickled on a reader thread, never on
+  the tick, both in pieces of 8 vessels (``gcs.planner_worker.pack``): a re-plan carries
+  the planned state, 27 MB at 240 vessels, whose one ``pickle.dumps`` held the lock for
+  ~200 ms on a loaded machine (a C call: no thread switch inside); a piece takes ~1 ms. A newer
   job supersedes an older one (a worker still computing the older one is killed and a
   fresh one started). The worker never outlives the ground station: closed in the
   runner's ``finally``, and it exits by itself when its lifeline pipe from the ground
@@ -25,8 +27,10 @@ free vessels (heading holds), nothing latches and the plan clock stands still.
   (:class:`WorkerPlanner`) from then on.
 - **The budget**: when a job is first asked for, the tick waits up to ``budget_s`` for its
   answer before answering "not ready" (:func:`tick_budget_s`: 10 % of the wall-clock tick,
-  at most 5 ms; 0.5 ms at speedup 10). A large plan blocks no tick longer than that; a cheap
-  job through the worker (a round trip ~1 ms) needs no held tick.
+  at most 5 ms; 0.5 ms at speedup 10). A large plan blocks no tick longer than that; a
+  cheap job through the worker needs no held tick (the round trip of a job that plans in
+  0.4 ms: median 5.2 ms, min 1.9 ms, at load ~2.7 on the 2 cores). Above 8 vessels nearly
+  every plan takes longer than the budget (a one-vessel re-plan at 12 vessels 37 ms).
 """
 
 from __future__ import annotations
