@@ -24,7 +24,10 @@ free vessels (heading holds), nothing latches and the plan clock stands still.
   runner's ``finally``, and it exits by itself when its lifeline pipe from the ground
   station closes (however the ground station ended). It sends a heartbeat; if it dies or
   stops answering (``hang_timeout_s``), the planner logs a warning and plans on a thread
-  (:class:`WorkerPlanner`) from then on.
+  (:class:`WorkerPlanner`) from then on. It runs at niceness +10 (``WORKER_NICE``): on
+  this 2-core machine the simulator needs ~1.2 cores at 240 vessels, and a worker at the
+  control loop's priority starved the loop (``bench/fleet_scale.py`` at 240: engagement
+  5.3 Hz, p99 928 ms).
 - **The budget**: when a job is first asked for, the tick waits up to ``budget_s`` for its
   answer before answering "not ready" (:func:`tick_budget_s`: 10 % of the wall-clock tick,
   at most 5 ms; 0.5 ms at speedup 10). A large plan blocks no tick longer than that; a
@@ -55,6 +58,7 @@ log = logging.getLogger(__name__)
 INLINE_MAX_VESSELS = 8  # a fleet this small plans inline (see the module docstring)
 BUDGET_FRACTION = 0.1  # of the wall-clock control period, waited for a new job's answer
 BUDGET_MAX_S = 0.005
+WORKER_NICE = 10  # the worker's niceness above the ground station's (background work)
 
 
 def tick_budget_s(wall_period_s: float) -> float:
@@ -133,11 +137,11 @@ class _Worker:
     lifeline's write end and the thread reading the answers (``on_message(worker, msg)``;
     ``msg`` None once the socket is closed: the worker died)."""
 
-    def __init__(self, heartbeat_s: float, on_message: Any) -> None:
+    def __init__(self, heartbeat_s: float, on_message: Any, nice: int = 0) -> None:
         ours, theirs = socket.socketpair()
         life_r, life_w = os.pipe()
         code = (f"import sys; sys.path[:] = {sys.path!r}; from gcs.planner_worker import "
-                f"main; main({theirs.fileno()}, {life_r}, {heartbeat_s!r})")
+                f"main; main({theirs.fileno()}, {life_r}, {heartbeat_s!r}, {int(nice)})")
         try:
             self.process = subprocess.Popen([sys.executable, "-c", code],
                                             pass_fds=(theirs.fileno(), life_r),
@@ -238,9 +242,11 @@ class ProcessPlanner:
     """Plans in one worker process (see the module docstring); the interface of
     :class:`WorkerPlanner`. ``start()`` ahead of need; ``close()`` when done."""
 
-    def __init__(self, *, hang_timeout_s: float = 10.0, heartbeat_s: float = 0.5) -> None:
+    def __init__(self, *, hang_timeout_s: float = 10.0, heartbeat_s: float = 0.5,
+                 nice: int = WORKER_NICE) -> None:
         self.hang_timeout_s = hang_timeout_s
         self.heartbeat_s = heartbeat_s
+        self.nice = nice
         self._lock = threading.Lock()
         self._answered = threading.Event()
         self._worker: _Worker | None = None
@@ -262,7 +268,7 @@ class ProcessPlanner:
         if self._worker is not None or self.fallback is not None:
             return
         try:
-            self._worker = _Worker(self.heartbeat_s, self._on_message)
+            self._worker = _Worker(self.heartbeat_s, self._on_message, self.nice)
             self.workers += 1
         except OSError as exc:
             self._fall_back(f"the planner process did not start ({exc!r})")
@@ -378,7 +384,7 @@ class ProcessPlanner:
 
     def __deepcopy__(self, memo: dict) -> ProcessPlanner:
         return ProcessPlanner(hang_timeout_s=self.hang_timeout_s,
-                              heartbeat_s=self.heartbeat_s)  # not started
+                              heartbeat_s=self.heartbeat_s, nice=self.nice)  # not started
 
 
 class OffTickPlanner:

@@ -29,10 +29,13 @@ from typing import Any
 PIECE = 8  # elements of a long tuple field per pickled piece of a plan (see pack)
 
 
-def main(fd: int, lifeline_fd: int, heartbeat_s: float) -> None:
+def main(fd: int, lifeline_fd: int, heartbeat_s: float, nice: int = 0) -> None:
     """The worker: ``fd`` its end of the socket pair, ``lifeline_fd`` the lifeline's read
-    end (both passed by the parent)."""
+    end (both passed by the parent); ``nice`` added to its scheduling niceness (the plan
+    takes the CPU the control loop and a local simulator leave)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if nice:
+        os.nice(nice)
     _daemon(lambda: _watch_parent(lifeline_fd))
     serve(Connection(fd), heartbeat_s)
 

@@ -160,6 +160,16 @@ def test_a_hung_worker_falls_back_to_the_thread_planner(
     assert _gone(pid)
 
 
+def test_the_worker_runs_at_a_lower_priority(process_planner: ProcessPlanner) -> None:
+    assert process_planner.wait_ready(60.0)
+    pid = process_planner.pid
+
+    def nice(p: int | str) -> int:
+        return int(Path(f"/proc/{p}/stat").read_text().rsplit(")", 1)[1].split()[16])
+
+    assert nice(pid) == min(19, nice("self") + process_planner.nice)  # type: ignore[arg-type]
+
+
 def test_close_leaves_no_process_behind() -> None:
     before = _children()
     planner = ProcessPlanner()
