@@ -222,7 +222,10 @@ class _Worker:
 
     def reap(self, timeout_s: float) -> bool:
         """Wait for the process to exit (killing it if it does not within ``timeout_s``) and
-        close its pipes; True once it is gone."""
+        close its pipes; True once it is gone. ``timeout_s`` 0: only if it has exited (no
+        wait: called on the tick)."""
+        if timeout_s <= 0 and self.process.poll() is None:
+            return False
         try:
             self.process.wait(timeout_s)
         except subprocess.TimeoutExpired:
