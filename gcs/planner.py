@@ -24,10 +24,9 @@ free vessels (heading holds), nothing latches and the plan clock stands still.
   runner's ``finally``, and it exits by itself when its lifeline pipe from the ground
   station closes (however the ground station ended). It sends a heartbeat; if it dies or
   stops answering (``hang_timeout_s``), the planner logs a warning and plans on a thread
-  (:class:`WorkerPlanner`) from then on. It runs at niceness +10 (``WORKER_NICE``): on
-  this 2-core machine the simulator needs ~1.2 cores at 240 vessels, and a worker at the
-  control loop's priority starved the loop (``bench/fleet_scale.py`` at 240: engagement
-  5.3 Hz, p99 928 ms).
+  (:class:`WorkerPlanner`) from then on. It runs at niceness +10 (``WORKER_NICE``): the
+  plan is background work; the control loop (and, on a 2-core machine, a local simulator
+  needing ~1.2 cores at 240 vessels) come first.
 - **The budget**: when a job is first asked for, the tick waits up to ``budget_s`` for its
   answer before answering "not ready" (:func:`tick_budget_s`: 10 % of the wall-clock tick,
   at most 5 ms; 0.5 ms at speedup 10). A large plan blocks no tick longer than that; a
