@@ -80,6 +80,17 @@ def neighbour_pairs(positions_world: np.ndarray, latched: np.ndarray,
 ALL_PAIRS_UP_TO_VESSELS = 24
 
 
+def prepare_pair_search(n_vessels: int) -> None:
+    """Import what :func:`candidate_pairs` will use for a fleet of ``n_vessels`` now, at
+    start-up, not inside the first control tick (scipy's k-d tree: ~0.7 s of imports,
+    which a fleet beyond ``ALL_PAIRS_UP_TO_VESSELS`` paid in its first geometry tick).
+
+    >>> prepare_pair_search(4)  # a small fleet measures all pairs: nothing to import
+    """
+    if n_vessels > ALL_PAIRS_UP_TO_VESSELS:
+        import scipy.spatial  # noqa: F401
+
+
 def candidate_pairs(positions_world: np.ndarray, latched: np.ndarray,
                     contact_distance_m: float) -> np.ndarray | None:
     """The pairs :func:`score_contacts` should measure: all of them (``None``) for a fleet of

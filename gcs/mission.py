@@ -52,6 +52,7 @@ import numpy as np
 
 from asv_interface.config import MissionConfig
 from controllers.attachment import AttachmentResult
+from controllers.contact_scoring import prepare_pair_search
 from controllers.engagement import Planner, plan_now
 from controllers.manipulation import PdGains
 from gcs.geometry_monitor import observe_state_geometry
@@ -98,6 +99,7 @@ class Mission(DockingPhases, ManipulationPhases):
     def __init__(self, cfg: MissionConfig) -> None:
         self.cfg = cfg
         self.n = len(cfg.vessels)
+        prepare_pair_search(self.n)  # the geometry monitor's imports before the first tick
         self.phase: Phase = Phase.CONNECT
         self.phase_started_s: float | None = None
         self.events: EventLog[MissionEvent] = EventLog()  # bounded; all in the MCAP

@@ -25,7 +25,7 @@ import numpy as np
 from controllers.angles import body_to_world_point, rotation_2d, world_to_body_point, wrap_angle_rad
 from controllers.attachment import DEFAULT_ACHIEVABLE_CONE_RAD
 from controllers.capability import thrust_jacobian
-from controllers.contact_scoring import candidate_pairs, score_contacts
+from controllers.contact_scoring import candidate_pairs, prepare_pair_search, score_contacts
 from controllers.hull import ConvexHull
 from controllers.kinematics import (
     PAPER_HEADING_GAIN_K_U,
@@ -185,6 +185,7 @@ class World:
         self.object_velocity = np.zeros(3)
         self.stats = WorldStats()
         self._in_contact: set[tuple[int, int]] = set()
+        prepare_pair_search(len(self._vessels))
 
     # --- observation ----------------------------------------------------------------------
     @property
