@@ -13,7 +13,13 @@ import numpy as np
 from controllers.dubins import DubinsPath, dubins_all, sample_segments
 from controllers.engagement.config import EngagementConfig
 from controllers.engagement.geometry import _unit, stop_back_m
-from controllers.engagement.screening import FIRST_PIECE_M, _signed_distances, may_be_clear
+from controllers.engagement.screening import (
+    FIRST_PIECE_M,
+    AvoidGrid,
+    _signed_distances,
+    may_be_clear,
+    may_keep_away,
+)
 from controllers.hull import ConvexHull
 
 
@@ -237,11 +243,16 @@ class _Clearance:
         self.clearances = (first_clearance, clearance)
         self.verdict: dict[int, bool] = {}  # by id(part): every part stays alive in .parts
         self.parts: list[DubinsPath] = []
+        self.grid = (AvoidGrid(avoid, avoid_radius_m, CLEARANCE_SPACING_M)
+                     if avoid is not None and len(avoid) else None)
 
     def screen(self, parts: list[DubinsPath], j: int) -> list[bool]:
         """Whether each part (the path's ``j``-th) may be clear; the rejected are known
         to fail (the exact test is not run for them)."""
         ok = may_be_clear(parts, self.hull, self.clearances[min(j, 1)], CLEARANCE_SPACING_M)
+        if self.grid is not None and ok.any():  # and the obstacles, for the parts left
+            ok[ok] = may_keep_away([p for p, fine in zip(parts, ok, strict=True) if fine],
+                                   self.grid)
         for part, fine in zip(parts, ok, strict=True):
             if not fine:
                 self.parts.append(part)
@@ -254,6 +265,9 @@ class _Clearance:
             key = id(part)
             if key not in self.verdict:
                 self.parts.append(part)
+                if self.grid is not None and not may_keep_away([part], self.grid)[0]:
+                    self.verdict[key] = False  # (certainly too close to an obstacle)
+                    return False
                 self.verdict[key] = _path_clear(part, self.hull, self.clearances[min(j, 1)],
                                                 self.avoid, self.avoid_radius_m)
             if not self.verdict[key]:

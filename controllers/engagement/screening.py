@@ -18,6 +18,7 @@ exactly.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -112,3 +113,70 @@ def may_be_clear(
     sd = _signed_distances(hull, xy)
     lowest = np.minimum.reduceat(sd, np.cumsum(np.bincount(owner)) - np.bincount(owner))
     return ~(lowest + 0.5 * sample_spacing_m * (1.0 + 1e-9) + SCREEN_MARGIN_M < clearance)
+
+
+AVOID_CELL_M = 0.2  # the cells of the obstacle screen's grid (:class:`AvoidGrid`)
+AVOID_SCREEN_SPACING_M = 0.5  # the obstacle screen looks at points of each part this far apart
+
+
+class AvoidGrid:
+    """The cells certainly too close to some obstacle point (the other vessels of an
+    alternative path search): a cell is marked when each of its points is closer than
+    ``avoid_radius_m - sample_spacing_m / 2`` (less ``SCREEN_MARGIN_M``) to one obstacle
+    (``points``: one or more).
+    The exact test (:func:`controllers.engagement.docking_paths._path_clear`) asks that its
+    samples, every ``sample_spacing_m`` of arc length, keep ``avoid_radius_m`` from every
+    obstacle; every point of a part is within half a spacing of a sample and the distance to
+    a point is 1-Lipschitz, so a part with a point in a marked cell fails it.
+
+    >>> g = AvoidGrid(np.array([[0.0, 0.0]]), 1.7, 0.1)
+    >>> g.marked(np.array([[0.0, 0.0], [1.3, 0.0], [1.7, 0.0]])).tolist()
+    [True, True, False]
+    """
+
+    def __init__(self, points: np.ndarray, avoid_radius_m: float, sample_spacing_m: float,
+                 cell_m: float = AVOID_CELL_M) -> None:
+        pts = np.asarray(points, float).reshape(-1, 2)
+        reach = avoid_radius_m - 0.5 * sample_spacing_m * (1.0 + 1e-9) - SCREEN_MARGIN_M
+        r_cell = reach - cell_m * math.sqrt(0.5)  # a cell centre this close: the whole cell
+        k = max(0, math.ceil(r_cell / cell_m)) + 1
+        self.cell_m = cell_m
+        self.origin = pts.min(axis=0) - (k + 1) * cell_m
+        cells = np.floor((pts - self.origin) / cell_m).astype(int)
+        self.bad = np.zeros(tuple(cells.max(axis=0) + k + 2), bool)
+        if r_cell <= 0.0:
+            return
+        off = np.arange(-k, k + 1)
+        ix, iy = cells[:, :1] + off, cells[:, 1:] + off  # (points, 2k + 1) cell indices
+        dx = self.origin[0] + (ix + 0.5) * cell_m - pts[:, :1]
+        dy = self.origin[1] + (iy + 0.5) * cell_m - pts[:, 1:]
+        a, b, c = np.nonzero(dx[:, :, None] ** 2 + dy[:, None, :] ** 2 < r_cell**2)
+        self.bad[ix[a, b], iy[a, c]] = True
+
+    def marked(self, xy: np.ndarray) -> np.ndarray:
+        """(P,) bool: whether each point lies in a marked cell."""
+        idx = np.floor((xy - self.origin) / self.cell_m).astype(int)
+        inside = np.all((idx >= 0) & (idx < np.array(self.bad.shape)), axis=1)
+        out = np.zeros(len(xy), bool)
+        out[inside] = self.bad[idx[inside, 0], idx[inside, 1]]
+        return out
+
+
+def may_keep_away(
+    parts: Sequence[DubinsPath], grid: AvoidGrid, spacing_m: float = AVOID_SCREEN_SPACING_M,
+) -> np.ndarray:
+    """(M,) bool: False where the part certainly fails the exact test's obstacle clearance
+    (a point of it, among points every ``spacing_m`` of arc length, both ends included,
+    lies in a cell of ``grid``), True where it may pass (test it exactly).
+
+    >>> from controllers.dubins import dubins_shortest
+    >>> line = dubins_shortest(np.array([-5.0, 0.0, 0.0]), np.array([5.0, 0.0, 0.0]), 2.0)
+    >>> may_keep_away([line], AvoidGrid(np.array([[0.0, 1.0], [0.0, 3.0]]), 1.7, 0.1)).tolist()
+    [False]
+    >>> may_keep_away([line], AvoidGrid(np.array([[0.0, 3.0]]), 1.7, 0.1)).tolist()
+    [True]
+    """
+    if not parts:
+        return np.zeros(0, bool)
+    owner, xy = _screen_points(parts, spacing_m)
+    return np.bincount(owner, weights=grid.marked(xy), minlength=len(parts)) == 0
