@@ -278,13 +278,13 @@ def _initial_ranking(
     idx = [i for i, p in enumerate(paths_only) if p is not None]
     nominal = {i: paths_only[i].length_m / speeds[i] for i in idx}  # type: ignore[union-attr]
     before: dict[int, set[int]] = {i: set() for i in idx}  # j in before[i]: j must precede i
+    tg = np.asarray(targets, float)[idx, :2]
     for i in idx:
         lo, hi = paths_only[i].bounds  # type: ignore[union-attr]
-        for j in idx:
-            # a target outside the path's bounding box (+ radius) cannot block it
-            if i != j and bool(np.all(targets[j, :2] >= lo - radius)
-                               and np.all(targets[j, :2] <= hi + radius)) and _blocks(
-                    paths_only[i], targets[j, :2], radius):  # type: ignore[arg-type]
+        # a target outside the path's bounding box (+ radius) cannot block it
+        inside = np.all((tg >= lo - radius) & (tg <= hi + radius), axis=1)
+        for j in (idx[k] for k in np.flatnonzero(inside)):
+            if i != j and _blocks(paths_only[i], targets[j, :2], radius):  # type: ignore[arg-type]
                 before[j].add(i)
     order: list[int] = []
     remaining = set(idx)
