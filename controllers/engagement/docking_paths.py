@@ -241,7 +241,9 @@ class _Clearance:
                  avoid: np.ndarray | None, avoid_radius_m: float) -> None:
         self.hull, self.avoid, self.avoid_radius_m = hull, avoid, avoid_radius_m
         self.clearances = (first_clearance, clearance)
-        self.verdict: dict[int, bool] = {}  # by id(part): every part stays alive in .parts
+        # by (id(part), which clearance): every part stays alive in .parts; a part may be
+        # shared by searches and by two places of one search (:func:`_solve`'s cache)
+        self.verdict: dict[tuple[int, int], bool] = {}
         self.parts: list[DubinsPath] = []
         self.grid = (AvoidGrid(avoid, avoid_radius_m, CLEARANCE_SPACING_M)
                      if avoid is not None and len(avoid) else None)
@@ -256,13 +258,13 @@ class _Clearance:
         for part, fine in zip(parts, ok, strict=True):
             if not fine:
                 self.parts.append(part)
-                self.verdict[id(part)] = False
+                self.verdict[(id(part), min(j, 1))] = False
         return ok.tolist()
 
     def clear(self, parts: tuple[DubinsPath, ...]) -> bool:
         """Whether every part of a candidate keeps its clearance (exact)."""
         for j, part in enumerate(parts):
-            key = id(part)
+            key = (id(part), min(j, 1))
             if key not in self.verdict:
                 self.parts.append(part)
                 if self.grid is not None and not may_keep_away([part], self.grid)[0]:
@@ -275,6 +277,20 @@ class _Clearance:
         return True
 
 
+def _solve(cache: dict | None, start: np.ndarray, end: np.ndarray,
+           radius_m: float) -> list[DubinsPath]:
+    """:func:`dubins_all`, remembered in ``cache`` (if given) by the exact inputs: the
+    searches of one re-plan solve the same parts again (a vessel's alternative path search
+    after its first; the via -> standoff parts of every search for one target)."""
+    if cache is None:
+        return dubins_all(start, end, radius_m)
+    key = (start.tobytes(), end.tobytes(), radius_m)
+    hit = cache.get(key)
+    if hit is None:
+        hit = cache[key] = dubins_all(start, end, radius_m)
+    return hit
+
+
 def _candidates(
     pose: np.ndarray,
     offs: list[float],
@@ -282,6 +298,7 @@ def _candidates(
     vias: list[np.ndarray],
     radius_m: float,
     check: _Clearance,
+    cache: dict | None = None,
 ) -> list[tuple[float, tuple[DubinsPath, ...], float]]:
     """Candidate paths ``(length, Dubins parts, terminal run)``, shortest first: Dubins to
     each standoff pose, and via each via pose that could still beat the shortest clear
@@ -289,7 +306,7 @@ def _candidates(
     chosen; the order of the others is the same), and so are the via -> standoff parts of
     a via none of whose pose -> via parts may be clear (they are not solved)."""
     cand: list[tuple[float, tuple[DubinsPath, ...], float]] = []
-    first_parts = [dubins_all(pose, so, radius_m)[:4] for so in standoffs]
+    first_parts = [_solve(cache, pose, so, radius_m)[:4] for so in standoffs]
     for o, parts in zip(offs, first_parts, strict=True):
         cand.extend((p.length_m + o, (p,), o) for p in parts)
     cand.sort(key=lambda c: c[0])
@@ -304,12 +321,12 @@ def _candidates(
         bound = math.hypot(via[0] - pose[0], via[1] - pose[1]) + min(
             math.hypot(so[0] - via[0], so[1] - via[1]) + o
             for o, so in zip(offs, standoffs, strict=True))
-        if bound < best_direct and (a_parts := dubins_all(pose, via, radius_m)[:3]):
+        if bound < best_direct and (a_parts := _solve(cache, pose, via, radius_m)[:3]):
             a_by_via.append((via, a_parts))
     ok = iter(check.screen([pa for _, a_parts in a_by_via for pa in a_parts], 0))
     live = [(via, kept) for via, a_parts in a_by_via
             if (kept := [pa for pa in a_parts if next(ok)])]
-    b_by_via = [[dubins_all(via, so, radius_m)[:3] for so in standoffs] for via, _ in live]
+    b_by_via = [[_solve(cache, via, so, radius_m)[:3] for so in standoffs] for via, _ in live]
     ok = iter(check.screen([pb for bs in b_by_via for b in bs for pb in b], 1))
     for (_, a_parts), bs in zip(live, b_by_via, strict=True):
         for o, b_parts in zip(offs, bs, strict=True):
@@ -328,11 +345,14 @@ def plan_docking_path(
     config: EngagementConfig,
     avoid_points: np.ndarray | None = None,
     avoid_radius_m: float = 0.0,
+    cache: dict | None = None,
 ) -> _Path | None:
     """Shortest candidate path (Dubins to a standoff pose, optionally via one pose beside the
     hull, then a straight terminal run) whose Dubins part keeps the hull clearance (and, if
     given, ``avoid_radius_m`` from ``avoid_points``: other vessels, for an alternative path
-    when the fleet schedule is infeasible).
+    when the fleet schedule is infeasible). ``cache``: a dict the searches of one re-plan
+    share, of what depends only on exact inputs (Dubins parts, terminal run lengths); the
+    path is the same with or without it.
 
     >>> h = ConvexHull.rectangle(3.0, 2.0)
     >>> p = plan_docking_path(np.array([10.0, 0.0, np.pi]), np.array([1.5, 0.0, np.pi]), h,
@@ -352,7 +372,13 @@ def plan_docking_path(
     first_clearance = min(clearance, sd0 - 0.02)  # a new pass may start inside the margin
     if first_clearance < 0.0:
         return None
-    offs = _standoff_offsets_m(tgt, hull, clearance, config.standoff_distances_m)
+    okey = ("offsets", tgt.tobytes(), hull.vertices_m.tobytes(), clearance,
+            config.standoff_distances_m)
+    offs = None if cache is None else cache.get(okey)
+    if offs is None:
+        offs = _standoff_offsets_m(tgt, hull, clearance, config.standoff_distances_m)
+        if cache is not None:
+            cache[okey] = offs
     if not offs:
         return None
     out = -_unit(float(tgt[2]))
@@ -360,11 +386,12 @@ def plan_docking_path(
     vias = _via_poses(hull, clearance, config.via_offsets_m)
 
     check = _Clearance(hull, clearance, first_clearance, avoid, avoid_radius_m)
-    path = _first_clear(_candidates(pose, offs, standoffs, vias, radius_m, check), check,
-                        pose, tgt, hull, config)
+    path = _first_clear(_candidates(pose, offs, standoffs, vias, radius_m, check, cache),
+                        check, pose, tgt, hull, config)
     if path is None and config.via_poses_max >= 2:
-        path = _first_clear(_two_via_candidates(pose, offs, standoffs, vias, radius_m, check),
-                            check, pose, tgt, hull, config)
+        path = _first_clear(
+            _two_via_candidates(pose, offs, standoffs, vias, radius_m, check, cache), check,
+            pose, tgt, hull, config)
     return path
 
 
@@ -391,15 +418,16 @@ def _two_via_candidates(
     vias: list[np.ndarray],
     radius_m: float,
     check: _Clearance,
+    cache: dict | None = None,
 ) -> list[tuple[float, tuple[DubinsPath, ...], float]]:
     """Candidates pose -> via -> another via -> standoff (``via_poses_max = 2``: round two
     corners of the hull), shortest first; each stage solved only from the via poses the
     screen leaves reachable by the stage before."""
-    first = _screened(check, {i: dubins_all(pose, via, radius_m)[:3]
+    first = _screened(check, {i: _solve(cache, pose, via, radius_m)[:3]
                               for i, via in enumerate(vias)}, 0)
-    middle = _screened(check, {(i, j): dubins_all(vias[i], vias[j], radius_m)[:3]
+    middle = _screened(check, {(i, j): _solve(cache, vias[i], vias[j], radius_m)[:3]
                                for i in first for j in range(len(vias)) if j != i}, 1)
-    last = _screened(check, {(j, k): dubins_all(vias[j], so, radius_m)[:3]
+    last = _screened(check, {(j, k): _solve(cache, vias[j], so, radius_m)[:3]
                              for j in sorted({j for _, j in middle})
                              for k, so in enumerate(standoffs)}, 1)
     cand: list[tuple[float, tuple[DubinsPath, ...], float]] = [

@@ -33,14 +33,16 @@ def _plan_pass(
     hull: ConvexHull,
     avoid_points: np.ndarray | None = None,
     avoid_radius_m: float = 0.0,
+    cache: dict | None = None,
 ) -> _Path | None:
     """A docking path for vessel ``i`` from ``pose`` to ``target``, aimed inside the cone
-    (:func:`aim_heading_rad`), at ``turn_radius_margin`` x its minimum turn radius."""
+    (:func:`aim_heading_rad`), at ``turn_radius_margin`` x its minimum turn radius
+    (``cache``: shared by the searches of one re-plan, :func:`plan_docking_path`)."""
     cfg = state.config
     radius = cfg.turn_radius_margin * float(state.min_turn_radius_m[i])
     aim = np.array([target[0], target[1], aim_heading_rad(target, hull, cfg)])
     return plan_docking_path(pose, aim, hull, radius, cfg, avoid_points=avoid_points,
-                             avoid_radius_m=avoid_radius_m)
+                             avoid_radius_m=avoid_radius_m, cache=cache)
 
 
 def _replan_ranking(
@@ -77,7 +79,7 @@ class _Book:
 
 def _new_paths(
     state: EngagementState, t_plan: float, poses: np.ndarray, latched: np.ndarray,
-    which: list[int], targets: np.ndarray, hull: ConvexHull,
+    which: list[int], targets: np.ndarray, hull: ConvexHull, cache: dict | None = None,
 ) -> tuple[list[_Path | None], _Book, bool]:
     """New paths for ``which`` (and the bookkeeping of a new pass: status, passes, notes,
     progress, targets), and whether nothing changed for the rest of the fleet: every vessel
@@ -101,7 +103,7 @@ def _new_paths(
                 and bool(np.all(np.abs(known - key) <= SAME_INPUT_TOL))):
             path = paths[i] = None
         else:
-            path = paths[i] = _plan_pass(state, i, poses[i], targets[i], hull)
+            path = paths[i] = _plan_pass(state, i, poses[i], targets[i], hull, cache=cache)
         if (path is None and known is not None and state.plans[i] is None
                 and math.hypot(known[0] - key[0], known[1] - key[1]) <= STILL_M):
             repeats += 1
@@ -135,7 +137,9 @@ def _replan(
     re-scheduled the 106 others every second at 240 vessels, 60-80 s each, issue 12)."""
     hull = ConvexHull.from_vertices(state.hull_world_vertices_m)
     n = len(poses)
-    paths, book, repeated = _new_paths(state, t_plan, poses, latched, which, targets, hull)
+    searches: dict = {}  # what the path searches of this re-plan share (plan_docking_path)
+    paths, book, repeated = _new_paths(state, t_plan, poses, latched, which, targets, hull,
+                                       searches)
     status, passes, s_now, notes, tg = book.status, book.passes, book.s_now, book.notes, book.tg
     failed = book.failed
     if repeated:
@@ -153,7 +157,7 @@ def _replan(
     notes.extend(f"t={t_plan:.2f}: {m}" for m in more)
     if bad:
         alt = _alternative_schedule(dataclasses.replace(problem, ranking=ranking), hull, bad,
-                                    memo)
+                                    memo, searches)
         if alt is not None:
             f, plans, ranking, paths, s_now = alt
             new_path = paths[f]
@@ -174,7 +178,8 @@ def _replan(
 
 
 def _alternative_schedule(
-    problem: _FleetProblem, hull: ConvexHull, bad: set[int], memo: dict
+    problem: _FleetProblem, hull: ConvexHull, bad: set[int], memo: dict,
+    cache: dict | None = None,
 ) -> tuple[int, list, list[int], list[_Path | None], list[float]] | None:
     """No ranking works with these paths: give a conflicting vessel a path that keeps clear
     of where the others are now (they may have to wait there). Returns the first that makes
@@ -188,7 +193,7 @@ def _alternative_schedule(
             continue  # another vessel fails in every ranking whatever f's path
         others = np.array([poses[j, :2] for j in range(n) if j != f and not latched[j]])
         alt = _plan_pass(state, f, poses[f], problem.targets[f], hull, avoid_points=others,
-                         avoid_radius_m=cfg.separation_moving_m + 0.5)
+                         avoid_radius_m=cfg.separation_moving_m + 0.5, cache=cache)
         if alt is None:
             continue
         paths2 = list(problem.paths)
