@@ -13,6 +13,7 @@ world-frame ``[x_m, y_m, theta_rad]`` with theta counter-clockwise from +x (NOTE
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -47,11 +48,11 @@ class DubinsPath:
     segment_lengths_m: tuple[float, float, float]
     radius_m: float
 
-    @property
+    @functools.cached_property  # (computed once: the path searches ask many times)
     def length_m(self) -> float:
         return float(sum(self.segment_lengths_m))
 
-    @property
+    @functools.cached_property
     def segments(self) -> tuple[tuple[float, float], ...]:
         """``(curvature_per_m, length_m)`` per segment (left turns positive).
 
