@@ -34,7 +34,8 @@ Two methods, chosen by :class:`EngagementConfig.method`:
    may arrive only once no higher-ranked vessel will pass its attachment point any more
    (from then on it is static). An infeasible ranking is repaired by promoting the vessel
    that failed, then by other rankings, then by giving a failing vessel an alternative path
-   that keeps clear of where the others are now.
+   that keeps clear of where the others are now (its path search screens the candidate
+   parts against the other vessels too, ``screening.AvoidGrid``, before the exact test).
 3. **Link latency.** Every real link delays commands and telemetry, so the vessel a command
    reaches is not where the ground station last saw it. Measured in the time of the commands
    (each acts from when it was sent, shifted by the command latency), a pose seen at
