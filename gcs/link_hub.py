@@ -15,6 +15,17 @@ the links). A link without a selectable file descriptor is polled every
 :data:`POLL_S`; one whose descriptor may change (a TCP link that reconnects) is
 checked every round and registered again. :func:`default_hub` is the process-wide hub
 that every link joins unless given one.
+
+**Quiet while the control loop ticks** (:meth:`LinkHub.hold_receive` /
+:meth:`LinkHub.release_receive`, called by the MAVLink transport around each tick, from
+``observe`` to the end of ``apply``): the loop does not start serving sockets while a tick
+runs, at most :data:`MAX_HOLD_S`; datagrams wait in the sockets' kernel buffers. With one
+interpreter lock, a receive loop busy with ~10 000 messages/s at 240 vessels took the lock
+at every ``sendto`` of the tick's 240 commands (each one a system call that releases it),
+and the tick waited up to a switch interval (5 ms) per send to get it back: at 240
+vessels the manipulation tick's p50 / p99 went 25 / 122 ms -> 13 / 22 ms with the hold
+(``bench/fleet_scale.py``). A message is handled at most one tick later than it arrived,
+and no later than it would be read anyway (the next tick's ``observe``).
 """
 
 from __future__ import annotations
@@ -35,6 +46,7 @@ log = logging.getLogger("gcs.link")
 MAX_WAIT_S = 0.05  # the loop wakes at least this often (fd changes, polled links)
 POLL_S = 0.01  # links without a selectable descriptor are polled this often
 REMOVE_TIMEOUT_S = 2.0
+MAX_HOLD_S = 0.05  # the longest the loop stays quiet for one tick (a tick that never ends)
 
 
 class HubLink(Protocol):
@@ -71,6 +83,10 @@ class LinkHub:
         self._wake_r.setblocking(False)
         self._wake_w.setblocking(False)
         self.loops = 0  # selector rounds (for tests and benchmarks)
+        self._open = threading.Event()  # clear while a control tick holds the receive side
+        self._open.set()
+        self._held_at = 0.0
+        self.holds_waited = 0  # rounds that waited for a tick to end (tests, benchmarks)
 
     # --- called from any thread ----------------------------------------------------------
     def add(self, link: HubLink) -> None:
@@ -90,6 +106,19 @@ class LinkHub:
             th = self._thread
         if th is not None and th.is_alive() and not self._links and not self._ops:
             th.join(REMOVE_TIMEOUT_S)  # the last link: the thread ends on its own
+
+    def hold_receive(self) -> None:
+        """A control tick starts: serve no socket until :meth:`release_receive`, or for at
+        most :data:`MAX_HOLD_S` from the first hold since the last release (a caller that
+        observes in a loop without applying never keeps the loop quiet for longer). See
+        the module docstring."""
+        if self._open.is_set():
+            self._held_at = time.monotonic()
+            self._open.clear()
+
+    def release_receive(self) -> None:
+        """The tick is over: serve the sockets again at once."""
+        self._open.set()
 
     @property
     def thread(self) -> threading.Thread | None:
@@ -200,12 +229,15 @@ class LinkHub:
             events = []
             for lk in list(self._links):
                 self._register(lk)
+        is_open = self._open.is_set
         for key, _ in events:
             link = key.data
             if link is None:
                 with contextlib.suppress(OSError):
                     self._wake_r.recv(4096)
                 continue
+            if not is_open():  # a tick began (before or during this round): wait for it
+                self._wait_for_tick()
             self._serve(link)
         for link in list(polled) if polled else ():
             self._serve(link)
@@ -213,6 +245,12 @@ class LinkHub:
             if link in self._links:
                 self._register(link)  # a new descriptor (a TCP link reconnected)?
         self._heartbeats(time.monotonic())
+
+    def _wait_for_tick(self) -> None:
+        left = self._held_at + MAX_HOLD_S - time.monotonic()
+        if left > 0:
+            self.holds_waited += 1
+            self._open.wait(left)
 
     def _serve(self, link: HubLink) -> None:
         try:

@@ -24,11 +24,11 @@ Implements :class:`gcs.vessel.FleetTransport` for the mission runner:
   ATTITUDE and LOCAL_POSITION_NED at ``telemetry_hz`` (MAV_CMD_SET_MESSAGE_INTERVAL) and
   GPS_GLOBAL_ORIGIN (MAV_CMD_REQUEST_MESSAGE, repeated until the vessel has sent one);
   for the tracker GLOBAL_POSITION_INT and ATTITUDE.
-- :meth:`MavlinkFleetTransport.advance` sleeps to the next tick deadline
-  (``period_s / speedup`` wall seconds apart, at most one period of catch-up when late).
+- :meth:`MavlinkFleetTransport.advance` sleeps to the next tick deadline (``period_s /
+  speedup`` wall s apart, at most one period of catch-up); from ``observe`` to the end of
+  ``apply`` the hub serves no socket (:meth:`gcs.link_hub.LinkHub.hold_receive`).
 - :meth:`MavlinkFleetTransport.close`: zero throttle and a zero velocity setpoint (a few
-  times), HOLD with a bounded ACK wait, then close the links. The gripper is left as it is.
-  Idempotent and safe to call from a signal handler.
+  times), HOLD with a bounded ACK wait, then close the links (the gripper left as it is).
 
 Mission time is wall time since construction multiplied by ``speedup`` (for a simulator
 running faster than real time). Message intervals are in the autopilot's own clock, which
@@ -209,6 +209,7 @@ class MavlinkFleetTransport:
 
     # --- FleetTransport ----------------------------------------------------------------------
     def observe(self) -> FleetState:
+        self.hub.hold_receive()  # until the end of apply
         now = time.monotonic()
         t = max(self.mission_time(now), self._last_t)  # never backwards
         self._last_t = t
@@ -300,23 +301,24 @@ class MavlinkFleetTransport:
         """Each command through :func:`gcs.command_codec.encode`, then executed as its wire
         action: setpoints and throttle sent at once, acknowledged commands queued to the
         vessel's job queue (an equal one still pending is dropped)."""
-        if self._closed:
-            return
         vessels = self.vessels
         n = len(vessels)
-        for index, cmd in commands:
-            if not 0 <= index < n:
-                raise ValueError(f"command for vessel index {index}: only {n} vessels")
-            ch = vessels[index]
-            assert ch.vcfg is not None
-            action = encode(cmd, ch.vcfg)
-            if type(action) is SendThrottle:  # the per-tick case: EXECUTE's, without the hop
-                ch.commands.send_manual_control(action.z)
-            elif action is not None:
-                EXECUTE[type(action)](ch, action)
+        try:
+            for index, cmd in () if self._closed else commands:
+                if not 0 <= index < n:
+                    raise ValueError(f"command for vessel index {index}: only {n} vessels")
+                ch = vessels[index]
+                assert ch.vcfg is not None
+                action = encode(cmd, ch.vcfg)
+                if type(action) is SendThrottle:  # the per-tick case, without EXECUTE's hop
+                    ch.commands.send_manual_control(action.z)
+                elif action is not None:
+                    EXECUTE[type(action)](ch, action)
+        finally:
+            self.hub.release_receive()
 
     def close(self) -> None:
-        """Zero throttle, HOLD (bounded ACK wait), close links. Idempotent."""
+        """Zero throttle, HOLD (bounded ACK wait), close links. Idempotent, signal-safe."""
         if not self._close_guard.acquire(blocking=False):
             # someone is closing (or has closed); wait for it unless it is us (signal path)
             if not self._close_done.is_set() and not self._closing_here():
