@@ -205,9 +205,10 @@ class GeodeticOrigin:
     def geodetic_from_enu_many(self, enu_m: np.ndarray) -> tuple[np.ndarray, np.ndarray,
                                                                    np.ndarray]:
         """:meth:`geodetic_from_enu` of many points at once ((n, 2) or (n, 3) ENU): the
-        same floats as the one-point conversion, bit for bit (the same operations in the
-        same order, element-wise; ``math.hypot`` kept per point, numpy's differs in the
-        last bit). tests/test_frames_many.py checks it by Hypothesis.
+        same floats as the one-point conversion, bit for bit except that a zero may come
+        out with the other sign (the same operations in the same order, element-wise;
+        ``math.hypot`` kept per point, numpy's differs in the last bit).
+        tests/test_frames_many.py checks it by Hypothesis.
 
         >>> o = GeodeticOrigin(38.9786, -76.48, 0.0)
         >>> lat, lon, alt = o.geodetic_from_enu_many(np.array([[0.0, 111.0], [5.0, -3.0]]))

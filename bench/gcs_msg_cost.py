@@ -57,6 +57,12 @@ class _IdleHub:
     def serving(self, link: Any) -> bool:
         return True
 
+    def hold_receive(self) -> None:  # no receive loop to hold
+        pass
+
+    def release_receive(self) -> None:
+        pass
+
 
 def _telemetry_frames(mav: Any, k: int, i: int) -> list[bytes]:
     """One vessel's datagrams of tick ``k`` (packed by its own codec ``mav``)."""

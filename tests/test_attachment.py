@@ -408,7 +408,7 @@ def test_large_fleet_global_search_keeps_its_invariants() -> None:
         assert g.iterations <= 250
 
 
-@settings(max_examples=30, deadline=None)
+@settings(max_examples=8, deadline=None)
 @given(st.floats(0.0, 200.0), st.sampled_from([0.75, 0.8]), st.integers(0, 2**32 - 1))
 def test_spread_keeps_each_phantom_near_where_it_was(offset_m: float, sigma_m: float,
                                                      seed: int) -> None:

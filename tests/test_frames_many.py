@@ -1,5 +1,6 @@
-"""The batched WGS84 conversion gives the one-point conversion's floats, bit for bit (where
-numpy's float64 functions are libm's: :mod:`tests.libm_support`)."""
+"""The batched WGS84 conversion gives the one-point conversion's floats (equal, bit for bit
+up to a zero's sign, where numpy's float64 functions are libm's: :mod:`tests.libm_support`).
+"""
 
 from __future__ import annotations
 
@@ -35,3 +36,13 @@ def test_a_dense_grid_at_the_fleet_origin() -> None:
     lat, lon, alt = o.geodetic_from_enu_many(enu)
     ref = np.array([o.geodetic_from_enu(p) for p in enu])
     assert_same_floats(np.column_stack([lat, lon, alt]), ref)
+
+
+def test_a_signed_zero_on_the_prime_meridian() -> None:
+    """The case Hypothesis found: -0.0 against 0.0 longitude, the same value."""
+    o = GeodeticOrigin(-0.0, -0.0, 0.0)
+    enu = np.array([[0.0, 0.0], [-0.0, 0.0]])
+    lat, lon, alt = o.geodetic_from_enu_many(enu)
+    for k in range(2):
+        one = np.array(o.geodetic_from_enu(enu[k]))
+        assert_same_floats(np.array([lat[k], lon[k], alt[k]]), one)

@@ -7,6 +7,8 @@ from __future__ import annotations
 import subprocess
 import sys
 
+import pytest
+
 from tests.conftest import ROOT
 
 _PROBE = """
@@ -19,6 +21,8 @@ after_prepare = "scipy.spatial" in sys.modules
 candidate_pairs(np.random.default_rng(1).uniform(0, 100, (n, 2)), np.zeros(n, bool), 0.3)
 print(after_prepare, "scipy.spatial" in sys.modules)
 """
+
+pytestmark = pytest.mark.integration
 
 
 def _probe(n: int) -> str:

@@ -26,6 +26,8 @@ i16 = st.integers(-32768, 32767)
 u16 = st.integers(0, 65535)
 f32 = st.floats(-1e6, 1e6, width=32)
 
+pytestmark = pytest.mark.integration
+
 
 @pytest.fixture(scope="module")
 def sock() -> Iterator[socket.socket]:
