@@ -57,7 +57,7 @@ class _IdleHub:
     def serving(self, link: Any) -> bool:
         return True
 
-    def hold_receive(self) -> None:  # no receive loop to hold
+    def hold_receive(self, max_s: float = 0.0) -> None:  # no receive loop to hold
         pass
 
     def release_receive(self) -> None:

@@ -18,8 +18,9 @@ that every link joins unless given one.
 
 **Quiet while the control loop ticks** (:meth:`LinkHub.hold_receive` /
 :meth:`LinkHub.release_receive`, called by the MAVLink transport around each tick, from
-``observe`` to the end of ``apply``): the loop does not start serving sockets while a tick
-runs, at most :data:`MAX_HOLD_S`; datagrams wait in the sockets' kernel buffers. With one
+``observe`` to the end of ``apply``, for a fleet of more than :data:`HOLD_FROM_VESSELS`):
+the loop does not serve sockets while a tick runs, at most one wall-clock tick period
+and :data:`MAX_HOLD_S`; datagrams wait in the sockets' kernel buffers. With one
 interpreter lock, a receive loop busy with ~10 000 messages/s at 240 vessels took the lock
 at every ``sendto`` of the tick's 240 commands (each one a system call that releases it),
 and the tick waited up to a switch interval (5 ms) per send to get it back: at 240
@@ -47,6 +48,10 @@ MAX_WAIT_S = 0.05  # the loop wakes at least this often (fd changes, polled link
 POLL_S = 0.01  # links without a selectable descriptor are polled this often
 REMOVE_TIMEOUT_S = 2.0
 MAX_HOLD_S = 0.05  # the longest the loop stays quiet for one tick (a tick that never ends)
+#: a fleet this large holds the receive loop during its ticks (a smaller one receives so
+#: little that it costs the tick nothing, and a held loop only adds latency: at speedup 10
+#: on a loaded machine the 4-vessel demo's object limit-cycled with the hold)
+HOLD_FROM_VESSELS = 24
 
 
 class HubLink(Protocol):
@@ -85,7 +90,7 @@ class LinkHub:
         self.loops = 0  # selector rounds (for tests and benchmarks)
         self._open = threading.Event()  # clear while a control tick holds the receive side
         self._open.set()
-        self._held_at = 0.0
+        self._held_until = 0.0
         self.holds_waited = 0  # rounds that waited for a tick to end (tests, benchmarks)
 
     # --- called from any thread ----------------------------------------------------------
@@ -107,13 +112,13 @@ class LinkHub:
         if th is not None and th.is_alive() and not self._links and not self._ops:
             th.join(REMOVE_TIMEOUT_S)  # the last link: the thread ends on its own
 
-    def hold_receive(self) -> None:
+    def hold_receive(self, max_s: float = MAX_HOLD_S) -> None:
         """A control tick starts: serve no socket until :meth:`release_receive`, or for at
-        most :data:`MAX_HOLD_S` from the first hold since the last release (a caller that
-        observes in a loop without applying never keeps the loop quiet for longer). See
-        the module docstring."""
-        if self._open.is_set():
-            self._held_at = time.monotonic()
+        most ``max_s`` (<= :data:`MAX_HOLD_S`) from the first hold since the last release
+        (a caller that observes in a loop without applying never keeps the loop quiet for
+        longer). See the module docstring."""
+        if self._open.is_set() and max_s > 0:
+            self._held_until = time.monotonic() + min(max_s, MAX_HOLD_S)
             self._open.clear()
 
     def release_receive(self) -> None:
@@ -247,7 +252,7 @@ class LinkHub:
         self._heartbeats(time.monotonic())
 
     def _wait_for_tick(self) -> None:
-        left = self._held_at + MAX_HOLD_S - time.monotonic()
+        left = self._held_until - time.monotonic()
         if left > 0:
             self.holds_waited += 1
             self._open.wait(left)

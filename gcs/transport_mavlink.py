@@ -58,7 +58,7 @@ from gcs.command_codec import SendThrottle, encode
 from gcs.command_pool import CommandPool
 from gcs.commands import CommandResult, VesselCommands
 from gcs.link import LinkStats, VesselLink
-from gcs.link_hub import LinkHub, default_hub
+from gcs.link_hub import HOLD_FROM_VESSELS, LinkHub, default_hub
 from gcs.mission_clock import MissionClock
 from gcs.params import VesselParams
 from gcs.telemetry import prime_global_views
@@ -150,6 +150,9 @@ class MavlinkFleetTransport:
         self.vessels: list[VesselChannel] = []
         self.tracker: VesselChannel | None = None
         self.hub = hub if hub is not None else default_hub()
+        # the receive hold of a tick (gcs.link_hub), large fleets only: one wall period at most
+        self._hold_s = (cfg.mission.control_period_s / self.speedup
+                        if len(cfg.vessels) > HOLD_FROM_VESSELS else 0.0)
         self.command_pool = CommandPool(COMMAND_WORKERS, COMMAND_WORKERS_MAX)
         n = len(cfg.vessels)
         try:
@@ -209,7 +212,7 @@ class MavlinkFleetTransport:
 
     # --- FleetTransport ----------------------------------------------------------------------
     def observe(self) -> FleetState:
-        self.hub.hold_receive()  # until the end of apply
+        self.hub.hold_receive(self._hold_s)  # until the end of apply
         now = time.monotonic()
         t = max(self.mission_time(now), self._last_t)  # never backwards
         self._last_t = t

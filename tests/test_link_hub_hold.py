@@ -73,7 +73,7 @@ def test_nothing_is_read_while_a_tick_holds_and_all_of_it_after(
     monkeypatch.setattr(link_hub, "MAX_HOLD_S", 30.0)  # this tick "never ends" by itself
     link.poke()
     poll(lambda: link.reads == 1)
-    hub.hold_receive()
+    hub.hold_receive(30.0)
     link.poke()
     link.poke()
     poll(lambda: hub.holds_waited >= 1)  # the loop saw data and is waiting for the tick
@@ -105,12 +105,15 @@ def test_a_hold_ends_by_itself_and_repeated_holds_do_not_extend_it(
     assert time.monotonic() - t0 >= link_hub.MAX_HOLD_S * 0.9
 
 
-def test_the_transport_holds_from_observe_to_the_end_of_apply() -> None:
-    from asv_interface.config import load_config
+@pytest.mark.parametrize("n", [4, 30])
+def test_a_large_fleets_transport_holds_from_observe_to_the_end_of_apply(n: int) -> None:
+    """A fleet of more than HOLD_FROM_VESSELS holds (a small one receives so little that a
+    hold would only add latency: the sped-up demo limit-cycled with it on a loaded
+    machine), for at most one wall-clock tick period."""
     from gcs.transport_mavlink import MavlinkFleetTransport
-    from tests.conftest import PAPER_CONFIG
+    from tests.test_link_hub import _fleet_config
 
-    cfg = load_config(PAPER_CONFIG)
+    cfg = _fleet_config(n)
     sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # nobody answers
     sink.bind(("127.0.0.1", 0))
     port = sink.getsockname()[1]
@@ -118,13 +121,17 @@ def test_the_transport_holds_from_observe_to_the_end_of_apply() -> None:
     t = MavlinkFleetTransport(cfg, connections={v.name: f"udpout:127.0.0.1:{port}"
                                                 for v in cfg.vessels},
                               tracker_connection=f"udpout:127.0.0.1:{port}",
-                              close_timeout_s=0.2, hub=hub)
+                              close_timeout_s=0.2, hub=hub, speedup=2.0)
+    large = n > link_hub.HOLD_FROM_VESSELS
     try:
         assert hub._open.is_set()
+        t0 = time.monotonic()
         t.observe()
-        assert not hub._open.is_set()
+        assert hub._open.is_set() is not large
+        if large:
+            assert hub._held_until - t0 <= cfg.mission.control_period_s / 2.0 + 1e-3
         with pytest.raises(ValueError):  # a bad command still ends the tick's hold
-            t.apply([(99, None)])  # type: ignore[list-item]
+            t.apply([(999, None)])  # type: ignore[list-item]
         assert hub._open.is_set()
         t.observe()
         t.apply([])
