@@ -2,7 +2,9 @@
 
 Starts ``python -m vehicle_sim --config FILE --base-port 0`` so every endpoint gets an
 ephemeral port on 127.0.0.1, reads its ``READY {json}`` line for the ports, and stops it
-(SIGTERM, then SIGKILL) on exit, whatever happened.
+(SIGTERM, then SIGKILL) on exit, whatever happened. ``workers`` K > 1 runs it with
+``--workers K`` (physics in that process, the endpoints in K worker processes that die
+with it; their ids in :attr:`SimulatorProcess.worker_pids`).
 """
 
 from __future__ import annotations
@@ -24,12 +26,13 @@ class SimulatorError(RuntimeError):
 class SimulatorProcess:
     def __init__(self, config_path: Path | str, *, speedup: float = 1.0,
                  startup_delay_s: float | None = None, host: str = "127.0.0.1",
-                 ready_timeout_s: float = 30.0) -> None:
+                 ready_timeout_s: float = 30.0, workers: int = 1) -> None:
         self.config_path = str(config_path)
         self.speedup = speedup
         self.startup_delay_s = startup_delay_s
         self.host = host
         self.ready_timeout_s = ready_timeout_s
+        self.workers = workers
         self.proc: subprocess.Popen[str] | None = None
         self.ports: dict = {}
         self._stderr_tail: list[str] = []
@@ -47,6 +50,8 @@ class SimulatorProcess:
                "--base-port", "0", "--host", self.host, "--speedup", str(self.speedup)]
         if self.startup_delay_s is not None:
             cmd += ["--startup-delay", str(self.startup_delay_s)]
+        if self.workers != 1:
+            cmd += ["--workers", str(self.workers)]
         root = str(Path(__file__).resolve().parent.parent)
         env = dict(os.environ)
         env["PYTHONPATH"] = root + os.pathsep + env.get("PYTHONPATH", "")
@@ -82,6 +87,11 @@ class SimulatorProcess:
         assert self.proc is not None and self.proc.stdout is not None
         for _line in self.proc.stdout:
             pass
+
+    @property
+    def worker_pids(self) -> list[int]:
+        """The endpoint workers' process ids ([] with one process)."""
+        return [int(p) for p in self.ports.get("workers", [])]
 
     def connections(self) -> dict[str, str]:
         host = self.ports.get("host", self.host)

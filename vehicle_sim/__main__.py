@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import errno
+import functools
 import json
 import math
 import socket
@@ -25,6 +26,7 @@ from asv_interface.endpoints import check_host
 from asv_interface.fault_specs import parse_fault, vessel_index
 from vehicle_sim.mavlink_server import SimulatorServer
 from vehicle_sim.stop_signals import stop_on_signals
+from vehicle_sim.worker_server import WorkerSimulatorServer, workers_problem
 
 STATUS_PERIOD_S = 5.0
 
@@ -67,6 +69,11 @@ def _fault_problem(args: argparse.Namespace, names: list[str]) -> str:
     return ""
 
 
+def _workers_problem(workers: int, n_vessels: int) -> str:
+    problem = workers_problem(workers, n_vessels)
+    return f"--workers: {problem}" if problem else ""
+
+
 def _parser() -> argparse.ArgumentParser:
     p = _OneLineParser(
         prog=("swarm-vehicle-sim" if Path(sys.argv[0]).name == "swarm-vehicle-sim"
@@ -91,6 +98,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--reboot-silence", type=float, default=None, metavar="S",
                    help="seconds of simulation time a rebooting boat is silent "
                         "(default [sim].reboot_silence_s, 2)")
+    p.add_argument("--workers", type=int, default=1, metavar="K",
+                   help="endpoint worker processes (1..vessels; default 1: one process). "
+                        "K > 1: physics and autopilots here, the UDP endpoints in K workers")
     return p
 
 
@@ -102,13 +112,16 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr, flush=True)
         return 2
-    problem = _flag_problem(args) or _fault_problem(args, [v.name for v in cfg.vessels])
+    problem = (_flag_problem(args) or _fault_problem(args, [v.name for v in cfg.vessels])
+               or _workers_problem(args.workers, len(cfg.vessels)))
     if problem:
         print(f"error: {problem}", file=sys.stderr, flush=True)
         return 2
-    server = SimulatorServer(cfg, speedup=args.speedup, base_port=args.base_port,
-                             host=args.host, startup_delay_s=args.startup_delay,
-                             faults=args.fault or (), reboot_silence_s=args.reboot_silence)
+    server = (SimulatorServer if args.workers == 1 else functools.partial(
+        WorkerSimulatorServer, workers=args.workers))(
+        cfg, speedup=args.speedup, base_port=args.base_port, host=args.host,
+        startup_delay_s=args.startup_delay, faults=args.fault or (),
+        reboot_silence_s=args.reboot_silence)
     try:
         server.start()
     except OSError as exc:
@@ -128,6 +141,8 @@ def main(argv: list[str] | None = None) -> int:
                 "tracker": ports["tracker"],
                 "host": server.host,
             }
+            if isinstance(server, WorkerSimulatorServer):
+                ready["workers"] = server.worker_pids()
             print("READY " + json.dumps(ready), flush=True)
             next_status = time.monotonic() + STATUS_PERIOD_S
             faults_reported = 0
