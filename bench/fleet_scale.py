@@ -404,7 +404,7 @@ def _manipulate_tick(mission: Any, n: int) -> Any:
 
 
 def run_size(n: int, seconds: float, plan_timeout_s: float, directory: Path,
-             log: Any = None) -> dict[str, Any]:
+             log: Any = None, sim_workers: int = 1) -> dict[str, Any]:
     from gcs.sim_process import SimulatorProcess
     from gcs.transport_mavlink import MavlinkFleetTransport
 
@@ -419,7 +419,7 @@ def run_size(n: int, seconds: float, plan_timeout_s: float, directory: Path,
     say("simulator")
     row["floor_us"] = pymavlink_floor_us()
     with SimulatorProcess(path, speedup=1.0, startup_delay_s=0.0,
-                          ready_timeout_s=60.0 + n) as sim:
+                          ready_timeout_s=60.0 + n, workers=sim_workers) as sim:
         transport = MavlinkFleetTransport(cfg, speedup=1.0, connections=sim.connections(),
                                           tracker_connection=sim.tracker_connection())
         try:
@@ -495,7 +495,10 @@ def markdown(rows: list[dict[str, Any]], seconds: float) -> str:
         st = r.get("sim_stats")
         if st:
             cpu = st.get("cpu_s")  # the whole run's, start-up included
-            per_sim = "-" if cpu is None else f"{cpu / max(1e-9, st['sim_s']):.2f}"
+            each = [cpu, *st.get("workers_cpu_s", [])]  # --sim-workers: owner + workers
+            sim_s = max(1e-9, st["sim_s"])
+            per_sim = "-" if cpu is None else f"{sum(each) / sim_s:.2f}" + (
+                f" ({' + '.join(f'{c / sim_s:.2f}' for c in each)})" if len(each) > 1 else "")
             lines.append(f"| {r['n']} | {100 * st['delivered_of_requested_sim']:.1f} % "
                          f"| {100 * st['delivered_of_requested_wall']:.1f} % "
                          f"| {st['sim_s'] / max(1e-9, st['wall_s']):.2f} "
@@ -514,11 +517,12 @@ def markdown(rows: list[dict[str, Any]], seconds: float) -> str:
 
 
 def run(sizes: list[int], seconds: float, plan_timeout_s: float,
-        log: Any = None) -> list[dict[str, Any]]:
+        log: Any = None, sim_workers: int = 1) -> list[dict[str, Any]]:
     rows = []
     with tempfile.TemporaryDirectory(prefix="fleet_scale_") as tmp:
         for n in sizes:
-            rows.append(run_size(n, seconds, plan_timeout_s, Path(tmp), log))
+            rows.append(run_size(n, seconds, plan_timeout_s, Path(tmp), log,
+                                 sim_workers=min(sim_workers, n)))
     return rows
 
 
@@ -530,6 +534,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--plan-timeout", type=float, default=120.0,
                     help="wall seconds allowed to each planning step")
     ap.add_argument("--quick", action="store_true", help="N = 4, 2 s per phase")
+    ap.add_argument("--sim-workers", type=int, default=1, metavar="K",
+                    help="the simulator's --workers (endpoint processes; default 1)")
     a = ap.parse_args(argv)
     sizes = [int(s) for s in a.sizes.split(",") if s.strip()]
     seconds, timeout = a.seconds, a.plan_timeout
@@ -538,7 +544,10 @@ def main(argv: list[str] | None = None) -> int:
     if any(not 1 <= n <= 253 for n in sizes):
         print("error: --sizes: each N must be 1..253 (MAVLink sysids)", file=sys.stderr)
         return 2
-    rows = run(sizes, seconds, timeout, log=sys.stderr)
+    if a.sim_workers < 1:
+        print("error: --sim-workers: must be an integer >= 1", file=sys.stderr)
+        return 2
+    rows = run(sizes, seconds, timeout, log=sys.stderr, sim_workers=a.sim_workers)
     print(markdown(rows, seconds))
     return 0
 

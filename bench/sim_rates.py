@@ -22,6 +22,11 @@ of wall time. Printed per N:
 ``--profile FILE``: run the simulator in this process instead (a thread under cProfile;
 the client runs in a forked child), and write the pstats to FILE.
 
+``--sim-workers K[,K2...]``: run the simulator with ``--workers K`` (default 1: one
+process); several values are run interleaved per round like trees. With workers the CPU
+is the owner's plus every worker's (each process's own user + system time), and the row
+also shows each process's CPU s per sim s (owner + workers).
+
 ``--compare DIR``: also run the simulator of another source tree (e.g. the branch point,
 ``git archive BASE | tar -x -C DIR``), interleaved with this one for ``--rounds`` rounds
 (alternating which goes first).
@@ -169,6 +174,13 @@ def _cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12]) + int(fields[13]) + int(fields[14])) / tick
 
 
+def _own_cpu_s(pid: int) -> float:
+    """User + system CPU seconds of process ``pid`` itself (not its children)."""
+    with open(f"/proc/{pid}/stat") as f:
+        fields = f.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def _config(n: int, directory: Path) -> Path:
     from bench.fleet_scale import config_toml
 
@@ -178,12 +190,14 @@ def _config(n: int, directory: Path) -> Path:
 
 
 def run_child(n: int, seconds: float, hz: float, directory: Path,
-              sim_root: Path = _ROOT) -> dict:
-    """``python -m vehicle_sim`` (of the tree at ``sim_root``) as a child, the light GCS
-    here."""
+              sim_root: Path = _ROOT, workers: int = 1) -> dict:
+    """``python -m vehicle_sim`` (of the tree at ``sim_root``; ``--workers`` if not 1) as a
+    child, the light GCS here."""
     path = _config(n, directory)
     cmd = [sys.executable, "-m", "vehicle_sim", "--config", str(path), "--base-port", "0",
            "--host", "127.0.0.1", "--startup-delay", "0"]
+    if workers != 1:
+        cmd += ["--workers", str(workers)]
     env = dict(os.environ, PYTHONPATH=str(sim_root))
     err = open(directory / f"sim_{n}.err", "w+")  # noqa: SIM115
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=err, text=True, env=env,
@@ -196,8 +210,16 @@ def run_child(n: int, seconds: float, hz: float, directory: Path,
         ready = json.loads(line[6:])
         ports = [ready["vessels"][f"asv{i + 1}"] for i in range(n)] + [ready["tracker"]]
         sysids = list(range(1, n + 1)) + [254]
-        out = run_client("127.0.0.1", ports, sysids, hz, seconds,
-                         cpu=lambda: _cpu_s(proc.pid))
+        pids = [proc.pid] + [int(p) for p in ready.get("workers", [])]
+        per_process: list[list[float]] = []
+
+        def cpu() -> float:  # every process's own time (workers are not reaped while running)
+            per_process.append([_own_cpu_s(p) for p in pids])
+            return sum(per_process[-1]) if len(pids) > 1 else _cpu_s(proc.pid)
+        out = run_client("127.0.0.1", ports, sysids, hz, seconds, cpu=cpu)
+        if len(per_process) >= 2 and out["sim_s"] > 0:
+            out["cpu_per_sim_s_each"] = [(b - a) / out["sim_s"] for a, b in
+                                         zip(per_process[0], per_process[-1], strict=True)]
     finally:
         proc.terminate()
         proc.wait(10)
@@ -206,6 +228,7 @@ def run_child(n: int, seconds: float, hz: float, directory: Path,
         err.close()
     out["sim_stats"] = json.loads(stats[-1][6:]) if stats else None
     out["n"] = n
+    out["workers"] = workers
     return out
 
 
@@ -254,15 +277,19 @@ def _row(label: str, r: dict) -> str:
     own_s = (f"{100 * own['delivered_of_requested_sim']:.1f} % sim, "
              f"{100 * own['delivered_of_requested_wall']:.1f} % wall"
              if own.get("requested_wall") else "-")
-    return (f"| {r['n']} | {label} | {100 * r['delivered_wall']:.1f} % "
+    each = r.get("cpu_per_sim_s_each")
+    each_s = " + ".join(f"{c:.2f}" for c in each) if each else "-"
+    return (f"| {r['n']} | {label} | {r.get('workers', 1)} "
+            f"| {100 * r['delivered_wall']:.1f} % "
             f"| {100 * r['delivered_sim']:.1f} % | {r['sim_per_wall']:.2f} "
             f"| {r['sim_cores']:.2f} | {r['cpu_per_sim_s']:.2f} | {r['cpu_us_per_msg']:.0f} "
-            f"| {own_s} |")
+            f"| {each_s} | {own_s} |")
 
 
-HEADER = ("| N | simulator | delivered/requested (wall) | (sim) | sim s per wall s "
-          "| sim CPU (cores) | sim CPU s per sim s | sim CPU us per msg | sim's own count |\n"
-          "|---:|---|---:|---:|---:|---:|---:|---:|---:|")
+HEADER = ("| N | simulator | workers | delivered/requested (wall) | (sim) | sim s per wall s "
+          "| sim CPU (cores) | sim CPU s per sim s | sim CPU us per msg "
+          "| per process (owner + workers) CPU s per sim s | sim's own count |\n"
+          "|---:|---|---:|---:|---:|---:|---:|---:|---:|---|---:|")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -274,7 +301,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--compare", default=None, metavar="DIR",
                     help="another source tree's simulator, run interleaved with this one")
     ap.add_argument("--rounds", type=int, default=1)
+    ap.add_argument("--sim-workers", default="1", metavar="K[,K2...]",
+                    help="the simulator's --workers (several: interleaved per round)")
     a = ap.parse_args(argv)
+    workers = [int(s) for s in a.sim_workers.split(",") if s.strip()]
     sizes = [int(s) for s in a.sizes.split(",") if s.strip()]
     print(HEADER, flush=True)
     with tempfile.TemporaryDirectory(prefix="sim_rates_") as tmp:
@@ -284,11 +314,11 @@ def main(argv: list[str] | None = None) -> int:
                 r.update(sim_cores=math.nan, cpu_per_sim_s=math.nan, cpu_us_per_msg=math.nan)
                 print(_row("this tree (profiled)", r), flush=True)
                 continue
-            trees = [("this tree", _ROOT)] + ([("compare", Path(a.compare))]
-                                              if a.compare else [])
+            trees = [("this tree", _ROOT, w) for w in workers] + (
+                [("compare", Path(a.compare), 1)] if a.compare else [])
             for k in range(a.rounds):
-                for label, root in (trees if k % 2 == 0 else trees[::-1]):
-                    r = run_child(n, a.seconds, a.hz, Path(tmp), root)
+                for label, root, w in (trees if k % 2 == 0 else trees[::-1]):
+                    r = run_child(n, a.seconds, a.hz, Path(tmp), root, workers=w)
                     print(_row(f"{label} (round {k + 1})", r), flush=True)
     return 0
 

@@ -15,6 +15,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -214,3 +215,95 @@ def test_a_gcs_mission_completes_over_two_workers(tmp_path: Path) -> None:
     assert summary["success"], (summary.get("failure"), proc.stderr[-2000:], sim_err)
     assert all(summary["engagement"]["latched"]), summary["engagement"]
     wait_until(lambda: all(_gone(p) for p in pids), 20.0, what="every worker gone")
+
+
+def _drain(sink: socket.socket) -> list[bytes]:
+    out: list[bytes] = []
+    while True:
+        try:
+            out.append(sink.recv(2048))
+        except BlockingIOError:
+            return out
+
+
+def test_a_worker_sends_the_single_processs_frames_from_the_shared_state() -> None:
+    """The world moving (hulls driven, one vessel latched to a moving object, one armed):
+    each tick, the endpoints over the mirror of the published state send byte for byte
+    what the single process's endpoints send from the world itself (every stream)."""
+    from vehicle_sim.mavlink_endpoint import Endpoint
+    from vehicle_sim.mavlink_telemetry import TelemetryEncoder
+    from vehicle_sim.shared_state import MirrorAutopilot, MirrorWorld, StateBoard
+
+    srv = _stepped_server()
+    sinks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(2)]
+    board = StateBoard(srv.world.vessel_count)
+    mirror = MirrorWorld(srv.world.vessel_count)
+    socks: list[socket.socket] = []
+    try:
+        for s in sinks:
+            s.bind(("127.0.0.1", 0))
+            s.setblocking(False)
+        eps = srv._all_endpoints()
+        twins = []
+        for ep in eps:
+            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            socks.append(s)
+            ap = None if ep.autopilot is None else MirrorAutopilot(mirror, ep.index)
+            twins.append(Endpoint(name=ep.name, sysid=ep.sysid, sock=s,
+                                  streams=_copy_streams(ep), requestable=ep.requestable,
+                                  autopilot=ap, index=ep.index))  # type: ignore[arg-type]
+        for ep, sink in [(e, sinks[0]) for e in eps] + [(t, sinks[1]) for t in twins]:
+            ep.peer = sink.getsockname()
+            for mid in (M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, M.MAVLINK_MSG_ID_ATTITUDE,
+                        M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW,
+                        M.MAVLINK_MSG_ID_VFR_HUD, M.MAVLINK_MSG_ID_HOME_POSITION):
+                if mid in ep.streams:
+                    ep.set_interval(mid, 60_000.0, srv.world.time_s)
+        w = srv.world
+        p = w.vessel_pose(0)
+        w.object_pose = np.array([p[0] - 1.6, p[1], 0.0])
+        assert w.try_latch(0)[0]
+        w.object_velocity = np.array([0.3, -0.2, 0.05])
+        srv.autopilots[1].command_arm(True, True, w.time_s)
+        for i in range(1, w.vessel_count):
+            w.set_actuators(i, 0.4 + 0.1 * i, -0.3 * i)
+        mirror_tel = TelemetryEncoder(mirror, srv.origin)  # type: ignore[arg-type]
+        sent = 0
+        for _ in range(60):
+            w.step(0.02)
+            now = w.time_s
+            board.publish(w, srv.autopilots, now)
+            mirror.load(*board.read())
+            srv.telemetry.send_due(eps, now)
+            mirror_tel.send_due(twins, now)
+            one, two = _drain(sinks[0]), _drain(sinks[1])
+            assert one == two
+            sent += len(one)
+        types = {f[7] | f[8] << 8 for f in one}
+        assert sent > 300 and board.retries == 0, (sent, types)
+    finally:
+        board.close()
+        for s in sinks + socks:
+            s.close()
+        srv.stop()
+
+
+def _copy_streams(ep: Any) -> dict[int, Any]:
+    from dataclasses import replace
+
+    return {mid: replace(st) for mid, st in ep.streams.items()}
+
+
+def _stepped_server() -> Any:
+    """The paper fleet's server, its sockets bound, its thread stopped, 3 s stepped."""
+    from vehicle_sim.mavlink_server import SimulatorServer
+
+    srv = SimulatorServer(load_config(PAPER_CONFIG), base_port=0, host="127.0.0.1",
+                          startup_delay_s=0.0)
+    srv.start()
+    srv._stop_event.set()
+    assert srv._thread is not None
+    srv._thread.join()
+    for _ in range(300):  # GPS fix, EKF origin and home set
+        srv._step()
+    return srv
