@@ -269,9 +269,13 @@ def test_a_worker_sends_the_single_processs_frames_from_the_shared_state() -> No
             w.set_actuators(i, 0.4 + 0.1 * i, -0.3 * i)
         mirror_tel = TelemetryEncoder(mirror, srv.origin)  # type: ignore[arg-type]
         sent = 0
-        for _ in range(60):
+        for k in range(60):
             w.step(0.02)
             now = w.time_s
+            if k == 20:  # the gripper servo's PWM changes (and the vessel is let go) ...
+                srv.autopilots[0].command_gripper(False, now)
+            if k == 40:  # ... and a parameter takes the servo off the gripper
+                assert srv.autopilots[0].params.set("SERVO9_FUNCTION", 0.0)
             board.publish(w, srv.autopilots, now)
             mirror.load(*board.read())
             srv.telemetry.send_due(eps, now)

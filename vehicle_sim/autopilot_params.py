@@ -53,6 +53,7 @@ class ParamStore:
     def __init__(self, values: dict[str, float]) -> None:
         self._values: dict[str, float] = {str(k): float(v) for k, v in values.items()}
         self._order: list[str] = list(self._values)
+        self.version = 0  #: counts the changes (what derives from the values may be kept)
 
     def __getitem__(self, name: str) -> float:
         return self._values[name]
@@ -83,6 +84,7 @@ class ParamStore:
         if name not in self._values or not math.isfinite(float(value)):
             return False
         self._values[name] = float(value)
+        self.version += 1
         return True
 
     def names(self) -> list[str]:

@@ -40,15 +40,31 @@ def _opt_xy(v: np.ndarray | None) -> tuple[float, float]:
     return (math.nan, math.nan) if v is None else (float(v[0]), float(v[1]))
 
 
-def vessel_row(world: World, ap: RoverAutopilot, i: int) -> list[float]:
-    """Vessel ``i``'s row (see the layout constants)."""
-    pose = world.vessel_pose(i)
+def gripper_key(ap: RoverAutopilot) -> tuple[int, bool, int]:
+    """What :meth:`~vehicle_sim.autopilot.RoverAutopilot.gripper_servo` follows (its
+    parameters' version, whether the gripper is configured, its PWM)."""
+    return ap.params.version, ap._gripper_configured, ap._gripper_pwm
+
+
+def vessel_row(world: World, ap: RoverAutopilot, i: int,
+               grip_cache: dict[int, tuple[Any, Any]] | None = None) -> list[float]:
+    """Vessel ``i``'s row (see the layout constants); ``grip_cache`` keeps each vessel's
+    ``gripper_servo()`` while :func:`gripper_key` says it is unchanged (it scans 16
+    parameters)."""
+    x, y = world.vessel_xy(i)  # (the same floats as vessel_pose(i), without the array)
     vx, vy = world.vessel_velocity_xy(i)
-    grip = ap.gripper_servo()
+    if grip_cache is None:
+        grip = ap.gripper_servo()
+    else:
+        key = gripper_key(ap)
+        kept = grip_cache.get(i)
+        if kept is None or kept[0] != key:
+            kept = grip_cache[i] = (key, ap.gripper_servo())
+        grip = kept[1]
     ch1, ch3 = ap.servo_outputs()
     down = ap.radio_down_until_s
     return [
-        float(pose[0]), float(pose[1]), float(pose[2]), float(vx), float(vy),
+        float(x), float(y), world.vessel_theta(i), float(vx), float(vy),
         float(world.vessel_yaw_rate(i)), float(ap.mode), float(ap.armed),
         float(ap.system_status), float(ap.boot_count), float(ap.boot_time_s),
         float(ap._gps_fix_s), float(ap.startup_delay_s),
@@ -76,6 +92,7 @@ class StateBoard:
         self._all = buf
         self._body = buf[HEADER:]
         self.retries = 0
+        self._grip: dict[int, tuple[Any, Any]] = {}
 
     @property
     def name(self) -> str:
@@ -85,7 +102,7 @@ class StateBoard:
         """Write one snapshot (the writer side of the sequence lock)."""
         rows: list[float] = [*map(float, world.object_pose), *map(float, world.object_velocity)]
         for i, ap in enumerate(autopilots):
-            rows.extend(vessel_row(world, ap, i))
+            rows.extend(vessel_row(world, ap, i, self._grip))
         data = np.array(rows, dtype=np.float64)
         a = self._all
         a[0] += 1.0  # odd: writing
