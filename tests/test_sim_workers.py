@@ -311,3 +311,32 @@ def _stepped_server() -> Any:
     for _ in range(300):  # GPS fix, EKF origin and home set
         srv._step()
     return srv
+
+
+def test_faults_over_workers_a_dead_radio_goes_silent_a_reboot_starts_afresh() -> None:
+    from tests.test_sim_support import wait_sim_time
+
+    srv = WorkerSimulatorServer(paper_config(), workers=2, base_port=0, host="127.0.0.1",
+                                startup_delay_s=0.5, speedup=2.0,
+                                faults=["kill:asv2@t=2", "reboot:asv3@t=2"])
+    srv.start()
+    dead, rebooted = Link(srv.ports()["asv2"], target=2), Link(srv.ports()["asv3"], target=3)
+    try:
+        for link in (dead, rebooted):
+            link.heartbeat()
+            link.wait("HEARTBEAT")
+        wait_sim_time(srv, 2.2, dead)
+        dead.drain()
+        wait_sim_time(srv, 4.0, dead)  # heartbeating all along
+        assert dead.poll(timeout=0.2) is None  # nothing from a dead radio
+        hb = rebooted.wait("HEARTBEAT", lambda m: m.get_seq() == 0, timeout=10.0,
+                           keepalive=True)  # a fresh link: sequence numbers from 0
+        assert hb.get_srcSystem() == 3
+        att = rebooted.wait("ATTITUDE", timeout=10.0, keepalive=True)
+        assert 1500 <= att.time_boot_ms < 2500  # silent 2 s from t = 2, its clock from 0
+    finally:
+        dead.close()
+        rebooted.close()
+        srv.stop()
+    assert [str(spec) for _, spec in srv.faults.fired] == ["kill:asv2@t=2", "reboot:asv3@t=2"]
+    assert srv.errors == []
