@@ -1,7 +1,9 @@
 """``python -m vehicle_sim``: run the simulated fleet as MAVLink/UDP boats.
 
 Prints ``READY {"vessels": {...}, "tracker": port, "host": host}`` on stdout once the
-sockets are bound (ephemeral ports with ``--base-port 0``), then a status line on stderr
+sockets are bound (ephemeral ports with ``--base-port 0``; with ``--workers K`` > 1 also
+``"workers": [pid, ...]``, the endpoint processes of
+:mod:`vehicle_sim.worker_server`), then a status line on stderr
 every few seconds. Bad config: ``error: <field>: <problem>`` on stderr, exit 2.
 SIGINT / SIGTERM: clean stop, exit 0. On the way out a ``STATS {json}`` line on stderr:
 the telemetry delivered / requested (:meth:`SimulatorServer.telemetry_stats`) and the
