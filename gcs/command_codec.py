@@ -49,7 +49,7 @@ from gcs.commands import (
     bounded_velocity,
 )
 from gcs.telemetry import rover_mode_number
-from gcs.throttle import manual_control_z_from_thrust
+from gcs.throttle import manual_control_z_from_thrust, manual_control_z_from_thrusts
 from gcs.vessel import (
     ArmCommand,
     GripperCommand,
@@ -218,6 +218,73 @@ def bounded_thrust(thrust_n: Any, vcfg: VesselConfig) -> float:
     return max(-vcfg.reverse_thrust_limit_n, min(vcfg.forward_thrust_limit_n, t))
 
 
+class FleetCodec:
+    """:func:`encode` of a whole tick's ThrustCommands or VelocityCommands in one numpy pass
+    (issue 12): the same values, bit for bit, for a fleet's vessel configs (``vcfgs[i]`` is
+    vessel ``i``'s).
+
+    >>> from asv_interface.config import load_config
+    >>> vs = load_config("configs/paper.toml").vessels
+    >>> fc = FleetCodec(vs)
+    >>> z = fc.thrust_z(np.array([0, 1]), [vs[0].forward_thrust_limit_n / 2, float("nan")])
+    >>> z.tolist() == [encode(ThrustCommand(vs[0].forward_thrust_limit_n / 2), vs[0]).z, 0]
+    True
+    >>> keep, vn, ve = fc.velocity_ned(np.array([0, 1]), np.array([[1.0, 0.0], [np.inf, 0]]))
+    >>> keep.tolist(), float(vn[0]), float(ve[0])  # east = NED (0, 1); not finite: nothing
+    ([True, False], 0.0, 1.0)
+    """
+
+    def __init__(self, vcfgs: Any) -> None:
+        self.vcfgs = tuple(vcfgs)
+        vs = self.vcfgs
+        self._linear = np.array([v.throttle_map.kind != "curve" for v in vs], dtype=bool)
+        self._forward = np.array([float(v.forward_thrust_limit_n) for v in vs])
+        self._reverse = np.array([float(v.reverse_thrust_limit_n) for v in vs])
+        self._deadzone = np.array([v.throttle_map.deadzone_us for v in vs], dtype=float)
+        limits = [max(0.0, float(v.max_speed_mps)) if math.isfinite(v.max_speed_mps) else 0.0
+                  for v in vs]
+        # below this squared speed bounded_velocity leaves a velocity as it is: math.hypot
+        # is within an ulp, the margin is ~1e9 ulps
+        self._unbounded_sq = np.array(limits) ** 2 * (1.0 - 1e-9)
+
+    def thrust_z(self, index: np.ndarray, thrust_n: list[Any]) -> np.ndarray:
+        """``encode(ThrustCommand(thrust_n[k]), vcfgs[index[k]]).z`` for every k."""
+        t = np.array([x if type(x) is float else _float_or_nan(x) for x in thrust_n],
+                     dtype=float)
+        t[~np.isfinite(t)] = 0.0
+        fwd, rev = self._forward[index], self._reverse[index]
+        t = np.maximum(-rev, np.minimum(fwd, t))  # bounded_thrust
+        z = manual_control_z_from_thrusts(t, fwd, rev, self._deadzone[index])
+        for k in np.flatnonzero(~self._linear[index]).tolist():  # a throttle curve
+            v = self.vcfgs[int(index[k])]
+            z[k] = manual_control_z_from_thrust(float(t[k]), v.forward_thrust_limit_n,
+                                                v.reverse_thrust_limit_n, v.throttle_map)
+        return z
+
+    def velocity_ned(self, index: np.ndarray, velocity_enu: np.ndarray
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """For ``VelocityCommand(velocity_enu[k])`` to vessel ``index[k]`` (rows of float
+        ENU vectors): whether :func:`encode` gives a :class:`SendVelocity` (finite), and its
+        north and east components for every k (meaningful where kept)."""
+        ned = ned_from_enu(np.asarray(velocity_enu, dtype=float).T)
+        vn, ve = ned[0], ned[1]
+        keep = np.isfinite(vn) & np.isfinite(ve)
+        with np.errstate(over="ignore", invalid="ignore"):
+            slow = (vn * vn + ve * ve) < self._unbounded_sq[index]
+        for k in np.flatnonzero(keep & ~slow).tolist():  # at or over the speed limit
+            vn[k], ve[k] = bounded_velocity(float(vn[k]), float(ve[k]),
+                                            self.vcfgs[int(index[k])].max_speed_mps)
+        return keep, vn, ve
+
+
+def _float_or_nan(x: Any) -> float:
+    """``float(x)``, NaN if it is not a number (:func:`bounded_thrust` makes that 0 N)."""
+    try:
+        return float(x)
+    except (TypeError, ValueError):
+        return math.nan
+
+
 # --- acknowledgement -> what the ground station now believes ----------------------------------
 @dataclass(frozen=True)
 class CommandOutcome:
@@ -268,6 +335,7 @@ def refusal(what: str, result: int | None, attempts: int) -> str:
 
 __all__ = [
     "CommandOutcome",
+    "FleetCodec",
     "LatchWithoutGripper",
     "RejectCommand",
     "RunCommandLong",

@@ -469,3 +469,28 @@ class VesselLink:
             if gap < 128:  # larger: duplicate/reordered packet, not 200+ losses
                 self._lost += gap
         self._last_seq[comp] = seq
+
+
+def send_packed(links: list[VesselLink], frames: list[bytes], seqs: list[int]
+                ) -> list[bool | None]:
+    """:meth:`VesselLink.send_fields`' own path for frames packed ahead (issue 12, gcs/
+    command_batch.py), one per link: ``frames[k]`` with sequence number ``seqs[k]`` sent on
+    ``links[k]`` if that link packs its frames itself (unsigned ``udpout:``, ``send`` not
+    wrapped) and its codec is still at ``seqs[k]``. Per link: True sent, False closed,
+    None nothing sent (send it the per-frame way)."""
+    out: list[bool | None] = []
+    for link, frame, seq in zip(links, frames, seqs, strict=True):
+        mav, dest = link._conn.mav, link._udp_dest
+        if dest is None or mav.signing.sign_outgoing or "send" in link.__dict__:
+            out.append(None)
+        elif link._closed:
+            out.append(False)
+        else:
+            with link._send_lock:
+                if mav.seq != seq:
+                    out.append(None)
+                    continue
+                link._write_udp(mav, frame, dest)
+                link._tx += 1
+            out.append(True)
+    return out

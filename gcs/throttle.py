@@ -84,3 +84,29 @@ def manual_control_z_from_thrust(
     """
     f = throttle_fraction_from_thrust(thrust_n, forward_limit_n, reverse_limit_n, tmap)
     return manual_control_z_from_fraction(f, tmap.deadzone_us)
+
+
+def manual_control_z_from_thrusts(
+    thrust_n: np.ndarray, forward_limit_n: np.ndarray, reverse_limit_n: np.ndarray,
+    deadzone_us: np.ndarray,
+) -> np.ndarray:
+    """:func:`manual_control_z_from_thrust` for many linear maps at once, bit for bit:
+    thrusts already within their limits (finite, -reverse..forward), one vessel's limits and
+    dead zone per element (all ``kind = "linear"``); the same float operations in the same
+    order, rounded half to even as ``round`` does.
+
+    >>> manual_control_z_from_thrusts(np.array([500.0, 250.0, -150.0, 0.0]),
+    ...     np.full(4, 500.0), np.full(4, 300.0), np.full(4, 30.0)).tolist()
+    [1000, 530, -530, 0]
+    """
+    t = np.asarray(thrust_n, dtype=float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        f = np.where(t >= 0, np.minimum(t / forward_limit_n, 1.0),
+                     np.maximum(t / reverse_limit_n, -1.0))
+    f[np.abs(t) < 1e-9] = 0.0  # zero thrust is zero throttle
+    a = np.abs(f)
+    pwm_offset = deadzone_us + a * ((RC_MAX_US - RC_TRIM_US) - deadzone_us)
+    z = np.rint(np.minimum(np.maximum(Z_PER_US * (np.sign(f) * pwm_offset), -Z_LIMIT),
+                           Z_LIMIT))
+    z[a < 1e-6] = 0.0
+    return z.astype(np.int64)

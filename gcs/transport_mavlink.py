@@ -54,7 +54,7 @@ from asv_interface.config import MissionConfig
 from asv_interface.frames import GeodeticOrigin, yaw_ned_from_theta_enu
 from asv_interface.mavlink_vocab import MSG_ID_ATTITUDE, MSG_ID_GLOBAL_POSITION_INT
 from asv_interface.signing import SigningState, read_key_file
-from gcs.command_codec import SendThrottle, encode
+from gcs.command_batch import TickSender
 from gcs.command_pool import CommandPool
 from gcs.commands import CommandResult, VesselCommands
 from gcs.link import LinkStats, VesselLink
@@ -69,7 +69,6 @@ from gcs.vessel import (
     VesselState,
 )
 from gcs.vessel_channel import (
-    EXECUTE,
     MSG_ID_LOCAL_POSITION_NED,
     MSG_ID_SERVO_OUTPUT_RAW,
     VesselChannel,
@@ -304,19 +303,12 @@ class MavlinkFleetTransport:
         """Each command through :func:`gcs.command_codec.encode`, then executed as its wire
         action: setpoints and throttle sent at once, acknowledged commands queued to the
         vessel's job queue (an equal one still pending is dropped)."""
-        vessels = self.vessels
-        n = len(vessels)
+        sender = self.__dict__.get("_tick_sender")
         try:
-            for index, cmd in () if self._closed else commands:
-                if not 0 <= index < n:
-                    raise ValueError(f"command for vessel index {index}: only {n} vessels")
-                ch = vessels[index]
-                assert ch.vcfg is not None
-                action = encode(cmd, ch.vcfg)
-                if type(action) is SendThrottle:  # the per-tick case, without EXECUTE's hop
-                    ch.commands.send_manual_control(action.z)
-                elif action is not None:
-                    EXECUTE[type(action)](ch, action)
+            if not self._closed:
+                if sender is None:  # gcs.command_batch: the tick's setpoints in one pass
+                    sender = self._tick_sender = TickSender(self.vessels)
+                sender.apply(commands)
         finally:
             self.hub.release_receive()
 

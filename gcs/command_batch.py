@@ -1,0 +1,160 @@
+"""A tick's commands to the fleet, the per-tick setpoints encoded and packed in one pass
+(issue 12), for :meth:`gcs.transport_mavlink.MavlinkFleetTransport.apply`.
+
+Each command does what :func:`gcs.command_codec.encode` and its wire action
+(:data:`gcs.vessel_channel.EXECUTE`) do with it, in the order given. A run of consecutive
+ThrustCommands (or VelocityCommands with a float ENU vector) is one batch: encoded by
+:class:`gcs.command_codec.FleetCodec` (the same values, bit for bit), packed by
+:mod:`asv_interface.mavlink_batch` (the same bytes as
+:meth:`gcs.link.VesselLink.send_fields` packs) with each link's current sequence number,
+then sent one datagram per vessel (:func:`gcs.link.send_packed`, under the
+link's send lock). What the batch does not pack goes the per-frame way, exactly as before:
+a link that signs, is not ``udpout:``, or whose ``send`` is wrapped (the run's MAVLink
+recording), and a frame whose sequence number moved on between packing and sending
+(another thread sent first). Any other command, and a batch whose encoding raises, runs
+through ``encode`` one command at a time.
+"""
+
+from __future__ import annotations
+
+import operator
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from asv_interface.mavlink_batch import MANUAL_CONTROL_BATCH, SET_POSITION_TARGET_LOCAL_NED_BATCH
+from asv_interface.mavlink_vocab import MAV_FRAME_LOCAL_NED, TYPE_MASK_VELOCITY_ONLY
+from gcs.command_codec import FleetCodec, SendThrottle, encode
+from gcs.link import send_packed
+from gcs.vessel import AddressedCommand, ThrustCommand, VelocityCommand
+from gcs.vessel_channel import EXECUTE, VesselChannel
+
+
+def _batchable(cmd: Any) -> type | None:
+    """The batch ``cmd`` belongs to (its type), or None: one at a time."""
+    t = type(cmd)
+    if t is ThrustCommand:
+        return t
+    if t is VelocityCommand:
+        v = cmd.velocity_world_mps
+        if type(v) is np.ndarray and v.shape == (2,) and v.dtype == np.float64:
+            return t
+    return None
+
+
+class TickSender:
+    """The fleet's channels (``channels[i]`` is vessel ``i``) and their :class:`FleetCodec`."""
+
+    def __init__(self, channels: Sequence[VesselChannel]) -> None:
+        self.channels = channels  # the transport's own list: looked at on every apply
+        self._vcfgs: tuple[Any, ...] = ()
+        self._links: list[Any] = []
+        self._refresh()
+
+    def _refresh(self) -> None:
+        """The codec and per-link columns again if a channel's config or link changed."""
+        vcfgs = tuple(ch.vcfg for ch in self.channels)
+        links = [ch.link for ch in self.channels]
+        if (len(vcfgs) == len(self._vcfgs) and all(map(operator.is_, vcfgs, self._vcfgs))
+                and all(map(operator.is_, links, self._links))):
+            return
+        if any(v is None for v in vcfgs):
+            raise ValueError("every vessel channel needs its vessel config")
+        self.codec = FleetCodec(vcfgs)
+        self._vcfgs, self._links = vcfgs, links
+        self._mavs = [ln.mav for ln in links]
+        self._targets = np.array([ln.target_sysid for ln in links])
+        self._target_comps = np.array([ln.target_compid for ln in links])
+
+    def apply(self, commands: Sequence[AddressedCommand]) -> None:
+        """Execute ``commands`` in order (the batches as runs; see the module docstring)."""
+        self._refresh()
+        n = len(self.channels)
+        batch: list[tuple[int, Any]] = []
+        kind: type | None = None
+        try:
+            for index, cmd in commands:
+                if not 0 <= index < n:
+                    raise ValueError(f"command for vessel index {index}: only {n} vessels")
+                k = _batchable(cmd)
+                if k is not None and (k is kind or not batch):
+                    kind = k
+                    batch.append((index, cmd))
+                    continue
+                if batch:
+                    b, batch = batch, []
+                    self._flush(kind, b)
+                if k is not None:
+                    kind = k
+                    batch.append((index, cmd))
+                else:
+                    self._one(index, cmd)
+        finally:
+            if batch:
+                self._flush(kind, batch)
+
+    def _one(self, index: int, cmd: Any) -> None:
+        ch = self.channels[index]
+        assert ch.vcfg is not None
+        action = encode(cmd, ch.vcfg)
+        if type(action) is SendThrottle:  # the per-tick case, without EXECUTE's hop
+            ch.commands.send_manual_control(action.z)
+        elif action is not None:
+            EXECUTE[type(action)](ch, action)
+
+    def _flush(self, kind: type | None, batch: list[tuple[int, Any]]) -> None:
+        index = np.fromiter((i for i, _ in batch), dtype=np.intp, count=len(batch))
+        try:
+            if kind is ThrustCommand:
+                z = self.codec.thrust_z(index, [c.thrust_n for _, c in batch])
+            else:
+                keep, vn, ve = self.codec.velocity_ned(
+                    index, np.array([c.velocity_world_mps for _, c in batch]))
+        except Exception:  # noqa: BLE001 - one at a time raises it where encode did
+            for i, c in batch:
+                self._one(i, c)
+            return
+        if kind is ThrustCommand:
+            self._send_throttles(index, z)
+        else:
+            rows = np.flatnonzero(keep)
+            self._send_velocities(index[rows], vn[rows], ve[rows])
+
+    def _columns(self, rows: list[int]) -> tuple[list[Any], list[int], list[int], list[int]]:
+        """Per row: its link, the codec's sequence number, source system and component."""
+        links, mavs = self._links, self._mavs
+        return ([links[i] for i in rows], [mavs[i].seq for i in rows],
+                [mavs[i].srcSystem for i in rows], [mavs[i].srcComponent for i in rows])
+
+    def _send_throttles(self, index: np.ndarray, z: np.ndarray) -> None:
+        rows = index.tolist()
+        links, seqs, systems, comps = self._columns(rows)
+        frames = MANUAL_CONTROL_BATCH.frames(seqs, systems, comps,
+                                             {"z": z, "target": self._targets[index]})
+        chans = self.channels
+        for k, sent in enumerate(send_packed(links, frames, seqs)):
+            if sent:
+                chans[rows[k]].commands.manual_controls_sent += 1
+            elif sent is None:  # the per-frame way: what it did before
+                chans[rows[k]].commands.send_manual_control(int(z[k]))
+
+    def _send_velocities(self, index: np.ndarray, vn: np.ndarray, ve: np.ndarray) -> None:
+        if not len(index):
+            return
+        rows = index.tolist()
+        links, seqs, systems, comps = self._columns(rows)
+        frames = SET_POSITION_TARGET_LOCAL_NED_BATCH.frames(seqs, systems, comps, {
+            "time_boot_ms": [ln.time_boot_ms() for ln in links], "vx": vn, "vy": ve,
+            "type_mask": TYPE_MASK_VELOCITY_ONLY, "target_system": self._targets[index],
+            "target_component": self._target_comps[index],
+            "coordinate_frame": MAV_FRAME_LOCAL_NED})
+        chans = self.channels
+        for k, sent in enumerate(send_packed(links, frames, seqs)):
+            if sent:
+                chans[rows[k]].commands.setpoints_sent += 1
+            elif sent is None:
+                chans[rows[k]].commands.send_velocity_ned(float(vn[k]), float(ve[k]))
+
+
+__all__ = ["TickSender"]
