@@ -15,6 +15,8 @@ manipulation phase with the initial phantoms as its attachment poses; the tick i
 
 Per tick, CPU time (``time.thread_time``) of the one thread doing the work:
 
+- ``apply_velocity``: one ``apply`` of N VelocityCommands (the engagement's
+  SET_POSITION_TARGET_LOCAL_NED), after the tick, not part of it;
 - ``rx``: delivering one tick of every vessel's and the tracker's telemetry (sendto from
   the sinks + each link's ``hub_readable``: parse, checks, cache, listeners);
 - ``observe``, ``geometry``, ``allocate`` (including building the commands), ``apply``;
@@ -42,8 +44,10 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 _ROOT = Path(__file__).resolve().parents[1]
-CASES = ("rx", "observe", "geometry", "allocate", "apply", "tick")
+CASES = ("rx", "observe", "geometry", "allocate", "apply", "tick", "apply_velocity")
 
 
 def _vessel_frames(mav: Any, k: int, lat: int, lon: int, yaw: float) -> list[bytes]:
@@ -126,9 +130,24 @@ class _TickRig:
         c5 = tt()
         out.update(observe=c2 - c1, geometry=c3 - c2, allocate=c4 - c3, apply=c5 - c4,
                    tick=c5 - c1)
+        out["apply_velocity"] = self.apply_velocity()
         for s in self.sinks:
             _drain(s)
         return out
+
+    def apply_velocity(self) -> float:
+        """CPU s of one ``apply`` of an engagement tick's N VelocityCommands
+        (SET_POSITION_TARGET_LOCAL_NED): speeds 0.5, 0.75, 1.0 and 1.25 x the vessel's max
+        speed (capped), in all directions; not part of ``tick``."""
+        from gcs.vessel import VelocityCommand
+
+        cmds = []
+        for i, v in enumerate(self.tr.cfg.vessels):
+            speed, a = v.max_speed_mps * (0.5 + 0.25 * (i % 4)), 0.7 * i + 0.01 * self.k
+            cmds.append((i, VelocityCommand(np.array([speed * np.cos(a), speed * np.sin(a)]))))
+        c0 = time.thread_time()
+        self.tr.apply(cmds)
+        return time.thread_time() - c0
 
     def close(self) -> None:
         self.tr.close()

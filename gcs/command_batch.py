@@ -30,6 +30,8 @@ from gcs.link import send_packed
 from gcs.vessel import AddressedCommand, ThrustCommand, VelocityCommand
 from gcs.vessel_channel import EXECUTE, VesselChannel
 
+_VCFG, _LINK = operator.attrgetter("vcfg"), operator.attrgetter("link")
+
 
 def _batchable(cmd: Any) -> type | None:
     """The batch ``cmd`` belongs to (its type), or None: one at a time."""
@@ -54,18 +56,25 @@ class TickSender:
 
     def _refresh(self) -> None:
         """The codec and per-link columns again if a channel's config or link changed."""
-        vcfgs = tuple(ch.vcfg for ch in self.channels)
-        links = [ch.link for ch in self.channels]
-        if (len(vcfgs) == len(self._vcfgs) and all(map(operator.is_, vcfgs, self._vcfgs))
-                and all(map(operator.is_, links, self._links))):
-            return
+        chans = self.channels
+        try:  # the same objects (or equal configs): nothing to do
+            if (tuple(map(_VCFG, chans)) == self._vcfgs
+                    and list(map(_LINK, chans)) == self._links):
+                return
+        except ValueError:  # configs with different arrays: not equal
+            pass
+        vcfgs = tuple(ch.vcfg for ch in chans)
         if any(v is None for v in vcfgs):
             raise ValueError("every vessel channel needs its vessel config")
         self.codec = FleetCodec(vcfgs)
-        self._vcfgs, self._links = vcfgs, links
-        self._mavs = [ln.mav for ln in links]
+        self._vcfgs = vcfgs
+        self._links = links = [ch.link for ch in chans]
+        self._mavs = [ln.mav for ln in links]  # a link's codec is its own for its life
+        self._systems = [m.srcSystem for m in self._mavs]
+        self._comps = [m.srcComponent for m in self._mavs]
         self._targets = np.array([ln.target_sysid for ln in links])
         self._target_comps = np.array([ln.target_compid for ln in links])
+        self._all = list(range(len(links)))
 
     def apply(self, commands: Sequence[AddressedCommand]) -> None:
         """Execute ``commands`` in order (the batches as runs; see the module docstring)."""
@@ -77,7 +86,7 @@ class TickSender:
             for index, cmd in commands:
                 if not 0 <= index < n:
                     raise ValueError(f"command for vessel index {index}: only {n} vessels")
-                k = _batchable(cmd)
+                k = ThrustCommand if type(cmd) is ThrustCommand else _batchable(cmd)
                 if k is not None and (k is kind or not batch):
                     kind = k
                     batch.append((index, cmd))
@@ -123,9 +132,12 @@ class TickSender:
 
     def _columns(self, rows: list[int]) -> tuple[list[Any], list[int], list[int], list[int]]:
         """Per row: its link, the codec's sequence number, source system and component."""
-        links, mavs = self._links, self._mavs
+        mavs = self._mavs
+        if rows == self._all:  # the usual tick: every vessel once, in order
+            return self._links, [m.seq for m in mavs], self._systems, self._comps
+        links, systems, comps = self._links, self._systems, self._comps
         return ([links[i] for i in rows], [mavs[i].seq for i in rows],
-                [mavs[i].srcSystem for i in rows], [mavs[i].srcComponent for i in rows])
+                [systems[i] for i in rows], [comps[i] for i in rows])
 
     def _send_throttles(self, index: np.ndarray, z: np.ndarray) -> None:
         rows = index.tolist()

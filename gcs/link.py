@@ -471,16 +471,14 @@ class VesselLink:
         self._last_seq[comp] = seq
 
 
-def send_packed(links: list[VesselLink], frames: list[bytes], seqs: list[int]
-                ) -> list[bool | None]:
-    """:meth:`VesselLink.send_fields`' own path for frames packed ahead (issue 12, gcs/
-    command_batch.py), one per link: ``frames[k]`` with sequence number ``seqs[k]`` sent on
-    ``links[k]`` if that link packs its frames itself (unsigned ``udpout:``, ``send`` not
-    wrapped) and its codec is still at ``seqs[k]``. Per link: True sent, False closed,
-    None nothing sent (send it the per-frame way)."""
-    out: list[bool | None] = []
+def send_packed(links: list[VesselLink], frames: list[bytes], seqs: list[int]) -> list[Any]:
+    """:meth:`VesselLink.send_fields`' own path for frames packed ahead (gcs/command_batch.py):
+    ``frames[k]`` with seq ``seqs[k]`` on ``links[k]`` if it packs its frames itself and is
+    still at ``seqs[k]``. True sent, False closed, None not sent (go the per-frame way)."""
+    out: list[bool | None] = []  # per link
     for link, frame, seq in zip(links, frames, seqs, strict=True):
-        mav, dest = link._conn.mav, link._udp_dest
+        conn = link._conn
+        mav, dest = conn.mav, link._udp_dest
         if dest is None or mav.signing.sign_outgoing or "send" in link.__dict__:
             out.append(None)
         elif link._closed:
@@ -490,7 +488,13 @@ def send_packed(links: list[VesselLink], frames: list[bytes], seqs: list[int]
                 if mav.seq != seq:
                     out.append(None)
                     continue
-                link._write_udp(mav, frame, dest)
+                try:  # noqa: SIM105 - _write_udp's statements inline (240 frames a tick)
+                    conn.port.sendto(frame, dest)
+                except OSError:
+                    pass
+                mav.seq = (seq + 1) % 256
+                mav.total_packets_sent += 1
+                mav.total_bytes_sent += len(frame)
                 link._tx += 1
             out.append(True)
     return out
