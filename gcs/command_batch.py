@@ -3,7 +3,8 @@
 
 Each command does what :func:`gcs.command_codec.encode` and its wire action
 (:data:`gcs.vessel_channel.EXECUTE`) do with it, in the order given. A run of consecutive
-ThrustCommands (or VelocityCommands with a float ENU vector) is one batch: encoded by
+ThrustCommands (or VelocityCommands with a float ENU vector, or
+HeadingSpeedCommands) is one batch: encoded by
 :class:`gcs.command_codec.FleetCodec` (the same values, bit for bit), packed by
 :mod:`asv_interface.mavlink_batch` (the same bytes as
 :meth:`gcs.link.VesselLink.send_fields` packs) with each link's current sequence number,
@@ -17,17 +18,23 @@ through ``encode`` one command at a time.
 
 from __future__ import annotations
 
+import math
 import operator
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
 
 from asv_interface.mavlink_batch import MANUAL_CONTROL_BATCH, SET_POSITION_TARGET_LOCAL_NED_BATCH
-from asv_interface.mavlink_vocab import MAV_FRAME_LOCAL_NED, TYPE_MASK_VELOCITY_ONLY
+from asv_interface.mavlink_vocab import (
+    MAV_FRAME_LOCAL_NED,
+    TYPE_MASK_VELOCITY_ONLY,
+    TYPE_MASK_VELOCITY_YAW,
+)
 from gcs.command_codec import FleetCodec, SendThrottle, encode
+from gcs.commands import VesselCommands
 from gcs.link import send_packed
-from gcs.vessel import AddressedCommand, ThrustCommand, VelocityCommand
+from gcs.vessel import AddressedCommand, HeadingSpeedCommand, ThrustCommand, VelocityCommand
 from gcs.vessel_channel import EXECUTE, VesselChannel
 
 _VCFG, _LINK = operator.attrgetter("vcfg"), operator.attrgetter("link")
@@ -36,7 +43,7 @@ _VCFG, _LINK = operator.attrgetter("vcfg"), operator.attrgetter("link")
 def _batchable(cmd: Any) -> type | None:
     """The batch ``cmd`` belongs to (its type), or None: one at a time."""
     t = type(cmd)
-    if t is ThrustCommand:
+    if t is ThrustCommand or t is HeadingSpeedCommand:
         return t
     if t is VelocityCommand:
         v = cmd.velocity_world_mps
@@ -117,18 +124,31 @@ class TickSender:
         try:
             if kind is ThrustCommand:
                 z = self.codec.thrust_z(index, [c.thrust_n for _, c in batch])
-            else:
+            elif kind is VelocityCommand:
                 keep, vn, ve = self.codec.velocity_ned(
                     index, np.array([c.velocity_world_mps for _, c in batch]))
+            else:
+                actions = self.codec.heading_speed(index, [c for _, c in batch])
         except Exception:  # noqa: BLE001 - one at a time raises it where encode did
             for i, c in batch:
                 self._one(i, c)
             return
         if kind is ThrustCommand:
             self._send_throttles(index, z)
-        else:
+        elif kind is VelocityCommand:
             rows = np.flatnonzero(keep)
-            self._send_velocities(index[rows], vn[rows], ve[rows])
+            vn, ve = vn[rows], ve[rows]
+            self._send_setpoints(index[rows], vn, ve, 0.0, TYPE_MASK_VELOCITY_ONLY,
+                                 lambda c, k: c.send_velocity_ned(float(vn[k]), float(ve[k])))
+        else:
+            rows = np.flatnonzero([a is not None for a in actions])
+            sent: list[Any] = [actions[k] for k in rows.tolist()]
+            # what send_heading_speed_ned sends for them (the yaw wrapped once more)
+            yaw = [math.remainder(a.yaw_ned_rad, 2.0 * math.pi) for a in sent]
+            self._send_setpoints(index[rows], [a.speed_mps for a in sent], 0.0, yaw,
+                                 TYPE_MASK_VELOCITY_YAW,
+                                 lambda c, k: c.send_heading_speed_ned(sent[k].yaw_ned_rad,
+                                                                       sent[k].speed_mps))
 
     def _columns(self, rows: list[int]) -> tuple[list[Any], list[int], list[int], list[int]]:
         """Per row: its link, the codec's sequence number, source system and component."""
@@ -151,14 +171,17 @@ class TickSender:
             elif sent is None:  # the per-frame way: what it did before
                 chans[rows[k]].commands.send_manual_control(int(z[k]))
 
-    def _send_velocities(self, index: np.ndarray, vn: np.ndarray, ve: np.ndarray) -> None:
+    def _send_setpoints(self, index: np.ndarray, vx: Any, vy: Any, yaw: Any, type_mask: int,
+                        one: Callable[[VesselCommands, int], Any]) -> None:
+        """SET_POSITION_TARGET_LOCAL_NED to vessels ``index`` (``one(commands, k)``: row k
+        the per-frame way)."""
         if not len(index):
             return
         rows = index.tolist()
         links, seqs, systems, comps = self._columns(rows)
         frames = SET_POSITION_TARGET_LOCAL_NED_BATCH.frames(seqs, systems, comps, {
-            "time_boot_ms": [ln.time_boot_ms() for ln in links], "vx": vn, "vy": ve,
-            "type_mask": TYPE_MASK_VELOCITY_ONLY, "target_system": self._targets[index],
+            "time_boot_ms": [ln.time_boot_ms() for ln in links], "vx": vx, "vy": vy,
+            "yaw": yaw, "type_mask": type_mask, "target_system": self._targets[index],
             "target_component": self._target_comps[index],
             "coordinate_frame": MAV_FRAME_LOCAL_NED})
         chans = self.channels
@@ -166,7 +189,7 @@ class TickSender:
             if sent:
                 chans[rows[k]].commands.setpoints_sent += 1
             elif sent is None:
-                chans[rows[k]].commands.send_velocity_ned(float(vn[k]), float(ve[k]))
+                one(chans[rows[k]].commands, k)
 
 
 __all__ = ["TickSender"]

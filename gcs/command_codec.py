@@ -276,6 +276,13 @@ class FleetCodec:
                                             self.vcfgs[int(index[k])].max_speed_mps)
         return keep, vn, ve
 
+    def heading_speed(self, index: np.ndarray, cmds: list[HeadingSpeedCommand]
+                      ) -> list[SendHeadingSpeed | None]:
+        """``encode(cmds[k], vcfgs[index[k]])`` for every k (the scalar function itself:
+        without the dispatch, the frame is what a batch saves here)."""
+        vs = self.vcfgs
+        return [_heading_speed(c, vs[i]) for c, i in zip(cmds, index.tolist(), strict=True)]
+
 
 def _float_or_nan(x: Any) -> float:
     """``float(x)``, NaN if it is not a number (:func:`bounded_thrust` makes that 0 N)."""

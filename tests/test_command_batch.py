@@ -1,9 +1,10 @@
 """gcs.command_batch: ``MavlinkFleetTransport.apply`` with a tick's setpoints batched sends
 what the per-command path (``encode`` + the wire action, as apply did before) sends, datagram
-for datagram: any sequence numbers (the wrap too), thrusts and velocities incl. zero, NaN,
-infinite, out-of-range and non-float values, throttle curves, other commands in between, a
-vessel index out of range (the commands before it are sent, then ValueError), signed links
-(each frame signed, exactly), a link whose ``send`` is wrapped, and a closed link."""
+for datagram: any sequence numbers (the wrap too); thrusts, velocities, headings and speeds
+incl. zero, NaN, infinite, out-of-range and non-float values; throttle curves; other
+commands in between; a vessel index out of range (the commands before it are sent, then
+ValueError); signed links (each frame signed, exactly); a link whose ``send`` is wrapped;
+a closed link."""
 
 from __future__ import annotations
 
@@ -103,7 +104,7 @@ _ODD_VELOCITY = st.sampled_from([[0.5, 0.25], np.array([1.0, 2.0, 3.0]), "x",
 _COMMAND = st.one_of(
     _THRUST.map(ThrustCommand), _VELOCITY.map(VelocityCommand),
     _ODD_VELOCITY.map(VelocityCommand),
-    st.tuples(_VALUE, _VALUE).map(lambda hs: HeadingSpeedCommand(*hs)))
+    st.tuples(_VALUE | st.just("x"), _VALUE).map(lambda hs: HeadingSpeedCommand(*hs)))
 
 
 def _setup(rig: _Rig, seqs: list[int], signed: list[bool], curves: list[bool],
