@@ -18,69 +18,73 @@ import numpy as np
 
 from controllers.angles import wrap_angle_rad
 from controllers.engagement.config import EngagementConfig
-from controllers.engagement.docking_paths import _Path, _Plan
+from controllers.engagement.docking_paths import _Plan
 from controllers.engagement.geometry import _ray_hull_hits
 from controllers.engagement.state import EngagementState
+from controllers.engagement.track_table import TrackTable, interp_rows, search_rows
 from controllers.engagement.tracking import _ardupilot_speed, heading_offset_for_turn
 from controllers.hull import ConvexHull
 
 
 @dataclass(frozen=True)
 class _Windows:
-    """Samples ``i0 .. i2`` of each vessel's path, concatenated (group g = vessel g)."""
+    """Per vessel tracked, its rows of the :class:`TrackTable` ``tb`` (indices into it):
+    samples ``lo .. hi - 1`` of its path, of which ``lo .. p1 - 1`` the projection
+    window."""
 
-    xy: np.ndarray  # (p, 2)
-    s: np.ndarray  # (p,)
-    psi: np.ndarray  # (p,)
-    group: np.ndarray  # (p,) the vessel of each sample
-    starts: np.ndarray  # (k,) first sample of each vessel
-    counts: np.ndarray  # (k,) samples of each vessel
-    proj_counts: np.ndarray  # (k,) of which the projection window (i0 .. i1 - 1)
+    tb: TrackTable
+    lo: np.ndarray  # (k,)
+    p1: np.ndarray  # (k,)
+    hi: np.ndarray  # (k,)
     at_end: np.ndarray  # (k,) the window holds the path's last sample
     length_m: np.ndarray  # (k,)
 
 
-def _windows(paths: list[_Path], s_from: np.ndarray, s_to: np.ndarray,
+def _windows(tb: TrackTable, rows: np.ndarray, s_from: np.ndarray, s_to: np.ndarray,
              s_far: np.ndarray) -> _Windows:
-    """The samples of each path from about ``s_from - 0.5`` to ``s_far`` (the projection
-    window ends near ``s_to``, as :func:`_project_on_paths` documents)."""
-    xy, s, psi = [], [], []
-    k = len(paths)
-    counts = np.empty(k, int)
-    proj = np.empty(k, int)
-    at_end = np.empty(k, bool)
-    length = np.empty(k)
-    for g, path in enumerate(paths):
-        n = len(path.s)
-        i0, i1, i2 = (int(v) for v in np.searchsorted(path.s, (s_from[g] - 0.5, s_to[g],
-                                                                s_far[g])))
-        i1 += 1
-        i0 = min(max(0, i0), n - 2)
-        i1 = min(n, max(i1, i0 + 2))
-        i2 = min(n, max(i2 + 2, i1))
-        xy.append(path.xy[i0:i2])
-        s.append(path.s[i0:i2])
-        psi.append(path.psi[i0:i2])
-        counts[g], proj[g], at_end[g], length[g] = i2 - i0, i1 - i0, i2 == n, path.s[-1]
-    starts = np.cumsum(counts) - counts
-    return _Windows(np.concatenate(xy), np.concatenate(s), np.concatenate(psi),
-                    np.repeat(np.arange(k), counts), starts, counts, proj, at_end, length)
+    """The samples of each path (vessels ``rows`` of ``tb``) from about ``s_from - 0.5`` to
+    ``s_far`` (the projection window ends near ``s_to``, as :func:`_project_on_paths`
+    documents)."""
+    base, n = tb.start[rows], tb.count[rows]
+    k = len(rows)
+    got = search_rows(tb.s, np.tile(base, 3), np.tile(base + n, 3),
+                      np.concatenate([s_from - 0.5, s_to, s_far]), right=False)
+    i0, i1, i2 = got[:k] - base, got[k:2 * k] - base + 1, got[2 * k:] - base
+    i0 = np.minimum(np.maximum(0, i0), n - 2)
+    i1 = np.minimum(n, np.maximum(i1, i0 + 2))
+    i2 = np.minimum(n, np.maximum(i2 + 2, i1))
+    return _Windows(tb, base + i0, base + i1, base + i2, i2 == n, tb.length_m[rows])
+
+
+def _bracket(w: _Windows, q: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Where ``clip(q, 0, L)`` falls on each vessel's window (``q`` at or after the window's
+    first sample, before its last unless that ends the path): ``(q, j, j1, s_j, take f_j)``
+    for :func:`_at`."""
+    q = np.minimum(np.maximum(q, 0.0), w.length_m)
+    below = search_rows(w.tb.s, w.lo, w.hi, q, right=True) - w.lo
+    last = w.hi - 1
+    j = np.minimum(w.lo + np.maximum(below, 1) - 1, last)
+    end = j == last
+    j1 = np.minimum(j + 1, last)
+    xj = w.tb.s[j]
+    return q, j, j1, xj, end | (xj == q)
+
+
+def _at(w: _Windows, br: tuple[np.ndarray, ...], values: np.ndarray) -> np.ndarray:
+    """``np.interp(clip(q, 0, L), path.s, values)`` per vessel at the bracket ``br``."""
+    q, j, j1, xj, take = br
+    fj = values[j]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        slope = (values[j1] - fj) / (w.tb.s[j1] - xj)
+        mid = slope * (q - xj) + fj
+    return np.where(take, fj, mid)
 
 
 def _interp(w: _Windows, q: np.ndarray, values: np.ndarray) -> np.ndarray:
     """``np.interp(clip(q, 0, L), path.s, values)`` per vessel, inside its window (``q`` at
-    or after the window's first sample, before its last unless that ends the path)."""
-    q = np.minimum(np.maximum(q, 0.0), w.length_m)
-    below = np.add.reduceat((w.s <= q[w.group]).astype(np.int64), w.starts)
-    last = w.starts + w.counts - 1
-    j = np.minimum(w.starts + np.maximum(below, 1) - 1, last)
-    end = j == last
-    j1 = np.minimum(j + 1, last)
-    xj, fj = w.s[j], values[j]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        slope = (values[j1] - fj) / (w.s[j1] - xj)
-        mid = slope * (q - xj) + fj
-    return np.where(end | (xj == q), fj, mid)
+    or after the window's first sample, before its last unless that ends the path);
+    ``values`` a column of the table."""
+    return _at(w, _bracket(w, q), values)
 
 
 def _project_on_paths(w: _Windows, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray,
@@ -88,14 +92,15 @@ def _project_on_paths(w: _Windows, pos: np.ndarray) -> tuple[np.ndarray, np.ndar
     """Each vessel projected on its path's projection window (the nearest point of the
     segments between samples ``i0`` and ``i1 - 1``, the first on a tie): ``(s, heading there,
     cross-track offset (left of the path positive), the nearest point)``."""
-    k = len(w.starts)
-    segs = w.proj_counts - 1
+    k = len(w.lo)
+    tb = w.tb
+    segs = w.p1 - w.lo - 1
     seg_group = np.repeat(np.arange(k), segs)
     first_seg = np.cumsum(segs) - segs
-    a_idx = w.starts[seg_group] + np.arange(int(segs.sum())) - first_seg[seg_group]
-    a, b = w.xy[a_idx], w.xy[a_idx + 1]
-    ab = b - a
-    ab2 = np.maximum(ab[:, 0] * ab[:, 0] + ab[:, 1] * ab[:, 1], 1e-18)
+    a_idx = w.lo[seg_group] + np.arange(int(segs.sum())) - first_seg[seg_group]
+    a = np.column_stack([tb.x[a_idx], tb.y[a_idx]])
+    ab = tb.ab[a_idx]
+    ab2 = tb.ab2[a_idx]
     p = pos[seg_group]
     ap = p - a
     u = np.clip((ap[:, 0] * ab[:, 0] + ap[:, 1] * ab[:, 1]) / ab2, 0.0, 1.0)
@@ -107,8 +112,8 @@ def _project_on_paths(w: _Windows, pos: np.ndarray) -> tuple[np.ndarray, np.ndar
     cand = np.flatnonzero(is_min)
     j = cand[np.r_[True, seg_group[cand[1:]] != seg_group[cand[:-1]]]]
     i = a_idx[j]
-    s = w.s[i] + u[j] * (w.s[i + 1] - w.s[i])
-    psi = _interp(w, s, w.psi)
+    s = tb.s[i] + u[j] * (tb.s[i + 1] - tb.s[i])
+    psi = _interp(w, s, tb.psi)
     rel = pos - proj[j]
     cross = -np.sin(psi) * rel[:, 0] + np.cos(psi) * rel[:, 1]
     return s, psi, cross, proj[j]
@@ -138,6 +143,7 @@ def _track_many(
     run_on_s: float = 0.0,
     u_prev_mps: np.ndarray | None = None,
     step_s: float | None = None,
+    table: tuple[TrackTable, np.ndarray] | None = None,
 ) -> _Tracked:
     """Velocity commands on their plans for vessels at ``poses`` (their predicted poses when
     the command arrives); ``limits`` = (top speed, minimum turn radius, K_u) per vessel,
@@ -145,24 +151,26 @@ def _track_many(
     most ``accel_mps2``; none: unlimited). The speed is the schedule's own plus
     ``speed_feedback_fraction`` of its error, never running on past the stop point (path
     end or hull along the heading, less the stop margin) even if the command is late by
-    the run-on allowance."""
+    the run-on allowance. ``table``: the plans' :class:`TrackTable` and their rows in it
+    (built here if not given)."""
     v_max, r_min, k_u = limits
     k = len(plans)
     T = cfg.control_period_s
     pos, theta = poses[:, :2], poses[:, 2]
-    paths = [p.path for p in plans]
+    tb, rows = (TrackTable.build(tuple(plans)), np.arange(k)) if table is None else table
     s_to = s_hint + np.maximum(1.0, 3.0 * v_max * T)
     reach = np.maximum(cfg.pursuit_lookahead_m, cfg.pursuit_lookahead_s * v_max) + v_max * T
-    w = _windows(paths, s_hint, s_to, s_to + reach + 0.1)
+    w = _windows(tb, rows, s_hint, s_to, s_to + reach + 0.1)
     s, psi, cross, _ = _project_on_paths(w, pos)
     heading_err = np.asarray(wrap_angle_rad(theta - psi), float).reshape(k)
-    ref = np.array([np.interp((t_plan, t_plan + T), p.sched_t, p.sched_s, right=p.path.length_m)
-                    for p in plans]).reshape(k, 2)
+    lo, hi = tb.sched_start[rows], tb.sched_start[rows] + tb.sched_count[rows]
+    ref = interp_rows(tb.sched_t, tb.sched_s, np.tile(lo, 2), np.tile(hi, 2),
+                      np.repeat([t_plan, t_plan + T], k), np.tile(w.length_m, 2))
+    ref = ref.reshape(2, k).T
     u = ref[:, 1] - ref[:, 0]
     u = u / T + cfg.speed_feedback_fraction * (ref[:, 0] - s) / T
     u = np.minimum(np.maximum(u, 0.0), v_max)
-    stop_back = np.array([p.stop_back_m for p in paths])
-    to_stop = w.length_m - s - stop_back
+    to_stop = w.length_m - s - tb.stop_back_m[rows]
     ray, cos_in = _ray_hull_hits(pos, np.column_stack([np.cos(theta), np.sin(theta)]), hull)
     hit = np.isfinite(ray)
     to_stop = np.where(hit, np.minimum(to_stop, ray - cfg.stop_margin_m
@@ -173,7 +181,7 @@ def _track_many(
     u = np.minimum(u, np.maximum(0.0, to_stop) / (T + run_on_s))
     moving = u > 1e-9
     u = np.where(moving, u, 0.0)
-    s_term = np.array([p.s_terminal for p in paths])
+    s_term = tb.s_terminal[rows]
     if cfg.vessel_response == "ardupilot":
         v = _pursuit_velocities(w, pos, s, u, s_term, cfg)
     else:
@@ -194,11 +202,13 @@ def _pursuit_velocities(w: _Windows, pos: np.ndarray, s: np.ndarray, u: np.ndarr
     ahead = np.where(terminal, np.minimum(ahead, np.maximum(cfg.terminal_lookahead_m,
                                                             length - s)), ahead)
     q = s + ahead
-    p_ahead = np.column_stack([_interp(w, q, w.xy[:, 0]), _interp(w, q, w.xy[:, 1])])
+    br = _bracket(w, q)
+    p_ahead = np.column_stack([_at(w, br, w.tb.x), _at(w, br, w.tb.y)])
     past = q > length
     if past.any():  # past the end: keep on the final line
-        psi_end = _interp(w, length, w.psi)
-        end = np.column_stack([_interp(w, length, w.xy[:, 0]), _interp(w, length, w.xy[:, 1])])
+        br = _bracket(w, length)
+        psi_end = _at(w, br, w.tb.psi)
+        end = np.column_stack([_at(w, br, w.tb.x), _at(w, br, w.tb.y)])
         beyond = end + (q - length)[:, None] * np.column_stack([np.cos(psi_end),
                                                                 np.sin(psi_end)])
         p_ahead = np.where(past[:, None], beyond, p_ahead)
@@ -215,7 +225,7 @@ def _heading_velocities(w: _Windows, theta: np.ndarray, s: np.ndarray, psi: np.n
     (:func:`heading_offset_for_turn`)."""
     r_min, k_u = turn
     T = cfg.control_period_s
-    psi_ahead = _interp(w, s + u * T, w.psi)
+    psi_ahead = _interp(w, s + u * T, w.tb.psi)
     terminal = s >= s_term
     fade = np.minimum(1.0, np.maximum(0.0, to_stop / cfg.terminal_heading_only_m))
     los = np.where(terminal, np.arctan2(cross, cfg.terminal_lookahead_m) * fade,
@@ -229,21 +239,32 @@ def _heading_velocities(w: _Windows, theta: np.ndarray, s: np.ndarray, psi: np.n
     return u[:, None] * np.column_stack([np.cos(ang), np.sin(ang)])
 
 
+def table_for(state: EngagementState) -> TrackTable:
+    """The state's :class:`TrackTable` if it was built for its plans, else a new one (once
+    per set of plans: the tick keeps it in the state it returns)."""
+    tb = state.track_table
+    return tb if tb is not None and tb.fits(state.plans) else TrackTable.build(state.plans)
+
+
 def _track_vessels(
     state: EngagementState,
     idx: list[int],
     poses: np.ndarray,
-    s_hint: list[float],
+    s_hint: list[float] | np.ndarray,
     t_plan: float,
     hull: ConvexHull,
     run_on_s: float,
     u_prev_mps: np.ndarray,
     step_s: float | None = None,
+    tb: TrackTable | None = None,
 ) -> _Tracked:
-    """:func:`_track_many` for the vessels ``idx`` of the state (each on its plan)."""
+    """:func:`_track_many` for the vessels ``idx`` of the state (each on its plan), on the
+    table ``tb`` of the state's plans (:func:`table_for` if not given)."""
     plans = [state.plans[i] for i in idx]
     assert all(p is not None for p in plans), "every vessel tracked has a plan"
     limits = (state.max_speed_mps[idx], state.min_turn_radius_m[idx],
               state.heading_gain_K_u[idx])
+    rows = np.asarray(idx, np.int64)
     return _track_many(plans, poses[idx], np.array(s_hint, float).reshape(len(idx)), t_plan,  # type: ignore[arg-type]
-                       limits, hull, state.config, run_on_s, u_prev_mps[idx], step_s)
+                       limits, hull, state.config, run_on_s, u_prev_mps[idx], step_s,
+                       (table_for(state) if tb is None else tb, rows))

@@ -12,10 +12,11 @@ import numpy as np
 
 from controllers.engagement.config import EngagementConfig
 from controllers.engagement.docking_paths import _Plan
-from controllers.engagement.fleet_tracking import _track_vessels
+from controllers.engagement.fleet_tracking import _track_vessels, table_for
 from controllers.engagement.geometry import _in_cone, _in_cone_many, _p13, _p13_many
 from controllers.engagement.link import LinkHistory
 from controllers.engagement.state import EngagementState
+from controllers.engagement.track_table import TrackTable
 from controllers.hull import ConvexHull
 
 REPLAN_CAP_FACTOR = 5  # new paths (any reason) per vessel at most this x max_passes
@@ -57,8 +58,9 @@ def _track_fleet(
     d_hulls = np.atleast_1d(hull.signed_distance_m(poses[:, :2])) if n else np.zeros(0)
     on_plan = [i for i in range(n) if not latched[i] and state.plans[i] is not None
                and fs.status[i] not in ("failed", "backing_off")]
+    tb = table_for(state)
     rows = _on_plan_rows(state, on_plan, poses, fs, t_plan, hull, link.run_on_s(cfg), prev,
-                         step_s)
+                         step_s, tb)
     for i in range(n):
         if latched[i]:
             fs.status[i] = "latched"
@@ -77,7 +79,8 @@ def _track_fleet(
     state = dataclasses.replace(state, progress_s=tuple(fs.progress), status=tuple(fs.status),
                                 astern_speed_mps=tuple(fs.astern),
                                 next_try_s=tuple(fs.next_try), events=tuple(fs.events),
-                                misses=tuple(fs.misses), ready_since_s=tuple(fs.ready_since))
+                                misses=tuple(fs.misses), ready_since_s=tuple(fs.ready_since),
+                                track_table=tb)
     return state, fs.v_cmd, fs.ready, fs.new_pass
 
 
@@ -94,6 +97,7 @@ def _on_plan_rows(
     run_on_s: float,
     prev: np.ndarray,
     step_s: float | None,
+    tb: TrackTable,
 ) -> dict[int, _Row]:
     """The tracker's output for the vessels on a plan, all tracked at once, per vessel:
     ``(v, s, cross_track, heading_error, speed, to_stop, s_ref now, ready by NOTES P13 and
@@ -101,7 +105,7 @@ def _on_plan_rows(
     if not idx:
         return {}
     tr = _track_vessels(state, idx, poses, [fs.progress[i] for i in idx], t_plan, hull,
-                        run_on_s, prev, step_s)
+                        run_on_s, prev, step_s, tb)
     targets = np.array([state.plans[i].target for i in idx])  # type: ignore[union-attr]
     ok, dist = _p13_many(poses[idx], targets, state.config)
     ok &= _in_cone_many(poses[idx], hull, state.config)

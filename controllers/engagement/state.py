@@ -14,6 +14,7 @@ from controllers.engagement.link import LinkHistory
 
 if TYPE_CHECKING:
     from controllers.engagement.plan_job import PlanJob
+    from controllers.engagement.track_table import TrackTable
 
 
 @dataclass(frozen=True, eq=False)
@@ -45,6 +46,8 @@ class EngagementState:
     # path: the same search again finds none (retries of a vessel that has not moved)
     failed_searches: tuple[tuple[int, np.ndarray], ...] = ()
     plan_job: PlanJob | None = None  # the plan being made (the fleet holds until it comes)
+    # the tracker's arrays of ``plans`` (a cache, built once per set of plans; not pickled)
+    track_table: TrackTable | None = None
 
     @property
     def failures(self) -> dict[int, str]:

@@ -10,7 +10,7 @@ import numpy as np
 
 from controllers.angles import wrap_angle_rad
 from controllers.engagement.config import EngagementConfig
-from controllers.engagement.fleet_tracking import _track_vessels
+from controllers.engagement.fleet_tracking import _track_vessels, table_for
 from controllers.engagement.geometry import _p13
 from controllers.engagement.link import LinkHistory, update_latency_estimate
 from controllers.engagement.paper_law import paper_engagement_velocity
@@ -296,10 +296,11 @@ def _track_new_passes(
     idx = [i for i in new_pass if state.plans[i] is not None and state.status[i] != "failed"]
     if not idx:
         return state
+    tb = table_for(state)
     tracked = _track_vessels(state, idx, poses, [0.0] * len(idx), t_plan, hull, run_on_s,
-                             _previous_speeds(state))
+                             _previous_speeds(state), tb=tb)
     progress = list(state.progress_s)
     for r, i in enumerate(idx):
         progress[i] = float(tracked.s[r])
         v_cmd[i] = tracked.v[r]
-    return dataclasses.replace(state, progress_s=tuple(progress))
+    return dataclasses.replace(state, progress_s=tuple(progress), track_table=tb)
