@@ -12,7 +12,7 @@ import numpy as np
 
 from controllers.engagement.config import EngagementConfig
 from controllers.engagement.docking_paths import _Plan
-from controllers.engagement.fleet_tracking import _track_vessels, table_for
+from controllers.engagement.fleet_tracking import _track_vessels, _Tracked, table_for
 from controllers.engagement.geometry import _in_cone, _in_cone_many, _p13, _p13_many
 from controllers.engagement.link import LinkHistory
 from controllers.engagement.state import EngagementState
@@ -59,9 +59,17 @@ def _track_fleet(
     on_plan = [i for i in range(n) if not latched[i] and state.plans[i] is not None
                and fs.status[i] not in ("failed", "backing_off")]
     tb = table_for(state)
-    rows = _on_plan_rows(state, on_plan, poses, fs, t_plan, hull, link.run_on_s(cfg), prev,
-                         step_s, tb)
+    op = _on_plan_rows(state, on_plan, poses, t_plan, hull, link.run_on_s(cfg), prev, step_s,
+                       tb, fs.progress)
+    rows: dict[int, _Row] = {}
+    settled: set[int] = set()
+    if op is not None:
+        keep = _settled(state, op, tb, fs.status)
+        settled = _apply_settled(fs, op, keep, cfg)
+        rows = _rows(op, ~keep)
     for i in range(n):
+        if i in settled:
+            continue
         if latched[i]:
             fs.status[i] = "latched"
             continue
@@ -87,32 +95,103 @@ def _track_fleet(
 _Row = tuple[np.ndarray, float, float, float, float, float, float, bool, float]
 
 
+@dataclass(frozen=True)
+class _OnPlan:
+    """The tracker's output for the vessels on a plan (arrays over ``idx``), and whether
+    each is ready by NOTES P13 and the latch's cone, with its distance to the attachment
+    point."""
+
+    idx: np.ndarray
+    tr: _Tracked
+    ok: np.ndarray
+    dist: np.ndarray
+
+
 def _on_plan_rows(
     state: EngagementState,
     idx: list[int],
     poses: np.ndarray,
-    fs: _FleetStep,
     t_plan: float,
     hull: ConvexHull,
     run_on_s: float,
     prev: np.ndarray,
     step_s: float | None,
     tb: TrackTable,
-) -> dict[int, _Row]:
-    """The tracker's output for the vessels on a plan, all tracked at once, per vessel:
-    ``(v, s, cross_track, heading_error, speed, to_stop, s_ref now, ready by NOTES P13 and
-    the latch's cone, distance to the attachment point)``."""
+    progress: list[float],
+) -> _OnPlan | None:
+    """The vessels on a plan, all tracked at once (None: no vessel on a plan)."""
     if not idx:
-        return {}
-    tr = _track_vessels(state, idx, poses, [fs.progress[i] for i in idx], t_plan, hull,
+        return None
+    tr = _track_vessels(state, idx, poses, [progress[i] for i in idx], t_plan, hull,
                         run_on_s, prev, step_s, tb)
     targets = np.array([state.plans[i].target for i in idx])  # type: ignore[union-attr]
     ok, dist = _p13_many(poses[idx], targets, state.config)
     ok &= _in_cone_many(poses[idx], hull, state.config)
-    cols = zip(tr.s.tolist(), tr.cross.tolist(), tr.heading_err.tolist(), tr.u.tolist(),
-               tr.to_stop.tolist(), tr.s_ref_now.tolist(), ok.tolist(), dist.tolist(),
-               strict=True)
-    return {i: (tr.v[r], *c) for r, (i, c) in enumerate(zip(idx, cols, strict=True))}
+    return _OnPlan(np.asarray(idx, np.int64), tr, ok, dist)
+
+
+def _rows(op: _OnPlan, which: np.ndarray) -> dict[int, _Row]:
+    """Per vessel of ``op`` (mask ``which``): ``(v, s, cross_track, heading_error, speed,
+    to_stop, s_ref now, ready, distance to the attachment point)`` for :func:`_step_on_plan`."""
+    r = np.flatnonzero(which)
+    tr = op.tr
+    cols = zip(tr.s[r].tolist(), tr.cross[r].tolist(), tr.heading_err[r].tolist(),
+               tr.u[r].tolist(), tr.to_stop[r].tolist(), tr.s_ref_now[r].tolist(),
+               op.ok[r].tolist(), op.dist[r].tolist(), strict=True)
+    return {i: (tr.v[k], *c) for k, i, c in zip(r.tolist(), op.idx[r].tolist(), cols,
+                                                 strict=True)}
+
+
+def _settled(state: EngagementState, op: _OnPlan, tb: TrackTable,
+             status: list[str]) -> np.ndarray:
+    """Which vessels of ``op`` :func:`_step_on_plan` would only keep on their way in the
+    status they have (``approaching`` / ``holding``: not ready, no missed run, no new pass,
+    no event), decided as arrays with its tests in the same arithmetic."""
+    cfg = state.config
+    tr, idx = op.tr, op.idx
+    s, cross, herr, u, to_stop = tr.s, np.abs(tr.cross), np.abs(tr.heading_err), tr.u, tr.to_stop
+    length, stop_back, s_term = tb.length_m[idx], tb.stop_back_m[idx], tb.s_terminal[idx]
+    ardupilot = cfg.vessel_response == "ardupilot"
+    near = stop_back + cfg.latch_distance_m
+    if ardupilot:
+        near = np.maximum(near, cfg.terminal_speed_mps * (state.latency_estimate_s
+                                                          + 3.0 * cfg.control_period_s))
+    arrived = tr.s_ref_now >= length - near
+    moving = u > 1e-9
+    ready = op.ok & ((op.dist <= near) | (to_stop <= cfg.latch_distance_m)
+                     | (~moving & arrived))
+    remaining = length - s
+    r_commit = cfg.turn_radius_margin * state.min_turn_radius_m[idx] + 0.3
+    off_path = (cross > cfg.replan_cross_track_m) | (herr > cfg.replan_heading_rad)
+    misaligned = ((s >= s_term) & (remaining > r_commit)
+                  & ((cross > cfg.abort_cross_track_m) | (herr > cfg.abort_heading_rad)))
+    path_left = length - s - stop_back
+    late_off = (ardupilot & (s >= s_term) & (cfg.latch_distance_m < to_stop)
+                & (path_left <= cfg.late_abort_m)
+                & ((herr > 3.0 * cfg.heading_tolerance_rad)
+                   | (cross > cfg.capture_distance_m + 0.5 * path_left)))
+    missed = (to_stop <= cfg.latch_distance_m) | late_off
+    new_pass = (off_path | misaligned) & (remaining > r_commit)
+    now = np.array([status[i] for i in idx.tolist()])
+    same = np.where(moving | arrived, now == "approaching", now == "holding")
+    return ~ready & ~missed & ~new_pass & same
+
+
+def _apply_settled(fs: _FleetStep, op: _OnPlan, keep: np.ndarray,
+                   cfg: EngagementConfig) -> set[int]:
+    """What :func:`_step_on_plan` does for the vessels :func:`_settled` found (``keep``):
+    progress, not ready, the command (held off the hull at a stop point), all at once."""
+    r = np.flatnonzero(keep)
+    ii = op.idx[r].tolist()
+    fs.v_cmd[op.idx[r]] = op.tr.v[r]
+    for i, s in zip(ii, op.tr.s[r].tolist(), strict=True):
+        fs.progress[i] = s
+        fs.ready_since[i] = math.nan
+    if cfg.vessel_response == "ardupilot":
+        brake = (op.tr.u[r] <= 1e-9) & (op.tr.to_stop[r] <= cfg.brake_zone_m)
+        for i in op.idx[r[brake]].tolist():
+            fs.astern[i] = cfg.brake_astern_mps
+    return set(ii)
 
 
 @dataclass
