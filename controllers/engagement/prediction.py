@@ -53,18 +53,21 @@ def predict_vessel_poses(
         np.broadcast_to(np.asarray(heading_gain_K_u, float), (len(out),)),
     )
     vel = np.asarray(command_velocities, float)
+    # each command's speed and direction, once for all intervals and vessels
+    demand_all = np.hypot(vel[..., 0], vel[..., 1])
+    phi_all = np.arctan2(vel[..., 1], vel[..., 0])
     # vessels seen equally long ago share their command intervals: integrated together
-    groups: dict[float, list[int]] = {}
-    for i, lat_i in enumerate(lat.tolist()):
-        if lat_i > 1e-9:
-            groups.setdefault(lat_i, []).append(i)
-    for lat_g, idx in groups.items():
+    live = np.flatnonzero(lat > 1e-9)
+    values, group = np.unique(lat[live], return_inverse=True)
+    for g, lat_g in enumerate(values.tolist()):
+        idx = live[group == g]
         pose = out[idx].copy()
         for lo, hi in _command_intervals(float(time_s) - lat_g, float(time_s), times):
             j = bisect.bisect_right(times, lo + _TIME_TOL_S) - 1
             if j < 0:
                 continue  # before the first command: at rest
-            pose = _follow_command(pose, vel[j, idx], vessels, idx, hi - lo, step_s)
+            pose = _follow_command(pose, (demand_all[j, idx], phi_all[j, idx]), vessels, idx,
+                                   hi - lo, step_s)
         out[idx, :2] = pose[:, :2]
         out[idx, 2] = np.asarray(wrap_angle_rad(pose[:, 2]))
     return out
@@ -93,33 +96,33 @@ def _command_intervals(lo_t: float, hi_t: float, times: list[float]) -> list[tup
 
 def _follow_command(
     pose: np.ndarray,
-    commands: np.ndarray,
+    command: tuple[np.ndarray, np.ndarray],
     vessels: _VesselLimits,
-    idx: list[int],
+    idx: np.ndarray,
     span_s: float,
     step_s: float,
 ) -> np.ndarray:
     """Eqs. (1)-(2) for ``span_s`` under one held velocity command per vessel (rows of
-    ``pose``, vessels ``idx``, ``commands`` (k, 2)): speed ``min(|v_d|, max_speed)`` at once,
-    the heading rate of eq. (2) clipped at ``u / R_min``, exact arcs over ``step_s`` sub-steps
+    ``pose``, vessels ``idx``, ``command`` = (speed ``|v_d|``, direction ``atan2(v_d)``) per
+    row): speed ``min(|v_d|, max_speed)`` at once, the heading rate of eq. (2) clipped at
+    ``u / R_min``, exact arcs over ``step_s`` sub-steps
     (:func:`controllers.kinematics.advance_vessel_states`; the heading is wrapped once, at the
-    end, by the caller). A zero command leaves a vessel where it is."""
-    cmd = np.asarray(commands, float).reshape(-1, 2)
-    demand = np.hypot(cmd[:, 0], cmd[:, 1])
-    rows = np.flatnonzero(demand > 1e-12)
-    if not len(rows):
+    end, by the caller). A zero command leaves a vessel where it is (every vessel is
+    integrated, element by element, and those keep their pose)."""
+    demand, phi = command
+    moving = demand > 1e-12
+    if not moving.any():
         return pose
-    vi = np.asarray(idx)[rows]
-    u_a = np.minimum(demand[rows], vessels.max_speed_mps[vi])
-    phi = np.arctan2(cmd[rows, 1], cmd[rows, 0])
-    w_max = u_a / vessels.min_turn_radius_m[vi]
-    k_u = vessels.heading_gain_K_u[vi]
+    u_a = np.minimum(demand, vessels.max_speed_mps[idx])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        w_max = u_a / vessels.min_turn_radius_m[idx]
+    k_u = vessels.heading_gain_K_u[idx]
     n_sub = max(1, int(round(span_s / step_s)))
     h = span_s / n_sub
-    x, y, th = pose[rows, 0], pose[rows, 1], pose[rows, 2]
-    for _ in range(n_sub):
-        rate = heading_rates_toward_radps(phi, th, k_u, w_max)
-        x, y, th = advance_vessel_states(x, y, th, u_a, rate, h, wrap_heading=False)
-    pose = pose.copy()
-    pose[rows, 0], pose[rows, 1], pose[rows, 2] = x, y, th
-    return pose
+    x, y, th = pose[:, 0], pose[:, 1], pose[:, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for _ in range(n_sub):
+            rate = heading_rates_toward_radps(phi, th, k_u, w_max)
+            x, y, th = advance_vessel_states(x, y, th, u_a, rate, h, wrap_heading=False)
+    new = np.column_stack([x, y, th])
+    return new if moving.all() else np.where(moving[:, None], new, pose)
