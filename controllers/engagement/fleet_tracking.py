@@ -97,26 +97,26 @@ def _project_on_paths(w: _Windows, pos: np.ndarray) -> tuple[np.ndarray, np.ndar
     segs = w.p1 - w.lo - 1
     seg_group = np.repeat(np.arange(k), segs)
     first_seg = np.cumsum(segs) - segs
-    a_idx = w.lo[seg_group] + np.arange(int(segs.sum())) - first_seg[seg_group]
-    a = np.column_stack([tb.x[a_idx], tb.y[a_idx]])
-    ab = tb.ab[a_idx]
-    ab2 = tb.ab2[a_idx]
-    p = pos[seg_group]
-    ap = p - a
-    u = np.clip((ap[:, 0] * ab[:, 0] + ap[:, 1] * ab[:, 1]) / ab2, 0.0, 1.0)
-    proj = a + u[:, None] * ab
-    dd = proj - p
-    d2 = dd[:, 0] * dd[:, 0] + dd[:, 1] * dd[:, 1]
+    a_idx = np.arange(int(segs.sum())) + np.repeat(w.lo - first_seg, segs)
+    # (by components: the same element-wise arithmetic as on (m, 2) rows, without the
+    # strided columns)
+    ax, ay, abx, aby = tb.x[a_idx], tb.y[a_idx], tb.abx[a_idx], tb.aby[a_idx]
+    px, py = np.repeat(pos[:, 0], segs), np.repeat(pos[:, 1], segs)
+    u = np.clip(((px - ax) * abx + (py - ay) * aby) / tb.ab2[a_idx], 0.0, 1.0)
+    proj_x, proj_y = ax + u * abx, ay + u * aby
+    ddx, ddy = proj_x - px, proj_y - py
+    d2 = ddx * ddx + ddy * ddy
     d2 = np.where(np.isnan(d2), -np.inf, d2)  # np.argmin: the first nan
     is_min = d2 == np.minimum.reduceat(d2, first_seg)[seg_group]
     cand = np.flatnonzero(is_min)
     j = cand[np.r_[True, seg_group[cand[1:]] != seg_group[cand[:-1]]]]
     i = a_idx[j]
     s = tb.s[i] + u[j] * (tb.s[i + 1] - tb.s[i])
+    nearest = np.column_stack([proj_x[j], proj_y[j]])
     psi = _interp(w, s, tb.psi)
-    rel = pos - proj[j]
+    rel = pos - nearest
     cross = -np.sin(psi) * rel[:, 0] + np.cos(psi) * rel[:, 1]
-    return s, psi, cross, proj[j]
+    return s, psi, cross, nearest
 
 
 @dataclass(frozen=True)

@@ -24,17 +24,18 @@ def _unbuilt() -> None:
 @dataclass(frozen=True, eq=False)
 class TrackTable:
     """Per vessel's plan (``plans``, None: no plan), concatenated over the fleet: the path's
-    samples (arc length, points, heading), each sample's segment to the next (``ab``, and
-    its squared length at least 1e-18), the path's length, stop-back and terminal run, and
-    the schedule's knots; ``start`` / ``count`` index each vessel's rows. Not pickled (a
-    cache: a state sent to a planner process carries only the plans)."""
+    samples (arc length, points, heading), each sample's segment to the next (``abx``,
+    ``aby``, and its squared length at least 1e-18), the path's length, stop-back and
+    terminal run, and the schedule's knots; ``start`` / ``count`` index each vessel's rows.
+    Not pickled (a cache: a state sent to a planner process carries only the plans)."""
 
     plans: tuple[_Plan | None, ...]
     s: np.ndarray  # (p,)
     x: np.ndarray  # (p,)
     y: np.ndarray  # (p,)
     psi: np.ndarray  # (p,)
-    ab: np.ndarray  # (p, 2) sample i -> i + 1 (zero after a path's last sample)
+    abx: np.ndarray  # (p,) sample i -> i + 1 (zero after a path's last sample)
+    aby: np.ndarray  # (p,)
     ab2: np.ndarray  # (p,)
     start: np.ndarray  # (n,) int
     count: np.ndarray  # (n,) int (0: no plan)
@@ -75,7 +76,8 @@ class TrackTable:
         nan = float("nan")
         return TrackTable(
             plans=plans, s=s, x=xy[:, 0].copy(), y=xy[:, 1].copy(),
-            psi=cat([p.path.psi for p in real], (0,)), ab=ab,
+            psi=cat([p.path.psi for p in real], (0,)), abx=ab[:, 0].copy(),
+            aby=ab[:, 1].copy(),
             ab2=np.maximum(ab[:, 0] * ab[:, 0] + ab[:, 1] * ab[:, 1], 1e-18),
             start=np.cumsum(count) - count, count=count,
             length_m=np.array([nan if p is None else p.path.length_m for p in plans], float),
