@@ -137,34 +137,48 @@ class LinkHistory:
 
 
 def _commanded_distance(
-    cmd_t: np.ndarray, speeds: np.ndarray, query: np.ndarray
+    cmd_t: np.ndarray, speeds: np.ndarray, query: np.ndarray, rows: np.ndarray | None = None
 ) -> np.ndarray:
     """Distance commanded between the first kept command and each query time, per vessel
     (speed held between commands, zero before the first): ``query`` (n, q) per vessel (or
-    (q,) shared), ``speeds`` (K, n); returns ``(n, q)``. The knots are shared, so this is
-    ``np.interp`` for every vessel at once (same bracket, same formula).
+    (q,) shared; or (u, q) distinct rows with ``rows`` (n,) the row of each vessel),
+    ``speeds`` (K, n); returns ``(n, q)``. The knots are shared, so this is ``np.interp``
+    for every vessel at once (same bracket, same formula; the bracket found once per
+    distinct row).
 
     >>> _commanded_distance(np.array([0.0, 1.0]), np.array([[1.0], [2.0]]),
     ...                     np.array([-1.0, 0.5, 1.0, 2.0])).tolist()
     [[0.0, 0.5, 1.0, 3.0]]
+    >>> _commanded_distance(np.array([0.0, 1.0]), np.array([[1.0, 2.0], [2.0, 2.0]]),
+    ...                     np.array([[0.5, 2.0]]), np.array([0, 0])).tolist()
+    [[0.5, 3.0], [1.0, 4.0]]
     """
+    n = speeds.shape[1]
     dt = np.diff(cmd_t)
-    cum = np.vstack([np.zeros((1, speeds.shape[1])), np.cumsum(speeds[:-1] * dt[:, None], 0)])
+    cum = np.vstack([np.zeros((1, n)), np.cumsum(speeds[:-1] * dt[:, None], 0)])
     far = 1e3
     knots = np.append(cmd_t, cmd_t[-1] + far)
     cum = np.vstack([cum, cum[-1] + speeds[-1] * far]).T  # (n, K + 1)
-    q = np.broadcast_to(np.asarray(query, float), (speeds.shape[1], np.shape(query)[-1]))
+    q = np.asarray(query, float)
+    if rows is None:
+        q = np.broadcast_to(q, (n, q.shape[-1]))
+        rows = np.arange(n)
     last = len(knots) - 1
     j = np.searchsorted(knots, q, side="right") - 1  # the last knot at or before
     jc = np.clip(j, 0, max(0, last - 1))
-    rows = np.arange(len(cum))[:, None]
-    fj, fj1 = cum[rows, jc], cum[rows, np.minimum(jc + 1, last)]
-    xj, xj1 = knots[jc], knots[np.minimum(jc + 1, last)]
+    jc1 = np.minimum(jc + 1, last)
+    xj, xj1 = knots[jc], knots[jc1]
+    if len(q) == 1:  # one row for all: columns of cum
+        fj, fj1 = np.take(cum, jc[0], axis=1), np.take(cum, jc1[0], axis=1)
+    else:
+        fj = np.take_along_axis(cum, jc[rows], axis=1)
+        fj1 = np.take_along_axis(cum, jc1[rows], axis=1)
     with np.errstate(divide="ignore", invalid="ignore"):
-        mid = (fj1 - fj) / (xj1 - xj) * (q - xj) + fj
-    out = np.where(xj == q, fj, mid)
-    out = np.where(j < 0, cum[:, :1], out)
-    return np.where(j >= last, cum[:, last:], out)
+        slope_den, off = xj1 - xj, q - xj
+        mid = (fj1 - fj) / slope_den[rows] * off[rows] + fj
+    out = np.where((xj == q)[rows], fj, mid)
+    out = np.where((j < 0)[rows], cum[:, :1], out)
+    return np.where((j >= last)[rows], cum[:, last:], out)
 
 
 def update_latency_estimate(
@@ -211,25 +225,27 @@ def update_latency_estimate(
     if len(idx):
         speeds = np.minimum(np.linalg.norm(link.cmd_v[:, idx], axis=2), max_speed_mps[None, idx])
         nc = len(cand)
-        q = np.concatenate([link.obs_t[k, idx][:, None] - cand[None],
-                            link.obs_t[a, idx][:, None] - cand[None]], axis=1)
-        dist = _commanded_distance(link.cmd_t, speeds, q)
+        # vessels seen at the same two times share their query times (one row each)
+        seen_t, rows = np.unique(np.column_stack([link.obs_t[k, idx], link.obs_t[a, idx]]),
+                                 axis=0, return_inverse=True)
+        q = np.concatenate([seen_t[:, :1] - cand[None], seen_t[:, 1:] - cand[None]], axis=1)
+        dist = _commanded_distance(link.cmd_t, speeds, q, rows.reshape(-1))
         d_seen = link.obs_pose[k, idx, :2] - link.obs_pose[a, idx, :2]
         seen = np.hypot(d_seen[:, 0], d_seen[:, 1])[:, None]
-        pred = dist[:, :nc] - dist[:, nc:]
+        resid = seen - (dist[:, :nc] - dist[:, nc:])
         c2 = config.latency_loss_scale_m**2
         # the evidence added vessel by vessel, in order (a cumulative sum is sequential)
-        cost = np.cumsum(np.vstack([cost[None], c2 * np.log1p((seen - pred) ** 2 / c2)]),
+        cost = np.cumsum(np.vstack([cost[None], c2 * np.log1p(resid ** 2 / c2)]),
                          axis=0)[-1]
         span = np.maximum(1e-6, link.obs_t[k, idx] - link.obs_t[a, idx])
-        resid, mean_speed = seen - pred, pred / span[:, None]
     j = int(np.argmin(cost))
     timing = link.timing_error_s * math.exp(-step / config.timing_error_memory_s)
     if len(idx):
         # how far off the chosen latency is now, in seconds (the displacement not explained
         # over the commanded speed): a link that is late now and then (a busy host) leaves
         # the vessels that much further on than predicted
-        speed = np.maximum(config.timing_error_min_speed_mps, mean_speed[:, j])
+        pred_j = dist[:, j] - dist[:, nc + j]
+        speed = np.maximum(config.timing_error_min_speed_mps, pred_j / span)
         timing = max(timing, float(np.max(np.abs(resid[:, j]) / speed)))
     return dataclasses.replace(
         link, cost=cost, latency_s=float(cand[j]), timing_error_s=min(timing, 1.0)

@@ -61,15 +61,17 @@ def predict_vessel_poses(
     values, group = np.unique(lat[live], return_inverse=True)
     for g, lat_g in enumerate(values.tolist()):
         idx = live[group == g]
-        pose = out[idx].copy()
+        limits = _VesselLimits(vessels.max_speed_mps[idx], vessels.min_turn_radius_m[idx],
+                               vessels.heading_gain_K_u[idx])
+        xyt = (out[idx, 0], out[idx, 1], out[idx, 2])
         for lo, hi in _command_intervals(float(time_s) - lat_g, float(time_s), times):
             j = bisect.bisect_right(times, lo + _TIME_TOL_S) - 1
             if j < 0:
                 continue  # before the first command: at rest
-            pose = _follow_command(pose, (demand_all[j, idx], phi_all[j, idx]), vessels, idx,
-                                   hi - lo, step_s)
-        out[idx, :2] = pose[:, :2]
-        out[idx, 2] = np.asarray(wrap_angle_rad(pose[:, 2]))
+            xyt = _follow_command(xyt, (demand_all[j, idx], phi_all[j, idx]), limits,
+                                  hi - lo, step_s)
+        out[idx, 0], out[idx, 1] = xyt[0], xyt[1]
+        out[idx, 2] = np.asarray(wrap_angle_rad(xyt[2]))
     return out
 
 
@@ -94,35 +96,38 @@ def _command_intervals(lo_t: float, hi_t: float, times: list[float]) -> list[tup
     return [(lo, hi) for lo, hi in itertools.pairwise(bounds) if hi - lo > _TIME_TOL_S]
 
 
+_States = tuple[np.ndarray, np.ndarray, np.ndarray]
+
+
 def _follow_command(
-    pose: np.ndarray,
+    xyt: _States,
     command: tuple[np.ndarray, np.ndarray],
     vessels: _VesselLimits,
-    idx: np.ndarray,
     span_s: float,
     step_s: float,
-) -> np.ndarray:
-    """Eqs. (1)-(2) for ``span_s`` under one held velocity command per vessel (rows of
-    ``pose``, vessels ``idx``, ``command`` = (speed ``|v_d|``, direction ``atan2(v_d)``) per
-    row): speed ``min(|v_d|, max_speed)`` at once, the heading rate of eq. (2) clipped at
-    ``u / R_min``, exact arcs over ``step_s`` sub-steps
-    (:func:`controllers.kinematics.advance_vessel_states`; the heading is wrapped once, at the
-    end, by the caller). A zero command leaves a vessel where it is (every vessel is
-    integrated, element by element, and those keep their pose)."""
+) -> _States:
+    """Eqs. (1)-(2) for ``span_s`` under one held velocity command per vessel (``xyt`` =
+    (x, y, heading) of the vessels, ``vessels`` their limits, ``command`` = (speed
+    ``|v_d|``, direction ``atan2(v_d)``) of each): speed ``min(|v_d|, max_speed)`` at once,
+    the heading rate of eq. (2) clipped at ``u / R_min``, exact arcs over ``step_s``
+    sub-steps (:func:`controllers.kinematics.advance_vessel_states`; the heading is wrapped
+    once, at the end, by the caller). A zero command leaves a vessel where it is (every
+    vessel is integrated, element by element, and those keep their state)."""
     demand, phi = command
     moving = demand > 1e-12
     if not moving.any():
-        return pose
-    u_a = np.minimum(demand, vessels.max_speed_mps[idx])
+        return xyt
+    u_a = np.minimum(demand, vessels.max_speed_mps)
     with np.errstate(divide="ignore", invalid="ignore"):
-        w_max = u_a / vessels.min_turn_radius_m[idx]
-    k_u = vessels.heading_gain_K_u[idx]
+        w_max = u_a / vessels.min_turn_radius_m
     n_sub = max(1, int(round(span_s / step_s)))
     h = span_s / n_sub
-    x, y, th = pose[:, 0], pose[:, 1], pose[:, 2]
+    x, y, th = xyt
     with np.errstate(divide="ignore", invalid="ignore"):
         for _ in range(n_sub):
-            rate = heading_rates_toward_radps(phi, th, k_u, w_max)
+            rate = heading_rates_toward_radps(phi, th, vessels.heading_gain_K_u, w_max)
             x, y, th = advance_vessel_states(x, y, th, u_a, rate, h, wrap_heading=False)
-    new = np.column_stack([x, y, th])
-    return new if moving.all() else np.where(moving[:, None], new, pose)
+    if moving.all():
+        return x, y, th
+    return (np.where(moving, x, xyt[0]), np.where(moving, y, xyt[1]),
+            np.where(moving, th, xyt[2]))
