@@ -124,8 +124,7 @@ def _on_plan_rows(
         return None
     tr = _track_vessels(state, idx, poses, [progress[i] for i in idx], t_plan, hull,
                         run_on_s, prev, step_s, tb)
-    targets = np.array([state.plans[i].target for i in idx])  # type: ignore[union-attr]
-    ok, dist = _p13_many(poses[idx], targets, state.config)
+    ok, dist = _p13_many(poses[idx], tb.target[idx], state.config)
     ok &= _in_cone_many(poses[idx], hull, state.config)
     return _OnPlan(np.asarray(idx, np.int64), tr, ok, dist)
 

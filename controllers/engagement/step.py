@@ -271,14 +271,14 @@ def _moved_targets(
     if hull_moved:
         state = dataclasses.replace(state, hull_world_vertices_m=hull_v.copy())
         which = [i for i in range(n) if not latched[i]]
-    idx = [i for i, plan in enumerate(state.plans)
-           if plan is not None and not latched[i] and not hull_moved]
-    if idx:
-        planned = np.array([state.plans[i].target for i in idx])  # type: ignore[union-attr]
+    tb = table_for(state)  # (kept in the state: the tracking step uses it next)
+    state = dataclasses.replace(state, track_table=tb)
+    idx = np.flatnonzero((tb.count > 0) & ~latched) if not hull_moved else np.zeros(0, int)
+    if len(idx):
+        planned = tb.target[idx]
         moved = np.hypot(planned[:, 0] - targets[idx, 0], planned[:, 1] - targets[idx, 1])
         turned = np.abs(np.asarray(wrap_angle_rad(planned[:, 2] - targets[idx, 2]), float))
-        which += [i for i, m in zip(idx, (moved > 0.05) | (turned > math.radians(3.0)),
-                                    strict=True) if m]
+        which += idx[(moved > 0.05) | (turned > math.radians(3.0))].tolist()
     return state, which
 
 

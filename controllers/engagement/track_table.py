@@ -26,8 +26,9 @@ class TrackTable:
     """Per vessel's plan (``plans``, None: no plan), concatenated over the fleet: the path's
     samples (arc length, points, heading), each sample's segment to the next (``abx``,
     ``aby``, and its squared length at least 1e-18), the path's length, stop-back and
-    terminal run, and the schedule's knots; ``start`` / ``count`` index each vessel's rows.
-    Not pickled (a cache: a state sent to a planner process carries only the plans)."""
+    terminal run, the schedule's knots and the plan's target; ``start`` / ``count`` index
+    each vessel's rows. Not pickled (a cache: a state sent to a planner process carries
+    only the plans)."""
 
     plans: tuple[_Plan | None, ...]
     s: np.ndarray  # (p,)
@@ -46,6 +47,7 @@ class TrackTable:
     sched_s: np.ndarray  # (q,)
     sched_start: np.ndarray  # (n,) int
     sched_count: np.ndarray  # (n,) int
+    target: np.ndarray  # (n, 3) the target each plan was made for (nan: no plan)
 
     def __reduce__(self) -> tuple:
         return _unbuilt, ()
@@ -87,7 +89,9 @@ class TrackTable:
                                 float),
             sched_t=cat([np.asarray(p.sched_t, float) for p in real], (0,)),
             sched_s=cat([np.asarray(p.sched_s, float) for p in real], (0,)),
-            sched_start=np.cumsum(sched_count) - sched_count, sched_count=sched_count)
+            sched_start=np.cumsum(sched_count) - sched_count, sched_count=sched_count,
+            target=np.array([np.full(3, nan) if p is None else np.asarray(p.target, float)
+                             for p in plans], float).reshape(len(plans), 3))
 
     def fits(self, plans: tuple[_Plan | None, ...]) -> bool:
         """Built for exactly these plan objects."""
