@@ -61,15 +61,18 @@ def predict_vessel_poses(
     values, group = np.unique(lat[live], return_inverse=True)
     for g, lat_g in enumerate(values.tolist()):
         idx = live[group == g]
-        limits = _VesselLimits(vessels.max_speed_mps[idx], vessels.min_turn_radius_m[idx],
-                               vessels.heading_gain_K_u[idx])
+        every = len(idx) == len(out)  # (all vessels: rows as they are, no gathers)
+        limits = vessels if every else _VesselLimits(
+            vessels.max_speed_mps[idx], vessels.min_turn_radius_m[idx],
+            vessels.heading_gain_K_u[idx])
+        cmds = _Commands.of(demand_all if every else demand_all[:, idx],
+                            phi_all if every else phi_all[:, idx], limits)
         xyt = (out[idx, 0], out[idx, 1], out[idx, 2])
         for lo, hi in _command_intervals(float(time_s) - lat_g, float(time_s), times):
             j = bisect.bisect_right(times, lo + _TIME_TOL_S) - 1
             if j < 0:
                 continue  # before the first command: at rest
-            xyt = _follow_command(xyt, (demand_all[j, idx], phi_all[j, idx]), limits,
-                                  hi - lo, step_s)
+            xyt = _follow_command(xyt, cmds, j, limits, hi - lo, step_s)
         out[idx, 0], out[idx, 1] = xyt[0], xyt[1]
         out[idx, 2] = np.asarray(wrap_angle_rad(xyt[2]))
     return out
@@ -99,27 +102,47 @@ def _command_intervals(lo_t: float, hi_t: float, times: list[float]) -> list[tup
 _States = tuple[np.ndarray, np.ndarray, np.ndarray]
 
 
+@dataclass(frozen=True)
+class _Commands:
+    """Per kept command (rows) and vessel (columns): its direction ``atan2(v_d)``, the
+    speed applied ``min(|v_d|, max_speed)``, the turn-rate limit ``u / R_min``, and whether
+    the command is not zero (per row: any, all)."""
+
+    phi: np.ndarray
+    u_a: np.ndarray
+    w_max: np.ndarray
+    moving: np.ndarray
+    any_moving: list[bool]
+    all_moving: list[bool]
+
+    @staticmethod
+    def of(demand: np.ndarray, phi: np.ndarray, vessels: _VesselLimits) -> _Commands:
+        moving = demand > 1e-12
+        u_a = np.minimum(demand, vessels.max_speed_mps[None])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            w_max = u_a / vessels.min_turn_radius_m[None]
+        return _Commands(phi, u_a, w_max, moving, moving.any(axis=1).tolist(),
+                         moving.all(axis=1).tolist())
+
+
 def _follow_command(
     xyt: _States,
-    command: tuple[np.ndarray, np.ndarray],
+    cmds: _Commands,
+    j: int,
     vessels: _VesselLimits,
     span_s: float,
     step_s: float,
 ) -> _States:
-    """Eqs. (1)-(2) for ``span_s`` under one held velocity command per vessel (``xyt`` =
-    (x, y, heading) of the vessels, ``vessels`` their limits, ``command`` = (speed
-    ``|v_d|``, direction ``atan2(v_d)``) of each): speed ``min(|v_d|, max_speed)`` at once,
-    the heading rate of eq. (2) clipped at ``u / R_min``, exact arcs over ``step_s``
-    sub-steps (:func:`controllers.kinematics.advance_vessel_states`; the heading is wrapped
-    once, at the end, by the caller). A zero command leaves a vessel where it is (every
-    vessel is integrated, element by element, and those keep their state)."""
-    demand, phi = command
-    moving = demand > 1e-12
-    if not moving.any():
+    """Eqs. (1)-(2) for ``span_s`` under the held velocity command ``j`` of ``cmds`` (``xyt``
+    = (x, y, heading) of the vessels, ``vessels`` their limits): speed
+    ``min(|v_d|, max_speed)`` at once, the heading rate of eq. (2) clipped at ``u / R_min``,
+    exact arcs over ``step_s`` sub-steps (:func:`controllers.kinematics.advance_vessel_states`;
+    the heading is wrapped once, at the end, by the caller). A zero command leaves a vessel
+    where it is (every vessel is integrated, element by element, and those keep their
+    state)."""
+    if not cmds.any_moving[j]:
         return xyt
-    u_a = np.minimum(demand, vessels.max_speed_mps)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        w_max = u_a / vessels.min_turn_radius_m
+    phi, u_a, w_max = cmds.phi[j], cmds.u_a[j], cmds.w_max[j]
     n_sub = max(1, int(round(span_s / step_s)))
     h = span_s / n_sub
     x, y, th = xyt
@@ -127,7 +150,8 @@ def _follow_command(
         for _ in range(n_sub):
             rate = heading_rates_toward_radps(phi, th, vessels.heading_gain_K_u, w_max)
             x, y, th = advance_vessel_states(x, y, th, u_a, rate, h, wrap_heading=False)
-    if moving.all():
+    if cmds.all_moving[j]:
         return x, y, th
+    moving = cmds.moving[j]
     return (np.where(moving, x, xyt[0]), np.where(moving, y, xyt[1]),
             np.where(moving, th, xyt[2]))
