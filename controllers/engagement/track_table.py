@@ -111,20 +111,24 @@ def search_rows(a: np.ndarray, lo: np.ndarray, hi: np.ndarray, q: np.ndarray, *,
     >>> search_rows(a, lo, hi, np.array([1.0, -1.0, 5.0, 5.5]), right=True).tolist()
     [3, 0, 5, 5]
     """
-    lo = np.asarray(lo, np.int64).copy()
-    hi = np.asarray(hi, np.int64).copy()
-    if not len(lo):
-        return lo
+    pos = np.asarray(lo, np.int64).copy()
+    hi = np.asarray(hi, np.int64)
+    if not len(pos):
+        return pos
+    nan = np.isnan(q)
+    if nan.any():  # a nan sorts last: the row's end
+        pos = np.where(nan, hi, pos)
     last = max(0, len(a) - 1)
-    qnan = np.isnan(q)
-    for _ in range(int(np.max(hi - lo, initial=0)).bit_length()):
-        mid = (lo + hi) >> 1
-        v = a[np.minimum(mid, last)] if len(a) else np.zeros(len(mid))
-        active = lo < hi
-        go = (((v <= q) if right else (v < q)) | qnan) & active
-        lo = np.where(go, mid + 1, lo)
-        hi = np.where(active & ~go, mid, hi)
-    return lo
+    # pos moves on by each power of two (largest first) while the sample that step ends
+    # at is still before q: the count of samples before q, in log2(width) passes
+    step = 1 << max(0, int(np.max(hi - pos, initial=0)).bit_length() - 1)
+    while step and len(a):
+        probe = pos + (step - 1)
+        v = a[np.minimum(probe, last)]
+        before = (v <= q) if right else (v < q)
+        pos = np.where(before & (probe < hi), pos + step, pos)
+        step >>= 1
+    return pos
 
 
 def interp_rows(xp: np.ndarray, fp: np.ndarray, lo: np.ndarray, hi: np.ndarray, x: np.ndarray,
