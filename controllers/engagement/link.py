@@ -225,11 +225,12 @@ def update_latency_estimate(
     if len(idx):
         speeds = np.minimum(np.linalg.norm(link.cmd_v[:, idx], axis=2), max_speed_mps[None, idx])
         nc = len(cand)
-        # vessels seen at the same two times share their query times (one row each)
-        seen_t, rows = np.unique(np.column_stack([link.obs_t[k, idx], link.obs_t[a, idx]]),
-                                 axis=0, return_inverse=True)
-        q = np.concatenate([seen_t[:, :1] - cand[None], seen_t[:, 1:] - cand[None]], axis=1)
-        dist = _commanded_distance(link.cmd_t, speeds, q, rows.reshape(-1))
+        t_k, t_a = link.obs_t[k, idx], link.obs_t[a, idx]
+        rows = None
+        if np.all(t_k == t_k[0]) and np.all(t_a == t_a[0]):  # seen at the same two times:
+            t_k, t_a, rows = t_k[:1], t_a[:1], np.zeros(len(idx), int)  # one query row
+        q = np.concatenate([t_k[:, None] - cand[None], t_a[:, None] - cand[None]], axis=1)
+        dist = _commanded_distance(link.cmd_t, speeds, q, rows)
         d_seen = link.obs_pose[k, idx, :2] - link.obs_pose[a, idx, :2]
         seen = np.hypot(d_seen[:, 0], d_seen[:, 1])[:, None]
         resid = seen - (dist[:, :nc] - dist[:, nc:])
