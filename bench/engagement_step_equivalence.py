@@ -9,18 +9,21 @@ path, ``BENCH_FLEET_TREE`` set as ``bench/bench_fleet_engagement.py`` does): the
 scenario of ``bench/fleet_scale.py`` (the 60 m x 40 m barge) at each N, the starts moved by
 a seeded random offset, both vessel responses; the boats follow their commands through a
 simple closed loop in this file (heading lag, astern when told to back off, a vessel that
-is ready latches a few ticks later), so passes are missed, re-planned and latched. The
+is ready latches a few ticks later), so passes are missed, re-planned and latched; the
+poses without measurement times (repeats guessed) or each with its own (``jitter``). The
 child prints one digest per tick; the parent compares them and names the first tick and
 field that differ.
 
 Usage: ``python bench/engagement_step_equivalence.py --old DIR [--sizes 16,64]
-[--ticks 400] [--seeds 1,2] [--responses ardupilot,ideal]``. Exit 0 if every run agrees.
+[--ticks 1200] [--seeds 1,2] [--responses ardupilot,ideal] [--pose-times same,jitter]``.
+Exit 0 if every run agrees.
 """
 
 from __future__ import annotations
 
 import argparse
 import hashlib
+import itertools
 import json
 import math
 import os
@@ -51,8 +54,11 @@ def _fields(state: Any) -> dict[str, bytes]:
     return out
 
 
-def _run(n: int, ticks: int, seed: int, response: str) -> list[dict[str, str]]:
-    """One closed-loop run in this process's tree: per tick the digest of each output."""
+def _run(n: int, ticks: int, seed: int, response: str,
+         jitter: bool) -> tuple[list[dict[str, str]], dict[str, int]]:
+    """One closed-loop run in this process's tree: per tick the digest of each output
+    (``jitter``: each pose with its own measurement time, up to 40 ms old, as a MAVLink
+    transport reports them), and how often each event came (what the run exercised)."""
     import dataclasses
 
     from bench.bench_fleet_engagement import scenario
@@ -70,15 +76,21 @@ def _run(n: int, ticks: int, seed: int, response: str) -> list[dict[str, str]]:
     ready_ticks = np.zeros(n, int)
     T = ecfg.control_period_s
     rows = []
+    seen: dict[str, int] = {}
     for k in range(ticks):
-        v, ready, state = engagement_step(state, k * T, poses, latched, sc.hull, sc.targets)
+        times = k * T - rng.uniform(0.0, 0.04, n) if jitter else None
+        v, ready, state = engagement_step(state, k * T, poses, latched, sc.hull, sc.targets,
+                                          pose_times_s=times)
         digest = {"v": v.tobytes(), "ready": ready.tobytes(), **_fields(state)}
         rows.append({key: hashlib.sha1(val).hexdigest()[:16] for key, val in digest.items()})
+        for _, kind, _ in state.events:
+            seen[kind] = seen.get(kind, 0) + 1
         ready_ticks = np.where(ready, ready_ticks + 1, 0)
         latched |= ready_ticks >= 3 + (np.arange(n) % 5)  # a grab closes a few ticks later
         poses = _follow(poses, v, np.asarray(state.astern_speed_mps or (0.0,) * n), sc.vmax,
                         latched, T)
-    return rows
+    seen["latched at the end"] = int(latched.sum())
+    return rows, seen
 
 
 def _follow(poses: np.ndarray, v: np.ndarray, astern: np.ndarray, v_max: np.ndarray,
@@ -103,15 +115,17 @@ def _child(args: argparse.Namespace) -> None:
 
     assert Path(controllers.__file__).resolve().is_relative_to(_ROOT.resolve()), (
         controllers.__file__, _ROOT)
-    print(json.dumps(_run(args.n, args.ticks, args.seed, args.response)))
+    rows, seen = _run(args.n, args.ticks, args.seed, args.response, args.jitter)
+    print(json.dumps({"rows": rows, "events": seen}))
 
 
-def _in_tree(tree: Path, n: int, ticks: int, seed: int, response: str) -> list[dict[str, str]]:
+def _in_tree(tree: Path, n: int, ticks: int, seed: int, response: str,
+             jitter: bool) -> dict[str, Any]:
     env = dict(os.environ, BENCH_FLEET_TREE=str(tree), PYTHONPATH=str(tree))
     out = subprocess.run(
         [sys.executable, __file__, "--child", "--n", str(n), "--ticks", str(ticks), "--seed",
-         str(seed), "--response", response], env=env, check=True, capture_output=True,
-        text=True).stdout
+         str(seed), "--response", response] + (["--jitter"] if jitter else []), env=env,
+        check=True, capture_output=True, text=True).stdout
     return json.loads(out.splitlines()[-1])
 
 
@@ -119,10 +133,13 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--old", type=Path)
     ap.add_argument("--sizes", default="16,64")
-    ap.add_argument("--ticks", type=int, default=400)
+    ap.add_argument("--ticks", type=int, default=1200)
     ap.add_argument("--seeds", default="1,2")
     ap.add_argument("--responses", default="ardupilot,ideal")
+    ap.add_argument("--pose-times", default="same,jitter",
+                    help="same: no pose times (repeats guessed); jitter: per-vessel times")
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--jitter", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--n", type=int, help=argparse.SUPPRESS)
     ap.add_argument("--seed", type=int, help=argparse.SUPPRESS)
     ap.add_argument("--response", help=argparse.SUPPRESS)
@@ -135,15 +152,18 @@ def main(argv: list[str] | None = None) -> int:
     bad = 0
     for n in (int(s) for s in a.sizes.split(",")):
         for seed in (int(s) for s in a.seeds.split(",")):
-            for response in a.responses.split(","):
-                new = _in_tree(_ROOT, n, a.ticks, seed, response)
-                old = _in_tree(a.old.resolve(), n, a.ticks, seed, response)
+            for response, pt in itertools.product(a.responses.split(","),
+                                                  a.pose_times.split(",")):
+                got = _in_tree(_ROOT, n, a.ticks, seed, response, pt == "jitter")
+                new = got["rows"]
+                old = _in_tree(a.old.resolve(), n, a.ticks, seed, response,
+                               pt == "jitter")["rows"]
                 diff = [(k, key) for k, (x, y) in enumerate(zip(new, old, strict=True))
                         for key in sorted(set(x) | set(y)) if x.get(key) != y.get(key)]
                 first = f"first difference: tick {diff[0][0]} field {diff[0][1]}" if diff \
                     else "identical"
-                print(f"N={n} seed={seed} {response}: {len(new)} ticks, {first} "
-                      f"({len(diff)} differing fields)", flush=True)
+                print(f"N={n} seed={seed} {response} pose times {pt}: {len(new)} ticks, {first} "
+                      f"({len(diff)} differing fields); events {got['events']}", flush=True)
                 bad += bool(diff)
     return 1 if bad else 0
 
