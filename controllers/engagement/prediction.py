@@ -121,8 +121,9 @@ class _Commands:
         u_a = np.minimum(demand, vessels.max_speed_mps[None])
         with np.errstate(divide="ignore", invalid="ignore"):
             w_max = u_a / vessels.min_turn_radius_m[None]
-        return _Commands(phi, u_a, w_max, moving, moving.any(axis=1).tolist(),
-                         moving.all(axis=1).tolist())
+        any_moving: list[bool] = np.any(moving, axis=1).tolist()
+        all_moving: list[bool] = np.all(moving, axis=1).tolist()
+        return _Commands(phi, u_a, w_max, moving, any_moving, all_moving)
 
 
 def _follow_command(
