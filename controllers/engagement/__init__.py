@@ -70,6 +70,12 @@ Two methods, chosen by :class:`EngagementConfig.method`:
    ``terminal_heading_only_m``, where the heading matters for the latch and a few cm aside
    do not), and the direction offset that realises it within one period is obtained by
    inverting the first-order (saturating) heading response in closed form/bisection.
+   The whole fleet is tracked at once (:mod:`controllers.engagement.fleet_tracking`) on a
+   table of the plans built once per set of plans and kept in the state
+   (:class:`~controllers.engagement.track_table.TrackTable`: every path's samples and
+   segments and every schedule concatenated; row searches and interpolations that equal
+   ``np.searchsorted`` / ``np.interp`` bit for bit), and the vessels that only keep on
+   their way step as arrays (issue 12).
 5. **New pass.** If a vessel leaves its path (cross-track or heading error above a
    threshold), is misaligned before the point of no return on its terminal run, or its
    target or the hull moves, it gets a new path from its current pose and the fleet is
