@@ -10,7 +10,7 @@ import numpy as np
 
 from controllers.angles import wrap_angle_rad
 from controllers.engagement.config import EngagementConfig
-from controllers.engagement.fleet_tracking import _track_vessels
+from controllers.engagement.fleet_tracking import _track_vessels, table_for
 from controllers.engagement.geometry import _p13
 from controllers.engagement.link import LinkHistory, update_latency_estimate
 from controllers.engagement.paper_law import paper_engagement_velocity
@@ -271,14 +271,14 @@ def _moved_targets(
     if hull_moved:
         state = dataclasses.replace(state, hull_world_vertices_m=hull_v.copy())
         which = [i for i in range(n) if not latched[i]]
-    idx = [i for i, plan in enumerate(state.plans)
-           if plan is not None and not latched[i] and not hull_moved]
-    if idx:
-        planned = np.array([state.plans[i].target for i in idx])  # type: ignore[union-attr]
+    tb = table_for(state)  # (kept in the state: the tracking step uses it next)
+    state = dataclasses.replace(state, track_table=tb)
+    idx = np.flatnonzero((tb.count > 0) & ~latched) if not hull_moved else np.zeros(0, int)
+    if len(idx):
+        planned = tb.target[idx]
         moved = np.hypot(planned[:, 0] - targets[idx, 0], planned[:, 1] - targets[idx, 1])
         turned = np.abs(np.asarray(wrap_angle_rad(planned[:, 2] - targets[idx, 2]), float))
-        which += [i for i, m in zip(idx, (moved > 0.05) | (turned > math.radians(3.0)),
-                                    strict=True) if m]
+        which += idx[(moved > 0.05) | (turned > math.radians(3.0))].tolist()
     return state, which
 
 
@@ -296,10 +296,11 @@ def _track_new_passes(
     idx = [i for i in new_pass if state.plans[i] is not None and state.status[i] != "failed"]
     if not idx:
         return state
+    tb = table_for(state)
     tracked = _track_vessels(state, idx, poses, [0.0] * len(idx), t_plan, hull, run_on_s,
-                             _previous_speeds(state))
+                             _previous_speeds(state), tb=tb)
     progress = list(state.progress_s)
     for r, i in enumerate(idx):
         progress[i] = float(tracked.s[r])
         v_cmd[i] = tracked.v[r]
-    return dataclasses.replace(state, progress_s=tuple(progress))
+    return dataclasses.replace(state, progress_s=tuple(progress), track_table=tb)
