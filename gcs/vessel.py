@@ -53,6 +53,37 @@ class VesselState:
     gripper_servo_closed: bool | None = None
 
 
+_new_object = object.__new__
+_set_attribute = object.__setattr__
+
+
+def make_vessel_state(index: int, name: str, time_s: float, pose_world: np.ndarray | None,
+                      velocity_world_mps: np.ndarray, mode: str, armed: bool, latched: bool,
+                      link_healthy: bool, ready_to_arm: bool, status_text: str,
+                      telemetry_age_s: float, boot_count: int, link_rtt_s: float,
+                      gripper_servo_closed: bool | None) -> VesselState:
+    """``VesselState(...)`` with every field given (in field order), without the frozen
+    dataclass's ``__init__`` (one ``object.__setattr__`` per field, ~5 us; this ~1 us: the
+    fleet transport builds one per vessel per tick). The same object: equal, the same
+    ``__dict__`` in the same order, as frozen (tests/test_vessel_state_fast.py).
+
+    >>> vel = np.zeros(2)
+    >>> v = make_vessel_state(0, "a", 1.0, None, vel, "HOLD", False, False, True, True, "",
+    ...                       0.0, 0, 0.0, None)
+    >>> v == VesselState(0, "a", 1.0, None, vel, mode="HOLD")
+    True
+    """
+    state = _new_object(VesselState)
+    _set_attribute(state, "__dict__", {
+        "index": index, "name": name, "time_s": time_s, "pose_world": pose_world,
+        "velocity_world_mps": velocity_world_mps, "mode": mode, "armed": armed,
+        "latched": latched, "link_healthy": link_healthy, "ready_to_arm": ready_to_arm,
+        "status_text": status_text, "telemetry_age_s": telemetry_age_s,
+        "boot_count": boot_count, "link_rtt_s": link_rtt_s,
+        "gripper_servo_closed": gripper_servo_closed})
+    return state
+
+
 @dataclass(frozen=True)
 class ObjectState:
     """The object's pose: from its tracker, the world, or fused from latched vessels."""
