@@ -43,6 +43,17 @@ def theta_enu_from_yaw_ned(yaw_ned_rad: float) -> float:
     return _wrap(math.pi / 2.0 - yaw_ned_rad)
 
 
+def theta_enu_from_yaw_ned_many(yaw_ned_rad: np.ndarray) -> np.ndarray:
+    """:func:`theta_enu_from_yaw_ned` of many yaws in one numpy pass, bit for bit (numpy's
+    float ``mod`` is Python's fmod-and-adjust: tests/test_telemetry_fleet.py).
+
+    >>> theta_enu_from_yaw_ned_many(np.array([math.pi, 0.0])).tolist() == [
+    ...     theta_enu_from_yaw_ned(math.pi), theta_enu_from_yaw_ned(0.0)]
+    True
+    """
+    return np.asarray(wrap_angle_rad(math.pi / 2.0 - np.asarray(yaw_ned_rad, dtype=float)))
+
+
 def ned_from_enu(vec_enu: np.ndarray) -> np.ndarray:
     """[east, north(, up)] -> [north, east(, down)].
 

@@ -418,31 +418,6 @@ class TelemetryCache:
         return None, None, None, None
 
 
-def prime_global_views(caches: list[TelemetryCache]) -> None:
-    """Convert the newest GLOBAL_POSITION_INT of every cache that has not been converted
-    yet, all in one numpy pass (:meth:`GeodeticOrigin.enu_from_geodetic_many`) instead of
-    one small-array conversion per vessel; the readers then find it done. The fleet
-    transport calls this once per ``observe``."""
-    groups: dict[int, list[tuple[TelemetryCache, Any]]] = {}
-    for c in caches:
-        gpi, world, memo = c._gpi, c.world_origin, c._gpi_memo
-        if gpi is None or world is None or (memo is not None and memo[0] is gpi
-                                             and memo[1] is world):
-            continue
-        groups.setdefault(id(world), []).append((c, gpi))
-    for todo in groups.values():
-        if len(todo) < 2:
-            continue  # the reader converts it on its own
-        world = todo[0][0].world_origin
-        assert world is not None
-        geo = [_geodetic_deg(g) for _, g in todo]
-        enu = world.enu_from_geodetic_many(*np.array(geo).T)
-        # enu_from_ned([vx, vy] / 100) of every message at once: the same divisions
-        vel = np.array([(g.vy, g.vx) for _, g in todo]) / 100.0
-        for k, (c, g) in enumerate(todo):
-            c._remember_global(g, world, *geo[k], enu[k, :2], vel[k])
-
-
 def _geodetic_deg(gpi: Any) -> tuple[float, float, float]:
     """GLOBAL_POSITION_INT's (latitude deg, longitude deg, altitude m)."""
     return e7_to_degrees(gpi.lat), e7_to_degrees(gpi.lon), gpi.alt / 1000.0

@@ -9,7 +9,8 @@ while that many ACK waits are in flight); commands become wire actions through
 Implements :class:`gcs.vessel.FleetTransport` for the mission runner:
 
 - :meth:`MavlinkFleetTransport.observe` turns each link's telemetry cache into
-  :class:`gcs.vessel.VesselState` (paper frame, via :mod:`gcs.frames` in the cache) and the
+  :class:`gcs.vessel.VesselState` (paper frame, via :mod:`gcs.frames` in the cache; all
+  vessels at once, :mod:`gcs.fleet_observe`) and the
   tracker's GLOBAL_POSITION_INT + ATTITUDE into an :class:`gcs.vessel.ObjectState`
   (``None`` if the tracker was never heard or is silent > ``object_timeout_s``).
 - :meth:`MavlinkFleetTransport.apply`: velocity setpoints and MANUAL_CONTROL throttle are
@@ -57,17 +58,12 @@ from asv_interface.signing import SigningState, read_key_file
 from gcs.command_codec import SendThrottle, encode
 from gcs.command_pool import CommandPool
 from gcs.commands import CommandResult, VesselCommands
+from gcs.fleet_observe import vessel_states
 from gcs.link import LinkStats, VesselLink
 from gcs.link_hub import HOLD_FROM_VESSELS, LinkHub, default_hub
 from gcs.mission_clock import MissionClock
 from gcs.params import VesselParams
-from gcs.telemetry import prime_global_views
-from gcs.vessel import (
-    AddressedCommand,
-    FleetState,
-    ObjectState,
-    VesselState,
-)
+from gcs.vessel import AddressedCommand, FleetState, ObjectState
 from gcs.vessel_channel import (
     EXECUTE,
     MSG_ID_LOCAL_POSITION_NED,
@@ -80,10 +76,6 @@ log = logging.getLogger(__name__)
 
 
 TRACKER_NAME = "tracker"
-# A link is lost after gcs.link_timeout_s of mission time, but never on less than this much
-# wall time: at speedup 10, 1.5 s of simulation is 150 ms, within a busy host's scheduling
-# noise for the receive loop (real boats run at speedup 1, where the timeout is larger)
-LINK_MIN_WALL_S = 0.5
 COMMAND_WORKERS = 4  # the pool's threads (vessels' jobs in order, ACK waits in parallel)
 COMMAND_WORKERS_MAX = 16  # while more ACK waits than COMMAND_WORKERS are in flight
 
@@ -216,43 +208,9 @@ class MavlinkFleetTransport:
         now = time.monotonic()
         t = max(self.mission_time(now), self._last_t)  # never backwards
         self._last_t = t
-        ages = self._telemetry_ages_s(now, t)
-        prime_global_views([ch.link.telemetry for ch in self.vessels])
-        timeout_s = self.cfg.gcs.link_timeout_s
-        states = []
-        for ch in self.vessels:
-            snap = ch.link.telemetry.vessel_view(now)
-            with ch.lock:
-                latched, ready, note = ch.latched, ch.ready_to_arm, ch.note
-                boots = ch.boot_count
-                commanded = ch.gripper_commanded
-            servo = servo_closed(snap.servo_outputs_us, ch.vcfg)
-            if not commanded:
-                # a ground station started over a latched fleet (gcs run --resume) learns
-                # the grippers' state from their servos until it commands them itself
-                latched = latched if servo is None else servo
-            text = ""
-            last = snap.last_status_text
-            if last is not None:
-                text = last.text
-            if note is not None and (last is None or note[0] >= last.time):
-                text = note[1]
-            vel = snap.velocity_world_mps
-            age_s = ages[ch.index]
-            states.append(VesselState(
-                index=ch.index, name=ch.name, time_s=t, pose_world=snap.pose_world,
-                # vessel_view's velocity is a fresh float array already
-                velocity_world_mps=np.zeros(2) if vel is None else vel,
-                mode=snap.mode, armed=snap.armed, latched=latched,
-                link_healthy=(age_s <= timeout_s
-                              or ch.link.seconds_since_last_message(now) <= LINK_MIN_WALL_S),
-                telemetry_age_s=age_s,
-                link_rtt_s=ch.rtt_s(), boot_count=boots,
-                gripper_servo_closed=servo,
-                ready_to_arm=ready or snap.armed,
-                status_text=text,
-            ))
-        return FleetState(time_s=t, vessels=tuple(states), object=self._object_state(now))
+        states = vessel_states(self.vessels, now, t, clock=self.clock, speedup=self.speedup,
+                               link_timeout_s=self.cfg.gcs.link_timeout_s)
+        return FleetState(time_s=t, vessels=states, object=self._object_state(now))
 
     def gripper_states(self) -> list[bool | None]:
         """Each vessel's gripper as this ground station knows it: from its own ACCEPTED
@@ -266,22 +224,6 @@ class MavlinkFleetTransport:
             out.append(servo_closed(ch.link.telemetry.snapshot(time.monotonic())
                                      .servo_outputs_us, ch.vcfg))
         return out
-
-    def _telemetry_ages_s(self, now: float, t: float) -> list[float]:
-        """How long each vessel has been silent, in mission time (the one clock).
-
-        Against real boats (speedup 1) that is wall time since its last message. Against a
-        sped-up simulator, mission time is the simulator's own clock (:meth:`mission_time`),
-        so a vessel is silent only if the simulation has moved on without it: a starved
-        simulator (every clock stopped together) is not a lost link, and one silent for
-        ``SIMULATOR_SILENT_WALL_S`` of wall time is (the clock falls back to the wall).
-        """
-        wall = [ch.link.seconds_since_last_message(now) for ch in self.vessels]
-        if self.speedup <= 1.0 or not self.clock.anchored:
-            return [w * self.speedup for w in wall]
-        return [w * self.speedup if vt is None else max(0.0, t - vt)
-                for w, vt in zip(wall, (ch.vehicle_time_s() for ch in self.vessels),
-                                 strict=True)]
 
     def _object_state(self, now: float) -> ObjectState | None:
         if self.tracker is None:

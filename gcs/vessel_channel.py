@@ -87,6 +87,9 @@ class VesselChannel:
         self._last_origin_request = -1e9
         # round trips (mission s) of single-try requests answered at once: the link's RTT
         self.rtt_samples_s: collections.deque[float] = collections.deque(maxlen=RTT_SAMPLES)
+        self._rtt_median_s = 0.0  # of rtt_samples_s, kept by _note_rtt (read every tick)
+        # (servo outputs, vcfg, servo_closed of them): gcs.fleet_observe, once per new output
+        self.servo_memo: tuple[tuple[int, ...], VesselConfig | None, bool | None] | None = None
         self._last_rtt_probe = -1e9
         pool.add(self)
         link.add_connect_listener(self._on_connect)
@@ -185,14 +188,14 @@ class VesselChannel:
 
     def rtt_s(self) -> float:
         """Median of the recent round trips (mission s); 0 before the first."""
-        with self.lock:
-            samples = sorted(self.rtt_samples_s)
-        return samples[len(samples) // 2] if samples else 0.0
+        return self._rtt_median_s
 
     def _note_rtt(self, r: CommandResult) -> None:
         if r.result is not None and r.attempts == 1:
             with self.lock:
                 self.rtt_samples_s.append(r.elapsed_s * self.transport.speedup)
+                samples = sorted(self.rtt_samples_s)
+                self._rtt_median_s = samples[len(samples) // 2]
 
     def _idle(self) -> None:
         if (self.vcfg is not None and self.link.heard and self.link.healthy()

@@ -10,7 +10,8 @@ from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from asv_interface.frames import GeodeticOrigin
-from gcs.telemetry import TelemetryCache, prime_global_views
+from gcs.telemetry import TelemetryCache
+from gcs.telemetry_fleet import prime_global_views
 
 ORIGIN = GeodeticOrigin(38.9786, -76.4800, 0.0)
 _MAV = mavlink2.MAVLink(None, srcSystem=3, srcComponent=1)
