@@ -142,6 +142,26 @@ class FastMessage:
         return self.packer.pack(mav, self.values)
 
 
+_new_object = object.__new__
+_Header = mavlink2.MAVLink_header
+
+
+def _instance_template(cls: Any) -> dict[str, Any]:
+    """The ``__dict__`` of a ``cls`` message as pymavlink's ``decode`` leaves it (every
+    field 0, not signed): its keys in their order, for :meth:`FrameDecoder.decode`.
+
+    >>> list(_instance_template(mavlink2.MAVLink_attitude_message))[:3]
+    ['_header', '_payload', '_msgbuf']
+    """
+    m = cls(*([0] * len(cls.fieldnames)))
+    m._signed = False
+    m._msgbuf = bytearray()
+    m._payload = b""
+    m._crc = 0
+    m._header = _Header(cls.id)
+    return dict(vars(m))
+
+
 class FrameDecoder:
     """pymavlink's ``parse_buffer`` for the common case, for a few fixed-layout types: a
     datagram that is exactly one unsigned MAVLink 2 frame of one of them, with a valid
@@ -165,12 +185,16 @@ class FrameDecoder:
     """
 
     def __init__(self, msg_classes: list[Any]) -> None:
-        self._types: dict[int, tuple[Any, struct.Struct, bytes, tuple[int, ...]]] = {}
+        self._types: dict[int, tuple[Any, struct.Struct, bytes, tuple[int, ...] | None,
+                                     tuple[str, ...], dict[str, Any]]] = {}
         for cls in msg_classes:
             if sum(cls.lengths) != len(cls.lengths) or "s" in cls.unpacker.format:
                 raise ValueError(f"{cls.msgname}: array or char fields are not supported")
-            self._types[int(cls.id)] = (cls, struct.Struct(cls.unpacker.format),
-                                        bytes([cls.crc_extra]), tuple(cls.orders))
+            orders = tuple(cls.orders)
+            self._types[int(cls.id)] = (
+                cls, struct.Struct(cls.unpacker.format), bytes([cls.crc_extra]),
+                None if orders == tuple(range(len(orders))) else orders,
+                tuple(cls.fieldnames), _instance_template(cls))
 
     def decode(self, mav: Any, data: Any) -> Any:
         n = len(data)
@@ -182,24 +206,32 @@ class FrameDecoder:
         spec = self._types.get(data[7] | (data[8] << 8) | (data[9] << 16))
         if spec is None:
             return None
-        cls, unpacker, crc_extra, orders = spec
-        msgbuf = bytearray(data)
-        crc = msgbuf[-2] | (msgbuf[-1] << 8)
-        if _MCRF4XX(bytes(msgbuf[1:-2]) + crc_extra, 0xFFFF) != crc:
+        cls, unpacker, crc_extra, orders, names, template = spec
+        crc = data[-2] | (data[-1] << 8)
+        # the CRC over header (without the magic) + payload, continued over the CRC extra
+        if _MCRF4XX(crc_extra, _MCRF4XX(data[1:-2], 0xFFFF)) != crc:
             return None
+        msgbuf = bytearray(data)
         mlen = msgbuf[1]
         size = unpacker.size
-        payload = bytes(msgbuf[10:10 + min(mlen, size)])
-        if mlen < size:
-            payload += bytes(size - mlen)
-        t = unpacker.unpack(payload)
-        m = cls(*[t[i] for i in orders])
-        m._signed = False
-        m._msgbuf = msgbuf
-        m._payload = msgbuf[6:-2]
-        m._crc = crc
-        m._header = mavlink2.MAVLink_header(cls.id, 0, msgbuf[3], mlen, msgbuf[4], msgbuf[5],
-                                            msgbuf[6])
+        if mlen >= size:
+            t = unpacker.unpack_from(msgbuf, 10)
+        else:  # MAVLink 2's trailing zeros, stripped by the sender
+            t = unpacker.unpack(bytes(msgbuf[10:10 + mlen]) + bytes(size - mlen))
+        # the message as cls(*fields) + what pymavlink's decode sets, built as its
+        # __dict__ at once (the same keys in the same order: _instance_template)
+        attrs = template.copy()
+        attrs.update(zip(names, t if orders is None else [t[i] for i in orders], strict=True))
+        attrs["_msgbuf"] = msgbuf
+        attrs["_payload"] = msgbuf[6:-2]
+        attrs["_crc"] = crc
+        header = _new_object(_Header)
+        header.__dict__ = {"mlen": mlen, "seq": msgbuf[4], "srcSystem": msgbuf[5],
+                           "srcComponent": msgbuf[6], "msgId": cls.id, "incompat_flags": 0,
+                           "compat_flags": msgbuf[3]}
+        attrs["_header"] = header
+        m = _new_object(cls)
+        m.__dict__ = attrs
         # what parse_buffer leaves behind after one whole frame
         mav.total_bytes_received += n
         mav.total_packets_received += 1

@@ -13,7 +13,7 @@ are kept as received and turned into the paper (world ENU) frame in the snapshot
   from north) -> theta (ENU, counter-clockwise from east).
 - velocity: GLOBAL_POSITION_INT vx/vy (cm/s NED), else LOCAL_POSITION_NED vx/vy (m/s NED).
 
-Every field used is checked at this boundary (:func:`telemetry_problem`): finite and in
+Every field used is checked at this boundary (:mod:`gcs.telemetry_checks`): finite and in
 its documented range (latitude/longitude, heading centidegrees, yaw within +-2 pi, speeds
 and yaw rates no boat reaches, positions within 50 km of the world origin). A message that fails is
 dropped and counted in :attr:`TelemetryCache.rejected` (by message type), never raised:
@@ -49,7 +49,7 @@ from asv_interface.mavlink_vocab import (
 from gcs.telemetry_checks import (
     HDG_UNKNOWN,
     MAX_LOCAL_M,
-    telemetry_problem,
+    problem_of_type,
 )
 
 
@@ -193,7 +193,7 @@ class TelemetryCache:
         """Take one message; False (and counted) if its fields are out of range."""
         mtype = msg.get_type()
         try:
-            problem = telemetry_problem(msg)
+            problem = problem_of_type(mtype, msg)
         except Exception as exc:  # a field of the wrong type: as bad as out of range
             problem = f"{mtype}: {type(exc).__name__}"
         world = self.world_origin

@@ -156,7 +156,13 @@ def _assert_same_message(fast: object, ref: object) -> None:
         assert _same(getattr(fast, name), getattr(ref, name)), name
     for attr in ("_msgbuf", "_payload", "_crc", "_signed"):
         assert getattr(fast, attr) == getattr(ref, attr), attr
-    assert vars(fast._header) == vars(ref._header)  # type: ignore[attr-defined]
+    # the decoder builds the message's __dict__ itself: every attribute, in pymavlink's order
+    assert list(vars(fast)) == list(vars(ref))
+    for attr, value in vars(ref).items():
+        if attr != "_header":
+            assert _same(vars(fast)[attr], value) and type(vars(fast)[attr]) is type(value), attr
+    assert type(fast._header) is type(ref._header)  # type: ignore[attr-defined]
+    assert list(vars(fast._header).items()) == list(vars(ref._header).items())  # type: ignore[attr-defined]
 
 
 def _codec_state(mav: mavlink2.MAVLink) -> tuple:
