@@ -15,6 +15,7 @@ MAX_SPEED_MPS = 50.0  # no surface vessel here is faster; beyond: a corrupt or f
 MAX_YAW_RATE_RADPS = 20.0
 MAX_LOCAL_M = 50_000.0  # also the farthest a position may be from the world origin
 MAX_ABS_ALT_M = 100_000.0
+_isfinite = math.isfinite
 
 
 def _finite(*values: Any) -> bool:
@@ -59,7 +60,12 @@ def _global_position_int(mtype: str, msg: Any) -> str:
 
 
 def _attitude(mtype: str, msg: Any) -> str:
-    if not _finite(msg.roll, msg.pitch, msg.yaw, msg.rollspeed, msg.pitchspeed, msg.yawspeed):
+    values = (msg.roll, msg.pitch, msg.yaw, msg.rollspeed, msg.pitchspeed, msg.yawspeed)
+    try:  # _finite of plain numbers without its loop; anything else decided by _finite
+        finite = all(map(_isfinite, values))
+    except Exception:
+        finite = _finite(*values)
+    if not finite:
         return f"{mtype}: non-finite angle or rate"
     if abs(msg.yaw) > 2 * math.pi + 1e-3 or abs(msg.roll) > math.pi + 1e-3 \
             or abs(msg.pitch) > math.pi + 1e-3:
