@@ -67,13 +67,9 @@ def _prime(caches: list[TelemetryCache], fixes: list[Any]) -> None:
 
 def fleet_views(caches: list[TelemetryCache], now: float) -> FleetViews:
     """``[c.vessel_view(now) for c in caches]`` as columns, in one pass (module docstring)."""
-    raw = []
-    for c in caches:
-        with c._lock:
-            texts = c._texts
-            raw.append((c._hb, c._gpi, c._gpi_time, c._att, c._att_time, c._lpn, c._lpn_time,
-                        c._ekf_frame, texts[-1] if texts else None, c._servo))
-    _prime(caches, [r[1] for r in raw])
+    # the new fixes first (each cache's newest, read without its lock as vessel_view's
+    # callers did): a fix that comes in after this is converted by _position_shared
+    prime_global_views(caches)
     xys: list[Any] = []
     yaws: list[float] = []  # the headings from ATTITUDE, converted at the end in one pass
     thetas: list[float | None] = []  # None: ATTITUDE's (in yaws)
@@ -81,8 +77,18 @@ def fleet_views(caches: list[TelemetryCache], now: float) -> FleetViews:
     vels: list[Any] = []
     modes: list[str] = []
     armed: list[bool] = []
-    for c, (hb, gpi, gpi_t, att, att_t, lpn, lpn_t, frame, _, _) in zip(caches, raw,
-                                                                         strict=True):
+    servos: list[tuple[int, ...]] = []
+    last_texts: list[StatusText | None] = []
+    for c in caches:
+        with c._lock:  # what vessel_view reads under the lock
+            hb = c._hb
+            gpi, gpi_t = c._gpi, c._gpi_time
+            att, att_t = c._att, c._att_time
+            lpn, lpn_t = c._lpn, c._lpn_time
+            frame = c._ekf_frame
+            texts = c._texts
+            last_texts.append(texts[-1] if texts else None)
+            servos.append(c._servo)
         # TelemetryCache._position_shared; its common case (a converted fix, no fallback to
         # LOCAL_POSITION_NED) without the call
         memo = c._gpi_memo
@@ -118,7 +124,7 @@ def fleet_views(caches: list[TelemetryCache], now: float) -> FleetViews:
             modes.append(fields["mode"])
             armed.append(fields["armed"])
     return FleetViews(_pose_rows(has_pose, xys, thetas, yaws), _velocity_rows(vels), modes,
-                      armed, [r[9] for r in raw], [r[8] for r in raw])
+                      armed, servos, last_texts)
 
 
 def _pose_rows(has_pose: list[bool], xys: list[Any], thetas: list[float | None],
@@ -127,7 +133,7 @@ def _pose_rows(has_pose: list[bool], xys: list[Any], thetas: list[float | None],
     None is the next of ``yaws`` converted."""
     block = np.empty((len(xys), 3))
     if xys:
-        block[:, :2] = xys
+        block[:, :2] = np.concatenate(xys).reshape(-1, 2)  # each a (2,) float array
         if yaws:
             from_att = np.array([th is None for th in thetas])
             block[from_att, 2] = theta_enu_from_yaw_ned_many(np.array(yaws))
@@ -144,7 +150,7 @@ def _velocity_rows(vels: list[Any]) -> list[np.ndarray | None]:
     have = [v for v in vels if v is not None]
     if not have:
         return [None] * len(vels)
-    rows = iter(np.array(have, dtype=float))
+    rows = iter(np.concatenate(have).reshape(-1, 2).astype(float, copy=False))
     return [None if v is None else next(rows) for v in vels]
 
 
