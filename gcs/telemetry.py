@@ -13,7 +13,7 @@ are kept as received and turned into the paper (world ENU) frame in the snapshot
   from north) -> theta (ENU, counter-clockwise from east).
 - velocity: GLOBAL_POSITION_INT vx/vy (cm/s NED), else LOCAL_POSITION_NED vx/vy (m/s NED).
 
-Every field used is checked at this boundary (:func:`telemetry_problem`): finite and in
+Every field used is checked at this boundary (:mod:`gcs.telemetry_checks`): finite and in
 its documented range (latitude/longitude, heading centidegrees, yaw within +-2 pi, speeds
 and yaw rates no boat reaches, positions within 50 km of the world origin). A message that fails is
 dropped and counted in :attr:`TelemetryCache.rejected` (by message type), never raised:
@@ -49,7 +49,7 @@ from asv_interface.mavlink_vocab import (
 from gcs.telemetry_checks import (
     HDG_UNKNOWN,
     MAX_LOCAL_M,
-    telemetry_problem,
+    problem_of_type,
 )
 
 
@@ -193,7 +193,7 @@ class TelemetryCache:
         """Take one message; False (and counted) if its fields are out of range."""
         mtype = msg.get_type()
         try:
-            problem = telemetry_problem(msg)
+            problem = problem_of_type(mtype, msg)
         except Exception as exc:  # a field of the wrong type: as bad as out of range
             problem = f"{mtype}: {type(exc).__name__}"
         world = self.world_origin
@@ -416,31 +416,6 @@ class TelemetryCache:
         if lpn is not None:  # no frame yet: velocity is frame-origin independent
             return None, None, None, self._local_view(lpn)[1]
         return None, None, None, None
-
-
-def prime_global_views(caches: list[TelemetryCache]) -> None:
-    """Convert the newest GLOBAL_POSITION_INT of every cache that has not been converted
-    yet, all in one numpy pass (:meth:`GeodeticOrigin.enu_from_geodetic_many`) instead of
-    one small-array conversion per vessel; the readers then find it done. The fleet
-    transport calls this once per ``observe``."""
-    groups: dict[int, list[tuple[TelemetryCache, Any]]] = {}
-    for c in caches:
-        gpi, world, memo = c._gpi, c.world_origin, c._gpi_memo
-        if gpi is None or world is None or (memo is not None and memo[0] is gpi
-                                             and memo[1] is world):
-            continue
-        groups.setdefault(id(world), []).append((c, gpi))
-    for todo in groups.values():
-        if len(todo) < 2:
-            continue  # the reader converts it on its own
-        world = todo[0][0].world_origin
-        assert world is not None
-        geo = [_geodetic_deg(g) for _, g in todo]
-        enu = world.enu_from_geodetic_many(*np.array(geo).T)
-        # enu_from_ned([vx, vy] / 100) of every message at once: the same divisions
-        vel = np.array([(g.vy, g.vx) for _, g in todo]) / 100.0
-        for k, (c, g) in enumerate(todo):
-            c._remember_global(g, world, *geo[k], enu[k, :2], vel[k])
 
 
 def _geodetic_deg(gpi: Any) -> tuple[float, float, float]:
