@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import socket
 import struct
+from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import Any
 
 import numpy as np
@@ -118,19 +120,30 @@ def _frames_sent(srv: SimulatorServer, sink: socket.socket, fast: bool | str,
     return out
 
 
-def test_the_endpoints_send_the_same_frames_either_way(paper_config_path: Any) -> None:
-    cfg = load_config(paper_config_path)
-    srv = SimulatorServer(cfg, base_port=0, startup_delay_s=0.0)
+@contextmanager
+def _fixed_server(config_path: Any) -> Iterator[tuple[SimulatorServer, socket.socket]]:
+    """The paper's simulator started (sockets bound), its thread stopped, stepped by hand
+    for 3 s (GPS fix, EKF origin and home set); with a non-blocking loopback sink socket
+    for the endpoints to send to. Both closed on exit."""
+    srv = SimulatorServer(load_config(config_path), base_port=0, startup_delay_s=0.0)
     srv.start()
     sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
         srv._stop_event.set()
         assert srv._thread is not None
         srv._thread.join()
-        for _ in range(300):  # 3 s: GPS fix, EKF origin and home set
+        for _ in range(300):
             srv._step()
         sink.bind(("127.0.0.1", 0))
         sink.setblocking(False)
+        yield srv, sink
+    finally:
+        sink.close()
+        srv.stop()
+
+
+def test_the_endpoints_send_the_same_frames_either_way(paper_config_path: Any) -> None:
+    with _fixed_server(paper_config_path) as (srv, sink):
         for i, ep in enumerate(srv._all_endpoints()):
             ep.peer = sink.getsockname()
             for mid in (M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, M.MAVLINK_MSG_ID_ATTITUDE,
@@ -149,9 +162,6 @@ def test_the_endpoints_send_the_same_frames_either_way(paper_config_path: Any) -
             if ep.signed:
                 ep.encoder.signing.timestamp = t
         batched = _frames_sent(srv, sink, "pass", 60)
-    finally:
-        sink.close()
-        srv.stop()
     types = {struct.unpack_from("<I", f[7:10] + b"\0")[0] for f in slow}
     assert {M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, M.MAVLINK_MSG_ID_ATTITUDE,
             M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, M.MAVLINK_MSG_ID_HEARTBEAT} <= types
@@ -174,18 +184,7 @@ def test_a_pass_over_a_moving_fleet_sends_what_one_by_one_sends(
     """The world moving (hulls driven, one vessel latched to the object) between ticks:
     each tick's frames from one :meth:`TelemetryEncoder.send_due` (the fixes batched)
     are those of the endpoints one by one with pymavlink's messages."""
-    cfg = load_config(paper_config_path)
-    srv = SimulatorServer(cfg, base_port=0, startup_delay_s=0.0)
-    srv.start()
-    sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    try:
-        srv._stop_event.set()
-        assert srv._thread is not None
-        srv._thread.join()
-        for _ in range(300):
-            srv._step()
-        sink.bind(("127.0.0.1", 0))
-        sink.setblocking(False)
+    with _fixed_server(paper_config_path) as (srv, sink):
         eps = srv._all_endpoints()
         for ep in eps:
             ep.peer = sink.getsockname()
@@ -218,9 +217,6 @@ def test_a_pass_over_a_moving_fleet_sends_what_one_by_one_sends(
             srv.telemetry.send_due(eps, now)
             assert _drain(sink) == slow
             sent += len(slow)
-    finally:
-        sink.close()
-        srv.stop()
     assert sent > 200
 
 
