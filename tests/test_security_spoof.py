@@ -26,10 +26,9 @@ from tests.security_support import UdpMission, signed_config, start_attacker
 pytestmark = [pytest.mark.slow, pytest.mark.integration]
 
 # Docking over UDP is sensitive to scheduling jitter (x speedup in sim time) on a loaded
-# 2-core machine: the signed run, which must succeed, goes at 1.5x; the runs expected to
-# fail go at 2x.
+# 2-core machine: every run goes at 2x (the fuzzed mission, which must succeed too, does).
 SPEEDUP = 2.0
-SIGNED_SPEEDUP = 1.5
+SIGNED_SPEEDUP = 2.0
 FAKE_XY = (50.0, 50.0)  # where the spoofer says everything is: far from any real position
 
 
@@ -160,7 +159,7 @@ def test_unsigned_spoof_is_detected_as_a_failure(tmp_path: Path) -> None:
     cfg = dataclasses.replace(cfg, mission=dataclasses.replace(cfg.mission,
                                                                max_duration_s=90.0))
     m = UdpMission(cfg, speedup=SPEEDUP)
-    watch = _Watch(m, tmp_path, start_at_s=20.0, duration_s=3.0, replays=False)
+    watch = _Watch(m, tmp_path, start_at_s=10.0, duration_s=3.0, replays=False)
     try:
         summary = m.run(on_tick=watch)
         watch.finish()
