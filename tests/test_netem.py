@@ -314,18 +314,14 @@ def test_mission_completes_through_20_percent_loss_and_100ms_delay(tmp_path: Pat
     paper's gains: the mission succeeds, every boat latched and the object at rest at the
     goal.
 
-    The delay is 100 ms of mission time each way (+- 10 ms): the simulator's and the
-    ground station's clocks both run at the speedup (the round trip the mission predicts
-    over is measured in mission time), so at speedup 2 the relay holds each datagram 50 ms
-    of wall time (+- 5 ms) - the same link, run in half the wall time."""
+    At speedup 1, so 100 ms is 100 ms of the boats' time too (at speedup 2 it would be
+    200 ms each way)."""
     from gcs.sim_process import SimulatorProcess
 
-    speedup = 2.0
-    delay_ms, jitter_ms = 100.0 / speedup, 10.0 / speedup  # mission time -> wall time
+    speedup = 1.0
     with SimulatorProcess(PAPER_CONFIG, speedup=speedup, startup_delay_s=2.0) as sim:
         targets = [*sim.ports["vessels"].values(), sim.ports["tracker"]]
-        with NetemRelay(targets, loss=0.2, delay_ms=delay_ms, jitter_ms=jitter_ms,
-                        seed=11) as relay:
+        with NetemRelay(targets, loss=0.2, delay_ms=100, jitter_ms=10, seed=11) as relay:
             conf = _config_through(tmp_path, sim.ports, relay.listen_ports(), gentle=False)
             out = tmp_path / "run"
             proc = subprocess.run(
