@@ -32,7 +32,7 @@ def _with_faults(tmp_path: Path, base: Path, faults: list[str]) -> Path:
     return p
 
 
-def _demo(conf: Path, out: Path, speedup: float = 3.0) -> tuple[subprocess.CompletedProcess,
+def _demo(conf: Path, out: Path, speedup: float = 4.0) -> tuple[subprocess.CompletedProcess,
                                                                  dict]:
     proc = subprocess.run(
         [sys.executable, "-m", "gcs", "demo", "--config", str(conf), "--speedup", str(speedup),
