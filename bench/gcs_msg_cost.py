@@ -95,7 +95,7 @@ def _build(n: int, directory: Path) -> tuple[Any, list[socket.socket], list[Any]
         sinks.append(s)
     conns = {v.name: f"udpout:127.0.0.1:{sinks[i].getsockname()[1]}"
              for i, v in enumerate(cfg.vessels)}
-    tr = MavlinkFleetTransport(cfg, connections=conns, hub=_IdleHub(),  # type: ignore[arg-type]
+    tr = MavlinkFleetTransport(cfg, connections=conns, hub=_IdleHub(),
                                close_timeout_s=0.05, tracker_connection=f"udpout:127.0.0.1:"
                                                   f"{sinks[n].getsockname()[1]}")
     codecs = [mavlink2.MAVLink(None, srcSystem=v.sysid, srcComponent=1) for v in cfg.vessels]

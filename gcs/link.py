@@ -54,7 +54,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 from asv_interface.frames import GeodeticOrigin
 from asv_interface.mavlink_fast import TELEMETRY_DECODER, FramePacker
 from asv_interface.signing import SecureMAVLink, SigningState
-from gcs.link_hub import LinkHub, default_hub
+from gcs.link_hub import ReceiveHub, default_hub
 from gcs.link_io import MAVLinkMessage, MessageWaiter, UdpPeerLock, open_mavlink2
 from gcs.telemetry import TelemetryCache
 
@@ -105,7 +105,7 @@ class VesselLink:
         signing_state: SigningState | None = None,
         link_id: int = 0,
         udp_peer: str = "",
-        hub: LinkHub | None = None,
+        hub: ReceiveHub | None = None,
     ) -> None:
         if heartbeat_hz <= 0:
             raise ValueError("heartbeat_hz must be > 0")

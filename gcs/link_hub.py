@@ -40,7 +40,7 @@ import socket
 import threading
 import time
 from collections import deque
-from typing import Protocol
+from typing import Protocol, runtime_checkable
 
 log = logging.getLogger("gcs.link")
 
@@ -68,6 +68,23 @@ class HubLink(Protocol):
     def hub_heartbeat(self) -> None: ...
 
     def hub_heartbeat_period_s(self) -> float: ...
+
+
+@runtime_checkable
+class ReceiveHub(Protocol):
+    """What the links and the fleet transport need of a hub (:class:`LinkHub`; a stand-in
+    that drives the links itself, as the benchmarks' and tests' idle hubs do, must have all
+    of it - tests/test_link_hub.py checks them against this)."""
+
+    def add(self, link: HubLink) -> None: ...
+
+    def remove(self, link: HubLink) -> None: ...
+
+    def serving(self, link: HubLink) -> bool: ...
+
+    def hold_receive(self, max_s: float = ...) -> None: ...
+
+    def release_receive(self) -> None: ...
 
 
 class LinkHub:

@@ -60,7 +60,7 @@ from gcs.command_pool import CommandPool
 from gcs.commands import CommandResult, VesselCommands
 from gcs.fleet_observe import vessel_states
 from gcs.link import LinkStats, VesselLink
-from gcs.link_hub import HOLD_FROM_VESSELS, LinkHub, default_hub
+from gcs.link_hub import HOLD_FROM_VESSELS, ReceiveHub, default_hub
 from gcs.mission_clock import MissionClock
 from gcs.params import VesselParams
 from gcs.vessel import AddressedCommand, FleetState, ObjectState
@@ -114,7 +114,7 @@ class MavlinkFleetTransport:
         object_timeout_s: float = 1.0,
         close_timeout_s: float = 3.0,
         reconnect_silence_s: float = 3.0,
-        hub: LinkHub | None = None,
+        hub: ReceiveHub | None = None,
     ) -> None:
         if speedup <= 0:
             raise ValueError("speedup must be > 0")

@@ -61,7 +61,7 @@ class _Rig:
             s.setblocking(False)
             self.sinks.append(s)
         self.tr = MavlinkFleetTransport(
-            cfg, close_timeout_s=0.05, hub=_IdleHub(),  # type: ignore[arg-type]
+            cfg, close_timeout_s=0.05, hub=_IdleHub(),
             tracker_connection="udpout:127.0.0.1:9",
             connections={v.name: f"udpout:127.0.0.1:{self.sinks[i].getsockname()[1]}"
                          for i, v in enumerate(cfg.vessels)})
