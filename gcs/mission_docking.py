@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from controllers.angles import body_to_world_point, wrap_angle_rad
+from controllers.angles import body_to_world_point, world_to_body_point, wrap_angle_rad
 from controllers.attachment import AttachmentResult
 from controllers.engagement import Planner, engagement_step, start_engagement
 from controllers.kinematics import min_turn_radius_m
@@ -164,7 +164,9 @@ class DockingPhases(MissionHost):
         assert self._engagement is not None
         t = state.time_s
         targets = self._targets_world(obj)
-        astern = self._engagement.astern_speed_mps
+        astern = list(self._engagement.astern_speed_mps or [0.0] * len(state.vessels))
+        for i in np.flatnonzero(self._held_off_hull(state, obj, attached)).tolist():
+            astern[i] = max(astern[i], self._engagement.config.brake_astern_mps)
         cmds: list[AddressedCommand] = []
         for v in state.vessels:
             i = v.index
@@ -179,11 +181,35 @@ class DockingPhases(MissionHost):
                 # a free boat obeys setpoints only in GUIDED (one released after a wrong
                 # latch is still in MANUAL; a pilot or a failsafe may have switched it)
                 cmds += self._request(t, i, ModeCommand(MODE_GUIDED))
-            cmds.append((i, self._guidance_command(v, velocities[i],
-                                                   astern[i] if astern else 0.0)))
+            cmds.append((i, self._guidance_command(v, velocities[i], astern[i])))
             if ready[i] and not v.latched and self._in_capture(v, targets[i]):
                 cmds += self._request(t, i, GripperCommand(True), retry_s=0.5)
         return cmds
+
+    def _held_off_hull(self, state: FleetState, obj: ObjectState,
+                       attached: np.ndarray) -> np.ndarray:
+        """(n,) the free vessels (docking method) closer to the hull than the engagement's
+        stop point (``stop_margin_m``, signed distance): each is held off the hull by the slow
+        astern target the engagement uses at its stop point, whatever its guidance says.
+
+        Nothing else may drive a free boat deeper: behind a lossy link a grab lands late
+        (the MAVLink channel resends it after its command timeout), the gripper closes
+        wherever the boat then is, and a boat snapped onto the hull away from its
+        attachment point is released right there, on the hull; its pass would then steer
+        it through the hull towards its stop point (a hull intrusion). Held astern it backs
+        off slowly: a grab in flight still closes within the capture distance, and a boat
+        that does not latch misses its pass (``grab_timeout_s``) and backs off."""
+        cfg = self._engagement.config
+        held = np.zeros(len(state.vessels), bool)
+        if cfg.method != "docking":
+            return held
+        poses = self._vessel_poses(state)[:, :2]
+        free = ~np.asarray(attached, bool) & np.all(np.isfinite(poses), axis=1)
+        if free.any():
+            body = np.atleast_2d(world_to_body_point(obj.pose_world, poses[free]))
+            d = np.atleast_1d(self.cfg.object.hull.signed_distance_m(body))
+            held[free] = d < cfg.stop_margin_m
+        return held
 
     @staticmethod
     def _guidance_command(v: VesselState, velocity: np.ndarray, astern_mps: float,
