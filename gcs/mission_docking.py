@@ -136,8 +136,9 @@ class DockingPhases(MissionHost):
         if far:
             return self._fail(t, far)
         attached = self._attached(state)
+        poses = self._vessel_poses(state)
         velocities, ready, self._engagement = engagement_step(
-            self._engagement, t, self._vessel_poses(state), attached,
+            self._engagement, t, poses, attached,
             body_to_world_point(obj.pose_world, self.cfg.object.hull.vertices_m),
             self._targets_world(obj), planner=self.planner,
         )
@@ -147,7 +148,7 @@ class DockingPhases(MissionHost):
             names = ", ".join(self.cfg.vessels[i].name for i in gave_up)
             why = "; ".join(self._engagement.failures.get(i, "") for i in gave_up)
             return self._fail(t, f"engagement failed for {names}: {why}")
-        cmds = self._engage_commands(state, obj, attached, velocities, ready)
+        cmds = self._engage_commands(state, obj, poses, attached, velocities, ready)
         if all(b is not None for b in self.latched_body) and all(
                 v.mode == MODE_MANUAL for v in state.vessels):
             self._set_phase(Phase.MANIPULATE, t)
@@ -157,15 +158,16 @@ class DockingPhases(MissionHost):
             return self._fail(t, "engagement timed out; not latched: " + ", ".join(free))
         return cmds
 
-    def _engage_commands(self, state: FleetState, obj: ObjectState, attached: np.ndarray,
-                         velocities: np.ndarray, ready: np.ndarray) -> list[AddressedCommand]:
+    def _engage_commands(self, state: FleetState, obj: ObjectState, poses: np.ndarray,
+                         attached: np.ndarray, velocities: np.ndarray, ready: np.ndarray,
+                         ) -> list[AddressedCommand]:
         """A latched vessel: MANUAL, zero thrust; a free one: GUIDED, its guidance, and a
         grab once it is ready and in capture tolerance."""
         assert self._engagement is not None
         t = state.time_s
         targets = self._targets_world(obj)
         astern = list(self._engagement.astern_speed_mps or [0.0] * len(state.vessels))
-        for i in np.flatnonzero(self._held_off_hull(state, obj, attached)).tolist():
+        for i in np.flatnonzero(self._held_off_hull(obj, poses, attached)).tolist():
             astern[i] = max(astern[i], self._engagement.config.brake_astern_mps)
         cmds: list[AddressedCommand] = []
         for v in state.vessels:
@@ -186,9 +188,10 @@ class DockingPhases(MissionHost):
                 cmds += self._request(t, i, GripperCommand(True), retry_s=0.5)
         return cmds
 
-    def _held_off_hull(self, state: FleetState, obj: ObjectState,
+    def _held_off_hull(self, obj: ObjectState, poses_world: np.ndarray,
                        attached: np.ndarray) -> np.ndarray:
-        """(n,) the free vessels (docking method) closer to the hull than the engagement's
+        """(n,) the free vessels (docking method; ``poses_world`` (n, 3), NaN rows unknown)
+        closer to the hull than the engagement's
         stop point (``stop_margin_m``, signed distance): each is held off the hull by the slow
         astern target the engagement uses at its stop point, whatever its guidance says.
 
@@ -200,15 +203,20 @@ class DockingPhases(MissionHost):
         off slowly: a grab in flight still closes within the capture distance, and a boat
         that does not latch misses its pass (``grab_timeout_s``) and backs off."""
         cfg = self._engagement.config
-        held = np.zeros(len(state.vessels), bool)
+        pos = np.asarray(poses_world, float)[:, :2]
+        held = np.zeros(len(pos), bool)
         if cfg.method != "docking":
             return held
-        poses = self._vessel_poses(state)[:, :2]
-        free = ~np.asarray(attached, bool) & np.all(np.isfinite(poses), axis=1)
-        if free.any():
-            body = np.atleast_2d(world_to_body_point(obj.pose_world, poses[free]))
-            d = np.atleast_1d(self.cfg.object.hull.signed_distance_m(body))
-            held[free] = d < cfg.stop_margin_m
+        hull = self.cfg.object.hull
+        # the hull lies within its circumradius of the object's origin: a vessel further out
+        # than that plus the margin is certainly clear (most of a large fleet)
+        reach_m = float(np.max(np.hypot(*hull.vertices_m.T))) + cfg.stop_margin_m
+        with np.errstate(invalid="ignore"):
+            near = np.hypot(*(pos - obj.pose_world[:2]).T) < reach_m  # NaN: False
+        near &= ~np.asarray(attached, bool)
+        if near.any():
+            body = np.atleast_2d(world_to_body_point(obj.pose_world, pos[near]))
+            held[near] = np.atleast_1d(hull.signed_distance_m(body)) < cfg.stop_margin_m
         return held
 
     @staticmethod
