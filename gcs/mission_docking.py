@@ -191,9 +191,9 @@ class DockingPhases(MissionHost):
     def _held_off_hull(self, obj: ObjectState, poses_world: np.ndarray,
                        attached: np.ndarray) -> np.ndarray:
         """(n,) the free vessels (docking method; ``poses_world`` (n, 3), NaN rows unknown)
-        closer to the hull than the engagement's
-        stop point (``stop_margin_m``, signed distance): each is held off the hull by the slow
-        astern target the engagement uses at its stop point, whatever its guidance says.
+        closer to the hull than the engagement's stop point (``stop_margin_m``, signed
+        distance): each is held off the hull by the slow astern target the engagement uses
+        at its stop point, whatever its guidance says.
 
         Nothing else may drive a free boat deeper: behind a lossy link a grab lands late
         (the MAVLink channel resends it after its command timeout), the gripper closes
@@ -201,7 +201,7 @@ class DockingPhases(MissionHost):
         attachment point is released right there, on the hull; its pass would then steer
         it through the hull towards its stop point (a hull intrusion). Held astern it backs
         off slowly: a grab in flight still closes within the capture distance, and a boat
-        that does not latch misses its pass (``grab_timeout_s``) and backs off."""
+        that does not latch misses its pass and backs off (tests/test_docking_late_grab.py)."""
         cfg = self._engagement.config
         pos = np.asarray(poses_world, float)[:, :2]
         held = np.zeros(len(pos), bool)
