@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from controllers.angles import body_to_world_point, wrap_angle_rad
+from controllers.angles import body_to_world_point, world_to_body_point, wrap_angle_rad
 from controllers.attachment import AttachmentResult
 from controllers.engagement import Planner, engagement_step, start_engagement
 from controllers.kinematics import min_turn_radius_m
@@ -136,8 +136,9 @@ class DockingPhases(MissionHost):
         if far:
             return self._fail(t, far)
         attached = self._attached(state)
+        poses = self._vessel_poses(state)
         velocities, ready, self._engagement = engagement_step(
-            self._engagement, t, self._vessel_poses(state), attached,
+            self._engagement, t, poses, attached,
             body_to_world_point(obj.pose_world, self.cfg.object.hull.vertices_m),
             self._targets_world(obj), planner=self.planner,
         )
@@ -147,7 +148,7 @@ class DockingPhases(MissionHost):
             names = ", ".join(self.cfg.vessels[i].name for i in gave_up)
             why = "; ".join(self._engagement.failures.get(i, "") for i in gave_up)
             return self._fail(t, f"engagement failed for {names}: {why}")
-        cmds = self._engage_commands(state, obj, attached, velocities, ready)
+        cmds = self._engage_commands(state, obj, poses, attached, velocities, ready)
         if all(b is not None for b in self.latched_body) and all(
                 v.mode == MODE_MANUAL for v in state.vessels):
             self._set_phase(Phase.MANIPULATE, t)
@@ -157,14 +158,17 @@ class DockingPhases(MissionHost):
             return self._fail(t, "engagement timed out; not latched: " + ", ".join(free))
         return cmds
 
-    def _engage_commands(self, state: FleetState, obj: ObjectState, attached: np.ndarray,
-                         velocities: np.ndarray, ready: np.ndarray) -> list[AddressedCommand]:
+    def _engage_commands(self, state: FleetState, obj: ObjectState, poses: np.ndarray,
+                         attached: np.ndarray, velocities: np.ndarray, ready: np.ndarray,
+                         ) -> list[AddressedCommand]:
         """A latched vessel: MANUAL, zero thrust; a free one: GUIDED, its guidance, and a
         grab once it is ready and in capture tolerance."""
         assert self._engagement is not None
         t = state.time_s
         targets = self._targets_world(obj)
-        astern = self._engagement.astern_speed_mps
+        astern = list(self._engagement.astern_speed_mps or [0.0] * len(state.vessels))
+        for i in np.flatnonzero(self._held_off_hull(obj, poses, attached)).tolist():
+            astern[i] = max(astern[i], self._engagement.config.brake_astern_mps)
         cmds: list[AddressedCommand] = []
         for v in state.vessels:
             i = v.index
@@ -179,11 +183,41 @@ class DockingPhases(MissionHost):
                 # a free boat obeys setpoints only in GUIDED (one released after a wrong
                 # latch is still in MANUAL; a pilot or a failsafe may have switched it)
                 cmds += self._request(t, i, ModeCommand(MODE_GUIDED))
-            cmds.append((i, self._guidance_command(v, velocities[i],
-                                                   astern[i] if astern else 0.0)))
+            cmds.append((i, self._guidance_command(v, velocities[i], astern[i])))
             if ready[i] and not v.latched and self._in_capture(v, targets[i]):
                 cmds += self._request(t, i, GripperCommand(True), retry_s=0.5)
         return cmds
+
+    def _held_off_hull(self, obj: ObjectState, poses_world: np.ndarray,
+                       attached: np.ndarray) -> np.ndarray:
+        """(n,) the free vessels (docking method; ``poses_world`` (n, 3), NaN rows unknown)
+        closer to the hull than the engagement's stop point (``stop_margin_m``, signed
+        distance): each is held off the hull by the slow astern target the engagement uses
+        at its stop point, whatever its guidance says.
+
+        Nothing else may drive a free boat deeper: behind a lossy link a grab lands late
+        (the MAVLink channel resends it after its command timeout), the gripper closes
+        wherever the boat then is, and a boat snapped onto the hull away from its
+        attachment point is released right there, on the hull; its pass would then steer
+        it through the hull towards its stop point (a hull intrusion). Held astern it backs
+        off slowly: a grab in flight still closes within the capture distance, and a boat
+        that does not latch misses its pass and backs off (tests/test_docking_late_grab.py)."""
+        cfg = self._engagement.config
+        pos = np.asarray(poses_world, float)[:, :2]
+        held = np.zeros(len(pos), bool)
+        if cfg.method != "docking":
+            return held
+        hull = self.cfg.object.hull
+        # the hull lies within its circumradius of the object's origin: a vessel further out
+        # than that plus the margin is certainly clear (most of a large fleet)
+        reach_m = float(np.max(np.hypot(*hull.vertices_m.T))) + cfg.stop_margin_m
+        with np.errstate(invalid="ignore"):
+            near = np.hypot(*(pos - obj.pose_world[:2]).T) < reach_m  # NaN: False
+        near &= ~np.asarray(attached, bool)
+        if near.any():
+            body = np.atleast_2d(world_to_body_point(obj.pose_world, pos[near]))
+            held[near] = np.atleast_1d(hull.signed_distance_m(body)) < cfg.stop_margin_m
+        return held
 
     @staticmethod
     def _guidance_command(v: VesselState, velocity: np.ndarray, astern_mps: float,
