@@ -17,13 +17,12 @@ def test_gcs_msg_cost_one_round() -> None:
     assert all(len(v) == 1 and v[0] > 0 for v in got.values())
 
 
-def test_the_idle_hub_stand_ins_have_everything_a_hub_must() -> None:
-    """The benches' and tests' hand-written hubs satisfy :class:`gcs.link_hub.ReceiveHub`
-    (one lacked the receive hold once, and only CI found it)."""
+def test_the_idle_hub_stand_in_has_everything_a_hub_must() -> None:
+    """The benches' hand-written hub (also tests/test_command_batch.py's) satisfies
+    :class:`gcs.link_hub.ReceiveHub` (it lacked the receive hold once, and only CI found it)."""
     from gcs.link_hub import ReceiveHub, default_hub
-    from tests.test_command_batch import _IdleHub
 
-    for hub in (default_hub(), load_bench("gcs_msg_cost")._IdleHub(), _IdleHub()):
+    for hub in (default_hub(), load_bench("gcs_msg_cost")._IdleHub()):
         assert isinstance(hub, ReceiveHub), type(hub)
 
     class Lacking:  # the check does see a missing method

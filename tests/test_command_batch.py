@@ -23,6 +23,7 @@ from asv_interface.config import ThrottleMap, load_config
 from gcs.link import VesselLink
 from gcs.transport_mavlink import MavlinkFleetTransport
 from gcs.vessel import HeadingSpeedCommand, ThrustCommand, VelocityCommand
+from tests.bench_support import load_bench
 
 pytestmark = pytest.mark.integration  # opens sockets / builds the MAVLink transport
 
@@ -30,23 +31,9 @@ PAPER = "configs/paper.toml"
 KEY = bytes(range(32))
 
 
-class _IdleHub:
-    """A LinkHub stand-in with no thread: no heartbeats, no receive loop (nothing else sends)."""
-
-    def add(self, link: Any) -> None:
-        pass
-
-    def remove(self, link: Any) -> None:
-        pass
-
-    def serving(self, link: Any) -> bool:
-        return True
-
-    def hold_receive(self, max_s: float = 0.0) -> None:
-        pass
-
-    def release_receive(self) -> None:
-        pass
+# the benches' LinkHub stand-in (no thread: no heartbeats, no receive loop; nothing else
+# sends); it stays in bench/ because that bench also runs against older trees
+_IdleHub = load_bench("gcs_msg_cost")._IdleHub
 
 
 class _Rig:

@@ -54,7 +54,11 @@ def _say(socks: list[socket.socket], encs: list[M.MAVLink], request: bool) -> No
             s.send(cmd.pack(enc))
 
 
-def _count(socks: list[socket.socket], counts: list[int], newest: list[int]) -> None:
+def _count(socks: list[socket.socket], counts: list[int], newest: list[int],
+           window_ms: tuple[int, int] = WINDOW_MS,
+           sysids: list[set[int]] | None = None) -> None:
+    """Count each socket's GLOBAL_POSITION_INTs with time_boot_ms in ``window_ms`` and keep
+    its newest time_boot_ms (and, with ``sysids``, every sender system id it heard)."""
     ready, _, _ = select.select(socks, [], [], 0.02)
     for s in ready:
         k = socks.index(s)
@@ -63,11 +67,13 @@ def _count(socks: list[socket.socket], counts: list[int], newest: list[int]) -> 
                 buf = s.recv(512)
             except BlockingIOError:
                 break
+            if sysids is not None:
+                sysids[k].add(buf[5])
             ms = _gpi_boot_ms(buf)
             if ms is None:
                 continue
             newest[k] = max(newest[k], ms)
-            if WINDOW_MS[0] <= ms < WINDOW_MS[1]:
+            if window_ms[0] <= ms < window_ms[1]:
                 counts[k] += 1
 
 

@@ -7,10 +7,8 @@ from __future__ import annotations
 
 import json
 import os
-import select
 import signal
 import socket
-import struct
 import subprocess
 import sys
 import time
@@ -24,6 +22,8 @@ from pymavlink.dialects.v20 import ardupilotmega as M  # noqa: N812
 from asv_interface.config import load_config
 from tests.bench_support import load_bench
 from tests.conftest import PAPER_CONFIG, ROOT
+from tests.test_sim_frames import _drain
+from tests.test_sim_rates import RATE_HZ, _client, _count, _say  # 20 Hz asked for
 from tests.test_sim_support import (
     CMD_DO_GRIPPER,
     MODE_GUIDED,
@@ -37,9 +37,7 @@ from vehicle_sim.worker_server import WorkerSimulatorServer, slices
 pytestmark = pytest.mark.integration
 
 N_VESSELS = 6
-RATE_HZ = 20.0
 WINDOW_MS = (1000, 3000)  # boot time: 2 s of simulation time, 40 messages per vessel
-GPI = M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT
 
 
 def _env() -> dict[str, str]:
@@ -68,14 +66,7 @@ def test_six_vessels_over_two_workers_keep_their_ports_sysids_and_rates(
                                 speedup=2.0)
     srv.start()
     ports = [srv.ports()[f"asv{i + 1}"] for i in range(N_VESSELS)]
-    socks, encs = [], []
-    for port in ports:
-        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        s.bind(("127.0.0.1", 0))
-        s.connect(("127.0.0.1", port))
-        s.setblocking(False)
-        socks.append(s)
-        encs.append(M.MAVLink(None, srcSystem=255, srcComponent=190))
+    socks, encs = _client(ports)
     counts, newest = [0] * N_VESSELS, [0] * N_VESSELS
     sysids: list[set[int]] = [set() for _ in range(N_VESSELS)]
     try:
@@ -86,27 +77,9 @@ def test_six_vessels_over_two_workers_keep_their_ports_sysids_and_rates(
             now = time.monotonic()
             assert now < deadline, f"sim time {srv.sim_time_s:.2f} s, newest {newest}"
             if now >= next_say:
-                for k, (s, enc) in enumerate(zip(socks, encs, strict=True)):
-                    s.send(enc.heartbeat_encode(6, 8, 0, 0, 0).pack(enc))
-                    if srv.sim_time_s * 1000 < WINDOW_MS[0] - 300:
-                        s.send(enc.command_long_encode(
-                            k + 1, 1, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0, GPI, 1e6 / RATE_HZ,
-                            0, 0, 0, 0, 0).pack(enc))
+                _say(socks, encs, request=srv.sim_time_s * 1000 < WINDOW_MS[0] - 300)
                 next_say = now + 0.25
-            ready, _, _ = select.select(socks, [], [], 0.02)
-            for s in ready:
-                k = socks.index(s)
-                while True:
-                    try:
-                        buf = s.recv(512)
-                    except BlockingIOError:
-                        break
-                    sysids[k].add(buf[5])
-                    if buf[0] != 0xFD or (buf[7] | buf[8] << 8 | buf[9] << 16) != GPI:
-                        continue
-                    ms = int(struct.unpack_from("<I", buf, 10)[0])
-                    newest[k] = max(newest[k], ms)
-                    counts[k] += WINDOW_MS[0] <= ms < WINDOW_MS[1]
+            _count(socks, counts, newest, WINDOW_MS, sysids)
     finally:
         for s in socks:
             s.close()
@@ -215,15 +188,6 @@ def test_a_gcs_mission_completes_over_two_workers(tmp_path: Path) -> None:
     assert summary["success"], (summary.get("failure"), proc.stderr[-2000:], sim_err)
     assert all(summary["engagement"]["latched"]), summary["engagement"]
     wait_until(lambda: all(_gone(p) for p in pids), 20.0, what="every worker gone")
-
-
-def _drain(sink: socket.socket) -> list[bytes]:
-    out: list[bytes] = []
-    while True:
-        try:
-            out.append(sink.recv(2048))
-        except BlockingIOError:
-            return out
 
 
 def test_a_worker_sends_the_single_processs_frames_from_the_shared_state() -> None:

@@ -202,6 +202,10 @@ class SimulatorServer:
             self._thread.join(timeout=5.0)
         if self._selector is not None:
             self._selector.close()
+        self._release_endpoints()
+
+    def _release_endpoints(self) -> None:
+        """The end of :meth:`stop`: close the sockets (the workers' owner has none)."""
         for ep in self._all_endpoints():
             ep.sock.close()
 

@@ -168,17 +168,9 @@ class WorkerSimulatorServer(SimulatorServer):
                 raise OSError(reply[1], reply[2])
             _, w.ports, w.pid = reply
 
-    def stop(self) -> None:
-        """Stop the simulation thread, then the workers (their last reports kept)."""
-        if self._stopped or not self._started:
-            self._stopped = True
-            return
-        self._stopped = True
-        self._stop_event.set()
-        if self._thread is not None and self._thread is not threading.current_thread():
-            self._thread.join(timeout=5.0)
-        if self._selector is not None:
-            self._selector.close()
+    def _release_endpoints(self) -> None:
+        """The end of :meth:`stop` (after the simulation thread): the workers own the
+        sockets; stop them, their last reports kept."""
         self._shutdown_workers()
 
     def _shutdown_workers(self) -> None:
