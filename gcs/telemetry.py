@@ -311,26 +311,14 @@ class TelemetryCache:
 
     def vessel_view(self, now: float) -> VesselView:
         """What the fleet transport's ``observe`` needs of :meth:`snapshot` (the same values,
-        without building the whole snapshot: it runs for every vessel on every tick)."""
-        with self._lock:
-            hb = self._hb
-            gpi, gpi_t = self._gpi, self._gpi_time
-            att, att_t = self._att, self._att_time
-            lpn, lpn_t = self._lpn, self._lpn_time
-            frame = self._ekf_frame
-            last_text = self._texts[-1] if self._texts else None
-            servo = self._servo
-        xy, _, _, vel = self._position_shared(now, gpi, gpi_t, lpn, lpn_t, frame)
-        theta, _ = _heading(gpi, gpi_t, att, att_t)
-        pose = None if xy is None or theta is None else np.array([xy[0], xy[1], theta])
-        if vel is not None:
-            vel = vel.copy()
-        if hb is None:
-            mode, armed = "UNKNOWN", False
-        else:
-            fields = self._heartbeat_fields(hb)
-            mode, armed = fields["mode"], fields["armed"]
-        return VesselView(pose, vel, mode, armed, servo, last_text)
+        without building the whole snapshot): :func:`gcs.telemetry_fleet.fleet_views` of
+        this cache alone - ``observe`` reads the whole fleet in that one pass, so the two
+        are one implementation (tests/test_telemetry_view.py holds it to the snapshot)."""
+        from gcs.telemetry_fleet import fleet_views  # it builds on this module
+
+        v = fleet_views([self], now)
+        return VesselView(v.poses[0], v.velocities[0], v.modes[0], v.armed[0],
+                          v.servo_outputs_us[0], v.last_status_texts[0])
 
     # --- conversions, each done once per message (the readers share them) -------------------
     def _heartbeat_fields(self, hb: Any) -> dict[str, Any]:
