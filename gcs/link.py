@@ -488,13 +488,7 @@ def send_packed(links: list[VesselLink], frames: list[bytes], seqs: list[int]) -
                 if mav.seq != seq:
                     out.append(None)
                     continue
-                try:  # noqa: SIM105 - _write_udp's statements inline (240 frames a tick)
-                    conn.port.sendto(frame, dest)
-                except OSError:
-                    pass
-                mav.seq = (seq + 1) % 256
-                mav.total_packets_sent += 1
-                mav.total_bytes_sent += len(frame)
+                link._write_udp(mav, frame, dest)
                 link._tx += 1
             out.append(True)
     return out
