@@ -282,8 +282,17 @@ def _messages(transport: Any) -> tuple[int, int]:
     return rx, tx
 
 
-def _loop(transport: Any, tick: Any, seconds: float, counters: list[_Counter]) -> dict:
-    """Tick at CONTROL_PERIOD_S wall for ``seconds``; timing and traffic of the window."""
+def _window(transport: Any, tick: Any, seconds: float, counters: list[_Counter],
+            paced_gc: bool) -> dict[str, Any]:
+    """Tick at CONTROL_PERIOD_S wall for ``seconds``: the raw timing and traffic of the
+    window. ``paced_gc``: the cyclic collector between ticks (the transport's
+    :class:`gcs.gc_pacing.TickCollector`, as in production), else Python's automatic one."""
+    collector = transport.gc
+    if paced_gc:
+        collector.start()
+    else:
+        collector.stop()
+    gc_before = list(collector.collections)
     period = CONTROL_PERIOD_S
     rx0, tx0 = _messages(transport)
     s0 = sum(c.n for c in counters)
@@ -296,6 +305,8 @@ def _loop(transport: Any, tick: Any, seconds: float, counters: list[_Counter]) -
         now = time.perf_counter()
         if now - start >= seconds:
             break
+        collector.between_ticks(due - now)  # as MavlinkFleetTransport.advance
+        now = time.perf_counter()
         if due > now:
             time.sleep(due - now)
         t0 = time.perf_counter()
@@ -308,19 +319,50 @@ def _loop(transport: Any, tick: Any, seconds: float, counters: list[_Counter]) -
             missed += 1
             if t1 > due + period:  # drop the debt, as MavlinkFleetTransport.advance does
                 due = t1
-    wall = time.perf_counter() - start
-    cpu = time.process_time() - cpu0
     rx1, tx1 = _messages(transport)
-    streamed = sum(c.n for c in counters) - s0
-    n_msgs = (rx1 - rx0) + (tx1 - tx0)
+    return {"ticks": ticks, "missed": missed, "wall": time.perf_counter() - start,
+            "cpu": time.process_time() - cpu0, "rx": rx1 - rx0, "tx": tx1 - tx0,
+            "streamed": sum(c.n for c in counters) - s0,
+            "gc_runs": sum(collector.collections) - sum(gc_before)}
+
+
+def _summary(windows: list[dict[str, Any]]) -> dict[str, Any]:
+    """One phase's row from its windows (pooled ticks, summed traffic)."""
+    ticks = [t for w in windows for t in w["ticks"]]
+    wall = sum(w["wall"] for w in windows)
+    rx, tx = sum(w["rx"] for w in windows), sum(w["tx"] for w in windows)
     arr = np.array(ticks) * 1e3
     return {
         "ticks": len(ticks), "rate_hz": len(ticks) / wall, "p50_ms": float(np.median(arr)),
         "p99_ms": float(np.percentile(arr, 99)), "max_ms": float(arr.max()),
-        "missed": missed, "rx_per_s": (rx1 - rx0) / wall, "tx_per_s": (tx1 - tx0) / wall,
-        "cpu_us_per_msg": 1e6 * cpu / max(1, n_msgs), "cpu_frac": cpu / wall,
-        "streamed_per_s": streamed / wall,
+        "missed": sum(w["missed"] for w in windows), "rx_per_s": rx / wall,
+        "tx_per_s": tx / wall,
+        "cpu_us_per_msg": 1e6 * sum(w["cpu"] for w in windows) / max(1, rx + tx),
+        "cpu_frac": sum(w["cpu"] for w in windows) / wall,
+        "streamed_per_s": sum(w["streamed"] for w in windows) / wall,
+        "gc_runs": sum(w["gc_runs"] for w in windows),
     }
+
+
+GC_ROUNDS = 3
+"""``--gc both``: each phase as 2 x GC_ROUNDS windows, paced and automatic in ABBA order."""
+
+
+def _loop(transport: Any, tick: Any, seconds: float, counters: list[_Counter],
+          gc_mode: str = "paced") -> dict[str, dict[str, Any]]:
+    """One phase: ``{"paced": row}``, ``{"automatic": row}`` or (``both``) the two
+    collector modes interleaved in windows of the same run, each pooled into its row."""
+    if gc_mode != "both":
+        return {gc_mode: _summary([_window(transport, tick, seconds, counters,
+                                           gc_mode == "paced")])}
+    windows: dict[str, list[dict[str, Any]]] = {"paced": [], "automatic": []}
+    part = seconds / (2 * GC_ROUNDS)
+    for k in range(GC_ROUNDS):
+        order = ("paced", "automatic") if k % 2 == 0 else ("automatic", "paced")
+        for mode in order:
+            windows[mode].append(_window(transport, tick, part, counters, mode == "paced"))
+    transport.gc.start()
+    return {mode: _summary(ws) for mode, ws in windows.items()}
 
 
 def _plan(n: int, path: Path, plan_timeout_s: float, say: Any) -> tuple[dict[str, Any],
@@ -404,7 +446,8 @@ def _manipulate_tick(mission: Any, n: int) -> Any:
 
 
 def run_size(n: int, seconds: float, plan_timeout_s: float, directory: Path,
-             log: Any = None, sim_workers: int = 1) -> dict[str, Any]:
+             log: Any = None, sim_workers: int = 1, gc_mode: str = "paced",
+             ) -> dict[str, Any]:
     from gcs.sim_process import SimulatorProcess
     from gcs.transport_mavlink import MavlinkFleetTransport
 
@@ -431,11 +474,12 @@ def run_size(n: int, seconds: float, plan_timeout_s: float, directory: Path,
             time.sleep(1.0)  # the telemetry rates have been requested; let them start
             mission.start_time_s = mission.phase_started_s = mission.engage_started_s = None
             say(f"engagement {seconds:g} s")
-            row["engage"] = _loop(transport, _engage_tick(mission), seconds, counters)
+            row["engage"] = _loop(transport, _engage_tick(mission), seconds, counters,
+                                  gc_mode)
             row["engage_failure"] = mission.failure
             say(f"manipulation {seconds:g} s")
             row["manipulate"] = _loop(transport, _manipulate_tick(mission, n), seconds,
-                                      counters)
+                                      counters, gc_mode)
             row["streams_requested_per_s"] = 2 * cfg.gcs.telemetry_hz * n
         finally:
             try:
@@ -477,11 +521,14 @@ def markdown(rows: list[dict[str, Any]], seconds: float) -> str:
             "| ratio | GCS CPU (cores) |")
     lines = [head, "|" + "---:|" * 14]
     for r in rows:
-        for ph in ("engage", "manipulate"):
-            m = r.get(ph)
+        for ph, gc_mode in ((p, g) for p in ("engage", "manipulate")
+                            for g in ("paced", "automatic")):
+            m = r.get(ph, {}).get(gc_mode)
             if not m:
                 continue
             label = ph if ph == "manipulate" else f"engage ({r['engage_law']})"
+            if len(r[ph]) > 1:
+                label += f", gc {gc_mode}"
             delivered = m["streamed_per_s"] / r["streams_requested_per_s"]
             lines.append(
                 f"| {r['n']} | {label} | {m['rate_hz']:.1f} | {m['p50_ms']:.1f} "
@@ -517,12 +564,13 @@ def markdown(rows: list[dict[str, Any]], seconds: float) -> str:
 
 
 def run(sizes: list[int], seconds: float, plan_timeout_s: float,
-        log: Any = None, sim_workers: int = 1) -> list[dict[str, Any]]:
+        log: Any = None, sim_workers: int = 1, gc_mode: str = "paced",
+        ) -> list[dict[str, Any]]:
     rows = []
     with tempfile.TemporaryDirectory(prefix="fleet_scale_") as tmp:
         for n in sizes:
             rows.append(run_size(n, seconds, plan_timeout_s, Path(tmp), log,
-                                 sim_workers=min(sim_workers, n)))
+                                 sim_workers=min(sim_workers, n), gc_mode=gc_mode))
     return rows
 
 
@@ -536,6 +584,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="N = 4, 2 s per phase")
     ap.add_argument("--sim-workers", type=int, default=1, metavar="K",
                     help="the simulator's --workers (endpoint processes; default 1)")
+    ap.add_argument("--gc", choices=("paced", "automatic", "both"), default="paced",
+                    help="the cyclic garbage collector: paced between ticks as the ground "
+                         "station runs it (default), Python's automatic trigger, or both "
+                         "interleaved in windows of each phase (ABBA, 3 rounds)")
     a = ap.parse_args(argv)
     sizes = [int(s) for s in a.sizes.split(",") if s.strip()]
     seconds, timeout = a.seconds, a.plan_timeout
@@ -547,7 +599,8 @@ def main(argv: list[str] | None = None) -> int:
     if a.sim_workers < 1:
         print("error: --sim-workers: must be an integer >= 1", file=sys.stderr)
         return 2
-    rows = run(sizes, seconds, timeout, log=sys.stderr, sim_workers=a.sim_workers)
+    rows = run(sizes, seconds, timeout, log=sys.stderr, sim_workers=a.sim_workers,
+               gc_mode=a.gc)
     print(markdown(rows, seconds))
     return 0
 

@@ -59,6 +59,7 @@ from gcs.command_batch import TickSender
 from gcs.command_pool import CommandPool
 from gcs.commands import CommandResult, VesselCommands
 from gcs.fleet_observe import vessel_states
+from gcs.gc_pacing import TickCollector
 from gcs.link import LinkStats, VesselLink
 from gcs.link_hub import HOLD_FROM_VESSELS, ReceiveHub, default_hub
 from gcs.mission_clock import MissionClock
@@ -180,6 +181,9 @@ class MavlinkFleetTransport:
         self.command_pool.start()
         for ch in self._channels():
             ch.link.start()
+        # the cyclic collector runs between ticks (advance), not inside them (gcs.gc_pacing)
+        self.gc = TickCollector()
+        self.gc.start()
 
     def _channels(self) -> list[VesselChannel]:
         return self.vessels + ([self.tracker] if self.tracker is not None else [])
@@ -198,6 +202,8 @@ class MavlinkFleetTransport:
         if target < now - p:  # late by more than a period: drop the debt
             target = now - p
         self._next_deadline = target
+        if self.gc.between_ticks(target - now) is not None:
+            now = time.monotonic()
         if target > now:
             time.sleep(target - now)
 
@@ -268,6 +274,7 @@ class MavlinkFleetTransport:
         finally:
             for ch in self._channels():
                 ch.link.close()
+            self.gc.stop()
             self._close_done.set()
 
     def _closing_here(self) -> bool:

@@ -13,19 +13,21 @@ pytestmark = pytest.mark.integration
 
 def test_fleet_scale_quick_run() -> None:
     bench = load_bench("fleet_scale")
-    rows = bench.run([4], seconds=1.0, plan_timeout_s=60.0)
+    rows = bench.run([4], seconds=1.2, plan_timeout_s=60.0, gc_mode="both")
     (row,) = rows
     assert row["missing_links"] == 0
     assert row["pose_paper_s"] is not None and row["dock_s"] is not None
     assert row["engage_law"] == "docking"
-    for phase in ("engage", "manipulate"):
-        m = row[phase]
+    for phase, gc_mode in ((p, g) for p in ("engage", "manipulate")
+                           for g in ("paced", "automatic")):
+        m = row[phase][gc_mode]
         assert m["ticks"] >= 5
         assert m["rx_per_s"] > 0 and m["tx_per_s"] > 0
         assert m["streamed_per_s"] > 0
     assert row["floor_us"] > 0
-    table = bench.markdown(rows, 1.0)
-    assert "| 4 | manipulate |" in table and "docking plan" in table
+    table = bench.markdown(rows, 1.2)
+    assert "| 4 | manipulate, gc paced |" in table and "docking plan" in table
+    assert "| 4 | manipulate, gc automatic |" in table
 
 
 def test_start_poses_clear_of_each_other_and_the_barge() -> None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import gc
 import math
 import socket
 import threading
@@ -17,6 +18,7 @@ import pytest
 from asv_interface.config import MissionConfig, load_config
 from asv_interface.frames import GeodeticOrigin
 from gcs.commands import MAV_CMD_COMPONENT_ARM_DISARM, MAV_CMD_DO_GRIPPER, MAV_CMD_DO_SET_MODE
+from gcs.gc_pacing import OVERDUE_FACTOR
 from gcs.transport_mavlink import MavlinkFleetTransport
 from gcs.vessel import (
     ArmCommand,
@@ -289,6 +291,13 @@ def test_advance_keeps_the_tick_and_drops_debt() -> None:
         f.t.advance(0.1)  # at most one period of catch-up: the second one waits
         f.t.advance(0.1)
         assert 0.02 < time.monotonic() - t1 < 0.12
+        # the cyclic collector runs in advance, between ticks (gcs.gc_pacing)
+        runs = sum(f.t.gc.collections)
+        # (overdue, so it runs even on a machine too busy to leave the tick any slack)
+        keep = [[] for _ in range((OVERDUE_FACTOR + 1) * gc.get_threshold()[0])]
+        f.t.advance(0.1)
+        assert sum(f.t.gc.collections) == runs + 1
+        del keep
     finally:
         f.close()
 
@@ -297,9 +306,11 @@ def test_close_zero_throttle_and_hold(fleet: Fleet) -> None:
     for f in fleet.all_fakes():
         f.wait_for_gcs()
     fleet.fakes["asv3"].handlers[MAV_CMD_DO_SET_MODE] = silent()  # bounded wait
+    assert not gc.isenabled()  # while the transport is open: collections between ticks
     t0 = time.monotonic()
     fleet.t.close()
     assert time.monotonic() - t0 < 2.0
+    assert gc.isenabled() and gc.get_freeze_count() == 0  # gcs.gc_pacing restored
     for name, f in fleet.fakes.items():
         zs = [m.z for m in f.messages("MANUAL_CONTROL")]
         assert zs and all(z == 0 for z in zs) and len(zs) >= 3, name
