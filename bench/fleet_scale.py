@@ -365,19 +365,23 @@ def _loop(transport: Any, tick: Any, seconds: float, counters: list[_Counter],
     return {mode: _summary(ws) for mode, ws in windows.items()}
 
 
-def _plan(n: int, path: Path, plan_timeout_s: float, say: Any) -> tuple[dict[str, Any],
-                                                                     dict | None]:
+def _plan(n: int, path: Path, plan_timeout_s: float, say: Any, global_pose: bool = True,
+          ) -> tuple[dict[str, Any], dict | None]:
     """The report row's planning columns (paper and global pose generation, docking), and
-    the paper plan (None: not finished within ``plan_timeout_s``)."""
+    the paper plan (None: not finished within ``plan_timeout_s``). ``global_pose=False``:
+    the global search is not timed (``pose_global_s`` "skipped")."""
     row: dict[str, Any] = {"n": n}
     say("planning (paper + docking)")
     paper = timed_plan("paper", path, plan_timeout_s)
     row["pose_paper_s"] = paper["pose_cpu_s"] if paper else None
     row["dock_s"] = paper.get("dock_cpu_s") if paper else None
     row["pose_paper_iterations"] = paper["iterations"] if paper else None
-    say("planning (global)")
-    glob = timed_plan("global", path, plan_timeout_s)
-    row["pose_global_s"] = glob["pose_cpu_s"] if glob else None
+    if not global_pose:
+        row["pose_global_s"] = "skipped"
+    else:
+        say("planning (global)")
+        glob = timed_plan("global", path, plan_timeout_s)
+        row["pose_global_s"] = glob["pose_cpu_s"] if glob else None
     row["plan_timeout_s"] = plan_timeout_s
     return row, paper
 
@@ -447,7 +451,7 @@ def _manipulate_tick(mission: Any, n: int) -> Any:
 
 def run_size(n: int, seconds: float, plan_timeout_s: float, directory: Path,
              log: Any = None, sim_workers: int = 1, gc_mode: str = "paced",
-             ) -> dict[str, Any]:
+             global_pose: bool = True) -> dict[str, Any]:
     from gcs.sim_process import SimulatorProcess
     from gcs.transport_mavlink import MavlinkFleetTransport
 
@@ -456,7 +460,7 @@ def run_size(n: int, seconds: float, plan_timeout_s: float, directory: Path,
             print(f"  [n={n}] {text}", file=log, flush=True)
 
     path, cfg = load_scenario(n, directory)
-    row, paper = _plan(n, path, plan_timeout_s, say)
+    row, paper = _plan(n, path, plan_timeout_s, say, global_pose)
     mission = _engaging_mission(cfg, paper, row)
 
     say("simulator")
@@ -511,7 +515,9 @@ def _sim_stats(sim: Any, timeout_s: float = 2.0) -> dict[str, Any] | None:
 
 
 # --- report ----------------------------------------------------------------------------------
-def _fmt_s(v: float | None, timeout: float) -> str:
+def _fmt_s(v: float | str | None, timeout: float) -> str:
+    if isinstance(v, str):
+        return v
     return f"> {timeout:g} (not finished)" if v is None else f"{v:.2f}"
 
 
@@ -565,12 +571,13 @@ def markdown(rows: list[dict[str, Any]], seconds: float) -> str:
 
 def run(sizes: list[int], seconds: float, plan_timeout_s: float,
         log: Any = None, sim_workers: int = 1, gc_mode: str = "paced",
-        ) -> list[dict[str, Any]]:
+        global_pose: bool = True) -> list[dict[str, Any]]:
     rows = []
     with tempfile.TemporaryDirectory(prefix="fleet_scale_") as tmp:
         for n in sizes:
             rows.append(run_size(n, seconds, plan_timeout_s, Path(tmp), log,
-                                 sim_workers=min(sim_workers, n), gc_mode=gc_mode))
+                                 sim_workers=min(sim_workers, n), gc_mode=gc_mode,
+                                 global_pose=global_pose))
     return rows
 
 

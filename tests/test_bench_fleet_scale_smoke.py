@@ -13,10 +13,12 @@ pytestmark = pytest.mark.integration
 
 def test_fleet_scale_quick_run() -> None:
     bench = load_bench("fleet_scale")
-    rows = bench.run([4], seconds=1.2, plan_timeout_s=60.0, gc_mode="both")
+    # the global pose search is not what this checks (and most of its time): skipped
+    rows = bench.run([4], seconds=1.2, plan_timeout_s=60.0, gc_mode="both", global_pose=False)
     (row,) = rows
     assert row["missing_links"] == 0
     assert row["pose_paper_s"] is not None and row["dock_s"] is not None
+    assert row["pose_global_s"] == "skipped"
     assert row["engage_law"] == "docking"
     for phase, gc_mode in ((p, g) for p in ("engage", "manipulate")
                            for g in ("paced", "automatic")):
@@ -28,6 +30,7 @@ def test_fleet_scale_quick_run() -> None:
     table = bench.markdown(rows, 1.2)
     assert "| 4 | manipulate, gc paced |" in table and "docking plan" in table
     assert "| 4 | manipulate, gc automatic |" in table
+    assert "| skipped |" in table
 
 
 def test_start_poses_clear_of_each_other_and_the_barge() -> None:
