@@ -79,6 +79,7 @@ def engagement_config(cfg: MissionConfig) -> EngagementConfig:
         "hull_clearance_m": e.hull_clearance_m,
         "max_passes": e.max_passes,
         "backoff_distance_m": e.backoff_distance_m,
+        "via_poses_max": e.via_poses_max,
     }
     if e.approach_speed_mps is not None:
         changes["approach_speed_mps"] = e.approach_speed_mps

@@ -59,6 +59,7 @@ ENGAGEMENT_CHANGES: dict[str, object] = {
     "separation_moving_m": 1.7,
     "separation_static_m": 0.65,
     "latency_s": 0.3,
+    "via_poses_max": 2,
 }
 MISSION_LEVEL = {"timeout_s"}  # used by the mission itself, not by the controller
 
@@ -131,6 +132,8 @@ def test_the_engagement_timeout_ends_the_mission() -> None:
     ("turn_radius_margin", 0.5, "must be >= 1"),
     ("latency_s", -1.0, "must be >= 0"),
     ("standoff_m", "far", "must be a finite number"),
+    ("via_poses_max", 3, "must be <= 2"),
+    ("via_poses_max", 1.5, "must be an integer"),
 ])
 def test_bad_engagement_values_name_the_field(key: str, value: object, why: str) -> None:
     from asv_interface.config import ConfigError

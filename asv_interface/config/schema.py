@@ -144,6 +144,7 @@ class EngagementSettings:
     separation_moving_m: float | None = None  # None: the vessel response's preset
     separation_static_m: float = _ENG.separation_static_m
     latency_s: float | None = _ENG.latency_s  # None: estimated online
+    via_poses_max: int = _ENG.via_poses_max  # 2: paths round two hull corners (slower plan)
 
 
 @dataclass(frozen=True)

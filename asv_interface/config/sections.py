@@ -161,6 +161,7 @@ def parse_engagement(r: Reader) -> EngagementSettings:
         separation_moving_m=r.maybe_num("separation_moving_m", nonneg=True, hi=50.0),
         separation_static_m=r.num("separation_static_m", nonneg=True, hi=50.0),
         latency_s=r.maybe_num("latency_s", nonneg=True, hi=5.0),
+        via_poses_max=r.integer("via_poses_max", lo=1, hi=2),
     )
     if e.capture_distance_m > e.backoff_distance_m:
         raise ConfigError(f"{r.name('backoff_distance_m')}: must be >= capture_distance_m")
