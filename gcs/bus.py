@@ -226,14 +226,18 @@ class TelemetryBus:
         if not enabled:
             return
         zenoh = _import_zenoh()
-        self._put_options = {
-            "encoding": zenoh.Encoding.APPLICATION_JSON,
-            "congestion_control": (
-                zenoh.CongestionControl.BLOCK
-                if block_on_congestion
-                else zenoh.CongestionControl.DROP
-            ),
+        cc = zenoh.CongestionControl
+        self._put_options = {"encoding": zenoh.Encoding.APPLICATION_JSON,
+                             "congestion_control": cc.BLOCK if block_on_congestion else cc.DROP}
+        # What must not be lost behind a slow subscriber (the per-tick streams may be):
+        # events ride a queue of their own (Zenoh keeps one transmit queue per priority), and
+        # the end of the run (the summary, the final status) waits for room in the data
+        # queue instead of being dropped, so it still arrives after every earlier tick.
+        self._suffix_options = {
+            "mission/event": {**self._put_options, "priority": zenoh.Priority.INTERACTIVE_HIGH},
+            "mission/summary": {**self._put_options, "congestion_control": cc.BLOCK},
         }
+        self._final_options = self._suffix_options["mission/summary"]
         self._session = open_session(
             listen=self.listen,
             connect=self.connect,
@@ -340,12 +344,13 @@ class TelemetryBus:
             {**to_jsonable(fields), "time_s": float(time_s), "kind": str(kind)},
         )
 
-    def publish_status(self, status: Any) -> None:
-        """Publish the status table's data (and keep it for the ``mission/status`` queryable)."""
+    def publish_status(self, status: Any, *, final: bool = False) -> None:
+        """Publish the status table's data (and keep it for the ``mission/status`` queryable).
+        ``final``: the run's last one, which waits for room rather than being dropped."""
         if self._session is None or self._closed:
             return
         self._status = to_jsonable(status)
-        self._put("mission/status", self._status)
+        self._put("mission/status", self._status, self._final_options if final else None)
 
     def publish_summary(self, summary: Any) -> None:
         """Publish the mission summary (and keep it for the ``mission/summary`` queryable)."""
@@ -390,7 +395,8 @@ class TelemetryBus:
                     if self._session is None:
                         raise BusError("telemetry bus is closed")
                     publisher = self._session.declare_publisher(
-                        self.key(suffix), **self._put_options
+                        self.key(suffix),
+                        **self._suffix_options.get(suffix, self._put_options),
                     )
                     self._publishers[suffix] = publisher
         return publisher
@@ -413,9 +419,13 @@ class TelemetryBus:
         except Exception:  # the querier may be gone
             log.debug("query reply failed", exc_info=True)
 
-    def _put(self, suffix: str, payload: Any) -> None:
+    def _put(self, suffix: str, payload: Any, options: dict[str, Any] | None = None) -> None:
+        """Through the key's publisher, or (``options``: QoS of this one put) the session."""
         try:
-            self._publisher(suffix).put(_dumps(payload))
+            if options is None:
+                self._publisher(suffix).put(_dumps(payload))
+            else:
+                self._session.put(self.key(suffix), _dumps(payload), **options)
         except BusError:
             raise
         except Exception as exc:
@@ -460,7 +470,7 @@ class NullBus:
     def publish_event(self, time_s: float, kind: str, **fields: Any) -> None:
         pass
 
-    def publish_status(self, status: Any) -> None:
+    def publish_status(self, status: Any, *, final: bool = False) -> None:
         pass
 
     def publish_summary(self, summary: Any) -> None:

@@ -130,7 +130,7 @@ def end_of_run(transport: Any, mission: Any, board: Any, bus: Any | None, summar
     if snap is not None and view is not None:
         view.update(render_status(snap), force=True)
     if bus is not None:
-        for what, fn in (("status", lambda: bus.publish_status(snap)),
+        for what, fn in (("status", lambda: bus.publish_status(snap, final=True)),
                          ("summary", lambda: bus.publish_summary(summary))):
             try:
                 if what == "summary" or snap is not None:

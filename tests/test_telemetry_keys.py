@@ -47,6 +47,24 @@ def _env() -> dict[str, str]:
     return env
 
 
+class _Drain:
+    """Reads a child's stdout on a thread until it closes (the child has exited)."""
+
+    def __init__(self, proc: subprocess.Popen[str]) -> None:
+        self.proc, self.text = proc, ""
+        self.thread = threading.Thread(target=self._read, daemon=True)
+        self.thread.start()
+
+    def _read(self) -> None:
+        assert self.proc.stdout is not None
+        self.text = self.proc.stdout.read()
+
+    def wait(self, timeout_s: float) -> str:
+        self.proc.wait(timeout_s)
+        self.thread.join(timeout_s)
+        return self.text
+
+
 def test_the_key_table_is_documented() -> None:
     keys = documented_keys("Published keys")
     assert {"vessel/<name>/state", "object/state", "mission/phase", "mission/commands",
@@ -71,6 +89,9 @@ def test_second_process_receives_every_documented_key() -> None:
         assert watcher.stderr is not None and table.stderr is not None
         assert "watching" in watcher.stderr.readline()
         assert "watching" in table.stderr.readline()
+        # read both outputs while the mission runs: a full pipe would stall the watcher's
+        # print, then its Zenoh receive, then the bus (which drops, and the summary with it)
+        readers = [_Drain(watcher), _Drain(table)]
         assert bus.wait_for_subscribers(20.0, "mission/status")
         assert bus.wait_for_subscribers(20.0, "mission/summary")
         mission = Mission(cfg)
@@ -78,8 +99,7 @@ def test_second_process_receives_every_documented_key() -> None:
         board = StatusBoard(cfg.name)
         summary = run_mission(mission, transport, bus=RunBus(bus, mission, board))
         end_of_run(transport, mission, board, bus, summary)
-        stdout, _ = watcher.communicate(timeout=60)
-        screen, _ = table.communicate(timeout=60)
+        stdout, screen = (r.wait(60) for r in readers)
     finally:
         for proc in (watcher, table):
             if proc is not None and proc.poll() is None:
