@@ -20,7 +20,10 @@ free vessels (heading holds), nothing latches and the plan clock stands still.
   the planned state, 27 MB at 240 vessels, whose one ``pickle.dumps`` held the lock for
   ~200 ms on a loaded machine (a C call: no thread switch inside); a piece takes ~1 ms. A newer
   job supersedes an older one (a worker still computing the older one is killed and a
-  fresh one started). The worker never outlives the ground station: closed in the
+  fresh one started). The plan's tracking table (``controllers.engagement.with_track_table``,
+  ~10-30 ms of numpy at 240 vessels, not pickled) is built on the same reader thread (on
+  the planning thread for :class:`WorkerPlanner`): the tick that takes a plan in does no
+  fleet-wide work for it. The worker never outlives the ground station: closed in the
   runner's ``finally``, and it exits by itself when its lifeline pipe from the ground
   station closes (however the ground station ended). It sends a heartbeat; if it dies or
   stops answering (``hang_timeout_s``), the planner logs a warning and plans on a thread
@@ -49,7 +52,7 @@ import time
 from multiprocessing.connection import Connection
 from typing import Any, Protocol
 
-from controllers.engagement import EngagementState, PlanJob, plan_now
+from controllers.engagement import EngagementState, PlanJob, plan_now, with_track_table
 from gcs.planner_worker import pack_job, unpack
 
 log = logging.getLogger(__name__)
@@ -109,7 +112,7 @@ class WorkerPlanner:
 
         def work() -> None:
             try:
-                box["state"] = job.run()
+                box["state"] = with_track_table(job.run())  # (the table: not on the tick)
             except BaseException as exc:  # handed to the mission's thread
                 box["error"] = exc
             finally:
@@ -191,8 +194,9 @@ class _Worker:
             if msg[0] == "ready":
                 self.ready.set()
             elif msg[0] == "done":  # the plan, piece by piece (gcs.planner_worker.pack)
-                try:
-                    msg = (*msg[:2], unpack(msg[2], msg[3], self.conn.recv_bytes))
+                try:  # the plans' tracking table built here too, not on the tick
+                    msg = (*msg[:2], with_track_table(unpack(msg[2], msg[3],
+                                                             self.conn.recv_bytes)))
                 except (EOFError, OSError):
                     break
                 except Exception as exc:  # noqa: BLE001 - raised on the mission's thread

@@ -140,6 +140,8 @@ def test_the_worker_plans_on_a_thread_and_answers_when_ready():
     want = job.run()
     assert [p.path.length_m for p in got.plans] == [p.path.length_m for p in want.plans]
     assert worker.started == 1
+    # handed over with the plans' tracking table built off the tick
+    assert got.track_table is not None and got.track_table.fits(got.plans)
 
 
 def test_a_newer_job_replaces_the_one_computing_and_errors_reach_the_caller():

@@ -80,6 +80,43 @@ def test_the_table_is_a_cache_of_the_plans():
     assert isinstance(TrackTable.build(()), TrackTable)
 
 
+def _table_plan_by_plan(plans: tuple) -> dict[str, np.ndarray]:
+    """The table's arrays built path by path (the first implementation's way)."""
+    real = [p for p in plans if p is not None]
+    nan = float("nan")
+
+    def cat(parts, shape):
+        return np.concatenate(parts) if parts else np.zeros(shape)
+
+    xy = cat([p.path.xy for p in real], (0, 2))
+    ab = cat([np.vstack([p.path.xy[1:] - p.path.xy[:-1], np.zeros((1, 2))]) for p in real],
+             (0, 2))
+    return {
+        "s": cat([p.path.s for p in real], (0,)), "x": xy[:, 0].copy(), "y": xy[:, 1].copy(),
+        "psi": cat([p.path.psi for p in real], (0,)), "abx": ab[:, 0].copy(),
+        "aby": ab[:, 1].copy(), "ab2": np.maximum(ab[:, 0] ** 2 + ab[:, 1] ** 2, 1e-18),
+        "length_m": np.array([nan if p is None else p.path.length_m for p in plans], float),
+        "stop_back_m": np.array([nan if p is None else p.path.stop_back_m for p in plans],
+                                float),
+        "s_terminal": np.array([nan if p is None else p.path.s_terminal for p in plans],
+                               float),
+        "sched_t": cat([np.asarray(p.sched_t, float) for p in real], (0,)),
+        "sched_s": cat([np.asarray(p.sched_s, float) for p in real], (0,)),
+        "target": np.array([np.full(3, nan) if p is None else np.asarray(p.target, float)
+                            for p in plans], float).reshape(len(plans), 3)}
+
+
+@pytest.mark.parametrize("pick", [(0, 1, 2, 3), (None, 1, None, 3, 0), (None,), (), (2,)])
+def test_the_table_equals_the_plans_concatenated_path_by_path(pick):
+    plans = _state().plans
+    sub = tuple(None if i is None else plans[i] for i in pick)
+    tb = TrackTable.build(sub)
+    for name, want in _table_plan_by_plan(sub).items():
+        got = getattr(tb, name)
+        assert got.dtype == want.dtype and got.shape == want.shape, name
+        assert got.tobytes() == want.tobytes(), name
+
+
 def _run(config: EngagementConfig | None, latency: float, fast: bool,
          monkeypatch: pytest.MonkeyPatch) -> list[tuple]:
     """Every step's outputs of a docking of the paper scenario (``fast``: with the array

@@ -91,6 +91,8 @@ def test_the_process_plans_and_answers_when_ready(process_planner: ProcessPlanne
     got = process_planner(job)
     assert got is not None and _lengths(got) == _lengths(job.run())
     assert process_planner.started == 1 and process_planner.fallback is None
+    # the tracking table (not pickled) built on the reader thread, not by the tick
+    assert got.track_table is not None and got.track_table.fits(got.plans)
 
 
 def test_an_error_of_the_planning_reaches_the_caller(process_planner: ProcessPlanner) -> None:

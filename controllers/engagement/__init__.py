@@ -93,7 +93,10 @@ ready answers None, and until it answers every free vessel holds (zero rows, whi
 mission sends as heading holds), none is ready to latch and the plan clock stands still
 (the schedules start when the plan comes). A re-plan the fleet needs meanwhile is asked
 for once the pending plan has come. The mission plans on a worker thread over MAVLink
-(``gcs.planner``) and with :func:`plan_now` in process (deterministic).
+(``gcs.planner``) and with :func:`plan_now` in process (deterministic). A planner off the
+tick hands its plan over with the plans' tracking table already built
+(:func:`with_track_table`), so the tick that takes a plan in does no fleet-wide work
+for it.
 
 The final heading aimed at is the target's thrust angle moved ``cone_margin_rad`` inside the
 achievable cone of its face when it sits near the cone's edge (:func:`aim_heading_rad`,
@@ -141,6 +144,7 @@ angles counter-clockwise from +x (NOTES P1); angle errors wrapped to (-pi, pi] (
 
 from controllers.engagement.config import EngagementConfig
 from controllers.engagement.docking_paths import plan_docking_path
+from controllers.engagement.fleet_tracking import with_track_table
 from controllers.engagement.geometry import aim_heading_rad, ray_hull_distance_m, stop_back_m
 from controllers.engagement.link import LinkHistory, latency_candidates_s, update_latency_estimate
 from controllers.engagement.paper_law import paper_engagement_velocity
@@ -170,4 +174,5 @@ __all__ = [
     "start_engagement",
     "stop_back_m",
     "update_latency_estimate",
+    "with_track_table",
 ]

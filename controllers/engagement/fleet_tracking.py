@@ -11,6 +11,7 @@ reproduces ``np.interp`` on the whole path (same bracket, same formula).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -244,6 +245,23 @@ def table_for(state: EngagementState) -> TrackTable:
     per set of plans: the tick keeps it in the state it returns)."""
     tb = state.track_table
     return tb if tb is not None and tb.fits(state.plans) else TrackTable.build(state.plans)
+
+
+def with_track_table(state: EngagementState) -> EngagementState:
+    """``state`` with the :class:`TrackTable` of its plans (built unless it has it). A
+    planner that runs off the control tick calls it on the planned state it hands over, so
+    the tick that takes a plan in does not build the table of the whole fleet (~10-30 ms at
+    240 vessels); the table is a cache: every value the tick computes is the same.
+
+    >>> from controllers.engagement.config import EngagementConfig
+    >>> z = np.zeros(1)
+    >>> st = with_track_table(EngagementState(EngagementConfig(), z, z, z, np.zeros((4, 2)),
+    ...                                       np.zeros((1, 3)), plans=(None,)))
+    >>> st.track_table.count.tolist(), with_track_table(st).track_table is st.track_table
+    ([0], True)
+    """
+    tb = table_for(state)
+    return state if tb is state.track_table else dataclasses.replace(state, track_table=tb)
 
 
 def _track_vessels(

@@ -65,33 +65,43 @@ class TrackTable:
         ([0, 0], [0, 3], [1.0, 4.0, 1e-18], [nan, 3.0])
         """
         real = [p for p in plans if p is not None]
+        paths = [p.path for p in real]
         count = np.array([0 if p is None else len(p.path.s) for p in plans], int)
         sched_count = np.array([0 if p is None else len(p.sched_t) for p in plans], int)
+        start = np.cumsum(count) - count
 
         def cat(parts: list[np.ndarray], shape: tuple[int, ...]) -> np.ndarray:
             return np.concatenate(parts) if parts else np.zeros(shape)
 
-        s = cat([p.path.s for p in real], (0,))
-        xy = cat([p.path.xy for p in real], (0, 2))
-        ab = cat([np.vstack([p.path.xy[1:] - p.path.xy[:-1], np.zeros((1, 2))]) for p in real],
-                 (0, 2))
+        x = cat([q.xy[:, 0] for q in paths], (0,))
+        y = cat([q.xy[:, 1] for q in paths], (0,))
+        # each sample's segment to the next, the last of each path zero: one subtraction
+        # over the whole fleet (the same element-wise differences as path by path)
+        abx, aby = np.zeros_like(x), np.zeros_like(y)
+        if len(x):
+            np.subtract(x[1:], x[:-1], out=abx[:-1])
+            np.subtract(y[1:], y[:-1], out=aby[:-1])
+            ends = (start + count - 1)[count > 0]
+            abx[ends] = 0.0
+            aby[ends] = 0.0
         nan = float("nan")
+        has = np.array([p is not None for p in plans], bool)
+        per_plan = np.full((len(plans), 3), nan)  # length, stop-back, terminal start
+        target = np.full((len(plans), 3), nan)
+        if real:
+            per_plan[has] = [(q.length_m, q.stop_back_m, q.s_terminal) for q in paths]
+            target[has] = np.array(
+                [np.asarray(p.target, float) for p in real], float).reshape(len(real), 3)
         return TrackTable(
-            plans=plans, s=s, x=xy[:, 0].copy(), y=xy[:, 1].copy(),
-            psi=cat([p.path.psi for p in real], (0,)), abx=ab[:, 0].copy(),
-            aby=ab[:, 1].copy(),
-            ab2=np.maximum(ab[:, 0] * ab[:, 0] + ab[:, 1] * ab[:, 1], 1e-18),
-            start=np.cumsum(count) - count, count=count,
-            length_m=np.array([nan if p is None else p.path.length_m for p in plans], float),
-            stop_back_m=np.array([nan if p is None else p.path.stop_back_m for p in plans],
-                                 float),
-            s_terminal=np.array([nan if p is None else p.path.s_terminal for p in plans],
-                                float),
+            plans=plans, s=cat([q.s for q in paths], (0,)), x=x, y=y,
+            psi=cat([q.psi for q in paths], (0,)), abx=abx, aby=aby,
+            ab2=np.maximum(abx * abx + aby * aby, 1e-18), start=start, count=count,
+            length_m=per_plan[:, 0].copy(), stop_back_m=per_plan[:, 1].copy(),
+            s_terminal=per_plan[:, 2].copy(),
             sched_t=cat([np.asarray(p.sched_t, float) for p in real], (0,)),
             sched_s=cat([np.asarray(p.sched_s, float) for p in real], (0,)),
             sched_start=np.cumsum(sched_count) - sched_count, sched_count=sched_count,
-            target=np.array([np.full(3, nan) if p is None else np.asarray(p.target, float)
-                             for p in plans], float).reshape(len(plans), 3))
+            target=target)
 
     def fits(self, plans: tuple[_Plan | None, ...]) -> bool:
         """Built for exactly these plan objects."""

@@ -1,0 +1,207 @@
+"""The engagement's late ticks at fleet scale, in process (issue 12): the fleet-scale
+scenario's mission (``bench/fleet_scale.py``: the barge, N boats not armed, so they stay
+put) in its engage phase with the docking plan, each tick the mission's own
+``_observe_geometry`` + ``_phase_engage`` over the runner's off-tick planner
+(``gcs.planner.off_tick_planner``: a ``ProcessPlanner`` worker process), paced at the
+control period in wall time (the worker plans while the ticks run, as over MAVLink).
+
+Per tick: the tick thread's CPU (``time.thread_time``) and wall time, and what it did
+(a plan handed over, a job asked for, the plans changed, events). Printed: p50 / p99 /
+max, the ticks over ``--over-ms`` and their tags; ``--profile``: each tick under cProfile,
+the top functions of the ticks over ``--over-ms`` (cProfile inflates every tick).
+
+``BENCH_FLEET_TREE`` / ``PYTHONPATH``: time another tree (the bench imports that tree's
+``gcs`` / ``controllers``); ``--compare-tree DIR``: this tree and DIR in alternating child
+processes, ``--rounds`` rounds, per-round p50 / p99 / max and ticks over the threshold.
+
+Usage: ``python bench/engagement_late_ticks.py [--n 240] [--seconds 60] [--over-ms 20]
+[--profile] [--compare-tree DIR --rounds 2]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import dataclasses
+import hashlib
+import io
+import json
+import os
+import pickle
+import pstats
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+_ROOT = Path(os.environ.get("BENCH_FLEET_TREE") or Path(__file__).resolve().parents[1])
+if str(_ROOT) not in sys.path:
+    sys.path.insert(0, str(_ROOT))
+
+
+def _mission(n: int, tmp: Path) -> tuple[Any, Any]:
+    """The fleet-scale mission in its engage phase with the docking plan (cached per tree),
+    and the FleetState at the start poses."""
+    from bench.bench_fleet_engagement import scenario
+    from bench.fleet_scale import _fleet_state, load_scenario
+    from gcs.mission import Mission
+    from gcs.planner import off_tick_planner
+
+    _, cfg = load_scenario(n, tmp)
+    sc = scenario(n, tmp)
+    state = _fleet_state(cfg)
+    key = hashlib.sha1(str(_ROOT).encode()).hexdigest()[:10]
+    cache = Path(tempfile.gettempdir()) / f"engagement_late_ticks_{key}_{n}.pkl"
+    mission = Mission(cfg)
+    mission.attachment_body = sc.targets
+    mission.latched_body = [p.copy() for p in sc.targets]
+    if cache.exists():
+        with cache.open("rb") as f:
+            mission._engagement = pickle.load(f)
+    else:
+        mission._start_engagement(state, state.object)
+        with cache.open("wb") as f:
+            pickle.dump(mission._engagement, f)
+    mission.planner = off_tick_planner(n, cfg.mission.control_period_s)
+    mission.phase = "engage"
+    mission.start_time_s = mission.phase_started_s = mission.engage_started_s = None
+    return mission, state
+
+
+def run(n: int, seconds: float, over_ms: float, profile: bool,
+        replan_every_s: float = 0.0) -> dict[str, Any]:
+    """One run: the per-tick CPU / wall, tags, and the profiles of the slow ticks.
+    ``replan_every_s`` > 0: that often one vessel's target moves 10 cm (the next vessel
+    each time), so the engagement asks the worker for a re-plan of it and takes the plan
+    in when it comes (the hand-over)."""
+    with tempfile.TemporaryDirectory(prefix="engagement_late_ticks_") as tmp:
+        mission, fleet = _mission(n, Path(tmp))
+    period = 0.05
+    planner = mission.planner
+    if hasattr(planner.backend, "wait_ready"):
+        planner.backend.wait_ready(60.0)
+    ticks: list[dict[str, Any]] = []
+    profiles: list[str] = []
+    try:
+        start = time.perf_counter()
+        k = 0
+        while k * period < seconds:
+            due = start + k * period
+            if (now := time.perf_counter()) < due:
+                time.sleep(due - now)
+            t = k * period
+            every = max(1, round(replan_every_s / period)) if replan_every_s > 0 else 0
+            if every and k and k % every == 0:
+                mission.attachment_body = mission.attachment_body.copy()
+                mission.attachment_body[(k // every) % n, 0] += 0.1
+            vs = tuple(dataclasses.replace(v, time_s=t) for v in fleet.vessels)
+            st = dataclasses.replace(fleet, time_s=t, vessels=vs)
+            st = dataclasses.replace(st, object=dataclasses.replace(st.object, time_s=t))
+            eng0 = mission._engagement
+            prof = cProfile.Profile() if profile else None
+            c0, w0 = time.thread_time(), time.perf_counter()
+            if prof is not None:
+                prof.enable()
+            mission._observe_geometry(st, st.object)
+            mission._phase_engage(st, st.object)
+            if prof is not None:
+                prof.disable()
+            cpu_ms = 1e3 * (time.thread_time() - c0)
+            wall_ms = 1e3 * (time.perf_counter() - w0)
+            eng = mission._engagement
+            tags = []
+            if eng0.plan_job is not None and eng.plan_job is None:
+                tags.append("handover")
+            if eng.plan_job is not None and eng.plan_job is not eng0.plan_job:
+                tags.append("ask")
+            if eng.plan_job is not None:
+                tags.append("held")
+            if eng.plans is not eng0.plans and eng.plans != eng0.plans:
+                tags.append("plans")
+            if eng.events:
+                tags.append(f"events{len(eng.events)}")
+            ticks.append({"k": k, "cpu": cpu_ms, "wall": wall_ms, "tags": tags})
+            if prof is not None and (cpu_ms > over_ms or "handover" in tags
+                                     or "plans" in tags or "ask" in tags):
+                s = io.StringIO()
+                pstats.Stats(prof, stream=s).sort_stats("cumulative").print_stats(25)
+                profiles.append(f"tick {k} ({cpu_ms:.1f} ms, {tags}):\n{s.getvalue()}")
+            k += 1
+    finally:
+        planner.close()
+    return {"ticks": ticks, "profiles": profiles}
+
+
+def summary(got: dict[str, Any], over_ms: float) -> str:
+    cpu = np.array([x["cpu"] for x in got["ticks"]])
+    wall = np.array([x["wall"] for x in got["ticks"]])
+    lines = [f"{len(cpu)} ticks: CPU p50 {np.median(cpu):.2f} p99 {np.percentile(cpu, 99):.2f} "
+             f"max {cpu.max():.2f} ms; wall p50 {np.median(wall):.2f} p99 "
+             f"{np.percentile(wall, 99):.2f} max {wall.max():.2f} ms; "
+             f"over {over_ms:g} ms CPU: {int((cpu > over_ms).sum())}"]
+    med = [float(np.median(cpu[i:i + 100])) for i in range(0, len(cpu), 100)]
+    lines.append("  CPU median per 100 ticks: " + " ".join(f"{m:.1f}" for m in med))
+    for x in got["ticks"]:
+        if x["cpu"] > over_ms or x["wall"] > 2 * over_ms:
+            lines.append(f"  tick {x['k']}: CPU {x['cpu']:.1f} wall {x['wall']:.1f} ms {x['tags']}")
+    counts: dict[str, list[float]] = {}
+    for x in got["ticks"]:
+        for tag in x["tags"] or ["-"]:
+            counts.setdefault(tag.rstrip("0123456789"), []).append(x["cpu"])
+    for tag, v in sorted(counts.items()):
+        lines.append(f"  tag {tag}: {len(v)} ticks, CPU p50 {np.median(v):.2f} max "
+                     f"{max(v):.2f} ms")
+    return "\n".join(lines)
+
+
+def compare(n: int, seconds: float, over_ms: float, other: Path, rounds: int,
+            replan_every_s: float = 0.0) -> str:
+    trees = {"this": Path(__file__).resolve().parents[1], "other": other.resolve()}
+    out = []
+    for r in range(rounds):
+        for version in (("this", "other") if r % 2 == 0 else ("other", "this")):
+            env = dict(os.environ, BENCH_FLEET_TREE=str(trees[version]),
+                       PYTHONPATH=str(trees[version]))
+            res = subprocess.run(
+                [sys.executable, __file__, "--child", "--n", str(n), "--seconds",
+                 str(seconds), "--over-ms", str(over_ms), "--replan-every",
+                 str(replan_every_s)],
+                env=env, check=True, capture_output=True, text=True).stdout
+            got = json.loads(res.splitlines()[-1])
+            out.append(f"round {r} {version} ({trees[version]}): {summary(got, over_ms)}")
+            print(out[-1], file=sys.stderr, flush=True)
+    return "\n".join(out)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--n", type=int, default=240)
+    ap.add_argument("--seconds", type=float, default=60.0)
+    ap.add_argument("--over-ms", type=float, default=20.0)
+    ap.add_argument("--profile", action="store_true")
+    ap.add_argument("--replan-every", type=float, default=0.0,
+                    help="seconds between target moves of 10 cm (re-plans); 0: none")
+    ap.add_argument("--compare-tree", type=Path, default=None)
+    ap.add_argument("--rounds", type=int, default=2)
+    ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
+    a = ap.parse_args(argv)
+    if a.compare_tree is not None:
+        print(compare(a.n, a.seconds, a.over_ms, a.compare_tree, a.rounds,
+                      a.replan_every))
+        return 0
+    got = run(a.n, a.seconds, a.over_ms, a.profile, a.replan_every)
+    if a.child:
+        print(json.dumps({"ticks": got["ticks"]}))
+        return 0
+    print(summary(got, a.over_ms))
+    for p in got["profiles"]:
+        print(p)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
