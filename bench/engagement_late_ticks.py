@@ -73,11 +73,11 @@ def _mission(n: int, tmp: Path) -> tuple[Any, Any]:
 
 
 def run(n: int, seconds: float, over_ms: float, profile: bool,
-        replan_every_s: float = 0.0) -> dict[str, Any]:
+        replan_every_s: float = 0.0, pace: bool = True) -> dict[str, Any]:
     """One run: the per-tick CPU / wall, tags, and the profiles of the slow ticks.
     ``replan_every_s`` > 0: that often one vessel's target moves 10 cm (the next vessel
     each time), so the engagement asks the worker for a re-plan of it and takes the plan
-    in when it comes (the hand-over)."""
+    in when it comes (the hand-over). ``pace`` False: the ticks back to back (CPU only)."""
     with tempfile.TemporaryDirectory(prefix="engagement_late_ticks_") as tmp:
         mission, fleet = _mission(n, Path(tmp))
     period = 0.05
@@ -91,7 +91,7 @@ def run(n: int, seconds: float, over_ms: float, profile: bool,
         k = 0
         while k * period < seconds:
             due = start + k * period
-            if (now := time.perf_counter()) < due:
+            if pace and (now := time.perf_counter()) < due:
                 time.sleep(due - now)
             t = k * period
             every = max(1, round(replan_every_s / period)) if replan_every_s > 0 else 0
@@ -136,6 +136,57 @@ def run(n: int, seconds: float, over_ms: float, profile: bool,
     return {"ticks": ticks, "profiles": profiles}
 
 
+def handover(n: int, reps: int) -> dict[str, Any]:
+    """The tick that takes a re-plan in, repeated: the fleet-scale plan stepped 5 ticks,
+    one target moved 10 cm (a halt, then a re-plan of that vessel asked for and held),
+    the plan made on this tree's ``gcs.planner.WorkerPlanner`` (as the runner's planner
+    hands it over), then ``reps`` times the same hand-over tick from the same held state
+    (and, for reference, the held tick), CPU ms each (``time.thread_time``)."""
+    from bench.bench_fleet_engagement import plan, scenario
+    from controllers.engagement import engagement_step
+    from gcs.planner import WorkerPlanner
+
+    with tempfile.TemporaryDirectory(prefix="engagement_late_ticks_") as tmp:
+        sc = scenario(n, Path(tmp))
+    key = hashlib.sha1(str(_ROOT).encode()).hexdigest()[:10]
+    cache = Path(tempfile.gettempdir()) / f"engagement_late_ticks_step_{key}_{n}.pkl"
+    if cache.exists():
+        with cache.open("rb") as f:
+            state = pickle.load(f)
+    else:
+        state, _ = plan(sc)
+        with cache.open("wb") as f:
+            pickle.dump(state, f)
+    period = sc.ecfg.control_period_s
+    latched = np.zeros(n, bool)
+    targets = sc.targets.copy()
+
+    def step(st: Any, planner: Any, tg: np.ndarray, k: int) -> Any:
+        return engagement_step(st, k * period, sc.poses, latched, sc.hull, tg,
+                               planner=planner)[2]
+
+    def never(job: Any) -> None:
+        return None
+
+    for k in range(5):
+        state = step(state, None, targets, k)
+    targets[0, 0] += 0.1
+    for k in range(5, 8):  # the halt, then the re-plan asked for (held)
+        state = step(state, never, targets, k)
+    assert state.plan_job is not None
+    worker = WorkerPlanner()
+    assert worker(state.plan_job) is None and worker.wait(600.0)
+    planned = worker(state.plan_job)
+    out: dict[str, list[float]] = {"handover": [], "held": []}
+    for _ in range(reps):
+        for name, planner in (("handover", lambda job: planned), ("held", never)):
+            c0 = time.thread_time()
+            after = step(state, planner, targets, 8)
+            out[name].append(1e3 * (time.thread_time() - c0))
+            assert (after.plan_job is None) == (name == "handover")
+    return out
+
+
 def summary(got: dict[str, Any], over_ms: float) -> str:
     cpu = np.array([x["cpu"] for x in got["ticks"]])
     wall = np.array([x["wall"] for x in got["ticks"]])
@@ -159,7 +210,7 @@ def summary(got: dict[str, Any], over_ms: float) -> str:
 
 
 def compare(n: int, seconds: float, over_ms: float, other: Path, rounds: int,
-            replan_every_s: float = 0.0) -> str:
+            replan_every_s: float = 0.0, pace: bool = True) -> str:
     trees = {"this": Path(__file__).resolve().parents[1], "other": other.resolve()}
     out = []
     for r in range(rounds):
@@ -169,12 +220,39 @@ def compare(n: int, seconds: float, over_ms: float, other: Path, rounds: int,
             res = subprocess.run(
                 [sys.executable, __file__, "--child", "--n", str(n), "--seconds",
                  str(seconds), "--over-ms", str(over_ms), "--replan-every",
-                 str(replan_every_s)],
+                 str(replan_every_s)] + ([] if pace else ["--no-pace"]),
                 env=env, check=True, capture_output=True, text=True).stdout
             got = json.loads(res.splitlines()[-1])
             out.append(f"round {r} {version} ({trees[version]}): {summary(got, over_ms)}")
             print(out[-1], file=sys.stderr, flush=True)
     return "\n".join(out)
+
+
+def compare_handover(n: int, reps: int, other: Path, rounds: int) -> str:
+    """:func:`handover` in this tree and ``other``, alternating child processes per round;
+    per tree the median and minimum over all repetitions."""
+    trees = {"this": Path(__file__).resolve().parents[1], "other": other.resolve()}
+    got: dict[str, dict[str, list[float]]] = {v: {"handover": [], "held": []} for v in trees}
+    for r in range(rounds):
+        for version in (("this", "other") if r % 2 == 0 else ("other", "this")):
+            env = dict(os.environ, BENCH_FLEET_TREE=str(trees[version]),
+                       PYTHONPATH=str(trees[version]))
+            res = subprocess.run(
+                [sys.executable, __file__, "--child", "--n", str(n), "--handover", str(reps)],
+                env=env, check=True, capture_output=True, text=True).stdout
+            one = json.loads(res.splitlines()[-1])
+            for key in one:
+                got[version][key] += one[key]
+            print(f"round {r} {version}: hand-over median "
+                  f"{np.median(one['handover']):.2f} ms, held {np.median(one['held']):.2f} ms",
+                  file=sys.stderr, flush=True)
+    lines = ["| N | tree | hand-over tick CPU median / min (ms) | held tick median / min "
+             "(ms) |", "|---:|---|---:|---:|"]
+    for version, tree in trees.items():
+        h, d = got[version]["handover"], got[version]["held"]
+        lines.append(f"| {n} | {version} ({tree}) | {np.median(h):.2f} / {min(h):.2f} | "
+                     f"{np.median(d):.2f} / {min(d):.2f} |")
+    return "\n".join(lines)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -183,17 +261,28 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seconds", type=float, default=60.0)
     ap.add_argument("--over-ms", type=float, default=20.0)
     ap.add_argument("--profile", action="store_true")
+    ap.add_argument("--no-pace", action="store_true", help="ticks back to back")
     ap.add_argument("--replan-every", type=float, default=0.0,
                     help="seconds between target moves of 10 cm (re-plans); 0: none")
     ap.add_argument("--compare-tree", type=Path, default=None)
     ap.add_argument("--rounds", type=int, default=2)
+    ap.add_argument("--handover", type=int, default=0, metavar="REPS",
+                    help="time the hand-over tick REPS times (with --compare-tree: "
+                    "interleaved child processes)")
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
+    if a.handover and (a.child or a.compare_tree is None):
+        got = handover(a.n, a.handover)
+        print(json.dumps(got))
+        return 0
+    if a.handover:
+        print(compare_handover(a.n, a.handover, a.compare_tree, a.rounds))
+        return 0
     if a.compare_tree is not None:
         print(compare(a.n, a.seconds, a.over_ms, a.compare_tree, a.rounds,
-                      a.replan_every))
+                      a.replan_every, not a.no_pace))
         return 0
-    got = run(a.n, a.seconds, a.over_ms, a.profile, a.replan_every)
+    got = run(a.n, a.seconds, a.over_ms, a.profile, a.replan_every, not a.no_pace)
     if a.child:
         print(json.dumps({"ticks": got["ticks"]}))
         return 0

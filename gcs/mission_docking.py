@@ -14,7 +14,12 @@ from controllers.engagement import Planner, engagement_step, start_engagement
 from controllers.kinematics import min_turn_radius_m
 from controllers.object_estimate import attachment_pose_from_world
 from gcs.controller_settings import engagement_config
-from gcs.mission_control import guidance_command, initial_phantom_poses, plan_attachment
+from gcs.mission_control import (
+    MIN_SETPOINT_MPS,
+    guidance_command,
+    initial_phantom_poses,
+    plan_attachment,
+)
 from gcs.mission_host import MissionHost
 from gcs.mission_phase import Phase
 from gcs.vessel import (
@@ -33,6 +38,21 @@ from gcs.vessel import (
 )
 
 TELEMETRY_POSITION_RESOLUTION_M = 0.015  # GLOBAL_POSITION_INT: 1e-7 deg ~ 1.1 cm
+
+
+def _plain_setpoints(velocities: np.ndarray, astern_mps: list[float]) -> np.ndarray:
+    """(n,) the vessels whose command is their velocity as it is: not backing off, finite
+    and at least ``MIN_SETPOINT_MPS`` fast (:func:`gcs.mission_control.guidance_command`'s
+    last case, tested for the fleet in one pass; the others go through it).
+
+    >>> _plain_setpoints(np.array([[1.0, 0.0], [0.0, 0.0], [np.nan, 1.0], [0.0, 1.0]]),
+    ...                  [0.0, 0.0, 0.0, 0.4]).tolist()
+    [True, False, False, False]
+    """
+    v = np.asarray(velocities, float).reshape(-1, 2)
+    with np.errstate(invalid="ignore"):
+        return (np.isfinite(v).all(axis=1) & (np.hypot(v[:, 0], v[:, 1]) >= MIN_SETPOINT_MPS)
+                & ~(np.asarray(astern_mps, float) > 0))
 
 
 class DockingPhases(MissionHost):
@@ -169,10 +189,12 @@ class DockingPhases(MissionHost):
         astern = list(self._engagement.astern_speed_mps or [0.0] * len(state.vessels))
         for i in np.flatnonzero(self._held_off_hull(obj, poses, attached)).tolist():
             astern[i] = max(astern[i], self._engagement.config.brake_astern_mps)
+        plain = _plain_setpoints(velocities, astern).tolist()
+        is_attached, is_ready = np.asarray(attached, bool).tolist(), np.asarray(ready).tolist()
         cmds: list[AddressedCommand] = []
         for v in state.vessels:
             i = v.index
-            if attached[i]:
+            if is_attached[i]:
                 if v.mode != MODE_MANUAL:
                     cmds += self._request(t, i, ModeCommand(MODE_MANUAL))
                 cmds.append((i, ThrustCommand(0.0)))
@@ -183,8 +205,11 @@ class DockingPhases(MissionHost):
                 # a free boat obeys setpoints only in GUIDED (one released after a wrong
                 # latch is still in MANUAL; a pilot or a failsafe may have switched it)
                 cmds += self._request(t, i, ModeCommand(MODE_GUIDED))
-            cmds.append((i, self._guidance_command(v, velocities[i], astern[i])))
-            if ready[i] and not v.latched and self._in_capture(v, targets[i]):
+            if plain[i]:  # what guidance_command returns for it, decided fleet-wide
+                cmds.append((i, VelocityCommand(np.array(velocities[i], float))))
+            else:
+                cmds.append((i, self._guidance_command(v, velocities[i], astern[i])))
+            if is_ready[i] and not v.latched and self._in_capture(v, targets[i]):
                 cmds += self._request(t, i, GripperCommand(True), retry_s=0.5)
         return cmds
 

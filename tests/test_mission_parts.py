@@ -77,3 +77,26 @@ def test_planned_pose_generation_keys_in_order() -> None:
     assert list(pg) == ["method", "measure", "V_initial", "V_final", "V_normalised_final",
                         "iterations", "V_monotone", "min_separation_m", "poses"]
     assert pg["V_monotone"] is True and len(pg["poses"]) == len(cfg.vessels)
+
+
+def test_the_fleet_wide_setpoint_test_is_guidance_commands_last_case() -> None:
+    """``_engage_commands`` sends a vessel's velocity as it is where ``_plain_setpoints``
+    says so, and asks ``guidance_command`` for the rest: the same command either way."""
+    from gcs.mission_control import guidance_command
+    from gcs.mission_docking import _plain_setpoints
+    from gcs.vessel import VelocityCommand, VesselState
+
+    rng = np.random.default_rng(12)
+    vals = np.array([0.0, -0.0, 1e-3, 9.99e-4, -1e-3, 7.07e-4, 0.5, -2.0, np.nan, np.inf,
+                     -np.inf, 1e-300])
+    vel = np.vstack([rng.choice(vals, (400, 2)), rng.normal(0.0, 1e-3, (200, 2))])
+    astern = rng.choice([0.0, -0.0, 0.4, np.nan, -1.0], len(vel)).tolist()
+    plain = _plain_setpoints(vel, astern)
+    v = VesselState(index=0, name="a", time_s=0.0, pose_world=np.array([1.0, 2.0, 0.3]),
+                    velocity_world_mps=np.zeros(2), mode="GUIDED", armed=True,
+                    latched=False, link_healthy=True)
+    for i in range(len(vel)):
+        want = guidance_command(v, vel[i], astern[i])
+        assert bool(plain[i]) == isinstance(want, VelocityCommand), (vel[i], astern[i])
+        if plain[i]:
+            assert np.array(vel[i], float).tobytes() == want.velocity_world_mps.tobytes()
