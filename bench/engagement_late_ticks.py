@@ -199,13 +199,14 @@ def summary(got: dict[str, Any], over_ms: float) -> str:
     for x in got["ticks"]:
         if x["cpu"] > over_ms or x["wall"] > 2 * over_ms:
             lines.append(f"  tick {x['k']}: CPU {x['cpu']:.1f} wall {x['wall']:.1f} ms {x['tags']}")
-    counts: dict[str, list[float]] = {}
+    counts: dict[str, list[tuple[float, float]]] = {}
     for x in got["ticks"]:
         for tag in x["tags"] or ["-"]:
-            counts.setdefault(tag.rstrip("0123456789"), []).append(x["cpu"])
+            counts.setdefault(tag.rstrip("0123456789"), []).append((x["cpu"], x["wall"]))
     for tag, v in sorted(counts.items()):
-        lines.append(f"  tag {tag}: {len(v)} ticks, CPU p50 {np.median(v):.2f} max "
-                     f"{max(v):.2f} ms")
+        c, w = np.array(v).T
+        lines.append(f"  tag {tag}: {len(v)} ticks, CPU p50 {np.median(c):.2f} max "
+                     f"{c.max():.2f} ms, wall p50 {np.median(w):.2f} max {w.max():.2f} ms")
     return "\n".join(lines)
 
 

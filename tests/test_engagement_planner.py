@@ -84,6 +84,30 @@ def test_the_plan_once_ready_is_the_synchronous_plan_at_its_plan_time():
     assert (0, "planned") in kinds and (1, "planned") in kinds
 
 
+def test_a_plan_handed_over_with_its_table_is_taken_in_without_building_one(monkeypatch):
+    """The tick that takes in a plan made off the tick (``with_track_table``, as
+    gcs.planner hands it over) builds no tracking table, and steps as the plan made inline."""
+    from controllers.engagement import with_track_table
+    from controllers.engagement.track_table import TrackTable
+
+    inline = _start()
+    v_in, r_in, inline = engagement_step(inline, 0.0, POSES, FREE, HULL, TARGETS)
+    jobs: list[PlanJob] = []
+
+    def off_tick(job: PlanJob):
+        jobs.append(job)
+        return with_track_table(job.run()) if len(jobs) > 1 else None
+
+    st = _start(off_tick)
+    builds = []
+    real = TrackTable.build
+    monkeypatch.setattr(TrackTable, "build", staticmethod(lambda p: builds.append(1) or real(p)))
+    v, r, st = engagement_step(st, 0.0, POSES, FREE, HULL, TARGETS, planner=off_tick)
+    assert st.plan_job is None and builds == [1]  # the planner's own build, no other
+    assert v.tobytes() == v_in.tobytes() and r.tobytes() == r_in.tobytes()
+    assert st.track_table is not None and st.track_table.fits(st.plans)
+
+
 def test_the_synchronous_planner_is_the_default():
     a, b = _start(), _start(plan_now)
     for k in range(5):
