@@ -10,12 +10,20 @@ Per tick: the tick thread's CPU (``time.thread_time``) and wall time, and what i
 max, the ticks over ``--over-ms`` and their tags; ``--profile``: each tick under cProfile,
 the top functions of the ticks over ``--over-ms`` (cProfile inflates every tick).
 
+``--replan-every S``: every S seconds one vessel's target moves 10 cm (a re-plan asked
+of the worker and, when it comes, taken in: the hand-over); ``--no-pace``: ticks back to
+back. ``--handover REPS``: the tick that takes a re-plan in, timed REPS times from the same
+held state (the plan made on ``gcs.planner.WorkerPlanner``, as a planner off the tick hands
+it over), and the held tick beside it.
+
 ``BENCH_FLEET_TREE`` / ``PYTHONPATH``: time another tree (the bench imports that tree's
 ``gcs`` / ``controllers``); ``--compare-tree DIR``: this tree and DIR in alternating child
-processes, ``--rounds`` rounds, per-round p50 / p99 / max and ticks over the threshold.
+processes, ``--rounds`` rounds (per round: p50 / p99 / max, the slow ticks and per-tag
+figures; with ``--handover``: a table of both trees' medians and minima).
 
 Usage: ``python bench/engagement_late_ticks.py [--n 240] [--seconds 60] [--over-ms 20]
-[--profile] [--compare-tree DIR --rounds 2]``.
+[--replan-every 6] [--no-pace] [--profile] [--handover REPS] [--compare-tree DIR
+--rounds 2]``.
 """
 
 from __future__ import annotations
