@@ -18,6 +18,7 @@ Pure numpy: no I/O, no clock.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable
 from dataclasses import dataclass
 
@@ -102,7 +103,57 @@ def candidate_pairs(positions_world: np.ndarray, latched: np.ndarray,
     """
     if len(positions_world) <= ALL_PAIRS_UP_TO_VESSELS:
         return None
+    if not np.asarray(latched, bool).any():
+        return spacing_pairs(positions_world, contact_distance_m)
     return neighbour_pairs(positions_world, latched, contact_distance_m)
+
+
+#: a pair the radius search found counts as "nearer than the radius" only this far inside
+#: it (relative): the k-d tree's distance and ``np.hypot`` may differ in the last bits
+_RADIUS_MARGIN = 1e-9
+
+
+def spacing_pairs(positions_world: np.ndarray, contact_distance_m: float) -> np.ndarray:
+    """For a fleet with no vessel latched (every known vessel scored): the pairs (k, 2)
+    within ``contact_distance_m`` and the closest pair, from one radius search of a k-d
+    tree (cheaper than each vessel's nearest neighbour, :func:`neighbour_pairs`, when
+    every vessel is free; the same scores as all pairs).
+
+    The radius starts at the contact distance or the fleet's mean spacing (bounding box),
+    whichever is larger, and doubles until it holds a pair measured (``np.hypot``, as
+    :func:`score_contacts` measures) clearly nearer than itself: every nearer pair is then
+    inside it too; a radius beyond the fleet's extent holds every pair.
+
+    >>> pos = np.array([[0.0, 0.0], [0.1, 0.0], [5.0, 0.0], [np.nan, np.nan], [9.0, 0.0]])
+    >>> spacing_pairs(pos, 0.3).tolist()
+    [[0, 1]]
+    >>> spacing_pairs(np.array([[0.0, 0.0], [40.0, 30.0], [0.0, 100.0]]), 0.3).tolist()
+    [[0, 1]]
+    """
+    pos = np.asarray(positions_world, float)[:, :2]
+    kidx = np.flatnonzero(np.isfinite(pos).all(axis=1))
+    if len(kidx) < 2:
+        return np.zeros((0, 2), int)
+    from scipy.spatial import cKDTree  # only large fleets search (~0.7 s import)
+
+    pts = pos[kidx]
+    width_m, height_m = (pts.max(axis=0) - pts.min(axis=0)).tolist()
+    extent_m = (1.0 + 1e-6) * math.hypot(width_m, height_m) + 1e-9
+    contact_m = contact_distance_m * (1.0 + _RADIUS_MARGIN)
+    radius_m = max(contact_m, math.sqrt(width_m * height_m / len(pts)),
+                   (width_m + height_m) / len(pts))
+    tree = cKDTree(pts)
+    while True:
+        pairs = tree.query_pairs(radius_m, output_type="ndarray").reshape(-1, 2)
+        a, b = pairs[:, 0], pairs[:, 1]
+        dist = np.hypot(pts[a, 0] - pts[b, 0], pts[a, 1] - pts[b, 1])
+        if (dist.size and dist.min() < radius_m * (1.0 - _RADIUS_MARGIN)) or radius_m > extent_m:
+            break
+        radius_m *= 2.0
+    if not dist.size:
+        return np.zeros((0, 2), int)
+    keep = dist <= max(contact_distance_m, float(dist.min()))
+    return kidx[pairs[keep]]
 
 
 def score_contacts(
@@ -161,15 +212,20 @@ def score_contacts(
     else:
         cp = np.asarray(candidate_pairs, int).reshape(-1, 2)
         a, b = np.minimum(cp[:, 0], cp[:, 1]), np.maximum(cp[:, 0], cp[:, 1])
+    ordered = sorted(before)
     if before:
-        extra = np.array(sorted(before), int).reshape(-1, 2)
+        extra = np.array(ordered, int).reshape(-1, 2)
         a, b = np.concatenate([a, extra[:, 0]]), np.concatenate([b, extra[:, 1]])
     counted = (a != b) & known[a] & known[b] & (scored[a] | scored[b])
-    a, b = a[counted], b[counted]
-    dist = np.hypot(pos[a, 0] - pos[b, 0], pos[a, 1] - pos[b, 1])
+    ca, cb = a[counted], b[counted]
+    dist = np.hypot(pos[ca, 0] - pos[cb, 0], pos[ca, 1] - pos[cb, 1])
     min_dist = float(dist.min()) if dist.size else np.inf
-    close = {(int(x), int(y)) for x, y, d in zip(a, b, dist, strict=True)
-             if d < contact_distance_m}
-    measured = set(zip(a.tolist(), b.tolist(), strict=True))
-    after = (before - measured) | close
+    near = dist < contact_distance_m
+    close = set(zip(ca[near].tolist(), cb[near].tolist(), strict=True))
+    after = close
+    if before:
+        # a pair of ``before`` was measured iff its own row (at the end) is counted: any
+        # other row of the same pair has the same verdict
+        after = close | {p for p, c in zip(ordered, counted[len(a) - len(ordered):].tolist(),
+                                           strict=True) if not c}
     return ContactScore(depth, min_dist, frozenset(after), len(close - before))

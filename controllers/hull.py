@@ -11,6 +11,10 @@ from functools import cached_property
 
 import numpy as np
 
+# the ufunc np.clip calls (numpy/_core/_methods.py): the same values, without np.clip's
+# Python-level dispatch
+_CLIP = getattr(getattr(np, "_core", None), "umath", np).clip
+
 _EPS = 1e-9
 
 
@@ -337,24 +341,36 @@ class ConvexHull:
     def signed_distance_m(self, points_m: np.ndarray) -> np.ndarray | float:
         """Signed distance to the boundary: negative inside the hull, positive outside.
 
+        Per point and edge: the point's projection onto the edge (clipped to it), the
+        smallest distance to one, and inside iff on the inner side of every edge. Written
+        per coordinate (the geometry monitor calls it for every vessel every tick): the
+        same float operations as the vectorised einsum / norm form, the same bits
+        (tests/test_hull_distance_fast.py).
+
         >>> h = ConvexHull.rectangle(2.0, 2.0)
         >>> h.signed_distance_m(np.array([[0.0, 0.0], [3.0, 0.0]])).round(6).tolist()
         [-1.0, 2.0]
         """
         pts = np.atleast_2d(np.asarray(points_m, dtype=float))
-        a = self.vertices_m
-        e = self.edge_vectors_m
-        rel = pts[:, None, :] - a[None, :, :]
-        u = np.clip(np.einsum("pij,ij->pi", rel, e) / self.edge_lengths_m**2, 0.0, 1.0)
-        proj = a[None] + u[..., None] * e[None]
-        dist = np.min(np.linalg.norm(pts[:, None, :] - proj, axis=2), axis=1)
-        # inside iff on the inner side of every edge
-        depth = np.einsum("pij,ij->pi", rel, self.edge_inward_normals)
-        inside = np.all(depth > 0, axis=1)
+        ax, ay, ex, ey, len2, nx, ny = self._distance_tables
+        px, py = pts[:, 0:1], pts[:, 1:2]
+        rx, ry = px - ax, py - ay  # (points, edges): the point relative to each vertex
+        u = _CLIP((rx * ex + ry * ey) / len2, 0.0, 1.0)
+        dx, dy = px - (ax + u * ex), py - (ay + u * ey)  # to the projection onto the edge
+        dist = np.min(np.sqrt(dx * dx + dy * dy), axis=1)
+        inside = np.all(rx * nx + ry * ny > 0, axis=1)
         out = np.where(inside, -dist, dist)
         if np.ndim(points_m) == 1:
             return float(out[0])
         return out
+
+    @cached_property
+    def _distance_tables(self) -> tuple[np.ndarray, ...]:
+        """Per edge: the start vertex's x, y, the edge vector's x, y, its squared length
+        and the inward normal's x, y (contiguous rows of :meth:`signed_distance_m`)."""
+        a, e, n = self.vertices_m, self.edge_vectors_m, self.edge_inward_normals
+        cols = (a[:, 0], a[:, 1], e[:, 0], e[:, 1], self.edge_lengths_m**2, n[:, 0], n[:, 1])
+        return tuple(_frozen(np.ascontiguousarray(c, dtype=float)) for c in cols)
 
 
 def _frozen(a: np.ndarray) -> np.ndarray:

@@ -83,6 +83,29 @@ def _ordered_pair(a: int, b: int) -> tuple[int, int]:
     return (a, b) if a <= b else (b, a)
 
 
+def _grab_race(grab_sent_s: Mapping[int, float | None], t: float, race_window_s: float,
+               n: int, where: dict[int, int] | None) -> np.ndarray:
+    """(n,) bool: the vessel at position k had its grab sent at most ``race_window_s``
+    before ``t`` (``grab_sent_s``: vessel index -> when, None or absent: never); ``where``
+    maps an index to its position (None: position k is index k).
+
+    >>> _grab_race({0: 1.0, 2: 0.2, 3: None, 7: 1.0}, 1.2, 0.5, 4, None).tolist()
+    [True, False, False, False]
+    """
+    race = np.zeros(n, bool)
+    if not grab_sent_s:
+        return race
+    # None -> NaN, whose difference compares False: ``grab is not None and t - grab <= w``
+    sent = np.array(list(grab_sent_s.values()), float).reshape(-1)
+    ids = np.array(list(grab_sent_s), int).reshape(-1)
+    recent = ids[t - sent <= race_window_s]
+    if where is None:
+        race[recent[(recent >= 0) & (recent < n)]] = True
+    else:
+        race[[where[i] for i in recent.tolist() if i in where]] = True
+    return race
+
+
 def observe_state_geometry(
     hull: ConvexHull,
     object_pose_world: np.ndarray,
@@ -108,16 +131,12 @@ def observe_state_geometry(
     poses = np.array(vessel_poses_world, float)
     if dropped:
         poses[[k for k, i in enumerate(index) if i in dropped]] = np.nan
-    latched = np.fromiter((v.latched for v in vessels), bool, n)
-    race = np.zeros(n, bool)
-    for k, i in enumerate(index):
-        grab = grab_sent_s.get(i)
-        if grab is not None and t - grab <= race_window_s:
-            race[k] = True
-    by_position = index != list(range(len(index)))  # both transports: k is index k
+    latched = np.array([v.latched for v in vessels], bool).reshape(n)
+    by_position = index != list(range(n))  # both transports: k is index k
+    where = {i: k for k, i in enumerate(index)} if by_position else {}
+    race = _grab_race(grab_sent_s, t, race_window_s, n, where if by_position else None)
     pairs = in_contact
     if by_position:
-        where = {i: k for k, i in enumerate(index)}
         pairs = {_ordered_pair(where[a], where[b]) for a, b in pairs
                  if a in where and b in where}
     g = observe_fleet_geometry(hull, object_pose_world, poses, latched, race,

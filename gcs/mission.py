@@ -79,6 +79,7 @@ from gcs.vessel import (
 )
 
 REQUEST_RETRY_S = 1.0
+_UNKNOWN_POSE = np.full(3, np.nan)  # a vessel's row in _vessel_poses when its pose is unknown
 LATCH_RACE_WINDOW_S = 3.0  # mission s: over a busy sped-up link the ACK takes a while
 DOCKING = frozenset({Phase.PREPARE, Phase.PLAN, Phase.ENGAGE})  # the object taken at rest
 
@@ -122,6 +123,8 @@ class Mission(DockingPhases, ManipulationPhases):
         # the mission a worker (MAVLink: planning off the control tick)
         self.planner: Planner = plan_now
         self._last_request: dict[tuple[int, str], float] = {}
+        # vessel index -> when its last GripperCommand was sent (the latch race)
+        self._grab_sent_s: dict[int, float] = {}
         self._last_status: list[str] = [""] * self.n
         self._manip_start_time_s: float | None = None
         self._manip_start_pose: np.ndarray | None = None
@@ -280,11 +283,9 @@ class Mission(DockingPhases, ManipulationPhases):
         is the gripper snapping it on, not an intrusion."""
         if obj is None:
             return
-        grabs = {v.index: self._last_request.get((v.index, "GripperCommand"))
-                 for v in state.vessels}
         g, self._in_contact = observe_state_geometry(
             self.cfg.object.hull, obj.pose_world, state, self._vessel_poses(state),
-            set(self.dropped), grabs, LATCH_RACE_WINDOW_S,
+            set(self.dropped), self._grab_sent_s, LATCH_RACE_WINDOW_S,
             self.cfg.engagement.contact_distance_m, TELEMETRY_POSITION_RESOLUTION_M,
             self._in_contact)
         self.max_hull_intrusion_m = max(self.max_hull_intrusion_m, g.max_intrusion_m)
@@ -292,8 +293,12 @@ class Mission(DockingPhases, ManipulationPhases):
         self.contact_events += g.new_contacts
 
     def _vessel_poses(self, state: FleetState) -> np.ndarray:
-        return np.array([v.pose_world if v.pose_world is not None else np.full(3, np.nan)
-                         for v in state.vessels])
+        """(n, 3): each vessel's pose, a row of NaN where unknown (a fresh array)."""
+        unknown = _UNKNOWN_POSE
+        rows = [unknown if v.pose_world is None else v.pose_world for v in state.vessels]
+        if not rows:
+            return np.array(rows)
+        return np.concatenate(rows).reshape(len(rows), -1)
 
     def _request(self, t: float, i: int, cmd: Any, retry_s: float = REQUEST_RETRY_S,
                  ) -> list[AddressedCommand]:
@@ -302,6 +307,8 @@ class Mission(DockingPhases, ManipulationPhases):
         if last is not None and t - last < retry_s:
             return []
         self._last_request[key] = t
+        if key[1] == "GripperCommand":
+            self._grab_sent_s[i] = t  # the geometry monitor's latch race
         return [(i, cmd)]
 
     def _safe_commands(self) -> list[AddressedCommand]:
