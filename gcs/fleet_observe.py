@@ -57,7 +57,8 @@ def vessel_states(channels: Sequence[VesselChannel], now: float, t: float, *,
     views = fleet_views([ch.link.telemetry for ch in channels], now)
     wall = [ch.link.seconds_since_last_message(now) for ch in channels]
     ages = telemetry_ages_s(channels, wall, clock, speedup, t)
-    states = []
+    states: list[VesselState] = []
+    append, make = states.append, make_vessel_state
     for ch, pose, vel, mode, armed, servo_us, last, age_s, wall_s in zip(
             channels, views.poses, views.velocities, views.modes, views.armed,
             views.servo_outputs_us, views.last_status_texts, ages, wall, strict=True):
@@ -71,19 +72,19 @@ def vessel_states(channels: Sequence[VesselChannel], now: float, t: float, *,
         else:
             servo = servo_closed(servo_us, vcfg)
             ch.servo_memo = (servo_us, vcfg, servo)
-        if not commanded:
+        if not commanded and servo is not None:
             # a ground station started over a latched fleet (gcs run --resume) learns
             # the grippers' state from their servos until it commands them itself
-            latched = latched if servo is None else servo
-        text = ""
-        if last is not None:
-            text = last.text
-        if note is not None and (last is None or note[0] >= last.time):
+            latched = servo
+        if last is None:
+            text = "" if note is None else note[1]
+        elif note is not None and note[0] >= last.time:
             text = note[1]
-        states.append(make_vessel_state(
-            ch.index, ch.name, t, pose, np.zeros(2) if vel is None else vel, mode, armed,
-            latched, age_s <= link_timeout_s or wall_s <= LINK_MIN_WALL_S, ready or armed,
-            text, age_s, boots, ch.rtt_s(), servo))
+        else:
+            text = last.text
+        append(make(ch.index, ch.name, t, pose, np.zeros(2) if vel is None else vel, mode,
+                    armed, latched, age_s <= link_timeout_s or wall_s <= LINK_MIN_WALL_S,
+                    ready or armed, text, age_s, boots, ch.rtt_s(), servo))
     return tuple(states)
 
 

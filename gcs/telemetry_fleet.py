@@ -41,19 +41,24 @@ def prime_global_views(caches: list[TelemetryCache]) -> None:
 
 def _prime(caches: list[TelemetryCache], fixes: list[Any]) -> None:
     """:func:`prime_global_views` of the given fixes (``fixes[k]`` is ``caches[k]``'s)."""
-    groups: dict[int, list[tuple[TelemetryCache, Any]]] = {}
+    # per world origin: the caches and their fixes, and the fixes' raw fields in one flat
+    # list (numpy reads a flat list of numbers faster than a list of tuples)
+    groups: dict[int, tuple[Any, list[tuple[TelemetryCache, Any]], list[int]]] = {}
     for c, gpi in zip(caches, fixes, strict=True):
-        world, memo = c.world_origin, c._gpi_memo
-        if gpi is None or world is None or (memo is not None and memo[0] is gpi
-                                             and memo[1] is world):
+        if gpi is None:
             continue
-        groups.setdefault(id(world), []).append((c, gpi))
-    for todo in groups.values():
+        world, memo = c.world_origin, c._gpi_memo
+        if world is None or (memo is not None and memo[0] is gpi and memo[1] is world):
+            continue
+        group = groups.get(id(world))
+        if group is None:
+            group = groups[id(world)] = (world, [], [])
+        group[1].append((c, gpi))
+        group[2].extend((gpi.lat, gpi.lon, gpi.alt, gpi.vy, gpi.vx))
+    for world, todo, flat in groups.values():
         if len(todo) < 2:
             continue  # the reader converts it on its own
-        world = todo[0][0].world_origin
-        assert world is not None
-        raw = np.array([(g.lat, g.lon, g.alt, g.vy, g.vx) for _, g in todo], dtype=float)
+        raw = np.array(flat, dtype=float).reshape(-1, 5)
         # e7_to_degrees (x * 1e-7) and alt / 1000 of every fix: the same float operations
         lat, lon, alt = raw[:, 0] * 1e-7, raw[:, 1] * 1e-7, raw[:, 2] / 1000.0
         enu = world.enu_from_geodetic_many(lat, lon, alt)
@@ -134,13 +139,16 @@ def _pose_rows(has_pose: list[bool], xys: list[Any], thetas: list[float | None],
     block = np.empty((len(xys), 3))
     if xys:
         block[:, :2] = np.concatenate(xys).reshape(-1, 2)  # each a (2,) float array
-        if yaws:
+        if len(yaws) == len(thetas):  # every heading from ATTITUDE
+            block[:, 2] = theta_enu_from_yaw_ned_many(np.array(yaws))
+        elif yaws:
             from_att = np.array([th is None for th in thetas])
             block[from_att, 2] = theta_enu_from_yaw_ned_many(np.array(yaws))
-            if len(yaws) < len(thetas):
-                block[~from_att, 2] = [th for th in thetas if th is not None]
+            block[~from_att, 2] = [th for th in thetas if th is not None]
         else:
             block[:, 2] = thetas
+    if len(xys) == len(has_pose):  # every pose known: the rows in order
+        return list(block)
     rows = iter(block)
     return [next(rows) if p else None for p in has_pose]
 
@@ -150,7 +158,10 @@ def _velocity_rows(vels: list[Any]) -> list[np.ndarray | None]:
     have = [v for v in vels if v is not None]
     if not have:
         return [None] * len(vels)
-    rows = iter(np.concatenate(have).reshape(-1, 2).astype(float, copy=False))
+    block = np.concatenate(have).reshape(-1, 2).astype(float, copy=False)
+    if len(have) == len(vels):
+        return list(block)
+    rows = iter(block)
     return [None if v is None else next(rows) for v in vels]
 
 
