@@ -119,10 +119,10 @@ def spacing_pairs(positions_world: np.ndarray, contact_distance_m: float) -> np.
     tree (cheaper than each vessel's nearest neighbour, :func:`neighbour_pairs`, when
     every vessel is free; the same scores as all pairs).
 
-    The radius starts at the contact distance or the fleet's mean spacing (bounding box),
-    whichever is larger, and doubles until it holds a pair measured (``np.hypot``, as
-    :func:`score_contacts` measures) clearly nearer than itself: every nearer pair is then
-    inside it too; a radius beyond the fleet's extent holds every pair.
+    The radius starts at the contact distance or half the fleet's mean spacing (from its
+    bounding box), whichever is larger, and doubles until it holds a pair measured
+    (``np.hypot``, as :func:`score_contacts` measures) clearly nearer than itself: every
+    nearer pair is then inside it too; a radius beyond the fleet's extent holds every pair.
 
     >>> pos = np.array([[0.0, 0.0], [0.1, 0.0], [5.0, 0.0], [np.nan, np.nan], [9.0, 0.0]])
     >>> spacing_pairs(pos, 0.3).tolist()
@@ -140,8 +140,9 @@ def spacing_pairs(positions_world: np.ndarray, contact_distance_m: float) -> np.
     width_m, height_m = (pts.max(axis=0) - pts.min(axis=0)).tolist()
     extent_m = (1.0 + 1e-6) * math.hypot(width_m, height_m) + 1e-9
     contact_m = contact_distance_m * (1.0 + _RADIUS_MARGIN)
-    radius_m = max(contact_m, math.sqrt(width_m * height_m / len(pts)),
-                   (width_m + height_m) / len(pts))
+    # half the mean spacing: about the nearest neighbour's distance of a uniform fleet
+    radius_m = max(contact_m, 0.5 * math.sqrt(width_m * height_m / len(pts)),
+                   (width_m + height_m) / len(pts), 1e-9)  # > 0: it doubles
     tree = cKDTree(pts)
     while True:
         pairs = tree.query_pairs(radius_m, output_type="ndarray").reshape(-1, 2)

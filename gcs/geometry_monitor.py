@@ -91,6 +91,8 @@ def _grab_race(grab_sent_s: Mapping[int, float | None], t: float, race_window_s:
 
     >>> _grab_race({0: 1.0, 2: 0.2, 3: None, 7: 1.0}, 1.2, 0.5, 4, None).tolist()
     [True, False, False, False]
+    >>> _grab_race({5: 1.0, 9: 1.1, 2: 1.2}, 1.2, 0.5, 2, {9: 0, 5: 1}).tolist()
+    [True, True]
     """
     race = np.zeros(n, bool)
     if not grab_sent_s:
