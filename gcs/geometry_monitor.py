@@ -5,7 +5,8 @@ The all-pairs Python loop this replaces cost 81 ms per tick at 256 vessels (issu
 here the hull depths are one vectorised call and the spacing uses a k-d tree
 (:class:`scipy.spatial.cKDTree`): each free vessel's nearest neighbour for the minimum
 spacing, and the pairs within the contact distance for the contact events, so the cost
-grows ~ n log n with the fleet.
+grows ~ n log n with the fleet; with no vessel latched, one radius search holds both
+(:func:`controllers.contact_scoring.spacing_pairs`).
 
 The rule is :func:`controllers.contact_scoring.score_contacts` (shared with the
 simulator's world), given the pairs :func:`candidate_pairs` picks (all of a small fleet's,
