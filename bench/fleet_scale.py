@@ -406,7 +406,10 @@ def _engaging_mission(cfg: Any, paper: dict | None, row: dict[str, Any]) -> Any:
     mission.attachment_body = body
     mission.latched_body = [p.copy() for p in body]
     if paper is not None and paper.get("engagement") is not None:
-        mission._engagement = paper["engagement"]
+        from controllers.engagement import with_track_table
+
+        # the table built off the tick, as the runner's planner hands plans over
+        mission._engagement = with_track_table(paper["engagement"])
         row["engage_law"] = "docking"
     else:
         from dataclasses import replace
