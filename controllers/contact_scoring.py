@@ -18,6 +18,7 @@ Pure numpy: no I/O, no clock.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -157,6 +158,21 @@ def spacing_pairs(positions_world: np.ndarray, contact_distance_m: float) -> np.
     return kidx[pairs[keep]]
 
 
+@functools.lru_cache(maxsize=64)
+def all_pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Every pair ``(a[k], b[k])``, a < b, of ``n`` vessels (``np.triu_indices(n, 1)``),
+    made once per fleet size and read-only: the simulator scores contacts every world step,
+    and building them each time was ~30 us of a small fleet's ~100 us step.
+
+    >>> [x.tolist() for x in all_pairs(3)]
+    [[0, 0, 1], [1, 2, 2]]
+    """
+    a, b = np.triu_indices(n, k=1)
+    a.setflags(write=False)
+    b.setflags(write=False)
+    return a, b
+
+
 def score_contacts(
     hull: ConvexHull,
     object_pose_world: np.ndarray,
@@ -209,7 +225,7 @@ def score_contacts(
 
     before = {(int(a), int(b)) if a < b else (int(b), int(a)) for a, b in in_contact}
     if candidate_pairs is None:
-        a, b = np.triu_indices(n, k=1)
+        a, b = all_pairs(n)
     else:
         cp = np.asarray(candidate_pairs, int).reshape(-1, 2)
         a, b = np.minimum(cp[:, 0], cp[:, 1]), np.maximum(cp[:, 0], cp[:, 1])
