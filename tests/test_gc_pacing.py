@@ -37,7 +37,9 @@ def _garbage_cycle() -> weakref.ref:
 
 
 def _allocate_past_generation_0() -> list:
-    return [[] for _ in range(gc.get_threshold()[0] + 10)]  # kept: the count stays up
+    # kept, so the count stays up; 3x the threshold: the count is allocations minus
+    # deallocations, and a thread another test left behind may be freeing objects meanwhile
+    return [[] for _ in range(3 * gc.get_threshold()[0])]
 
 
 def test_start_freezes_and_disables_stop_restores(collector: TickCollector) -> None:
