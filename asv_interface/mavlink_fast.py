@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import hashlib
 import struct
+from collections.abc import Callable
 from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
@@ -33,7 +34,7 @@ _MAGIC_V2 = 253
 _IFLAG_SIGNED = mavlink2.MAVLINK_IFLAG_SIGNED
 
 
-_MCRF4XX = getattr(mavlink2, "mcrf4xx", None)  # pymavlink's compiled CRC (fastcrc), if any
+_MCRF4XX: Any = getattr(mavlink2, "mcrf4xx", None)  # pymavlink's compiled CRC (fastcrc), if any
 
 
 def _crc16(data: bytes, crc: int = 0xFFFF) -> int:
@@ -144,6 +145,11 @@ class FastMessage:
 
 _new_object = object.__new__
 _Header = mavlink2.MAVLink_header
+_EXPECTED_LENGTH = mavlink2.HEADER_LEN_V2 + 2
+#: (class, payload struct, CRC extra, field order or None, field names, instance
+#: template, builder: _message_builder, the type's name: ``get_type()``)
+DecodeSpec = tuple[Any, struct.Struct, bytes, tuple[int, ...] | None, tuple[str, ...],
+                   dict[str, Any], Callable[[bytearray, int], Any], str]
 
 
 def _instance_template(cls: Any) -> dict[str, Any]:
@@ -185,57 +191,46 @@ class FrameDecoder:
     """
 
     def __init__(self, msg_classes: list[Any]) -> None:
-        self._types: dict[int, tuple[Any, struct.Struct, bytes, tuple[int, ...] | None,
-                                     tuple[str, ...], dict[str, Any]]] = {}
+        #: message id -> (class, payload struct, CRC extra, field order or None, field
+        #: names, instance template): the types decoded here
+        self.specs: dict[int, DecodeSpec] = {}
         for cls in msg_classes:
             if sum(cls.lengths) != len(cls.lengths) or "s" in cls.unpacker.format:
                 raise ValueError(f"{cls.msgname}: array or char fields are not supported")
             orders = tuple(cls.orders)
-            self._types[int(cls.id)] = (
+            self.specs[int(cls.id)] = (
                 cls, struct.Struct(cls.unpacker.format), bytes([cls.crc_extra]),
                 None if orders == tuple(range(len(orders))) else orders,
-                tuple(cls.fieldnames), _instance_template(cls))
+                tuple(cls.fieldnames), _instance_template(cls), _message_builder(cls),
+                str(cls.msgname))
 
     def decode(self, mav: Any, data: Any) -> Any:
         n = len(data)
         if n < 12 or data[0] != _MAGIC_V2 or data[2] != 0 or n != data[1] + 12:
             return None
-        if (_MCRF4XX is None or mavlink2.MAVLINK_IGNORE_CRC or mav.callback is not None
-                or mav.signing.secret_key is not None or len(mav.buf) != mav.buf_index):
+        if not codec_takes_fast(mav) or len(mav.buf) != mav.buf_index:
             return None
-        spec = self._types.get(data[7] | (data[8] << 8) | (data[9] << 16))
+        spec = self.specs.get(data[7] | (data[8] << 8) | (data[9] << 16))
         if spec is None:
             return None
-        cls, unpacker, crc_extra, orders, names, template = spec
         crc = data[-2] | (data[-1] << 8)
         # the CRC over header (without the magic) + payload, continued over the CRC extra
-        if _MCRF4XX(crc_extra, _MCRF4XX(data[1:-2], 0xFFFF)) != crc:
+        if _MCRF4XX(spec[2], _MCRF4XX(data[1:-2], 0xFFFF)) != crc:
             return None
-        msgbuf = bytearray(data)
-        mlen = msgbuf[1]
-        size = unpacker.size
-        if mlen >= size:
-            t = unpacker.unpack_from(msgbuf, 10)
-        else:  # MAVLink 2's trailing zeros, stripped by the sender
-            t = unpacker.unpack(bytes(msgbuf[10:10 + mlen]) + bytes(size - mlen))
-        # the message as cls(*fields) + what pymavlink's decode sets, built as its
-        # __dict__ at once (the same keys in the same order: _instance_template)
-        attrs = template.copy()
-        attrs.update(zip(names, t if orders is None else [t[i] for i in orders], strict=True))
-        attrs["_msgbuf"] = msgbuf
-        attrs["_payload"] = msgbuf[6:-2]
-        attrs["_crc"] = crc
-        header = _new_object(_Header)
-        header.__dict__ = {"mlen": mlen, "seq": msgbuf[4], "srcSystem": msgbuf[5],
-                           "srcComponent": msgbuf[6], "msgId": cls.id, "incompat_flags": 0,
-                           "compat_flags": msgbuf[3]}
-        attrs["_header"] = header
-        m = _new_object(cls)
-        m.__dict__ = attrs
+        return self.build(mav, spec, bytearray(data), n, crc)
+
+    @staticmethod
+    def build(mav: Any, spec: DecodeSpec, msgbuf: bytearray, n: int, crc: int) -> Any:
+        """The message of ``msgbuf`` (``n`` bytes, the message keeps it: one whole unsigned
+        MAVLink 2 frame of ``spec``'s type whose CRC ``crc`` the caller has checked,
+        arriving at a codec for which :func:`codec_takes_fast` holds and nothing is
+        buffered), as :meth:`decode` returns it, the codec's counters advanced as
+        ``parse_buffer`` advances them."""
+        m = spec[6](msgbuf, crc)
         # what parse_buffer leaves behind after one whole frame
         mav.total_bytes_received += n
         mav.total_packets_received += 1
-        mav.expected_length = mavlink2.HEADER_LEN_V2 + 2
+        mav.expected_length = _EXPECTED_LENGTH
         mav.have_prefix_error = False
         if mav.buf_index != 0:
             mav.buf = bytearray()
@@ -243,6 +238,77 @@ class FrameDecoder:
         if hasattr(mav, "_verdict"):  # asv_interface.signing.SecureMAVLink's decode
             mav._verdict = "unsigned"
         return m
+
+
+def _message_builder(cls: Any) -> Callable[[bytearray, int], Any]:
+    """``make(msgbuf, crc)``: the ``cls`` message of the whole frame ``msgbuf`` (its CRC
+    ``crc`` checked) as pymavlink's ``decode`` leaves it: the same class, the same
+    attributes with the same values set in the same order (:func:`_instance_template`),
+    and a header with its attributes in ``MAVLink_header.__init__``'s order.
+
+    Generated per message type (one straight-line function: the payload unpacked into
+    locals, each attribute set by name) because an object whose attributes are set one by
+    one keeps them in its class's shared-key table, with no dictionary of its own to
+    allocate, fill and later free, where a ``__dict__`` assigned at once is a full dict per
+    message (at 240 vessels ~11 000 messages a second, in memory gone cold since the tick
+    before; the readers' attribute loads are faster on shared keys too).
+
+    >>> make = _message_builder(mavlink2.MAVLink_attitude_message)
+    >>> mav = mavlink2.MAVLink(None, srcSystem=3, srcComponent=1)
+    >>> frame = bytearray(mav.attitude_encode(7, 0.0, 0.5, 1.0, 0.0, 0.0, 0.25).pack(mav))
+    >>> m = make(frame, frame[-2] | frame[-1] << 8)
+    >>> m.time_boot_ms, m.pitch, m.yawspeed, m.get_srcSystem()
+    (7, 0.5, 0.25, 3)
+    """
+    template = _instance_template(cls)
+    names = tuple(cls.fieldnames)
+    orders = tuple(cls.orders)
+    unpacker = struct.Struct(cls.unpacker.format)
+    wire = [f"v{orders[k]}" for k in range(len(names))]  # names[k] = t[orders[k]]
+    loc = ", ".join(f"v{j}" for j in range(len(names)))
+    fixed = {"_header": "h", "_payload": "msgbuf[6:-2]", "_msgbuf": "msgbuf", "_crc": "crc"}
+    consts: dict[str, Any] = {}
+    lines = [
+        "def make(msgbuf, crc):",
+        "    mlen = msgbuf[1]",
+        "    if mlen >= SIZE:",
+        f"        {loc}, = unpack_from(msgbuf, 10)",
+        "    else:  # MAVLink 2's trailing zeros, stripped by the sender",
+        f"        {loc}, = unpack(bytes(msgbuf[10:10 + mlen]) + bytes(SIZE - mlen))",
+        "    h = new(Header)",
+        "    h.mlen = mlen",
+        "    h.seq = msgbuf[4]",
+        "    h.srcSystem = msgbuf[5]",
+        "    h.srcComponent = msgbuf[6]",
+        f"    h.msgId = {int(cls.id)}",
+        "    h.incompat_flags = 0",
+        "    h.compat_flags = msgbuf[3]",
+        "    m = new(cls)",
+    ]
+    for key, value in template.items():
+        if key in fixed:
+            expr = fixed[key]
+        elif key in names:
+            expr = wire[names.index(key)]
+        else:  # the same value in every message (a shared list: as the class's own)
+            expr = f"C{len(consts)}"
+            consts[expr] = value
+        lines.append(f"    m.{key} = {expr}")
+    lines.append("    return m")
+    scope: dict[str, Any] = {"unpack_from": unpacker.unpack_from, "unpack": unpacker.unpack,
+                             "SIZE": unpacker.size, "new": _new_object, "Header": _Header,
+                             "cls": cls, **consts}
+    exec(compile("\n".join(lines), f"<{cls.msgname} builder>", "exec"), scope)  # noqa: S102
+    make: Callable[[bytearray, int], Any] = scope["make"]
+    return make
+
+
+def codec_takes_fast(mav: Any) -> bool:
+    """Whether :class:`FrameDecoder` may decode for ``mav`` (besides its buffer being
+    empty): the compiled CRC is there, CRCs are checked, and the codec has no callback
+    and no signing key (a signing link's every frame goes through its own checks)."""
+    return (_MCRF4XX is not None and not mavlink2.MAVLINK_IGNORE_CRC and mav.callback is None
+            and mav.signing.secret_key is None)
 
 
 #: the ground station's per-tick commands
@@ -265,4 +331,4 @@ TELEMETRY_DECODER = FrameDecoder([
 
 __all__ = ["ATTITUDE", "GLOBAL_POSITION_INT", "HEARTBEAT", "LOCAL_POSITION_NED",
            "MANUAL_CONTROL", "SET_POSITION_TARGET_LOCAL_NED", "TELEMETRY_DECODER", "VFR_HUD",
-           "FastMessage", "FrameDecoder", "FramePacker"]
+           "DecodeSpec", "FastMessage", "FrameDecoder", "FramePacker", "codec_takes_fast"]

@@ -10,9 +10,10 @@ unless one is given), which
   :class:`MessageWaiter` s (command ACKs, parameter values), the :class:`TelemetryCache`,
   then the listeners. Messages from other systems are counted and dropped. A UDP link
   reads its datagrams with ``recvfrom_into`` into its own buffer and feeds its own parser
-  (a datagram that is one unsigned frame of a hot telemetry type is decoded by
-  :data:`asv_interface.mavlink_fast.TELEMETRY_DECODER` into the same message; commands
-  that go out every tick are packed by its pre-built encoders: :meth:`VesselLink.send_fields`).
+  (:func:`gcs.link_rx.drain_udp`: a datagram that is one unsigned frame of a hot telemetry
+  type from the target is checked, decoded into the same message and dispatched in one
+  pass; commands that go out every tick are packed by its pre-built encoders:
+  :meth:`VesselLink.send_fields`).
 - sends HEARTBEAT (MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID) at ``heartbeat_hz``. With
   ``udpout:`` the peer only learns our address from what we send: the first heartbeat
   goes out at once on :meth:`start`.
@@ -41,7 +42,6 @@ listener delays every link of the hub.
 from __future__ import annotations
 
 import contextlib
-import errno
 import logging
 import threading
 import time
@@ -52,17 +52,16 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from asv_interface.frames import GeodeticOrigin
-from asv_interface.mavlink_fast import TELEMETRY_DECODER, FramePacker
+from asv_interface.mavlink_fast import FramePacker
 from asv_interface.signing import SecureMAVLink, SigningState
 from gcs.link_hub import ReceiveHub, default_hub
 from gcs.link_io import MAVLinkMessage, MessageWaiter, UdpPeerLock, open_mavlink2
+from gcs.link_rx import DRAIN_MAX, drain_udp
 from gcs.telemetry import TelemetryCache
 
 log = logging.getLogger(__name__)
 
 UDP_BUFFER_BYTES = 65535
-DRAIN_MAX = 64  # datagrams (or generic messages) per readable event: fairness between links
-_RETRY = (errno.EAGAIN, errno.EWOULDBLOCK, errno.ECONNREFUSED)
 
 @dataclass(frozen=True)
 class LinkStats:
@@ -373,7 +372,7 @@ class VesselLink:
         if self._stop.is_set():
             return
         if self._udp_fast:
-            self._drain_udp()
+            drain_udp(self)
             return
         for _ in range(DRAIN_MAX):
             try:
@@ -384,38 +383,6 @@ class VesselLink:
             if msg is None:
                 return
             self._dispatch_one(msg, time.monotonic())
-
-    def _drain_udp(self) -> None:
-        sock = self._conn.port
-        mav = self._conn.mav
-        accept = self._udp.accept
-        decode_fast = TELEMETRY_DECODER.decode
-        dispatch, monotonic = self._dispatch_one, time.monotonic
-        buf, view = self._rxbuf, self._rxview
-        for _ in range(DRAIN_MAX):
-            try:
-                n, addr = sock.recvfrom_into(buf)
-            except OSError as exc:
-                if exc.errno not in _RETRY:
-                    log.debug("%s: receive error: %s", self.name, exc)
-                return
-            if not accept(addr):
-                continue
-            try:
-                # one unsigned frame of a hot telemetry type: decoded as pymavlink would;
-                # everything else (and every signing link) through pymavlink's parser
-                msg = decode_fast(mav, view[:n])
-                if msg is not None:
-                    dispatch(msg, monotonic())
-                    continue
-                msgs = mav.parse_buffer(view[:n])
-            except Exception:
-                log.exception("%s: parsing a datagram failed", self.name)
-                continue
-            if msgs:
-                now = monotonic()
-                for msg in msgs:
-                    dispatch(msg, now)
 
     def _dispatch_one(self, msg: MAVLinkMessage, now: float) -> None:
         try:

@@ -151,6 +151,9 @@ class UdpPeerLock:
         self._peer: tuple[str, int] | None = None
         self.locked = False
         self.fast_path = False  # a UDP link: the hub reads its socket itself (accept())
+        #: the socket is connected to the locked peer (``udpout:``): the kernel delivers
+        #: only the peer's datagrams, so every one is accepted (read without its address)
+        self.connected = False
         self._last_src: tuple[str, int] | None = None
         self._setup(udp_peer)
 
@@ -196,6 +199,7 @@ class UdpPeerLock:
                     if is_loopback(ip):
                         conn.port.bind(("127.0.0.1", 0))
                     conn.port.connect(self._peer)  # the kernel drops datagrams from others
+                    self.connected = True
         except (OSError, ValueError) as exc:  # unresolvable name: lock onto the first peer
             log.warning("%s: cannot resolve the UDP peer (%s); locking onto the first one",
                         self.name, exc)

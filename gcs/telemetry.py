@@ -46,11 +46,7 @@ from asv_interface.mavlink_vocab import (
     ROVER_MODE_NAMES,
     ROVER_MODE_NUMBERS,
 )
-from gcs.telemetry_checks import (
-    HDG_UNKNOWN,
-    MAX_LOCAL_M,
-    problem_of_type,
-)
+from gcs.telemetry_checks import CHECKS, HDG_UNKNOWN, MAX_LOCAL_M
 
 
 def rover_mode_name(custom_mode: int) -> str:
@@ -191,9 +187,14 @@ class TelemetryCache:
     # --- writer side (the link's receive thread) --------------------------------------------
     def update(self, msg: Any, now: float) -> bool:
         """Take one message; False (and counted) if its fields are out of range."""
-        mtype = msg.get_type()
+        return self.update_typed(msg.get_type(), msg, now)
+
+    def update_typed(self, mtype: str, msg: Any, now: float) -> bool:
+        """:meth:`update` of a message whose ``get_type()`` is ``mtype`` (the receive
+        path's, which knows it already)."""
+        check = CHECKS.get(mtype)  # problem_of_type, without its call
         try:
-            problem = problem_of_type(mtype, msg)
+            problem = "" if check is None else check(mtype, msg)
         except Exception as exc:  # a field of the wrong type: as bad as out of range
             problem = f"{mtype}: {type(exc).__name__}"
         world = self.world_origin
@@ -211,19 +212,19 @@ class TelemetryCache:
             return False
         with self._lock:
             self._messages += 1
-            if mtype == "HEARTBEAT":
+            if mtype == "ATTITUDE":  # the hottest two first
+                self._att, self._att_time = msg, now
+            elif mtype == "GLOBAL_POSITION_INT":
+                if msg.lat == 0 and msg.lon == 0:  # no fix yet
+                    return True
+                self._gpi, self._gpi_time = msg, now
+            elif mtype == "HEARTBEAT":
                 if msg.type == MAV_TYPE_GCS:
                     return True
                 if (self.autopilot_compid is not None
                         and msg.get_srcComponent() != self.autopilot_compid):
                     return True
                 self._hb, self._hb_time = msg, now
-            elif mtype == "GLOBAL_POSITION_INT":
-                if msg.lat == 0 and msg.lon == 0:  # no fix yet
-                    return True
-                self._gpi, self._gpi_time = msg, now
-            elif mtype == "ATTITUDE":
-                self._att, self._att_time = msg, now
             elif mtype == "LOCAL_POSITION_NED":
                 self._lpn, self._lpn_time = msg, now
             elif mtype == "GPS_GLOBAL_ORIGIN":

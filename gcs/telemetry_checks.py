@@ -42,7 +42,7 @@ def telemetry_problem(msg: Any) -> str:
 
 def problem_of_type(mtype: str, msg: Any) -> str:
     """:func:`telemetry_problem` of a message whose ``get_type()`` is ``mtype``."""
-    check = _CHECKS.get(mtype)
+    check = CHECKS.get(mtype)
     return "" if check is None else check(mtype, msg)
 
 
@@ -98,8 +98,9 @@ def _statustext(mtype: str, msg: Any) -> str:
     return ""
 
 
-#: the checked message types (every other type has nothing to check)
-_CHECKS: dict[str, Callable[[str, Any], str]] = {
+#: the checked message types and their checks (every other type has nothing to check):
+#: ``CHECKS[mtype](mtype, msg)`` is :func:`problem_of_type`
+CHECKS: dict[str, Callable[[str, Any], str]] = {
     "GLOBAL_POSITION_INT": _global_position_int,
     "ATTITUDE": _attitude,
     "LOCAL_POSITION_NED": _local_position_ned,

@@ -101,16 +101,22 @@ class VesselChannel:
 
     def _on_message(self, msg: Any) -> None:  # receive loop: must not block
         tb = getattr(msg, "time_boot_ms", None)
-        if not isinstance(tb, int) or isinstance(tb, bool):
+        # (a plain int, the common case, decided by its type alone)
+        if type(tb) is not int and (not isinstance(tb, int) or isinstance(tb, bool)):
             return
         now = time.monotonic()
         t_vehicle = tb / 1000.0
-        if self.vehicle_offset_s is None:  # first message: align its clock with mission time
-            self.vehicle_offset_s = self.transport.clock.align_vehicle_clock(now, t_vehicle)
-        elif self.vehicle_clock is not None and t_vehicle < self.vehicle_clock[1] - 1.0:
-            self._on_reboot(now, t_vehicle)
+        clock, off = self.transport.clock, self.vehicle_offset_s
+        if off is None:  # first message: align its clock with mission time
+            off = self.vehicle_offset_s = clock.align_vehicle_clock(now, t_vehicle)
+        else:
+            vc = self.vehicle_clock
+            if vc is not None and t_vehicle < vc[1] - 1.0:
+                self._on_reboot(now, t_vehicle)
+                off = self.vehicle_offset_s
+                assert off is not None  # _on_reboot sets it
         self.vehicle_clock = (now, t_vehicle)
-        self.transport.clock.note_vehicle_time(now, t_vehicle - self.vehicle_offset_s)
+        clock.note_vehicle_time(now, t_vehicle - off)
 
     def _on_reboot(self, now: float, t_vehicle: float) -> None:  # receive loop
         """Its clock went back: the autopilot rebooted. It comes back MANUAL, disarmed, with
