@@ -149,7 +149,7 @@ _EXPECTED_LENGTH = mavlink2.HEADER_LEN_V2 + 2
 #: (class, payload struct, CRC extra, field order or None, field names, instance
 #: template, builder: _message_builder, the type's name: ``get_type()``)
 DecodeSpec = tuple[Any, struct.Struct, bytes, tuple[int, ...] | None, tuple[str, ...],
-                   dict[str, Any], Callable[[bytearray, int], Any], str]
+                   dict[str, Any], Callable[[Any, bytearray, int], Any], str]
 
 
 def _instance_template(cls: Any) -> dict[str, Any]:
@@ -226,25 +226,16 @@ class FrameDecoder:
         arriving at a codec for which :func:`codec_takes_fast` holds and nothing is
         buffered), as :meth:`decode` returns it, the codec's counters advanced as
         ``parse_buffer`` advances them."""
-        m = spec[6](msgbuf, crc)
-        # what parse_buffer leaves behind after one whole frame
-        mav.total_bytes_received += n
-        mav.total_packets_received += 1
-        mav.expected_length = _EXPECTED_LENGTH
-        mav.have_prefix_error = False
-        if mav.buf_index != 0:
-            mav.buf = bytearray()
-            mav.buf_index = 0
-        if hasattr(mav, "_verdict"):  # asv_interface.signing.SecureMAVLink's decode
-            mav._verdict = "unsigned"
-        return m
+        return spec[6](mav, msgbuf, crc)
 
 
-def _message_builder(cls: Any) -> Callable[[bytearray, int], Any]:
-    """``make(msgbuf, crc)``: the ``cls`` message of the whole frame ``msgbuf`` (its CRC
-    ``crc`` checked) as pymavlink's ``decode`` leaves it: the same class, the same
-    attributes with the same values set in the same order (:func:`_instance_template`),
-    and a header with its attributes in ``MAVLink_header.__init__``'s order.
+def _message_builder(cls: Any) -> Callable[[Any, bytearray, int], Any]:
+    """``make(mav, msgbuf, crc)``: :meth:`FrameDecoder.build` of a ``cls`` message: the
+    message of the whole frame ``msgbuf`` (its CRC ``crc`` checked) as pymavlink's
+    ``decode`` leaves it (the same class, the same attributes with the same values set in
+    the same order: :func:`_instance_template`, and a header with its attributes in
+    ``MAVLink_header.__init__``'s order), and the codec ``mav``'s counters and state as
+    ``parse_buffer`` leaves them after one whole frame.
 
     Generated per message type (one straight-line function: the payload unpacked into
     locals, each attribute set by name) because an object whose attributes are set one by
@@ -256,9 +247,10 @@ def _message_builder(cls: Any) -> Callable[[bytearray, int], Any]:
     >>> make = _message_builder(mavlink2.MAVLink_attitude_message)
     >>> mav = mavlink2.MAVLink(None, srcSystem=3, srcComponent=1)
     >>> frame = bytearray(mav.attitude_encode(7, 0.0, 0.5, 1.0, 0.0, 0.0, 0.25).pack(mav))
-    >>> m = make(frame, frame[-2] | frame[-1] << 8)
-    >>> m.time_boot_ms, m.pitch, m.yawspeed, m.get_srcSystem()
-    (7, 0.5, 0.25, 3)
+    >>> rx = mavlink2.MAVLink(None)
+    >>> m = make(rx, frame, frame[-2] | frame[-1] << 8)
+    >>> m.time_boot_ms, m.pitch, m.yawspeed, m.get_srcSystem(), rx.total_packets_received
+    (7, 0.5, 0.25, 3, 1)
     """
     template = _instance_template(cls)
     names = tuple(cls.fieldnames)
@@ -269,7 +261,7 @@ def _message_builder(cls: Any) -> Callable[[bytearray, int], Any]:
     fixed = {"_header": "h", "_payload": "msgbuf[6:-2]", "_msgbuf": "msgbuf", "_crc": "crc"}
     consts: dict[str, Any] = {}
     lines = [
-        "def make(msgbuf, crc):",
+        "def make(mav, msgbuf, crc):",
         "    mlen = msgbuf[1]",
         "    if mlen >= SIZE:",
         f"        {loc}, = unpack_from(msgbuf, 10)",
@@ -294,12 +286,23 @@ def _message_builder(cls: Any) -> Callable[[bytearray, int], Any]:
             expr = f"C{len(consts)}"
             consts[expr] = value
         lines.append(f"    m.{key} = {expr}")
-    lines.append("    return m")
+    lines += [  # what parse_buffer leaves behind after one whole frame
+        "    mav.total_bytes_received += len(msgbuf)",
+        "    mav.total_packets_received += 1",
+        "    mav.expected_length = EXPECTED_LENGTH",
+        "    mav.have_prefix_error = False",
+        "    if mav.buf_index != 0:",
+        "        mav.buf = bytearray()",
+        "        mav.buf_index = 0",
+        "    if hasattr(mav, '_verdict'):  # asv_interface.signing.SecureMAVLink's decode",
+        "        mav._verdict = 'unsigned'",
+        "    return m",
+    ]
     scope: dict[str, Any] = {"unpack_from": unpacker.unpack_from, "unpack": unpacker.unpack,
                              "SIZE": unpacker.size, "new": _new_object, "Header": _Header,
-                             "cls": cls, **consts}
+                             "cls": cls, "EXPECTED_LENGTH": _EXPECTED_LENGTH, **consts}
     exec(compile("\n".join(lines), f"<{cls.msgname} builder>", "exec"), scope)  # noqa: S102
-    make: Callable[[bytearray, int], Any] = scope["make"]
+    make: Callable[[Any, bytearray, int], Any] = scope["make"]
     return make
 
 

@@ -48,7 +48,7 @@ def drain_udp(link: VesselLink) -> None:
     conn = link._conn
     sock, mav, udp = conn.port, conn.mav, link._udp
     buf, view, accept = link._rxbuf, link._rxview, udp.accept
-    sysid, specs, build = link.target_sysid, _SPECS, TELEMETRY_DECODER.build
+    sysid, specs = link.target_sysid, _SPECS
     monotonic, telemetry, last_seq = time.monotonic, link.telemetry, link._last_seq
     silence_s = link.reconnect_silence_s
     # what the common case needs of the codec and the link; changed only by the general
@@ -77,7 +77,7 @@ def drain_udp(link: VesselLink) -> None:
             if (last_rx is not None and now - last_rx <= silence_s
                     and _MCRF4XX(spec[2], _MCRF4XX(view[1:n - 2], 0xFFFF)) == crc):
                 try:
-                    msg = build(mav, spec, buf[:n], n, crc)
+                    msg = spec[6](mav, buf[:n], crc)  # FrameDecoder.build
                     # VesselLink._dispatch of it: no reconnect, locked, no waiter
                     link._last_rx = last_rx = now
                     comp, seq = buf[6], buf[4]

@@ -146,24 +146,32 @@ def test_fast_path_agrees_with_pymavlink(mode: str, datagrams: list) -> None:
 
 
 def test_fast_path_takes_the_common_case_and_a_signing_link_never() -> None:
-    """In-range ATTITUDEs from the target on an unsigned link are built by the fast
-    decoder (the first through the general path's, the others in the drain's one pass:
-    tests above); on a signing link never (its codec checks every signature)."""
-    import asv_interface.mavlink_fast as mf
-
-    built: list[str] = []
-    real = mf.FrameDecoder.build
-
-    def counting(mav: Any, spec: Any, msgbuf: bytearray, n: int, crc: int) -> Any:
-        built.append(spec[7])
-        return real(mav, spec, msgbuf, n, crc)
+    """In-range ATTITUDEs from the target on an unsigned link: the first through the
+    general path (the connect listeners), the others in the drain's one pass (neither the
+    general path's decoder nor pymavlink's parser); on a signing link every one goes to
+    the codec's parser, which checks its signature (and drops these unsigned ones)."""
+    from asv_interface.mavlink_fast import TELEMETRY_DECODER
 
     sides = [_Side("udpout"), _Side("udpout")]
     signer = sides[1].link
     signer._conn.mav.enable_signing(bytes(range(32)), link_id=0)
+    calls: list[tuple[int, str]] = []
+    real_decode = TELEMETRY_DECODER.decode
     try:
         with pytest.MonkeyPatch.context() as mp:
-            mp.setattr(mf.FrameDecoder, "build", staticmethod(counting))
+            for k, side in enumerate(sides):
+                mav = side.link._conn.mav
+                real_parse = mav.parse_buffer
+
+                def parse(data: Any, k: int = k, real_parse: Any = real_parse) -> Any:
+                    calls.append((k, "parse"))
+                    return real_parse(data)
+                mp.setattr(mav, "parse_buffer", parse)
+
+            def decode(mav: Any, data: Any) -> Any:
+                calls.append((0 if mav is sides[0].link._conn.mav else 1, "decode"))
+                return real_decode(mav, data)
+            mp.setattr(TELEMETRY_DECODER, "decode", decode)
             for side in sides:
                 tx = _codec(0, TARGET, 1)
                 for k in range(3):
@@ -172,7 +180,8 @@ def test_fast_path_takes_the_common_case_and_a_signing_link_never() -> None:
                     side.link.hub_readable()
         unsigned, signed = sides[0].link.stats(), signer.stats()
         assert unsigned.messages_rx == 3 and len(sides[0].seen) == 3
-        assert built == ["ATTITUDE"] * 3
+        assert [c for c in calls if c[0] == 0] == [(0, "decode")]
+        assert [c for c in calls if c[0] == 1] == [(1, "decode"), (1, "parse")] * 3
         assert signed.messages_rx == 0 and signed.rejected_unsigned == 3
     finally:
         for side in sides:
