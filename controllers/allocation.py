@@ -7,6 +7,7 @@ Thrust limits are per vessel: tau_i in [-reverse_limit_n[i], +forward_limit_n[i]
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -64,6 +65,41 @@ def null_space_projector(J: np.ndarray) -> np.ndarray:
     return np.eye(J.shape[1]) - pseudo_inverse(J) @ J
 
 
+# from this many vessels on, the redistribution applies the projector as v - J+ (J v) (two
+# 3 x n products) instead of the n x n matrix (n^2 products): equal in exact arithmetic, not
+# in the last bits (~1e-12 relative); below it the matrix is the cheaper (50 iterations,
+# CPU us: 64 vessels 380 with the matrix / 400 factored, 96: 419 / 403, 240: 924 / 484)
+FACTORED_PROJECTOR_MIN_VESSELS = 96
+
+
+@dataclass(frozen=True)
+class AllocationMatrices:
+    """What the allocators use of one J (:func:`allocation_matrices`): J (3 x n), J+ (n x 3)
+    and the projector I - J+ J (n x n; None from FACTORED_PROJECTOR_MIN_VESSELS vessels on
+    if J has rank 3: it is then applied as v - J+ (J v))."""
+
+    jacobian: np.ndarray
+    pinv: np.ndarray
+    projector: np.ndarray | None
+
+
+def allocation_matrices(J: np.ndarray) -> AllocationMatrices:
+    """J+ and the null-space projector of eq. (7), made once per J.
+
+    >>> m = allocation_matrices(np.array([[1.0, 1.0]]))
+    >>> (m.pinv * 2).tolist(), (m.projector * 2).tolist()
+    ([[1.0], [1.0]], [[1.0, -1.0], [-1.0, 1.0]])
+    """
+    Jp = pseudo_inverse(J)
+    n = J.shape[1]
+    # factored only where J J+ = I (rank 3): without it the redistribution has no fixed
+    # point to settle on, its v grows, and the two forms drift apart
+    if n >= FACTORED_PROJECTOR_MIN_VESSELS and np.allclose(J @ Jp, np.eye(J.shape[0]),
+                                                           atol=1e-6):
+        return AllocationMatrices(J, Jp, None)
+    return AllocationMatrices(J, Jp, np.eye(n) - Jp @ J)
+
+
 def clip_thrust(
     thrust_n: np.ndarray, forward_limit_n: np.ndarray, reverse_limit_n: np.ndarray
 ) -> np.ndarray:
@@ -109,8 +145,11 @@ def allocate_pinv_scaled(
     demand_body: np.ndarray,
     forward_limit_n: np.ndarray,
     reverse_limit_n: np.ndarray,
+    *,
+    matrices: AllocationMatrices | None = None,
 ) -> AllocationResult:
-    """Plain pseudo-inverse J+ A, then the uniform scale of eq. (8).
+    """Plain pseudo-inverse J+ A, then the uniform scale of eq. (8); ``matrices``: J's
+    :func:`allocation_matrices`, if already made (the same J+).
 
     >>> J = np.array([[1.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, -1.0, 0.0]]) / 100.0
     >>> r = allocate_pinv_scaled(J, np.array([10.0, 0.0, 0.0]), np.full(3, 400.0),
@@ -118,7 +157,8 @@ def allocate_pinv_scaled(
     >>> r.thrust_n.round(6).tolist(), r.scale
     ([400.0, 400.0, 0.0], 0.8)
     """
-    raw = pseudo_inverse(J) @ np.asarray(demand_body, dtype=float)
+    Jp = pseudo_inverse(J) if matrices is None else matrices.pinv
+    raw = Jp @ np.asarray(demand_body, dtype=float)
     s = uniform_thrust_scale(raw, forward_limit_n, reverse_limit_n)
     # the clip only removes floating-point residue: s already puts every thrust in range
     return AllocationResult(clip_thrust(raw * s, forward_limit_n, reverse_limit_n), s, raw, 0,
@@ -134,12 +174,15 @@ def allocate_null_space_redistribution(
     null_space_gain_K_N: float = 1.0,
     max_iterations: int = 50,
     literal_max_scale: bool = False,
+    matrices: AllocationMatrices | None = None,
 ) -> AllocationResult:
     """Eq. (7) with the paper's redistribution (ref. [19], NOTES P15), then eq. (8).
 
     Iterates q_k = J+ A + K_N (I - J+ J) v_k, v_{k+1} = v_k + (clip(q_k) - q_k), starting
     from v_0 = 0, until every thrust is within limits or ``max_iterations`` is reached;
     then applies the uniform scale S. With K_N = 1, J q_k = A at every iteration.
+    ``matrices``: J's :func:`allocation_matrices`, if already made (the same J+ and
+    projector: a J that stays the same from tick to tick need not be inverted again).
 
     The pseudo-inverse asks 200 N of vessel 2 (limit 150 N); the null space moves the
     excess to vessel 3, the demand is met in full:
@@ -151,34 +194,67 @@ def allocate_null_space_redistribution(
     >>> r.raw_thrust_n.round(3).tolist(), r.thrust_n.round(3).tolist(), round(r.scale, 6)
     ([400.0, 400.0, 200.0, 200.0], [400.0, 400.0, 150.0, 250.0], 1.0)
     """
+    m = allocation_matrices(J) if matrices is None else matrices
     A = np.asarray(demand_body, dtype=float)
-    Jp = pseudo_inverse(J)
-    N = np.eye(J.shape[1]) - Jp @ J
-    raw = Jp @ A
+    raw = m.pinv @ A
     fwd = np.asarray(forward_limit_n, dtype=float)
     rev = np.asarray(reverse_limit_n, dtype=float)
-    low = -rev  # clip_thrust's bounds, made once
-    n = J.shape[1]
-    v = np.zeros(n)
-    q = raw
-    nv, step, tol, ok = np.empty(n), np.empty(n), np.empty(n), np.empty(n, bool)
-    iterations = 0
-    # the same arithmetic as q = raw + K_N (N v); d = clip_thrust(q) - q;
-    # done = all(|d| <= 1e-9 (1 + |q|)); v = v + d, into buffers made once
-    for iterations in range(1, max_iterations + 1):  # noqa: B007
-        np.matmul(N, v, out=nv)
-        if null_space_gain_K_N != 1.0:  # x * 1.0 is x, bit for bit
-            nv *= null_space_gain_K_N
-        q = raw + nv
-        _CLIP(q, low, fwd, out=step)
-        step -= q
-        np.abs(q, out=tol)
-        tol += 1.0
-        tol *= 1e-9
-        np.less_equal(np.abs(step), tol, out=ok)
-        if np.count_nonzero(ok) == n:
-            break
-        v += step
+    q, iterations = _redistribute(m, raw, -rev, fwd, null_space_gain_K_N, max_iterations)
     s = uniform_thrust_scale(q, fwd, rev, literal_max=literal_max_scale)
     thrust = q * s if literal_max_scale else clip_thrust(q * s, fwd, rev)  # residue only
     return AllocationResult(thrust, s, raw, iterations, "paper")
+
+
+def _sure_not_converged_ss(low: np.ndarray, high: np.ndarray) -> float:
+    """A bound on sum(step ** 2) over which some thrust is certainly outside its tolerance
+    1e-9 (1 + |q|) (:func:`_redistribute`): a step is non-zero only where q was clipped to
+    a limit L, so |q| <= B + |step| with B = max |L|, and a step over 9e-9 (1 + B) is
+    over its tolerance; sum(step ** 2) > n (1e-8 (1 + B)) ** 2 means one step is (margins
+    cover the rounding). inf or NaN (limits not finite): never sure."""
+    if low.size == 0:
+        return math.inf
+    b = max(float(np.max(np.abs(low))), float(np.max(np.abs(high))))
+    return low.size * (1e-8 * (1.0 + b)) ** 2
+
+
+def _redistribute(m: AllocationMatrices, raw: np.ndarray, low: np.ndarray, high: np.ndarray,
+                  gain: float, max_iterations: int) -> tuple[np.ndarray, int]:
+    """The iteration of :func:`allocate_null_space_redistribution`: (q, iterations).
+
+    Into buffers made once, the same arithmetic as q = raw + K_N (N v); d = clip(q) - q;
+    done = all(|d| <= 1e-9 (1 + |q|)); v = v + d. The "done" test runs in full only when
+    sum(d ** 2) does not already decide it: 0 (every d is 0: done) or finite and over
+    :func:`_sure_not_converged_ss` (not done)."""
+    n = raw.shape[0]
+    if max_iterations < 1:
+        return raw, 0
+    N, J, Jp = m.projector, m.jacobian, m.pinv
+    v, q, nv, step, tol = np.zeros(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+    w, ok = np.empty(J.shape[0]), np.empty(n, bool)
+    sure = _sure_not_converged_ss(low, high)
+    matmul, add, dot, inf = np.matmul, np.add, np.dot, math.inf
+    iterations = 0
+    for iterations in range(1, max_iterations + 1):  # noqa: B007
+        if N is not None:
+            matmul(N, v, out=nv)
+        else:  # N v = v - J+ (J v) (np.dot: less dispatch than np.matmul for these)
+            dot(J, v, out=w)
+            dot(Jp, w, out=nv)
+            np.subtract(v, nv, out=nv)
+        if gain != 1.0:  # x * 1.0 is x, bit for bit
+            nv *= gain
+        add(raw, nv, out=q)
+        _CLIP(q, low, high, out=step)
+        step -= q
+        ss = dot(step, step)
+        if not sure < ss < inf:
+            if ss == 0.0:  # every step 0 (a NaN or inf step makes ss NaN or inf)
+                break
+            np.abs(q, out=tol)
+            tol += 1.0
+            tol *= 1e-9
+            np.less_equal(np.abs(step), tol, out=ok)
+            if np.count_nonzero(ok) == n:
+                break
+        v += step
+    return q, iterations

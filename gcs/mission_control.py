@@ -10,6 +10,7 @@ import numpy as np
 
 from asv_interface.config import MissionConfig
 from controllers.allocation import (
+    AllocationMatrices,
     AllocationResult,
     allocate_null_space_redistribution,
     allocate_pinv_scaled,
@@ -22,7 +23,6 @@ from controllers.attachment import (
     initial_phantoms,
     poses_from_phantoms,
 )
-from controllers.capability import thrust_jacobian
 from controllers.manipulation import (
     PdGains,
     body_acceleration_demand,
@@ -41,15 +41,18 @@ MIN_SETPOINT_MPS = 1e-3  # a velocity setpoint slower than this is sent as a hea
 
 def allocate(name: str, J: np.ndarray, demand_body: np.ndarray, forward_limit_n: np.ndarray,
              reverse_limit_n: np.ndarray, *, null_space_gain_K_N: float = 1.0,
-             max_iterations: int = 50, literal_max_scale: bool = False) -> AllocationResult:
-    """Dispatch to the configured allocator ("pinv", "paper" or "optimal")."""
+             max_iterations: int = 50, literal_max_scale: bool = False,
+             matrices: AllocationMatrices | None = None) -> AllocationResult:
+    """Dispatch to the configured allocator ("pinv", "paper" or "optimal"); ``matrices``:
+    J's :func:`controllers.allocation.allocation_matrices`, if already made."""
     if name == "pinv":
-        return allocate_pinv_scaled(J, demand_body, forward_limit_n, reverse_limit_n)
+        return allocate_pinv_scaled(J, demand_body, forward_limit_n, reverse_limit_n,
+                                    matrices=matrices)
     if name == "paper":
         return allocate_null_space_redistribution(
             J, demand_body, forward_limit_n, reverse_limit_n,
             null_space_gain_K_N=null_space_gain_K_N, max_iterations=max_iterations,
-            literal_max_scale=literal_max_scale)
+            literal_max_scale=literal_max_scale, matrices=matrices)
     if name == "optimal":
         from controllers.allocation_optimal import allocate_optimal
 
@@ -57,15 +60,16 @@ def allocate(name: str, J: np.ndarray, demand_body: np.ndarray, forward_limit_n:
     raise ValueError(f"unknown allocator {name!r}")
 
 
-def allocate_for_object(cfg: MissionConfig, gains: PdGains, poses_body: np.ndarray,
+def allocate_for_object(cfg: MissionConfig, gains: PdGains, matrices: AllocationMatrices,
                         obj: ObjectState, target_world: np.ndarray, allocator: str,
                         forward_limit_n: np.ndarray, reverse_limit_n: np.ndarray,
                         ) -> tuple[np.ndarray, AllocationResult]:
-    """J of the vessels at ``poses_body`` and their thrust for eq. (7)'s demand towards
+    """The thrust of the vessels whose J (eq. 3: ``thrust_jacobian`` of their body poses)
+    and J+ are ``matrices`` (``allocation_matrices(J)``) for eq. (7)'s demand towards
     ``target_world`` (the object's own pose: PD on zero velocity), with the damping feed-
     forward when ``manipulation.damping_feedforward``; returns (J, the allocation)."""
     c = cfg
-    J = thrust_jacobian(poses_body, c.object.mass_kg, c.object.inertia_kg_m2)
+    J = matrices.jacobian
     world_demand = pd_world_acceleration_demand(
         target_world, obj.pose_world, obj.velocity_world, gains)
     if c.manipulation.damping_feedforward:
@@ -80,7 +84,7 @@ def allocate_for_object(cfg: MissionConfig, gains: PdGains, poses_body: np.ndarr
     result = allocate(allocator, J, body, forward_limit_n, reverse_limit_n,
                       null_space_gain_K_N=c.manipulation.null_space_gain_K_N,
                       max_iterations=c.manipulation.redistribution_max_iterations,
-                      literal_max_scale=c.manipulation.literal_max_scale)
+                      literal_max_scale=c.manipulation.literal_max_scale, matrices=matrices)
     return J, result
 
 

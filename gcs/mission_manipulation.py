@@ -12,6 +12,7 @@ import numpy as np
 
 from controllers.allocation import AllocationResult
 from controllers.manipulation import PdGains, pose_error_world
+from gcs.allocation_cache import AllocationCache
 from gcs.history import ManipRow, MissionLog
 from gcs.mission_control import allocate_for_object
 from gcs.mission_host import MissionHost
@@ -29,6 +30,8 @@ from gcs.vessel import (
 class ManipulationPhases(MissionHost):
     """manipulate <-> hold -> done, and braking, mixed into :class:`gcs.mission.Mission`
     (which holds the state declared here)."""
+
+    _alloc_cache: AllocationCache | None = None  # made at the first allocation
 
     if TYPE_CHECKING:
         n: int
@@ -188,21 +191,23 @@ class ManipulationPhases(MissionHost):
         """Thrust (n,) for the active vessels (zero for the others): eq. (7) towards the
         target, or (``brake``) with the pose terms off, i.e. PD on zero velocity; on the
         object predicted a round trip ahead (latency compensation)."""
-        active = self.safety.active()
-        poses = np.array([self.latched_body[i] for i in active])
+        cache = self._alloc_cache
+        if cache is None:
+            cache = self._alloc_cache = AllocationCache()
+        c = self.cfg.object
+        act = cache.get(self.safety.active(), self.latched_body, c.mass_kg, c.inertia_kg_m2,
+                        self.forward_limit_n, self.reverse_limit_n, self.safety.full_rank)
         obj = self.estimator.predicted(obj, t)
         target = obj.pose_world if brake else self.target_pose
-        allocator = (self.cfg.manipulation.allocator if self.safety.full_rank(active)
-                     else "pinv")
-        J, result = allocate_for_object(self.cfg, self.gains, poses, obj, target, allocator,
-                                        self.forward_limit_n[active],
-                                        self.reverse_limit_n[active])
+        allocator = self.cfg.manipulation.allocator if act.full_rank else "pinv"
+        J, result = allocate_for_object(self.cfg, self.gains, act.matrices, obj, target,
+                                        allocator, act.forward_limit_n, act.reverse_limit_n)
         thrust = np.zeros(self.n)
-        thrust[active] = result.thrust_n
+        thrust[act.index] = result.thrust_n
         self.estimator.note_command(t, J @ result.thrust_n)
-        if len(active) < self.n:  # the log keeps one column per vessel
+        if len(act.active) < self.n:  # the log keeps one column per vessel
             raw = np.zeros(self.n)
-            raw[active] = result.raw_thrust_n
+            raw[act.index] = result.raw_thrust_n
             result = dataclasses.replace(result, thrust_n=thrust, raw_thrust_n=raw)
         return thrust, result
 
