@@ -85,6 +85,7 @@ class BatchPacker:
         self._id = (msg_id & 0xFF, (msg_id >> 8) & 0xFF, msg_id >> 16)
         self._crc_extra = int(cls.crc_extra)
         self._tables: dict[int, tuple[int, np.ndarray, np.ndarray]] = {}
+        self._templates: dict[int, tuple[Any, np.ndarray]] = {}  # per payload length
         self._positions = np.arange(1, self.size + 1, dtype=np.uint8)
 
     def _table(self, m: int) -> tuple[int, np.ndarray, np.ndarray]:
@@ -127,23 +128,44 @@ class BatchPacker:
                 src_components: Any, pb: np.ndarray, m: int) -> list[bytes]:
         """The frames of ``m`` payloads (rows of ``pb``) that all trim to ``length``."""
         step = _HEADER_LEN + length + 2
-        f = np.empty((m, step), dtype=np.uint8)
-        f[:, 0] = _MAGIC_V2
-        f[:, 1] = length
-        f[:, 2:4] = 0
+        f = self._template(length, src_systems, src_components, m).copy()
         f[:, 4] = seqs
-        f[:, 5] = src_systems
-        f[:, 6] = src_components
-        f[:, 7:10] = self._id
         f[:, _HEADER_LEN:_HEADER_LEN + length] = pb[:, :length]
-        f[:, _HEADER_LEN + length] = self._crc_extra  # the CRC's last byte, then the CRC
         data = f[:, 1:_HEADER_LEN + length + 1]
         c0, table, offsets = self._table(data.shape[1])
         crc = np.bitwise_xor.reduce(table[data + offsets], axis=1) ^ np.uint16(c0)
         f[:, _HEADER_LEN + length] = crc & 0xFF
         f[:, _HEADER_LEN + length + 1] = crc >> 8
-        flat = f.tobytes()
-        return [flat[k:k + step] for k in range(0, m * step, step)]
+        # each row as one bytes object (a void scalar's tolist is its bytes, all of them)
+        frames: list[bytes] = f.view(f"V{step}").ravel().tolist()
+        return frames
+
+    def _template(self, length: int, src_systems: Any, src_components: Any,
+                  m: int) -> np.ndarray:
+        """The (m, frame length) frames with what does not change from tick to tick
+        filled in (magic, length, flags, source ids, message id, the CRC extra where the
+        CRC's first byte goes); made again when any of it changes."""
+        key = (m, _key(src_systems), _key(src_components))
+        got = self._templates.get(length)
+        if got is not None and got[0] == key:
+            return got[1]
+        f = np.zeros((m, _HEADER_LEN + length + 2), dtype=np.uint8)
+        f[:, 0] = _MAGIC_V2
+        f[:, 1] = length
+        f[:, 5] = src_systems
+        f[:, 6] = src_components
+        f[:, 7:10] = self._id
+        f[:, _HEADER_LEN + length] = self._crc_extra  # the CRC's last byte, then the CRC
+        self._templates[length] = (key, f)
+        return f
+
+
+def _key(col: Any) -> Any:
+    """A per-row column (or one value for all) as a comparable key."""
+    if type(col) is list or type(col) is tuple:
+        return tuple(col)
+    a = np.asarray(col)
+    return (a.dtype.str, a.shape, a.tobytes())
 
 
 def _rows(col: Any, rows: np.ndarray) -> Any:

@@ -38,6 +38,8 @@ from gcs.vessel import AddressedCommand, HeadingSpeedCommand, ThrustCommand, Vel
 from gcs.vessel_channel import EXECUTE, VesselChannel
 
 _VCFG, _LINK = operator.attrgetter("vcfg"), operator.attrgetter("link")
+_INDEX, _COMMAND = operator.itemgetter(0), operator.itemgetter(1)
+_THRUST = operator.attrgetter("thrust_n")
 
 
 def _batchable(cmd: Any) -> type | None:
@@ -120,10 +122,10 @@ class TickSender:
             EXECUTE[type(action)](ch, action)
 
     def _flush(self, kind: type | None, batch: list[tuple[int, Any]]) -> None:
-        index = np.fromiter((i for i, _ in batch), dtype=np.intp, count=len(batch))
+        index = np.fromiter(map(_INDEX, batch), dtype=np.intp, count=len(batch))
         try:
             if kind is ThrustCommand:
-                z = self.codec.thrust_z(index, [c.thrust_n for _, c in batch])
+                z = self.codec.thrust_z(index, list(map(_THRUST, map(_COMMAND, batch))))
             elif kind is VelocityCommand:
                 keep, vn, ve = self.codec.velocity_ned(
                     index, np.array([c.velocity_world_mps for _, c in batch]))
@@ -165,11 +167,12 @@ class TickSender:
         frames = MANUAL_CONTROL_BATCH.frames(seqs, systems, comps,
                                              {"z": z, "target": self._targets[index]})
         chans = self.channels
-        for k, sent in enumerate(send_packed(links, frames, seqs)):
+        sent_all = send_packed(links, frames, seqs)
+        for k, (r, sent) in enumerate(zip(rows, sent_all, strict=True)):
             if sent:
-                chans[rows[k]].commands.manual_controls_sent += 1
+                chans[r].commands.manual_controls_sent += 1
             elif sent is None:  # the per-frame way: what it did before
-                chans[rows[k]].commands.send_manual_control(int(z[k]))
+                chans[r].commands.send_manual_control(int(z[k]))
 
     def _send_setpoints(self, index: np.ndarray, vx: Any, vy: Any, yaw: Any, type_mask: int,
                         one: Callable[[VesselCommands, int], Any]) -> None:

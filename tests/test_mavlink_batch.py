@@ -57,3 +57,19 @@ def test_the_crc_table_is_the_crc(data: bytes) -> None:
     for j, b in enumerate(data):
         crc ^= int(table[j, b])
     assert crc == _crc16(data)
+
+
+def test_the_kept_headers_follow_the_source_ids() -> None:
+    """The per-length frame template (source ids, message id, CRC extra) kept between calls
+    is made again when the ids change, also when the caller's list changes in place."""
+    sysid, comp = [1, 2, 3], [190, 190, 190]
+    for seq, z in (([0, 1, 2], [5, -5, 7]), ([3, 4, 5], [6, -6, 8])):
+        got = MANUAL_CONTROL_BATCH.frames(seq, sysid, comp, {"z": np.array(z),
+                                                             "target": np.array([9, 9, 9])})
+        assert got == [MANUAL_CONTROL.frame(s, a, c, MANUAL_CONTROL.fields(target=9, z=zk))
+                       for s, a, c, zk in zip(seq, sysid, comp, z, strict=True)]
+    sysid[1], comp[2] = 77, 1  # the same list objects, new values
+    got = MANUAL_CONTROL_BATCH.frames([6, 7, 8], sysid, comp, {"z": np.array([6, -6, 8]),
+                                                              "target": np.array([9, 9, 9])})
+    assert got[1] == MANUAL_CONTROL.frame(7, 77, 190, MANUAL_CONTROL.fields(target=9, z=-6))
+    assert got[2] == MANUAL_CONTROL.frame(8, 3, 1, MANUAL_CONTROL.fields(target=9, z=8))
