@@ -67,8 +67,9 @@ def null_space_projector(J: np.ndarray) -> np.ndarray:
 
 # from this many vessels on, the redistribution applies the projector as v - J+ (J v) (two
 # 3 x n products) instead of the n x n matrix (n^2 products): equal in exact arithmetic, not
-# in the last bits (~1e-12 relative); below it the matrix is the cheaper (50 iterations,
-# CPU us: 64 vessels 380 with the matrix / 400 factored, 96: 419 / 403, 240: 924 / 484)
+# in the last bits (~1e-12 relative); below it the matrix form is kept, bit for bit what it
+# was (50 iterations, CPU us, matrix / factored: 64 vessels 407 / 361, 96: 454 / 372,
+# 240: 876 / 402)
 FACTORED_PROJECTOR_MIN_VESSELS = 96
 
 
@@ -199,7 +200,8 @@ def allocate_null_space_redistribution(
     raw = m.pinv @ A
     fwd = np.asarray(forward_limit_n, dtype=float)
     rev = np.asarray(reverse_limit_n, dtype=float)
-    q, iterations = _redistribute(m, raw, -rev, fwd, null_space_gain_K_N, max_iterations)
+    q, iterations = _redistribute(m, A, raw, -rev, fwd, null_space_gain_K_N,
+                                  max_iterations)
     s = uniform_thrust_scale(q, fwd, rev, literal_max=literal_max_scale)
     thrust = q * s if literal_max_scale else clip_thrust(q * s, fwd, rev)  # residue only
     return AllocationResult(thrust, s, raw, iterations, "paper")
@@ -217,44 +219,79 @@ def _sure_not_converged_ss(low: np.ndarray, high: np.ndarray) -> float:
     return low.size * (1e-8 * (1.0 + b)) ** 2
 
 
-def _redistribute(m: AllocationMatrices, raw: np.ndarray, low: np.ndarray, high: np.ndarray,
-                  gain: float, max_iterations: int) -> tuple[np.ndarray, int]:
+def _redistribute(m: AllocationMatrices, A: np.ndarray, raw: np.ndarray, low: np.ndarray,
+                  high: np.ndarray, gain: float, max_iterations: int,
+                  ) -> tuple[np.ndarray, int]:
     """The iteration of :func:`allocate_null_space_redistribution`: (q, iterations).
 
     Into buffers made once, the same arithmetic as q = raw + K_N (N v); d = clip(q) - q;
     done = all(|d| <= 1e-9 (1 + |q|)); v = v + d. The "done" test runs in full only when
     sum(d ** 2) does not already decide it: 0 (every d is 0: done) or finite and over
-    :func:`_sure_not_converged_ss` (not done)."""
+    :func:`_sure_not_converged_ss` (not done). Without the n x n projector (factored),
+    with K_N = 1: :func:`_redistribute_projected`."""
     n = raw.shape[0]
     if max_iterations < 1:
         return raw, 0
     N, J, Jp = m.projector, m.jacobian, m.pinv
+    if N is None and gain == 1.0:
+        return _redistribute_projected(J, Jp, A, raw, low, high, max_iterations)
     v, q, nv, step, tol = np.zeros(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n)
     w, ok = np.empty(J.shape[0]), np.empty(n, bool)
     sure = _sure_not_converged_ss(low, high)
-    matmul, add, dot, inf = np.matmul, np.add, np.dot, math.inf
+    matmul, add, inf = np.matmul, np.add, math.inf
     iterations = 0
     for iterations in range(1, max_iterations + 1):  # noqa: B007
         if N is not None:
             matmul(N, v, out=nv)
-        else:  # N v = v - J+ (J v) (np.dot: less dispatch than np.matmul for these)
-            dot(J, v, out=w)
-            dot(Jp, w, out=nv)
+        else:  # N v = v - J+ (J v) (ndarray.dot: less dispatch than np.matmul for these)
+            J.dot(v, out=w)
+            Jp.dot(w, out=nv)
             np.subtract(v, nv, out=nv)
         if gain != 1.0:  # x * 1.0 is x, bit for bit
             nv *= gain
         add(raw, nv, out=q)
         _CLIP(q, low, high, out=step)
         step -= q
-        ss = dot(step, step)
-        if not sure < ss < inf:
-            if ss == 0.0:  # every step 0 (a NaN or inf step makes ss NaN or inf)
-                break
-            np.abs(q, out=tol)
-            tol += 1.0
-            tol *= 1e-9
-            np.less_equal(np.abs(step), tol, out=ok)
-            if np.count_nonzero(ok) == n:
-                break
+        ss = step.dot(step)
+        if not sure < ss < inf and (ss == 0.0 or _within_tolerance(q, step, tol, ok)):
+            break  # ss 0: every step 0 (a NaN or inf step makes ss NaN or inf)
         v += step
+    return q, iterations
+
+
+def _within_tolerance(q: np.ndarray, step: np.ndarray, tol: np.ndarray, ok: np.ndarray,
+                      ) -> bool:
+    """all(|step| <= 1e-9 (1 + |q|)), into the buffers ``tol`` and ``ok``."""
+    np.abs(q, out=tol)
+    tol += 1.0
+    tol *= 1e-9
+    np.less_equal(np.abs(step), tol, out=ok)
+    return bool(np.count_nonzero(ok) == len(ok))
+
+
+def _redistribute_projected(J: np.ndarray, Jp: np.ndarray, A: np.ndarray, raw: np.ndarray,
+                            low: np.ndarray, high: np.ndarray, max_iterations: int,
+                            ) -> tuple[np.ndarray, int]:
+    """:func:`_redistribute` for K_N = 1 and J of rank 3 (J J+ = I), factored: with v
+    gone, q_(k+1) = raw + N v_(k+1) = c_k + J+ (A - J c_k), c_k = clip(q_k) (J q_k = A),
+    i.e. the clipped thrust projected back onto J q = A; the same test on d = c - q.
+    Equal to the v form in exact arithmetic; the last bits differ (v grows while the
+    limits bind, its N v loses them; here nothing grows)."""
+    n = raw.shape[0]
+    q, c, step, tol = raw.copy(), np.empty(n), np.empty(n), np.empty(n)
+    w, ok = np.empty(J.shape[0]), np.empty(n, bool)
+    sure = _sure_not_converged_ss(low, high)
+    subtract, inf = np.subtract, math.inf
+    iterations = 0
+    for iterations in range(1, max_iterations + 1):  # noqa: B007
+        if iterations > 1:
+            J.dot(c, out=w)
+            subtract(A, w, out=w)
+            Jp.dot(w, out=q)
+            q += c
+        _CLIP(q, low, high, out=c)
+        subtract(c, q, out=step)
+        ss = step.dot(step)
+        if not sure < ss < inf and (ss == 0.0 or _within_tolerance(q, step, tol, ok)):
+            break
     return q, iterations
