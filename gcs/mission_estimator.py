@@ -17,7 +17,9 @@ with the safety monitor (:mod:`gcs.mission_safety`).
 from __future__ import annotations
 
 import collections
+import collections.abc
 import dataclasses
+import itertools
 import math
 from dataclasses import dataclass, field
 
@@ -136,6 +138,7 @@ class ObjectEstimator:
         # (time sent, body acceleration J u) of the last commands, for the predictor
         self._accel_log: collections.deque[tuple[float, np.ndarray]] = collections.deque(
             maxlen=ACCEL_LOG_LEN)
+        self._accel_unsorted = False  # a command noted earlier than the one before it
 
     def fresh_tracker(self, state: FleetState) -> ObjectState | None:
         """The tracker's object state if it is at most ``OBJECT_STALE_S`` old."""
@@ -192,7 +195,10 @@ class ObjectEstimator:
 
     def note_command(self, t: float, body_acceleration: np.ndarray) -> None:
         """The body acceleration ``J u`` commanded at ``t`` (for :meth:`predicted`)."""
-        self._accel_log.append((t, body_acceleration))
+        log = self._accel_log
+        if log and not t >= log[-1][0]:
+            self._accel_unsorted = True  # :meth:`predicted` then reads the whole log
+        log.append((t, body_acceleration))
 
     def predicted(self, obj: ObjectState, t: float) -> ObjectState:
         """The object one link round trip ahead of what was observed, under the
@@ -204,14 +210,29 @@ class ObjectEstimator:
         if not self.cfg.manipulation.latency_compensation or rtt <= 0 or not self._accel_log:
             return obj
         c = self.cfg.object
-        times = np.array([a for a, _ in self._accel_log])
-        accels = np.array([b for _, b in self._accel_log])
+        rows = self._accel_rows(t - rtt)
+        times = np.array([a for a, _ in rows])
+        accels = np.array([b for _, b in rows])
         pose, vel = predict_object_state(
             obj.pose_world, obj.velocity_world, times, accels, t - rtt, t,
             c.damping_linear_per_s, c.damping_angular_per_s,
             step_s=min(0.02, self.cfg.mission.control_period_s),
             literal_damping=c.literal_damping)
         return ObjectState(obj.time_s, pose, vel, source=obj.source)
+
+    def _accel_rows(self, t_from_s: float) -> collections.abc.Sequence[tuple[float, np.ndarray]]:
+        """The commands :func:`predict_object_state` can pick from ``t_from_s`` on: the
+        last one at or before it (``t_from_s + 1e-12``, its own test) and all later ones,
+        or all if none is; the whole log if it was ever out of time order (its binary
+        search would then pick otherwise)."""
+        log = self._accel_log
+        if self._accel_unsorted:
+            return log
+        limit = t_from_s + 1e-12
+        i = len(log) - 1
+        while i > 0 and log[i][0] > limit:
+            i -= 1
+        return list(itertools.islice(log, i, None)) if i else log
 
     # --- the tracker against the latched vessels -----------------------------------------
     def tracker_pose_now(self, state: FleetState) -> np.ndarray | None:
