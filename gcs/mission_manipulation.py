@@ -140,8 +140,8 @@ class ManipulationPhases(MissionHost):
         """Thrust for every vessel (zero for dropped ones); a vessel dropped because it went
         silent that is heard again, armed, is asked back into MANUAL (its GCS failsafe will
         have put it in HOLD) so that it can rejoin."""
-        cmds: list[AddressedCommand] = [(i, ThrustCommand(float(thrust[i])))
-                                        for i in range(self.n)]
+        cmds: list[AddressedCommand] = [(i, ThrustCommand(x))  # tolist: Python floats
+                                        for i, x in enumerate(thrust[:self.n].tolist())]
         for i, why in self.dropped.items():
             v = state.vessels[i]
             if (why.startswith("silent") and v.link_healthy and v.armed
@@ -184,7 +184,7 @@ class ManipulationPhases(MissionHost):
         assert obj is not None
         thrust, _ = self._allocate(obj, t, brake=True)
         self._note_thrust_ratio(thrust)
-        return [(i, ThrustCommand(float(thrust[i]))) for i in range(self.n)]
+        return [(i, ThrustCommand(x)) for i, x in enumerate(thrust[:self.n].tolist())]
 
     def _allocate(self, obj: ObjectState, t: float, *, brake: bool = False,
                   ) -> tuple[np.ndarray, AllocationResult]:
