@@ -447,7 +447,7 @@ def _manipulate_tick(mission: Any, n: int) -> Any:
         if obj is None:
             return []
         thrust, _ = mission._allocate(obj, state.time_s)
-        return [(i, ThrustCommand(float(thrust[i]))) for i in range(n)]
+        return [(i, ThrustCommand(f)) for i, f in enumerate(thrust.tolist())]
 
     return tick
 
