@@ -116,8 +116,12 @@ class SafetyMonitor:
         """A vessel further from the object than the operating area is wide cannot be
         docked from here (and would make the planner's grids huge): stop, naming it."""
         limit = 2.0 * float(getattr(self.cfg.mission, "operating_area_radius_m", 1000.0))
-        far = [f"{v.name} ({d:.0f} m)" for v in state.vessels if v.pose_world is not None
-               and (d := float(np.hypot(*(v.pose_world[:2] - obj.pose_world[:2])))) > limit]
+        known = [(v.name, p[:2]) for v in state.vessels if (p := v.pose_world) is not None]
+        if not known:
+            return None
+        xy = np.array([p for _, p in known], dtype=np.float64)
+        dist = np.hypot(*(xy - obj.pose_world[:2]).T)  # one pass (the fleet's every tick)
+        far = [f"{known[k][0]} ({dist[k]:.0f} m)" for k in np.flatnonzero(dist > limit)]
         if far:
             return (f"vessel(s) too far from the object to dock (> {limit:g} m, twice "
                     f"mission.operating_area_radius_m): " + ", ".join(far))
