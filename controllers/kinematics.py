@@ -124,7 +124,7 @@ def advance_vessel_states(
     theta_rad: np.ndarray,
     speed_mps: np.ndarray | float,
     turn_rate_radps: np.ndarray | float,
-    dt_s: float,
+    dt_s: float | np.ndarray,
     *,
     wrap_heading: bool = True,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

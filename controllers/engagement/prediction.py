@@ -46,7 +46,6 @@ def predict_vessel_poses(
     lat = np.broadcast_to(np.asarray(latency_s, float), (len(out),))
     if len(command_times_s) == 0 or float(np.max(lat)) <= 1e-9:
         return out
-    times = [float(t) for t in command_times_s]
     vessels = _VesselLimits(
         np.broadcast_to(np.asarray(max_speed_mps, float), (len(out),)),
         np.broadcast_to(np.asarray(min_turn_radius_m, float), (len(out),)),
@@ -54,9 +53,38 @@ def predict_vessel_poses(
     )
     vel = np.asarray(command_velocities, float)
     # each command's speed and direction, once for all intervals and vessels
-    demand_all = np.hypot(vel[..., 0], vel[..., 1])
-    phi_all = np.arctan2(vel[..., 1], vel[..., 0])
-    # vessels seen equally long ago share their command intervals: integrated together
+    cmds = _Commands.of(np.hypot(vel[..., 0], vel[..., 1]),
+                        np.arctan2(vel[..., 1], vel[..., 0]), vessels)
+    times = np.asarray(command_times_s, float)
+    live = np.flatnonzero(lat > 1e-9)
+    unique = np.unique(lat[live], return_inverse=True)
+    if len(unique[0]) <= _FEW_GROUPS or not bool(np.all(times[1:] >= times[:-1])):
+        # few latencies (the stages would cost more than they share), or command times
+        # out of order (NaN too): the general form
+        return _predict_by_group(out, lat, float(time_s), [float(t) for t in times], cmds,
+                                 vessels, step_s)
+    stages = _Stages.of(unique, float(time_s), times, step_s)
+    xyt = (out[live, 0], out[live, 1], out[live, 2])
+    for k in range(stages.first, len(stages.j_shared) + 1):
+        xyt = _follow_stage(xyt, cmds, live, vessels.heading_gain_K_u[live],
+                            *stages.at(k))
+    out[live, 0], out[live, 1] = xyt[0], xyt[1]
+    out[live, 2] = np.asarray(wrap_angle_rad(xyt[2]))
+    return out
+
+
+def _predict_by_group(
+    out: np.ndarray,
+    lat: np.ndarray,
+    time_s: float,
+    times: list[float],
+    cmds: _Commands,
+    vessels: _VesselLimits,
+    step_s: float,
+) -> np.ndarray:
+    """:func:`predict_vessel_poses`, the general form (any command times): the vessels
+    seen equally long ago integrated together, group by group, interval by interval (the
+    stages of :class:`_Stages` do the same arithmetic for every vessel at once)."""
     live = np.flatnonzero(lat > 1e-9)
     values, group = np.unique(lat[live], return_inverse=True)
     for g, lat_g in enumerate(values.tolist()):
@@ -65,19 +93,22 @@ def predict_vessel_poses(
         limits = vessels if every else _VesselLimits(
             vessels.max_speed_mps[idx], vessels.min_turn_radius_m[idx],
             vessels.heading_gain_K_u[idx])
-        cmds = _Commands.of(demand_all if every else demand_all[:, idx],
-                            phi_all if every else phi_all[:, idx], limits)
+        sub = cmds if every else _Commands(
+            cmds.phi[:, idx], cmds.u_a[:, idx], cmds.w_max[:, idx], cmds.moving[:, idx],
+            np.any(cmds.moving[:, idx], axis=1).tolist(),
+            np.all(cmds.moving[:, idx], axis=1).tolist())
         xyt = (out[idx, 0], out[idx, 1], out[idx, 2])
-        for lo, hi in _command_intervals(float(time_s) - lat_g, float(time_s), times):
+        for lo, hi in _command_intervals(time_s - lat_g, time_s, times):
             j = bisect.bisect_right(times, lo + _TIME_TOL_S) - 1
             if j < 0:
                 continue  # before the first command: at rest
-            xyt = _follow_command(xyt, cmds, j, limits, hi - lo, step_s)
+            xyt = _follow_command(xyt, sub, j, limits, hi - lo, step_s)
         out[idx, 0], out[idx, 1] = xyt[0], xyt[1]
         out[idx, 2] = np.asarray(wrap_angle_rad(xyt[2]))
     return out
 
 
+_FEW_GROUPS = 2  # this many distinct latencies or fewer: integrated group by group
 _TIME_TOL_S = 1e-6  # command times this close to an interval's ends do not split it
 
 
@@ -156,3 +187,112 @@ def _follow_command(
     moving = cmds.moving[j]
     return (np.where(moving, x, xyt[0]), np.where(moving, y, xyt[1]),
             np.where(moving, th, xyt[2]))
+
+
+@dataclass(frozen=True)
+class _Stages:
+    """The command intervals of every group of vessels seen equally long ago, as stages
+    that every vessel steps through at once (sorted command times). A group's window
+    ``[time_s - latency, time_s]`` is split by the command times inside it: a first
+    interval of its own, then the intervals between the later command times, which are the
+    same floats for every group ("shared" interval ``i`` runs from ``times[i]``). Stage
+    ``k`` holds shared interval ``k - 1`` of the groups that passed it, and the first
+    interval of the groups whose next bound is ``times[k]`` (or ``time_s``): per vessel the
+    intervals come in the same order, with the same spans and sub-steps, as group by group.
+    Per group (the rows of ``np.unique``) and per shared interval: the command in force
+    (``j``), the sub-steps (0: nothing to do) and their length."""
+
+    group: np.ndarray  # (live,) the group of each vessel
+    stage: np.ndarray  # (G,) the stage of each group's first interval
+    j_first: np.ndarray
+    n_first: np.ndarray
+    h_first: np.ndarray
+    j_shared: np.ndarray  # (b,)
+    n_shared: np.ndarray
+    h_shared: np.ndarray
+    first: int  # the first stage with anything in it
+
+    @staticmethod
+    def of(unique: tuple[np.ndarray, np.ndarray], time_s: float, times: np.ndarray,
+           step_s: float) -> _Stages:
+        values, group = unique
+        b = int(np.searchsorted(times, time_s - _TIME_TOL_S, side="left"))  # inside: < b
+        lo = time_s - values
+        a = np.searchsorted(times, lo + _TIME_TOL_S, side="right")  # inside: >= a
+        bound = np.where(a < b, times[np.minimum(a, len(times) - 1)], time_s)
+        j_first = a - 1
+        n_first, h_first = _sub_steps(bound - lo, j_first >= 0, step_s)
+        lo_s = times[:b]
+        span_s = np.append(times[1:b], time_s)[:b] - lo_s
+        j_shared = np.searchsorted(times, lo_s + _TIME_TOL_S, side="right") - 1
+        n_shared, h_shared = _sub_steps(span_s, np.ones(b, bool), step_s)
+        stage = np.minimum(a, b)
+        return _Stages(group, stage, j_first, n_first, h_first, j_shared, n_shared,
+                       h_shared, int(stage.min()) if len(stage) else b + 1)
+
+    def at(self, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per vessel at stage ``k``: the command, the sub-steps and their length."""
+        st = self.stage[self.group]
+        here = st == k
+        j = np.where(here, self.j_first[self.group], 0)
+        n = np.where(here, self.n_first[self.group], 0)
+        h = np.where(here, self.h_first[self.group], 0.0)
+        if k >= 1:
+            shared = st < k
+            j = np.where(shared, self.j_shared[k - 1], j)
+            n = np.where(shared, self.n_shared[k - 1], n)
+            h = np.where(shared, self.h_shared[k - 1], h)
+        return j, n, h
+
+
+def _sub_steps(span_s: np.ndarray, valid: np.ndarray,
+               step_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """Per interval of ``span_s`` (kept if longer than the tolerance and ``valid``): its
+    sub-steps ``max(1, round(span / step))`` (0 if not kept) and their length, as
+    :func:`_follow_command` computes them.
+
+    >>> n, h = _sub_steps(np.array([0.025, 0.0, 0.004]), np.array([True, True, True]), 0.01)
+    >>> n.tolist(), h.round(6).tolist()
+    ([2, 0, 1], [0.0125, 0.0, 0.004])
+    """
+    keep = valid & (span_s > _TIME_TOL_S)
+    with np.errstate(invalid="ignore", over="ignore"):
+        n = np.where(keep, np.maximum(1.0, np.rint(np.where(keep, span_s, 0.0) / step_s)), 0.0)
+        h = np.where(keep, span_s / np.maximum(n, 1.0), 0.0)
+    return n.astype(int), h
+
+
+def _follow_stage(
+    xyt: _States,
+    cmds: _Commands,
+    live: np.ndarray,
+    gain: np.ndarray,
+    j: np.ndarray,
+    n_sub: np.ndarray,
+    h: np.ndarray,
+) -> _States:
+    """:func:`_follow_command` for every vessel at once, each under its own command ``j``
+    (columns ``live`` of ``cmds``) for its own ``n_sub`` sub-steps of ``h`` (``gain``: the
+    heading gains): the same arithmetic per vessel; a vessel with a zero command or no
+    sub-steps keeps its state."""
+    sel = np.flatnonzero((n_sub > 0) & cmds.moving[j, live])
+    if not len(sel):
+        return xyt
+    jj, cc, ns, hh = j[sel], live[sel], n_sub[sel], h[sel]
+    phi, u_a, w_max, k_u = cmds.phi[jj, cc], cmds.u_a[jj, cc], cmds.w_max[jj, cc], gain[sel]
+    x, y, th = xyt[0][sel], xyt[1][sel], xyt[2][sel]
+    fewest = int(ns.min())
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for it in range(int(ns.max())):
+            rate = heading_rates_toward_radps(phi, th, k_u, w_max)
+            nx, ny, nth = advance_vessel_states(x, y, th, u_a, rate, hh, wrap_heading=False)
+            if it < fewest:
+                x, y, th = nx, ny, nth
+            else:
+                more = it < ns
+                x, y, th = np.where(more, nx, x), np.where(more, ny, y), np.where(more, nth, th)
+    if len(sel) == len(live):
+        return x, y, th
+    out = (xyt[0].copy(), xyt[1].copy(), xyt[2].copy())
+    out[0][sel], out[1][sel], out[2][sel] = x, y, th
+    return out
