@@ -160,9 +160,8 @@ def _commanded_distance(
     knots = np.append(cmd_t, cmd_t[-1] + far)
     cum = np.vstack([cum, cum[-1] + speeds[-1] * far]).T  # (n, K + 1)
     q = np.asarray(query, float)
-    if rows is None:
+    if rows is None:  # a row per vessel: no gathers by row (the same values)
         q = np.broadcast_to(q, (n, q.shape[-1]))
-        rows = np.arange(n)
     last = len(knots) - 1
     j = np.searchsorted(knots, q, side="right") - 1  # the last knot at or before
     jc = np.clip(j, 0, max(0, last - 1))
@@ -170,15 +169,26 @@ def _commanded_distance(
     xj, xj1 = knots[jc], knots[jc1]
     if len(q) == 1:  # one row for all: columns of cum
         fj, fj1 = np.take(cum, jc[0], axis=1), np.take(cum, jc1[0], axis=1)
-    else:
-        fj = np.take_along_axis(cum, jc[rows], axis=1)
-        fj1 = np.take_along_axis(cum, jc1[rows], axis=1)
+    else:  # each vessel's row of cum at its row's knots (a flat gather)
+        base = (np.arange(n) * cum.shape[1])[:, None]
+        at = jc if rows is None else jc[rows]
+        flat = cum.ravel()
+        fj, fj1 = flat[base + at], flat[base + np.minimum(at + 1, last)]
+    if rows is None:
+        return _interpolated(q, j, xj, xj1, fj, fj1, cum, last)
+    return _interpolated(q[rows], j[rows], xj[rows], xj1[rows], fj, fj1, cum, last)
+
+
+def _interpolated(q: np.ndarray, j: np.ndarray, xj: np.ndarray, xj1: np.ndarray,
+                  fj: np.ndarray, fj1: np.ndarray, cum: np.ndarray, last: int) -> np.ndarray:
+    """``np.interp``'s formula between the knots ``xj``, ``xj1`` (values ``fj``, ``fj1``;
+    ``j`` the knot at or before each query ``q``, -1 before the first), the ends of
+    ``cum`` held outside them."""
     with np.errstate(divide="ignore", invalid="ignore"):
-        slope_den, off = xj1 - xj, q - xj
-        mid = (fj1 - fj) / slope_den[rows] * off[rows] + fj
-    out = np.where((xj == q)[rows], fj, mid)
-    out = np.where((j < 0)[rows], cum[:, :1], out)
-    return np.where((j >= last)[rows], cum[:, last:], out)
+        mid = (fj1 - fj) / (xj1 - xj) * (q - xj) + fj
+    out = np.where(xj == q, fj, mid)
+    out = np.where(j < 0, cum[:, :1], out)
+    return np.where(j >= last, cum[:, last:], out)
 
 
 def update_latency_estimate(
