@@ -169,11 +169,10 @@ def _commanded_distance(
     xj, xj1 = knots[jc], knots[jc1]
     if len(q) == 1:  # one row for all: columns of cum
         fj, fj1 = np.take(cum, jc[0], axis=1), np.take(cum, jc1[0], axis=1)
-    else:  # each vessel's row of cum at its row's knots (a flat gather)
-        base = (np.arange(n) * cum.shape[1])[:, None]
-        at = jc if rows is None else jc[rows]
+    else:  # each vessel's row of cum at its row's knots (a flat gather; jc1 = jc + 1)
+        at = (jc if rows is None else jc[rows]) + (np.arange(n) * cum.shape[1])[:, None]
         flat = cum.ravel()
-        fj, fj1 = flat[base + at], flat[base + np.minimum(at + 1, last)]
+        fj, fj1 = flat[at], flat[at + 1]
     if rows is None:
         return _interpolated(q, j, xj, xj1, fj, fj1, cum, last)
     return _interpolated(q[rows], j[rows], xj[rows], xj1[rows], fj, fj1, cum, last)
@@ -184,11 +183,18 @@ def _interpolated(q: np.ndarray, j: np.ndarray, xj: np.ndarray, xj1: np.ndarray,
     """``np.interp``'s formula between the knots ``xj``, ``xj1`` (values ``fj``, ``fj1``;
     ``j`` the knot at or before each query ``q``, -1 before the first), the ends of
     ``cum`` held outside them."""
-    with np.errstate(divide="ignore", invalid="ignore"):
-        mid = (fj1 - fj) / (xj1 - xj) * (q - xj) + fj
+    with np.errstate(divide="ignore", invalid="ignore"):  # (in place: the same operations)
+        mid = np.subtract(fj1, fj)
+        mid /= np.subtract(xj1, xj)
+        mid *= np.subtract(q, xj)
+        mid += fj
     out = np.where(xj == q, fj, mid)
-    out = np.where(j < 0, cum[:, :1], out)
-    return np.where(j >= last, cum[:, last:], out)
+    before, after = j < 0, j >= last  # (rare: the window reaches past the kept commands)
+    if before.any():
+        out = np.where(before, cum[:, :1], out)
+    if after.any():
+        out = np.where(after, cum[:, last:], out)
+    return out
 
 
 def update_latency_estimate(
