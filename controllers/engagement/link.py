@@ -173,7 +173,7 @@ def _commanded_distance(
         at = (jc if rows is None else jc[rows]) + (np.arange(n) * cum.shape[1])[:, None]
         flat = cum.ravel()
         fj, fj1 = flat[at], flat[at + 1]
-    if rows is None:
+    if rows is None or len(q) == 1:  # (one row: it broadcasts over the vessels)
         return _interpolated(q, j, xj, xj1, fj, fj1, cum, last)
     return _interpolated(q[rows], j[rows], xj[rows], xj1[rows], fj, fj1, cum, last)
 
