@@ -53,16 +53,16 @@ def predict_vessel_poses(
     )
     vel = np.asarray(command_velocities, float)
     # each command's speed and direction, once for all intervals and vessels
-    cmds = _Commands.of(np.hypot(vel[..., 0], vel[..., 1]),
-                        np.arctan2(vel[..., 1], vel[..., 0]), vessels)
+    demand, phi = np.hypot(vel[..., 0], vel[..., 1]), np.arctan2(vel[..., 1], vel[..., 0])
     times = np.asarray(command_times_s, float)
     live = np.flatnonzero(lat > 1e-9)
     unique = np.unique(lat[live], return_inverse=True)
     if len(unique[0]) <= _FEW_GROUPS or not bool(np.all(times[1:] >= times[:-1])):
         # few latencies (the stages would cost more than they share), or command times
         # out of order (NaN too): the general form
-        return _predict_by_group(out, lat, float(time_s), [float(t) for t in times], cmds,
-                                 vessels, step_s)
+        return _predict_by_group(out, live, unique, float(time_s), [float(t) for t in times],
+                                 (demand, phi), vessels, step_s)
+    cmds = _Commands.of(demand, phi, vessels)
     stages = _Stages.of(unique, float(time_s), times, step_s)
     xyt = (out[live, 0], out[live, 1], out[live, 2])
     for k in range(stages.first, len(stages.j_shared) + 1):
@@ -75,28 +75,29 @@ def predict_vessel_poses(
 
 def _predict_by_group(
     out: np.ndarray,
-    lat: np.ndarray,
+    live: np.ndarray,
+    unique: tuple[np.ndarray, np.ndarray],
     time_s: float,
     times: list[float],
-    cmds: _Commands,
+    commands: tuple[np.ndarray, np.ndarray],
     vessels: _VesselLimits,
     step_s: float,
 ) -> np.ndarray:
     """:func:`predict_vessel_poses`, the general form (any command times): the vessels
-    seen equally long ago integrated together, group by group, interval by interval (the
-    stages of :class:`_Stages` do the same arithmetic for every vessel at once)."""
-    live = np.flatnonzero(lat > 1e-9)
-    values, group = np.unique(lat[live], return_inverse=True)
+    seen equally long ago (``unique``: ``np.unique`` of the ``live`` vessels' latencies)
+    integrated together, group by group, interval by interval (``commands``: each
+    command's speed and direction per vessel; the stages of :class:`_Stages` do the same
+    arithmetic for every vessel at once)."""
+    values, group = unique
+    demand, phi = commands
     for g, lat_g in enumerate(values.tolist()):
         idx = live[group == g]
         every = len(idx) == len(out)  # (all vessels: rows as they are, no gathers)
         limits = vessels if every else _VesselLimits(
             vessels.max_speed_mps[idx], vessels.min_turn_radius_m[idx],
             vessels.heading_gain_K_u[idx])
-        sub = cmds if every else _Commands(
-            cmds.phi[:, idx], cmds.u_a[:, idx], cmds.w_max[:, idx], cmds.moving[:, idx],
-            np.any(cmds.moving[:, idx], axis=1).tolist(),
-            np.all(cmds.moving[:, idx], axis=1).tolist())
+        sub = _Commands.of(demand if every else demand[:, idx],
+                           phi if every else phi[:, idx], limits)
         xyt = (out[idx, 0], out[idx, 1], out[idx, 2])
         for lo, hi in _command_intervals(time_s - lat_g, time_s, times):
             j = bisect.bisect_right(times, lo + _TIME_TOL_S) - 1
@@ -108,7 +109,7 @@ def _predict_by_group(
     return out
 
 
-_FEW_GROUPS = 2  # this many distinct latencies or fewer: integrated group by group
+_FEW_GROUPS = 4  # this many distinct latencies or fewer: integrated group by group
 _TIME_TOL_S = 1e-6  # command times this close to an interval's ends do not split it
 
 
