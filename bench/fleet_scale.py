@@ -39,6 +39,7 @@ Usage: ``python bench/fleet_scale.py [--sizes 4,16,64,128,240] [--seconds 60]
 from __future__ import annotations
 
 import argparse
+import gc
 import math
 import multiprocessing
 import socket
@@ -292,7 +293,7 @@ def _window(transport: Any, tick: Any, seconds: float, counters: list[_Counter],
         collector.start()
     else:
         collector.stop()
-    gc_before = list(collector.collections)
+    pauses = _GcPauses()
     period = CONTROL_PERIOD_S
     rx0, tx0 = _messages(transport)
     s0 = sum(c.n for c in counters)
@@ -301,6 +302,7 @@ def _window(transport: Any, tick: Any, seconds: float, counters: list[_Counter],
     due = start
     ticks: list[float] = []
     missed = 0
+    gc.callbacks.append(pauses.on_gc)
     while True:
         now = time.perf_counter()
         if now - start >= seconds:
@@ -310,8 +312,10 @@ def _window(transport: Any, tick: Any, seconds: float, counters: list[_Counter],
         if due > now:
             time.sleep(due - now)
         t0 = time.perf_counter()
+        pauses.in_tick = True
         state = transport.observe()
         transport.apply(tick(state))
+        pauses.in_tick = False
         t1 = time.perf_counter()
         ticks.append(t1 - t0)
         due += period
@@ -319,11 +323,13 @@ def _window(transport: Any, tick: Any, seconds: float, counters: list[_Counter],
             missed += 1
             if t1 > due + period:  # drop the debt, as MavlinkFleetTransport.advance does
                 due = t1
+    gc.callbacks.remove(pauses.on_gc)
     rx1, tx1 = _messages(transport)
-    return {"ticks": ticks, "missed": missed, "wall": time.perf_counter() - start,
+    return {"gc_in_tick_ms": pauses.in_tick_ms, "gc_between_ms": pauses.between_ms,
+            "ticks": ticks, "missed": missed, "wall": time.perf_counter() - start,
             "cpu": time.process_time() - cpu0, "rx": rx1 - rx0, "tx": tx1 - tx0,
             "streamed": sum(c.n for c in counters) - s0,
-            "gc_runs": sum(collector.collections) - sum(gc_before)}
+            }
 
 
 def _summary(windows: list[dict[str, Any]]) -> dict[str, Any]:
@@ -340,8 +346,28 @@ def _summary(windows: list[dict[str, Any]]) -> dict[str, Any]:
         "cpu_us_per_msg": 1e6 * sum(w["cpu"] for w in windows) / max(1, rx + tx),
         "cpu_frac": sum(w["cpu"] for w in windows) / wall,
         "streamed_per_s": sum(w["streamed"] for w in windows) / wall,
-        "gc_runs": sum(w["gc_runs"] for w in windows),
+        "gc_in_tick_ms": [d for w in windows for d in w["gc_in_tick_ms"]],
+        "gc_between_ms": [d for w in windows for d in w["gc_between_ms"]],
     }
+
+
+class _GcPauses:
+    """Every collection of the cyclic collector in a window (any thread): its wall
+    duration, and whether it ran inside a tick (observe to apply) or between ticks."""
+
+    def __init__(self) -> None:
+        self.in_tick = False
+        self.in_tick_ms: list[float] = []
+        self.between_ms: list[float] = []
+        self._started: dict[int, tuple[float, bool]] = {}
+
+    def on_gc(self, phase: str, info: dict[str, Any]) -> None:
+        if phase == "start":
+            self._started[info["generation"]] = (time.perf_counter(), self.in_tick)
+            return
+        t0, inside = self._started.pop(info["generation"], (time.perf_counter(), False))
+        (self.in_tick_ms if inside else self.between_ms).append(
+            1e3 * (time.perf_counter() - t0))
 
 
 GC_ROUNDS = 3
@@ -524,6 +550,10 @@ def _fmt_s(v: float | str | None, timeout: float) -> str:
     return f"> {timeout:g} (not finished)" if v is None else f"{v:.2f}"
 
 
+def _pauses(ms: list[float]) -> str:
+    return f"{len(ms)}, {max(ms):.1f}" if ms else "0"
+
+
 def markdown(rows: list[dict[str, Any]], seconds: float) -> str:
     head = ("| N | phase | rate (Hz) | p50 tick (ms) | p99 tick (ms) | max (ms) | missed "
             "| msgs in/s | msgs out/s | telemetry delivered | GCS CPU us/msg | floor us/msg "
@@ -545,6 +575,15 @@ def markdown(rows: list[dict[str, Any]], seconds: float) -> str:
                 f"| {m['rx_per_s']:.0f} | {m['tx_per_s']:.0f} | {100 * delivered:.0f} % "
                 f"| {m['cpu_us_per_msg']:.0f} | {r['floor_us']:.0f} "
                 f"| {m['cpu_us_per_msg'] / r['floor_us']:.1f}x | {m['cpu_frac']:.2f} |")
+    lines += ["", "| N | phase | cyclic GC collections inside ticks: count, max (ms) "
+              "| between ticks: count, max (ms) |", "|---:|---:|---:|---:|"]
+    for r in rows:
+        for ph, gc_mode in ((p, g) for p in ("engage", "manipulate")
+                            for g in ("paced", "automatic")):
+            m = r.get(ph, {}).get(gc_mode)
+            if m:
+                lines.append(f"| {r['n']} | {ph}, gc {gc_mode} | {_pauses(m['gc_in_tick_ms'])} "
+                             f"| {_pauses(m['gc_between_ms'])} |")
     lines += ["", "| N | simulator's own count: delivered/requested (sim time) | (wall) "
               "| sim s per wall s | sim CPU s per sim s |", "|---:|---:|---:|---:|---:|"]
     for r in rows:

@@ -31,6 +31,9 @@ def test_fleet_scale_quick_run() -> None:
     assert "| 4 | manipulate, gc paced |" in table and "docking plan" in table
     assert "| 4 | manipulate, gc automatic |" in table
     assert "| skipped |" in table
+    assert "| 4 | manipulate, gc paced | " in table.split("cyclic GC collections")[1]
+    paced = row["manipulate"]["paced"]
+    assert isinstance(paced["gc_in_tick_ms"], list) and isinstance(paced["gc_between_ms"], list)
 
 
 def test_start_poses_clear_of_each_other_and_the_barge() -> None:
