@@ -13,7 +13,9 @@ link's send lock). What the batch does not pack goes the per-frame way, exactly 
 a link that signs, is not ``udpout:``, or whose ``send`` is wrapped (the run's MAVLink
 recording), and a frame whose sequence number moved on between packing and sending
 (another thread sent first). Any other command, and a batch whose encoding raises, runs
-through ``encode`` one command at a time.
+through ``encode`` one command at a time. Acknowledged commands (mode, arm, gripper),
+which only queue a job for the command pool, run after the tick's batches: they no longer
+split a run into one-vessel batches, and the job is queued in the same apply either way.
 """
 
 from __future__ import annotations
@@ -34,12 +36,27 @@ from asv_interface.mavlink_vocab import (
 from gcs.command_codec import FleetCodec, SendThrottle, encode
 from gcs.commands import VesselCommands
 from gcs.link import send_packed
-from gcs.vessel import AddressedCommand, HeadingSpeedCommand, ThrustCommand, VelocityCommand
+from gcs.vessel import (
+    AddressedCommand,
+    ArmCommand,
+    GripperCommand,
+    HeadingSpeedCommand,
+    ModeCommand,
+    ThrustCommand,
+    VelocityCommand,
+)
 from gcs.vessel_channel import EXECUTE, VesselChannel
 
 _VCFG, _LINK = operator.attrgetter("vcfg"), operator.attrgetter("link")
 _INDEX, _COMMAND = operator.itemgetter(0), operator.itemgetter(1)
 _THRUST = operator.attrgetter("thrust_n")
+
+
+_QUEUED = (ModeCommand, ArmCommand, GripperCommand)
+"""Commands whose wire action is a job on the vessel's queue (gcs.command_codec
+RunCommandLong; a gripper-less vessel's latch, a refusal: state only): they never break a
+run of setpoints (at 240 vessels, a GUIDED request per vessel between the setpoints made the
+first engagement tick 240 one-vessel batches, ~90 ms)."""
 
 
 def _batchable(cmd: Any) -> type | None:
@@ -86,15 +103,21 @@ class TickSender:
         self._all = list(range(len(links)))
 
     def apply(self, commands: Sequence[AddressedCommand]) -> None:
-        """Execute ``commands`` in order (the batches as runs; see the module docstring)."""
+        """Execute ``commands`` in order (the batches as runs; see the module docstring),
+        the acknowledged ones (mode, arm, gripper: queued to the vessel's job queue, sent
+        by the command pool) after the tick's setpoints instead of between them."""
         self._refresh()
         n = len(self.channels)
         batch: list[tuple[int, Any]] = []
+        queued: list[tuple[int, Any]] = []
         kind: type | None = None
         try:
             for index, cmd in commands:
                 if not 0 <= index < n:
                     raise ValueError(f"command for vessel index {index}: only {n} vessels")
+                if type(cmd) in _QUEUED:
+                    queued.append((index, cmd))
+                    continue
                 k = ThrustCommand if type(cmd) is ThrustCommand else _batchable(cmd)
                 if k is not None and (k is kind or not batch):
                     kind = k
@@ -111,6 +134,8 @@ class TickSender:
         finally:
             if batch:
                 self._flush(kind, batch)
+            for index, cmd in queued:
+                self._one(index, cmd)
 
     def _one(self, index: int, cmd: Any) -> None:
         ch = self.channels[index]

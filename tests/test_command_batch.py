@@ -22,7 +22,13 @@ from hypothesis import strategies as st
 from asv_interface.config import ThrottleMap, load_config
 from gcs.link import VesselLink
 from gcs.transport_mavlink import MavlinkFleetTransport
-from gcs.vessel import HeadingSpeedCommand, ThrustCommand, VelocityCommand
+from gcs.vessel import (
+    ArmCommand,
+    HeadingSpeedCommand,
+    ModeCommand,
+    ThrustCommand,
+    VelocityCommand,
+)
 from tests.bench_support import load_bench
 
 pytestmark = pytest.mark.integration  # opens sockets / builds the MAVLink transport
@@ -200,3 +206,41 @@ def test_a_closed_link_sends_nothing_and_counts_nothing() -> None:
         assert rig.tr.vessels[0].commands.manual_controls_sent == 1
     finally:
         rig.close()
+
+
+def test_acknowledged_commands_do_not_split_the_setpoint_batch(
+        rigs: tuple[_Rig, _Rig]) -> None:
+    """A GUIDED request per vessel between the setpoints (the first engagement tick): the
+    setpoints still go as one batch, the same datagrams as the per-command path, and every
+    request is queued, in order, after them."""
+    old = rigs[1]
+    new = _Rig()  # its own: the queued requests go out (and are retried) on its links
+    try:
+        n = len(new.tr.vessels)
+        cmds: list[Any] = []
+        for i in range(n):
+            cmds += [(i, ModeCommand("GUIDED")),
+                     (i, VelocityCommand(np.array([0.1 * (i + 1), -0.2]))),
+                     (i, ArmCommand(True))]
+        new.tr.apply([])
+        sender = new.tr.__dict__["_tick_sender"]
+        calls: list[Any] = []
+        flush, one = sender._flush, sender._one
+        with mock.patch.object(VesselLink, "time_boot_ms", lambda self: 4242):
+            for rig in (new, old):
+                _setup(rig, [7] * n, [False] * n, [False] * n, None)
+                rig.received()
+            with mock.patch.object(sender, "_flush", side_effect=lambda k, b: (
+                    calls.append(("flush", len(b))), flush(k, b))), \
+                 mock.patch.object(sender, "_one", side_effect=lambda i, c: (
+                    calls.append(("one", i, type(c))), one(i, c))):
+                new.tr.apply(cmds)
+            _per_command(old, [c for c in cmds if isinstance(c[1], VelocityCommand)])
+        assert calls[0] == ("flush", n)
+        assert calls[1:] == [("one", i, t) for i in range(n)
+                             for t in (ModeCommand, ArmCommand)]
+        setpoints = [[f for f in got if f[7:10] == bytes([84, 0, 0])]  # not COMMAND_LONG
+                     for got in new.received()]
+        assert setpoints == old.received()
+    finally:
+        new.close()
