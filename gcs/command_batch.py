@@ -23,7 +23,7 @@ from __future__ import annotations
 import math
 import operator
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import Any, get_args
 
 import numpy as np
 
@@ -33,18 +33,10 @@ from asv_interface.mavlink_vocab import (
     TYPE_MASK_VELOCITY_ONLY,
     TYPE_MASK_VELOCITY_YAW,
 )
-from gcs.command_codec import FleetCodec, SendThrottle, encode
+from gcs.command_codec import AckedCommand, FleetCodec, SendThrottle, encode
 from gcs.commands import VesselCommands
 from gcs.link import send_packed
-from gcs.vessel import (
-    AddressedCommand,
-    ArmCommand,
-    GripperCommand,
-    HeadingSpeedCommand,
-    ModeCommand,
-    ThrustCommand,
-    VelocityCommand,
-)
+from gcs.vessel import AddressedCommand, HeadingSpeedCommand, ThrustCommand, VelocityCommand
 from gcs.vessel_channel import EXECUTE, VesselChannel
 
 _VCFG, _LINK = operator.attrgetter("vcfg"), operator.attrgetter("link")
@@ -52,11 +44,11 @@ _INDEX, _COMMAND = operator.itemgetter(0), operator.itemgetter(1)
 _THRUST = operator.attrgetter("thrust_n")
 
 
-_QUEUED = (ModeCommand, ArmCommand, GripperCommand)
-"""Commands whose wire action is a job on the vessel's queue (gcs.command_codec
-RunCommandLong; a gripper-less vessel's latch, a refusal: state only): they never break a
-run of setpoints (at 240 vessels, a GUIDED request per vessel between the setpoints made the
-first engagement tick 240 one-vessel batches, ~90 ms)."""
+_QUEUED = get_args(AckedCommand)
+"""The acknowledged commands (gcs.command_codec.AckedCommand): their wire action is a job on
+the vessel's queue (RunCommandLong; a gripper-less vessel's latch, a refusal: state only),
+so they never break a run of setpoints (at 240 vessels, a GUIDED request per vessel between
+the setpoints made the first engagement tick 240 one-vessel batches, ~90 ms)."""
 
 
 def _batchable(cmd: Any) -> type | None:

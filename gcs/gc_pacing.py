@@ -97,10 +97,11 @@ class TickCollector:
         overdue young generation is collected)."""
         if not self.started:
             return None
-        generation = due_generation(gc.get_count(), gc.get_threshold())
+        counts, thresholds = gc.get_count(), gc.get_threshold()
+        generation = due_generation(counts, thresholds)
         if generation is None:
             return None
-        if slack_s <= 0 and gc.get_count()[0] < OVERDUE_FACTOR * max(1, gc.get_threshold()[0]):
+        if slack_s <= 0 and counts[0] < OVERDUE_FACTOR * max(1, thresholds[0]):
             self.skipped += 1
             return None
         t0 = time.perf_counter()
