@@ -200,7 +200,7 @@ class TickSender:
         rows = index.tolist()
         links, seqs, systems, comps = self._columns(rows)
         frames = SET_POSITION_TARGET_LOCAL_NED_BATCH.frames(seqs, systems, comps, {
-            "time_boot_ms": [ln.time_boot_ms() for ln in links], "vx": vx, "vy": vy,
+            "time_boot_ms": [ln.setpoint_time_boot_ms() for ln in links], "vx": vx, "vy": vy,
             "yaw": yaw, "type_mask": type_mask, "target_system": self._targets[index],
             "target_component": self._target_comps[index],
             "coordinate_frame": MAV_FRAME_LOCAL_NED})

@@ -315,7 +315,7 @@ _ZEROS_10 = (0,) * 10  # MANUAL_CONTROL's extension fields (buttons2 .. aux6)
 def _send_position_target(link: VesselLink, type_mask: int, vx: float, vy: float,
                           yaw: float) -> bool:
     """SET_POSITION_TARGET_LOCAL_NED (velocity, and yaw if the mask says so)."""
-    t_ms, target, comp = link.time_boot_ms(), link.target_sysid, link.target_compid
+    t_ms, target, comp = link.setpoint_time_boot_ms(), link.target_sysid, link.target_compid
     return link.send_fields(
         SET_POSITION_TARGET_LOCAL_NED,
         (t_ms, 0.0, 0.0, 0.0, vx, vy, 0.0, 0.0, 0.0, 0.0, yaw, 0.0, type_mask, target, comp,

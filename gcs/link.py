@@ -125,6 +125,9 @@ class VesselLink:
             self._conn.mav.enable_signing(signing_key, link_id=link_id, state=signing_state)
         self._udp = UdpPeerLock(self._conn, self.name, udp_peer)
         self._t0 = time.monotonic()
+        # the vehicle's time_boot_ms of the newest telemetry heard (gcs.vessel_channel; 0:
+        # none yet): what this link's setpoints are stamped with (setpoint_time_boot_ms)
+        self.vehicle_time_boot_ms = 0
         self._last_ts_save = self._t0
         self._send_lock = threading.RLock()  # RLock: close() may run in a signal handler
         self._state_lock = threading.Lock()
@@ -257,6 +260,15 @@ class VesselLink:
     def time_boot_ms(self) -> int:
         """Milliseconds since this link started (for time_boot_ms fields)."""
         return int((time.monotonic() - self._t0) * 1000.0) & 0xFFFFFFFF
+
+    def setpoint_time_boot_ms(self) -> int:
+        """The ``time_boot_ms`` a setpoint to this vehicle carries: the vehicle's own clock of
+        the newest telemetry this ground station had when it sent it (0: none yet). ArduPilot
+        and PX4 do not read the field; the bundled simulator does, to tell a ground station
+        that streams on time but on a stale view (its receive side fell behind) from one that
+        keeps up, and run no faster than real time while it is behind
+        (``vehicle_sim.pacing``)."""
+        return self.vehicle_time_boot_ms
 
     def send_heartbeat(self) -> bool:
         return self.send(self.mav.heartbeat_encode(

@@ -113,6 +113,7 @@ class Mission(DockingPhases, ManipulationPhases):
         self.book = FleetBook([None] * self.n)  # latched_body (measured at latch), dropped
         self.latch_time_s: list[float | None] = [None] * self.n
         self._latch_refused: list[bool] = [False] * self.n
+        self._latch_seen_s: list[float | None] = [None] * self.n  # when each latch was counted
         self.engage_started_s: float | None = None
         self.manip_started_s: float | None = None
         self.settled_since_s: float | None = None

@@ -20,6 +20,7 @@ from gcs.mission_control import (
     initial_phantom_poses,
     plan_attachment,
 )
+from gcs.mission_estimator import DETACH_FRESH_S, pose_age_s, position_now
 from gcs.mission_host import MissionHost
 from gcs.mission_phase import Phase
 from gcs.vessel import (
@@ -38,6 +39,11 @@ from gcs.vessel import (
 )
 
 TELEMETRY_POSITION_RESOLUTION_M = 0.015  # GLOBAL_POSITION_INT: 1e-7 deg ~ 1.1 cm
+# after a latch is counted its attachment offset is measured again for this long (mission s)
+# and replaced when it differs by more than this (DockingPhases._remeasure_latch)
+LATCH_SETTLE_S = 1.0
+LATCH_REMEASURE_M = 0.03
+LATCH_REMEASURE_RAD = 0.035  # 2 deg
 
 
 def _plain_setpoints(velocities: np.ndarray, astern_mps: list[float]) -> np.ndarray:
@@ -66,6 +72,7 @@ class DockingPhases(MissionHost):
         attachment_body: np.ndarray | None
         latch_time_s: list[float | None]
         _latch_refused: list[bool]
+        _latch_seen_s: list[float | None]
         engage_started_s: float | None
         _engagement: Any
         planner: Planner
@@ -276,8 +283,9 @@ class DockingPhases(MissionHost):
         """A vessel whose gripper reports closed counts as latched only if it is where it
         should be: within the capture tolerance of its planned attachment point (NOTES
         P13). Its attachment offset is then measured against the object pose (the
-        tracker's, else the last one known). A closed gripper elsewhere is reported, and
-        the engage phase opens it again."""
+        tracker's, else the last one known), and measured again while it settles
+        (:meth:`_remeasure_latch`). A closed gripper elsewhere is reported, and the engage
+        phase opens it again."""
         ref = self.estimator.fresh_tracker(state) or self.estimator.last_object
         for v in state.vessels:
             i = v.index
@@ -286,10 +294,13 @@ class DockingPhases(MissionHost):
                     self._event(state.time_s, "detached", f"{v.name} gripper opened", v.name)
                     self.latched_body[i] = None
                     self.latch_time_s[i] = None
+                    self._latch_seen_s[i] = None
                 self._latch_refused[i] = False
                 continue
-            if (self.latched_body[i] is not None or v.pose_world is None or ref is None
-                    or self.attachment_body is None):
+            if self.latched_body[i] is not None:
+                self._remeasure_latch(state, v)
+                continue
+            if v.pose_world is None or ref is None or self.attachment_body is None:
                 continue
             target = np.concatenate([
                 body_to_world_point(ref.pose_world, self.attachment_body[i, :2]),
@@ -303,9 +314,46 @@ class DockingPhases(MissionHost):
                                 "point: not counted as latched, releasing", v.name)
                 continue
             self.latched_body[i] = attachment_pose_from_world(ref.pose_world, v.pose_world)
+            self._latch_seen_s[i] = state.time_s
             self.latch_time_s[i] = state.time_s - (self.engage_started_s or state.time_s)
             self._event(state.time_s, "latched", f"{v.name} latched ({dist:.2f} m from its "
                         "attachment point)", v.name)
+
+    def _remeasure_latch(self, state: FleetState, v: VesselState) -> None:
+        """For ``LATCH_SETTLE_S`` after a latch was counted, its attachment offset is
+        measured again on each tick's telemetry (the vessel's pose and the tracker's, both
+        at most ``DETACH_FRESH_S`` old, brought to the tick) and kept if it differs by more
+        than ``LATCH_REMEASURE_M`` / ``LATCH_REMEASURE_RAD`` and is still within the capture
+        tolerance. The offset taken when the grab was acknowledged can be from telemetry
+        sampled before the gripper pulled the boat onto the hull (the simulated one snaps
+        it on, a real one draws it against its fenders): 12 cm in a 10x demo, and the pose
+        fused from the latched vessels when the tracker went stale then put the object
+        12 cm from where it was, so every free vessel re-planned from beside the hull,
+        found no path, and the mission failed."""
+        i = v.index
+        since = self._latch_seen_s[i]
+        t = state.time_s
+        if since is None or t - since > LATCH_SETTLE_S or v.pose_world is None \
+                or self.attachment_body is None or pose_age_s(v, t) > DETACH_FRESH_S:
+            return
+        obj = self.estimator.tracker_pose_now(state)
+        if obj is None:
+            return
+        pose = np.concatenate([position_now(v, t), v.pose_world[2:3]])
+        new = attachment_pose_from_world(obj, pose)
+        old = self.latched_body[i]
+        assert old is not None
+        if (float(np.hypot(*(new[:2] - old[:2]))) <= LATCH_REMEASURE_M
+                and abs(float(wrap_angle_rad(new[2] - old[2]))) <= LATCH_REMEASURE_RAD):
+            return
+        planned = self.attachment_body[i]
+        if float(np.hypot(*(new[:2] - planned[:2]))) > (self.cfg.engagement.capture_distance_m
+                                                        + TELEMETRY_POSITION_RESOLUTION_M):
+            return  # (the safety monitor judges a vessel that comes off its point)
+        self.latched_body[i] = new
+        self._event(t, "engagement", f"{v.name}: attachment offset measured again on "
+                    f"later telemetry ({float(np.hypot(*(new[:2] - old[:2]))):.2f} m from the "
+                    "first)", v.name)
 
     def _targets_world(self, obj: ObjectState) -> np.ndarray:
         assert self.attachment_body is not None

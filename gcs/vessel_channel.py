@@ -116,6 +116,7 @@ class VesselChannel:
                 off = self.vehicle_offset_s
                 assert off is not None  # _on_reboot sets it
         self.vehicle_clock = (now, t_vehicle)
+        self.link.vehicle_time_boot_ms = tb & 0xFFFFFFFF  # what setpoints are stamped with
         clock.note_vehicle_time(now, t_vehicle - off)
 
     def _on_reboot(self, now: float, t_vehicle: float) -> None:  # receive loop

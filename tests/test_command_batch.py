@@ -153,7 +153,7 @@ def test_batched_apply_sends_what_the_per_command_path_sends(
         commands.insert(data.draw(st.integers(0, len(commands))), (n, ThrustCommand(1.0)))
     new, old = rigs
     outcomes = []
-    with mock.patch.object(VesselLink, "time_boot_ms", lambda self: 4242):
+    with mock.patch.object(VesselLink, "setpoint_time_boot_ms", lambda self: 4242):
         for rig, run in ((new, rig_apply), (old, _per_command)):
             _setup(rig, seqs, signed, curves, wrapped)
             rig.received()
@@ -226,7 +226,7 @@ def test_acknowledged_commands_do_not_split_the_setpoint_batch(
         sender = new.tr.__dict__["_tick_sender"]
         calls: list[Any] = []
         flush, one = sender._flush, sender._one
-        with mock.patch.object(VesselLink, "time_boot_ms", lambda self: 4242):
+        with mock.patch.object(VesselLink, "setpoint_time_boot_ms", lambda self: 4242):
             for rig in (new, old):
                 _setup(rig, [7] * n, [False] * n, [False] * n, None)
                 rig.received()

@@ -31,6 +31,7 @@ from gcs.runner import run_mission
 from gcs.transport_inproc import InProcessTransport
 from tests.conftest import PAPER_CONFIG, ROOT
 from vehicle_sim.mavlink_server import SimulatorServer
+from vehicle_sim.pacing import GCS_VIEW_LAG_SIM_S
 
 pytestmark = [pytest.mark.slow, pytest.mark.integration]
 
@@ -179,6 +180,11 @@ def _check_approach_setpoints(wire: _WireLog, cfg: MissionConfig) -> None:
                    for r in sp)
         assert all(math.hypot(r[5]["vx"], r[5]["vy"]) > 0 for r in sp
                    if r[5]["type_mask"] == 3527), v.name
+        # each stamped with the vessel's own clock of the newest telemetry the GCS had (no
+        # reboot here: boot time is simulation time), never ahead of it; mostly fresh
+        view_lag = times - np.array([r[5]["time_boot_ms"] for r in sp]) / 1000.0
+        assert np.all(view_lag >= -0.002), (v.name, view_lag.min())
+        assert np.median(view_lag) < GCS_VIEW_LAG_SIM_S, (v.name, np.median(view_lag))
 
 
 def _check_throttle_is_the_recorded_thrust(wire: _WireLog, cfg: MissionConfig, out: Path) -> None:

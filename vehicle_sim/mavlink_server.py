@@ -22,12 +22,9 @@ be signed with it. PARAM_SET values outside ArduPilot's documented range
 
 One thread does everything: it waits on the sockets (selectors) until the next step's
 wall deadline, handles what arrived, then steps the world at ``cfg.mission.dt_s`` of sim
-time per step, paced to wall time / ``speedup``. Telemetry is scheduled in simulation time
-on a 50 Hz tick (like ArduPilot's 50 Hz GCS loop: 20 Hz requested -> 40/60 ms gaps); all
-timestamps in messages are simulation time since start. If the host cannot keep up, sim
-time slips behind wall time instead of being skipped, and it never bursts more than
-``MAX_LAG_SIM_S`` of sim time to catch up (services the sockets every ``MAX_CATCHUP_SIM_S``;
-:mod:`vehicle_sim.pacing`).
+time per step, paced to wall time / ``speedup`` (slipping, never bursting, on a slow host;
+never outrunning a lagging GCS: :mod:`vehicle_sim.pacing`). Telemetry is scheduled in
+simulation time on a 50 Hz tick (ArduPilot's GCS loop: 20 Hz requested -> 40/60 ms gaps).
 
 Anything odd (bad bytes, unknown messages, wrong target, unsupported frames/masks) is
 ignored and counted in :attr:`SimulatorServer.counters`; handling never raises.
@@ -78,6 +75,7 @@ from vehicle_sim.mavlink_telemetry import MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, Tel
 from vehicle_sim.pacing import (
     MAX_CATCHUP_SIM_S,
     TELEMETRY_TICK_S,
+    SetpointView,
     effective_speedup,
     steps_due,
 )
@@ -135,6 +133,7 @@ class SimulatorServer:
         self._stopped = False
         self._steps = 0
         self._last_setpoint_sim_s: float | None = None  # newest GCS setpoint (effective_speedup)
+        self._setpoint_view = SetpointView()  # what the GCS's setpoints were computed on
         self.real_time_steps = 0  # world steps run at real time because a sped-up GCS lagged
         self._tel_every = max(1, int(round(TELEMETRY_TICK_S / self.dt_s)))
         self.errors: list[str] = []  # unexpected exceptions caught in the loop (should stay empty)
@@ -286,7 +285,8 @@ class SimulatorServer:
         next_wall = self._wall_started_s = time.monotonic()
         while not self._stop_event.is_set():
             speedup = effective_speedup(self.speedup, self.world.time_s,
-                                        self._last_setpoint_sim_s)
+                                        self._last_setpoint_sim_s,
+                                        self._setpoint_view.current(self.world.time_s))
             period = self.dt_s / speedup
             timeout = min(max(0.0, next_wall - time.monotonic()), 0.05)
             try:
@@ -406,6 +406,7 @@ class SimulatorServer:
                 return
             ep.count("setpoints")
             self._last_setpoint_sim_s = now
+            self._setpoint_view.note(now, ap.boot_time_s, msg.time_boot_ms)
             if self._setpoint(ep, ap, msg, now):
                 ep.count("setpoints_accepted")
             else:

@@ -7,12 +7,17 @@ it never bursts more than :data:`MAX_LAG_SIM_S` of simulation time to catch up (
 are serviced every :data:`MAX_CATCHUP_SIM_S`). Sped up (``speedup`` > 1), the simulation
 also never outruns the ground station: while the GCS streams setpoints and its newest one is
 older than :data:`GCS_LAG_SIM_S` of sim time, the world runs at real time until the GCS
-catches up (:func:`effective_speedup`). A real boat meets the GCS's wall-clock latency; at
-10x a starved GCS would otherwise meet ten times that in sim time. Pure arithmetic, no clock
-of its own.
+catches up (:func:`effective_speedup`). The same while the GCS's setpoints are computed on
+telemetry older than :data:`GCS_VIEW_LAG_SIM_S` (a GCS whose receive side fell behind keeps
+streaming setpoints on time, but on a stale view: each setpoint carries the vehicle's
+``time_boot_ms`` of the newest telemetry the GCS had when it sent it). A real boat meets the
+GCS's wall-clock latency; at 10x a starved GCS would otherwise meet ten times that in sim
+time. Pure arithmetic, no clock of its own.
 """
 
 from __future__ import annotations
+
+from typing import Any
 
 TELEMETRY_TICK_S = 0.02  # 50 Hz stream scheduler (sim time)
 MAX_CATCHUP_SIM_S = 0.05  # sim time stepped per loop pass before I/O is serviced again
@@ -24,13 +29,21 @@ MAX_LAG_SIM_S = 0.1
 # streams (a setpoint within the last GCS_STREAMING_SIM_S) -> the world runs at real time.
 GCS_LAG_SIM_S = 0.1
 GCS_STREAMING_SIM_S = 1.0
+# Sped up: the newest setpoint computed on telemetry older than this (sim time) -> real time.
+# A GCS that keeps up sees telemetry one stream period (20-40 ms) plus its receive and tick
+# latency (a few ms of wall time, x speedup) old: ~0.1 s at 10x. The 10x demo whose GCS fell
+# 0.36 s of wall time behind on its receive side saw 3.6 s of sim time pass in one tick.
+GCS_VIEW_LAG_SIM_S = 0.3
 
 
 def effective_speedup(speedup: float, sim_time_s: float,
-                      last_setpoint_sim_s: float | None) -> float:
+                      last_setpoint_sim_s: float | None,
+                      setpoint_view_sim_s: float | None = None) -> float:
     """The speedup to run at now: ``speedup``, or 1 (real time) while a streaming ground
-    station lags (its newest setpoint older than ``GCS_LAG_SIM_S``, younger than
-    ``GCS_STREAMING_SIM_S``). Never slower than real time, so a GCS that stops streaming
+    station lags: its newest setpoint older than ``GCS_LAG_SIM_S`` (younger than
+    ``GCS_STREAMING_SIM_S``), or computed on a view of the world (``setpoint_view_sim_s``:
+    the sim time of the telemetry it was computed on, None: not known) older than
+    ``GCS_VIEW_LAG_SIM_S``. Never slower than real time, so a GCS that stops streaming
     meets the boats' own timeouts as on the water.
 
     >>> effective_speedup(10.0, 5.0, 4.98)  # setpoints keep coming: full speed
@@ -41,11 +54,67 @@ def effective_speedup(speedup: float, sim_time_s: float,
     10.0
     >>> effective_speedup(1.0, 5.0, 4.7)
     1.0
+    >>> effective_speedup(10.0, 5.0, 4.98, 4.9)  # on time, on telemetry 0.1 s old
+    10.0
+    >>> effective_speedup(10.0, 5.0, 4.98, 3.5)  # on time, on telemetry 1.5 s old
+    1.0
     """
     if speedup <= 1.0 or last_setpoint_sim_s is None:
         return speedup
     age_s = sim_time_s - last_setpoint_sim_s
-    return 1.0 if GCS_LAG_SIM_S < age_s < GCS_STREAMING_SIM_S else speedup
+    if age_s >= GCS_STREAMING_SIM_S:
+        return speedup
+    if age_s > GCS_LAG_SIM_S:
+        return 1.0
+    view = setpoint_view_sim_s
+    return 1.0 if view is not None and sim_time_s - view > GCS_VIEW_LAG_SIM_S else speedup
+
+
+MAX_VIEW_LAG_SIM_S = 10.0  # an older "view" is not this GCS's (the link would have timed out)
+
+
+def setpoint_view_sim_s(boot_time_s: float, time_boot_ms: Any, now_s: float) -> float | None:
+    """The sim time of the telemetry a GCS setpoint was computed on: its ``time_boot_ms``
+    read on the clock of an autopilot booted at ``boot_time_s`` (this ground station stamps
+    its setpoints with the vehicle's ``time_boot_ms`` of the newest telemetry it had,
+    ``gcs.link.VesselLink.setpoint_time_boot_ms``). None for 0 (not said), a value that is
+    not an int, a time in the future (1 ms for rounding), or one more than
+    ``MAX_VIEW_LAG_SIM_S`` old (e.g. another ground station's own uptime).
+
+    >>> setpoint_view_sim_s(100.0, 4500, 105.0), setpoint_view_sim_s(100.0, 0, 105.0)
+    (104.5, None)
+    >>> setpoint_view_sim_s(100.0, 6000, 105.0), setpoint_view_sim_s(100.0, 1, 120.0)
+    (None, None)
+    """
+    if type(time_boot_ms) is not int or time_boot_ms <= 0:
+        return None
+    view = boot_time_s + time_boot_ms / 1000.0
+    if view > now_s + 0.001 or now_s - view > MAX_VIEW_LAG_SIM_S:
+        return None
+    return view
+
+
+class SetpointView:
+    """The view (sim time of the telemetry used) of the newest stamped setpoint, while that
+    setpoint is recent (``GCS_LAG_SIM_S``): between MANUAL_CONTROL frames, which carry no
+    time, the stamped setpoints of the same ticks still say how far behind the GCS is.
+
+    >>> sv = SetpointView()
+    >>> sv.note(5.0, 0.0, 4000)
+    >>> sv.current(5.05), sv.current(5.5)
+    (4.0, None)
+    """
+
+    def __init__(self) -> None:
+        self._newest: tuple[float, float] | None = None  # (sim time received, view)
+
+    def note(self, now_s: float, boot_time_s: float, time_boot_ms: Any) -> None:
+        view = setpoint_view_sim_s(boot_time_s, time_boot_ms, now_s)
+        self._newest = None if view is None else (now_s, view)
+
+    def current(self, now_s: float) -> float | None:
+        nv = self._newest
+        return None if nv is None or now_s - nv[0] > GCS_LAG_SIM_S else nv[1]
 
 
 def steps_due(now_s: float, next_wall_s: float, period_s: float, max_steps: int,
@@ -72,4 +141,5 @@ def steps_due(now_s: float, next_wall_s: float, period_s: float, max_steps: int,
     return steps, next_wall_s
 
 
-__all__ = ["MAX_CATCHUP_SIM_S", "MAX_LAG_SIM_S", "TELEMETRY_TICK_S", "steps_due"]
+__all__ = ["GCS_VIEW_LAG_SIM_S", "MAX_CATCHUP_SIM_S", "MAX_LAG_SIM_S", "TELEMETRY_TICK_S",
+           "SetpointView", "effective_speedup", "setpoint_view_sim_s", "steps_due"]
