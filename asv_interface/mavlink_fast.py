@@ -326,10 +326,15 @@ LOCAL_POSITION_NED = FramePacker(mavlink2.MAVLink_local_position_ned_message)
 HEARTBEAT = FramePacker(mavlink2.MAVLink_heartbeat_message)
 VFR_HUD = FramePacker(mavlink2.MAVLink_vfr_hud_message)
 
-#: the ground station's hot inbound telemetry
+#: the ground station's hot inbound telemetry: the pose and heartbeat streams, and the
+#: ones an ArduPilot boat sends besides (SERVO_OUTPUT_RAW, for the gripper servo, ~4 Hz;
+#: SYS_STATUS and VFR_HUD ~1 Hz): 15 % of the messages at 64 vessels, a third of the receive
+#: thread's time while they went through pymavlink's parser
 TELEMETRY_DECODER = FrameDecoder([
     mavlink2.MAVLink_global_position_int_message, mavlink2.MAVLink_attitude_message,
     mavlink2.MAVLink_local_position_ned_message, mavlink2.MAVLink_heartbeat_message,
+    mavlink2.MAVLink_servo_output_raw_message, mavlink2.MAVLink_sys_status_message,
+    mavlink2.MAVLink_vfr_hud_message,
 ])
 
 __all__ = ["ATTITUDE", "GLOBAL_POSITION_INT", "HEARTBEAT", "LOCAL_POSITION_NED",

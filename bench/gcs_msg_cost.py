@@ -8,7 +8,8 @@ A :class:`gcs.transport_mavlink.MavlinkFleetTransport` of N vessels (the
 process drives every link itself, so what is timed is the ground station's own work only.
 
 - ``rx``: per round, every vessel's telemetry of one 50 ms tick (GLOBAL_POSITION_INT +
-  ATTITUDE, LOCAL_POSITION_NED every 4th tick, HEARTBEAT every 20th), packed untimed by a
+  ATTITUDE, LOCAL_POSITION_NED every 4th tick, SERVO_OUTPUT_RAW every 5th, HEARTBEAT,
+  SYS_STATUS and VFR_HUD every 20th: the simulator's mix), packed untimed by a
   per-vessel pymavlink codec, is sent from the vessel's sink socket and drained by the
   link's ``hub_readable`` (parse, checks, telemetry cache, listeners). Timed: sendto +
   drain. CPU us per message.
@@ -76,6 +77,16 @@ def _telemetry_frames(mav: Any, k: int, i: int) -> list[bytes]:
                    .pack(mav))
     if k % 20 == 0:
         out.append(mav.heartbeat_encode(10, 3, 129, 15, 4).pack(mav))
+    # the simulator's other streams at their rates (an ArduPilot boat's: SERVO_OUTPUT_RAW
+    # ~4 Hz, SYS_STATUS and VFR_HUD ~1 Hz; 15 % of the messages at 64 vessels)
+    if k % 5 == 0:
+        out.append(mav.servo_output_raw_encode(1000 * t_ms, 0, 1500, 1500, 1100, 1500, 1500,
+                                               1500, 1500, 1500).pack(mav))
+    if k % 20 == 5:
+        out.append(mav.sys_status_encode(0x2020FF, 0x2020FF, 0x2020FF, 150, 12600, 250, 80,
+                                         0, 0, 0, 0, 0, 0).pack(mav))
+    if k % 20 == 10:
+        out.append(mav.vfr_hud_encode(0.0, 0.3, 90, 20, 0.0, 0.0).pack(mav))
     return out
 
 

@@ -25,6 +25,7 @@ from asv_interface.frames import GeodeticOrigin
 from gcs.link import VesselLink
 from tests.bench_support import load_bench
 from tests.test_mavlink_fast import (
+    N_KINDS,
     _assert_same_message,
     _codec,
     _codec_state,
@@ -99,7 +100,7 @@ def _datagram(kind: int, seq: int, sysid: int, compid: int, ints: list[int],
     tx = _codec(seq, sysid, compid)
     frame = _frames(tx, kind, ints, floats)
     if shape == "two":
-        return frame + _frames(tx, (kind + 1) % 5, ints, floats)
+        return frame + _frames(tx, (kind + 1) % N_KINDS, ints, floats)
     if shape == "split":
         return frame[:min(cut, len(frame) - 1)]
     if shape == "flip":
@@ -114,7 +115,7 @@ def _datagram(kind: int, seq: int, sysid: int, compid: int, ints: list[int],
 
 @settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(mode=st.sampled_from(["udpout", "udpin"]), datagrams=st.lists(st.tuples(
-    st.integers(0, 4), u8, st.sampled_from([TARGET, TARGET, TARGET, 8]),
+    st.integers(0, N_KINDS - 1), u8, st.sampled_from([TARGET, TARGET, TARGET, 8]),
     st.sampled_from([1, 1, 1, 2]), st.lists(i32, min_size=9, max_size=9),
     st.lists(f32, min_size=6, max_size=6), st.booleans(),
     st.sampled_from(["whole", "whole", "whole", "two", "split", "flip", "truncated",

@@ -129,6 +129,9 @@ i32 = st.integers(-(2**31), 2**31 - 1)
 u32 = st.integers(0, 2**32 - 1)
 
 
+N_KINDS = 9  # _frames' kinds: 0-3 and 5-7 the fast decoder's types, 4 and 8 a STATUSTEXT
+
+
 def _frames(draw_mav: mavlink2.MAVLink, kind: int, ints: list[int], floats: list[float]
             ) -> bytes:
     mav = draw_mav
@@ -143,6 +146,20 @@ def _frames(draw_mav: mavlink2.MAVLink, kind: int, ints: list[int], floats: list
     if kind == 3:
         return mav.heartbeat_encode(ints[1] & 0xFF, ints[2] & 0xFF, ints[3] & 0xFF,
                                     ints[4] & 0xFFFFFFFF, ints[5] & 0xFF).pack(mav)
+    if kind == 5:
+        u16 = [x & 0xFFFF for x in ints]
+        return mav.servo_output_raw_encode(ints[0] & 0xFFFFFFFF, ints[1] & 0xFF, *u16[:8],
+                                           *u16[1:9]).pack(mav)
+    if kind == 6:
+        return mav.sys_status_encode(
+            ints[0] & 0xFFFFFFFF, ints[1] & 0xFFFFFFFF, ints[2] & 0xFFFFFFFF, ints[3] & 0xFFFF,
+            ints[4] & 0xFFFF, (ints[5] % 65536) - 32768, (ints[6] % 256) - 128,
+            ints[7] & 0xFFFF, ints[8] & 0xFFFF, ints[0] & 0xFFFF, ints[1] & 0xFFFF,
+            ints[2] & 0xFFFF, ints[3] & 0xFFFF, ints[4] & 0xFFFFFFFF, ints[5] & 0xFFFFFFFF,
+            ints[6] & 0xFFFFFFFF).pack(mav)
+    if kind == 7:
+        return mav.vfr_hud_encode(floats[0], floats[1], (ints[0] % 65536) - 32768,
+                                  ints[1] & 0xFFFF, floats[2], floats[3]).pack(mav)
     return mav.statustext_encode(ints[1] & 7, b"hello").pack(mav)  # not a fast type
 
 
@@ -172,7 +189,7 @@ def _codec_state(mav: mavlink2.MAVLink) -> tuple:
 
 @settings(max_examples=300, deadline=None)
 @given(datagrams=st.lists(st.tuples(
-    st.integers(0, 4), u8, u8, u8, st.lists(i32, min_size=9, max_size=9),
+    st.integers(0, N_KINDS - 1), u8, u8, u8, st.lists(i32, min_size=9, max_size=9),
     st.lists(f32, min_size=6, max_size=6),
     st.sampled_from(["whole", "two", "split", "flip", "garbage"]), st.integers(0, 40)),
     min_size=1, max_size=12))
@@ -192,7 +209,7 @@ def test_decoder_gives_what_pymavlink_gives(datagrams: list) -> None:
         tx = _codec(seq, sysid, compid)
         frame = _frames(tx, kind, ints, floats)
         if shape == "two":
-            data = frame + _frames(tx, (kind + 1) % 5, ints, floats)
+            data = frame + _frames(tx, (kind + 1) % N_KINDS, ints, floats)
         elif shape == "split":
             k = min(cut, len(frame) - 1)
             data, pending = pending + frame[:k], frame[k:]
