@@ -119,7 +119,7 @@ class CheckpointWriter:
 
     def due(self, mission: Mission, time_s: float) -> bool:
         key = (mission.phase, mission.waypoint_index, id(mission.waypoints),
-               tuple(b is not None for b in mission.latched_body),
+               tuple(None if b is None else id(b) for b in mission.latched_body),
                mission.attachment_body is not None)
         if key != self._key or time_s - self._last_s >= CHECKPOINT_PERIOD_S:
             self._key, self._last_s = key, time_s

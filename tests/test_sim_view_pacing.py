@@ -3,6 +3,7 @@ computed on stale telemetry (``vehicle_sim.pacing.GCS_VIEW_LAG_SIM_S``), even wh
 on time: the 10x demo whose GCS fell 0.36 s of wall time behind on its receive side kept
 streaming, and its boats ran on 3.6 s of simulation time between two of its ticks (into the
 hull). Setpoints carry the vehicle's ``time_boot_ms`` of the newest telemetry the GCS had.
+A stale view slows the simulation for ``GCS_VIEW_HOLD_MAX_SIM_S`` at most.
 
 Over real UDP on 127.0.0.1 (an ephemeral port); judged on the simulator's own counters and
 clock, so a busy machine cannot fail it (a late sender only adds real-time steps, which the
@@ -20,7 +21,7 @@ from pymavlink.dialects.v20 import ardupilotmega as M  # noqa: N812
 from asv_interface.config import load_config
 from tests.conftest import PAPER_CONFIG
 from vehicle_sim.mavlink_server import SimulatorServer
-from vehicle_sim.pacing import GCS_VIEW_LAG_SIM_S
+from vehicle_sim.pacing import GCS_VIEW_HOLD_MAX_SIM_S, GCS_VIEW_LAG_SIM_S
 
 pytestmark = pytest.mark.integration
 
@@ -59,10 +60,19 @@ def test_a_sped_up_simulator_waits_for_a_gcs_streaming_on_a_stale_view() -> None
         while server.sim_time_s < 3.0:  # a boot clock with room for a stamp 2 s back
             assert time.monotonic() < deadline, "the simulator did not run"
             time.sleep(0.01)
+        # on time, on a view 0.05 s old (a GCS that keeps up): full speed (lenient: a late
+        # sender on a busy machine adds real-time steps by the older rule)
+        fresh = _stream(server, sock, enc, sysid, 0.5, view_lag_s=0.05)
+        assert fresh < 0.5, fresh
+        # streaming on time on a view 2 s old: the world waits (real time) throughout ...
         stale = _stream(server, sock, enc, sysid, 1.0, view_lag_s=2.0)
-        # streaming on time on a view 2 s old: the world waits (real time) throughout
         assert stale >= 0.9, stale
         assert GCS_VIEW_LAG_SIM_S < 2.0
+        # ... but for GCS_VIEW_HOLD_MAX_SIM_S at most: a stamp that stays as stale (another
+        # ground station's uptime at 1x) does not hold the simulation at real time for good
+        _stream(server, sock, enc, sysid, GCS_VIEW_HOLD_MAX_SIM_S, view_lag_s=2.0)
+        spent = _stream(server, sock, enc, sysid, 1.0, view_lag_s=2.0)
+        assert spent < 0.5, spent
         assert not server.errors, server.errors
     finally:
         sock.close()

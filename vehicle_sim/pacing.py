@@ -34,6 +34,9 @@ GCS_STREAMING_SIM_S = 1.0
 # latency (a few ms of wall time, x speedup) old: ~0.1 s at 10x. The 10x demo whose GCS fell
 # 0.36 s of wall time behind on its receive side saw 3.6 s of sim time pass in one tick.
 GCS_VIEW_LAG_SIM_S = 0.3
+# ... for at most this long in a row (SetpointView): a receive backlog clears in well under
+# a second of wall time; a stamp that stays stale is not one to wait for
+GCS_VIEW_HOLD_MAX_SIM_S = 2.0
 
 
 def effective_speedup(speedup: float, sim_time_s: float,
@@ -95,26 +98,59 @@ def setpoint_view_sim_s(boot_time_s: float, time_boot_ms: Any, now_s: float) -> 
 
 
 class SetpointView:
-    """The view (sim time of the telemetry used) of the newest stamped setpoint, while that
-    setpoint is recent (``GCS_LAG_SIM_S``): between MANUAL_CONTROL frames, which carry no
-    time, the stamped setpoints of the same ticks still say how far behind the GCS is.
+    """The oldest view (sim time of the telemetry used) among the stamped setpoints of the
+    last ``GCS_LAG_SIM_S`` (any vessel's: a GCS behind on one link is behind), for
+    :func:`effective_speedup`. A setpoint without a usable stamp changes nothing (it says
+    nothing about the others). A stale view slows the simulation for at most
+    ``GCS_VIEW_HOLD_MAX_SIM_S`` of sim time in a row; after that it counts again only once
+    a fresh view has been seen: a stamp that is not this ground station's (another one's
+    uptime) at a steady age would otherwise hold the simulation at real time for good, as
+    would a telemetry rate too low for any view to be fresh.
 
     >>> sv = SetpointView()
     >>> sv.note(5.0, 0.0, 4000)
     >>> sv.current(5.05), sv.current(5.5)
     (4.0, None)
+    >>> def stream(t0, t1, age):  # a setpoint every 0.1 s, its view ``age`` s old
+    ...     for k in range(round((t1 - t0) / 0.1)):
+    ...         t = t0 + 0.1 * k
+    ...         sv.note(t, 0.0, round(1000 * (t - age)))
+    ...         out = sv.current(t)
+    ...     return None if out is None else round(out, 3)
+    >>> stream(10.0, 11.5, 1.0), stream(11.5, 13.5, 1.0)  # 2 s of a steady 1 s age ...
+    (10.3, None)
+    >>> stream(13.5, 14.0, 0.05), stream(14.0, 14.5, 1.0)  # ... until a fresh view
+    (13.75, 13.3)
     """
 
     def __init__(self) -> None:
-        self._newest: tuple[float, float] | None = None  # (sim time received, view)
+        self._oldest: tuple[float, float] | None = None  # (sim time received, view)
+        self._stale_since_s: float | None = None  # the current stale episode's start
+        self._spent = False  # the episode ran its length: no slowdown until a fresh view
+        self._last_note_s: float | None = None  # the newest stamped setpoint's sim time
 
     def note(self, now_s: float, boot_time_s: float, time_boot_ms: Any) -> None:
         view = setpoint_view_sim_s(boot_time_s, time_boot_ms, now_s)
-        self._newest = None if view is None else (now_s, view)
+        if view is None:
+            return
+        last, self._last_note_s = self._last_note_s, now_s
+        fresh = now_s - view <= GCS_VIEW_LAG_SIM_S
+        if fresh or (last is not None and now_s - last > GCS_STREAMING_SIM_S):
+            # a fresh view, or a new stream (none for a while): a new episode
+            self._stale_since_s, self._spent = None, False
+        if not fresh and self._stale_since_s is None:
+            self._stale_since_s = now_s
+        old = self._oldest
+        if old is None or now_s - old[0] > GCS_LAG_SIM_S or view <= old[1]:
+            self._oldest = (now_s, view)
 
     def current(self, now_s: float) -> float | None:
-        nv = self._newest
-        return None if nv is None or now_s - nv[0] > GCS_LAG_SIM_S else nv[1]
+        old, since = self._oldest, self._stale_since_s
+        if since is not None and now_s - since > GCS_VIEW_HOLD_MAX_SIM_S:
+            self._spent = True
+        if old is None or self._spent or now_s - old[0] > GCS_LAG_SIM_S:
+            return None
+        return old[1]
 
 
 def steps_due(now_s: float, next_wall_s: float, period_s: float, max_steps: int,
@@ -141,5 +177,6 @@ def steps_due(now_s: float, next_wall_s: float, period_s: float, max_steps: int,
     return steps, next_wall_s
 
 
-__all__ = ["GCS_VIEW_LAG_SIM_S", "MAX_CATCHUP_SIM_S", "MAX_LAG_SIM_S", "TELEMETRY_TICK_S",
-           "SetpointView", "effective_speedup", "setpoint_view_sim_s", "steps_due"]
+__all__ = ["GCS_VIEW_HOLD_MAX_SIM_S", "GCS_VIEW_LAG_SIM_S", "MAX_CATCHUP_SIM_S", "MAX_LAG_SIM_S",
+           "TELEMETRY_TICK_S", "SetpointView", "effective_speedup", "setpoint_view_sim_s",
+           "steps_due"]
