@@ -13,6 +13,7 @@ messages, counts and rejections, what the listeners and connect listeners saw).
 from __future__ import annotations
 
 import dataclasses
+import select
 import socket
 import time
 from typing import Any
@@ -55,6 +56,11 @@ def _reference_drain(link: VesselLink) -> None:
         msgs = mav.parse_buffer(link._rxview[:n])
         for msg in msgs or ():
             link._dispatch_one(msg, time.monotonic())
+
+
+def _wait_readable(link: VesselLink, timeout_s: float = 5.0) -> None:
+    """Until the link's socket holds a datagram (a poll, not a sleep)."""
+    select.select([link._conn.port], [], [], timeout_s)
 
 
 class _Side:
@@ -132,6 +138,8 @@ def test_fast_path_agrees_with_pymavlink(mode: str, datagrams: list) -> None:
                         side.link._last_rx -= 10.0
             for side in (fast, ref):
                 side.sink.sendto(data, side.addr)
+            for side in (fast, ref):  # loopback delivery can lag on a busy machine (CI:
+                _wait_readable(side.link)  # one side drained before its datagram was in)
             fast.link.hub_readable()
             _reference_drain(ref.link)
             assert _state(fast) == _state(ref)
