@@ -125,8 +125,9 @@ class SetpointView:
 
     def __init__(self) -> None:
         self._oldest: tuple[float, float] | None = None  # (sim time received, view)
-        self._stale_since_s: float | None = None  # the current stale episode's start
-        self._spent = False  # the episode ran its length: no slowdown until a fresh view
+        # the current stale episode's start (once it is GCS_VIEW_HOLD_MAX_SIM_S old, no
+        # slowdown until a fresh view or a new stream starts another)
+        self._stale_since_s: float | None = None
         self._last_note_s: float | None = None  # the newest stamped setpoint's sim time
 
     def note(self, now_s: float, boot_time_s: float, time_boot_ms: Any) -> None:
@@ -137,7 +138,7 @@ class SetpointView:
         fresh = now_s - view <= GCS_VIEW_LAG_SIM_S
         if fresh or (last is not None and now_s - last > GCS_STREAMING_SIM_S):
             # a fresh view, or a new stream (none for a while): a new episode
-            self._stale_since_s, self._spent = None, False
+            self._stale_since_s = None
         if not fresh and self._stale_since_s is None:
             self._stale_since_s = now_s
         old = self._oldest
@@ -146,9 +147,8 @@ class SetpointView:
 
     def current(self, now_s: float) -> float | None:
         old, since = self._oldest, self._stale_since_s
-        if since is not None and now_s - since > GCS_VIEW_HOLD_MAX_SIM_S:
-            self._spent = True
-        if old is None or self._spent or now_s - old[0] > GCS_LAG_SIM_S:
+        if (old is None or now_s - old[0] > GCS_LAG_SIM_S
+                or (since is not None and now_s - since > GCS_VIEW_HOLD_MAX_SIM_S)):
             return None
         return old[1]
 
