@@ -20,7 +20,7 @@ from gcs.mission_control import (
     initial_phantom_poses,
     plan_attachment,
 )
-from gcs.mission_estimator import DETACH_FRESH_S, pose_age_s, position_now
+from gcs.mission_estimator import DETACH_FRESH_S, pose_age_s, pose_now
 from gcs.mission_host import MissionHost
 from gcs.mission_phase import Phase
 from gcs.vessel import (
@@ -306,7 +306,7 @@ class DockingPhases(MissionHost):
                 body_to_world_point(ref.pose_world, self.attachment_body[i, :2]),
                 [self.attachment_body[i, 2] + ref.pose_world[2]]])
             dist = float(np.hypot(*(v.pose_world[:2] - target[:2])))
-            if dist > self.cfg.engagement.capture_distance_m + TELEMETRY_POSITION_RESOLUTION_M:
+            if dist > self._capture_limit_m():
                 if not self._latch_refused[i]:
                     self._latch_refused[i] = True
                     self._event(state.time_s, "engagement",
@@ -339,21 +339,23 @@ class DockingPhases(MissionHost):
         obj = self.estimator.tracker_pose_now(state)
         if obj is None:
             return
-        pose = np.concatenate([position_now(v, t), v.pose_world[2:3]])
-        new = attachment_pose_from_world(obj, pose)
+        new = attachment_pose_from_world(obj, pose_now(v, t))
         old = self.latched_body[i]
         assert old is not None
-        if (float(np.hypot(*(new[:2] - old[:2]))) <= LATCH_REMEASURE_M
+        moved_m = float(np.hypot(*(new[:2] - old[:2])))
+        if (moved_m <= LATCH_REMEASURE_M
                 and abs(float(wrap_angle_rad(new[2] - old[2]))) <= LATCH_REMEASURE_RAD):
             return
-        planned = self.attachment_body[i]
-        if float(np.hypot(*(new[:2] - planned[:2]))) > (self.cfg.engagement.capture_distance_m
-                                                        + TELEMETRY_POSITION_RESOLUTION_M):
+        if float(np.hypot(*(new[:2] - self.attachment_body[i, :2]))) > self._capture_limit_m():
             return  # (the safety monitor judges a vessel that comes off its point)
         self.latched_body[i] = new
         self._event(t, "engagement", f"{v.name}: attachment offset measured again on "
-                    f"later telemetry ({float(np.hypot(*(new[:2] - old[:2]))):.2f} m from the "
-                    "first)", v.name)
+                    f"later telemetry ({moved_m:.2f} m from the first)", v.name)
+
+    def _capture_limit_m(self) -> float:
+        """How far from its attachment point a latched vessel's telemetry may put it: the
+        capture tolerance (NOTES P13) and the position telemetry's resolution."""
+        return self.cfg.engagement.capture_distance_m + TELEMETRY_POSITION_RESOLUTION_M
 
     def _targets_world(self, obj: ObjectState) -> np.ndarray:
         assert self.attachment_body is not None

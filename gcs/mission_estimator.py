@@ -104,10 +104,10 @@ def position_now(v: VesselState, t: float) -> np.ndarray:
     return pose[:2] + np.asarray(v.velocity_world_mps, float)[:2] * pose_age_s(v, t)
 
 
-def _pose_now(v: VesselState, t: float) -> np.ndarray:
+def pose_now(v: VesselState, t: float) -> np.ndarray:
     """:func:`position_now` with the vessel's last reported heading: [x_m, y_m, theta_rad]."""
     pose = v.pose_world
-    assert pose is not None, "_pose_now needs a vessel whose pose is known"
+    assert pose is not None, "pose_now needs a vessel whose pose is known"
     return np.concatenate([position_now(v, t), pose[2:3]])
 
 
@@ -256,7 +256,7 @@ class ObjectEstimator:
         if ref is None or len(known) < 2:
             self._tracker_off_since = None
             return None
-        poses = np.array([_pose_now(v, t) for v in known])
+        poses = np.array([pose_now(v, t) for v in known])
         fused = object_pose_from_latched_vessels(
             poses, np.array([self.book.latched_body[v.index] for v in known]))
         off = float(np.hypot(*(fused[:2] - ref[:2])))
