@@ -124,11 +124,10 @@ class VesselLink:
         if signing_key is not None:
             self._conn.mav.enable_signing(signing_key, link_id=link_id, state=signing_state)
         self._udp = UdpPeerLock(self._conn, self.name, udp_peer)
-        self._t0 = time.monotonic()
         # the vehicle's time_boot_ms of the newest telemetry heard (gcs.vessel_channel; 0:
         # none yet): what this link's setpoints are stamped with (setpoint_time_boot_ms)
         self.vehicle_time_boot_ms = 0
-        self._last_ts_save = self._t0
+        self._last_ts_save = time.monotonic()
         self._send_lock = threading.RLock()  # RLock: close() may run in a signal handler
         self._state_lock = threading.Lock()
         self._stop = threading.Event()
@@ -256,10 +255,6 @@ class VesselLink:
         mav.seq = (mav.seq + 1) % 256
         mav.total_packets_sent += 1
         mav.total_bytes_sent += len(buf)
-
-    def time_boot_ms(self) -> int:
-        """Milliseconds since this link started (for time_boot_ms fields)."""
-        return int((time.monotonic() - self._t0) * 1000.0) & 0xFFFFFFFF
 
     def setpoint_time_boot_ms(self) -> int:
         """The ``time_boot_ms`` a setpoint to this vehicle carries: the vehicle's own clock of
