@@ -43,17 +43,6 @@ def theta_enu_from_yaw_ned(yaw_ned_rad: float) -> float:
     return _wrap(math.pi / 2.0 - yaw_ned_rad)
 
 
-def theta_enu_from_yaw_ned_many(yaw_ned_rad: np.ndarray) -> np.ndarray:
-    """:func:`theta_enu_from_yaw_ned` of many yaws in one numpy pass, bit for bit (numpy's
-    float ``mod`` is Python's fmod-and-adjust: tests/test_telemetry_fleet.py).
-
-    >>> theta_enu_from_yaw_ned_many(np.array([math.pi, 0.0])).tolist() == [
-    ...     theta_enu_from_yaw_ned(math.pi), theta_enu_from_yaw_ned(0.0)]
-    True
-    """
-    return np.asarray(wrap_angle_rad(math.pi / 2.0 - np.asarray(yaw_ned_rad, dtype=float)))
-
-
 def ned_from_enu(vec_enu: np.ndarray) -> np.ndarray:
     """[east, north(, up)] -> [north, east(, down)].
 
@@ -73,6 +62,19 @@ def enu_from_ned(vec_ned: np.ndarray) -> np.ndarray:
     """
     v = np.asarray(vec_ned, dtype=float)
     return np.array([v[1], v[0]] + ([-v[2]] if len(v) > 2 else []))
+
+
+def enu_velocity_from_ned_cm_s(vx_north_cm_s: int, vy_east_cm_s: int) -> tuple[float, float]:
+    """A MAVLink ground velocity in cm/s (GLOBAL_POSITION_INT's vx north, vy east) ->
+    (east, north) m/s: :func:`enu_from_ned` of ``[vx, vy] / 100``, the same two divisions,
+    as plain floats (the ground station converts every received fix).
+
+    >>> enu_velocity_from_ned_cm_s(150, -20)
+    (-0.2, 1.5)
+    >>> enu_velocity_from_ned_cm_s(7, 3) == tuple(enu_from_ned(np.array([7, 3]) / 100.0))
+    True
+    """
+    return vy_east_cm_s / 100.0, vx_north_cm_s / 100.0
 
 
 def ned_from_body_frd(vec_body: np.ndarray, yaw_ned_rad: float) -> np.ndarray:
@@ -171,23 +173,34 @@ class GeodeticOrigin:
         d = ecef_from_geodetic(lat_deg, lon_deg, alt_m) - self._ecef_m
         return self._rotation_cached @ d
 
-    def enu_from_geodetic_many(self, lat_deg: np.ndarray, lon_deg: np.ndarray,
-                               alt_m: np.ndarray) -> np.ndarray:
-        """:meth:`enu_from_geodetic` of many points at once: (n, 3) ENU, equal to the
-        one-point conversion to rounding (numpy's vector sin/cos; ~1e-9 m at 50 km).
+    @functools.cached_property
+    def _xy_rows(self) -> tuple[float, float, float, float, float, float, float, float]:
+        """The ECEF origin and the rotation's east and north rows, as Python floats."""
+        (x0, y0, z0), r = self._ecef_m.tolist(), self._rotation_cached.tolist()
+        return x0, y0, z0, r[0][0], r[0][1], r[1][0], r[1][1], r[1][2]
+
+    def enu_xy_from_geodetic(self, lat_deg: float, lon_deg: float,
+                             alt_m: float) -> tuple[float, float]:
+        """The (east, north) m of :meth:`enu_from_geodetic`, in plain floating point (no
+        array: ~1 us, the ground station's conversion of every received fix); equal to it
+        to rounding (~1e-9 m at 50 km).
 
         >>> o = GeodeticOrigin(38.9786, -76.48, 0.0)
-        >>> lat, lon = np.array([38.9786, 38.9796]), np.array([-76.48, -76.48])
-        >>> many = o.enu_from_geodetic_many(lat, lon, np.zeros(2))
-        >>> bool(np.allclose(many[1], o.enu_from_geodetic(38.9796, -76.48, 0.0), atol=1e-8))
+        >>> e, n = o.enu_xy_from_geodetic(38.9796, -76.479, 3.0)
+        >>> bool(np.allclose([e, n], o.enu_from_geodetic(38.9796, -76.479, 3.0)[:2],
+        ...                  rtol=0.0, atol=1e-9))
         True
+        >>> round(n, 1)  # 0.001 deg of latitude ~ 111 m
+        111.0
         """
-        lat, lon = np.radians(lat_deg), np.radians(lon_deg)
-        sl, cl = np.sin(lat), np.cos(lat)
-        n = WGS84_A_M / np.sqrt(1.0 - WGS84_E2 * sl**2)
-        ecef = np.column_stack([(n + alt_m) * cl * np.cos(lon), (n + alt_m) * cl * np.sin(lon),
-                                (n * (1.0 - WGS84_E2) + alt_m) * sl])
-        return (ecef - self._ecef_m) @ self._rotation_cached.T
+        x0, y0, z0, r00, r01, r10, r11, r12 = self._xy_rows
+        lat, lon = math.radians(lat_deg), math.radians(lon_deg)
+        sl, cl = math.sin(lat), math.cos(lat)
+        n = WGS84_A_M / math.sqrt(1.0 - WGS84_E2 * sl ** 2)
+        dx = (n + alt_m) * cl * math.cos(lon) - x0
+        dy = (n + alt_m) * cl * math.sin(lon) - y0
+        dz = (n * (1.0 - WGS84_E2) + alt_m) * sl - z0
+        return r00 * dx + r01 * dy, r10 * dx + r11 * dy + r12 * dz
 
     def surely_within_m(self, lat_e7: int, lon_e7: int, within_m: float) -> bool:
         """Whether a surface point (degE7) is certainly within ``within_m`` (horizontal, in

@@ -2,8 +2,10 @@
 
 The link's receive thread calls :meth:`TelemetryCache.update` with every message from its
 vehicle; any thread takes a consistent :meth:`TelemetryCache.snapshot`. Raw MAVLink values
-are kept as received and turned into the paper (world ENU) frame in the snapshot, through
-:mod:`asv_interface.frames` only:
+are kept as received and turned into the paper (world ENU) frame once per message, through
+:mod:`asv_interface.frames` only (each GLOBAL_POSITION_INT as it arrives, on the receive
+side, so the control tick's ``observe`` finds the fleet's fixes converted; the others when
+first read):
 
 - position: GLOBAL_POSITION_INT lat/lon -> world ENU via the world's ``GeodeticOrigin``;
   when that is missing (or older than ``fallback_after_s`` while LOCAL_POSITION_NED keeps
@@ -36,8 +38,7 @@ from asv_interface.frames import (
     LocalNedFrame,
     e7_to_degrees,
     enu_from_ned,
-    theta_enu_from_heading_cdeg,
-    theta_enu_from_yaw_ned,
+    enu_velocity_from_ned_cm_s,
     yaw_rate_enu_from_ned,
 )
 from asv_interface.mavlink_vocab import (
@@ -46,7 +47,12 @@ from asv_interface.mavlink_vocab import (
     ROVER_MODE_NAMES,
     ROVER_MODE_NUMBERS,
 )
-from gcs.telemetry_checks import CHECKS, HDG_UNKNOWN, MAX_LOCAL_M
+from gcs.telemetry_checks import CHECKS, MAX_LOCAL_M
+from gcs.telemetry_fleet import CachedView, cache_view, fleet_views, heading_rad
+
+#: the messages that change what observe reads (gcs.telemetry_fleet.cache_view)
+_VIEW_TYPES = frozenset({"ATTITUDE", "GLOBAL_POSITION_INT", "HEARTBEAT", "LOCAL_POSITION_NED",
+                         "GPS_GLOBAL_ORIGIN", "STATUSTEXT", "SERVO_OUTPUT_RAW"})
 
 
 def rover_mode_name(custom_mode: int) -> str:
@@ -179,6 +185,8 @@ class TelemetryCache:
         self._gpi_memo: tuple[Any, Any, Any] | None = None
         self._lpn_memo: tuple[Any, Any] | None = None
         self._local_xy_memo: tuple[Any, Any, np.ndarray] | None = None
+        #: gcs.telemetry_fleet.cache_view, kept up to date by update_typed (None: read it anew)
+        self._view: CachedView | None = None
 
     @property
     def rejected_total(self) -> int:
@@ -256,18 +264,22 @@ class TelemetryCache:
             elif mtype == "SERVO_OUTPUT_RAW":
                 self._servo = tuple(int(getattr(msg, f"servo{i}_raw", 0) or 0)
                                     for i in range(1, 17))
+            if mtype in _VIEW_TYPES:  # the view made now, on the receive side (the fix's
+                self._view = cache_view(self, now)  # conversion too): observe reads it
         return True
 
     def clear_servo_outputs(self) -> None:
         """Forget the servo outputs (after a reboot: the new boot's will come)."""
         with self._lock:
             self._servo = ()
+            self._view = None
 
     def clear_origin(self) -> None:
         """Forget the EKF origin (e.g. after a reconnect: the vehicle may have rebooted)."""
         with self._lock:
             self._origin = None
             self._ekf_frame = None
+            self._view = None
 
     # --- reader side -------------------------------------------------------------------------
     @property
@@ -302,7 +314,7 @@ class TelemetryCache:
             kw.update(position_world_m=xy, position_source=source, position_time=pos_t)
         if vel is not None:
             kw.update(velocity_world_mps=vel)
-        theta, heading_t = _heading(gpi, gpi_t, att, att_t)
+        theta, heading_t = heading_rad(gpi, gpi_t, att, att_t)
         if theta is not None:
             kw.update(theta_rad=theta, heading_time=heading_t)
         if att is not None:
@@ -315,8 +327,6 @@ class TelemetryCache:
         without building the whole snapshot): :func:`gcs.telemetry_fleet.fleet_views` of
         this cache alone - ``observe`` reads the whole fleet in that one pass, so the two
         are one implementation (tests/test_telemetry_view.py holds it to the snapshot)."""
-        from gcs.telemetry_fleet import fleet_views  # it builds on this module
-
         v = fleet_views([self], now)
         return VesselView(v.poses[0], v.velocities[0], v.modes[0], v.armed[0],
                           v.servo_outputs_us[0], v.last_status_texts[0])
@@ -333,26 +343,18 @@ class TelemetryCache:
         self._hb_memo = (hb, fields)
         return fields
 
-    def _global_view(self, gpi: Any) -> tuple[float, float, float, np.ndarray | None,
-                                              np.ndarray]:
-        """GLOBAL_POSITION_INT -> (lat, lon, alt, world xy or None, world velocity); the
-        arrays are shared: copy before handing them out."""
+    def _global_view(self, gpi: Any) -> tuple[float, float, float, tuple[float, float] | None,
+                                              tuple[float, float]]:
+        """GLOBAL_POSITION_INT -> (lat, lon, alt, world (x, y) or None, world velocity
+        (east, north)), the floats every reader shares (converted once per message, by the
+        receive side: :meth:`update_typed`)."""
         memo = self._gpi_memo
         world = self.world_origin
         if memo is not None and memo[0] is gpi and memo[1] is world:
             return memo[2]
         lat, lon, alt = _geodetic_deg(gpi)
-        xy = world.enu_from_geodetic(lat, lon, alt)[:2] if world is not None else None
-        return self._remember_global(gpi, world, lat, lon, alt, xy)
-
-    def _remember_global(self, gpi: Any, world: Any, lat: float, lon: float, alt: float,
-                         xy: np.ndarray | None, vel: np.ndarray | None = None,
-                         ) -> tuple[float, float, float, np.ndarray | None, np.ndarray]:
-        """Keep ``gpi``'s conversions (its world xy, and its world velocity if given,
-        computed by the caller) for the readers."""
-        if vel is None:
-            vel = enu_from_ned(np.array([gpi.vx, gpi.vy]) / 100.0)
-        view = (lat, lon, alt, xy, vel)
+        xy = world.enu_xy_from_geodetic(lat, lon, alt) if world is not None else None
+        view = (lat, lon, alt, xy, enu_velocity_from_ned_cm_s(gpi.vx, gpi.vy))
         self._gpi_memo = (gpi, world, view)
         return view
 
@@ -376,19 +378,19 @@ class TelemetryCache:
     def _position(self, now: float, gpi: Any, gpi_t: float | None, lpn: Any,
                   lpn_t: float | None, frame: LocalNedFrame | None
                   ) -> tuple[np.ndarray | None, str | None, float | None, np.ndarray | None]:
-        """:meth:`_position_shared` with fresh arrays."""
+        """:meth:`_position_shared` as fresh float arrays."""
         xy, source, pos_t, vel = self._position_shared(now, gpi, gpi_t, lpn, lpn_t, frame)
-        return (None if xy is None else xy.copy(), source, pos_t,
-                None if vel is None else vel.copy())
+        return (None if xy is None else np.array(xy, dtype=float), source, pos_t,
+                None if vel is None else np.array(vel, dtype=float))
 
     def _position_shared(self, now: float, gpi: Any, gpi_t: float | None, lpn: Any,
                          lpn_t: float | None, frame: LocalNedFrame | None
-                         ) -> tuple[np.ndarray | None, str | None, float | None,
-                                    np.ndarray | None]:
+                         ) -> tuple[Any, str | None, float | None, Any]:
         """(world xy, "global" | "local" | None, its time, world velocity), the memos' own
-        arrays (copy before handing them out): GLOBAL_POSITION_INT, else (missing, or older
-        than ``fallback_after_s`` while LOCAL_POSITION_NED keeps coming) LOCAL_POSITION_NED
-        through the vessel's EKF frame."""
+        values (a fix's float pairs, LOCAL_POSITION_NED's arrays: copy before handing them
+        out): GLOBAL_POSITION_INT, else (missing, or older than ``fallback_after_s`` while
+        LOCAL_POSITION_NED keeps coming) LOCAL_POSITION_NED through the vessel's EKF
+        frame."""
         view = self._global_view(gpi) if gpi is not None else None
         global_xy = view[3] if view is not None else None
         use_local = lpn is not None and frame is not None and (
@@ -410,17 +412,6 @@ class TelemetryCache:
 def _geodetic_deg(gpi: Any) -> tuple[float, float, float]:
     """GLOBAL_POSITION_INT's (latitude deg, longitude deg, altitude m)."""
     return e7_to_degrees(gpi.lat), e7_to_degrees(gpi.lon), gpi.alt / 1000.0
-
-
-def _heading(gpi: Any, gpi_t: float | None, att: Any, att_t: float | None
-             ) -> tuple[float | None, float | None]:
-    """(theta, its time): the more recent of ATTITUDE.yaw and GLOBAL_POSITION_INT.hdg."""
-    hdg_ok = gpi is not None and gpi.hdg != HDG_UNKNOWN
-    if att is not None and (not hdg_ok or (att_t or 0.0) >= (gpi_t or 0.0)):
-        return theta_enu_from_yaw_ned(float(att.yaw)), att_t
-    if hdg_ok:
-        return theta_enu_from_heading_cdeg(gpi.hdg), gpi_t
-    return None, None
 
 
 class VesselView(NamedTuple):

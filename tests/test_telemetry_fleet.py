@@ -1,20 +1,16 @@
 """gcs.telemetry_fleet.fleet_views (observe's one pass over every cache) gives exactly, bit
-for bit, what the per-vessel reads give (prime_global_views, then each cache's
-vessel_view), whatever arrived and whenever it is read; its ATTITUDE heading conversion in
-one numpy pass is the one-yaw conversion bit for bit."""
+for bit, what the per-vessel reads give (each cache's vessel_view), whatever arrived and
+whenever it is read."""
 
 from __future__ import annotations
-
-import math
 
 import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from test_telemetry_view import ORIGIN, _message
 
-from asv_interface.frames import theta_enu_from_yaw_ned, theta_enu_from_yaw_ned_many
 from gcs.telemetry import TelemetryCache
-from gcs.telemetry_fleet import fleet_views, prime_global_views
+from gcs.telemetry_fleet import fleet_views
 
 _EVENT = st.tuples(st.integers(0, 5), st.integers(-20000, 20000), st.integers(-20000, 20000),
                    st.floats(-3.0, 3.0), st.floats(0.0, 3.0))
@@ -27,9 +23,9 @@ def _bits(x: object) -> object:
 
 @settings(max_examples=150, deadline=None)
 @given(fleet=st.lists(st.lists(_EVENT, max_size=12), min_size=1, max_size=6),
-       read_after=st.floats(0.0, 5.0), primed_before=st.booleans())
+       read_after=st.floats(0.0, 5.0), read_before=st.booleans())
 def test_fleet_views_are_the_vessel_views(fleet: list, read_after: float,
-                                          primed_before: bool) -> None:
+                                          read_before: bool) -> None:
     ours = [TelemetryCache(ORIGIN) for _ in fleet]
     ref = [TelemetryCache(ORIGIN) for _ in fleet]
     end = 100.0
@@ -42,11 +38,11 @@ def test_fleet_views_are_the_vessel_views(fleet: list, read_after: float,
             ref[k].update(msg, t)
         end = max(end, t)
     now = end + read_after
-    if primed_before:  # some fixes converted already (an earlier observe, a reader)
-        prime_global_views(ours)
-        prime_global_views(ref)
+    if read_before:  # an earlier observe or reader has seen the caches already
+        fleet_views(ours, now)
+        for c in ref:
+            c.vessel_view(now)
     got = fleet_views(ours, now)
-    prime_global_views(ref)
     want = [c.vessel_view(now) for c in ref]
     assert [_bits(p) for p in got.poses] == [_bits(v.pose_world) for v in want]
     assert [_bits(v) for v in got.velocities] == [_bits(v.velocity_world_mps) for v in want]
@@ -62,15 +58,3 @@ def test_fleet_views_are_the_vessel_views(fleet: list, read_after: float,
     assert [_bits(v.pose_world) for v in again] == [_bits(v.pose_world) for v in want]
     assert [_bits(v.velocity_world_mps) for v in again] == [
         _bits(v.velocity_world_mps) for v in want]
-
-
-@settings(max_examples=300, deadline=None)
-@given(yaws=st.lists(st.floats(-6.25, 6.25, width=32),
-                     min_size=1, max_size=20))
-def test_yaws_in_one_pass_bit_for_bit(yaws: list) -> None:
-    edge = float(np.float32(2 * math.pi + 1e-3))  # the telemetry check's limit
-    special = [0.0, -0.0, math.pi, -math.pi, math.pi / 2, -math.pi / 2, 2 * math.pi, edge, -edge]
-    values = [float(y) for y in yaws] + special
-    many = theta_enu_from_yaw_ned_many(np.array(values))
-    one = np.array([theta_enu_from_yaw_ned(v) for v in values])
-    assert many.tobytes() == one.tobytes()

@@ -1,6 +1,6 @@
 """TelemetryCache.vessel_view (what observe() reads every tick) gives exactly the fields of
-TelemetrySnapshot it stands for, whatever arrived and whenever it is read; and the
-fleet-wide conversion (prime_global_views) agrees with the per-vessel one."""
+TelemetrySnapshot it stands for, whatever arrived and whenever it is read; and each fix is
+converted once, as it arrives (the receive side), to the floats every reader gets."""
 
 from __future__ import annotations
 
@@ -11,7 +11,6 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from asv_interface.frames import GeodeticOrigin
 from gcs.telemetry import TelemetryCache
-from gcs.telemetry_fleet import prime_global_views
 
 ORIGIN = GeodeticOrigin(38.9786, -76.4800, 0.0)
 _MAV = mavlink2.MAVLink(None, srcSystem=3, srcComponent=1)
@@ -43,19 +42,14 @@ def _same(x: object, y: object) -> bool:
 @given(events=st.lists(st.tuples(st.integers(0, 5), st.integers(-20000, 20000),
                                  st.integers(-20000, 20000), st.floats(-3.0, 3.0),
                                  st.floats(0.0, 3.0)), max_size=25),
-       read_after=st.floats(0.0, 5.0), prime=st.booleans())
-def test_view_is_the_snapshots_fields(events: list, read_after: float, prime: bool) -> None:
+       read_after=st.floats(0.0, 5.0))
+def test_view_is_the_snapshots_fields(events: list, read_after: float) -> None:
     cache = TelemetryCache(ORIGIN)
-    other = TelemetryCache(ORIGIN)  # prime_global_views batches two or more
     t = 100.0
     for kind, a, b, f, dt in events:
         t += dt
-        msg = _message(kind, a, b, f)
-        cache.update(msg, t)
-        other.update(msg, t)
+        cache.update(_message(kind, a, b, f), t)
     now = t + read_after
-    if prime:
-        prime_global_views([cache, other])
     view = cache.vessel_view(now)
     snap = cache.snapshot(now)
     assert _same(view.pose_world, snap.pose_world)
@@ -77,23 +71,77 @@ def test_view_is_the_snapshots_fields(events: list, read_after: float, prime: bo
 
 @settings(max_examples=100, deadline=None)
 @given(vel=st.lists(st.tuples(st.integers(-3500, 3500), st.integers(-3500, 3500)),
-                    min_size=2, max_size=12))
-def test_primed_velocity_is_the_per_vessel_one_bit_for_bit(vel: list) -> None:
-    """prime_global_views converts every fix's velocity (within the 50 m/s check) in one
-    pass: the same floats as the cache's own conversion, and each reader gets its own
-    copy."""
-    primed = [TelemetryCache(ORIGIN) for _ in vel]
-    alone = [TelemetryCache(ORIGIN) for _ in vel]
+                    min_size=1, max_size=12))
+def test_a_fix_is_converted_as_it_arrives(vel: list) -> None:
+    """update() converts each accepted GLOBAL_POSITION_INT at once (the receive side), so
+    a reader finds it done: the memo is that message's, its velocity the NED -> ENU swap of
+    [vx, vy] / 100 bit for bit, its xy the one-point conversion to 1e-9 m; each reader gets
+    its own copy."""
     for k, (vx, vy) in enumerate(vel):
-        for c in (primed[k], alone[k]):
-            c.update(_MAV.global_position_int_encode(1000, 389786000 + k, -764800000, 0, 0,
-                                                     vx, vy, 0, 9000), 10.0)
-    prime_global_views(primed)
-    for p, a in zip(primed, alone, strict=True):
-        got, ref = p.vessel_view(10.0).velocity_world_mps, a.vessel_view(10.0).velocity_world_mps
-        assert got is not None and ref is not None
-        assert got.tobytes() == ref.tobytes() and got.dtype == ref.dtype == np.float64
+        c = TelemetryCache(ORIGIN)
+        msg = _MAV.global_position_int_encode(1000, 389786000 + 97 * k, -764800000 - 13 * k,
+                                              0, 0, vx, vy, 0, 9000)
+        c.update(msg, 10.0)
+        memo = c._gpi_memo
+        assert memo is not None and memo[0] is msg and memo[1] is ORIGIN
+        ref = np.array([vy, vx]) / 100.0
+        got = c.vessel_view(10.0).velocity_world_mps
+        assert got is not None and got.tobytes() == ref.tobytes() and got.dtype == np.float64
+        xy = ORIGIN.enu_from_geodetic(msg.lat * 1e-7, msg.lon * 1e-7, 0.0)[:2]
+        pose = c.vessel_view(10.0).pose_world
+        assert pose is not None and np.allclose(pose[:2], xy, rtol=0.0, atol=1e-9)
         got[:] = 1e9  # a reader's copy: the cache's own arrays are untouched
-        again = p.vessel_view(10.0).velocity_world_mps
+        again = c.vessel_view(10.0).velocity_world_mps
         assert again is not None and again.tobytes() == ref.tobytes()
-        assert p.snapshot(10.0).velocity_world_mps.tobytes() == ref.tobytes()
+        assert c.snapshot(10.0).velocity_world_mps.tobytes() == ref.tobytes()
+
+
+@settings(max_examples=200, deadline=None)
+@given(events=st.lists(st.tuples(st.integers(0, 5), st.integers(-20000, 20000),
+                                 st.integers(-20000, 20000), st.floats(-3.0, 3.0),
+                                 st.floats(0.0, 3.0)), max_size=25),
+       reads=st.lists(st.floats(-1.0, 5.0), min_size=1, max_size=6),
+       clear=st.sampled_from(["", "origin", "servo"]))
+def test_the_kept_view_is_read_anew_when_it_would_change(events: list, reads: list,
+                                                        clear: str) -> None:
+    """The cache keeps the view it made on receipt (gcs.telemetry_fleet.cache_view); read at
+    any later or earlier time, before or after a stale fix gives way to LOCAL_POSITION_NED
+    (fallback_after_s), and after the origin or the servo outputs are forgotten, it is what
+    the snapshot says then."""
+    cache = TelemetryCache(ORIGIN)
+    t = 100.0
+    for kind, a, b, f, dt in events:
+        t += dt
+        cache.update(_message(kind, a, b, f), t)
+    if clear == "origin":
+        cache.clear_origin()
+    elif clear == "servo":
+        cache.clear_servo_outputs()
+    for after in reads:
+        now = t + after
+        view, snap = cache.vessel_view(now), cache.snapshot(now)
+        assert _same(view.pose_world, snap.pose_world)
+        assert _same(view.velocity_world_mps, snap.velocity_world_mps)
+        assert (view.mode, view.armed, view.servo_outputs_us, view.last_status_text) == (
+            snap.mode, snap.armed, snap.servo_outputs_us, snap.last_status_text)
+
+
+def test_a_stale_fix_gives_way_to_the_local_position_in_the_kept_view() -> None:
+    """The kept view follows the fallback both ways: a fix with a newer LOCAL_POSITION_NED
+    behind it is the position until it is fallback_after_s old, the local one after that,
+    the fix again when a new one comes; and a reader asking about an earlier moment gets
+    that moment's answer."""
+    cache = TelemetryCache(ORIGIN)
+    cache.update(_message(3, 5, 5, 0.0), 100.0)  # GPS_GLOBAL_ORIGIN: the EKF frame
+    cache.update(_message(1, 5, 5, 0.5), 100.0)  # ATTITUDE
+    cache.update(_message(0, 5, 5, 0.5), 100.1)  # GLOBAL_POSITION_INT
+    cache.update(_message(2, 500, 500, 0.5), 100.5)  # LOCAL_POSITION_NED, 5 m away
+    sources = []
+    for now in (100.6, 102.0, 100.6, 101.1, 101.2):
+        view, snap = cache.vessel_view(now), cache.snapshot(now)
+        assert _same(view.pose_world, snap.pose_world)
+        sources.append(snap.position_source)
+    assert sources == ["global", "local", "global", "global", "local"]
+    cache.update(_message(0, 7, 5, 0.5), 102.5)  # a new fix
+    view, snap = cache.vessel_view(102.6), cache.snapshot(102.6)
+    assert snap.position_source == "global" and _same(view.pose_world, snap.pose_world)
