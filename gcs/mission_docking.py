@@ -197,6 +197,7 @@ class DockingPhases(MissionHost):
         for i in np.flatnonzero(self._held_off_hull(obj, poses, attached)).tolist():
             astern[i] = max(astern[i], self._engagement.config.brake_astern_mps)
         plain = _plain_setpoints(velocities, astern).tolist()
+        rows = list(np.array(velocities, dtype=float))  # each setpoint its own row of a copy
         is_attached, is_ready = np.asarray(attached, bool).tolist(), np.asarray(ready).tolist()
         cmds: list[AddressedCommand] = []
         for v in state.vessels:
@@ -213,7 +214,7 @@ class DockingPhases(MissionHost):
                 # latch is still in MANUAL; a pilot or a failsafe may have switched it)
                 cmds += self._request(t, i, ModeCommand(MODE_GUIDED))
             if plain[i]:  # what guidance_command returns for it, decided fleet-wide
-                cmds.append((i, VelocityCommand(np.array(velocities[i], float))))
+                cmds.append((i, VelocityCommand(rows[i])))
             else:
                 cmds.append((i, self._guidance_command(v, velocities[i], astern[i])))
             if is_ready[i] and not v.latched and self._in_capture(v, targets[i]):

@@ -48,7 +48,13 @@ from asv_interface.mavlink_vocab import (
     ROVER_MODE_NUMBERS,
 )
 from gcs.telemetry_checks import CHECKS, MAX_LOCAL_M
-from gcs.telemetry_fleet import CachedView, cache_view, fleet_views, heading_rad
+from gcs.telemetry_fleet import (
+    CachedView,
+    cache_view,
+    cache_view_after_attitude,
+    fleet_views,
+    heading_rad,
+)
 
 #: the messages that change what observe reads (gcs.telemetry_fleet.cache_view)
 _VIEW_TYPES = frozenset({"ATTITUDE", "GLOBAL_POSITION_INT", "HEARTBEAT", "LOCAL_POSITION_NED",
@@ -264,8 +270,12 @@ class TelemetryCache:
             elif mtype == "SERVO_OUTPUT_RAW":
                 self._servo = tuple(int(getattr(msg, f"servo{i}_raw", 0) or 0)
                                     for i in range(1, 17))
-            if mtype in _VIEW_TYPES:  # the view made now, on the receive side (the fix's
-                self._view = cache_view(self, now)  # conversion too): observe reads it
+            # the view made now, on the receive side (the fix's conversion too): observe
+            # reads it (gcs.telemetry_fleet)
+            if mtype == "ATTITUDE":
+                self._view = cache_view_after_attitude(self, now)
+            elif mtype in _VIEW_TYPES:
+                self._view = cache_view(self, now)
         return True
 
     def clear_servo_outputs(self) -> None:

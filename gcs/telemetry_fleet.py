@@ -76,6 +76,23 @@ def cache_view(c: TelemetryCache, now: float) -> CachedView:
         c._servo, texts[-1] if texts else None)
 
 
+def cache_view_after_attitude(c: TelemetryCache, now: float) -> CachedView:
+    """:func:`cache_view` after an ATTITUDE (``c._att``, received at ``now``): where only the
+    heading can have changed (a kept view with a pose, whose heading the new ATTITUDE
+    decides), the kept view with the new heading, and the kept view's validity (its world,
+    the fallback it had: :func:`fleet_views` checks them when it reads); else the whole view
+    made again. The caller holds ``c._lock``."""
+    v = c._view
+    gpi = c._gpi
+    if v is None or v.pose is None or (
+            gpi is not None and gpi.hdg != HDG_UNKNOWN and not now >= (c._gpi_time or 0.0)):
+        return cache_view(c, now)  # no position kept, or the fix's heading is the newer
+    x, y, _ = v.pose
+    return CachedView(v.world, v.fix_time, v.fallen_back,
+                      (x, y, theta_enu_from_yaw_ned(float(c._att.yaw))), v.velocity, v.mode,
+                      v.armed, v.servo_outputs_us, v.last_status_text)
+
+
 class FleetViews(NamedTuple):
     """Per cache (in the order given), the :class:`gcs.telemetry.VesselView` fields."""
 
@@ -115,4 +132,5 @@ def _rows(values: tuple[Any, ...], width: int) -> list[np.ndarray | None]:
     return [None if v is None else next(rows) for v in values]
 
 
-__all__ = ["CachedView", "FleetViews", "cache_view", "fleet_views", "heading_rad"]
+__all__ = ["CachedView", "FleetViews", "cache_view", "cache_view_after_attitude", "fleet_views",
+           "heading_rad"]
