@@ -52,6 +52,7 @@ from gcs.telemetry_fleet import (
     CachedView,
     cache_view,
     cache_view_after_attitude,
+    cache_view_after_fix,
     fleet_views,
     heading_rad,
 )
@@ -274,6 +275,8 @@ class TelemetryCache:
             # reads it (gcs.telemetry_fleet)
             if mtype == "ATTITUDE":
                 self._view = cache_view_after_attitude(self, now)
+            elif mtype == "GLOBAL_POSITION_INT":
+                self._view = cache_view_after_fix(self, now)
             elif mtype in _VIEW_TYPES:
                 self._view = cache_view(self, now)
         return True

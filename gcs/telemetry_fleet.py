@@ -45,6 +45,11 @@ class CachedView(NamedTuple):
     last_status_text: StatusText | None
 
 
+#: CachedView(*fields) without the keyword-handling constructor (0.9 -> 0.4 us; the
+#: receive side makes one per message)
+_made = tuple.__new__
+
+
 def heading_rad(gpi: Any, gpi_t: float | None, att: Any, att_t: float | None
                 ) -> tuple[float | None, float | None]:
     """(theta, its time): the more recent of ATTITUDE.yaw and GLOBAL_POSITION_INT.hdg."""
@@ -88,9 +93,27 @@ def cache_view_after_attitude(c: TelemetryCache, now: float) -> CachedView:
             gpi is not None and gpi.hdg != HDG_UNKNOWN and not now >= (c._gpi_time or 0.0)):
         return cache_view(c, now)  # no position kept, or the fix's heading is the newer
     x, y, _ = v.pose
-    return CachedView(v.world, v.fix_time, v.fallen_back,
-                      (x, y, theta_enu_from_yaw_ned(float(c._att.yaw))), v.velocity, v.mode,
-                      v.armed, v.servo_outputs_us, v.last_status_text)
+    return _made(CachedView, (v.world, v.fix_time, v.fallen_back,
+                              (x, y, theta_enu_from_yaw_ned(float(c._att.yaw))), v.velocity,
+                              v.mode, v.armed, v.servo_outputs_us, v.last_status_text))
+
+
+def cache_view_after_fix(c: TelemetryCache, now: float) -> CachedView:
+    """:func:`cache_view` after a GLOBAL_POSITION_INT (``c._gpi``, received at ``now``) with
+    no newer LOCAL_POSITION_NED behind it (then the fix is the position, whatever the time
+    of reading): the kept view's mode, armed flag, servo outputs and text with the fix's
+    position, velocity and the newer heading; else the whole view made again. The caller
+    holds ``c._lock``."""
+    v, gpi = c._view, c._gpi
+    lpn_t = c._lpn_time
+    if v is None or gpi is None or (lpn_t is not None and lpn_t > (c._gpi_time or 0.0)):
+        return cache_view(c, now)
+    _, _, _, xy, vel = c._global_view(gpi)
+    theta, _ = heading_rad(gpi, c._gpi_time, c._att, c._att_time)
+    if xy is None or theta is None:
+        return cache_view(c, now)
+    return _made(CachedView, (c.world_origin, None, False, (xy[0], xy[1], theta), vel, v.mode,
+                              v.armed, v.servo_outputs_us, v.last_status_text))
 
 
 class FleetViews(NamedTuple):
@@ -132,5 +155,5 @@ def _rows(values: tuple[Any, ...], width: int) -> list[np.ndarray | None]:
     return [None if v is None else next(rows) for v in values]
 
 
-__all__ = ["CachedView", "FleetViews", "cache_view", "cache_view_after_attitude", "fleet_views",
-           "heading_rad"]
+__all__ = ["CachedView", "FleetViews", "cache_view", "cache_view_after_attitude",
+           "cache_view_after_fix", "fleet_views", "heading_rad"]
