@@ -3,9 +3,9 @@
 The link's receive thread calls :meth:`TelemetryCache.update` with every message from its
 vehicle; any thread takes a consistent :meth:`TelemetryCache.snapshot`. Raw MAVLink values
 are kept as received and turned into the paper (world ENU) frame once per message, through
-:mod:`asv_interface.frames` only (each GLOBAL_POSITION_INT as it arrives, on the receive
-side, so the control tick's ``observe`` finds the fleet's fixes converted; the others when
-first read):
+:mod:`asv_interface.frames` only: on the receive side, as each message that changes what the
+control tick's ``observe`` reads arrives (the view the cache keeps for it,
+:func:`gcs.telemetry_fleet.cache_view`), else when first read:
 
 - position: GLOBAL_POSITION_INT lat/lon -> world ENU via the world's ``GeodeticOrigin``;
   when that is missing (or older than ``fallback_after_s`` while LOCAL_POSITION_NED keeps
@@ -26,6 +26,7 @@ Times are ``time.monotonic()`` seconds of reception.
 
 from __future__ import annotations
 
+import math
 import threading
 from collections import deque
 from dataclasses import dataclass, field
@@ -216,9 +217,9 @@ class TelemetryCache:
         if not problem and mtype == "GLOBAL_POSITION_INT" and world is not None \
                 and not (msg.lat == 0 and msg.lon == 0) \
                 and not world.surely_within_m(msg.lat, msg.lon, 0.9 * MAX_LOCAL_M):
-            xy = world.enu_from_geodetic(e7_to_degrees(msg.lat), e7_to_degrees(msg.lon),
-                                          0.0)[:2]
-            if not (np.all(np.isfinite(xy)) and float(np.hypot(*xy)) <= MAX_LOCAL_M):
+            e, n = world.enu_xy_from_geodetic(e7_to_degrees(msg.lat), e7_to_degrees(msg.lon),
+                                              0.0)
+            if not (math.isfinite(e) and math.isfinite(n) and math.hypot(e, n) <= MAX_LOCAL_M):
                 problem = f"{mtype}: more than {MAX_LOCAL_M / 1000:g} km from the world origin"
         if problem:
             with self._lock:

@@ -34,9 +34,13 @@ if TYPE_CHECKING:  # gcs.telemetry builds on this module
 class CachedView(NamedTuple):
     """:func:`cache_view`: one cache's view, and what it is valid for."""
 
-    world: GeodeticOrigin | None  # the world origin the fix was converted in
-    fix_time: float | None  # not None: the view changes once ``now - fix_time`` passes the
-    fallen_back: bool  # cache's fallback_after_s; it had when made (True: LOCAL_POSITION_NED)
+    #: the world origin the fix was converted in
+    world: GeodeticOrigin | None
+    #: None: the view holds at any time of reading; else the fix's receive time, and the
+    #: view holds while ``now - fix_time > fallback_after_s`` is what it was when made:
+    fix_time: float | None
+    #: that comparison when made (True: the position is LOCAL_POSITION_NED's)
+    fallen_back: bool
     pose: tuple[float, float, float] | None  # world x, y (m), theta (rad)
     velocity: tuple[float, float] | None  # world east, north (m/s)
     mode: str

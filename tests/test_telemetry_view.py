@@ -29,13 +29,24 @@ def _message(kind: int, a: int, b: int, f: float) -> object:
         return _MAV.gps_global_origin_encode(389786000 + b, -764800000 + a, 0)
     if kind == 4:
         return _MAV.heartbeat_encode(10, 3, 129 if a % 2 else 1, a % 16, 4)
+    if kind == 6:  # the gripper's servo
+        return _MAV.servo_output_raw_encode(1000, 0, *([1500] * 8 + [1100 + (a % 9) * 100] * 8))
+    if kind == 7:  # a heartbeat the cache must not take: another component's, a GCS's
+        if a % 2:
+            return _OTHER.heartbeat_encode(10, 3, 129, 4, 4)
+        return _MAV.heartbeat_encode(6, 8, 0, 0, 4)
     return _MAV.statustext_encode(4, b"note %d" % (a % 10))
 
 
+_OTHER = mavlink2.MAVLink(None, srcSystem=3, srcComponent=2)
+
+
 def _same(x: object, y: object) -> bool:
+    """Both None, or the same dtype, shape and bytes (0.0 and -0.0 differ)."""
     if x is None or y is None:
         return x is None and y is None
-    return bool(np.array_equal(np.asarray(x), np.asarray(y)))
+    a, b = np.asarray(x), np.asarray(y)
+    return a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes()
 
 
 @settings(max_examples=200, deadline=None)
@@ -96,10 +107,10 @@ def test_a_fix_is_converted_as_it_arrives(vel: list) -> None:
         assert c.snapshot(10.0).velocity_world_mps.tobytes() == ref.tobytes()
 
 
-@settings(max_examples=200, deadline=None)
-@given(events=st.lists(st.tuples(st.integers(0, 5), st.integers(-20000, 20000),
+@settings(max_examples=300, deadline=None)
+@given(events=st.lists(st.tuples(st.integers(0, 7), st.integers(-20000, 20000),
                                  st.integers(-20000, 20000), st.floats(-3.0, 3.0),
-                                 st.floats(0.0, 3.0)), max_size=25),
+                                 st.floats(-0.5, 3.0)), max_size=25),
        reads=st.lists(st.floats(-1.0, 5.0), min_size=1, max_size=6),
        clear=st.sampled_from(["", "origin", "servo"]))
 def test_the_kept_view_is_read_anew_when_it_would_change(events: list, reads: list,
@@ -107,7 +118,8 @@ def test_the_kept_view_is_read_anew_when_it_would_change(events: list, reads: li
     """The cache keeps the view it made on receipt (gcs.telemetry_fleet.cache_view); read at
     any later or earlier time, before or after a stale fix gives way to LOCAL_POSITION_NED
     (fallback_after_s), and after the origin or the servo outputs are forgotten, it is what
-    the snapshot says then."""
+    the snapshot says then, bit for bit; with servo outputs, heartbeats the cache ignores,
+    and receive times that go back now and then among the messages."""
     cache = TelemetryCache(ORIGIN)
     t = 100.0
     for kind, a, b, f, dt in events:
