@@ -90,16 +90,23 @@ def ned_from_body_frd(vec_body: np.ndarray, yaw_ned_rad: float) -> np.ndarray:
 
 
 # --- WGS84 ----------------------------------------------------------------------------------
-def ecef_from_geodetic(lat_deg: float, lon_deg: float, alt_m: float) -> np.ndarray:
+def ecef_xyz_from_geodetic(lat_deg: float, lon_deg: float,
+                           alt_m: float) -> tuple[float, float, float]:
+    """WGS84 (deg, deg, m) -> ECEF (x, y, z) m, as plain floats.
+
+    >>> [round(c) for c in ecef_xyz_from_geodetic(0.0, 90.0, 0.0)]
+    [0, 6378137, 0]
+    """
     lat, lon = math.radians(lat_deg), math.radians(lon_deg)
-    n = WGS84_A_M / math.sqrt(1.0 - WGS84_E2 * math.sin(lat) ** 2)
-    return np.array(
-        [
-            (n + alt_m) * math.cos(lat) * math.cos(lon),
-            (n + alt_m) * math.cos(lat) * math.sin(lon),
-            (n * (1.0 - WGS84_E2) + alt_m) * math.sin(lat),
-        ]
-    )
+    sl, cl = math.sin(lat), math.cos(lat)
+    n = WGS84_A_M / math.sqrt(1.0 - WGS84_E2 * sl ** 2)
+    return ((n + alt_m) * cl * math.cos(lon), (n + alt_m) * cl * math.sin(lon),
+            (n * (1.0 - WGS84_E2) + alt_m) * sl)
+
+
+def ecef_from_geodetic(lat_deg: float, lon_deg: float, alt_m: float) -> np.ndarray:
+    """:func:`ecef_xyz_from_geodetic` as an array."""
+    return np.array(ecef_xyz_from_geodetic(lat_deg, lon_deg, alt_m))
 
 
 def geodetic_from_ecef(ecef_m: np.ndarray) -> tuple[float, float, float]:
@@ -194,12 +201,8 @@ class GeodeticOrigin:
         111.0
         """
         x0, y0, z0, r00, r01, r10, r11, r12 = self._xy_rows
-        lat, lon = math.radians(lat_deg), math.radians(lon_deg)
-        sl, cl = math.sin(lat), math.cos(lat)
-        n = WGS84_A_M / math.sqrt(1.0 - WGS84_E2 * sl ** 2)
-        dx = (n + alt_m) * cl * math.cos(lon) - x0
-        dy = (n + alt_m) * cl * math.sin(lon) - y0
-        dz = (n * (1.0 - WGS84_E2) + alt_m) * sl - z0
+        x, y, z = ecef_xyz_from_geodetic(lat_deg, lon_deg, alt_m)
+        dx, dy, dz = x - x0, y - y0, z - z0
         return r00 * dx + r01 * dy, r10 * dx + r11 * dy + r12 * dz
 
     def surely_within_m(self, lat_e7: int, lon_e7: int, within_m: float) -> bool:

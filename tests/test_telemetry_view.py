@@ -14,6 +14,7 @@ from gcs.telemetry import TelemetryCache
 
 ORIGIN = GeodeticOrigin(38.9786, -76.4800, 0.0)
 _MAV = mavlink2.MAVLink(None, srcSystem=3, srcComponent=1)
+_OTHER = mavlink2.MAVLink(None, srcSystem=3, srcComponent=2)  # another component
 
 
 def _message(kind: int, a: int, b: int, f: float) -> object:
@@ -36,9 +37,6 @@ def _message(kind: int, a: int, b: int, f: float) -> object:
             return _OTHER.heartbeat_encode(10, 3, 129, 4, 4)
         return _MAV.heartbeat_encode(6, 8, 0, 0, 4)
     return _MAV.statustext_encode(4, b"note %d" % (a % 10))
-
-
-_OTHER = mavlink2.MAVLink(None, srcSystem=3, srcComponent=2)
 
 
 def _same(x: object, y: object) -> bool:
