@@ -33,7 +33,8 @@ every stream the ground station asked for, messages sent / requested over its wh
 in sim time and in wall time.
 
 Usage: ``python bench/fleet_scale.py [--sizes 4,16,64,128,240] [--seconds 60]
-[--plan-timeout 120] [--quick]``; ``--quick``: N = 4, 2 s each, for the smoke test.
+[--plan-timeout 120] [--sim-cpu-policy batch|normal] [--quick]``; ``--quick``: N = 4, 2 s
+each, for the smoke test.
 """
 
 from __future__ import annotations
@@ -480,6 +481,7 @@ def _manipulate_tick(mission: Any, n: int) -> Any:
 
 def run_size(n: int, seconds: float, plan_timeout_s: float, directory: Path,
              log: Any = None, sim_workers: int = 1, gc_mode: str = "paced",
+             sim_cpu_policy: str | None = None,
              global_pose: bool = True) -> dict[str, Any]:
     from gcs.sim_process import SimulatorProcess
     from gcs.transport_mavlink import MavlinkFleetTransport
@@ -495,7 +497,8 @@ def run_size(n: int, seconds: float, plan_timeout_s: float, directory: Path,
     say("simulator")
     row["floor_us"] = pymavlink_floor_us()
     with SimulatorProcess(path, speedup=1.0, startup_delay_s=0.0,
-                          ready_timeout_s=60.0 + n, workers=sim_workers) as sim:
+                          ready_timeout_s=60.0 + n, workers=sim_workers,
+                          cpu_policy=sim_cpu_policy) as sim:
         transport = MavlinkFleetTransport(cfg, speedup=1.0, connections=sim.connections(),
                                           tracker_connection=sim.tracker_connection())
         try:
@@ -613,13 +616,13 @@ def markdown(rows: list[dict[str, Any]], seconds: float) -> str:
 
 def run(sizes: list[int], seconds: float, plan_timeout_s: float,
         log: Any = None, sim_workers: int = 1, gc_mode: str = "paced",
-        global_pose: bool = True) -> list[dict[str, Any]]:
+        global_pose: bool = True, sim_cpu_policy: str | None = None) -> list[dict[str, Any]]:
     rows = []
     with tempfile.TemporaryDirectory(prefix="fleet_scale_") as tmp:
         for n in sizes:
             rows.append(run_size(n, seconds, plan_timeout_s, Path(tmp), log,
                                  sim_workers=min(sim_workers, n), gc_mode=gc_mode,
-                                 global_pose=global_pose))
+                                 global_pose=global_pose, sim_cpu_policy=sim_cpu_policy))
     return rows
 
 
@@ -637,6 +640,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="the cyclic garbage collector: paced between ticks as the ground "
                          "station runs it (default), Python's automatic trigger, or both "
                          "interleaved in windows of each phase (ABBA, 3 rounds)")
+    ap.add_argument("--sim-cpu-policy", choices=("batch", "normal"), default=None,
+                    help="the simulator's --cpu-policy (default: its own default, batch)")
     a = ap.parse_args(argv)
     sizes = [int(s) for s in a.sizes.split(",") if s.strip()]
     seconds, timeout = a.seconds, a.plan_timeout
@@ -649,7 +654,7 @@ def main(argv: list[str] | None = None) -> int:
         print("error: --sim-workers: must be an integer >= 1", file=sys.stderr)
         return 2
     rows = run(sizes, seconds, timeout, log=sys.stderr, sim_workers=a.sim_workers,
-               gc_mode=a.gc)
+               gc_mode=a.gc, sim_cpu_policy=a.sim_cpu_policy)
     print(markdown(rows, seconds))
     return 0
 

@@ -19,8 +19,10 @@ that every link joins unless given one.
 **Quiet while the control loop ticks** (:meth:`LinkHub.hold_receive` /
 :meth:`LinkHub.release_receive`, called by the MAVLink transport around each tick, from
 ``observe`` to the end of ``apply``, for a fleet of more than :data:`HOLD_FROM_VESSELS`):
-the loop does not serve sockets while a tick runs, at most one wall-clock tick period
-and :data:`MAX_HOLD_S`; datagrams wait in the sockets' kernel buffers. With one
+the loop does not serve sockets, nor send the heartbeats that come due, while a tick
+runs, at most one wall-clock tick period and :data:`MAX_HOLD_S`; datagrams wait in the
+sockets' kernel buffers, heartbeats go out after the tick (a heartbeat is a ``sendto``
+too: each one handed the lock back and forth with the tick's own sends). With one
 interpreter lock, a receive loop busy with ~10 000 messages/s at 240 vessels took the lock
 at every ``sendto`` of the tick's 240 commands (each one a system call that releases it),
 and the tick waited up to a switch interval (5 ms) per send to get it back: at 240
@@ -282,10 +284,13 @@ class LinkHub:
 
     def _heartbeats(self, now: float) -> None:
         heap = self._heap
+        is_open = self._open.is_set
         while heap and heap[0][0] <= now:
             due, _, link = heapq.heappop(heap)
             if link not in self._links:
                 continue
+            if not is_open():  # a tick began: its sends first
+                self._wait_for_tick()
             try:
                 link.hub_heartbeat()
             except Exception:

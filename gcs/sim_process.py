@@ -26,13 +26,15 @@ class SimulatorError(RuntimeError):
 class SimulatorProcess:
     def __init__(self, config_path: Path | str, *, speedup: float = 1.0,
                  startup_delay_s: float | None = None, host: str = "127.0.0.1",
-                 ready_timeout_s: float = 30.0, workers: int = 1) -> None:
+                 ready_timeout_s: float = 30.0, workers: int = 1,
+                 cpu_policy: str | None = None) -> None:
         self.config_path = str(config_path)
         self.speedup = speedup
         self.startup_delay_s = startup_delay_s
         self.host = host
         self.ready_timeout_s = ready_timeout_s
         self.workers = workers
+        self.cpu_policy = cpu_policy  # None: the simulator's default (vehicle_sim.cpu_policy)
         self.proc: subprocess.Popen[str] | None = None
         self.ports: dict = {}
         self._stderr_tail: list[str] = []
@@ -52,6 +54,8 @@ class SimulatorProcess:
             cmd += ["--startup-delay", str(self.startup_delay_s)]
         if self.workers != 1:
             cmd += ["--workers", str(self.workers)]
+        if self.cpu_policy is not None:
+            cmd += ["--cpu-policy", self.cpu_policy]
         root = str(Path(__file__).resolve().parent.parent)
         env = dict(os.environ)
         env["PYTHONPATH"] = root + os.pathsep + env.get("PYTHONPATH", "")

@@ -139,3 +139,40 @@ def test_a_large_fleets_transport_holds_from_observe_to_the_end_of_apply(n: int)
     finally:
         t.close()
         sink.close()
+
+
+class _BeatingLink(_Link):
+    """A link whose heartbeat is due every 10 ms (and counted)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.beats = 0
+
+    def hub_heartbeat(self) -> None:
+        self.beats += 1
+
+    def hub_heartbeat_period_s(self) -> float:
+        return 0.01
+
+
+def test_a_heartbeat_due_during_a_tick_waits_for_its_end(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """The loop's heartbeats are sends too (each one a system call that released the
+    interpreter lock to the loop in the middle of the tick's own sends): one that comes due
+    while a tick holds the loop goes out after the tick."""
+    monkeypatch.setattr(link_hub, "MAX_HOLD_S", 30.0)
+    hub, link = LinkHub("test-hub-beats"), _BeatingLink()
+    hub.add(link)
+    try:
+        poll(lambda: link.beats >= 2)
+        hub.hold_receive(30.0)
+        poll(lambda: hub.holds_waited >= 1)  # no datagram: a heartbeat came due and waits
+        beats = link.beats
+        assert link.reads == 0
+        assert hub._open.wait(0) is False and link.beats == beats
+        hub.release_receive()
+        poll(lambda: link.beats > beats)
+    finally:
+        hub.release_receive()
+        hub.remove(link)
+        link.sock.close()

@@ -3,7 +3,8 @@
 Prints ``READY {"vessels": {...}, "tracker": port, "host": host}`` on stdout once the
 sockets are bound (ephemeral ports with ``--base-port 0``; with ``--workers K`` > 1 also
 ``"workers": [pid, ...]``, the endpoint processes of
-:mod:`vehicle_sim.worker_server`), then a status line on stderr
+:mod:`vehicle_sim.worker_server`; ``"cpu_policy"``: the scheduling policy that holds,
+:mod:`vehicle_sim.cpu_policy`), then a status line on stderr
 every few seconds. Bad config: ``error: <field>: <problem>`` on stderr, exit 2.
 SIGINT / SIGTERM: clean stop, exit 0. On the way out a ``STATS {json}`` line on stderr:
 the telemetry delivered / requested (:meth:`SimulatorServer.telemetry_stats`) and the
@@ -26,6 +27,7 @@ from asv_interface.cli_common import LOG_LEVELS, configure_logging, package_vers
 from asv_interface.config import ConfigError, load_config
 from asv_interface.endpoints import check_host
 from asv_interface.fault_specs import parse_fault, vessel_index
+from vehicle_sim.cpu_policy import CPU_POLICIES, apply_cpu_policy
 from vehicle_sim.mavlink_server import SimulatorServer
 from vehicle_sim.stop_signals import stop_on_signals
 from vehicle_sim.worker_server import WorkerSimulatorServer, workers_problem
@@ -103,6 +105,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=1, metavar="K",
                    help="endpoint worker processes (1..vessels; default 1: one process). "
                         "K > 1: physics and autopilots here, the UDP endpoints in K workers")
+    p.add_argument("--cpu-policy", choices=CPU_POLICIES, default="batch",
+                   help="scheduling policy of the simulator's processes (default batch: "
+                        "its wakeups never preempt a ground station sharing the machine; "
+                        "see vehicle_sim/cpu_policy.py)")
     return p
 
 
@@ -119,6 +125,7 @@ def main(argv: list[str] | None = None) -> int:
     if problem:
         print(f"error: {problem}", file=sys.stderr, flush=True)
         return 2
+    cpu_policy = apply_cpu_policy(args.cpu_policy)  # before any thread or worker: inherited
     server = (SimulatorServer if args.workers == 1 else functools.partial(
         WorkerSimulatorServer, workers=args.workers))(
         cfg, speedup=args.speedup, base_port=args.base_port, host=args.host,
@@ -142,6 +149,7 @@ def main(argv: list[str] | None = None) -> int:
                 "vessels": {v.name: ports[v.name] for v in cfg.vessels},
                 "tracker": ports["tracker"],
                 "host": server.host,
+                "cpu_policy": cpu_policy,
             }
             if isinstance(server, WorkerSimulatorServer):
                 ready["workers"] = server.worker_pids()

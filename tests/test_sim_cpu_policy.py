@@ -1,0 +1,62 @@
+"""The simulator's scheduling policy (issue 12, ``vehicle_sim.cpu_policy``): SCHED_BATCH by
+default for the simulator's process, every thread and every endpoint worker, so its
+wakeups never preempt a ground station's control tick on a shared machine;
+``--cpu-policy normal`` keeps the default policy; a bad value is a one-line error, exit 2."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import subprocess
+import sys
+
+import pytest
+
+from gcs.sim_process import SimulatorProcess
+from tests.conftest import PAPER_CONFIG, ROOT
+
+pytestmark = [
+    pytest.mark.integration,
+    pytest.mark.skipif(not hasattr(os, "SCHED_BATCH") or not os.path.isdir("/proc/self/task"),
+                       reason="Linux scheduling policies"),
+]
+
+
+def _policies(pid: int) -> set[int]:
+    """The scheduling policy of every thread of process ``pid``."""
+    out = set()
+    for tid in os.listdir(f"/proc/{pid}/task"):
+        with contextlib.suppress(OSError):  # the thread ended meanwhile
+            out.add(os.sched_getscheduler(int(tid)))
+    return out
+
+
+def test_simulator_threads_and_workers_run_sched_batch_by_default() -> None:
+    with SimulatorProcess(PAPER_CONFIG, workers=2) as sim:
+        if sim.ports.get("cpu_policy") == "unsupported":
+            pytest.skip("this sandbox does not allow a scheduling policy")
+        assert sim.ports["cpu_policy"] == "batch"
+        assert sim.proc is not None
+        pids = [sim.proc.pid, *sim.worker_pids]
+        assert len(pids) == 3
+        for pid in pids:
+            assert _policies(pid) == {os.SCHED_BATCH}, pid
+
+
+def test_cpu_policy_normal_keeps_the_default_policy() -> None:
+    with SimulatorProcess(PAPER_CONFIG, cpu_policy="normal") as sim:
+        if sim.ports.get("cpu_policy") == "unsupported":
+            pytest.skip("this sandbox does not allow a scheduling policy")
+        assert sim.ports["cpu_policy"] == "normal"
+        assert sim.proc is not None
+        assert _policies(sim.proc.pid) == {os.SCHED_OTHER}
+
+
+def test_bad_cpu_policy_is_one_line_exit_2() -> None:
+    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    r = subprocess.run([sys.executable, "-m", "vehicle_sim", "--config", str(PAPER_CONFIG),
+                        "--base-port", "0", "--cpu-policy", "fast"],
+                       capture_output=True, text=True, env=env, cwd=ROOT, timeout=60)
+    assert r.returncode == 2
+    assert "--cpu-policy" in r.stderr and "Traceback" not in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
