@@ -28,7 +28,9 @@ GCS CPU per message (process CPU of this process, all threads, over messages in 
 measured in the same run, the floor: raw pymavlink encode + UDP send + recv + decode of one
 GLOBAL_POSITION_INT over a loopback socket pair, CPU per message (measured before the
 simulator starts and again after it stops; the lower is the floor). Planning times are CPU
-seconds of the child process. The simulator's own count (its ``STATS`` line at exit): of
+seconds of the child process. Per tick, the ticking thread's CPU time
+(``time.thread_time``) and the tick's time off the CPU (wall - CPU: waiting for a core,
+or for the interpreter lock). The simulator's own count (its ``STATS`` line at exit): of
 every stream the ground station asked for, messages sent / requested over its whole run,
 in sim time and in wall time.
 
@@ -302,6 +304,7 @@ def _window(transport: Any, tick: Any, seconds: float, counters: list[_Counter],
     start = time.perf_counter()
     due = start
     ticks: list[float] = []
+    cpu_ms: list[float] = []  # per tick: the ticking thread's CPU time
     missed = 0
     gc.callbacks.append(pauses.on_gc)
     while True:
@@ -312,12 +315,14 @@ def _window(transport: Any, tick: Any, seconds: float, counters: list[_Counter],
         now = time.perf_counter()
         if due > now:
             time.sleep(due - now)
+        c0 = time.thread_time()
         t0 = time.perf_counter()
         pauses.in_tick = True
         state = transport.observe()
         transport.apply(tick(state))
         pauses.in_tick = False
         t1 = time.perf_counter()
+        cpu_ms.append((time.thread_time() - c0) * 1e3)
         ticks.append(t1 - t0)
         due += period
         if t1 > due:
@@ -327,7 +332,8 @@ def _window(transport: Any, tick: Any, seconds: float, counters: list[_Counter],
     gc.callbacks.remove(pauses.on_gc)
     rx1, tx1 = _messages(transport)
     return {"gc_in_tick_ms": pauses.in_tick_ms, "gc_between_ms": pauses.between_ms,
-            "ticks": ticks, "missed": missed, "wall": time.perf_counter() - start,
+            "ticks": ticks, "cpu_ms": cpu_ms, "missed": missed,
+            "wall": time.perf_counter() - start,
             "cpu": time.process_time() - cpu0, "rx": rx1 - rx0, "tx": tx1 - tx0,
             "streamed": sum(c.n for c in counters) - s0,
             }
@@ -340,6 +346,7 @@ def _summary(windows: list[dict[str, Any]]) -> dict[str, Any]:
     rx, tx = sum(w["rx"] for w in windows), sum(w["tx"] for w in windows)
     arr = np.array(ticks) * 1e3
     return {
+        "ticks_ms": arr.tolist(),
         "ticks": len(ticks), "rate_hz": len(ticks) / wall, "p50_ms": float(np.median(arr)),
         "p99_ms": float(np.percentile(arr, 99)), "max_ms": float(arr.max()),
         "missed": sum(w["missed"] for w in windows), "rx_per_s": rx / wall,
@@ -349,6 +356,7 @@ def _summary(windows: list[dict[str, Any]]) -> dict[str, Any]:
         "streamed_per_s": sum(w["streamed"] for w in windows) / wall,
         "gc_in_tick_ms": [d for w in windows for d in w["gc_in_tick_ms"]],
         "gc_between_ms": [d for w in windows for d in w["gc_between_ms"]],
+        "cpu_ms": [x for w in windows for x in w.get("cpu_ms", [])],
     }
 
 
@@ -587,6 +595,19 @@ def markdown(rows: list[dict[str, Any]], seconds: float) -> str:
             if m:
                 lines.append(f"| {r['n']} | {ph}, gc {gc_mode} | {_pauses(m['gc_in_tick_ms'])} "
                              f"| {_pauses(m['gc_between_ms'])} |")
+    lines += ["", "| N | phase | tick's CPU time p50 / p99 (ms) | tick's time off CPU (wall - CPU) "
+              "p50 / p99 / max (ms) |", "|---:|---:|---:|---:|"]
+    for r in rows:
+        for ph, gc_mode in ((p, g) for p in ("engage", "manipulate")
+                            for g in ("paced", "automatic")):
+            m = r.get(ph, {}).get(gc_mode)
+            if m and m.get("cpu_ms"):
+                cpu_ms = np.array(m["cpu_ms"])
+                off_ms = np.array(m["ticks_ms"]) - cpu_ms
+                lines.append(f"| {r['n']} | {ph}, gc {gc_mode} "
+                             f"| {np.median(cpu_ms):.1f} / {np.percentile(cpu_ms, 99):.1f} "
+                             f"| {np.median(off_ms):.2f} / {np.percentile(off_ms, 99):.2f} "
+                             f"/ {off_ms.max():.1f} |")
     lines += ["", "| N | simulator's own count: delivered/requested (sim time) | (wall) "
               "| sim s per wall s | sim CPU s per sim s |", "|---:|---:|---:|---:|---:|"]
     for r in rows:

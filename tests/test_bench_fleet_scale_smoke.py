@@ -34,6 +34,9 @@ def test_fleet_scale_quick_run() -> None:
     assert "| 4 | manipulate, gc paced | " in table.split("cyclic GC collections")[1]
     paced = row["manipulate"]["paced"]
     assert isinstance(paced["gc_in_tick_ms"], list) and isinstance(paced["gc_between_ms"], list)
+    assert len(paced["cpu_ms"]) == len(paced["ticks_ms"]) == paced["ticks"]  # per tick
+    assert all(c >= 0 for c in paced["cpu_ms"])
+    assert "| 4 | manipulate, gc paced | " in table.split("time off CPU")[1]
 
 
 def test_start_poses_clear_of_each_other_and_the_barge() -> None:

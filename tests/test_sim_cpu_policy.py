@@ -1,7 +1,7 @@
-"""The simulator's scheduling policy (issue 12, ``vehicle_sim.cpu_policy``): SCHED_BATCH by
-default for the simulator's process, every thread and every endpoint worker, so its
-wakeups never preempt a ground station's control tick on a shared machine;
-``--cpu-policy normal`` keeps the default policy; a bad value is a one-line error, exit 2."""
+"""The simulator's scheduling policy (issue 12, ``vehicle_sim.cpu_policy``): the default
+policy unless asked; ``--cpu-policy batch`` SCHED_BATCH for the simulator's process, every
+thread and every endpoint worker (its wakeups never preempt a ground station's control
+tick on a shared machine); a bad value is a one-line error, exit 2."""
 
 from __future__ import annotations
 
@@ -31,8 +31,8 @@ def _policies(pid: int) -> set[int]:
     return out
 
 
-def test_simulator_threads_and_workers_run_sched_batch_by_default() -> None:
-    with SimulatorProcess(PAPER_CONFIG, workers=2) as sim:
+def test_cpu_policy_batch_holds_for_every_thread_and_worker() -> None:
+    with SimulatorProcess(PAPER_CONFIG, workers=2, cpu_policy="batch") as sim:
         if sim.ports.get("cpu_policy") == "unsupported":
             pytest.skip("this sandbox does not allow a scheduling policy")
         assert sim.ports["cpu_policy"] == "batch"
@@ -43,8 +43,9 @@ def test_simulator_threads_and_workers_run_sched_batch_by_default() -> None:
             assert _policies(pid) == {os.SCHED_BATCH}, pid
 
 
-def test_cpu_policy_normal_keeps_the_default_policy() -> None:
-    with SimulatorProcess(PAPER_CONFIG, cpu_policy="normal") as sim:
+@pytest.mark.parametrize("policy", [None, "normal"])
+def test_the_default_policy_unless_asked(policy: str | None) -> None:
+    with SimulatorProcess(PAPER_CONFIG, cpu_policy=policy) as sim:
         if sim.ports.get("cpu_policy") == "unsupported":
             pytest.skip("this sandbox does not allow a scheduling policy")
         assert sim.ports["cpu_policy"] == "normal"

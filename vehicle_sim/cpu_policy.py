@@ -1,18 +1,19 @@
-"""How the simulator shares a machine with the ground station (issue 12).
+"""How the simulator shares a machine with the ground station (issue 12): ``--cpu-policy``.
 
 Real boats run their autopilots on their own processors; the bundled simulator stands in
 for them on the ground station's machine. Under Linux's default policy a simulator thread
 that wakes (every world step, every datagram a ground station sends it) may preempt the
-ground station's control tick on its CPU, and the tick then waits a whole scheduler tick
-(~4 ms) in the run queue while the other core sits idle: at 240 vessels this was the
-manipulation tick's tail (``bench/fleet_scale.py``; measured with ``perf sched``: the tick
-thread runnable, the simulator on its CPU, the other CPU idle).
+ground station's control tick on its CPU. At 240 vessels ``perf sched`` showed such ticks:
+the tick thread runnable for a few ms while the simulator ran on its CPU and the other
+CPU was idle.
 
-``SCHED_BATCH`` (any user may choose it for their own process; threads and child
-processes inherit it) keeps the simulator's full share of the CPU but never lets its
-wakeups preempt a running task. It changes nothing the simulated boats do: their physics,
-timing and telemetry run in simulation time as before. ``--cpu-policy normal`` keeps the
-default policy.
+``--cpu-policy batch`` (``SCHED_BATCH``; any user may choose it for their own process;
+threads and child processes inherit it) keeps the simulator's full share of the CPU but
+never lets its wakeups preempt a running task. It changes nothing the simulated boats do:
+their physics, timing and telemetry run in simulation time as before. It is not the
+default: in interleaved 60 s runs at 240 vessels (BENCHMARKS.md section 7, "Ninth pass")
+it made no measurable difference to the ground station's p99 tick, and on a machine
+whose every core is busy it makes the simulator wait for a slice where it used to preempt.
 """
 
 from __future__ import annotations
