@@ -603,7 +603,8 @@ def markdown(rows: list[dict[str, Any]], seconds: float) -> str:
             m = r.get(ph, {}).get(gc_mode)
             if m and m.get("cpu_ms"):
                 cpu_ms = np.array(m["cpu_ms"])
-                off_ms = np.array(m["ticks_ms"]) - cpu_ms
+                # (the CPU clock is read just outside the wall clock: a hair more)
+                off_ms = np.maximum(np.array(m["ticks_ms"]) - cpu_ms, 0.0)
                 lines.append(f"| {r['n']} | {ph}, gc {gc_mode} "
                              f"| {np.median(cpu_ms):.1f} / {np.percentile(cpu_ms, 99):.1f} "
                              f"| {np.median(off_ms):.2f} / {np.percentile(off_ms, 99):.2f} "
