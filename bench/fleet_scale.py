@@ -59,6 +59,7 @@ if str(_ROOT) not in sys.path:
     sys.path.insert(0, str(_ROOT))
 
 from controllers.hull import ConvexHull  # noqa: E402
+from vehicle_sim.cpu_policy import CPU_POLICIES  # noqa: E402
 
 BARGE_LENGTH_M = 60.0
 BARGE_WIDTH_M = 40.0
@@ -356,7 +357,7 @@ def _summary(windows: list[dict[str, Any]]) -> dict[str, Any]:
         "streamed_per_s": sum(w["streamed"] for w in windows) / wall,
         "gc_in_tick_ms": [d for w in windows for d in w["gc_in_tick_ms"]],
         "gc_between_ms": [d for w in windows for d in w["gc_between_ms"]],
-        "cpu_ms": [x for w in windows for x in w.get("cpu_ms", [])],
+        "cpu_ms": [x for w in windows for x in w["cpu_ms"]],
     }
 
 
@@ -662,8 +663,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="the cyclic garbage collector: paced between ticks as the ground "
                          "station runs it (default), Python's automatic trigger, or both "
                          "interleaved in windows of each phase (ABBA, 3 rounds)")
-    ap.add_argument("--sim-cpu-policy", choices=("batch", "normal"), default=None,
-                    help="the simulator's --cpu-policy (default: its own default, batch)")
+    ap.add_argument("--sim-cpu-policy", choices=CPU_POLICIES, default=None,
+                    help="the simulator's --cpu-policy (default: none given, the policy "
+                         "this process runs under)")
     a = ap.parse_args(argv)
     sizes = [int(s) for s in a.sizes.split(",") if s.strip()]
     seconds, timeout = a.seconds, a.plan_timeout

@@ -110,7 +110,7 @@ class LinkHub:
         self._open = threading.Event()  # clear while a control tick holds the receive side
         self._open.set()
         self._held_until = 0.0
-        self.holds_waited = 0  # rounds that waited for a tick to end (tests, benchmarks)
+        self.holds_waited = 0  # waits for a tick to end, to serve or to beat (tests, benchmarks)
 
     # --- called from any thread ----------------------------------------------------------
     def add(self, link: HubLink) -> None:

@@ -31,11 +31,13 @@ def test_fleet_scale_quick_run() -> None:
     assert "| 4 | manipulate, gc paced |" in table and "docking plan" in table
     assert "| 4 | manipulate, gc automatic |" in table
     assert "| skipped |" in table
-    assert "| 4 | manipulate, gc paced | " in table.split("cyclic GC collections")[1]
+    gc_table = table.split("cyclic GC collections")[1].split("time off CPU")[0]
+    assert "| 4 | manipulate, gc paced | " in gc_table
     paced = row["manipulate"]["paced"]
     assert isinstance(paced["gc_in_tick_ms"], list) and isinstance(paced["gc_between_ms"], list)
     assert len(paced["cpu_ms"]) == len(paced["ticks_ms"]) == paced["ticks"]  # per tick
-    assert all(c >= 0 for c in paced["cpu_ms"])
+    assert sum(paced["cpu_ms"]) > 0  # in ms, and no more than the tick's wall time (+ a hair)
+    assert all(0 <= c <= t + 1.0 for c, t in zip(paced["cpu_ms"], paced["ticks_ms"], strict=True))
     assert "| 4 | manipulate, gc paced | " in table.split("time off CPU")[1]
 
 

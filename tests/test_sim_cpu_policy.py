@@ -1,7 +1,8 @@
-"""The simulator's scheduling policy (issue 12, ``vehicle_sim.cpu_policy``): the default
-policy unless asked; ``--cpu-policy batch`` SCHED_BATCH for the simulator's process, every
-thread and every endpoint worker (its wakeups never preempt a ground station's control
-tick on a shared machine); a bad value is a one-line error, exit 2."""
+"""The simulator's scheduling policy (issue 12, ``vehicle_sim.cpu_policy``): the one it was
+started under unless asked; ``--cpu-policy normal`` the default policy; ``--cpu-policy
+batch`` SCHED_BATCH for the simulator's process, every thread and every endpoint worker
+(its wakeups never preempt a ground station's control tick on a shared machine); a bad
+value is a one-line error, exit 2."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ import contextlib
 import os
 import subprocess
 import sys
+from collections.abc import Iterator
 
 import pytest
 
@@ -43,14 +45,33 @@ def test_cpu_policy_batch_holds_for_every_thread_and_worker() -> None:
             assert _policies(pid) == {os.SCHED_BATCH}, pid
 
 
-@pytest.mark.parametrize("policy", [None, "normal"])
-def test_the_default_policy_unless_asked(policy: str | None) -> None:
-    with SimulatorProcess(PAPER_CONFIG, cpu_policy=policy) as sim:
-        if sim.ports.get("cpu_policy") == "unsupported":
-            pytest.skip("this sandbox does not allow a scheduling policy")
+@contextlib.contextmanager
+def _launched_under_batch() -> Iterator[None]:
+    """This thread (and so the processes it starts) under SCHED_BATCH for the block."""
+    before = os.sched_getscheduler(0)
+    try:
+        os.sched_setscheduler(0, os.SCHED_BATCH, os.sched_param(0))
+    except OSError:
+        pytest.skip("this sandbox does not allow a scheduling policy")
+    try:
+        yield
+    finally:
+        os.sched_setscheduler(0, before, os.sched_param(0))
+
+
+def test_normal_resets_an_inherited_policy() -> None:
+    with _launched_under_batch(), SimulatorProcess(PAPER_CONFIG, cpu_policy="normal") as sim:
         assert sim.ports["cpu_policy"] == "normal"
         assert sim.proc is not None
         assert _policies(sim.proc.pid) == {os.SCHED_OTHER}
+
+
+def test_without_the_flag_the_inherited_policy_stays() -> None:
+    """No flag: no call (a policy chosen with chrt or by a service manager stays)."""
+    with _launched_under_batch(), SimulatorProcess(PAPER_CONFIG) as sim:
+        assert sim.ports["cpu_policy"] == "batch"
+        assert sim.proc is not None
+        assert _policies(sim.proc.pid) == {os.SCHED_BATCH}
 
 
 def test_bad_cpu_policy_is_one_line_exit_2() -> None:

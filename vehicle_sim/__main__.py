@@ -105,10 +105,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=1, metavar="K",
                    help="endpoint worker processes (1..vessels; default 1: one process). "
                         "K > 1: physics and autopilots here, the UDP endpoints in K workers")
-    p.add_argument("--cpu-policy", choices=CPU_POLICIES, default="normal",
-                   help="scheduling policy of the simulator's processes (default normal; "
-                        "batch: its wakeups never preempt a ground station sharing the "
-                        "machine; see vehicle_sim/cpu_policy.py)")
+    p.add_argument("--cpu-policy", choices=CPU_POLICIES, default=None,
+                   help="scheduling policy of the simulator's processes (default: the one "
+                        "it was started under; batch: its wakeups never preempt a ground "
+                        "station sharing the machine; see vehicle_sim/cpu_policy.py)")
     return p
 
 
