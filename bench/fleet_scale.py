@@ -49,6 +49,7 @@ import socket
 import sys
 import tempfile
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -566,50 +567,49 @@ def _pauses(ms: list[float]) -> str:
     return f"{len(ms)}, {max(ms):.1f}" if ms else "0"
 
 
+def _phase_runs(rows: list[dict[str, Any]]
+                ) -> Iterator[tuple[dict[str, Any], str, str, dict[str, Any]]]:
+    """(row, phase, gc mode, its summary) for every phase window that ran, in table order."""
+    for r in rows:
+        for ph in ("engage", "manipulate"):
+            for gc_mode in ("paced", "automatic"):
+                m = r.get(ph, {}).get(gc_mode)
+                if m:
+                    yield r, ph, gc_mode, m
+
+
 def markdown(rows: list[dict[str, Any]], seconds: float) -> str:
     head = ("| N | phase | rate (Hz) | p50 tick (ms) | p99 tick (ms) | max (ms) | missed "
             "| msgs in/s | msgs out/s | telemetry delivered | GCS CPU us/msg | floor us/msg "
             "| ratio | GCS CPU (cores) |")
     lines = [head, "|" + "---:|" * 14]
-    for r in rows:
-        for ph, gc_mode in ((p, g) for p in ("engage", "manipulate")
-                            for g in ("paced", "automatic")):
-            m = r.get(ph, {}).get(gc_mode)
-            if not m:
-                continue
-            label = ph if ph == "manipulate" else f"engage ({r['engage_law']})"
-            if len(r[ph]) > 1:
-                label += f", gc {gc_mode}"
-            delivered = m["streamed_per_s"] / r["streams_requested_per_s"]
-            lines.append(
-                f"| {r['n']} | {label} | {m['rate_hz']:.1f} | {m['p50_ms']:.1f} "
-                f"| {m['p99_ms']:.1f} | {m['max_ms']:.0f} | {m['missed']}/{m['ticks']} "
-                f"| {m['rx_per_s']:.0f} | {m['tx_per_s']:.0f} | {100 * delivered:.0f} % "
-                f"| {m['cpu_us_per_msg']:.0f} | {r['floor_us']:.0f} "
-                f"| {m['cpu_us_per_msg'] / r['floor_us']:.1f}x | {m['cpu_frac']:.2f} |")
+    for r, ph, gc_mode, m in _phase_runs(rows):
+        label = ph if ph == "manipulate" else f"engage ({r['engage_law']})"
+        if len(r[ph]) > 1:
+            label += f", gc {gc_mode}"
+        delivered = m["streamed_per_s"] / r["streams_requested_per_s"]
+        lines.append(
+            f"| {r['n']} | {label} | {m['rate_hz']:.1f} | {m['p50_ms']:.1f} "
+            f"| {m['p99_ms']:.1f} | {m['max_ms']:.0f} | {m['missed']}/{m['ticks']} "
+            f"| {m['rx_per_s']:.0f} | {m['tx_per_s']:.0f} | {100 * delivered:.0f} % "
+            f"| {m['cpu_us_per_msg']:.0f} | {r['floor_us']:.0f} "
+            f"| {m['cpu_us_per_msg'] / r['floor_us']:.1f}x | {m['cpu_frac']:.2f} |")
     lines += ["", "| N | phase | cyclic GC collections inside ticks: count, max (ms) "
               "| between ticks: count, max (ms) |", "|---:|---:|---:|---:|"]
-    for r in rows:
-        for ph, gc_mode in ((p, g) for p in ("engage", "manipulate")
-                            for g in ("paced", "automatic")):
-            m = r.get(ph, {}).get(gc_mode)
-            if m:
-                lines.append(f"| {r['n']} | {ph}, gc {gc_mode} | {_pauses(m['gc_in_tick_ms'])} "
-                             f"| {_pauses(m['gc_between_ms'])} |")
+    for r, ph, gc_mode, m in _phase_runs(rows):
+        lines.append(f"| {r['n']} | {ph}, gc {gc_mode} | {_pauses(m['gc_in_tick_ms'])} "
+                     f"| {_pauses(m['gc_between_ms'])} |")
     lines += ["", "| N | phase | tick's CPU time p50 / p99 (ms) | tick's time off CPU (wall - CPU) "
               "p50 / p99 / max (ms) |", "|---:|---:|---:|---:|"]
-    for r in rows:
-        for ph, gc_mode in ((p, g) for p in ("engage", "manipulate")
-                            for g in ("paced", "automatic")):
-            m = r.get(ph, {}).get(gc_mode)
-            if m and m.get("cpu_ms"):
-                cpu_ms = np.array(m["cpu_ms"])
-                # (the CPU clock is read just outside the wall clock: a hair more)
-                off_ms = np.maximum(np.array(m["ticks_ms"]) - cpu_ms, 0.0)
-                lines.append(f"| {r['n']} | {ph}, gc {gc_mode} "
-                             f"| {np.median(cpu_ms):.1f} / {np.percentile(cpu_ms, 99):.1f} "
-                             f"| {np.median(off_ms):.2f} / {np.percentile(off_ms, 99):.2f} "
-                             f"/ {off_ms.max():.1f} |")
+    for r, ph, gc_mode, m in _phase_runs(rows):
+        if m["cpu_ms"]:
+            cpu_ms = np.array(m["cpu_ms"])
+            # (the CPU clock is read just outside the wall clock: a hair more)
+            off_ms = np.maximum(np.array(m["ticks_ms"]) - cpu_ms, 0.0)
+            lines.append(f"| {r['n']} | {ph}, gc {gc_mode} "
+                         f"| {np.median(cpu_ms):.1f} / {np.percentile(cpu_ms, 99):.1f} "
+                         f"| {np.median(off_ms):.2f} / {np.percentile(off_ms, 99):.2f} "
+                         f"/ {off_ms.max():.1f} |")
     lines += ["", "| N | simulator's own count: delivered/requested (sim time) | (wall) "
               "| sim s per wall s | sim CPU s per sim s |", "|---:|---:|---:|---:|---:|"]
     for r in rows:

@@ -34,7 +34,7 @@ class SimulatorProcess:
         self.host = host
         self.ready_timeout_s = ready_timeout_s
         self.workers = workers
-        self.cpu_policy = cpu_policy  # None: the simulator's default (vehicle_sim.cpu_policy)
+        self.cpu_policy = cpu_policy  # None: no --cpu-policy, it keeps the policy it inherits
         self.proc: subprocess.Popen[str] | None = None
         self.ports: dict = {}
         self._stderr_tail: list[str] = []

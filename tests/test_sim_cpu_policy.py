@@ -33,18 +33,6 @@ def _policies(pid: int) -> set[int]:
     return out
 
 
-def test_cpu_policy_batch_holds_for_every_thread_and_worker() -> None:
-    with SimulatorProcess(PAPER_CONFIG, workers=2, cpu_policy="batch") as sim:
-        if sim.ports.get("cpu_policy") == "unsupported":
-            pytest.skip("this sandbox does not allow a scheduling policy")
-        assert sim.ports["cpu_policy"] == "batch"
-        assert sim.proc is not None
-        pids = [sim.proc.pid, *sim.worker_pids]
-        assert len(pids) == 3
-        for pid in pids:
-            assert _policies(pid) == {os.SCHED_BATCH}, pid
-
-
 @contextlib.contextmanager
 def _launched_under_batch() -> Iterator[None]:
     """This thread (and so the processes it starts) under SCHED_BATCH for the block."""
@@ -57,6 +45,18 @@ def _launched_under_batch() -> Iterator[None]:
         yield
     finally:
         os.sched_setscheduler(0, before, os.sched_param(0))
+
+
+def test_cpu_policy_batch_holds_for_every_thread_and_worker() -> None:
+    with _launched_under_batch():  # (only to skip where the system refuses a policy)
+        pass
+    with SimulatorProcess(PAPER_CONFIG, workers=2, cpu_policy="batch") as sim:
+        assert sim.ports["cpu_policy"] == "batch"
+        assert sim.proc is not None
+        pids = [sim.proc.pid, *sim.worker_pids]
+        assert len(pids) == 3
+        for pid in pids:
+            assert _policies(pid) == {os.SCHED_BATCH}, pid
 
 
 def test_normal_resets_an_inherited_policy() -> None:
